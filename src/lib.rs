@@ -1,0 +1,2 @@
+//! accelcal: calibrate a MEMS accelerometer from a stream of still poses.
+pub mod frame;

@@ -1,2 +1,5 @@
 //! accelcal: calibrate a MEMS accelerometer from a stream of still poses.
 pub mod frame;
+pub mod model;
+pub mod params_doc;
+pub mod pose;

@@ -1,4 +1,5 @@
 //! accelcal: calibrate a MEMS accelerometer from a stream of still poses.
+pub mod cmd;
 pub mod frame;
 pub mod model;
 pub mod params_doc;

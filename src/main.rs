@@ -1,1 +1,29 @@
-fn main() {}
+//! The `accelcal` command line: clap parses, the library does the work.
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "accelcal",
+    version,
+    about = "Calibrate MEMS accelerometers from a live stream or a log"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Worst-case |a| error from ignoring axis non-orthogonality (the seed's estimate).
+    Bound(accelcal::cmd::bound::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Bound(a) => accelcal::cmd::bound::run(a),
+    };
+    accelcal::cmd::finish(result)
+}

@@ -1,5 +1,6 @@
 //! accelcal: calibrate a MEMS accelerometer from a stream of still poses.
 pub mod cmd;
+pub mod fit;
 pub mod frame;
 pub mod model;
 pub mod params_doc;

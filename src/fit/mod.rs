@@ -1,0 +1,564 @@
+//! Least squares on `|a| = g`: the closed-form start, Levenberg–Marquardt, honest σ, held-out
+//! error, outlier rejection, the reduced six-parameter model and the refusal of degenerate
+//! pose sets.
+//!
+//! Everything here is a pure function of the poses: no clock, no I/O, deterministic. The
+//! streaming core calls [`fit`] after every pose change (warm-started); `accelcal fit` calls it
+//! once at the end of a log.
+
+mod init;
+mod lm;
+mod residual;
+
+pub use init::InitError;
+
+use crate::model::Params;
+use crate::params_doc::{Angles, Holdout, ParamsDoc, Rejected, Sigma, SixParam};
+use crate::pose::Pose;
+use lm::{Problem, M9};
+use nalgebra::Vector3;
+use residual::Linearisation;
+use serde::{Deserialize, Serialize};
+
+/// Tuning of the fit. Defaults suit a hand-held session; a rig may tighten the targets.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FitOptions {
+    /// Gravity (m/s²) that `|a|` must equal.
+    pub g: f64,
+    /// A pose whose studentised residual exceeds this many robust σ is excluded.
+    pub outlier_sigma: f64,
+    /// Folds of the held-out check (the seed fitted 20 and checked 7); capped at the pose count.
+    pub folds: usize,
+    pub max_iterations: u32,
+    /// A fit whose σ exceeds these is refused as ill-conditioned: offset σ in units of g's
+    /// raw reading (`σ_s / b / g`), scale σ relative (`σ_b / b`), angle σ in degrees.
+    pub max_sigma_offset_rel: f64,
+    pub max_sigma_scale_rel: f64,
+    pub max_sigma_angle_deg: f64,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            g: crate::model::STANDARD_GRAVITY,
+            outlier_sigma: 5.0,
+            folds: 10,
+            max_iterations: 100,
+            max_sigma_offset_rel: 0.02,
+            max_sigma_scale_rel: 0.02,
+            max_sigma_angle_deg: 2.0,
+        }
+    }
+}
+
+/// The fewest poses the fit accepts: nine parameters, plus one degree of freedom so that the
+/// residual variance — and with it every σ — can be measured at all.
+pub const MIN_POSES: usize = 10;
+
+/// A pose set that cannot be calibrated, with what the user must do about it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FitError {
+    #[error("{have} usable poses, need at least {need} for 9 parameters{}", missing_suffix(.missing))]
+    TooFewPoses {
+        have: usize,
+        need: usize,
+        missing: Vec<String>,
+    },
+    #[error("the poses do not pin down the calibration ({detail}){}", missing_suffix(.missing))]
+    Degenerate {
+        detail: String,
+        missing: Vec<String>,
+    },
+    #[error("a pose reading is not a finite number (pose {0})")]
+    NonFinite(usize),
+}
+
+impl FitError {
+    /// The orientations that would fix the set (empty when the problem is something else).
+    pub fn missing(&self) -> &[String] {
+        match self {
+            FitError::TooFewPoses { missing, .. } | FitError::Degenerate { missing, .. } => missing,
+            FitError::NonFinite(_) => &[],
+        }
+    }
+}
+
+fn missing_suffix(missing: &[String]) -> String {
+    if missing.is_empty() {
+        String::new()
+    } else {
+        let list: Vec<String> = missing
+            .iter()
+            .map(|m| format!("no pose with {m}"))
+            .collect();
+        format!("; {}: add one", list.join(", "))
+    }
+}
+
+/// A calibration and its quality.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FitResult {
+    pub params: Params,
+    /// 1-σ of the nine parameters, seed order.
+    pub sigma: [f64; 9],
+    /// Covariance of the nine parameters (seed order), σ² scaled by the residual variance.
+    #[serde(skip)]
+    pub covariance: [[f64; 9]; 9],
+    pub g: f64,
+    /// Indices (into the offered slice) of the poses the fit used.
+    pub used: Vec<usize>,
+    pub rejected: Vec<Rejected>,
+    /// `|a| − g` per used pose (m/s²).
+    pub residuals: Vec<f64>,
+    /// `|a| − g` per used pose before calibration, i.e. with the raw readings taken as m/s²
+    /// after removing only the nominal scale — for the before/after comparison.
+    pub rms_residual: f64,
+    pub max_relative_error: f64,
+    pub holdout: Holdout,
+    pub six_param_rms_residual: f64,
+    pub six_param: Params,
+    /// |angle − 90°| / σ per angle.
+    pub skew_z: [f64; 3],
+    pub skew_significant: bool,
+    /// Reduced χ² (residual variance in units of the poses' own noise): ≫ 1 means the model or
+    /// the poses carry errors beyond sample noise (temperature, misfit, a bad hold).
+    pub reduced_chi2: f64,
+    pub iterations: u32,
+}
+
+impl FitResult {
+    /// The parameters document (`fit --json` schema).
+    pub fn to_doc(&self, g_source: &str) -> ParamsDoc {
+        let mut d = ParamsDoc::from_params(&self.params, self.g, g_source);
+        d.sigma = Some(Sigma::from_array(&self.sigma));
+        d.poses = self.used.len();
+        d.rejected = self.rejected.clone();
+        d.rms_residual = Some(self.rms_residual);
+        d.max_relative_error = Some(self.max_relative_error);
+        d.holdout_relative_error = Some(self.holdout);
+        d.six_param = Some(SixParam {
+            rms_residual: self.six_param_rms_residual,
+        });
+        d.skew_significant = Some(self.skew_significant);
+        d
+    }
+
+    pub fn angles(&self) -> Angles {
+        Angles {
+            phi: self.params.phi_rad,
+            psi: self.params.psi_rad,
+            theta: self.params.theta_rad,
+        }
+    }
+}
+
+/// Weight of a pose: 1/σ of its residual, from the variance of its mean propagated through
+/// the current calibration. A long quiet hold counts for more than a short noisy one.
+fn weights(lin: &Linearisation, poses: &[&Pose]) -> Vec<f64> {
+    let raw: Vec<f64> = poses
+        .iter()
+        .map(|p| {
+            let gx = lin.magnitude_grad_in_x(&p.mean);
+            let vm = p.var_of_mean();
+            (0..3).map(|i| gx[i] * gx[i] * vm[i]).sum::<f64>()
+        })
+        .collect();
+    // A quantised, perfectly quiet axis has zero variance: floor each pose's variance at a
+    // millionth of the median so it cannot take all the weight.
+    let mut sorted: Vec<f64> = raw
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .collect();
+    sorted.sort_by(f64::total_cmp);
+    let floor = sorted.get(sorted.len() / 2).copied().unwrap_or(1.0) * 1e-6;
+    raw.iter()
+        .map(|v| {
+            let v = if v.is_finite() { v.max(floor) } else { floor };
+            1.0 / v.max(1e-300).sqrt()
+        })
+        .collect()
+}
+
+struct Core {
+    params: Params,
+    chi2: f64,
+    jtj: M9,
+    weights: Vec<f64>,
+    iterations: u32,
+}
+
+/// One weighted fit from `start`: weights from the start, LM, then weights again from the
+/// solution and a second (short) LM — the weights depend on the calibration only weakly.
+fn solve(poses: &[&Pose], g: f64, start: Params, free: [bool; 9], max_iter: u32) -> Option<Core> {
+    let lin = Linearisation::new(&start)?;
+    let w = weights(&lin, poses);
+    let prob = Problem {
+        poses,
+        weights: &w,
+        g,
+        free,
+    };
+    let s1 = prob.solve(start, max_iter)?;
+    let lin = Linearisation::new(&s1.params)?;
+    let w = weights(&lin, poses);
+    let prob = Problem {
+        poses,
+        weights: &w,
+        g,
+        free,
+    };
+    let s2 = prob.solve(s1.params, max_iter)?;
+    let _ = s2.converged;
+    Some(Core {
+        params: s2.params.with_positive_scales(),
+        chi2: s2.chi2,
+        jtj: s2.jtj,
+        weights: w,
+        iterations: s1.iterations + s2.iterations,
+    })
+}
+
+/// Inverse of the free block of `JᵀJ` (pinned parameters get zero variance).
+fn covariance(jtj: &M9, free: [bool; 9]) -> Option<M9> {
+    let mut a = *jtj;
+    for k in 0..9 {
+        if !free[k] {
+            for j in 0..9 {
+                a[(k, j)] = 0.0;
+                a[(j, k)] = 0.0;
+            }
+            a[(k, k)] = 1.0;
+        }
+    }
+    let d = nalgebra::SVector::<f64, 9>::from_fn(|k, _| 1.0 / a[(k, k)].max(1e-300).sqrt());
+    let scaled = M9::from_fn(|i, j| a[(i, j)] * d[i] * d[j]);
+    let inv = scaled.cholesky()?.inverse();
+    let mut cov = M9::from_fn(|i, j| inv[(i, j)] * d[i] * d[j]);
+    for k in 0..9 {
+        if !free[k] {
+            for j in 0..9 {
+                cov[(k, j)] = 0.0;
+                cov[(j, k)] = 0.0;
+            }
+        }
+    }
+    Some(cov)
+}
+
+const ALL_FREE: [bool; 9] = [true; 9];
+const SIX_FREE: [bool; 9] = [true, true, true, true, true, true, false, false, false];
+
+/// The six faces (as up-directions) with no pose within 60°: what a user must add. Directions
+/// come from `dir` (the current calibration, or the nominal one before any fit).
+pub fn missing_faces(poses: &[&Pose], dir: &dyn Fn([f64; 3]) -> [f64; 3]) -> Vec<String> {
+    let faces: [([f64; 3], &str); 6] = [
+        ([1.0, 0.0, 0.0], "+X"),
+        ([-1.0, 0.0, 0.0], "−X"),
+        ([0.0, 1.0, 0.0], "+Y"),
+        ([0.0, -1.0, 0.0], "−Y"),
+        ([0.0, 0.0, 1.0], "+Z"),
+        ([0.0, 0.0, -1.0], "−Z"),
+    ];
+    let cos_lim = 60f64.to_radians().cos();
+    let dirs: Vec<[f64; 3]> = poses.iter().map(|p| dir(p.mean)).collect();
+    faces
+        .iter()
+        .filter(|(f, _)| {
+            !dirs
+                .iter()
+                .any(|d| f[0] * d[0] + f[1] * d[1] + f[2] * d[2] >= cos_lim)
+        })
+        .map(|(_, name)| format!("{name} near up"))
+        .collect()
+}
+
+/// The up-direction of a raw reading before any calibration exists: remove a nominal offset
+/// (mid-scale 32768 when every component looks like an unsigned 16-bit count) and normalise.
+pub fn nominal_direction(raw: [f64; 3]) -> [f64; 3] {
+    let unsigned = raw.iter().all(|v| (8192.0..57344.0).contains(v));
+    let off = if unsigned { 32768.0 } else { 0.0 };
+    let v = Vector3::new(raw[0] - off, raw[1] - off, raw[2] - off);
+    let n = v.norm();
+    if n > 0.0 && n.is_finite() {
+        [v[0] / n, v[1] / n, v[2] / n]
+    } else {
+        [0.0, 0.0, 0.0]
+    }
+}
+
+fn direction_with(params: &Params) -> impl Fn([f64; 3]) -> [f64; 3] + '_ {
+    let cal = params.calibration().ok();
+    move |raw| match &cal {
+        Some(c) => {
+            let a = Vector3::from(c.apply(raw));
+            let n = a.norm();
+            if n > 0.0 {
+                [a[0] / n, a[1] / n, a[2] / n]
+            } else {
+                [0.0; 3]
+            }
+        }
+        None => nominal_direction(raw),
+    }
+}
+
+/// Calibrate from pose means. `warm` (the previous solution) skips the closed-form start.
+pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<FitResult, FitError> {
+    for (i, p) in all.iter().enumerate() {
+        if p.mean.iter().chain(p.var.iter()).any(|v| !v.is_finite()) {
+            return Err(FitError::NonFinite(i));
+        }
+    }
+    let g = opts.g;
+    let mut used: Vec<usize> = (0..all.len()).collect();
+    let mut rejected: Vec<Rejected> = Vec::new();
+    let too_few = |idx: &[usize], start: Option<&Params>| {
+        let ps: Vec<&Pose> = idx.iter().map(|&i| &all[i]).collect();
+        let missing = match start {
+            Some(p) => missing_faces(&ps, &direction_with(p)),
+            None => missing_faces(&ps, &nominal_direction),
+        };
+        FitError::TooFewPoses {
+            have: idx.len(),
+            need: MIN_POSES,
+            missing,
+        }
+    };
+    if used.len() < MIN_POSES {
+        return Err(too_few(&used, warm));
+    }
+
+    let poses_of = |idx: &[usize]| -> Vec<&Pose> { idx.iter().map(|&i| &all[i]).collect() };
+    let start = match warm.filter(|w| Linearisation::new(w).is_some()) {
+        Some(w) => *w,
+        None => {
+            let ps = poses_of(&used);
+            init::ellipsoid(&ps, g).map_err(|e| FitError::Degenerate {
+                detail: e.to_string(),
+                missing: missing_faces(&ps, &nominal_direction),
+            })?
+        }
+    };
+
+    // Fit, then drop the worst outlier (if any) and refit, until none is left.
+    let mut core;
+    let mut start = start;
+    loop {
+        let ps = poses_of(&used);
+        core = solve(&ps, g, start, ALL_FREE, opts.max_iterations).ok_or_else(|| {
+            FitError::Degenerate {
+                detail: "the solver left the model's domain".into(),
+                missing: missing_faces(&ps, &nominal_direction),
+            }
+        })?;
+        start = core.params;
+        if used.len() <= MIN_POSES {
+            break;
+        }
+        let Some(cov) = covariance(&core.jtj, ALL_FREE) else {
+            break;
+        };
+        let Some(lin) = Linearisation::new(&core.params) else {
+            break;
+        };
+        // Studentised residuals: r / √(1 − h), h the leverage, so a pose that drags the fit
+        // towards itself is still seen.
+        let mut t: Vec<(usize, f64)> = Vec::with_capacity(ps.len());
+        for (k, p) in ps.iter().enumerate() {
+            let (n, grad) = lin.magnitude_and_grad(&p.mean);
+            let w = core.weights[k];
+            let j = nalgebra::SVector::<f64, 9>::from(grad) * w;
+            let h = (j.transpose() * cov * j)[0].clamp(0.0, 0.999_999);
+            t.push((k, (n - g) * w / (1.0 - h).sqrt()));
+        }
+        let mut abs: Vec<f64> = t.iter().map(|(_, v)| v.abs()).collect();
+        abs.sort_by(f64::total_cmp);
+        let mad = abs[abs.len() / 2];
+        // The robust σ never goes below 1: the weights already say what sample noise alone
+        // would give, and perfect synthetic data must not make every pose an outlier.
+        let robust = (1.4826 * mad).max(1.0);
+        let worst = t
+            .iter()
+            .copied()
+            .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()));
+        match worst {
+            Some((k, v)) if v.abs() > opts.outlier_sigma * robust => {
+                let idx = used.remove(k);
+                let resid = lin.magnitude(&all[idx].mean) - g;
+                rejected.push(Rejected {
+                    pose: idx,
+                    reason: format!(
+                        "outlier: |a| − g = {resid:+.3e} m/s², {:.1} robust σ (limit {})",
+                        v.abs() / robust,
+                        opts.outlier_sigma
+                    ),
+                });
+            }
+            _ => break,
+        }
+    }
+
+    let ps = poses_of(&used);
+    let n = ps.len();
+    let dof = (n - 9) as f64;
+    let s2 = core.chi2 / dof;
+    let dir_now = direction_with(&core.params);
+    let cov = covariance(&core.jtj, ALL_FREE).ok_or_else(|| FitError::Degenerate {
+        detail: "the Jacobian is singular".into(),
+        missing: missing_faces(&ps, &dir_now),
+    })? * s2.max(1e-300);
+    let sigma: [f64; 9] = std::array::from_fn(|k| cov[(k, k)].max(0.0).sqrt());
+
+    // Ill-conditioned: some parameter is barely constrained. Say which, and which
+    // orientations would constrain it.
+    let p = &core.params;
+    let mut loose: Vec<String> = Vec::new();
+    for i in 0..3 {
+        if sigma[i] / p.scale[i] / g > opts.max_sigma_offset_rel {
+            loose.push(format!("offset s{}", i + 1));
+        }
+        if sigma[3 + i] / p.scale[i] > opts.max_sigma_scale_rel {
+            loose.push(format!("scale b{}", i + 1));
+        }
+        if sigma[6 + i].to_degrees() > opts.max_sigma_angle_deg {
+            loose.push(Params::NAMES[6 + i].to_string());
+        }
+    }
+    if sigma.iter().any(|s| !s.is_finite()) {
+        loose.push("all parameters (σ not finite)".into());
+    }
+    if !loose.is_empty() {
+        let mut missing = missing_faces(&ps, &dir_now);
+        if missing.is_empty() {
+            missing.push("a direction off the plane or cone the poses lie on".into());
+        }
+        return Err(FitError::Degenerate {
+            detail: format!("ill-conditioned: {} poorly constrained", loose.join(", ")),
+            missing,
+        });
+    }
+
+    let lin = Linearisation::new(p).ok_or_else(|| FitError::Degenerate {
+        detail: "invalid geometry".into(),
+        missing: vec![],
+    })?;
+    let residuals: Vec<f64> = ps.iter().map(|q| lin.magnitude(&q.mean) - g).collect();
+    let rms_residual = (residuals.iter().map(|r| r * r).sum::<f64>() / n as f64).sqrt();
+    let max_relative_error = residuals.iter().fold(0.0f64, |m, r| m.max(r.abs() / g));
+
+    // k-fold held-out error, folds by index (deterministic), each warm-started.
+    let k = opts.folds.clamp(2, n);
+    let mut held: Vec<f64> = Vec::with_capacity(n);
+    for fold in 0..k {
+        let train: Vec<&Pose> = ps
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| i % k != fold)
+            .map(|(_, q)| *q)
+            .collect();
+        let test: Vec<&Pose> = ps
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| i % k == fold)
+            .map(|(_, q)| *q)
+            .collect();
+        if train.len() < MIN_POSES {
+            continue;
+        }
+        if let Some(c) = solve(&train, g, *p, ALL_FREE, opts.max_iterations) {
+            if let Some(l) = Linearisation::new(&c.params) {
+                held.extend(test.iter().map(|q| (l.magnitude(&q.mean) - g).abs() / g));
+            }
+        }
+    }
+    let holdout = if held.is_empty() {
+        Holdout {
+            rms: f64::NAN,
+            max: f64::NAN,
+        }
+    } else {
+        Holdout {
+            rms: (held.iter().map(|e| e * e).sum::<f64>() / held.len() as f64).sqrt(),
+            max: held.iter().fold(0.0f64, |m, e| m.max(*e)),
+        }
+    };
+
+    // The reduced model: are the skew angles worth their three parameters?
+    let six_start = p.orthogonalised();
+    let six = solve(&ps, g, six_start, SIX_FREE, opts.max_iterations);
+    let (six_param, six_rms) = match six
+        .as_ref()
+        .and_then(|c| Linearisation::new(&c.params).map(|l| (c.params, l)))
+    {
+        Some((sp, l)) => {
+            let ss = ps
+                .iter()
+                .map(|q| (l.magnitude(&q.mean) - g).powi(2))
+                .sum::<f64>();
+            (sp, (ss / n as f64).sqrt())
+        }
+        None => (six_start, f64::NAN),
+    };
+    let right = std::f64::consts::FRAC_PI_2;
+    let skew_z = [
+        (p.phi_rad - right).abs() / sigma[6],
+        (p.psi_rad - right).abs() / sigma[7],
+        (p.theta_rad - right).abs() / sigma[8],
+    ];
+    let skew_significant = skew_z.iter().any(|z| *z > 3.0);
+
+    let mut covariance = [[0.0; 9]; 9];
+    for (i, row) in covariance.iter_mut().enumerate() {
+        for (j, c) in row.iter_mut().enumerate() {
+            *c = cov[(i, j)];
+        }
+    }
+    Ok(FitResult {
+        params: *p,
+        sigma,
+        covariance,
+        g,
+        used,
+        rejected,
+        residuals,
+        rms_residual,
+        max_relative_error,
+        holdout,
+        six_param_rms_residual: six_rms,
+        six_param,
+        skew_z,
+        skew_significant,
+        reduced_chi2: s2,
+        iterations: core.iterations,
+    })
+}
+
+/// Expected information gain (nats) of one more pose held with up-direction `dir` — how much
+/// it would shrink the parameters' uncertainty ellipsoid: `½·ln(1 + jᵀΣj/σ²)` for the
+/// residual's gradient `j` at the reading such a pose would give, `Σ` the current covariance
+/// and `σ²` the residual variance of a typical pose. The guided session asks for the largest.
+pub fn expected_gain(fit: &FitResult, poses: &[Pose], dirs: &[[f64; 3]]) -> Vec<f64> {
+    let Some(lin) = Linearisation::new(&fit.params) else {
+        return vec![0.0; dirs.len()];
+    };
+    // σ² of a typical pose's residual: the fit's own residual variance.
+    let s2 = (fit.rms_residual * fit.rms_residual).max(1e-300);
+    let _ = poses;
+    let cov = M9::from_fn(|i, j| fit.covariance[i][j]);
+    dirs.iter()
+        .map(|d| {
+            let a = [d[0] * fit.g, d[1] * fit.g, d[2] * fit.g];
+            let Ok(raw) = fit.params.invert(a) else {
+                return 0.0;
+            };
+            let (_, grad) = lin.magnitude_and_grad(&raw);
+            let j = nalgebra::SVector::<f64, 9>::from(grad);
+            0.5 * (1.0 + (j.transpose() * cov * j)[0] / s2).ln()
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,140 @@
+//! The residual `|M(x − s)| − g` of one pose and its analytic gradient in the seed's nine
+//! parameters.
+//!
+//! With `d = x − s`, `a = E⁻ᵀ·T·d` (`T = diag(1/b)`) and `u = a/|a|`:
+//! - `∂r/∂s = −Mᵀu`;
+//! - `Eᵀa = T·d`, so `∂a = E⁻ᵀ(∂(T·d) − ∂Eᵀ·a)`, which gives `∂r/∂b_i = −(d_i/b_i²)·(E⁻¹u)_i`
+//!   and, for an angle `α`, `∂r/∂α = −aᵀ·(∂E/∂α)·E⁻¹u`.
+//!
+//! `e_z = (z1, z2, z3)` with `z1 = cos ψ`, `z2 = (cos θ − cos φ cos ψ)/sin φ`,
+//! `z3 = √(1 − z1² − z2²)`, so `∂z3 = −(z1 ∂z1 + z2 ∂z2)/z3`.
+
+use crate::model::Params;
+use nalgebra::{Matrix3, Vector3};
+
+/// Everything about the current parameters that every pose's residual needs, computed once.
+pub(crate) struct Linearisation {
+    offset: Vector3<f64>,
+    inv_b: [f64; 3],
+    m: Matrix3<f64>,
+    e_inv: Matrix3<f64>,
+    /// ∂E/∂φ, ∂E/∂ψ, ∂E/∂θ.
+    de: [Matrix3<f64>; 3],
+}
+
+impl Linearisation {
+    /// `None` outside the model's domain (angles that do not give three independent axes, a
+    /// zero scale): the solver treats that as an infinitely bad step.
+    pub(crate) fn new(p: &Params) -> Option<Self> {
+        let e = p.axes().ok()?;
+        let m = p.matrix().ok()?;
+        let e_inv = e.try_inverse()?;
+        let (sf, cf) = p.phi_rad.sin_cos();
+        let (sp, cp) = p.psi_rad.sin_cos();
+        let (st, _ct) = p.theta_rad.sin_cos();
+        let (z1, z2, z3) = (e[(0, 2)], e[(1, 2)], e[(2, 2)]);
+        let dz3 = |dz1: f64, dz2: f64| -(z1 * dz1 + z2 * dz2) / z3;
+
+        let dz2_dphi = (cp - cf * _ct) / (sf * sf);
+        let mut d_phi = Matrix3::zeros();
+        d_phi[(0, 1)] = -sf;
+        d_phi[(1, 1)] = cf;
+        d_phi[(1, 2)] = dz2_dphi;
+        d_phi[(2, 2)] = dz3(0.0, dz2_dphi);
+
+        let (dz1_dpsi, dz2_dpsi) = (-sp, cf * sp / sf);
+        let mut d_psi = Matrix3::zeros();
+        d_psi[(0, 2)] = dz1_dpsi;
+        d_psi[(1, 2)] = dz2_dpsi;
+        d_psi[(2, 2)] = dz3(dz1_dpsi, dz2_dpsi);
+
+        let dz2_dtheta = -st / sf;
+        let mut d_theta = Matrix3::zeros();
+        d_theta[(1, 2)] = dz2_dtheta;
+        d_theta[(2, 2)] = dz3(0.0, dz2_dtheta);
+
+        Some(Linearisation {
+            offset: Vector3::from(p.offset),
+            inv_b: p.scale.map(|b| 1.0 / b),
+            m,
+            e_inv,
+            de: [d_phi, d_psi, d_theta],
+        })
+    }
+
+    pub(crate) fn magnitude(&self, x: &[f64; 3]) -> f64 {
+        (self.m * (Vector3::from(*x) - self.offset)).norm()
+    }
+
+    /// `|a|` and `∂|a|/∂p` for one pose (the residual's gradient; `g` is a constant).
+    pub(crate) fn magnitude_and_grad(&self, x: &[f64; 3]) -> (f64, [f64; 9]) {
+        let d = Vector3::from(*x) - self.offset;
+        let a = self.m * d;
+        let n = a.norm();
+        let u = if n > 0.0 { a / n } else { Vector3::zeros() };
+        let ds = -(self.m.transpose() * u);
+        let v = self.e_inv * u;
+        let mut g = [0.0; 9];
+        g[0] = ds[0];
+        g[1] = ds[1];
+        g[2] = ds[2];
+        for i in 0..3 {
+            g[3 + i] = -(d[i] * self.inv_b[i] * self.inv_b[i]) * v[i];
+        }
+        for k in 0..3 {
+            g[6 + k] = -a.dot(&(self.de[k] * v));
+        }
+        (n, g)
+    }
+
+    /// `∂|a|/∂x` for a reading: how the noise of a pose mean propagates to its residual.
+    pub(crate) fn magnitude_grad_in_x(&self, x: &[f64; 3]) -> Vector3<f64> {
+        let a = self.m * (Vector3::from(*x) - self.offset);
+        let n = a.norm();
+        if n > 0.0 {
+            self.m.transpose() * (a / n)
+        } else {
+            Vector3::zeros()
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn analytic_gradient_matches_central_differences() {
+        let p = Params {
+            offset: [31000.0, 29500.0, 33100.0],
+            scale: [414.0, 409.5, 420.2],
+            phi_rad: 1.55,
+            psi_rad: 1.60,
+            theta_rad: 1.585,
+        };
+        let x = [31000.0 + 2100.0, 29500.0 - 2900.0, 33100.0 + 1300.0];
+        let lin = Linearisation::new(&p).unwrap();
+        let (_, g) = lin.magnitude_and_grad(&x);
+        let base = p.to_array();
+        for k in 0..9 {
+            let h = if k < 6 { 1e-3 } else { 1e-6 };
+            let mut hi = base;
+            let mut lo = base;
+            hi[k] += h;
+            lo[k] -= h;
+            let f = |q: [f64; 9]| {
+                Linearisation::new(&Params::from_array(&q))
+                    .unwrap()
+                    .magnitude(&x)
+            };
+            let num = (f(hi) - f(lo)) / (2.0 * h);
+            assert!(
+                (num - g[k]).abs() <= 1e-6 * num.abs().max(1e-3),
+                "param {} analytic {} numeric {}",
+                Params::NAMES[k],
+                g[k],
+                num
+            );
+        }
+    }
+}

@@ -1,2 +1,3 @@
 //! accelcal: calibrate a MEMS accelerometer from a stream of still poses.
+pub mod decode;
 pub mod frame;

@@ -1,1 +1,81 @@
-fn main() {}
+//! Decoder throughput in frames/s from an in-memory buffer, fed in 4 KiB reads like a serial or
+//! file reader would. The pipeline budget (decoder + stillness + poses on one core) is
+//! ≥ 3 M frames/s for text and ≥ 15 M frames/s for WitMotion, so the decoder alone must be
+//! well above that.
+
+use accelcal::decode::{decoder_for, Columns, FormatSpec, TextSpec};
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use std::hint::black_box;
+
+const N: usize = 200_000;
+const CHUNK: usize = 4096;
+
+/// Deterministic, realistic `t,x,y,z` lines: 100 Hz time with 4 decimals and m/s² with 5
+/// decimals around a still pose, as an Arduino/phone logger writes them.
+fn text_buffer() -> Vec<u8> {
+    let mut s = String::with_capacity(N * 40);
+    let mut r: u32 = 12345;
+    let mut noise = || {
+        r ^= r << 13;
+        r ^= r >> 17;
+        r ^= r << 5;
+        (r % 2000) as f64 / 100_000.0 - 0.01
+    };
+    for i in 0..N {
+        let t = i as f64 * 0.01;
+        let (x, y, z) = (0.1234 + noise(), -0.2345 + noise(), 9.7812 + noise());
+        s.push_str(&format!("{t:.4},{x:.5},{y:.5},{z:.5}\r\n"));
+    }
+    s.into_bytes()
+}
+
+fn witmotion_buffer() -> Vec<u8> {
+    let mut b = Vec::with_capacity(N * 11);
+    for i in 0..N {
+        let d = [(i % 100) as i16, -45, 2049 + (i % 7) as i16, 2534];
+        let mut f = vec![0x55, 0x51];
+        for v in d {
+            f.extend_from_slice(&v.to_le_bytes());
+        }
+        let sum = f.iter().fold(0u8, |a, &x| a.wrapping_add(x));
+        f.push(sum);
+        b.extend_from_slice(&f);
+    }
+    b
+}
+
+fn run(spec: &FormatSpec, buf: &[u8], out: &mut Vec<accelcal::frame::Frame>) -> usize {
+    let mut d = decoder_for(spec);
+    out.clear();
+    for c in buf.chunks(CHUNK) {
+        d.feed(c, out);
+    }
+    d.finish(out);
+    out.len()
+}
+
+fn bench(c: &mut Criterion) {
+    let mut g = c.benchmark_group("decode");
+    g.throughput(Throughput::Elements(N as u64));
+    let mut out = Vec::with_capacity(N);
+
+    let text = text_buffer();
+    let spec = FormatSpec::Text(TextSpec::new(
+        Columns::parse("t,x,y,z").expect("valid columns"),
+    ));
+    assert_eq!(run(&spec, &text, &mut out), N);
+    g.bench_function("text_t_x_y_z", |b| {
+        b.iter(|| run(&spec, black_box(&text), &mut out))
+    });
+
+    let wit = witmotion_buffer();
+    let spec = FormatSpec::WitMotion { rate_hz: 100.0 };
+    assert_eq!(run(&spec, &wit, &mut out), N);
+    g.bench_function("witmotion_0x51", |b| {
+        b.iter(|| run(&spec, black_box(&wit), &mut out))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -308,6 +308,7 @@ fn is_sep(b: u8) -> bool {
     matches!(b, b',' | b';' | b' ' | b'\t')
 }
 
+#[inline]
 fn trim_blanks(s: &[u8]) -> &[u8] {
     let start = s.iter().position(|&b| !is_blank(b)).unwrap_or(s.len());
     &s[start..]
@@ -348,6 +349,7 @@ fn skip_separator(s: &[u8], mut i: usize) -> &[u8] {
 
 /// A line is data-like when it starts with a number; NaN and infinity count, so a row of
 /// missing values is reported as non-finite data rather than silently skipped.
+#[inline]
 fn starts_numeric(s: &[u8]) -> bool {
     let body = match s.first() {
         Some(b'+' | b'-') => &s[1..],
@@ -415,32 +417,35 @@ pub(crate) fn parse_number(s: &[u8], start: usize) -> (Option<f64>, usize) {
         }
         _ => false,
     };
+    // Digits are counted by position, not per digit: at most 19 digits (leading zeros
+    // included) cannot overflow u64, anything longer takes the slow path.
     let mut m: u64 = 0;
-    let mut nd = 0u32; // significant digits (leading zeros excluded)
-    let mut any = false;
-    let mut exp: i64 = 0;
-    while i < len && s[i].is_ascii_digit() {
-        let d = (s[i] - b'0') as u64;
-        if m != 0 || d != 0 {
-            nd += 1;
+    let int_start = i;
+    while let Some(&c) = s.get(i) {
+        let d = c.wrapping_sub(b'0');
+        if d > 9 {
+            break;
         }
-        m = m.wrapping_mul(10).wrapping_add(d);
-        any = true;
+        m = m.wrapping_mul(10).wrapping_add(d as u64);
         i += 1;
     }
-    if i < len && s[i] == b'.' {
+    let mut ndig = i - int_start;
+    let mut exp: i64 = 0;
+    if s.get(i) == Some(&b'.') {
         i += 1;
-        while i < len && s[i].is_ascii_digit() {
-            let d = (s[i] - b'0') as u64;
-            if m != 0 || d != 0 {
-                nd += 1;
+        let frac_start = i;
+        while let Some(&c) = s.get(i) {
+            let d = c.wrapping_sub(b'0');
+            if d > 9 {
+                break;
             }
-            m = m.wrapping_mul(10).wrapping_add(d);
-            exp -= 1;
-            any = true;
+            m = m.wrapping_mul(10).wrapping_add(d as u64);
             i += 1;
         }
+        ndig += i - frac_start;
+        exp = -((i - frac_start) as i64);
     }
+    let any = ndig > 0;
     let mut ok = any;
     if ok && i < len && (s[i] == b'e' || s[i] == b'E') {
         i += 1;
@@ -466,7 +471,7 @@ pub(crate) fn parse_number(s: &[u8], start: usize) -> (Option<f64>, usize) {
         exp += if eneg { -e } else { e };
     }
     let at_end = i >= len || is_sep(s[i]);
-    if ok && at_end && nd <= 19 && m <= (1u64 << 53) {
+    if ok && at_end && ndig <= 19 && m <= (1u64 << 53) {
         let v = if m == 0 {
             Some(0.0)
         } else if (0..=22).contains(&exp) {

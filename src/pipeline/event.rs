@@ -1,0 +1,134 @@
+//! What the core tells its shells. One JSON object per line on the daemon's socket, in the
+//! session's `--json` output and in logs: `{"event":"pose",...}`. The schema is documented in
+//! the README ("Events"); shells must ignore keys they do not know, so it can grow.
+
+use crate::decode::DecodeStats;
+use crate::params_doc::ParamsDoc;
+use crate::pose::Pose;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CalState {
+    /// Fewer poses than `min_poses`, or the set is degenerate.
+    Waiting,
+    /// A fit is published but some target is not met yet.
+    Calibrating,
+    /// Every σ and the held-out error are under their targets. Still refines as poses arrive.
+    Converged,
+}
+
+impl CalState {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            CalState::Waiting => "waiting",
+            CalState::Calibrating => "calibrating",
+            CalState::Converged => "converged",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseAction {
+    /// The hold reached the minimum time: provisional, still improving while the device stays.
+    Captured,
+    /// The final pose joined the set as a new orientation.
+    Added,
+    /// The final pose was within `merge_deg` of one in the set (averaged or the better kept).
+    Merged,
+    /// A still interval that did not become a pose (too short, failed validation, not finite).
+    Discarded,
+}
+
+/// A direction the session may ask for, with the information a pose there would add.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Suggestion {
+    /// Up-direction in the sensor frame (unit vector).
+    pub dir: [f64; 3],
+    /// In words: "+X up", "halfway between +Y up and +Z up".
+    pub name: String,
+    /// Expected information gain (nats); 0 before the first fit.
+    pub gain: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PoseEvent {
+    pub action: PoseAction,
+    pub t_s: f64,
+    /// Index in the pose set (added / merged).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub index: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pose: Option<Pose>,
+    /// Up-direction in the sensor frame, by the current calibration.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dir: Option<[f64; 3]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dir_name: Option<String>,
+    /// Angle to the pose it merged with.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub angle_deg: Option<f64>,
+    /// Why (merged: how; discarded: why).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    /// Poses in the set after this event.
+    pub poses: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FitEvent {
+    pub t_s: f64,
+    pub state: CalState,
+    pub params: ParamsDoc,
+    /// Residual variance in units of the poses' sample noise.
+    pub reduced_chi2: f64,
+    /// Which targets are not met yet (empty when converged).
+    pub unmet: Vec<String>,
+    /// Largest σ relative to its target (≤ 1 means every σ target is met).
+    pub worst_sigma_ratio: f64,
+    pub iterations: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Status {
+    pub t_s: f64,
+    pub state: CalState,
+    pub poses: usize,
+    pub min_poses: usize,
+    /// The 26 reference directions with a pose within `cover_deg`, and those without.
+    pub covered: Vec<String>,
+    pub missing: Vec<String>,
+    /// Smallest eigenvalue of the direction scatter (1/3 ideal, 0 for a plane).
+    pub spread: f64,
+    /// Best next orientations, most useful first.
+    pub next: Vec<Suggestion>,
+    pub decode: DecodeStats,
+    /// Why the last refit was refused, if it was.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refused: Option<String>,
+    /// Filled by the daemon: "connected", "disconnected since …".
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub connection: Option<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum Event {
+    Still { t_s: f64 },
+    Moving { t_s: f64 },
+    /// While holding, at most every 0.25 s of stream time: progress towards a capture.
+    Hold { t_s: f64, held_s: f64, need_s: f64 },
+    Pose(PoseEvent),
+    Fit(Box<FitEvent>),
+    /// A refit was refused: nothing is published; says what is missing.
+    Refused { t_s: f64, reason: String, missing: Vec<String>, poses: usize },
+    Status(Box<Status>),
+}
+
+impl Event {
+    /// One line of JSON, without the newline.
+    pub fn to_json_line(&self) -> String {
+        serde_json::to_string(self).unwrap_or_else(|e| format!("{{\"event\":\"error\",\"reason\":\"{e}\"}}"))
+    }
+}

@@ -4,3 +4,5 @@ pub mod frame;
 pub mod model;
 pub mod params_doc;
 pub mod pose;
+pub mod poses;
+pub mod still;

@@ -11,6 +11,7 @@ pub mod fit;
 pub mod frame;
 pub mod model;
 pub mod params_doc;
+pub mod pipeline;
 pub mod pose;
 pub mod poses;
 pub mod still;

@@ -274,21 +274,10 @@ pub fn missing_faces(poses: &[&Pose], dir: &dyn Fn([f64; 3]) -> [f64; 3]) -> Vec
         .collect()
 }
 
-/// The up-direction of a raw reading before any calibration exists: remove a nominal offset
-/// (mid-scale 32768 when every component looks like an unsigned 16-bit count) and normalise.
-pub fn nominal_direction(raw: [f64; 3]) -> [f64; 3] {
-    let unsigned = raw.iter().all(|v| (8192.0..57344.0).contains(v));
-    let off = if unsigned { 32768.0 } else { 0.0 };
-    let v = Vector3::new(raw[0] - off, raw[1] - off, raw[2] - off);
-    let n = v.norm();
-    if n > 0.0 && n.is_finite() {
-        [v[0] / n, v[1] / n, v[2] / n]
-    } else {
-        [0.0, 0.0, 0.0]
-    }
-}
+pub use crate::poses::nominal_direction;
 
-fn direction_with(params: &Params) -> impl Fn([f64; 3]) -> [f64; 3] + '_ {
+/// Up-directions by a calibration (the nominal direction if it is not a valid geometry).
+pub fn direction_with(params: &Params) -> impl Fn([f64; 3]) -> [f64; 3] + '_ {
     let cal = params.calibration().ok();
     move |raw| match &cal {
         Some(c) => {

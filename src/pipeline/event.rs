@@ -115,20 +115,34 @@ pub struct Status {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum Event {
-    Still { t_s: f64 },
-    Moving { t_s: f64 },
+    Still {
+        t_s: f64,
+    },
+    Moving {
+        t_s: f64,
+    },
     /// While holding, at most every 0.25 s of stream time: progress towards a capture.
-    Hold { t_s: f64, held_s: f64, need_s: f64 },
+    Hold {
+        t_s: f64,
+        held_s: f64,
+        need_s: f64,
+    },
     Pose(PoseEvent),
     Fit(Box<FitEvent>),
     /// A refit was refused: nothing is published; says what is missing.
-    Refused { t_s: f64, reason: String, missing: Vec<String>, poses: usize },
+    Refused {
+        t_s: f64,
+        reason: String,
+        missing: Vec<String>,
+        poses: usize,
+    },
     Status(Box<Status>),
 }
 
 impl Event {
     /// One line of JSON, without the newline.
     pub fn to_json_line(&self) -> String {
-        serde_json::to_string(self).unwrap_or_else(|e| format!("{{\"event\":\"error\",\"reason\":\"{e}\"}}"))
+        serde_json::to_string(self)
+            .unwrap_or_else(|e| format!("{{\"event\":\"error\",\"reason\":\"{e}\"}}"))
     }
 }

@@ -1,0 +1,519 @@
+//! The core: decoder → stillness detector → pose set → incremental fit, as one synchronous,
+//! deterministic state machine with no I/O and no clock. Bytes in, [`Event`]s out.
+//!
+//! The daemon runs it on a serial port, `accelcal fit` on a file, the session on a port, the
+//! tests on simulator bytes: the same bytes give the same events and bit-identical parameters
+//! however they are chunked, live or replayed, because nothing here looks at anything but the
+//! bytes (time comes from the frames).
+
+pub mod event;
+
+pub use event::{CalState, Event, FitEvent, PoseAction, PoseEvent, Status, Suggestion};
+
+use crate::decode::{decoder_for, DecodeStats, Decoder, FormatSpec};
+use crate::fit::{self, FitError, FitOptions, FitResult};
+use crate::frame::Frame;
+use crate::model::Params;
+use crate::pose::Pose;
+use crate::poses::{describe_direction, nominal_direction, Offer, PoseSet, PoseSetConfig};
+use crate::still::{StillConfig, StillDetector, StillEvent, StillState};
+use serde::{Deserialize, Serialize};
+
+/// When a calibration counts as converged. Defaults are those of a hand-held session with a
+/// consumer MEMS part; a rig with a jig can ask for more.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Targets {
+    /// σ of each offset, in m/s² (σ_s / b).
+    pub sigma_offset_ms2: f64,
+    /// σ of each scale, relative (σ_b / b).
+    pub sigma_scale_rel: f64,
+    /// σ of each angle, degrees.
+    pub sigma_angle_deg: f64,
+    /// RMS held-out relative error `|a − g|/g` (the seed's check: 0.21 % on phone 1).
+    pub holdout_rel: f64,
+}
+
+impl Default for Targets {
+    fn default() -> Self {
+        Targets {
+            sigma_offset_ms2: 0.005,
+            sigma_scale_rel: 5e-4,
+            sigma_angle_deg: 0.05,
+            holdout_rel: 2e-3,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CoreConfig {
+    pub format: FormatSpec,
+    pub still: StillConfig,
+    pub poses: PoseSetConfig,
+    pub fit: FitOptions,
+    /// Refit only once the set has this many poses (never fewer than [`fit::MIN_POSES`]).
+    pub min_poses: usize,
+    pub targets: Targets,
+    /// Where `g` came from, for the report.
+    pub g_source: String,
+}
+
+impl Default for CoreConfig {
+    fn default() -> Self {
+        CoreConfig {
+            format: FormatSpec::Text(crate::decode::TextSpec::new(
+                crate::decode::Columns::parse("t,x,y,z").unwrap_or_else(|_| unreachable!()),
+            )),
+            still: StillConfig::default(),
+            poses: PoseSetConfig::default(),
+            fit: FitOptions::default(),
+            min_poses: 12,
+            targets: Targets::default(),
+            g_source: "standard gravity".into(),
+        }
+    }
+}
+
+/// How often a `hold` progress event is emitted, in stream seconds.
+const HOLD_EVENT_EVERY_S: f64 = 0.25;
+/// How many suggestions a status carries.
+const SUGGESTIONS: usize = 3;
+
+pub struct Core {
+    cfg: CoreConfig,
+    decoder: Box<dyn Decoder>,
+    detector: StillDetector,
+    set: PoseSet,
+    fit: Option<FitResult>,
+    fit_event: Option<FitEvent>,
+    refused: Option<String>,
+    frames: Vec<Frame>,
+    still_events: Vec<StillEvent>,
+    last_t_s: f64,
+    last_hold_event_s: f64,
+    /// Decode counters of decoders replaced by `reset_decoder` (a reconnect).
+    decode_before: DecodeStats,
+}
+
+impl Core {
+    pub fn new(cfg: CoreConfig) -> Self {
+        Self::with_poses(cfg, Vec::new())
+    }
+
+    /// Resume from saved poses (the daemon's state file). Poses are re-offered in order so the
+    /// set is exactly what the same offers would have built; the fit is redone once.
+    pub fn with_poses(cfg: CoreConfig, poses: Vec<Pose>) -> Self {
+        let decoder = decoder_for(&cfg.format);
+        let detector = StillDetector::new(cfg.still.clone());
+        let set = PoseSet::from_poses_with(cfg.poses.clone(), poses);
+        let mut core = Core {
+            decoder,
+            detector,
+            set,
+            fit: None,
+            fit_event: None,
+            refused: None,
+            frames: Vec::with_capacity(4096),
+            still_events: Vec::with_capacity(8),
+            last_t_s: 0.0,
+            last_hold_event_s: f64::NEG_INFINITY,
+            decode_before: DecodeStats::default(),
+            cfg,
+        };
+        if !core.set.is_empty() {
+            let mut sink = Vec::new();
+            core.refit(&mut sink);
+        }
+        core
+    }
+
+    pub fn config(&self) -> &CoreConfig {
+        &self.cfg
+    }
+
+    pub fn poses(&self) -> &[Pose] {
+        self.set.poses()
+    }
+
+    /// The latest published fit.
+    pub fn fit(&self) -> Option<&FitResult> {
+        self.fit.as_ref()
+    }
+
+    pub fn fit_event(&self) -> Option<&FitEvent> {
+        self.fit_event.as_ref()
+    }
+
+    pub fn still_state(&self) -> StillState {
+        self.detector.state()
+    }
+
+    pub fn hold_progress(&self) -> Option<f64> {
+        self.detector.hold_progress()
+    }
+
+    pub fn decode_stats(&self) -> DecodeStats {
+        let mut s = self.decode_before.clone();
+        let d = self.decoder.stats();
+        s.frames += d.frames;
+        s.skipped_lines += d.skipped_lines;
+        s.bad_field_count += d.bad_field_count;
+        s.bad_number += d.bad_number;
+        s.non_finite += d.non_finite;
+        s.overlong_line += d.overlong_line;
+        s.bad_checksum += d.bad_checksum;
+        s.garbage_bytes += d.garbage_bytes;
+        s.other_frames += d.other_frames;
+        s
+    }
+
+    pub fn metadata_rate_hz(&self) -> Option<f64> {
+        self.decoder.metadata_rate_hz()
+    }
+
+    /// Feed bytes; return what happened.
+    pub fn feed(&mut self, bytes: &[u8]) -> Vec<Event> {
+        let mut out = Vec::new();
+        self.feed_into(bytes, &mut out);
+        out
+    }
+
+    /// Feed bytes, appending events to `out` (no allocation when nothing happens).
+    pub fn feed_into(&mut self, bytes: &[u8], out: &mut Vec<Event>) {
+        let mut frames = std::mem::take(&mut self.frames);
+        frames.clear();
+        self.decoder.feed(bytes, &mut frames);
+        self.frames_into(&frames, out);
+        self.frames = frames;
+    }
+
+    /// Frames that were decoded elsewhere (tests, other front ends).
+    pub fn frames_into(&mut self, frames: &[Frame], out: &mut Vec<Event>) {
+        let mut se = std::mem::take(&mut self.still_events);
+        for f in frames {
+            se.clear();
+            self.detector.push(f, &mut se);
+            self.last_t_s = f.t_s;
+            if !se.is_empty() {
+                for e in se.drain(..) {
+                    self.on_still(e, out);
+                }
+            }
+            if let StillState::Holding { held_s, .. } = self.detector.state() {
+                if f.t_s - self.last_hold_event_s >= HOLD_EVENT_EVERY_S
+                    && held_s < self.cfg.still.min_hold_s
+                {
+                    self.last_hold_event_s = f.t_s;
+                    out.push(Event::Hold {
+                        t_s: f.t_s,
+                        held_s,
+                        need_s: self.cfg.still.min_hold_s,
+                    });
+                }
+            }
+        }
+        self.still_events = se;
+    }
+
+    /// End of stream: the last line without newline is decoded and a hold in progress becomes
+    /// a pose (a log usually ends at rest).
+    pub fn finish(&mut self) -> Vec<Event> {
+        let mut out = Vec::new();
+        let mut frames = std::mem::take(&mut self.frames);
+        frames.clear();
+        self.decoder.finish(&mut frames);
+        self.frames_into(&frames, &mut out);
+        self.frames = frames;
+        let mut se = Vec::new();
+        self.detector.finish(&mut se);
+        for e in se {
+            self.on_still(e, &mut out);
+        }
+        out
+    }
+
+    /// The stream broke (device unplugged): a hold that already reached the minimum time is
+    /// kept as a pose — a captured pose is never lost — and nothing spans the gap. The decoder
+    /// starts afresh (a partial line or frame from before the gap is dropped).
+    pub fn disconnected(&mut self) -> Vec<Event> {
+        let mut out = Vec::new();
+        let mut se = Vec::new();
+        self.detector.finish(&mut se);
+        for e in se {
+            self.on_still(e, &mut out);
+        }
+        self.detector.reset_stream();
+        self.reset_decoder();
+        out
+    }
+
+    fn reset_decoder(&mut self) {
+        self.decode_before = self.decode_stats();
+        self.decoder = decoder_for(&self.cfg.format);
+    }
+
+    /// New fit settings and targets (the daemon's SIGHUP); the poses stay and are refitted.
+    pub fn reconfigure(
+        &mut self,
+        fit: FitOptions,
+        min_poses: usize,
+        targets: Targets,
+        g_source: String,
+    ) -> Vec<Event> {
+        self.cfg.fit = fit;
+        self.cfg.min_poses = min_poses;
+        self.cfg.targets = targets;
+        self.cfg.g_source = g_source;
+        self.fit = None;
+        let mut out = Vec::new();
+        self.refit(&mut out);
+        out
+    }
+
+    /// Start over with no poses (`--fresh`, or a `reset` command).
+    pub fn reset(&mut self) -> Vec<Event> {
+        self.set = PoseSet::new(self.cfg.poses.clone());
+        self.fit = None;
+        self.fit_event = None;
+        self.refused = None;
+        vec![Event::Status(Box::new(self.status()))]
+    }
+
+    fn current_params(&self) -> Option<&Params> {
+        self.fit.as_ref().map(|f| &f.params)
+    }
+
+    fn direction_of(&self, raw: [f64; 3]) -> [f64; 3] {
+        match self.current_params().and_then(|p| p.calibration().ok()) {
+            Some(c) => {
+                let a = c.apply(raw);
+                let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+                if n > 0.0 && n.is_finite() {
+                    [a[0] / n, a[1] / n, a[2] / n]
+                } else {
+                    [0.0; 3]
+                }
+            }
+            None => nominal_direction(raw),
+        }
+    }
+
+    fn on_still(&mut self, e: StillEvent, out: &mut Vec<Event>) {
+        match e {
+            StillEvent::Still { t_s } => out.push(Event::Still { t_s }),
+            StillEvent::Moving { t_s } => out.push(Event::Moving { t_s }),
+            StillEvent::Captured { pose } => {
+                let d = self.direction_of(pose.mean);
+                out.push(Event::Pose(PoseEvent {
+                    action: PoseAction::Captured,
+                    t_s: pose.t_end_s,
+                    index: None,
+                    pose: Some(pose),
+                    dir: Some(d),
+                    dir_name: Some(describe_direction(d)),
+                    angle_deg: None,
+                    reason: None,
+                    poses: self.set.len(),
+                }))
+            }
+            StillEvent::Discarded { t_s, reason } => out.push(Event::Pose(PoseEvent {
+                action: PoseAction::Discarded,
+                t_s,
+                index: None,
+                pose: None,
+                dir: None,
+                dir_name: None,
+                angle_deg: None,
+                reason: Some(reason),
+                poses: self.set.len(),
+            })),
+            StillEvent::Final { pose } => self.on_pose(pose, out),
+        }
+    }
+
+    fn on_pose(&mut self, pose: Pose, out: &mut Vec<Event>) {
+        let params = self.current_params().copied();
+        let dir_fn = |raw: [f64; 3]| match params.as_ref() {
+            Some(p) => fit::direction_with(p)(raw),
+            None => nominal_direction(raw),
+        };
+        let d = dir_fn(pose.mean);
+        let offer = self.set.offer(pose, &dir_fn);
+        let (action, index, angle_deg, reason) = match offer {
+            Offer::Added { index } => (PoseAction::Added, Some(index), None, None),
+            Offer::Merged {
+                index,
+                angle_deg,
+                how,
+            } => (
+                PoseAction::Merged,
+                Some(index),
+                Some(angle_deg),
+                Some(match how {
+                    crate::poses::MergeHow::Averaged => "same position: averaged".to_string(),
+                    crate::poses::MergeHow::KeptBetter => {
+                        "near an existing pose: kept the better-measured one".to_string()
+                    }
+                    crate::poses::MergeHow::ReplacedByNew => {
+                        "near an existing pose: the new one is better measured and replaced it"
+                            .to_string()
+                    }
+                }),
+            ),
+            Offer::Rejected { reason } => (PoseAction::Discarded, None, None, Some(reason)),
+        };
+        out.push(Event::Pose(PoseEvent {
+            action,
+            t_s: pose.t_end_s,
+            index,
+            pose: Some(pose),
+            dir: Some(d),
+            dir_name: Some(describe_direction(d)),
+            angle_deg,
+            reason,
+            poses: self.set.len(),
+        }));
+        if action != PoseAction::Discarded {
+            self.refit(out);
+        }
+    }
+
+    fn min_poses(&self) -> usize {
+        self.cfg.min_poses.max(fit::MIN_POSES)
+    }
+
+    fn refit(&mut self, out: &mut Vec<Event>) {
+        let n = self.set.len();
+        if n >= self.min_poses() {
+            let warm = self.fit.as_ref().map(|f| f.params);
+            match fit::fit(self.set.poses(), &self.cfg.fit, warm.as_ref()) {
+                Ok(f) => {
+                    self.refused = None;
+                    let ev = self.fit_event_for(&f);
+                    self.fit = Some(f);
+                    self.fit_event = Some(ev.clone());
+                    out.push(Event::Fit(Box::new(ev)));
+                }
+                Err(e) => {
+                    let missing = e.missing().to_vec();
+                    self.refused = Some(e.to_string());
+                    out.push(Event::Refused {
+                        t_s: self.last_t_s,
+                        reason: e.to_string(),
+                        missing,
+                        poses: n,
+                    });
+                }
+            }
+        } else if n > 0 {
+            // Not an error: say how far there is to go and what would help.
+            let e = FitError::TooFewPoses {
+                have: n,
+                need: self.min_poses(),
+                missing: fit::missing_faces(&self.set.poses().iter().collect::<Vec<_>>(), &|r| {
+                    self.direction_of(r)
+                }),
+            };
+            self.refused = Some(e.to_string());
+        }
+        out.push(Event::Status(Box::new(self.status())));
+    }
+
+    fn fit_event_for(&self, f: &FitResult) -> FitEvent {
+        let t = &self.cfg.targets;
+        let mut unmet = Vec::new();
+        let mut worst: f64 = 0.0;
+        let p = &f.params;
+        for i in 0..3 {
+            let r_off = f.sigma[i] / p.scale[i] / t.sigma_offset_ms2;
+            let r_sc = f.sigma[3 + i] / p.scale[i] / t.sigma_scale_rel;
+            let r_an = f.sigma[6 + i].to_degrees() / t.sigma_angle_deg;
+            for (r, name) in [
+                (r_off, Params::NAMES[i]),
+                (r_sc, Params::NAMES[3 + i]),
+                (r_an, Params::NAMES[6 + i]),
+            ] {
+                worst = worst.max(r);
+                if !(r <= 1.0) {
+                    unmet.push(format!("σ({name}) {:.2}× target", r));
+                }
+            }
+        }
+        if !(f.holdout.rms <= t.holdout_rel) {
+            unmet.push(format!(
+                "held-out error {:.3} % > {:.3} %",
+                100.0 * f.holdout.rms,
+                100.0 * t.holdout_rel
+            ));
+        }
+        let state = if unmet.is_empty() {
+            CalState::Converged
+        } else {
+            CalState::Calibrating
+        };
+        FitEvent {
+            t_s: self.last_t_s,
+            state,
+            params: f.to_doc(&self.cfg.g_source),
+            reduced_chi2: f.reduced_chi2,
+            unmet,
+            worst_sigma_ratio: worst,
+            iterations: f.iterations,
+        }
+    }
+
+    pub fn state(&self) -> CalState {
+        match &self.fit_event {
+            Some(e) if self.refused.is_none() => e.state,
+            _ => CalState::Waiting,
+        }
+    }
+
+    /// Where the calibration stands, and what to do next.
+    pub fn status(&self) -> Status {
+        let dir = |r: [f64; 3]| self.direction_of(r);
+        let cov = self.set.coverage(&dir);
+        let mut next: Vec<Suggestion> = match &self.fit {
+            Some(f) => {
+                let dirs: Vec<[f64; 3]> = cov.missing.iter().map(|m| m.dir).collect();
+                let gains = fit::expected_gain(f, self.set.poses(), &dirs);
+                cov.missing
+                    .iter()
+                    .zip(gains)
+                    .map(|(m, gain)| Suggestion {
+                        dir: m.dir,
+                        name: m.name.clone(),
+                        gain,
+                    })
+                    .collect()
+            }
+            // Before a fit the faces come first (they pin offsets and scales), in the order of
+            // the reference set.
+            None => cov
+                .missing
+                .iter()
+                .map(|m| Suggestion {
+                    dir: m.dir,
+                    name: m.name.clone(),
+                    gain: 0.0,
+                })
+                .collect(),
+        };
+        next.sort_by(|a, b| b.gain.total_cmp(&a.gain));
+        next.truncate(SUGGESTIONS);
+        Status {
+            t_s: self.last_t_s,
+            state: self.state(),
+            poses: self.set.len(),
+            min_poses: self.min_poses(),
+            covered: cov.covered.iter().map(|c| c.name.clone()).collect(),
+            missing: cov.missing.iter().map(|c| c.name.clone()).collect(),
+            spread: cov.spread,
+            next,
+            decode: self.decode_stats(),
+            refused: self.refused.clone(),
+            connection: None,
+        }
+    }
+}

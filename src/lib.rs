@@ -6,6 +6,9 @@
 //! bytes in, events out). The shells — the daemon, the guided session, `fit` on a log, the
 //! simulator — only move bytes and events.
 pub mod cmd;
+pub mod config;
+pub mod daemon;
+pub mod io;
 pub mod decode;
 pub mod fit;
 pub mod frame;

@@ -1,0 +1,50 @@
+//! `accelcal run --config FILE`: the daemon (see [`crate::daemon`]).
+
+use crate::config::Config;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The configuration file (TOML; see config/accelcal.toml).
+    #[arg(long, short)]
+    pub config: PathBuf,
+    /// Start over: ignore and overwrite the saved poses.
+    #[arg(long)]
+    pub fresh: bool,
+}
+
+pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    let cfg = Config::load(&a.config)?;
+    let level = match cfg.log.level.as_str() {
+        "error" => tracing::Level::ERROR,
+        "warn" => tracing::Level::WARN,
+        "debug" => tracing::Level::DEBUG,
+        "trace" => tracing::Level::TRACE,
+        _ => tracing::Level::INFO,
+    };
+    // Under systemd stderr goes to the journal, which adds its own timestamps.
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_max_level(level)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_target(false)
+        .try_init();
+    // One thread: the pipeline is one task and the load is a few kB/s; a second worker would
+    // only cost memory. File writes go to tokio's blocking pool.
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .max_blocking_threads(4)
+        .build()?;
+    rt.block_on(crate::daemon::run(
+        cfg,
+        crate::daemon::Options {
+            config_path: Some(a.config),
+            fresh: a.fresh,
+            signals: true,
+            shutdown: None,
+        },
+    ))?;
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,704 @@
+//! The daemon's configuration file (`accelcal run --config FILE`, `accelcal check-config FILE`).
+//!
+//! TOML, every table `deny_unknown_fields`: a misspelt key on a rig that runs for months must
+//! fail at start, not silently fall back to a default. Errors name the file, line, column and
+//! key path, because the person reading them is editing `/etc/accelcal/rig1.toml` over ssh.
+//! `config/accelcal.toml` documents every key.
+
+use crate::decode::{Columns, FormatSpec, TextSpec, TimeUnit};
+use crate::fit::FitOptions;
+use crate::model::Gravity;
+use crate::pipeline::{CoreConfig, Targets};
+use crate::poses::PoseSetConfig;
+use crate::still::StillConfig;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    pub input: Input,
+    #[serde(default)]
+    pub still: StillConfig,
+    #[serde(default)]
+    pub poses: PoseSetConfig,
+    #[serde(default)]
+    pub fit: Fit,
+    #[serde(default)]
+    pub targets: Targets,
+    pub output: Output,
+    pub state: State,
+    #[serde(default)]
+    pub record: Option<Record>,
+    #[serde(default)]
+    pub log: Log,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    Text,
+    Witmotion,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Parity {
+    #[default]
+    None,
+    Odd,
+    Even,
+}
+
+/// How fast `input.file` is replayed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Pace {
+    /// As fast as the pipeline takes it.
+    #[default]
+    Fast,
+    /// `rate_hz` lines (text) or 11-byte frames (WitMotion) per second: the frames' own
+    /// timestamps are not used, that would mean decoding twice.
+    Rate,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Input {
+    /// Device path (`/dev/serial/by-id/…` survives re-enumeration), or `-` for stdin.
+    #[serde(default)]
+    pub port: Option<String>,
+    /// USB identity, instead of `port`: the first port in `serialport::available_ports()` that
+    /// matches, looked up again on every reconnect (the ttyUSB number may change).
+    #[serde(default)]
+    pub vid: Option<u16>,
+    #[serde(default)]
+    pub pid: Option<u16>,
+    #[serde(default)]
+    pub serial: Option<String>,
+    /// A recorded log to replay instead of a port.
+    #[serde(default)]
+    pub file: Option<PathBuf>,
+    #[serde(default)]
+    pub pace: Pace,
+    /// File or stdin: exit when the input ends (after the last pose is saved).
+    #[serde(default = "yes")]
+    pub exit_on_eof: bool,
+    #[serde(default = "default_baud")]
+    pub baud: u32,
+    #[serde(default = "default_data_bits")]
+    pub data_bits: u8,
+    #[serde(default)]
+    pub parity: Parity,
+    #[serde(default = "default_stop_bits")]
+    pub stop_bits: u8,
+    /// TIOCEXCL plus flock: a second program opening the port would steal bytes.
+    #[serde(default = "yes")]
+    pub exclusive: bool,
+    /// Longest wait between reopen attempts after an unplug (seconds, ≤ 1).
+    #[serde(default = "default_reconnect_max_s")]
+    pub reconnect_max_s: f64,
+    pub format: Format,
+    #[serde(default)]
+    pub columns: Option<Columns>,
+    #[serde(default)]
+    pub rate_hz: Option<f64>,
+    #[serde(default)]
+    pub time_unit: Option<TimeUnit>,
+    #[serde(default)]
+    pub label: Option<String>,
+}
+
+fn yes() -> bool {
+    true
+}
+fn default_baud() -> u32 {
+    115_200
+}
+fn default_data_bits() -> u8 {
+    8
+}
+fn default_stop_bits() -> u8 {
+    1
+}
+fn default_reconnect_max_s() -> f64 {
+    1.0
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Fit {
+    /// Gravity in m/s². Give either this or `latitude_deg` (+ `height_m`), or neither for
+    /// standard gravity.
+    #[serde(default)]
+    pub g: Option<f64>,
+    #[serde(default)]
+    pub latitude_deg: Option<f64>,
+    #[serde(default)]
+    pub height_m: Option<f64>,
+    #[serde(default)]
+    pub min_poses: Option<usize>,
+    #[serde(default)]
+    pub outlier_sigma: Option<f64>,
+    #[serde(default)]
+    pub folds: Option<usize>,
+    #[serde(default)]
+    pub max_iterations: Option<u32>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Output {
+    /// The parameters, JSON or TOML by extension (`.toml` → TOML).
+    #[serde(default)]
+    pub file: Option<PathBuf>,
+    /// Unix socket serving the event stream (JSON lines).
+    #[serde(default)]
+    pub socket: Option<PathBuf>,
+    /// TCP address serving the same stream, e.g. `127.0.0.1:2947`.
+    #[serde(default)]
+    pub tcp: Option<String>,
+    /// Lines queued per client before a client that does not read is dropped.
+    #[serde(default = "default_client_queue")]
+    pub client_queue: usize,
+}
+
+fn default_client_queue() -> usize {
+    1024
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct State {
+    pub path: PathBuf,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Record {
+    pub path: PathBuf,
+    /// Rotate when the file exceeds this many bytes.
+    #[serde(default = "default_record_max_bytes")]
+    pub max_bytes: u64,
+    /// Rotated files kept (`path.1` … `path.N`).
+    #[serde(default = "default_record_keep")]
+    pub keep: u32,
+}
+
+fn default_record_max_bytes() -> u64 {
+    64 << 20
+}
+fn default_record_keep() -> u32 {
+    4
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Log {
+    /// error, warn, info, debug or trace.
+    #[serde(default = "default_level")]
+    pub level: String,
+}
+
+impl Default for Log {
+    fn default() -> Self {
+        Log {
+            level: default_level(),
+        }
+    }
+}
+
+fn default_level() -> String {
+    "info".into()
+}
+
+/// Where the bytes come from, resolved from `[input]`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Source {
+    Port(PathBuf),
+    Usb {
+        vid: u16,
+        pid: u16,
+        serial: Option<String>,
+    },
+    File(PathBuf),
+    Stdin,
+}
+
+impl Source {
+    /// The identity stored with the poses: the same physical sensor must be behind it.
+    pub fn identity(&self) -> String {
+        match self {
+            Source::Port(p) => format!("port:{}", p.display()),
+            Source::Usb { vid, pid, serial } => format!(
+                "usb:{vid:04x}:{pid:04x}{}",
+                serial.as_ref().map(|s| format!(":{s}")).unwrap_or_default()
+            ),
+            Source::File(p) => format!("file:{}", p.display()),
+            Source::Stdin => "stdin".into(),
+        }
+    }
+}
+
+/// A configuration error with its place in the file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ConfigError {
+    pub file: PathBuf,
+    /// 1-based; 0 when the error has no place (an unreadable file).
+    pub line: usize,
+    pub column: usize,
+    pub key: String,
+    pub message: String,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.line == 0 {
+            write!(f, "{}: {}", self.file.display(), self.message)
+        } else if self.key.is_empty() {
+            write!(
+                f,
+                "{}:{}:{}: {}",
+                self.file.display(),
+                self.line,
+                self.column,
+                self.message
+            )
+        } else {
+            write!(
+                f,
+                "{}:{}:{}: `{}`: {}",
+                self.file.display(),
+                self.line,
+                self.column,
+                self.key,
+                self.message
+            )
+        }
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+/// 1-based line and column (in characters) of a byte offset.
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let mut o = offset;
+    while !text.is_char_boundary(o) {
+        o -= 1;
+    }
+    let before = &text[..o];
+    let line = before.matches('\n').count() + 1;
+    let start = before.rfind('\n').map(|i| i + 1).unwrap_or(0);
+    (line, before[start..].chars().count() + 1)
+}
+
+/// Byte offset of a `[table]` header, for errors about a key that is missing from it.
+fn table_offset(text: &str, table: &str) -> Option<usize> {
+    let mut off = 0;
+    for line in text.split_inclusive('\n') {
+        let t = line.trim();
+        if let Some(rest) = t.strip_prefix('[') {
+            if let Some(name) = rest.split(']').next() {
+                if name.trim() == table {
+                    return Some(off + (line.len() - line.trim_start().len()));
+                }
+            }
+        }
+        off += line.len();
+    }
+    None
+}
+
+/// The key path toml recorded for an error. toml keeps it private and prints it only when it
+/// has no source text to show, so render a copy without the source.
+fn toml_key_path(e: &toml::de::Error) -> Option<String> {
+    let mut bare = e.clone();
+    bare.set_input(None);
+    let s = bare.to_string();
+    let line = s.lines().rev().find(|l| l.starts_with("in `"))?;
+    Some(line.trim_start_matches("in `").trim_end_matches('`').to_string())
+}
+
+/// The field a serde "unknown field `x`" / "missing field `x`" message is about.
+fn quoted_field(msg: &str, prefix: &str) -> Option<String> {
+    let rest = msg.strip_prefix(prefix)?.strip_prefix('`')?;
+    Some(rest.split('`').next()?.to_string())
+}
+
+impl Config {
+    /// Read, parse and validate; relative paths become relative to the file's directory.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: path.to_path_buf(),
+            line: 0,
+            column: 0,
+            key: String::new(),
+            message: e.to_string(),
+        })?;
+        let base = path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        Self::parse(&text, path, base)
+    }
+
+    /// Parse `text` as if read from `file`; relative paths are joined to `base`.
+    pub fn parse(text: &str, file: &Path, base: &Path) -> Result<Config, ConfigError> {
+        let err_at = |offset: usize, key: String, message: String| {
+            let (line, column) = line_col(text, offset);
+            ConfigError {
+                file: file.to_path_buf(),
+                line,
+                column,
+                key,
+                message,
+            }
+        };
+        let mut cfg: Config = toml::from_str(text).map_err(|e| {
+            let msg = e.message().trim().to_string();
+            let mut key = toml_key_path(&e).unwrap_or_default();
+            if let Some(f) = quoted_field(&msg, "unknown field ") {
+                if !key.ends_with(&f) {
+                    key = if key.is_empty() { f } else { format!("{key}.{f}") };
+                }
+            }
+            if let Some(f) = quoted_field(&msg, "missing field ") {
+                key = if key.is_empty() { f } else { format!("{key}.{f}") };
+            }
+            let offset = e.span().map(|s| s.start).unwrap_or(0);
+            err_at(offset, key, msg)
+        })?;
+        cfg.validate().map_err(|(key, message)| {
+            let table = key.split('.').next().unwrap_or("");
+            let offset = find_key(text, &key)
+                .or_else(|| table_offset(text, table))
+                .unwrap_or(0);
+            err_at(offset, key, message)
+        })?;
+        cfg.resolve_paths(base);
+        Ok(cfg)
+    }
+
+    /// Checks serde cannot express. Returns the key path and what is wrong.
+    fn validate(&self) -> Result<(), (String, String)> {
+        let i = &self.input;
+        let n = [i.port.is_some(), i.vid.is_some() || i.pid.is_some(), i.file.is_some()]
+            .iter()
+            .filter(|b| **b)
+            .count();
+        if n == 0 {
+            return Err((
+                "input.port".into(),
+                "missing: give `port` (a device path or \"-\" for stdin), `vid` and `pid`, or `file`"
+                    .into(),
+            ));
+        }
+        if n > 1 {
+            return Err((
+                "input.port".into(),
+                "give only one of `port`, `vid`/`pid` and `file`".into(),
+            ));
+        }
+        if i.vid.is_some() != i.pid.is_some() {
+            let k = if i.vid.is_none() { "vid" } else { "pid" };
+            return Err((
+                format!("input.{k}"),
+                "missing: `vid` and `pid` go together".into(),
+            ));
+        }
+        if i.serial.is_some() && i.vid.is_none() {
+            return Err((
+                "input.serial".into(),
+                "`serial` needs `vid` and `pid`".into(),
+            ));
+        }
+        if i.baud == 0 {
+            return Err(("input.baud".into(), "must be > 0".into()));
+        }
+        if !(5..=8).contains(&i.data_bits) {
+            return Err(("input.data_bits".into(), "must be 5, 6, 7 or 8".into()));
+        }
+        if !(1..=2).contains(&i.stop_bits) {
+            return Err(("input.stop_bits".into(), "must be 1 or 2".into()));
+        }
+        if !(i.reconnect_max_s.is_finite() && i.reconnect_max_s > 0.0 && i.reconnect_max_s <= 1.0)
+        {
+            return Err((
+                "input.reconnect_max_s".into(),
+                "must be > 0 and ≤ 1 (seconds)".into(),
+            ));
+        }
+        if let Some(r) = i.rate_hz {
+            if !(r.is_finite() && r > 0.0) {
+                return Err(("input.rate_hz".into(), "must be > 0".into()));
+            }
+        }
+        match i.format {
+            Format::Text => {
+                if i.columns.is_none() {
+                    return Err((
+                        "input.columns".into(),
+                        "missing: text input needs a column map, e.g. \"t,x,y,z\"".into(),
+                    ));
+                }
+            }
+            Format::Witmotion => {
+                for (k, set) in [
+                    ("columns", i.columns.is_some()),
+                    ("time_unit", i.time_unit.is_some()),
+                    ("label", i.label.is_some()),
+                ] {
+                    if set {
+                        return Err((
+                            format!("input.{k}"),
+                            "only for format = \"text\"".into(),
+                        ));
+                    }
+                }
+            }
+        }
+        if i.pace == Pace::Rate && i.rate_hz.is_none() {
+            return Err((
+                "input.pace".into(),
+                "pace = \"rate\" needs `rate_hz`".into(),
+            ));
+        }
+        self.still
+            .validate()
+            .map_err(|m| ("still".to_string(), m))?;
+        let f = &self.fit;
+        if f.g.is_some() && f.latitude_deg.is_some() {
+            return Err((
+                "fit.g".into(),
+                "give either `g` or `latitude_deg`, not both".into(),
+            ));
+        }
+        if f.height_m.is_some() && f.latitude_deg.is_none() {
+            return Err(("fit.height_m".into(), "needs `latitude_deg`".into()));
+        }
+        if let Some(g) = f.g {
+            if !(g.is_finite() && (5.0..=15.0).contains(&g)) {
+                return Err(("fit.g".into(), format!("{g} m/s² is not a plausible g")));
+            }
+        }
+        if let Some(l) = f.latitude_deg {
+            if !(l.is_finite() && (-90.0..=90.0).contains(&l)) {
+                return Err(("fit.latitude_deg".into(), "must be within ±90".into()));
+            }
+        }
+        if self.output.client_queue == 0 {
+            return Err(("output.client_queue".into(), "must be > 0".into()));
+        }
+        if let Some(t) = &self.output.tcp {
+            if t.parse::<std::net::SocketAddr>().is_err() {
+                return Err((
+                    "output.tcp".into(),
+                    format!("`{t}` is not an address like 127.0.0.1:2947"),
+                ));
+            }
+        }
+        if let Some(r) = &self.record {
+            if r.max_bytes == 0 {
+                return Err(("record.max_bytes".into(), "must be > 0".into()));
+            }
+        }
+        if !matches!(
+            self.log.level.as_str(),
+            "error" | "warn" | "info" | "debug" | "trace"
+        ) {
+            return Err((
+                "log.level".into(),
+                "must be error, warn, info, debug or trace".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    fn resolve_paths(&mut self, base: &Path) {
+        let fix = |p: &mut PathBuf| {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        };
+        if let Some(p) = self.input.port.as_mut() {
+            if p != "-" && Path::new(p).is_relative() {
+                *p = base.join(&*p).display().to_string();
+            }
+        }
+        if let Some(p) = self.input.file.as_mut() {
+            fix(p);
+        }
+        if let Some(p) = self.output.file.as_mut() {
+            fix(p);
+        }
+        if let Some(p) = self.output.socket.as_mut() {
+            fix(p);
+        }
+        fix(&mut self.state.path);
+        if let Some(r) = self.record.as_mut() {
+            fix(&mut r.path);
+        }
+    }
+
+    pub fn source(&self) -> Source {
+        let i = &self.input;
+        if let Some(f) = &i.file {
+            Source::File(f.clone())
+        } else if let (Some(vid), Some(pid)) = (i.vid, i.pid) {
+            Source::Usb {
+                vid,
+                pid,
+                serial: i.serial.clone(),
+            }
+        } else {
+            match i.port.as_deref() {
+                Some("-") | None => Source::Stdin,
+                Some(p) => Source::Port(PathBuf::from(p)),
+            }
+        }
+    }
+
+    pub fn format(&self) -> FormatSpec {
+        let i = &self.input;
+        match i.format {
+            Format::Witmotion => FormatSpec::WitMotion {
+                rate_hz: i.rate_hz.unwrap_or(crate::decode::DEFAULT_RATE_HZ),
+            },
+            Format::Text => {
+                let cols = i.columns.clone().unwrap_or_else(|| {
+                    Columns::parse("t,x,y,z").unwrap_or_else(|_| unreachable!())
+                });
+                let mut t = TextSpec::new(cols);
+                t.rate_hz = i.rate_hz;
+                t.time_unit = i.time_unit.unwrap_or_default();
+                t.label = i.label.clone();
+                FormatSpec::Text(t)
+            }
+        }
+    }
+
+    pub fn gravity(&self) -> Gravity {
+        match (self.fit.g, self.fit.latitude_deg) {
+            (Some(g), _) => Gravity::Given { g },
+            (None, Some(lat)) => Gravity::Location {
+                latitude_deg: lat,
+                height_m: self.fit.height_m.unwrap_or(0.0),
+            },
+            (None, None) => Gravity::Standard,
+        }
+    }
+
+    pub fn fit_options(&self) -> FitOptions {
+        let d = FitOptions::default();
+        FitOptions {
+            g: self.gravity().value(),
+            outlier_sigma: self.fit.outlier_sigma.unwrap_or(d.outlier_sigma),
+            folds: self.fit.folds.unwrap_or(d.folds),
+            max_iterations: self.fit.max_iterations.unwrap_or(d.max_iterations),
+            ..d
+        }
+    }
+
+    pub fn min_poses(&self) -> usize {
+        self.fit
+            .min_poses
+            .unwrap_or_else(|| CoreConfig::default().min_poses)
+    }
+
+    pub fn core_config(&self) -> CoreConfig {
+        CoreConfig {
+            format: self.format(),
+            still: self.still.clone(),
+            poses: self.poses.clone(),
+            fit: self.fit_options(),
+            min_poses: self.min_poses(),
+            targets: self.targets.clone(),
+            g_source: self.gravity().describe(),
+        }
+    }
+}
+
+/// Byte offset of `key = …` for a dotted path `table.key`, inside that table.
+fn find_key(text: &str, path: &str) -> Option<usize> {
+    let (table, key) = path.rsplit_once('.')?;
+    let mut off = 0;
+    let mut current = String::new();
+    for line in text.split_inclusive('\n') {
+        let t = line.trim_start();
+        let indent = line.len() - t.len();
+        if let Some(rest) = t.strip_prefix('[') {
+            current = rest.split(']').next().unwrap_or("").trim().to_string();
+        } else if current == table {
+            if let Some((k, _)) = t.split_once('=') {
+                if k.trim() == key {
+                    return Some(off + indent);
+                }
+            }
+        }
+        off += line.len();
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+[input]
+port = "tty0"
+baud = 115200
+format = "text"
+columns = "t,x,y,z"
+rate_hz = 100.0
+
+[fit]
+g = 9.81
+min_poses = 12
+
+[output]
+file = "params.json"
+socket = "/run/accelcal/s.sock"
+
+[state]
+path = "state.json"
+"#;
+
+    fn parse(t: &str) -> Result<Config, ConfigError> {
+        Config::parse(t, Path::new("/etc/a.toml"), Path::new("/etc"))
+    }
+
+    #[test]
+    fn config_good_resolves_paths_and_maps() {
+        let c = parse(GOOD).expect("good");
+        assert_eq!(c.source(), Source::Port(PathBuf::from("/etc/tty0")));
+        assert_eq!(c.output.file.as_deref(), Some(Path::new("/etc/params.json")));
+        assert_eq!(c.output.socket.as_deref(), Some(Path::new("/run/accelcal/s.sock")));
+        assert_eq!(c.state.path, PathBuf::from("/etc/state.json"));
+        let cc = c.core_config();
+        assert_eq!(cc.fit.g, 9.81);
+        assert_eq!(cc.min_poses, 12);
+    }
+
+    #[test]
+    fn config_errors_name_place_and_key() {
+        let e = parse(&GOOD.replace("baud = 115200", "baud = 115200\nbogus = 1")).unwrap_err();
+        assert_eq!((e.line, e.column, e.key.as_str()), (5, 1, "input.bogus"), "{e}");
+        let e = parse(&GOOD.replace("baud = 115200", "baud = \"fast\"")).unwrap_err();
+        assert_eq!((e.line, e.column, e.key.as_str()), (4, 8, "input.baud"), "{e}");
+        let e = parse(&GOOD.replace("port = \"tty0\"\n", "")).unwrap_err();
+        assert_eq!((e.line, e.column, e.key.as_str()), (2, 1, "input.port"), "{e}");
+        let e = parse(&GOOD.replace("[state]\npath = \"state.json\"", "")).unwrap_err();
+        assert_eq!(e.key, "state", "{e}");
+        let e = parse(&GOOD.replace("t,x,y,z", "t,x,x,z")).unwrap_err();
+        assert_eq!((e.line, e.key.as_str()), (6, "input.columns"), "{e}");
+    }
+
+    #[test]
+    fn config_line_col_counts_characters() {
+        assert_eq!(line_col("a\nbé=1", 5), (2, 3));
+        assert_eq!(line_col("", 3), (1, 1));
+    }
+}

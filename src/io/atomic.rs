@@ -1,0 +1,177 @@
+//! Atomic file replacement: temp file in the same directory, fsync, rename, fsync of the
+//! directory. `rename(2)` within one file system is atomic, so a reader opening the path sees
+//! either the old or the new file; the two fsyncs make the same true after a power cut (without
+//! the first, the rename can reach the disk before the data and leave an empty file).
+
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::os::unix::fs::OpenOptionsExt;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+static COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// Replace `path` with `bytes` atomically. The temp file is created with `O_EXCL|O_NOFOLLOW`,
+/// so a symlink planted under the temp name by someone sharing the directory makes this fail
+/// instead of writing through it.
+pub fn write_atomic(path: &Path, bytes: &[u8], mode: u32) -> std::io::Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let name = path
+        .file_name()
+        .ok_or_else(|| std::io::Error::other(format!("{} has no file name", path.display())))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp.{}.{}",
+        name.to_string_lossy(),
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed)
+    ));
+    let result = (|| {
+        let mut f = OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(mode)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+            .open(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        drop(f);
+        std::fs::rename(&tmp, path)?;
+        File::open(&dir)?.sync_all()
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// One file written from a background task with "latest wins": the pipeline hands over new
+/// content without waiting for the disk, writes that are overtaken are skipped, and an older
+/// write can never land after a newer one (the sequence number is checked under the lock).
+#[derive(Clone)]
+pub struct Persisted {
+    inner: Arc<Inner>,
+}
+
+struct Inner {
+    path: PathBuf,
+    mode: u32,
+    written: Mutex<u64>,
+    latest: Mutex<Option<(u64, Arc<Vec<u8>>)>>,
+    notify: tokio::sync::Notify,
+}
+
+impl Persisted {
+    /// Spawns the writer task on the current runtime.
+    pub fn new(path: PathBuf, mode: u32) -> Self {
+        let p = Persisted {
+            inner: Arc::new(Inner {
+                path,
+                mode,
+                written: Mutex::new(0),
+                latest: Mutex::new(None),
+                notify: tokio::sync::Notify::new(),
+            }),
+        };
+        let inner = p.inner.clone();
+        tokio::spawn(async move {
+            loop {
+                inner.notify.notified().await;
+                if Arc::strong_count(&inner) == 1 {
+                    return;
+                }
+                let i2 = inner.clone();
+                let _ = tokio::task::spawn_blocking(move || i2.write_latest()).await;
+            }
+        });
+        p
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.inner.path
+    }
+
+    /// Queue new content; returns at once.
+    pub fn set(&self, bytes: Vec<u8>) {
+        let mut l = self.inner.latest.lock().unwrap_or_else(|e| e.into_inner());
+        let seq = l.as_ref().map(|(s, _)| s + 1).unwrap_or(1);
+        *l = Some((seq, Arc::new(bytes)));
+        drop(l);
+        self.inner.notify.notify_one();
+    }
+
+    /// Write the latest content now (shutdown), waiting for the disk.
+    pub async fn flush(&self) -> std::io::Result<()> {
+        let i = self.inner.clone();
+        tokio::task::spawn_blocking(move || i.write_latest())
+            .await
+            .map_err(std::io::Error::other)?
+    }
+}
+
+impl Drop for Persisted {
+    fn drop(&mut self) {
+        // The writer task holds one reference; wake it so it sees it is the last and exits.
+        if Arc::strong_count(&self.inner) == 2 {
+            self.inner.notify.notify_one();
+        }
+    }
+}
+
+impl Inner {
+    fn write_latest(&self) -> std::io::Result<()> {
+        let mut written = self.written.lock().unwrap_or_else(|e| e.into_inner());
+        let latest = self
+            .latest
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone();
+        let Some((seq, bytes)) = latest else {
+            return Ok(());
+        };
+        if seq <= *written {
+            return Ok(());
+        }
+        match write_atomic(&self.path, &bytes, self.mode) {
+            Ok(()) => {
+                *written = seq;
+                Ok(())
+            }
+            Err(e) => {
+                tracing::error!(path = %self.path.display(), error = %e, "cannot write");
+                Err(e)
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn atomic_replaces_and_leaves_no_temp() {
+        let d = tempfile::tempdir().expect("tempdir");
+        let p = d.path().join("out.json");
+        write_atomic(&p, b"one", 0o644).expect("write");
+        write_atomic(&p, b"two", 0o644).expect("write");
+        assert_eq!(std::fs::read(&p).expect("read"), b"two");
+        let n = std::fs::read_dir(d.path()).expect("ls").count();
+        assert_eq!(n, 1);
+    }
+
+    #[tokio::test]
+    async fn atomic_persisted_latest_wins() {
+        let d = tempfile::tempdir().expect("tempdir");
+        let p = d.path().join("s.json");
+        let w = Persisted::new(p.clone(), 0o600);
+        for i in 0..100 {
+            w.set(format!("{i}").into_bytes());
+        }
+        w.flush().await.expect("flush");
+        assert_eq!(std::fs::read_to_string(&p).expect("read"), "99");
+    }
+}

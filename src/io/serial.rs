@@ -1,0 +1,324 @@
+//! The input side: a serial port (by path or USB identity), a replayed file or stdin, as one
+//! stream of [`InputMsg`]s from a task that owns the device.
+//!
+//! An unplugged device shows up in several ways — `read` returning 0 (EOF), `BrokenPipe`,
+//! `EIO`, or the device node vanishing while reads just block — and they all mean the same
+//! thing: report [`InputMsg::Disconnected`], drop the port, and try to reopen with a backoff
+//! capped at `reconnect_max` (≤ 1 s, so a replugged device is back within a second).
+
+use crate::config::{Config, Format, Pace, Parity, Source};
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use tokio::io::{AsyncRead, AsyncReadExt};
+use tokio::sync::mpsc;
+use tokio_serial::SerialPortBuilderExt;
+
+const CHUNK: usize = 4096;
+const FIRST_RETRY: Duration = Duration::from_millis(50);
+/// How often an open port's path is checked for existence.
+const VANISH_CHECK: Duration = Duration::from_millis(500);
+
+#[derive(Debug)]
+pub enum InputMsg {
+    /// Opened; the description names the device.
+    Connected(String),
+    Data(Vec<u8>),
+    /// The stream broke (unplug); the task is retrying.
+    Disconnected(String),
+    /// An open attempt failed (sent once per outage, on the first failure).
+    Retrying(String),
+    /// A file or stdin ended; the task has exited.
+    End,
+}
+
+/// Everything the input task needs, taken from `[input]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InputSpec {
+    pub source: Source,
+    pub baud: u32,
+    pub data_bits: u8,
+    pub parity: Parity,
+    pub stop_bits: u8,
+    pub exclusive: bool,
+    pub reconnect_max: Duration,
+    pub pace: Pace,
+    pub rate_hz: Option<f64>,
+    pub format: Format,
+}
+
+impl InputSpec {
+    pub fn from_config(c: &Config) -> Self {
+        let i = &c.input;
+        InputSpec {
+            source: c.source(),
+            baud: i.baud,
+            data_bits: i.data_bits,
+            parity: i.parity,
+            stop_bits: i.stop_bits,
+            exclusive: i.exclusive,
+            reconnect_max: Duration::from_secs_f64(i.reconnect_max_s.clamp(0.01, 1.0)),
+            pace: i.pace,
+            rate_hz: i.rate_hz,
+            format: i.format,
+        }
+    }
+}
+
+/// Starts the input task. It stops when the receiver is dropped or the handle aborted.
+pub fn spawn(spec: InputSpec, tx: mpsc::Sender<InputMsg>) -> tokio::task::JoinHandle<()> {
+    match spec.source.clone() {
+        Source::Port(_) | Source::Usb { .. } => tokio::spawn(port_loop(spec, tx)),
+        // tokio's stdin is a blocking thread underneath anyway; this keeps one code path.
+        Source::Stdin => tokio::task::spawn_blocking(move || {
+            replay(&spec, std::io::stdin().lock(), "stdin", &tx)
+        }),
+        Source::File(p) => tokio::task::spawn_blocking(move || match std::fs::File::open(&p) {
+            Ok(f) => replay(&spec, f, &p.display().to_string(), &tx),
+            Err(e) => {
+                let _ = tx.blocking_send(InputMsg::Retrying(format!("{}: {e}", p.display())));
+                let _ = tx.blocking_send(InputMsg::End);
+            }
+        }),
+    }
+}
+
+/// The first port that matches a USB identity.
+pub fn find_usb(vid: u16, pid: u16, serial: Option<&str>) -> Result<PathBuf, String> {
+    let ports = serialport::available_ports().map_err(|e| e.to_string())?;
+    pick_usb(&ports, vid, pid, serial)
+        .map(PathBuf::from)
+        .ok_or_else(|| {
+            format!(
+                "no USB serial port with vid {vid:04x}, pid {pid:04x}{}",
+                serial.map(|s| format!(", serial {s}")).unwrap_or_default()
+            )
+        })
+}
+
+fn pick_usb(
+    ports: &[serialport::SerialPortInfo],
+    vid: u16,
+    pid: u16,
+    serial: Option<&str>,
+) -> Option<String> {
+    ports.iter().find_map(|p| match &p.port_type {
+        serialport::SerialPortType::UsbPort(u)
+            if u.vid == vid
+                && u.pid == pid
+                && serial.is_none_or(|s| u.serial_number.as_deref() == Some(s)) =>
+        {
+            Some(p.port_name.clone())
+        }
+        _ => None,
+    })
+}
+
+fn open_port(spec: &InputSpec) -> Result<(tokio_serial::SerialStream, PathBuf), String> {
+    let path = match &spec.source {
+        Source::Port(p) => p.clone(),
+        Source::Usb { vid, pid, serial } => find_usb(*vid, *pid, serial.as_deref())?,
+        _ => return Err("not a port".into()),
+    };
+    let data_bits = match spec.data_bits {
+        5 => tokio_serial::DataBits::Five,
+        6 => tokio_serial::DataBits::Six,
+        7 => tokio_serial::DataBits::Seven,
+        _ => tokio_serial::DataBits::Eight,
+    };
+    let parity = match spec.parity {
+        Parity::None => tokio_serial::Parity::None,
+        Parity::Odd => tokio_serial::Parity::Odd,
+        Parity::Even => tokio_serial::Parity::Even,
+    };
+    let stop_bits = match spec.stop_bits {
+        2 => tokio_serial::StopBits::Two,
+        _ => tokio_serial::StopBits::One,
+    };
+    let s = tokio_serial::new(path.to_string_lossy(), spec.baud)
+        .data_bits(data_bits)
+        .parity(parity)
+        .stop_bits(stop_bits)
+        .exclusive(spec.exclusive)
+        .open_native_async()
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok((s, path))
+}
+
+async fn port_loop(spec: InputSpec, tx: mpsc::Sender<InputMsg>) {
+    let mut backoff = FIRST_RETRY;
+    let mut failing = false;
+    loop {
+        match open_port(&spec) {
+            Ok((s, path)) => {
+                backoff = FIRST_RETRY;
+                failing = false;
+                if tx
+                    .send(InputMsg::Connected(path.display().to_string()))
+                    .await
+                    .is_err()
+                {
+                    return;
+                }
+                let reason = pump(s, &tx, Some(&path)).await;
+                if tx.is_closed() || tx.send(InputMsg::Disconnected(reason)).await.is_err() {
+                    return;
+                }
+            }
+            Err(e) => {
+                if !failing {
+                    failing = true;
+                    if tx.send(InputMsg::Retrying(e)).await.is_err() {
+                        return;
+                    }
+                }
+            }
+        }
+        tokio::time::sleep(backoff).await;
+        backoff = (backoff * 2).min(spec.reconnect_max);
+    }
+}
+
+/// Reads until the stream breaks; returns why.
+async fn pump<R: AsyncRead + Unpin>(
+    mut r: R,
+    tx: &mpsc::Sender<InputMsg>,
+    path: Option<&Path>,
+) -> String {
+    let mut buf = vec![0u8; CHUNK];
+    let mut check = tokio::time::interval(VANISH_CHECK);
+    check.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        tokio::select! {
+            r = AsyncReadExt::read(&mut r, &mut buf) => match r {
+                Ok(0) => return "end of file".into(),
+                Ok(n) => {
+                    if tx.send(InputMsg::Data(buf[..n].to_vec())).await.is_err() {
+                        return "shutting down".into();
+                    }
+                }
+                Err(e) if matches!(e.kind(), std::io::ErrorKind::Interrupted | std::io::ErrorKind::WouldBlock) => {}
+                Err(e) => return e.to_string(),
+            },
+            _ = check.tick(), if path.is_some() => {
+                if let Some(p) = path {
+                    if !p.exists() {
+                        return format!("{} vanished", p.display());
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Replays a file on a blocking thread; with `pace = "rate"` at `rate_hz` records per second
+/// (text lines, or 11-byte WitMotion frames), in 10 ms batches.
+fn replay<R: Read>(spec: &InputSpec, mut f: R, name: &str, tx: &mpsc::Sender<InputMsg>) {
+    if tx
+        .blocking_send(InputMsg::Connected(name.to_string()))
+        .is_err()
+    {
+        return;
+    }
+    let rate = match spec.pace {
+        Pace::Rate => spec.rate_hz.filter(|r| r.is_finite() && *r > 0.0),
+        Pace::Fast => None,
+    };
+    let mut buf = vec![0u8; CHUNK * 16];
+    let start = std::time::Instant::now();
+    let mut records: u64 = 0;
+    let mut pending: Vec<u8> = Vec::new();
+    loop {
+        let n = match f.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => {
+                tracing::error!(input = name, error = %e, "read");
+                break;
+            }
+        };
+        let Some(rate) = rate else {
+            if tx.blocking_send(InputMsg::Data(buf[..n].to_vec())).is_err() {
+                return;
+            }
+            continue;
+        };
+        pending.extend_from_slice(&buf[..n]);
+        let batch = ((rate * 0.01).ceil() as usize).max(1);
+        loop {
+            let cut = match spec.format {
+                Format::Text => nth_newline(&pending, batch),
+                Format::Witmotion => (pending.len() >= 11 * batch).then_some(11 * batch),
+            };
+            let Some(cut) = cut else { break };
+            let rest = pending.split_off(cut);
+            let chunk = std::mem::replace(&mut pending, rest);
+            records += batch as u64;
+            let due = start + Duration::from_secs_f64(records as f64 / rate);
+            if let Some(d) = due.checked_duration_since(std::time::Instant::now()) {
+                std::thread::sleep(d);
+            }
+            if tx.blocking_send(InputMsg::Data(chunk)).is_err() {
+                return;
+            }
+        }
+    }
+    if !pending.is_empty() && tx.blocking_send(InputMsg::Data(pending)).is_err() {
+        return;
+    }
+    let _ = tx.blocking_send(InputMsg::End);
+}
+
+/// Byte length of the first `n` lines, if there are that many.
+fn nth_newline(b: &[u8], n: usize) -> Option<usize> {
+    b.iter()
+        .enumerate()
+        .filter(|(_, c)| **c == b'\n')
+        .nth(n - 1)
+        .map(|(i, _)| i + 1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serialport::{SerialPortInfo, SerialPortType, UsbPortInfo};
+
+    #[test]
+    fn serial_pick_usb_by_identity() {
+        let usb = |name: &str, vid, pid, sn: Option<&str>| SerialPortInfo {
+            port_name: name.into(),
+            port_type: SerialPortType::UsbPort(UsbPortInfo {
+                vid,
+                pid,
+                serial_number: sn.map(String::from),
+                manufacturer: None,
+                product: None,
+                interface: None,
+            }),
+        };
+        let ports = vec![
+            SerialPortInfo {
+                port_name: "/dev/ttyS0".into(),
+                port_type: SerialPortType::Unknown,
+            },
+            usb("/dev/ttyUSB0", 0x1a86, 0x7523, Some("A")),
+            usb("/dev/ttyUSB1", 0x1a86, 0x7523, Some("B")),
+        ];
+        assert_eq!(
+            pick_usb(&ports, 0x1a86, 0x7523, None).as_deref(),
+            Some("/dev/ttyUSB0")
+        );
+        assert_eq!(
+            pick_usb(&ports, 0x1a86, 0x7523, Some("B")).as_deref(),
+            Some("/dev/ttyUSB1")
+        );
+        assert_eq!(pick_usb(&ports, 0x0403, 0x6001, None), None);
+    }
+
+    #[test]
+    fn serial_nth_newline() {
+        assert_eq!(nth_newline(b"a\nb\nc", 2), Some(4));
+        assert_eq!(nth_newline(b"a\nb", 2), None);
+    }
+}

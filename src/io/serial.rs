@@ -294,7 +294,6 @@ mod tests {
                 serial_number: sn.map(String::from),
                 manufacturer: None,
                 product: None,
-                interface: None,
             }),
         };
         let ports = vec![

@@ -57,6 +57,11 @@ pub async fn run(cfg: Config, opts: Options) -> anyhow::Result<()> {
                     if d.on_input(m) {
                         break;
                     }
+                    // A fast replay can have many chunks queued: let the client writers run
+                    // between them, or a burst would overflow queues of clients that do read.
+                    if !d.hub.is_empty() {
+                        tokio::task::yield_now().await;
+                    }
                 }
                 None => {
                     // The input task ended without `End` (it panicked): start it again.

@@ -5,7 +5,7 @@ mod common;
 
 use accelcal::params_doc::ParamsDoc;
 use common::*;
-use std::path::Path;
+use serialport::SerialPort;
 use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(20);
@@ -28,10 +28,6 @@ fn assert_within(doc: &ParamsDoc, k: f64) {
     }
 }
 
-fn load_params(path: &Path) -> ParamsDoc {
-    ParamsDoc::load(path).expect("parameters file parses")
-}
-
 fn wait_connected(c: &mut Client) {
     c.wait("connected status", T, |v| {
         is_event(v, "status") && connection(v).starts_with("connected")
@@ -43,7 +39,7 @@ fn daemon_end_to_end_converges_and_streams_events() {
     let d = tempdir();
     let link = d.path().join("ttyACM0");
     let mut dev = Device::plug(&link);
-    let cfg = config(d.path(), &link, "");
+    let cfg = config(d.path(), &link, "", "");
     let daemon = Daemon::start(&cfg, &[]);
     let mut c = Client::connect(&d.path().join("events.sock"));
     wait_connected(&mut c);
@@ -78,7 +74,7 @@ fn daemon_survives_unplug_replug_without_losing_poses() {
     let d = tempdir();
     let link = d.path().join("ttyACM0");
     let mut dev = Some(Device::plug(&link));
-    let cfg = config(d.path(), &link, "");
+    let cfg = config(d.path(), &link, "", "");
     let daemon = Daemon::start(&cfg, &[]);
     let mut c = Client::connect(&d.path().join("events.sock"));
     wait_connected(&mut c);
@@ -143,4 +139,201 @@ fn daemon_survives_unplug_replug_without_losing_poses() {
     assert_within(&live, 4.0);
     assert!(daemon.log_text().contains("disconnected"), "logged");
     assert!(daemon.stop().success());
+}
+
+fn kill_nine(kills: usize, seed: u64) {
+    use rand::{Rng, SeedableRng};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    let mut dev = Device::plug(&link);
+    dev.master
+        .set_timeout(Duration::from_millis(50))
+        .expect("timeout");
+    // Shared opens: the harness keeps the slave open so the pty outlives the daemon.
+    let cfg = config(d.path(), &link, "exclusive = false", "");
+    let params = d.path().join("params.json");
+    let state = d.path().join("state.json");
+    let mut daemon = Daemon::start(&cfg, &[]);
+    let stop = Arc::new(AtomicBool::new(false));
+    let writer = {
+        let stop = stop.clone();
+        let mut m = dev.master.try_clone_native().expect("clone master");
+        std::thread::spawn(move || {
+            let mut g = Gen::new(seed, 200.0);
+            loop {
+                let dirs: Vec<[f64; 3]> = (0..4).map(|_| g.random_dir()).collect();
+                let mut b = Vec::new();
+                g.session(&dirs, &mut b);
+                if !write_until(&mut m, &b, &stop) {
+                    return;
+                }
+            }
+        })
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut last = 0;
+    for k in 0..kills {
+        std::thread::sleep(Duration::from_millis(rng.random_range(20..400)));
+        let before = state_poses(&state).unwrap_or(0);
+        daemon.signal(libc::SIGKILL);
+        wait_timeout(&mut daemon.child, Duration::from_secs(5)).expect("killed");
+        if params.exists() {
+            ParamsDoc::load(&params).expect("parameters file parses after kill -9");
+        }
+        let on_disk = state_poses(&state).expect("state file parses after kill -9");
+        assert!(on_disk >= before, "kill {k}: {on_disk} < {before}");
+        daemon = Daemon::start(&cfg, &[]);
+        let resumed = resumed_poses(&daemon);
+        assert_eq!(resumed, on_disk, "kill {k}: resumed {resumed}, file had {on_disk}");
+        assert!(resumed >= last, "pose count went down");
+        last = resumed;
+    }
+    eprintln!("{kills} kills, {last} poses at the end");
+    assert!(last > 0, "no pose was ever saved");
+    stop.store(true, Ordering::Relaxed);
+    writer.join().expect("writer");
+    assert!(daemon.stop().success());
+}
+
+#[test]
+fn daemon_kill_nine_never_tears_files_or_loses_poses() {
+    kill_nine(10, 3);
+}
+
+#[test]
+#[ignore = "long: 100 kills"]
+fn daemon_kill_nine_many() {
+    kill_nine(100, 4);
+}
+
+#[test]
+fn daemon_slow_client_does_not_stall_others() {
+    use std::io::Read;
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    let mut dev = Device::plug(&link);
+    let cfg = config(d.path(), &link, "", "client_queue = 32");
+    let daemon = Daemon::start(&cfg, &[]);
+    let sock = d.path().join("events.sock");
+    let mut good = Client::connect(&sock);
+    wait_connected(&mut good);
+    let mut stuck = std::os::unix::net::UnixStream::connect(&sock).expect("connect");
+    eventually("both clients", T, || {
+        daemon.log_text().contains("clients=2").then_some(())
+    });
+    let dirs = directions();
+    let mut gen = Gen::new(5, 200.0);
+    let passes = 4;
+    for _ in 0..passes {
+        let mut b = Vec::new();
+        gen.session(&dirs, &mut b);
+        dev.write(&b);
+    }
+    let holds = passes * dirs.len();
+    let mut changes = 0;
+    while changes < holds {
+        good.wait("every pose", T, is_set_change);
+        changes += 1;
+    }
+    good.wait("the last fit", T, |v| is_event(v, "fit"));
+    let counts: Vec<u64> = good
+        .seen
+        .iter()
+        .filter(|v| is_set_change(v))
+        .filter_map(|v| v["poses"].as_u64())
+        .collect();
+    assert_eq!(counts.len(), holds);
+    assert!(counts.windows(2).all(|w| w[1] >= w[0]));
+    assert!(
+        daemon.log_text().contains("client is not reading: dropped"),
+        "log: {}",
+        daemon.log_text()
+    );
+    // The stuck client was disconnected: what was queued for it, then EOF.
+    stuck
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .expect("timeout");
+    let mut sink = Vec::new();
+    stuck.read_to_end(&mut sink).expect("EOF, not a timeout");
+    assert!(daemon.stop().success());
+}
+
+fn accelcal(args: &[&str]) -> (i32, String) {
+    let out = std::process::Command::new(BIN)
+        .args(args)
+        .output()
+        .expect("run accelcal");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn daemon_bad_config_names_file_line_column_and_key() {
+    let d = tempdir();
+    let good = std::fs::read_to_string(config(d.path(), &d.path().join("tty"), "", ""))
+        .expect("config");
+    let cases = [
+        (
+            good.replace("baud = 115200", "baud = 115200\nspeed = 9600"),
+            "4:1: `input.speed`: unknown field `speed`, expected one of `port`, `vid`, `pid`, \
+             `serial`, `file`, `pace`, `exit_on_eof`, `baud`, `data_bits`, `parity`, \
+             `stop_bits`, `exclusive`, `reconnect_max_s`, `format`, `columns`, `rate_hz`, \
+             `time_unit`, `label`",
+        ),
+        (
+            good.replace("baud = 115200", "baud = \"fast\""),
+            "3:8: `input.baud`: invalid type: string \"fast\", expected u32",
+        ),
+        (
+            good.lines()
+                .filter(|l| !l.starts_with("port"))
+                .collect::<Vec<_>>()
+                .join("\n"),
+            "1:1: `input.port`: missing: give `port` (a device path or \"-\" for stdin), \
+             `vid` and `pid`, or `file`",
+        ),
+    ];
+    for (i, (text, want)) in cases.iter().enumerate() {
+        let p = d.path().join(format!("bad{i}.toml"));
+        std::fs::write(&p, text).expect("write");
+        let want = format!("accelcal: {}:{want}\n", p.display());
+        for args in [
+            vec!["check-config", p.to_str().expect("utf-8")],
+            vec!["run", "--config", p.to_str().expect("utf-8")],
+        ] {
+            let (code, err) = accelcal(&args);
+            assert_eq!(code, 2, "{args:?}");
+            assert_eq!(err, want, "{args:?}");
+        }
+    }
+    let ok = d.path().join("accelcal.toml");
+    let (code, _) = accelcal(&["check-config", ok.to_str().expect("utf-8")]);
+    assert_eq!(code, 0);
+}
+
+#[test]
+fn daemon_refuses_state_of_another_device() {
+    let d = tempdir();
+    let cfg = config(d.path(), &d.path().join("tty"), "", "");
+    let state = accelcal::io::state::StateFile::new(
+        "port:/dev/other".into(),
+        accelcal::config::Config::load(&cfg).expect("cfg").format(),
+        Vec::new(),
+    );
+    std::fs::write(d.path().join("state.json"), state.to_json()).expect("write");
+    let (code, err) = accelcal(&["run", "--config", cfg.to_str().expect("utf-8")]);
+    assert_eq!(code, 2);
+    assert_eq!(
+        err,
+        format!(
+            "accelcal: {0}/state.json: the saved poses are from device `port:/dev/other`, this \
+             configuration reads `port:{0}/tty`; start over with --fresh or point [state] path \
+             elsewhere\n",
+            d.path().display()
+        )
+    );
 }

@@ -140,6 +140,7 @@ impl Gen {
 
 /// A pty "device" whose slave is reachable through `link`, like `/dev/serial/by-id/…`.
 pub struct Device {
+    pub name: String,
     pub master: serialport::TTYPort,
     /// Held so the pty outlives a daemon restart (kill test); it never reads.
     _slave: serialport::TTYPort,
@@ -163,6 +164,7 @@ impl Device {
         std::os::unix::fs::symlink(&name, &tmp).expect("symlink");
         std::fs::rename(&tmp, link).expect("repoint symlink");
         Device {
+            name,
             master,
             _slave: slave,
         }
@@ -324,7 +326,7 @@ pub fn connection(v: &Value) -> String {
 }
 
 /// A config for the daemon in `dir`, reading `port`.
-pub fn config(dir: &Path, port: &Path, extra_output: &str) -> PathBuf {
+pub fn config(dir: &Path, port: &Path, extra_input: &str, extra_output: &str) -> PathBuf {
     let text = format!(
         r#"[input]
 port = "{}"
@@ -332,6 +334,7 @@ baud = 115200
 format = "text"
 columns = "t,x,y,z"
 rate_hz = 200.0
+{extra_input}
 
 [fit]
 g = 9.80665
@@ -366,4 +369,38 @@ pub fn tempdir() -> tempfile::TempDir {
         d.disable_cleanup(true);
     }
     d
+}
+
+/// Writes `bytes` unless `stop` is set; a full pty (no reader: the daemon is dead) is retried.
+pub fn write_until(
+    m: &mut serialport::TTYPort,
+    bytes: &[u8],
+    stop: &std::sync::atomic::AtomicBool,
+) -> bool {
+    let mut off = 0;
+    while off < bytes.len() {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return false;
+        }
+        match m.write(&bytes[off..]) {
+            Ok(n) => off += n,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
+                ) => {}
+            Err(e) => panic!("pty write: {e}"),
+        }
+    }
+    true
+}
+
+/// The `resuming poses=N` line of a daemon's log, once it is there.
+pub fn resumed_poses(d: &Daemon) -> usize {
+    eventually("the resuming log line", Duration::from_secs(10), || {
+        let log = d.log_text();
+        let i = log.find("resuming poses=")?;
+        let rest = &log[i + "resuming poses=".len()..];
+        rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+    })
 }

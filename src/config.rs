@@ -318,7 +318,11 @@ fn toml_key_path(e: &toml::de::Error) -> Option<String> {
     bare.set_input(None);
     let s = bare.to_string();
     let line = s.lines().rev().find(|l| l.starts_with("in `"))?;
-    Some(line.trim_start_matches("in `").trim_end_matches('`').to_string())
+    Some(
+        line.trim_start_matches("in `")
+            .trim_end_matches('`')
+            .to_string(),
+    )
 }
 
 /// The field a serde "unknown field `x`" / "missing field `x`" message is about.
@@ -361,11 +365,19 @@ impl Config {
             let mut key = toml_key_path(&e).unwrap_or_default();
             if let Some(f) = quoted_field(&msg, "unknown field ") {
                 if !key.ends_with(&f) {
-                    key = if key.is_empty() { f } else { format!("{key}.{f}") };
+                    key = if key.is_empty() {
+                        f
+                    } else {
+                        format!("{key}.{f}")
+                    };
                 }
             }
             if let Some(f) = quoted_field(&msg, "missing field ") {
-                key = if key.is_empty() { f } else { format!("{key}.{f}") };
+                key = if key.is_empty() {
+                    f
+                } else {
+                    format!("{key}.{f}")
+                };
             }
             let offset = e.span().map(|s| s.start).unwrap_or(0);
             err_at(offset, key, msg)
@@ -384,10 +396,14 @@ impl Config {
     /// Checks serde cannot express. Returns the key path and what is wrong.
     fn validate(&self) -> Result<(), (String, String)> {
         let i = &self.input;
-        let n = [i.port.is_some(), i.vid.is_some() || i.pid.is_some(), i.file.is_some()]
-            .iter()
-            .filter(|b| **b)
-            .count();
+        let n = [
+            i.port.is_some(),
+            i.vid.is_some() || i.pid.is_some(),
+            i.file.is_some(),
+        ]
+        .iter()
+        .filter(|b| **b)
+        .count();
         if n == 0 {
             return Err((
                 "input.port".into(),
@@ -423,8 +439,7 @@ impl Config {
         if !(1..=2).contains(&i.stop_bits) {
             return Err(("input.stop_bits".into(), "must be 1 or 2".into()));
         }
-        if !(i.reconnect_max_s.is_finite() && i.reconnect_max_s > 0.0 && i.reconnect_max_s <= 1.0)
-        {
+        if !(i.reconnect_max_s.is_finite() && i.reconnect_max_s > 0.0 && i.reconnect_max_s <= 1.0) {
             return Err((
                 "input.reconnect_max_s".into(),
                 "must be > 0 and ≤ 1 (seconds)".into(),
@@ -451,10 +466,7 @@ impl Config {
                     ("label", i.label.is_some()),
                 ] {
                     if set {
-                        return Err((
-                            format!("input.{k}"),
-                            "only for format = \"text\"".into(),
-                        ));
+                        return Err((format!("input.{k}"), "only for format = \"text\"".into()));
                     }
                 }
             }
@@ -674,8 +686,14 @@ path = "state.json"
     fn config_good_resolves_paths_and_maps() {
         let c = parse(GOOD).expect("good");
         assert_eq!(c.source(), Source::Port(PathBuf::from("/etc/tty0")));
-        assert_eq!(c.output.file.as_deref(), Some(Path::new("/etc/params.json")));
-        assert_eq!(c.output.socket.as_deref(), Some(Path::new("/run/accelcal/s.sock")));
+        assert_eq!(
+            c.output.file.as_deref(),
+            Some(Path::new("/etc/params.json"))
+        );
+        assert_eq!(
+            c.output.socket.as_deref(),
+            Some(Path::new("/run/accelcal/s.sock"))
+        );
         assert_eq!(c.state.path, PathBuf::from("/etc/state.json"));
         let cc = c.core_config();
         assert_eq!(cc.fit.g, 9.81);
@@ -685,11 +703,23 @@ path = "state.json"
     #[test]
     fn config_errors_name_place_and_key() {
         let e = parse(&GOOD.replace("baud = 115200", "baud = 115200\nbogus = 1")).unwrap_err();
-        assert_eq!((e.line, e.column, e.key.as_str()), (5, 1, "input.bogus"), "{e}");
+        assert_eq!(
+            (e.line, e.column, e.key.as_str()),
+            (5, 1, "input.bogus"),
+            "{e}"
+        );
         let e = parse(&GOOD.replace("baud = 115200", "baud = \"fast\"")).unwrap_err();
-        assert_eq!((e.line, e.column, e.key.as_str()), (4, 8, "input.baud"), "{e}");
+        assert_eq!(
+            (e.line, e.column, e.key.as_str()),
+            (4, 8, "input.baud"),
+            "{e}"
+        );
         let e = parse(&GOOD.replace("port = \"tty0\"\n", "")).unwrap_err();
-        assert_eq!((e.line, e.column, e.key.as_str()), (2, 1, "input.port"), "{e}");
+        assert_eq!(
+            (e.line, e.column, e.key.as_str()),
+            (2, 1, "input.port"),
+            "{e}"
+        );
         let e = parse(&GOOD.replace("[state]\npath = \"state.json\"", "")).unwrap_err();
         assert_eq!(e.key, "state", "{e}");
         let e = parse(&GOOD.replace("t,x,y,z", "t,x,x,z")).unwrap_err();
@@ -700,5 +730,84 @@ path = "state.json"
     fn config_line_col_counts_characters() {
         assert_eq!(line_col("a\nbé=1", 5), (2, 3));
         assert_eq!(line_col("", 3), (1, 1));
+    }
+}
+
+#[cfg(test)]
+mod example {
+    use super::*;
+
+    const EXAMPLE: &str = include_str!("../config/accelcal.toml");
+
+    #[test]
+    fn config_example_parses_and_shows_every_key() {
+        let c = Config::parse(
+            EXAMPLE,
+            Path::new("config/accelcal.toml"),
+            Path::new("config"),
+        )
+        .expect("the example parses");
+        assert!(matches!(c.source(), Source::Port(_)));
+        // Every key of every table, set or commented out.
+        let keys = [
+            "port",
+            "vid",
+            "pid",
+            "serial",
+            "file",
+            "pace",
+            "exit_on_eof",
+            "baud",
+            "data_bits",
+            "parity",
+            "stop_bits",
+            "exclusive",
+            "reconnect_max_s",
+            "format",
+            "columns",
+            "rate_hz",
+            "time_unit",
+            "label",
+            "window_s",
+            "min_hold_s",
+            "k",
+            "abs_threshold",
+            "trim_s",
+            "merge_deg",
+            "same_deg",
+            "cover_deg",
+            "g",
+            "latitude_deg",
+            "height_m",
+            "min_poses",
+            "outlier_sigma",
+            "folds",
+            "max_iterations",
+            "sigma_offset_ms2",
+            "sigma_scale_rel",
+            "sigma_angle_deg",
+            "holdout_rel",
+            "socket",
+            "tcp",
+            "client_queue",
+            "path",
+            "max_bytes",
+            "keep",
+            "level",
+        ];
+        for k in keys {
+            let shown = EXAMPLE.lines().any(|l| {
+                let l = l.trim_start_matches('#').trim_start();
+                l.split('=').next().map(str::trim) == Some(k)
+            });
+            assert!(shown, "config/accelcal.toml does not show `{k}`");
+        }
+        // And the struct has no key the list above forgot.
+        let toml = toml::to_string(&c).expect("serialises");
+        for line in toml.lines() {
+            if let Some((k, _)) = line.split_once(" = ") {
+                assert!(keys.contains(&k.trim()), "key `{k}` missing from the list");
+            }
+        }
     }
 }

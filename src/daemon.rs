@@ -379,7 +379,11 @@ impl Daemon {
                         };
                         w.set(body.into_bytes());
                     }
-                    tracing::info!(state = f.state.as_str(), poses = f.params.poses, "fit published");
+                    tracing::info!(
+                        state = f.state.as_str(),
+                        poses = f.params.poses,
+                        "fit published"
+                    );
                 }
                 _ => {}
             }

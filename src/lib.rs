@@ -8,10 +8,10 @@
 pub mod cmd;
 pub mod config;
 pub mod daemon;
-pub mod io;
 pub mod decode;
 pub mod fit;
 pub mod frame;
+pub mod io;
 pub mod model;
 pub mod params_doc;
 pub mod pipeline;

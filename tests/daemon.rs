@@ -109,7 +109,10 @@ fn daemon_survives_unplug_replug_without_losing_poses() {
         let back = Instant::now();
         wait_connected(&mut c);
         let took = back.elapsed();
-        assert!(took < Duration::from_millis(1300), "reconnect took {took:?}");
+        assert!(
+            took < Duration::from_millis(1300),
+            "reconnect took {took:?}"
+        );
         assert_eq!(state_poses(&d.path().join("state.json")), Some(expected));
     }
     let fit = c.wait("final fit", T, |v| {
@@ -186,7 +189,10 @@ fn kill_nine(kills: usize, seed: u64) {
         assert!(on_disk >= before, "kill {k}: {on_disk} < {before}");
         daemon = Daemon::start(&cfg, &[]);
         let resumed = resumed_poses(&daemon);
-        assert_eq!(resumed, on_disk, "kill {k}: resumed {resumed}, file had {on_disk}");
+        assert_eq!(
+            resumed, on_disk,
+            "kill {k}: resumed {resumed}, file had {on_disk}"
+        );
         assert!(resumed >= last, "pose count went down");
         last = resumed;
     }
@@ -274,8 +280,8 @@ fn accelcal(args: &[&str]) -> (i32, String) {
 #[test]
 fn daemon_bad_config_names_file_line_column_and_key() {
     let d = tempdir();
-    let good = std::fs::read_to_string(config(d.path(), &d.path().join("tty"), "", ""))
-        .expect("config");
+    let good =
+        std::fs::read_to_string(config(d.path(), &d.path().join("tty"), "", "")).expect("config");
     let cases = [
         (
             good.replace("baud = 115200", "baud = 115200\nspeed = 9600"),

@@ -50,7 +50,10 @@ pub struct Hub {
 impl Hub {
     pub fn add(&mut self, c: Client) {
         tracing::info!(peer = %c.peer, clients = self.clients.len() + 1, "client connected");
-        for l in [&self.latest_status, &self.latest_fit].into_iter().flatten() {
+        for l in [&self.latest_status, &self.latest_fit]
+            .into_iter()
+            .flatten()
+        {
             if c.tx.try_send(l.clone()).is_err() {
                 return;
             }

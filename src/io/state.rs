@@ -39,7 +39,9 @@ pub enum StateError {
         found: String,
         want: String,
     },
-    #[error("{path}: the saved poses are for model `{found}`, not `{MODEL}`; start over with --fresh")]
+    #[error(
+        "{path}: the saved poses are for model `{found}`, not `{MODEL}`; start over with --fresh"
+    )]
     Model { path: String, found: String },
     #[error("{path}: the saved poses were read with another input format ({found}); start over with --fresh")]
     Format { path: String, found: String },

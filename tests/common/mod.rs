@@ -401,6 +401,9 @@ pub fn resumed_poses(d: &Daemon) -> usize {
         let log = d.log_text();
         let i = log.find("resuming poses=")?;
         let rest = &log[i + "resuming poses=".len()..];
-        rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+        rest.split(|c: char| !c.is_ascii_digit())
+            .next()?
+            .parse()
+            .ok()
     })
 }

@@ -306,7 +306,8 @@ impl Daemon {
             InputMsg::Disconnected(why) => {
                 tracing::warn!(reason = %why, "disconnected");
                 if let Some(r) = self.recorder.as_mut() {
-                    let _ = r.mark_gap();
+                    let text = matches!(self.cfg.input.format, crate::config::Format::Text);
+                    let _ = r.mark_gap(text);
                 }
                 self.connection = Connection::Disconnected {
                     since: SystemTime::now(),

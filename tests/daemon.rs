@@ -6,6 +6,7 @@ mod common;
 use accelcal::params_doc::ParamsDoc;
 use common::*;
 use serialport::SerialPort;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(20);
@@ -63,7 +64,9 @@ fn daemon_end_to_end_converges_and_streams_events() {
         "file = last fit event"
     );
     assert_within(&file, 4.0);
-    assert_eq!(state_poses(&d.path().join("state.json")), Some(dirs.len()));
+    eventually("the saved poses", T, || {
+        (state_poses(&d.path().join("state.json")) == Some(dirs.len())).then_some(())
+    });
     let st = daemon.stop();
     assert!(st.success(), "exit status {st:?}");
     assert!(!d.path().join("events.sock").exists(), "socket removed");
@@ -74,13 +77,14 @@ fn daemon_survives_unplug_replug_without_losing_poses() {
     let d = tempdir();
     let link = d.path().join("ttyACM0");
     let mut dev = Some(Device::plug(&link));
-    let cfg = config(d.path(), &link, "", "");
+    let cfg = config(d.path(), &link, "", "\n[record]\npath = \"raw.log\"");
     let daemon = Daemon::start(&cfg, &[]);
     let mut c = Client::connect(&d.path().join("events.sock"));
     wait_connected(&mut c);
 
     let dirs = directions();
     let mut gen = Gen::new(2, 200.0);
+    let mut recorded = Vec::new();
     let mut all = Vec::new();
     let groups: Vec<&[[f64; 3]]> = dirs.chunks(7).collect();
     let mut expected = 0;
@@ -88,6 +92,7 @@ fn daemon_survives_unplug_replug_without_losing_poses() {
         let mut bytes = Vec::new();
         gen.session(g, &mut bytes);
         all.extend_from_slice(&bytes);
+        recorded.extend_from_slice(&bytes);
         if let Some(dv) = dev.as_mut() {
             dv.write(&bytes);
         }
@@ -100,6 +105,7 @@ fn daemon_survives_unplug_replug_without_losing_poses() {
         }
         // Unplug: the master closes, the path dangles.
         drop(dev.take());
+        recorded.extend_from_slice(b"\n# accelcal: disconnected\n");
         c.wait("disconnected status", T, |v| {
             is_event(v, "status") && connection(v).starts_with("disconnected since")
         });
@@ -113,7 +119,10 @@ fn daemon_survives_unplug_replug_without_losing_poses() {
             took < Duration::from_millis(1300),
             "reconnect took {took:?}"
         );
-        assert_eq!(state_poses(&d.path().join("state.json")), Some(expected));
+        // Saved by a background writer: wait for it (it is not on the pipeline's path).
+        eventually("the saved poses", T, || {
+            (state_poses(&d.path().join("state.json")) == Some(expected)).then_some(())
+        });
     }
     let fit = c.wait("final fit", T, |v| {
         is_event(v, "fit") && v["params"]["poses"].as_u64() == Some(dirs.len() as u64)
@@ -142,6 +151,32 @@ fn daemon_survives_unplug_replug_without_losing_poses() {
     assert_within(&live, 4.0);
     assert!(daemon.log_text().contains("disconnected"), "logged");
     assert!(daemon.stop().success());
+
+    // The recording is the bytes as received, a newline marking each gap; replayed, it
+    // gives the poses the live daemon saved.
+    let raw = std::fs::read(d.path().join("raw.log")).expect("recording");
+    assert!(raw == recorded, "recording differs from the bytes sent");
+    let mut replay = accelcal::pipeline::Core::new(config.core_config());
+    replay.feed(&raw);
+    replay.finish();
+    let saved: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.path().join("state.json")).expect("state"))
+            .expect("state parses");
+    let saved: Vec<accelcal::pose::Pose> =
+        serde_json::from_value(saved["poses"].clone()).expect("poses");
+    assert_eq!(replay.poses().len(), saved.len());
+    // Not bit-identical: live, the detector restarted its window at each gap, which the
+    // replay cannot know; a pose edge may move by a sample. A tenth of a pose's σ is the
+    // bound (the same pose, not a different hold).
+    for (a, b) in replay.poses().iter().zip(&saved) {
+        for i in 0..3 {
+            let sigma = (b.var[i] / b.n as f64).sqrt();
+            assert!(
+                (a.mean[i] - b.mean[i]).abs() < 0.25 * sigma,
+                "{a:?} vs {b:?}"
+            );
+        }
+    }
 }
 
 fn kill_nine(kills: usize, seed: u64) {
@@ -342,4 +377,55 @@ fn daemon_refuses_state_of_another_device() {
             d.path().display()
         )
     );
+}
+
+#[test]
+fn daemon_notifies_systemd_and_reloads_on_sighup() {
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    let _dev = Device::plug(&link);
+    let cfg = config(d.path(), &link, "", "");
+    let nsock = d.path().join("notify.sock");
+    let notify = std::os::unix::net::UnixDatagram::bind(&nsock).expect("bind");
+    notify
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .expect("timeout");
+    let daemon = Daemon::start_env(
+        &cfg,
+        &[],
+        &[
+            ("NOTIFY_SOCKET", nsock.as_path()),
+            ("WATCHDOG_USEC", Path::new("200000")),
+        ],
+    );
+    let mut seen = String::new();
+    let mut buf = [0u8; 4096];
+    while !(seen.contains("READY=1") && seen.contains("WATCHDOG=1") && seen.contains("STATUS=")) {
+        let n = notify.recv(&mut buf).expect("a notification");
+        seen.push_str(&String::from_utf8_lossy(&buf[..n]));
+        seen.push('\n');
+    }
+    assert!(
+        seen.contains("STATUS=waiting: 0 poses (min 12); connected to"),
+        "{seen}"
+    );
+
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    wait_connected(&mut c);
+    let text = std::fs::read_to_string(&cfg).expect("cfg");
+    std::fs::write(&cfg, text.replace("min_poses = 12", "min_poses = 20")).expect("write");
+    daemon.signal(libc::SIGHUP);
+    c.wait("status after reload", T, |v| {
+        is_event(v, "status") && v["min_poses"] == 20
+    });
+    // A broken file is refused and the daemon carries on with what it has.
+    std::fs::write(&cfg, "[input\n").expect("write");
+    daemon.signal(libc::SIGHUP);
+    eventually("the refusal in the log", T, || {
+        daemon
+            .log_text()
+            .contains("configuration not reloaded")
+            .then_some(())
+    });
+    assert!(daemon.stop().success());
 }

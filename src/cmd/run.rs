@@ -37,7 +37,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         .enable_all()
         .max_blocking_threads(4)
         .build()?;
-    rt.block_on(crate::daemon::run(
+    let result = rt.block_on(crate::daemon::run(
         cfg,
         crate::daemon::Options {
             config_path: Some(a.config),
@@ -45,6 +45,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             signals: true,
             shutdown: None,
         },
-    ))?;
+    ));
+    // A stdin reader blocked in read(2) cannot be cancelled; do not wait for it.
+    rt.shutdown_timeout(std::time::Duration::from_millis(200));
+    result?;
     Ok(ExitCode::SUCCESS)
 }

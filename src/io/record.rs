@@ -1,8 +1,8 @@
 //! Raw recording of the input bytes, so a session can be replayed through `accelcal fit` or
 //! `input.file` and give the same poses. Rotated by size: `path` is the newest,
 //! `path.1` … `path.<keep>` older (replay `cat path.N … path.1 path`). Rotation happens only
-//! between reads, never inside a chunk, and a disconnect is marked by a newline so that a
-//! partial text line before the gap cannot join the first line after it (the live decoder
+//! between reads, never inside a chunk, and a disconnect in a text stream is marked by a comment line
+//! so that a partial line before the gap cannot join the first line after it (the live decoder
 //! drops that partial line; the replay counts it as one bad line).
 
 use std::fs::{File, OpenOptions};
@@ -74,8 +74,15 @@ impl Recorder {
         Ok(())
     }
 
-    pub fn mark_gap(&mut self) -> std::io::Result<()> {
-        self.write(b"\n")
+    /// A disconnect. Text: end any partial line and leave a comment line (decoders skip it;
+    /// a reader of the log sees where the gaps were). Binary formats get nothing: the frame
+    /// decoder re-synchronises on the next header anyway.
+    pub fn mark_gap(&mut self, text: bool) -> std::io::Result<()> {
+        if text {
+            self.write(b"\n# accelcal: disconnected\n")
+        } else {
+            Ok(())
+        }
     }
 
     pub fn path(&self) -> &Path {

@@ -184,6 +184,10 @@ pub struct Daemon {
 
 impl Daemon {
     pub fn start(config: &Path, extra: &[&str]) -> Daemon {
+        Self::start_env(config, extra, &[])
+    }
+
+    pub fn start_env(config: &Path, extra: &[&str], env: &[(&str, &Path)]) -> Daemon {
         let log = config.with_extension(format!("log{}", std::process::id()));
         let log = {
             let mut n = 0;
@@ -201,6 +205,7 @@ impl Daemon {
             .arg("--config")
             .arg(config)
             .args(extra)
+            .envs(env.iter().map(|(k, v)| (*k, *v)))
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(f)

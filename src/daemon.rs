@@ -9,7 +9,7 @@
 //! - a client that does not read is dropped, not waited for.
 
 use crate::config::Config;
-use crate::io::atomic::Persisted;
+use crate::io::atomic::{LockFile, Persisted};
 use crate::io::record::Recorder;
 use crate::io::serial::{self, InputMsg, InputSpec};
 use crate::io::socket::{self, Client, Hub, Listener};
@@ -169,6 +169,7 @@ struct Daemon {
     connection: Connection,
     ready: bool,
     events: Vec<Event>,
+    _lock: LockFile,
 }
 
 fn params_writer(cfg: &Config) -> Option<Persisted> {
@@ -203,7 +204,9 @@ async fn listeners(
                 .await
                 .map_err(|e| anyhow::anyhow!("{a}: {e}"))?,
         );
-        tracing::info!(tcp = %a, "listening");
+        if let Some(l) = v.last() {
+            tracing::info!(tcp = %l.local_addr().unwrap_or_else(|| a.clone()), "listening");
+        }
     }
     Ok(v)
 }
@@ -212,6 +215,13 @@ impl Daemon {
     async fn start(cfg: Config, fresh: bool) -> anyhow::Result<Daemon> {
         let device = cfg.source().identity();
         let core_cfg = cfg.core_config();
+        let lock_path = {
+            let mut s = cfg.state.path.clone().into_os_string();
+            s.push(".lock");
+            PathBuf::from(s)
+        };
+        let lock = LockFile::acquire(&lock_path)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", lock_path.display()))?;
         let poses = if fresh {
             tracing::info!("--fresh: starting with no poses");
             Vec::new()
@@ -247,6 +257,7 @@ impl Daemon {
             connection: Connection::Starting,
             ready: false,
             events: Vec::new(),
+            _lock: lock,
         };
         // Saving at once makes `--fresh` stick and records the device identity.
         d.save_state();

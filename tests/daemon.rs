@@ -384,7 +384,7 @@ fn daemon_notifies_systemd_and_reloads_on_sighup() {
     let d = tempdir();
     let link = d.path().join("ttyACM0");
     let _dev = Device::plug(&link);
-    let cfg = config(d.path(), &link, "", "");
+    let cfg = config(d.path(), &link, "", "tcp = \"127.0.0.1:0\"");
     let nsock = d.path().join("notify.sock");
     let notify = std::os::unix::net::UnixDatagram::bind(&nsock).expect("bind");
     notify
@@ -412,6 +412,28 @@ fn daemon_notifies_systemd_and_reloads_on_sighup() {
 
     let mut c = Client::connect(&d.path().join("events.sock"));
     wait_connected(&mut c);
+
+    // The TCP stream: a newcomer gets the latest status first.
+    let addr = eventually("the tcp address in the log", T, || {
+        let log = daemon.log_text();
+        let i = log.find("listening tcp=")?;
+        Some(log[i + 14..].lines().next()?.trim().to_string())
+    });
+    let tcp = std::net::TcpStream::connect(&addr).expect("tcp connect");
+    tcp.set_read_timeout(Some(T)).expect("timeout");
+    let mut line = String::new();
+    std::io::BufRead::read_line(&mut std::io::BufReader::new(tcp), &mut line).expect("a line");
+    let v: serde_json::Value = serde_json::from_str(&line).expect("json");
+    assert_eq!(v["event"], "status");
+
+    // A second daemon on the same state file is refused.
+    let (code, err) = accelcal(&["run", "--config", cfg.to_str().expect("utf-8")]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("another accelcal daemon is using this state file"),
+        "{err}"
+    );
+
     let text = std::fs::read_to_string(&cfg).expect("cfg");
     std::fs::write(&cfg, text.replace("min_poses = 12", "min_poses = 20")).expect("write");
     daemon.signal(libc::SIGHUP);
@@ -428,4 +450,51 @@ fn daemon_notifies_systemd_and_reloads_on_sighup() {
             .then_some(())
     });
     assert!(daemon.stop().success());
+}
+
+#[test]
+fn daemon_replays_a_file_or_stdin_and_exits() {
+    let d = tempdir();
+    let dirs = directions();
+    let mut bytes = Vec::new();
+    Gen::new(6, 200.0).session(&dirs, &mut bytes);
+    std::fs::write(d.path().join("session.log"), &bytes).expect("log");
+    let base = config(d.path(), Path::new("unused"), "", "");
+    let text = std::fs::read_to_string(&base).expect("cfg");
+    let file_cfg = d.path().join("file.toml");
+    std::fs::write(
+        &file_cfg,
+        text.replace("port = \"unused\"", "file = \"session.log\""),
+    )
+    .expect("cfg");
+    let mut daemon = Daemon::start(&file_cfg, &[]);
+    let st = wait_timeout(&mut daemon.child, T).expect("exits at the end of the file");
+    assert!(st.success(), "{st:?}: {}", daemon.log_text());
+    let from_file = ParamsDoc::load(&d.path().join("params.json")).expect("params");
+    assert_eq!(from_file.poses, dirs.len());
+    assert_within(&from_file, 4.0);
+
+    let stdin_cfg = d.path().join("stdin.toml");
+    std::fs::write(
+        &stdin_cfg,
+        text.replace("port = \"unused\"", "port = \"-\"")
+            .replace("state.json", "state-stdin.json")
+            .replace("params.json", "params-stdin.json"),
+    )
+    .expect("cfg");
+    let mut child = std::process::Command::new(BIN)
+        .args(["run", "--config", stdin_cfg.to_str().expect("utf-8")])
+        .stdin(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn");
+    {
+        use std::io::Write;
+        let mut i = child.stdin.take().expect("stdin");
+        i.write_all(&bytes).expect("write stdin");
+    }
+    let st = wait_timeout(&mut child, T).expect("exits at the end of stdin");
+    assert!(st.success());
+    let from_stdin = ParamsDoc::load(&d.path().join("params-stdin.json")).expect("params");
+    assert_eq!(from_stdin, from_file, "same bytes, same parameters");
 }

@@ -85,6 +85,9 @@ impl Persisted {
                 }
                 let i2 = inner.clone();
                 let _ = tokio::task::spawn_blocking(move || i2.write_latest()).await;
+                if Arc::strong_count(&inner) == 1 {
+                    return;
+                }
             }
         });
         p
@@ -173,5 +176,39 @@ mod tests {
         }
         w.flush().await.expect("flush");
         assert_eq!(std::fs::read_to_string(&p).expect("read"), "99");
+    }
+}
+
+/// An exclusive lock held for the life of the daemon: two daemons on one state file would
+/// each overwrite the other's poses. `flock` is released by the kernel when the process dies
+/// (`kill -9` included), so a stale lock file never blocks a restart.
+pub struct LockFile {
+    _file: File,
+}
+
+impl LockFile {
+    pub fn acquire(path: &Path) -> std::io::Result<LockFile> {
+        use std::os::fd::AsRawFd;
+        let f = OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .mode(0o644)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+            .open(path)?;
+        // SAFETY: flock on an fd we own.
+        let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+        if r != 0 {
+            let e = std::io::Error::last_os_error();
+            return Err(if e.kind() == std::io::ErrorKind::WouldBlock {
+                std::io::Error::new(
+                    std::io::ErrorKind::WouldBlock,
+                    "another accelcal daemon is using this state file",
+                )
+            } else {
+                e
+            });
+        }
+        Ok(LockFile { _file: f })
     }
 }

@@ -97,6 +97,14 @@ impl Hub {
 pub struct Listener {
     accept: AbortHandle,
     path: Option<PathBuf>,
+    local: Option<String>,
+}
+
+impl Listener {
+    /// The bound TCP address (port 0 in the config picks a free one).
+    pub fn local_addr(&self) -> Option<String> {
+        self.local.clone()
+    }
 }
 
 impl Drop for Listener {
@@ -154,6 +162,7 @@ pub fn listen_unix(
     Ok(Listener {
         accept,
         path: Some(path.to_path_buf()),
+        local: None,
     })
 }
 
@@ -163,6 +172,7 @@ pub async fn listen_tcp(
     joins: mpsc::UnboundedSender<Client>,
 ) -> std::io::Result<Listener> {
     let l = tokio::net::TcpListener::bind(addr).await?;
+    let local = l.local_addr().ok().map(|a| a.to_string());
     let accept = tokio::spawn(async move {
         loop {
             match l.accept().await {
@@ -180,5 +190,9 @@ pub async fn listen_tcp(
         }
     })
     .abort_handle();
-    Ok(Listener { accept, path: None })
+    Ok(Listener {
+        accept,
+        path: None,
+        local,
+    })
 }

@@ -400,7 +400,8 @@ fn daemon_notifies_systemd_and_reloads_on_sighup() {
     );
     let mut seen = String::new();
     let mut buf = [0u8; 4096];
-    while !(seen.contains("READY=1") && seen.contains("WATCHDOG=1") && seen.contains("STATUS=")) {
+    let connected = "STATUS=waiting: 0 poses (min 12); connected to";
+    while !(seen.contains("READY=1") && seen.contains("WATCHDOG=1") && seen.contains(connected)) {
         let n = notify.recv(&mut buf).expect("a notification");
         seen.push_str(&String::from_utf8_lossy(&buf[..n]));
         seen.push('\n');

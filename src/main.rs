@@ -18,12 +18,15 @@ struct Cli {
 enum Command {
     /// Worst-case |a| error from ignoring axis non-orthogonality (the seed's estimate).
     Bound(accelcal::cmd::bound::Args),
+    /// Calibrate from a log file (text, WitMotion…), through the same core as the daemon.
+    Fit(accelcal::cmd::fit::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Bound(a) => accelcal::cmd::bound::run(a),
+        Command::Fit(a) => accelcal::cmd::fit::run(a),
     };
     accelcal::cmd::finish(result)
 }

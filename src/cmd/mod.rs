@@ -4,6 +4,7 @@
 use std::process::ExitCode;
 
 pub mod bound;
+pub mod fit;
 
 /// Print an error the way ripgrep does — `accelcal: <what>: <why>` on one line — and map it to
 /// exit code 2 (usage/config/input errors); a command that completed but failed its goal returns

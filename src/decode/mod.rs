@@ -255,6 +255,9 @@ pub struct DecodeStats {
     pub garbage_bytes: u64,
     /// Valid WitMotion frames of other types (gyro, angle…): expected, not errors.
     pub other_frames: u64,
+    /// Where the first bad input was, e.g. "line 1234: not a number", so a user can look.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_error: Option<String>,
 }
 
 impl DecodeStats {
@@ -375,6 +378,7 @@ mod tests {
             bad_checksum: 5,
             garbage_bytes: 6,
             other_frames: 7,
+            first_error: None,
         };
         assert_eq!(s.errors(), 21);
         let j = serde_json::to_string(&s).expect("json");

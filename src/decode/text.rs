@@ -35,6 +35,8 @@ pub struct TextDecoder {
     carry: Vec<u8>,
     /// Inside an overlong line: drop everything until the next newline.
     discarding: bool,
+    /// Lines seen so far (1-based number of the line being decoded), for `first_error`.
+    line_no: u64,
     stats: DecodeStats,
 }
 
@@ -67,12 +69,14 @@ impl TextDecoder {
                 .map(|l| l.as_bytes().into()),
             carry: Vec::new(),
             discarding: false,
+            line_no: 0,
             stats: DecodeStats::default(),
         }
     }
 
     /// Decodes one complete line (without its `\n`).
     fn line(&mut self, line: &[u8], out: &mut Vec<Frame>) {
+        self.line_no += 1;
         let mut s = trim_end(line);
         s = trim_blanks(s);
         if s.is_empty() || s[0] == b'#' {
@@ -121,9 +125,25 @@ impl TextDecoder {
                 });
                 self.stats.frames += 1;
             }
-            Err(LineError::FieldCount) => self.stats.bad_field_count += 1,
-            Err(LineError::Number) => self.stats.bad_number += 1,
-            Err(LineError::NonFinite) => self.stats.non_finite += 1,
+            Err(e) => {
+                let what = match e {
+                    LineError::FieldCount => {
+                        self.stats.bad_field_count += 1;
+                        "wrong number of fields"
+                    }
+                    LineError::Number => {
+                        self.stats.bad_number += 1;
+                        "a field is not a number"
+                    }
+                    LineError::NonFinite => {
+                        self.stats.non_finite += 1;
+                        "a field is NaN or infinite"
+                    }
+                };
+                if self.stats.first_error.is_none() {
+                    self.stats.first_error = Some(format!("line {}: {what}", self.line_no));
+                }
+            }
         }
     }
 
@@ -229,6 +249,7 @@ impl Decoder for TextDecoder {
                 match find_newline(rest) {
                     Some(k) => {
                         self.discarding = false;
+                        self.line_no += 1;
                         rest = &rest[k + 1..];
                     }
                     None => return,
@@ -628,6 +649,7 @@ a/g:\t-1200\t310\t16010\t-11\t6\t2\r\n";
                 bad_number: 4,
                 non_finite: 3,
                 overlong_line: 1,
+                first_error: Some("line 5: wrong number of fields".into()),
                 ..DecodeStats::default()
             }
         );

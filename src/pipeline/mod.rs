@@ -165,6 +165,9 @@ impl Core {
         s.bad_checksum += d.bad_checksum;
         s.garbage_bytes += d.garbage_bytes;
         s.other_frames += d.other_frames;
+        if s.first_error.is_none() {
+            s.first_error = d.first_error.clone();
+        }
         s
     }
 

@@ -1,0 +1,248 @@
+//! `accelcal fit FILE…`: offline calibration of a log, through the same core as the daemon.
+
+use crate::decode::{Columns, FormatSpec, TextSpec};
+use crate::model::Gravity;
+use crate::pipeline::{Core, CoreConfig, Event};
+use anyhow::{bail, Context};
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Log file(s); several files form one session (poses pooled).
+    #[arg(required = true)]
+    pub files: Vec<PathBuf>,
+    /// text | witmotion | auto (by content).
+    #[arg(long, default_value = "auto")]
+    pub format: String,
+    /// Field map for text logs, e.g. `t,x,y,z` or `x,y,z,_,_,_` (`_` skips a field).
+    #[arg(long)]
+    pub columns: Option<String>,
+    /// Nominal sample rate for logs without a time column (Hz). Default: the log's `Fs,` line, else 100.
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Local gravity (m/s²). Default 9.80665, or from --latitude-deg/--height-m.
+    #[arg(long)]
+    pub g: Option<f64>,
+    /// Compute g from WGS-84 normal gravity at this latitude (degrees)…
+    #[arg(long, requires = "height_m")]
+    pub latitude_deg: Option<f64>,
+    /// …and ellipsoidal height (m).
+    #[arg(long)]
+    pub height_m: Option<f64>,
+    /// Refit once this many poses are in the set (at least 10).
+    #[arg(long, default_value_t = 10)]
+    pub min_poses: usize,
+    /// Poses closer than this (degrees) are one orientation: averaged if the same position,
+    /// otherwise the better-measured one is kept.
+    #[arg(long)]
+    pub merge_deg: Option<f64>,
+    /// Write the parameters here too (JSON, or TOML if the name ends in .toml).
+    #[arg(long)]
+    pub output: Option<PathBuf>,
+    /// Print the parameters document as JSON instead of TOML + summary.
+    #[arg(long)]
+    pub json: bool,
+    /// Also print every core event (JSON lines) on stderr, as the daemon's socket would.
+    #[arg(long)]
+    pub events: bool,
+}
+
+pub fn gravity_from(g: Option<f64>, lat: Option<f64>, h: Option<f64>) -> anyhow::Result<Gravity> {
+    Ok(match (g, lat, h) {
+        (Some(_), Some(_), _) => bail!("give either --g or --latitude-deg/--height-m, not both"),
+        (Some(g), None, _) => {
+            if !(g.is_finite() && (9.7..=9.9).contains(&g)) {
+                bail!("--g {g} is not a plausible local gravity (9.7–9.9 m/s²)");
+            }
+            Gravity::Given { g }
+        }
+        (None, Some(lat), h) => {
+            let h = h.unwrap_or(0.0);
+            if !(lat.is_finite() && (-90.0..=90.0).contains(&lat)) {
+                bail!("--latitude-deg {lat} is not between −90 and 90");
+            }
+            if !(h.is_finite() && (-500.0..=10000.0).contains(&h)) {
+                bail!("--height-m {h} is not between −500 and 10000");
+            }
+            Gravity::Location { latitude_deg: lat, height_m: h }
+        }
+        (None, None, _) => Gravity::Standard,
+    })
+}
+
+/// Guess the format from the first bytes: WitMotion frames, or the field count of the first
+/// numeric text line.
+fn sniff(head: &[u8], columns: Option<&str>, rate: Option<f64>) -> anyhow::Result<FormatSpec> {
+    if let Some(c) = columns {
+        let cols = Columns::parse(c).map_err(|e| anyhow::anyhow!("--columns {c:?}: {e}"))?;
+        return Ok(FormatSpec::Text(TextSpec { rate_hz: rate, ..TextSpec::new(cols) }));
+    }
+    let wit = head.windows(11).filter(|w| w[0] == 0x55 && w[1] == 0x51 && w[..10].iter().map(|b| *b as u32).sum::<u32>() as u8 == w[10]).count();
+    if wit >= 3 {
+        return Ok(FormatSpec::WitMotion { rate_hz: rate.unwrap_or(crate::decode::DEFAULT_RATE_HZ) });
+    }
+    let text = String::from_utf8_lossy(head);
+    for line in text.lines() {
+        let t = line.trim();
+        if !t.starts_with(|c: char| c.is_ascii_digit() || c == '-' || c == '+' || c == '.') {
+            continue;
+        }
+        let n = t.split(|c: char| c == ',' || c == ';' || c == '\t' || c == ' ').filter(|f| !f.is_empty()).count();
+        let spec = match n {
+            3 => "x,y,z",
+            4 => "t,x,y,z",
+            6 => "x,y,z,_,_,_",
+            7 => "t,x,y,z,_,_,_",
+            _ => continue,
+        };
+        let cols = Columns::parse(spec).map_err(|e| anyhow::anyhow!("{e}"))?;
+        return Ok(FormatSpec::Text(TextSpec { rate_hz: rate, ..TextSpec::new(cols) }));
+    }
+    bail!("cannot tell the format: no WitMotion frames and no line of 3, 4, 6 or 7 numbers in the first {} bytes (give --format/--columns)", head.len())
+}
+
+pub fn format_spec(arg: &str, head: &[u8], columns: Option<&str>, rate: Option<f64>) -> anyhow::Result<FormatSpec> {
+    match arg {
+        "auto" => sniff(head, columns, rate),
+        "text" => sniff(head, Some(columns.unwrap_or("t,x,y,z")), rate),
+        "witmotion" => Ok(FormatSpec::WitMotion { rate_hz: rate.unwrap_or(crate::decode::DEFAULT_RATE_HZ) }),
+        other => bail!("--format {other:?}: expected auto, text or witmotion"),
+    }
+}
+
+/// What a log run produced, for the command and for tests that compare live with replay.
+pub struct LogRun {
+    pub core: Core,
+    pub events: usize,
+    pub bytes: u64,
+}
+
+/// Stream the files through one core (constant memory: 64 KiB at a time).
+pub fn run_files(files: &[PathBuf], cfg: CoreConfig, mut on_event: impl FnMut(&Event)) -> anyhow::Result<LogRun> {
+    let mut core = Core::new(cfg);
+    let mut buf = vec![0u8; 64 * 1024];
+    let mut events = Vec::new();
+    let mut count = 0usize;
+    let mut bytes = 0u64;
+    for (i, path) in files.iter().enumerate() {
+        let mut f = std::fs::File::open(path).with_context(|| path.display().to_string())?;
+        loop {
+            let n = f.read(&mut buf).with_context(|| path.display().to_string())?;
+            if n == 0 {
+                break;
+            }
+            bytes += n as u64;
+            events.clear();
+            core.feed_into(&buf[..n], &mut events);
+            count += events.len();
+            events.iter().for_each(&mut on_event);
+        }
+        // Between files the stream breaks: nothing spans two files.
+        let ev = if i + 1 == files.len() { core.finish() } else { core.disconnected() };
+        count += ev.len();
+        ev.iter().for_each(&mut on_event);
+    }
+    Ok(LogRun { core, events: count, bytes })
+}
+
+fn read_head(path: &Path) -> anyhow::Result<Vec<u8>> {
+    let mut f = std::fs::File::open(path).with_context(|| path.display().to_string())?;
+    let mut head = vec![0u8; 16 * 1024];
+    let mut n = 0;
+    while n < head.len() {
+        let k = f.read(&mut head[n..]).with_context(|| path.display().to_string())?;
+        if k == 0 {
+            break;
+        }
+        n += k;
+    }
+    head.truncate(n);
+    Ok(head)
+}
+
+pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    let gravity = gravity_from(a.g, a.latitude_deg, a.height_m)?;
+    let first = &a.files[0];
+    let head = read_head(first)?;
+    if head.is_empty() {
+        bail!("{}: the file is empty", first.display());
+    }
+    let format = format_spec(&a.format, &head, a.columns.as_deref(), a.rate).with_context(|| first.display().to_string())?;
+    let mut cfg = CoreConfig { format, min_poses: a.min_poses, g_source: gravity.describe(), ..CoreConfig::default() };
+    cfg.fit.g = gravity.value();
+    if let Some(m) = a.merge_deg {
+        if !(m.is_finite() && (0.0..=45.0).contains(&m)) {
+            bail!("--merge-deg {m}: expected 0 to 45 degrees");
+        }
+        cfg.poses.merge_deg = m;
+        cfg.poses.same_deg = cfg.poses.same_deg.min(m);
+    }
+    let show = a.events;
+    let run = run_files(&a.files, cfg, |e| {
+        if show {
+            eprintln!("{}", e.to_json_line());
+        }
+    })?;
+    let core = &run.core;
+    let st = core.decode_stats();
+    let name = a.files.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
+    if st.frames == 0 {
+        let why = match &st.first_error {
+            Some(e) => format!("{e} ({} bad lines)", st.errors()),
+            None => format!("{} lines, all headers, comments or metadata", st.skipped_lines),
+        };
+        bail!("{name}: no samples decoded: {why}");
+    }
+    if st.errors() > 0 {
+        eprintln!(
+            "accelcal: {name}: skipped {} bad input(s){}",
+            st.errors(),
+            st.first_error.as_ref().map(|e| format!(", first at {e}")).unwrap_or_default()
+        );
+    }
+    let Some(fit_ev) = core.fit_event() else {
+        let status = core.status();
+        let why = status.refused.unwrap_or_else(|| format!("{} poses found", status.poses));
+        eprintln!("accelcal: {name}: cannot calibrate: {why}");
+        return Ok(ExitCode::from(1));
+    };
+    let fit = core.fit().context("internal: fit event without fit")?;
+    let doc = &fit_ev.params;
+    if let Some(out) = &a.output {
+        let text = if out.extension().is_some_and(|e| e == "toml") { doc.to_toml() } else { doc.to_json() };
+        std::fs::write(out, text).with_context(|| out.display().to_string())?;
+    }
+    if a.json {
+        println!("{}", doc.to_json());
+    } else {
+        print!("{}", doc.to_toml());
+        let g = fit.g;
+        println!();
+        println!("# {} frames, {} poses used, {} rejected, {}", st.frames, fit.used.len(), fit.rejected.len(), gravity.describe());
+        if fit.used.len() < 15 {
+            println!("# only {} poses for 9 parameters ({} degrees of freedom): barely enough; the skew angles are weakly constrained", fit.used.len(), fit.used.len() - 9);
+        }
+        println!(
+            "# RMS |a|−g {:.3e} m/s² ({:.4} % of g), held-out RMS {:.4} % / max {:.4} %, reduced χ² {:.2}",
+            fit.rms_residual,
+            100.0 * fit.rms_residual / g,
+            100.0 * fit.holdout.rms,
+            100.0 * fit.holdout.max,
+            fit.reduced_chi2
+        );
+        println!(
+            "# six-parameter model (orthogonal axes): RMS {:.3e} m/s²; skew {} (|angle−90°|/σ = {:.1}, {:.1}, {:.1})",
+            fit.six_param_rms_residual,
+            if fit.skew_significant { "significant" } else { "not significant" },
+            fit.skew_z[0],
+            fit.skew_z[1],
+            fit.skew_z[2]
+        );
+        for r in &fit.rejected {
+            println!("# rejected pose {}: {}", r.pose, r.reason);
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,505 @@
+//! The shells around the generator: pacing to the simulated clock and writing to a file,
+//! stdout or a pseudo-terminal.
+//!
+//! A pty moves data at memory speed whatever baud rate it is given (rust-ecosystem.md §2), so
+//! all pacing is done here. The pty shell also holds the slave end open itself: bytes written
+//! before the reader opens the device then wait in the tty's input queue instead of being
+//! thrown away, the queue can be watched (FIONREAD) to know when the reader has drained it, and
+//! a reader closing and reopening the port does not hang up the device.
+
+use super::device::Truth;
+use super::faults::FaultStats;
+use super::{SimConfig, SimError, SimEvent, Simulator};
+use serde::Serialize;
+use serialport::{SerialPort, TTYPort};
+use std::io::{self, Write};
+use std::os::fd::AsRawFd;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, Sender};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// How the simulated clock maps to the wall clock.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pacing {
+    /// One simulated second per second: what a real device does.
+    RealTime,
+    /// `N` simulated seconds per second.
+    Speed(f64),
+    /// No sleeping: as fast as the reader takes the bytes (the pty's buffer pushes back).
+    Fast,
+}
+
+impl Pacing {
+    fn factor(self) -> Option<f64> {
+        match self {
+            Pacing::RealTime => Some(1.0),
+            Pacing::Speed(s) if s.is_finite() && s > 0.0 => Some(s),
+            Pacing::Speed(_) | Pacing::Fast => None,
+        }
+    }
+}
+
+struct Pacer {
+    start: Instant,
+    factor: Option<f64>,
+}
+
+impl Pacer {
+    fn new(p: Pacing) -> Self {
+        Pacer {
+            start: Instant::now(),
+            factor: p.factor(),
+        }
+    }
+
+    /// Sleeps until the wall clock reaches simulated time `t_s`, in slices so that a stop
+    /// request is seen within 50 ms. Returns false when stopped.
+    fn wait_until(&self, t_s: f64, stop: &AtomicBool) -> bool {
+        let Some(f) = self.factor else {
+            return !stop.load(Ordering::Relaxed);
+        };
+        let due = self.start + Duration::from_secs_f64((t_s / f).max(0.0));
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return false;
+            }
+            let now = Instant::now();
+            if now >= due {
+                return true;
+            }
+            std::thread::sleep((due - now).min(Duration::from_millis(50)));
+        }
+    }
+}
+
+/// What a finished run did.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SimReport {
+    pub stats: FaultStats,
+    /// Samples sent (unplugged periods excluded).
+    pub samples: u64,
+    pub end_s: f64,
+    pub ptys_opened: usize,
+    /// The reader took every byte before the pty was closed (always true for files).
+    pub drained: bool,
+    /// `stop()` (or a stop flag) ended the run early.
+    pub stopped: bool,
+}
+
+/// Run a simulator into a writer (file or stdout). Unplugs only leave a gap in the samples:
+/// a file cannot disappear.
+pub fn write_stream<W: Write>(
+    sim: &mut Simulator,
+    out: W,
+    pacing: Pacing,
+    stop: &AtomicBool,
+) -> Result<SimReport, SimError> {
+    let pacer = Pacer::new(pacing);
+    let paced = pacing.factor().is_some();
+    let mut w = io::BufWriter::new(out);
+    let mut samples = 0;
+    let mut stopped = false;
+    while let Some(chunk) = sim.next_chunk() {
+        if !pacer.wait_until(chunk.t_s, stop) {
+            stopped = true;
+            break;
+        }
+        samples += u64::from(chunk.sample.is_some());
+        w.write_all(&chunk.bytes)
+            .map_err(|e| SimError::io("writing the output", e))?;
+        if paced {
+            w.flush()
+                .map_err(|e| SimError::io("writing the output", e))?;
+        }
+    }
+    w.flush()
+        .map_err(|e| SimError::io("writing the output", e))?;
+    Ok(SimReport {
+        stats: sim.stats(),
+        samples,
+        end_s: sim.duration_s(),
+        ptys_opened: 0,
+        drained: true,
+        stopped,
+    })
+}
+
+/// Options of the pty shell.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PtyOptions {
+    /// A stable path (like `/dev/ttyACM0`) kept pointing at the current pty; it is removed while
+    /// the device is unplugged and at the end, as udev does.
+    pub link: Option<PathBuf>,
+    pub pacing: Pacing,
+    /// How long to wait at the end for the reader to take the queued bytes before closing.
+    pub drain_timeout_s: f64,
+}
+
+impl Default for PtyOptions {
+    fn default() -> Self {
+        PtyOptions {
+            link: None,
+            pacing: Pacing::RealTime,
+            drain_timeout_s: 10.0,
+        }
+    }
+}
+
+/// What the pty thread reports, in order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DeviceEvent {
+    /// A pty was created (at start and on every replug) and the link, if any, points at it.
+    Opened {
+        path: PathBuf,
+        link: Option<PathBuf>,
+    },
+    /// The pty was closed (unplug or end).
+    Closed { path: PathBuf },
+    /// A script event, sent when the wall clock reaches it.
+    Sim(SimEvent),
+    /// End of the script: `complete` is false when the drain timed out with bytes unread.
+    Drained { complete: bool },
+    /// The thread is done; `PtyDevice::wait` returns at once.
+    Finished,
+}
+
+struct Pty {
+    master: TTYPort,
+    slave: TTYPort,
+    path: PathBuf,
+}
+
+/// Point `link` at `target` atomically: a reader never sees the link missing or half made.
+pub fn replace_symlink(target: &Path, link: &Path) -> io::Result<()> {
+    let name = link
+        .file_name()
+        .ok_or_else(|| io::Error::new(io::ErrorKind::InvalidInput, "link path has no file name"))?;
+    let tmp = link.with_file_name(format!(
+        ".{}.tmp{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    match std::fs::remove_file(&tmp) {
+        Ok(()) => {}
+        Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e),
+    }
+    std::os::unix::fs::symlink(target, &tmp)?;
+    std::fs::rename(&tmp, link)
+}
+
+/// Remove `link` if it still points at `target` (someone else may have repointed it).
+fn remove_link_to(link: &Path, target: &Path) {
+    if std::fs::read_link(link).is_ok_and(|t| t == target) {
+        let _ = std::fs::remove_file(link);
+    }
+}
+
+fn open_pty(link: Option<&Path>) -> Result<Pty, SimError> {
+    let (mut master, slave) = TTYPort::pair().map_err(|e| {
+        SimError::io(
+            "creating a pseudo-terminal",
+            io::Error::other(e.to_string()),
+        )
+    })?;
+    let path = slave.name().map(PathBuf::from).ok_or_else(|| {
+        SimError::io(
+            "creating a pseudo-terminal",
+            io::Error::other("the pty slave has no name"),
+        )
+    })?;
+    // Short write timeout: a blocked write (reader not reading) must still notice stop().
+    master
+        .set_timeout(Duration::from_millis(100))
+        .map_err(|e| SimError::io("configuring the pty", io::Error::other(e.to_string())))?;
+    if let Some(l) = link {
+        replace_symlink(&path, l).map_err(|e| {
+            SimError::io(format!("linking {} to {}", l.display(), path.display()), e)
+        })?;
+    }
+    Ok(Pty {
+        master,
+        slave,
+        path,
+    })
+}
+
+fn write_all_retry(port: &mut TTYPort, mut buf: &[u8], stop: &AtomicBool) -> io::Result<bool> {
+    while !buf.is_empty() {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(false);
+        }
+        match port.write(buf) {
+            Ok(0) => return Err(io::Error::new(io::ErrorKind::WriteZero, "pty took 0 bytes")),
+            Ok(n) => buf = &buf[n..],
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::TimedOut
+                        | io::ErrorKind::WouldBlock
+                        | io::ErrorKind::Interrupted
+                ) => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(true)
+}
+
+fn ioctl_count(fd: i32, request: libc::c_ulong) -> Option<i32> {
+    let mut n: libc::c_int = 0;
+    // SAFETY: FIONREAD/TIOCOUTQ write one int through the pointer, which is valid for it.
+    let rc = unsafe { libc::ioctl(fd, request as _, &mut n as *mut libc::c_int) };
+    (rc == 0).then_some(n)
+}
+
+/// Bytes written but not yet read: the slave's input queue, plus what is still in the
+/// master's buffer on its way there.
+fn unread_bytes(p: &Pty) -> Option<i32> {
+    let a = ioctl_count(p.slave.as_raw_fd(), libc::FIONREAD)?;
+    let b = ioctl_count(p.master.as_raw_fd(), libc::TIOCOUTQ).unwrap_or(0);
+    Some(a + b)
+}
+
+/// Wait until the reader has consumed everything (twice zero, 20 ms apart, so bytes in flight
+/// between the two queues are not missed), the timeout passes, or a stop is requested.
+fn drain(p: &Pty, timeout_s: f64, stop: &AtomicBool) -> bool {
+    let until = Instant::now() + Duration::from_secs_f64(timeout_s.max(0.0));
+    let mut zeros = 0;
+    loop {
+        match unread_bytes(p) {
+            Some(0) => zeros += 1,
+            Some(_) => zeros = 0,
+            None => return false,
+        }
+        if zeros >= 2 {
+            return true;
+        }
+        if Instant::now() >= until || stop.load(Ordering::Relaxed) {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A simulator running in its own thread behind a pty.
+pub struct PtyDevice {
+    current: Arc<Mutex<Option<PathBuf>>>,
+    link: Option<PathBuf>,
+    truth: Truth,
+    duration_s: f64,
+    events: Receiver<DeviceEvent>,
+    stop: Arc<AtomicBool>,
+    handle: Option<JoinHandle<Result<SimReport, SimError>>>,
+}
+
+/// Create the pty (and link) now, so the path is valid when this returns, and start writing.
+pub fn spawn_pty(cfg: SimConfig, opts: PtyOptions) -> Result<PtyDevice, SimError> {
+    let sim = Simulator::new(cfg)?;
+    if let Some(l) = &opts.link {
+        if let Some(dir) = l.parent().filter(|d| !d.as_os_str().is_empty()) {
+            if !dir.is_dir() {
+                return Err(SimError::Config(format!(
+                    "the directory of the link {} does not exist",
+                    l.display()
+                )));
+            }
+        }
+    }
+    let first = open_pty(opts.link.as_deref())?;
+    let (tx, rx) = mpsc::channel();
+    let _ = tx.send(DeviceEvent::Opened {
+        path: first.path.clone(),
+        link: opts.link.clone(),
+    });
+    let current = Arc::new(Mutex::new(Some(first.path.clone())));
+    let stop = Arc::new(AtomicBool::new(false));
+    let truth = *sim.truth();
+    let duration_s = sim.duration_s();
+    let link = opts.link.clone();
+    let (cur2, stop2) = (current.clone(), stop.clone());
+    let handle = std::thread::Builder::new()
+        .name("accelcal-simulate".into())
+        .spawn(move || {
+            let r = run_pty(sim, first, &opts, &stop2, &tx, &cur2);
+            let _ = tx.send(DeviceEvent::Finished);
+            r
+        })
+        .map_err(|e| SimError::io("starting the simulator thread", e))?;
+    Ok(PtyDevice {
+        current,
+        link,
+        truth,
+        duration_s,
+        events: rx,
+        stop,
+        handle: Some(handle),
+    })
+}
+
+fn run_pty(
+    mut sim: Simulator,
+    first: Pty,
+    opts: &PtyOptions,
+    stop: &AtomicBool,
+    tx: &Sender<DeviceEvent>,
+    current: &Mutex<Option<PathBuf>>,
+) -> Result<SimReport, SimError> {
+    let link = opts.link.as_deref();
+    let set_current = |p: Option<PathBuf>| {
+        if let Ok(mut g) = current.lock() {
+            *g = p;
+        }
+    };
+    let close = |p: Pty| {
+        if let Some(l) = link {
+            remove_link_to(l, &p.path);
+        }
+        let path = p.path.clone();
+        drop(p);
+        set_current(None);
+        let _ = tx.send(DeviceEvent::Closed { path });
+    };
+    let pacer = Pacer::new(opts.pacing);
+    let mut pty = Some(first);
+    let mut opened = 1;
+    let mut samples = 0;
+    let mut stopped = false;
+    while let Some(chunk) = sim.next_chunk() {
+        if !pacer.wait_until(chunk.t_s, stop) {
+            stopped = true;
+            break;
+        }
+        for ev in &chunk.events {
+            match ev {
+                SimEvent::Unplug { .. } => {
+                    let _ = tx.send(DeviceEvent::Sim(*ev));
+                    if let Some(p) = pty.take() {
+                        close(p);
+                    }
+                }
+                SimEvent::Replug { .. } => {
+                    let p = open_pty(link)?;
+                    opened += 1;
+                    set_current(Some(p.path.clone()));
+                    let _ = tx.send(DeviceEvent::Opened {
+                        path: p.path.clone(),
+                        link: link.map(Path::to_path_buf),
+                    });
+                    pty = Some(p);
+                    let _ = tx.send(DeviceEvent::Sim(*ev));
+                }
+                _ => {
+                    let _ = tx.send(DeviceEvent::Sim(*ev));
+                }
+            }
+        }
+        if let (Some(p), false) = (pty.as_mut(), chunk.bytes.is_empty()) {
+            let done = write_all_retry(&mut p.master, &chunk.bytes, stop)
+                .map_err(|e| SimError::io(format!("writing to {}", p.path.display()), e))?;
+            if !done {
+                stopped = true;
+                break;
+            }
+            samples += u64::from(chunk.sample.is_some());
+        }
+    }
+    let mut drained = true;
+    if let Some(p) = pty.take() {
+        if !stopped {
+            drained = drain(&p, opts.drain_timeout_s, stop);
+            let _ = tx.send(DeviceEvent::Drained { complete: drained });
+        }
+        close(p);
+    }
+    Ok(SimReport {
+        stats: sim.stats(),
+        samples,
+        end_s: sim.duration_s(),
+        ptys_opened: opened,
+        drained,
+        stopped,
+    })
+}
+
+impl PtyDevice {
+    /// The current `/dev/pts/N`, `None` while unplugged.
+    pub fn device_path(&self) -> Option<PathBuf> {
+        self.current.lock().ok().and_then(|g| g.clone())
+    }
+
+    pub fn link(&self) -> Option<&Path> {
+        self.link.as_deref()
+    }
+
+    /// The path a reader should open: the link if there is one (it survives replugs).
+    pub fn reader_path(&self) -> Option<PathBuf> {
+        self.link.clone().or_else(|| self.device_path())
+    }
+
+    pub fn truth(&self) -> &Truth {
+        &self.truth
+    }
+
+    /// Simulated length of the script (s).
+    pub fn duration_s(&self) -> f64 {
+        self.duration_s
+    }
+
+    pub fn events(&self) -> &Receiver<DeviceEvent> {
+        &self.events
+    }
+
+    /// Consume events until one matches `pred` (returned) or `timeout` passes or the thread
+    /// ends (`None`).
+    pub fn wait_for(
+        &self,
+        timeout: Duration,
+        mut pred: impl FnMut(&DeviceEvent) -> bool,
+    ) -> Option<DeviceEvent> {
+        let until = Instant::now() + timeout;
+        loop {
+            let left = until.checked_duration_since(Instant::now())?;
+            match self.events.recv_timeout(left) {
+                Ok(ev) if pred(&ev) => return Some(ev),
+                Ok(_) => {}
+                Err(_) => return None,
+            }
+        }
+    }
+
+    /// Ask the thread to end soon (within about 100 ms); `wait` then returns.
+    pub fn stop(&self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+
+    /// Wait for the script to end (and the drain), returning what was done.
+    pub fn wait(mut self) -> Result<SimReport, SimError> {
+        self.join()
+    }
+
+    fn join(&mut self) -> Result<SimReport, SimError> {
+        match self.handle.take() {
+            Some(h) => h.join().unwrap_or_else(|_| {
+                Err(SimError::io(
+                    "the simulator thread",
+                    io::Error::other("it panicked"),
+                ))
+            }),
+            None => Err(SimError::Config(
+                "the simulator was already waited for".into(),
+            )),
+        }
+    }
+}
+
+impl Drop for PtyDevice {
+    fn drop(&mut self) {
+        if self.handle.is_some() {
+            self.stop();
+            let _ = self.join();
+        }
+    }
+}

@@ -18,12 +18,18 @@ struct Cli {
 enum Command {
     /// Worst-case |a| error from ignoring axis non-orthogonality (the seed's estimate).
     Bound(accelcal::cmd::bound::Args),
+    /// A simulated accelerometer on a pty, in a file or on stdout (known truth, scripted poses, faults).
+    Simulate(Box<accelcal::cmd::simulate::Args>),
+    /// Compare an estimate with the true parameters: errors, σ, worst-case |a| error.
+    Compare(accelcal::cmd::compare::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Bound(a) => accelcal::cmd::bound::run(a),
+        Command::Simulate(a) => accelcal::cmd::simulate::run(*a),
+        Command::Compare(a) => accelcal::cmd::compare::run(a),
     };
     accelcal::cmd::finish(result)
 }

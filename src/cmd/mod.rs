@@ -4,6 +4,8 @@
 use std::process::ExitCode;
 
 pub mod bound;
+pub mod compare;
+pub mod simulate;
 
 /// Print an error the way ripgrep does — `accelcal: <what>: <why>` on one line — and map it to
 /// exit code 2 (usage/config/input errors); a command that completed but failed its goal returns

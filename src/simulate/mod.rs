@@ -79,18 +79,15 @@ pub enum SimError {
     Config(String),
     #[error("the true parameters are not a valid sensor: {0}")]
     Model(#[from] ModelError),
-    #[error("{what}: {source}")]
-    Io {
-        what: String,
-        source: std::io::Error,
-    },
+    #[error("{what}: {err}")]
+    Io { what: String, err: std::io::Error },
 }
 
 impl SimError {
-    pub(crate) fn io(what: impl Into<String>, source: std::io::Error) -> Self {
+    pub(crate) fn io(what: impl Into<String>, err: std::io::Error) -> Self {
         SimError::Io {
             what: what.into(),
-            source,
+            err,
         }
     }
 }
@@ -311,7 +308,8 @@ impl Simulator {
         }
         let k = self.k;
         self.k += 1;
-        let t = k as f64 * dt;
+        // Division, not k·dt: 35/100 is the double nearest 0.35, 35·0.01 is not.
+        let t = k as f64 / self.cfg.rate_hz;
         let mut events = Vec::new();
         let st = self.motion.at(t, dt, self.truth.g, &mut self.rng_tremor);
         if st.hold != self.last_hold {

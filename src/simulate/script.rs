@@ -64,7 +64,7 @@ fn normalise(v: [f64; 3]) -> Option<[f64; 3]> {
 /// A direction name like `+x`, `-y`, `+x+y`, `+x-y+z` (axes may appear once each).
 pub fn parse_direction_name(s: &str) -> Option<[f64; 3]> {
     let b = s.trim().as_bytes();
-    if b.is_empty() || b.len() % 2 != 0 {
+    if b.is_empty() || !b.len().is_multiple_of(2) {
         return None;
     }
     let mut v = [0.0; 3];

@@ -108,23 +108,34 @@ pub fn write_stream<W: Write>(
             break;
         }
         samples += u64::from(chunk.sample.is_some());
-        w.write_all(&chunk.bytes)
-            .map_err(|e| SimError::io("writing the output", e))?;
-        if paced {
-            w.flush()
-                .map_err(|e| SimError::io("writing the output", e))?;
+        let r = w
+            .write_all(&chunk.bytes)
+            .and_then(|()| if paced { w.flush() } else { Ok(()) });
+        match r {
+            Ok(()) => {}
+            // The reader went away (`| head`): that ends the run, it is not a failure.
+            Err(e) if e.kind() == io::ErrorKind::BrokenPipe => {
+                return Ok(report(sim, samples, true));
+            }
+            Err(e) => return Err(SimError::io("writing the output", e)),
         }
     }
-    w.flush()
-        .map_err(|e| SimError::io("writing the output", e))?;
-    Ok(SimReport {
+    match w.flush() {
+        Ok(()) => Ok(report(sim, samples, stopped)),
+        Err(e) if e.kind() == io::ErrorKind::BrokenPipe => Ok(report(sim, samples, true)),
+        Err(e) => Err(SimError::io("writing the output", e)),
+    }
+}
+
+fn report(sim: &Simulator, samples: u64, stopped: bool) -> SimReport {
+    SimReport {
         stats: sim.stats(),
         samples,
         end_s: sim.duration_s(),
         ptys_opened: 0,
         drained: true,
         stopped,
-    })
+    }
 }
 
 /// Options of the pty shell.

@@ -1,0 +1,40 @@
+//! `accelcal compare`: an estimate against the truth (for simulations and regression tests).
+
+use crate::compare::compare;
+use crate::params_doc::ParamsDoc;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The true parameters (e.g. `simulate --truth`).
+    pub truth: PathBuf,
+    /// The estimate (e.g. `fit --json`); its `sigma` gives the error in σ.
+    pub estimate: PathBuf,
+    /// Largest |error|/σ that passes. Without σ a parameter passes only if it is equal.
+    #[arg(long, default_value_t = 4.0)]
+    pub max_sigma: f64,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Exit 0 when every parameter is within `--max-sigma` σ, 1 otherwise, 2 on bad input.
+pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    if !(a.max_sigma.is_finite() && a.max_sigma > 0.0) {
+        anyhow::bail!("--max-sigma must be positive, got {}", a.max_sigma);
+    }
+    let truth = ParamsDoc::load(&a.truth)?;
+    let est = ParamsDoc::load(&a.estimate)?;
+    let c =
+        compare(&truth, &est, a.max_sigma).map_err(|e| anyhow::anyhow!("cannot compare: {e}"))?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&c.to_json())?);
+    } else {
+        print!("{}", c.to_text());
+    }
+    Ok(if c.within {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}

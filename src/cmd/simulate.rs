@@ -1,0 +1,298 @@
+//! `accelcal simulate`: a simulated accelerometer on a pty, in a file or on stdout.
+
+use crate::model::STANDARD_GRAVITY;
+use crate::params_doc::ParamsDoc;
+use crate::simulate::device::Units;
+use crate::simulate::encode::Format;
+use crate::simulate::faults::FaultConfig;
+use crate::simulate::script::{parse_script, ScriptSpec};
+use crate::simulate::sink::{spawn_pty, write_stream, DeviceEvent, Pacing, PtyOptions};
+use crate::simulate::{SimConfig, SimEvent, Simulator, Temperature};
+use anyhow::Context;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Seed of every random choice: the same seed and options give the same bytes.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// True parameters from a parameters document (JSON, or TOML by extension) instead of
+    /// random ones.
+    #[arg(long, value_name = "FILE")]
+    pub params: Option<PathBuf>,
+    /// Raw unit and random-truth preset [default: g for witmotion, else ms2].
+    #[arg(long, value_enum)]
+    pub units: Option<Units>,
+    /// Gravity of the simulated world, m/s² [default: the --params file's g, else 9.80665].
+    #[arg(long)]
+    pub g: Option<f64>,
+    /// White noise σ per sample, in m/s² of specific force.
+    #[arg(long, default_value_t = 0.01)]
+    pub noise_ms2: f64,
+    /// Sample rate.
+    #[arg(long = "rate", value_name = "HZ", default_value_t = 100.0)]
+    pub rate_hz: f64,
+    /// Temperature sent in WitMotion frames (°C).
+    #[arg(long, default_value_t = 25.0)]
+    pub temp_c: f64,
+    /// Linear temperature drift (°C per minute).
+    #[arg(long, default_value_t = 0.0)]
+    pub temp_drift_c_per_min: f64,
+    /// Motion script: one hold per line (`+x 3`, `-y+z`, `0 0.7 0.7 2.5`), or TOML
+    /// (`[[hold]] up = "+x"  hold_s = 3`) when the name ends in .toml.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["poses", "poses_clustered"])]
+    pub script: Option<PathBuf>,
+    /// Number of generated, well-spread poses.
+    #[arg(long, default_value_t = 12)]
+    pub poses: usize,
+    /// Hold time of each generated pose (and the default of script lines without one).
+    #[arg(long, default_value_t = 3.0)]
+    pub hold_s: f64,
+    /// All poses within 20° of +Z plus one at 45°: a session a fit must refuse.
+    #[arg(long)]
+    pub poses_clustered: bool,
+    /// Fraction of output bytes that are inserted garbage.
+    #[arg(long, default_value_t = 0.0)]
+    pub garbage_rate: f64,
+    /// Probability of dropping each byte.
+    #[arg(long, default_value_t = 0.0)]
+    pub drop_rate: f64,
+    /// Probability of damaging a frame (checksum fails) or a line.
+    #[arg(long, default_value_t = 0.0)]
+    pub corrupt_rate: f64,
+    /// Number of holds that get a knock (0.05 s, 0.5 g).
+    #[arg(long, default_value_t = 0)]
+    pub knocks: usize,
+    /// Unplug the device every S seconds of simulated time (a new pty behind the link).
+    #[arg(long = "unplug-every", value_name = "S")]
+    pub unplug_every_s: Option<f64>,
+    /// Duration of each unplug.
+    #[arg(long, value_name = "D", default_value_t = 2.0)]
+    pub unplug_s: f64,
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+    /// Keep this symlink pointing at the current pty (like /dev/ttyACM0).
+    #[arg(long, value_name = "PATH")]
+    pub link: Option<PathBuf>,
+    /// Write to a file instead of a pty (`-` = stdout).
+    #[arg(long, value_name = "FILE", conflicts_with = "link")]
+    pub output: Option<PathBuf>,
+    /// Run N times faster than real time.
+    #[arg(long, value_name = "N", conflicts_with = "fast")]
+    pub speed: Option<f64>,
+    /// No pacing: as fast as the reader takes the bytes.
+    #[arg(long)]
+    pub fast: bool,
+    /// Write the true parameters here (parameters document, JSON or TOML by extension).
+    #[arg(long, value_name = "FILE")]
+    pub truth: Option<PathBuf>,
+    /// At the end, how long to wait for the reader to drain the pty before closing it.
+    #[arg(long, default_value_t = 10.0)]
+    pub drain_timeout_s: f64,
+    /// Print every script event (hold start/end, knock, unplug) on stderr as a JSON line.
+    #[arg(long)]
+    pub events: bool,
+}
+
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    INTERRUPTED.store(true, Ordering::Relaxed);
+}
+
+/// Ctrl-C ends the run cleanly: the link is removed and the pty closed, so a daemon under test
+/// sees an unplug rather than a dangling symlink.
+fn install_signal_handlers() {
+    let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(libc::SIGINT, handler);
+        libc::signal(libc::SIGTERM, handler);
+    }
+}
+
+/// Write `text` to `path` atomically (temp file in the same directory, then rename), so a
+/// reader never sees half a truth file.
+pub fn write_atomic(path: &Path, text: &str) -> anyhow::Result<()> {
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .with_context(|| format!("{}: not a file name", path.display()))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
+    Ok(())
+}
+
+/// The library configuration for the command-line options.
+pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
+    let units = a.units.unwrap_or(if a.format == Format::Witmotion {
+        Units::G
+    } else {
+        Units::Ms2
+    });
+    let (params, file_g) = match &a.params {
+        Some(p) => {
+            let doc = ParamsDoc::load(p)?;
+            (Some(doc.params()), Some(doc.g))
+        }
+        None => (None, None),
+    };
+    let script = if let Some(path) = &a.script {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading the script {}", path.display()))?;
+        let is_toml = path.extension().is_some_and(|e| e == "toml");
+        ScriptSpec::Listed(
+            parse_script(&text, is_toml, a.hold_s)
+                .with_context(|| format!("script {}", path.display()))?,
+        )
+    } else {
+        if a.poses == 0 {
+            anyhow::bail!("--poses must be at least 1");
+        }
+        if !(a.hold_s.is_finite() && a.hold_s > 0.0) {
+            anyhow::bail!(
+                "--hold-s must be a positive number of seconds, got {}",
+                a.hold_s
+            );
+        }
+        if a.poses_clustered {
+            ScriptSpec::Clustered {
+                poses: a.poses,
+                hold_s: a.hold_s,
+            }
+        } else {
+            ScriptSpec::Spread {
+                poses: a.poses,
+                hold_s: a.hold_s,
+            }
+        }
+    };
+    Ok(SimConfig {
+        seed: a.seed,
+        units,
+        params,
+        g: a.g.or(file_g).unwrap_or(STANDARD_GRAVITY),
+        noise_ms2: a.noise_ms2,
+        rate_hz: a.rate_hz,
+        temperature: Temperature {
+            start_c: a.temp_c,
+            drift_c_per_min: a.temp_drift_c_per_min,
+        },
+        script,
+        faults: FaultConfig {
+            garbage_rate: a.garbage_rate,
+            drop_rate: a.drop_rate,
+            corrupt_rate: a.corrupt_rate,
+            knocks: a.knocks,
+            unplug_every_s: a.unplug_every_s,
+            unplug_s: a.unplug_s,
+        },
+        format: a.format,
+    })
+}
+
+pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    let cfg = config(&a)?;
+    let pacing = match (a.fast, a.speed) {
+        (true, _) => Pacing::Fast,
+        (false, Some(s)) if s.is_finite() && s > 0.0 => Pacing::Speed(s),
+        (false, Some(s)) => anyhow::bail!("--speed must be a positive factor, got {s}"),
+        (false, None) => Pacing::RealTime,
+    };
+    let mut sim = Simulator::new(cfg)?;
+    if let Some(path) = &a.truth {
+        let doc = sim.truth().doc();
+        let text = if path.extension().is_some_and(|e| e == "toml") {
+            doc.to_toml()
+        } else {
+            doc.to_json() + "\n"
+        };
+        write_atomic(path, &text).context("writing the truth file")?;
+    }
+    install_signal_handlers();
+    let report = if let Some(out) = &a.output {
+        if out.as_os_str() == "-" {
+            write_stream(&mut sim, std::io::stdout().lock(), pacing, &INTERRUPTED)?
+        } else {
+            let f = std::fs::File::create(out)
+                .with_context(|| format!("creating {}", out.display()))?;
+            write_stream(&mut sim, f, pacing, &INTERRUPTED)?
+        }
+    } else {
+        let cfg = sim.config().clone();
+        drop(sim);
+        let dev = spawn_pty(
+            cfg,
+            PtyOptions {
+                link: a.link.clone(),
+                pacing,
+                drain_timeout_s: a.drain_timeout_s,
+            },
+        )?;
+        let mut err = std::io::stderr();
+        loop {
+            if INTERRUPTED.load(Ordering::Relaxed) {
+                dev.stop();
+            }
+            let ev = match dev.events().recv_timeout(Duration::from_millis(100)) {
+                Ok(ev) => ev,
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
+                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+            };
+            let line = match &ev {
+                DeviceEvent::Opened { path, link } => Some(match link {
+                    Some(l) => format!(
+                        "accelcal-simulate: device {} link {}",
+                        path.display(),
+                        l.display()
+                    ),
+                    None => format!("accelcal-simulate: device {}", path.display()),
+                }),
+                DeviceEvent::Closed { path } => {
+                    Some(format!("accelcal-simulate: closed {}", path.display()))
+                }
+                DeviceEvent::Sim(SimEvent::Unplug { t_s, down_s }) => Some(format!(
+                    "accelcal-simulate: unplug at {t_s:.3} s for {down_s:.3} s"
+                )),
+                DeviceEvent::Sim(e) if a.events => serde_json::to_string(e).ok(),
+                DeviceEvent::Drained { complete: false } => Some(
+                    "accelcal-simulate: warning: the reader did not drain the pty in time; unread bytes were lost"
+                        .into(),
+                ),
+                _ => None,
+            };
+            if let Some(l) = line {
+                let _ = writeln!(err, "{l}");
+            }
+            if ev == DeviceEvent::Finished {
+                break;
+            }
+        }
+        dev.wait()?
+    };
+    eprintln!(
+        "accelcal-simulate: done: {} samples, {:.1} s simulated, {} bytes, {} corrupted records, {} garbage and {} dropped bytes, {} knocks, {} unplugs{}",
+        report.samples,
+        report.end_s,
+        report.stats.bytes_out,
+        report.stats.corrupted_records,
+        report.stats.garbage_bytes,
+        report.stats.dropped_bytes,
+        report.stats.knocks,
+        report.stats.unplugs,
+        if report.stopped { " (interrupted)" } else { "" }
+    );
+    Ok(ExitCode::SUCCESS)
+}

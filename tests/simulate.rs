@@ -607,3 +607,79 @@ fn simulate_cli_writes_truth_and_stream() {
     assert_eq!(doc.params(), sim.truth().params);
     assert!(std::fs::read(&out).unwrap() == bytes(&chunks));
 }
+
+/// The gotcha of rust-ecosystem.md §2: closing the master drops unread input. The simulator
+/// finishes its script before the reader even opens; the bytes must still all arrive.
+#[test]
+fn pty_keeps_the_data_until_a_late_reader_has_drained_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("ttyS9");
+    let cfg = SimConfig {
+        seed: 2,
+        script: listed(&["+z"], 1.0),
+        ..SimConfig::default()
+    };
+    let (_, expected) = all(cfg.clone());
+    let expected = bytes(&expected);
+    let dev = spawn_pty(
+        cfg,
+        PtyOptions {
+            link: Some(link.clone()),
+            pacing: Pacing::Fast,
+            drain_timeout_s: 20.0,
+        },
+    )
+    .unwrap();
+    let end = dev.wait_for(Duration::from_secs(10), |e| {
+        matches!(e, DeviceEvent::Sim(SimEvent::End { .. }))
+    });
+    assert!(end.is_some());
+    let mut port = open_reader(&link);
+    let got = read_to_hangup(&mut port);
+    assert!(got == expected, "{} of {} bytes", got.len(), expected.len());
+    assert!(dev.wait().unwrap().drained);
+}
+
+#[test]
+fn stop_ends_a_real_time_run_promptly() {
+    let dev = spawn_pty(
+        SimConfig {
+            script: listed(&["+z", "-z"], 30.0),
+            ..SimConfig::default()
+        },
+        PtyOptions::default(),
+    )
+    .unwrap();
+    assert!(dev
+        .wait_for(Duration::from_secs(5), |e| matches!(
+            e,
+            DeviceEvent::Sim(SimEvent::HoldStart { index: 0, .. })
+        ))
+        .is_some());
+    let t = std::time::Instant::now();
+    dev.stop();
+    let r = dev.wait().unwrap();
+    assert!(r.stopped);
+    assert!(t.elapsed() < Duration::from_secs(2));
+}
+
+#[test]
+fn drain_gives_up_when_nobody_reads() {
+    let dev = spawn_pty(
+        SimConfig {
+            script: listed(&["+z"], 0.5),
+            ..SimConfig::default()
+        },
+        PtyOptions {
+            link: None,
+            pacing: Pacing::Fast,
+            drain_timeout_s: 0.2,
+        },
+    )
+    .unwrap();
+    let d = dev.wait_for(Duration::from_secs(10), |e| {
+        matches!(e, DeviceEvent::Drained { .. })
+    });
+    assert_eq!(d, Some(DeviceEvent::Drained { complete: false }));
+    assert!(!dev.wait().unwrap().drained);
+}

@@ -33,6 +33,10 @@ pub struct Args {
     /// White noise σ per sample, in m/s² of specific force.
     #[arg(long, default_value_t = 0.01)]
     pub noise_ms2: f64,
+    /// Noise as a datasheet density instead (µg/√Hz); σ = density·√(rate/2), the Nyquist
+    /// bandwidth of an unfiltered output.
+    #[arg(long, value_name = "UG_PER_RTHZ", conflicts_with = "noise_ms2")]
+    pub noise_density_ug: Option<f64>,
     /// Sample rate.
     #[arg(long = "rate", value_name = "HZ", default_value_t = 100.0)]
     pub rate_hz: f64,
@@ -184,7 +188,10 @@ pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
         units,
         params,
         g: a.g.or(file_g).unwrap_or(STANDARD_GRAVITY),
-        noise_ms2: a.noise_ms2,
+        noise_ms2: match a.noise_density_ug {
+            Some(d) => d * 1e-6 * STANDARD_GRAVITY * (a.rate_hz / 2.0).max(0.0).sqrt(),
+            None => a.noise_ms2,
+        },
         rate_hz: a.rate_hz,
         temperature: Temperature {
             start_c: a.temp_c,

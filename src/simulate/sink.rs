@@ -514,3 +514,26 @@ impl Drop for PtyDevice {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn symlink_is_replaced_in_place() {
+        let dir = tempfile::tempdir().unwrap();
+        let link = dir.path().join("ttyACM0");
+        replace_symlink(Path::new("/dev/pts/100"), &link).unwrap();
+        replace_symlink(Path::new("/dev/pts/101"), &link).unwrap();
+        assert_eq!(
+            std::fs::read_link(&link).unwrap(),
+            PathBuf::from("/dev/pts/101")
+        );
+        // No temporary left behind.
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+        remove_link_to(&link, Path::new("/dev/pts/100"));
+        assert!(std::fs::symlink_metadata(&link).is_ok());
+        remove_link_to(&link, Path::new("/dev/pts/101"));
+        assert!(std::fs::symlink_metadata(&link).is_err());
+    }
+}

@@ -49,13 +49,18 @@ fn negligible(err: f64, truth: f64) -> bool {
 }
 
 /// Compare an estimate with the truth; the `g` is the truth's (the world the data came from).
+///
+/// Both are first brought to positive scales (ERRATA 5): an estimate with a flipped axis sign
+/// is the same calibration of `|a|`, and should not be reported as a 200 % scale error.
 pub fn compare(
     truth: &ParamsDoc,
     estimate: &ParamsDoc,
     max_sigma: f64,
 ) -> Result<Comparison, ModelError> {
-    let t = truth.params().to_array();
-    let e = estimate.params().to_array();
+    let tp = truth.params().with_positive_scales();
+    let ep = estimate.params().with_positive_scales();
+    let t = tp.to_array();
+    let e = ep.to_array();
     let s = estimate.sigma.map(|s| s.to_array());
     let params: Vec<ParamDiff> = (0..9)
         .map(|i| {
@@ -74,7 +79,7 @@ pub fn compare(
             }
         })
         .collect();
-    let worst = worst_abs_a_error(&truth.params(), &estimate.params(), truth.g)?;
+    let worst = worst_abs_a_error(&tp, &ep, truth.g)?;
     let within = params.iter().all(|p| p.ok);
     Ok(Comparison {
         params,

@@ -24,20 +24,43 @@ pub const LINE_END: &[u8] = b"\r\n";
 /// One text line. `decimals` is fixed per unit so that the number printed is exactly the
 /// quantised value the generator reports as `raw`.
 pub fn text_line(t_s: Option<f64>, raw: [f64; 3], decimals: usize) -> Vec<u8> {
-    let mut s = String::with_capacity(48);
+    let mut v = Vec::with_capacity(48);
     if let Some(t) = t_s {
-        s.push_str(&format!("{t:.4},"));
+        push_fixed(&mut v, t, 4);
+        v.push(b',');
     }
-    s.push_str(&format!(
-        "{:.d$},{:.d$},{:.d$}",
-        raw[0],
-        raw[1],
-        raw[2],
-        d = decimals
-    ));
-    let mut v = s.into_bytes();
+    for (i, x) in raw.iter().enumerate() {
+        if i > 0 {
+            v.push(b',');
+        }
+        push_fixed(&mut v, *x, decimals);
+    }
     v.extend_from_slice(LINE_END);
     v
+}
+
+/// `x` with `decimals` decimals, from the integer `round(x·10^d)`. The values are already
+/// quantised to that step, so `{:.4}` would sit on a rounding tie for most of them and fall back
+/// to the slow exact float formatter; the integer route is exact and parses back to
+/// `round(x·10^d)/10^d`, the value the generator reports.
+fn push_fixed(v: &mut Vec<u8>, x: f64, decimals: usize) {
+    use std::io::Write;
+    let k = 10i64.pow(decimals.min(9) as u32);
+    let m = (x * k as f64).round();
+    if !m.is_finite() || m.abs() > 9.0e15 {
+        let _ = write!(v, "{x:.decimals$}");
+        return;
+    }
+    let m = m as i64;
+    let a = m.unsigned_abs();
+    let sign = if m < 0 { "-" } else { "" };
+    let k = k as u64;
+    // Writing to a Vec cannot fail.
+    let _ = if decimals == 0 {
+        write!(v, "{sign}{a}")
+    } else {
+        write!(v, "{sign}{}.{:0w$}", a / k, a % k, w = decimals.min(9))
+    };
 }
 
 /// `SUM = low byte of the sum of bytes 0..9` (§1.2).
@@ -143,5 +166,14 @@ mod tests {
             text_line(None, [30001.0, 29999.0, 34000.0], 0),
             b"30001,29999,34000\r\n".to_vec()
         );
+        assert_eq!(
+            text_line(None, [-0.00005, -1.23456, 0.000_001], 6),
+            b"-0.000050,-1.234560,0.000001\r\n".to_vec()
+        );
+        // Agrees with the float formatter wherever that one is not on a tie.
+        for x in [0.123_44, -7.000_04, 12.5, -0.3] {
+            let s = String::from_utf8(text_line(None, [x, x, x], 4)).unwrap();
+            assert_eq!(s.split(',').next().unwrap(), format!("{x:.4}"));
+        }
     }
 }

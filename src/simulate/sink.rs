@@ -374,12 +374,24 @@ fn run_pty(
         let _ = tx.send(DeviceEvent::Closed { path });
     };
     let pacer = Pacer::new(opts.pacing);
+    // Unpaced, one write per sample would cap the rate at the syscall rate; coalesce up to a
+    // page, but never across an event, so data and events keep their order.
+    let coalesce = if opts.pacing.factor().is_none() {
+        4096
+    } else {
+        0
+    };
+    let mut pending: Vec<u8> = Vec::with_capacity(coalesce + 64);
     let mut pty = Some(first);
     let mut opened = 1;
     let mut samples = 0;
     let mut stopped = false;
     while let Some(chunk) = sim.next_chunk() {
         if !pacer.wait_until(chunk.t_s, stop) {
+            stopped = true;
+            break;
+        }
+        if !chunk.events.is_empty() && !flush(&mut pty, &mut pending, stop)? {
             stopped = true;
             break;
         }
@@ -407,15 +419,17 @@ fn run_pty(
                 }
             }
         }
-        if let (Some(p), false) = (pty.as_mut(), chunk.bytes.is_empty()) {
-            let done = write_all_retry(&mut p.master, &chunk.bytes, stop)
-                .map_err(|e| SimError::io(format!("writing to {}", p.path.display()), e))?;
-            if !done {
+        if pty.is_some() {
+            pending.extend_from_slice(&chunk.bytes);
+            samples += u64::from(chunk.sample.is_some());
+            if pending.len() >= coalesce && !flush(&mut pty, &mut pending, stop)? {
                 stopped = true;
                 break;
             }
-            samples += u64::from(chunk.sample.is_some());
         }
+    }
+    if !stopped && !flush(&mut pty, &mut pending, stop)? {
+        stopped = true;
     }
     let mut drained = true;
     if let Some(p) = pty.take() {
@@ -433,6 +447,21 @@ fn run_pty(
         drained,
         stopped,
     })
+}
+
+/// Write the pending bytes; false when stopped meanwhile.
+fn flush(
+    pty: &mut Option<Pty>,
+    pending: &mut Vec<u8>,
+    stop: &AtomicBool,
+) -> Result<bool, SimError> {
+    let done = match pty.as_mut() {
+        Some(p) if !pending.is_empty() => write_all_retry(&mut p.master, pending, stop)
+            .map_err(|e| SimError::io(format!("writing to {}", p.path.display()), e))?,
+        _ => true,
+    };
+    pending.clear();
+    Ok(done)
 }
 
 impl PtyDevice {

@@ -683,3 +683,115 @@ fn drain_gives_up_when_nobody_reads() {
     assert_eq!(d, Some(DeviceEvent::Drained { complete: false }));
     assert!(!dev.wait().unwrap().drained);
 }
+
+/// End to end without the fit of another branch: hold means → a linear ellipsoid fit →
+/// `Params::from_ellipsoid` → `compare`. Checks that the simulator's truth, the model's frame
+/// convention and `compare` agree with each other, and how good 26 noisy holds can be.
+#[test]
+fn ellipsoid_fit_of_simulated_holds_recovers_the_truth() {
+    use nalgebra::{DMatrix, Matrix3, Vector3};
+    for units in [Units::Ms2, Units::Counts, Units::G] {
+        let format = if units == Units::G {
+            Format::Witmotion
+        } else {
+            Format::Text
+        };
+        let (sim, chunks) = all(SimConfig {
+            seed: 21,
+            units,
+            format,
+            script: ScriptSpec::Spread {
+                poses: 26,
+                hold_s: 3.0,
+            },
+            ..SimConfig::default()
+        });
+        let truth = *sim.truth();
+        let mut still_from = vec![0.0; 26];
+        for ev in chunks.iter().flat_map(|c| &c.events) {
+            if let SimEvent::HoldStart {
+                index,
+                still_from_s,
+                ..
+            } = ev
+            {
+                still_from[*index] = *still_from_s;
+            }
+        }
+        let means: Vec<Vector3<f64>> = (0..26)
+            .map(|i| {
+                let s: Vec<[f64; 3]> = chunks
+                    .iter()
+                    .filter_map(|c| c.sample)
+                    .filter(|s| s.hold == Some(i) && s.t_s >= still_from[i])
+                    .map(|s| s.raw)
+                    .collect();
+                let n = s.len() as f64;
+                Vector3::from([0, 1, 2].map(|k| s.iter().map(|r| r[k]).sum::<f64>() / n))
+            })
+            .collect();
+        // Centre and scale the data so the design matrix is well conditioned for counts.
+        let c0 = means.iter().fold(Vector3::zeros(), |a, m| a + m) / 26.0;
+        let sc = means.iter().map(|m| (m - c0).norm()).sum::<f64>() / 26.0;
+        let rows: Vec<[f64; 10]> = means
+            .iter()
+            .map(|m| {
+                let (x, y, z) = (
+                    (m[0] - c0[0]) / sc,
+                    (m[1] - c0[1]) / sc,
+                    (m[2] - c0[2]) / sc,
+                );
+                [
+                    x * x,
+                    y * y,
+                    z * z,
+                    2.0 * x * y,
+                    2.0 * x * z,
+                    2.0 * y * z,
+                    x,
+                    y,
+                    z,
+                    1.0,
+                ]
+            })
+            .collect();
+        let d = DMatrix::from_fn(26, 10, |r, c| rows[r][c]);
+        let svd = d.svd(false, true);
+        let vt = svd.v_t.unwrap();
+        let imin = (0..10)
+            .min_by(|&a, &b| svd.singular_values[a].total_cmp(&svd.singular_values[b]))
+            .unwrap();
+        let v: Vec<f64> = vt.row(imin).iter().copied().collect();
+        let q = Matrix3::new(v[0], v[3], v[4], v[3], v[1], v[5], v[4], v[5], v[2]);
+        let l = Vector3::new(v[6], v[7], v[8]);
+        let centre_n = -0.5 * q.try_inverse().unwrap() * l;
+        let r = (centre_n.transpose() * q * centre_n)[0] - v[9];
+        // Back to raw units: x_n = (x − c0)/sc.
+        let a_mat = q * (truth.g * truth.g / r) / (sc * sc);
+        let centre = c0 + centre_n * sc;
+        let est = Params::from_ellipsoid([centre[0], centre[1], centre[2]], &a_mat).unwrap();
+        let c = compare(
+            &truth.doc(),
+            &ParamsDoc::from_params(&est, truth.g, "ellipsoid"),
+            4.0,
+        )
+        .unwrap();
+        let rel = c.worst.max_abs_error / truth.g;
+        eprintln!(
+            "{units:?}: worst |a| error {:.2e} m/s² ({:.4} %), angles off by {:.4}°/{:.4}°/{:.4}°",
+            c.worst.max_abs_error,
+            100.0 * rel,
+            c.params[6].error.to_degrees(),
+            c.params[7].error.to_degrees(),
+            c.params[8].error.to_degrees()
+        );
+        assert!(rel < 5e-4, "{units:?}: {}", c.to_text());
+        for p in &c.params[6..] {
+            assert!(
+                p.error.abs().to_degrees() < 0.1,
+                "{units:?}: {}",
+                c.to_text()
+            );
+        }
+    }
+}

@@ -8,6 +8,7 @@
 pub mod cmd;
 pub mod decode;
 pub mod fit;
+pub mod compare;
 pub mod frame;
 pub mod model;
 pub mod params_doc;
@@ -15,3 +16,4 @@ pub mod pipeline;
 pub mod pose;
 pub mod poses;
 pub mod still;
+pub mod simulate;

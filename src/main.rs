@@ -20,6 +20,10 @@ enum Command {
     Bound(accelcal::cmd::bound::Args),
     /// Calibrate from a log file (text, WitMotion…), through the same core as the daemon.
     Fit(accelcal::cmd::fit::Args),
+    /// A simulated accelerometer on a pty, in a file or on stdout (known truth, scripted poses, faults).
+    Simulate(Box<accelcal::cmd::simulate::Args>),
+    /// Compare an estimate with the true parameters: errors, σ, worst-case |a| error.
+    Compare(accelcal::cmd::compare::Args),
 }
 
 fn main() -> ExitCode {
@@ -27,6 +31,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Bound(a) => accelcal::cmd::bound::run(a),
         Command::Fit(a) => accelcal::cmd::fit::run(a),
+        Command::Simulate(a) => accelcal::cmd::simulate::run(*a),
+        Command::Compare(a) => accelcal::cmd::compare::run(a),
     };
     accelcal::cmd::finish(result)
 }

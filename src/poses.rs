@@ -26,6 +26,9 @@
 //! refused ([`Offer::Rejected`]) and the set is unchanged: one NaN must not poison the
 //! averages or the nearest-neighbour search.
 
+// Three-axis loops index several parallel arrays; the indexed form reads like the maths.
+#![allow(clippy::needless_range_loop)]
+
 use crate::pose::Pose;
 use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};

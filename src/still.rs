@@ -7,7 +7,7 @@
 //! # How a pose is made
 //! 1. **Window.** Per-axis sample variance over the last `window_s` seconds, kept as sums of
 //!    `x − c` and `(x − c)²` around a centre `c` that is re-chosen (and the sums recomputed)
-//!    each time the window has been fully replaced. Raw counts near 32768 with a noise of a few
+//!    every few window lengths. Raw counts near 32768 with a noise of a few
 //!    counts lose nothing to cancellation, and rounding cannot accumulate over a long stream;
 //!    the recomputation is amortised O(1).
 //! 2. **Threshold.** The window is *quiet* when every axis' variance is at most
@@ -30,6 +30,9 @@
 //! Every `Still` is followed by exactly one `Moving` (motion, a time discontinuity or
 //! `finish`) and by exactly one `Final` or `Discarded` for that interval, in that order.
 
+// Three-axis loops index several parallel arrays; the indexed form reads like the maths.
+#![allow(clippy::needless_range_loop)]
+
 use crate::frame::Frame;
 use crate::pose::Pose;
 use serde::{Deserialize, Serialize};
@@ -46,6 +49,9 @@ const MIN_POSE_SAMPLES: u64 = 8;
 /// Consecutive non-overlapping windows pooled into one noise-floor candidate.
 const FLOOR_BLOCK_WINDOWS: usize = 4;
 const INITIAL_RING: usize = 1 << 10;
+/// The window sums are recomputed exactly after this many window lengths of add/remove:
+/// rarely enough to cost nothing, often enough that rounding cannot build up.
+const RECENTRE_WINDOWS: u64 = 8;
 
 /// Settings of the stillness detector. All durations in seconds of stream time.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -166,6 +172,13 @@ pub enum StillState {
     },
 }
 
+/// `v − v` is 0 for a finite value and NaN otherwise: one compare and branch for all four.
+#[allow(clippy::eq_op)]
+#[inline(always)]
+fn all_finite(t: f64, x: &[f64; 3]) -> bool {
+    (t - t) + (x[0] - x[0]) + (x[1] - x[1]) + (x[2] - x[2]) == 0.0
+}
+
 #[derive(Debug, Clone, Copy, Default)]
 struct Sample {
     t_s: f64,
@@ -232,11 +245,9 @@ impl PoseAcc {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
     Moving,
-    /// Quiet since `since_s`; samples from `pose_from_s` on go into the pose.
+    /// Quiet since `since_s`.
     Quiet {
         since_s: f64,
-        pose_from_s: f64,
-        captured: bool,
     },
 }
 
@@ -259,12 +270,16 @@ pub struct StillDetector {
     s2: [f64; 3],
     removed_since_recentre: u64,
 
-    /// First sample time since the last discontinuity, for the window warm-up.
-    t_first_s: Option<f64>,
-    t_last_s: Option<f64>,
-    prev_raw: [f64; 3],
+    /// When the window, restarted at the last discontinuity, first spans `window_s`.
+    warm_at_s: f64,
+    /// NaN before the first frame (and after a reset).
+    t_last_s: f64,
 
     phase: Phase,
+    /// Samples from this time on go into the pose; +∞ while moving (one compare per sample).
+    pose_from_s: f64,
+    /// The pose reaches `min_hold_s` with the sample at this time; +∞ once captured.
+    capture_at_s: f64,
     acc: PoseAcc,
 
     // Noise-floor learning.
@@ -273,8 +288,10 @@ pub struct StillDetector {
     epoch_mean: [[f64; 3]; FLOOR_BLOCK_WINDOWS],
     epochs: usize,
     floor: Option<[f64; 3]>,
-    /// Smallest non-zero step seen per axis: the quantisation step of integer-count sensors.
+    /// Smallest non-zero step between consecutive samples seen per axis (scanned in the
+    /// first windows and then every 16th, in `epoch`, off the hot path): the quantisation step of integer-count sensors.
     lsb: [f64; 3],
+    lsb_scans: u64,
     /// Variance threshold per axis, `None` until the floor is known.
     thr: Option<[f64; 3]>,
 
@@ -299,10 +316,11 @@ impl StillDetector {
             s1: [0.0; 3],
             s2: [0.0; 3],
             removed_since_recentre: 0,
-            t_first_s: None,
-            t_last_s: None,
-            prev_raw: [f64::NAN; 3],
+            warm_at_s: f64::INFINITY,
+            t_last_s: f64::NAN,
             phase: Phase::Moving,
+            pose_from_s: f64::INFINITY,
+            capture_at_s: f64::INFINITY,
             acc: PoseAcc::default(),
             next_epoch_s: f64::NEG_INFINITY,
             epoch_var: [[0.0; 3]; FLOOR_BLOCK_WINDOWS],
@@ -310,6 +328,7 @@ impl StillDetector {
             epochs: 0,
             floor: None,
             lsb: [f64::INFINITY; 3],
+            lsb_scans: 0,
             thr,
             rejected_frames: 0,
         }
@@ -336,34 +355,16 @@ impl StillDetector {
     pub fn push(&mut self, f: &Frame, out: &mut Vec<StillEvent>) {
         let t = f.t_s;
         let x = f.raw;
-        if !(t.is_finite() && x[0].is_finite() && x[1].is_finite() && x[2].is_finite()) {
+        if !all_finite(t, &x) {
             self.rejected_frames += 1;
             return;
         }
-        match self.t_last_s {
-            Some(tl) if t < tl || t - tl > self.cfg.window_s => {
-                self.end_interval(tl, out);
-                self.reset_window();
-            }
-            _ => {}
+        // NaN `t_last_s` (no previous frame) fails the test too and takes the cold path.
+        let dt = t - self.t_last_s;
+        if !(dt >= 0.0 && dt <= self.cfg.window_s) {
+            self.restart(t, x, out);
         }
-        let t_first = match self.t_first_s {
-            Some(t0) => t0,
-            None => {
-                self.t_first_s = Some(t);
-                self.centre = x;
-                self.next_epoch_s = t + self.cfg.window_s;
-                t
-            }
-        };
-        self.t_last_s = Some(t);
-        for i in 0..3 {
-            let d = (x[i] - self.prev_raw[i]).abs();
-            if d > 0.0 && d < self.lsb[i] {
-                self.lsb[i] = d;
-            }
-        }
-        self.prev_raw = x;
+        self.t_last_s = t;
 
         if self.head - self.tail > self.mask {
             self.make_room(out);
@@ -371,12 +372,15 @@ impl StillDetector {
         let s = Sample { t_s: t, raw: x };
         self.ring[(self.head & self.mask) as usize] = s;
         self.head += 1;
+        // The sums live in locals for the whole update and the test below: re-loading them
+        // from `self` right after scalar stores defeats store forwarding and doubles the cost.
+        let c = self.centre;
+        let (mut s1, mut s2) = (self.s1, self.s2);
         for i in 0..3 {
-            let d = x[i] - self.centre[i];
-            self.s1[i] += d;
-            self.s2[i] += d * d;
+            let d = x[i] - c[i];
+            s1[i] += d;
+            s2[i] += d * d;
         }
-
         // Samples leaving the variance window (they stay in the delay line).
         let w_edge = t - self.cfg.window_s;
         while self.win < self.head {
@@ -384,8 +388,16 @@ impl StillDetector {
             if old.t_s > w_edge {
                 break;
             }
-            self.remove_from_window(&old);
+            for i in 0..3 {
+                let d = old.raw[i] - c[i];
+                s1[i] -= d;
+                s2[i] -= d * d;
+            }
+            self.win += 1;
+            self.removed_since_recentre += 1;
         }
+        self.s1 = s1;
+        self.s2 = s2;
         // Samples leaving the delay line: into the pose, if one is being built.
         let d_edge = t - self.delay_s;
         while self.tail < self.win {
@@ -394,14 +406,16 @@ impl StillDetector {
                 break;
             }
             self.tail += 1;
-            self.to_pose(&old, out);
+            self.feed_pose(&old, out);
         }
         let n = self.head - self.win;
-        if self.removed_since_recentre >= n.max(16) {
+        if self.removed_since_recentre >= RECENTRE_WINDOWS * n.max(16) {
             self.recentre();
+            s1 = self.s1;
+            s2 = self.s2;
         }
 
-        if t - t_first < self.cfg.window_s || n < MIN_WINDOW_SAMPLES {
+        if t < self.warm_at_s || n < MIN_WINDOW_SAMPLES {
             return;
         }
         let nf = n as f64;
@@ -416,18 +430,16 @@ impl StillDetector {
                 let nn = nf * (nf - 1.0);
                 let mut busy = false;
                 for i in 0..3 {
-                    busy |= nf * self.s2[i] - self.s1[i] * self.s1[i] > thr[i] * nn;
+                    busy |= nf * s2[i] - s1[i] * s1[i] > thr[i] * nn;
                 }
                 busy
             }
         };
         match (self.phase, busy) {
             (Phase::Moving, false) => {
-                self.phase = Phase::Quiet {
-                    since_s: t,
-                    pose_from_s: t + self.cfg.trim_s,
-                    captured: false,
-                };
+                self.phase = Phase::Quiet { since_s: t };
+                self.pose_from_s = t + self.cfg.trim_s;
+                self.capture_at_s = f64::INFINITY;
                 self.acc = PoseAcc::default();
                 out.push(StillEvent::Still { t_s: t });
             }
@@ -436,12 +448,25 @@ impl StillDetector {
         }
     }
 
+    /// The first frame after a start or a discontinuity (see [`StillDetector::push`]).
+    #[cold]
+    #[inline(never)]
+    fn restart(&mut self, t: f64, x: [f64; 3], out: &mut Vec<StillEvent>) {
+        if !self.t_last_s.is_nan() {
+            self.end_interval(self.t_last_s, out);
+            self.reset_window();
+        }
+        self.centre = x;
+        self.warm_at_s = t + self.cfg.window_s;
+        self.next_epoch_s = t + self.cfg.window_s;
+    }
+
     /// End of stream: the interval in progress ends here, its pose is validated and reported.
     /// The samples still in the delay line are not used (the device may have been picked up
     /// before the window could tell). The learned floor is kept.
     pub fn finish(&mut self, out: &mut Vec<StillEvent>) {
-        if let Some(t) = self.t_last_s {
-            self.end_interval(t, out);
+        if !self.t_last_s.is_nan() {
+            self.end_interval(self.t_last_s, out);
         }
         self.reset_window();
     }
@@ -531,25 +556,17 @@ impl StillDetector {
     }
 
     #[inline(always)]
-    fn to_pose(&mut self, s: &Sample, out: &mut Vec<StillEvent>) {
-        if let Phase::Quiet {
-            pose_from_s,
-            captured,
-            since_s,
-        } = self.phase
-        {
-            if s.t_s >= pose_from_s {
-                self.acc.add(s);
-                if !captured && self.acc.held_s() >= self.cfg.min_hold_s {
-                    self.phase = Phase::Quiet {
-                        since_s,
-                        pose_from_s,
-                        captured: true,
-                    };
-                    out.push(StillEvent::Captured {
-                        pose: self.acc.pose(),
-                    });
-                }
+    fn feed_pose(&mut self, s: &Sample, out: &mut Vec<StillEvent>) {
+        if s.t_s >= self.pose_from_s {
+            if self.acc.n == 0 {
+                self.capture_at_s = s.t_s + self.cfg.min_hold_s;
+            }
+            self.acc.add(s);
+            if s.t_s >= self.capture_at_s {
+                self.capture_at_s = f64::INFINITY;
+                out.push(StillEvent::Captured {
+                    pose: self.acc.pose(),
+                });
             }
         }
     }
@@ -575,7 +592,7 @@ impl StillDetector {
             self.remove_from_window(&old);
         }
         self.tail += 1;
-        self.to_pose(&old, out);
+        self.feed_pose(&old, out);
     }
 
     /// Re-centre the window sums on the window's mean and recompute them exactly.
@@ -607,6 +624,32 @@ impl StillDetector {
     /// Record the current window for the noise-floor learner (every `window_s`).
     #[cold]
     fn epoch(&mut self, nf: f64) {
+        // The quantum is found in the first windows; later, a sparse check is plenty.
+        self.lsb_scans += 1;
+        if self.lsb_scans <= 4 || self.lsb_scans.is_multiple_of(16) {
+            self.scan_lsb();
+        }
+        self.epoch_floor(nf);
+    }
+
+    fn scan_lsb(&mut self) {
+        if self.head == self.win {
+            return;
+        }
+        let mut prev = self.ring[(self.win & self.mask) as usize].raw;
+        for j in self.win + 1..self.head {
+            let x = self.ring[(j & self.mask) as usize].raw;
+            for i in 0..3 {
+                let d = (x[i] - prev[i]).abs();
+                if d > 0.0 && d < self.lsb[i] {
+                    self.lsb[i] = d;
+                }
+            }
+            prev = x;
+        }
+    }
+
+    fn epoch_floor(&mut self, nf: f64) {
         let slot = self.epochs % FLOOR_BLOCK_WINDOWS;
         for i in 0..3 {
             self.epoch_var[slot][i] =
@@ -647,10 +690,13 @@ impl StillDetector {
     fn end_interval(&mut self, t_s: f64, out: &mut Vec<StillEvent>) {
         if let Phase::Quiet { .. } = self.phase {
             self.phase = Phase::Moving;
+            self.pose_from_s = f64::INFINITY;
+            self.capture_at_s = f64::INFINITY;
             out.push(StillEvent::Moving { t_s });
             let acc = std::mem::take(&mut self.acc);
             let held = acc.held_s();
-            if acc.n == 0 || held < self.cfg.min_hold_s {
+            // The same test as the capture in `feed_pose`, so a captured pose is never "too short".
+            if acc.n == 0 || acc.t_last_s < acc.t_first_s + self.cfg.min_hold_s {
                 out.push(StillEvent::Discarded {
                     t_s,
                     reason: format!(
@@ -702,11 +748,12 @@ impl StillDetector {
         self.s1 = [0.0; 3];
         self.s2 = [0.0; 3];
         self.removed_since_recentre = 0;
-        self.t_first_s = None;
-        self.t_last_s = None;
-        self.prev_raw = [f64::NAN; 3];
+        self.warm_at_s = f64::INFINITY;
+        self.t_last_s = f64::NAN;
         self.epochs = 0;
         self.phase = Phase::Moving;
+        self.pose_from_s = f64::INFINITY;
+        self.capture_at_s = f64::INFINITY;
         self.acc = PoseAcc::default();
     }
 }

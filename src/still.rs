@@ -700,7 +700,7 @@ impl StillDetector {
                 out.push(StillEvent::Discarded {
                     t_s,
                     reason: format!(
-                        "hold too short: {held:.2} s of {:.2} s after trimming",
+                        "hold too short: {held:.3} s of {:.3} s after trimming",
                         self.cfg.min_hold_s
                     ),
                 });
@@ -1249,5 +1249,115 @@ mod tests {
         let poses = finals(&ev);
         assert_eq!(poses.len(), 1);
         check_against_truth(&poses, &sim, 20.0);
+    }
+
+    #[test]
+    fn still_long_stream_of_large_swings_keeps_the_variance_exact() {
+        // 20 min at 1 kHz of ±0.5 g swings (±8192 counts around 32768), then a hold with σ = 3
+        // counts: the re-centred sums must see 9 counts², not rounding debris of 1e8-size terms.
+        let p = sensor();
+        let mut rng = ChaCha8Rng::seed_from_u64(15);
+        let noise = Normal::new(0.0, 3.0).unwrap();
+        let mut det = StillDetector::new(StillConfig::default());
+        let mut out = Vec::new();
+        let rate = 1000.0;
+        let n_move = (1200.0 * rate) as u64;
+        for i in 0..n_move + (6.0 * rate) as u64 {
+            let t = i as f64 / rate;
+            let up = if i < n_move {
+                let a = 2.0 * std::f64::consts::PI * 0.7 * t;
+                unit([0.5 * a.sin(), 0.5 * a.cos(), 1.0])
+            } else {
+                Z
+            };
+            let clean = p.invert(up.map(|c| c * G)).unwrap();
+            let raw = clean.map(|c| c + noise.sample(&mut rng));
+            det.push(
+                &Frame {
+                    t_s: t,
+                    raw,
+                    temp_c: None,
+                },
+                &mut out,
+            );
+        }
+        det.finish(&mut out);
+        let poses = finals(&out);
+        assert_eq!(poses.len(), 1, "{out:#?}");
+        let floor = det.noise_floor().unwrap();
+        for v in floor {
+            assert!((v - 9.0).abs() < 1.5, "{floor:?}");
+        }
+        let truth = p.invert(Z.map(|c| c * G)).unwrap();
+        for i in 0..3 {
+            assert!((poses[0].mean[i] - truth[i]).abs() < 0.5);
+        }
+    }
+
+    #[test]
+    fn still_progress_runs_from_settling_to_holding() {
+        let sim = simulate(Z, &[Seg::Hold { dur_s: 6.0 }], 100.0, 20.0, 16);
+        let mut det = StillDetector::new(StillConfig::default());
+        let mut out = Vec::new();
+        let mut seen = (false, false);
+        let mut last = 0.0;
+        for f in &sim.frames {
+            det.push(f, &mut out);
+            match det.state() {
+                StillState::Settling { .. } => {
+                    seen.0 = true;
+                    assert_eq!(det.hold_progress(), Some(0.0));
+                    assert!(det.current_pose().is_none());
+                }
+                StillState::Holding { held_s, .. } => {
+                    seen.1 = true;
+                    let p = det.hold_progress().unwrap();
+                    assert!(p >= last && p <= 1.0);
+                    assert!((p - (held_s / 1.0).min(1.0)).abs() < 1e-12);
+                    last = p;
+                    assert!(det.current_pose().is_some());
+                }
+                StillState::Moving => assert!(det.hold_progress().is_none()),
+            }
+        }
+        assert!(seen.0 && seen.1 && last == 1.0);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        /// Arbitrary junk — NaN, infinities, time going back and forth, huge values — never
+        /// panics, and the events stay well-formed.
+        #[test]
+        fn still_never_panics_on_junk(
+            steps in proptest::collection::vec(
+                (-1.0f64..2.0, proptest::prelude::any::<u8>(), -1e6f64..1e6), 1..400)
+        ) {
+            let mut det = StillDetector::new(StillConfig::default());
+            let mut out = Vec::new();
+            let mut t = 0.0;
+            for (dt, kind, v) in steps {
+                t += dt * 0.02;
+                let raw = match kind % 8 {
+                    0 => [f64::NAN, v, v],
+                    1 => [f64::INFINITY, 0.0, v],
+                    2 | 3 => [v, v, v],
+                    _ => [32768.0, 32768.0, 32768.0 + (kind as f64)],
+                };
+                let ts = if kind == 255 { f64::NAN } else { t };
+                det.push(&Frame { t_s: ts, raw, temp_c: None }, &mut out);
+                let _ = det.state();
+                let _ = det.hold_progress();
+                if kind == 254 {
+                    det.reset_stream();
+                }
+            }
+            det.finish(&mut out);
+            for e in &out {
+                if let StillEvent::Final { pose } = e {
+                    proptest::prop_assert!(pose.mean.iter().all(|m| m.is_finite()));
+                    proptest::prop_assert!(pose.t_end_s >= pose.t_start_s);
+                }
+            }
+        }
     }
 }

@@ -26,6 +26,9 @@
 //! than `window_s + trim_s` before the knock, and a new hold starts only after the window has
 //! cleared the knock, so the samples around it are in no pose.
 //!
+//! The first hold of a stream starts only once the noise floor has been learned, about four
+//! windows (2 s by default) into it; later holds need only the window and the trim.
+//!
 //! # Events
 //! Every `Still` is followed by exactly one `Moving` (motion, a time discontinuity or
 //! `finish`) and by exactly one `Final` or `Discarded` for that interval, in that order.
@@ -37,9 +40,11 @@ use crate::frame::Frame;
 use crate::pose::Pose;
 use serde::{Deserialize, Serialize};
 
-/// Largest number of samples kept (window plus delay line). 65 536 samples cover the default
-/// 0.75 s of window and trim up to 87 kHz; beyond that the oldest samples leave early, so the
-/// effective window (in seconds) shrinks but memory stays bounded (2 MiB).
+/// Largest number of samples kept (window plus delay line). The ring starts at 1024 samples
+/// and doubles when the rate needs it (the only allocations after `new`, a few at most);
+/// 65 536 samples cover the default 0.75 s of window and trim up to 87 kHz. Beyond that the
+/// oldest samples leave early, so the effective window (in seconds) shrinks, but memory stays
+/// bounded (2 MiB) however long or fast the stream.
 pub const MAX_RING_SAMPLES: usize = 1 << 16;
 
 /// A window needs a few samples before its variance means anything.
@@ -58,7 +63,8 @@ const RECENTRE_WINDOWS: u64 = 8;
 #[serde(default, deny_unknown_fields)]
 pub struct StillConfig {
     /// Length of the sliding variance window. Long enough to average the noise (25 samples at
-    /// 50 Hz), short enough that motion is seen within a fraction of a second.
+    /// 50 Hz), short enough that motion is seen within a fraction of a second. A window with
+    /// fewer than 4 samples is never called quiet, so the default needs ≥ 8 Hz.
     pub window_s: f64,
     /// A still interval becomes a pose once its trimmed span reaches this.
     pub min_hold_s: f64,

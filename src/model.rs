@@ -249,18 +249,18 @@ impl Calibration {
 
 /// Which `g` a fit used and where it came from: local gravity differs from the standard value by
 /// up to 0.3 %, more than the seed's whole error budget, so every report names it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(tag = "source", rename_all = "snake_case")]
 pub enum Gravity {
+    #[default]
     Standard,
-    Given { g: f64 },
-    Location { latitude_deg: f64, height_m: f64 },
-}
-
-impl Default for Gravity {
-    fn default() -> Self {
-        Gravity::Standard
-    }
+    Given {
+        g: f64,
+    },
+    Location {
+        latitude_deg: f64,
+        height_m: f64,
+    },
 }
 
 impl Gravity {

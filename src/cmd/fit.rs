@@ -66,7 +66,10 @@ pub fn gravity_from(g: Option<f64>, lat: Option<f64>, h: Option<f64>) -> anyhow:
             if !(h.is_finite() && (-500.0..=10000.0).contains(&h)) {
                 bail!("--height-m {h} is not between −500 and 10000");
             }
-            Gravity::Location { latitude_deg: lat, height_m: h }
+            Gravity::Location {
+                latitude_deg: lat,
+                height_m: h,
+            }
         }
         (None, None, _) => Gravity::Standard,
     })
@@ -77,11 +80,23 @@ pub fn gravity_from(g: Option<f64>, lat: Option<f64>, h: Option<f64>) -> anyhow:
 fn sniff(head: &[u8], columns: Option<&str>, rate: Option<f64>) -> anyhow::Result<FormatSpec> {
     if let Some(c) = columns {
         let cols = Columns::parse(c).map_err(|e| anyhow::anyhow!("--columns {c:?}: {e}"))?;
-        return Ok(FormatSpec::Text(TextSpec { rate_hz: rate, ..TextSpec::new(cols) }));
+        return Ok(FormatSpec::Text(TextSpec {
+            rate_hz: rate,
+            ..TextSpec::new(cols)
+        }));
     }
-    let wit = head.windows(11).filter(|w| w[0] == 0x55 && w[1] == 0x51 && w[..10].iter().map(|b| *b as u32).sum::<u32>() as u8 == w[10]).count();
+    let wit = head
+        .windows(11)
+        .filter(|w| {
+            w[0] == 0x55
+                && w[1] == 0x51
+                && w[..10].iter().map(|b| *b as u32).sum::<u32>() as u8 == w[10]
+        })
+        .count();
     if wit >= 3 {
-        return Ok(FormatSpec::WitMotion { rate_hz: rate.unwrap_or(crate::decode::DEFAULT_RATE_HZ) });
+        return Ok(FormatSpec::WitMotion {
+            rate_hz: rate.unwrap_or(crate::decode::DEFAULT_RATE_HZ),
+        });
     }
     let text = String::from_utf8_lossy(head);
     for line in text.lines() {
@@ -89,7 +104,10 @@ fn sniff(head: &[u8], columns: Option<&str>, rate: Option<f64>) -> anyhow::Resul
         if !t.starts_with(|c: char| c.is_ascii_digit() || c == '-' || c == '+' || c == '.') {
             continue;
         }
-        let n = t.split(|c: char| c == ',' || c == ';' || c == '\t' || c == ' ').filter(|f| !f.is_empty()).count();
+        let n = t
+            .split([',', ';', '\t', ' '])
+            .filter(|f| !f.is_empty())
+            .count();
         let spec = match n {
             3 => "x,y,z",
             4 => "t,x,y,z",
@@ -98,16 +116,26 @@ fn sniff(head: &[u8], columns: Option<&str>, rate: Option<f64>) -> anyhow::Resul
             _ => continue,
         };
         let cols = Columns::parse(spec).map_err(|e| anyhow::anyhow!("{e}"))?;
-        return Ok(FormatSpec::Text(TextSpec { rate_hz: rate, ..TextSpec::new(cols) }));
+        return Ok(FormatSpec::Text(TextSpec {
+            rate_hz: rate,
+            ..TextSpec::new(cols)
+        }));
     }
     bail!("cannot tell the format: no WitMotion frames and no line of 3, 4, 6 or 7 numbers in the first {} bytes (give --format/--columns)", head.len())
 }
 
-pub fn format_spec(arg: &str, head: &[u8], columns: Option<&str>, rate: Option<f64>) -> anyhow::Result<FormatSpec> {
+pub fn format_spec(
+    arg: &str,
+    head: &[u8],
+    columns: Option<&str>,
+    rate: Option<f64>,
+) -> anyhow::Result<FormatSpec> {
     match arg {
         "auto" => sniff(head, columns, rate),
         "text" => sniff(head, Some(columns.unwrap_or("t,x,y,z")), rate),
-        "witmotion" => Ok(FormatSpec::WitMotion { rate_hz: rate.unwrap_or(crate::decode::DEFAULT_RATE_HZ) }),
+        "witmotion" => Ok(FormatSpec::WitMotion {
+            rate_hz: rate.unwrap_or(crate::decode::DEFAULT_RATE_HZ),
+        }),
         other => bail!("--format {other:?}: expected auto, text or witmotion"),
     }
 }
@@ -120,7 +148,11 @@ pub struct LogRun {
 }
 
 /// Stream the files through one core (constant memory: 64 KiB at a time).
-pub fn run_files(files: &[PathBuf], cfg: CoreConfig, mut on_event: impl FnMut(&Event)) -> anyhow::Result<LogRun> {
+pub fn run_files(
+    files: &[PathBuf],
+    cfg: CoreConfig,
+    mut on_event: impl FnMut(&Event),
+) -> anyhow::Result<LogRun> {
     let mut core = Core::new(cfg);
     let mut buf = vec![0u8; 64 * 1024];
     let mut events = Vec::new();
@@ -129,7 +161,9 @@ pub fn run_files(files: &[PathBuf], cfg: CoreConfig, mut on_event: impl FnMut(&E
     for (i, path) in files.iter().enumerate() {
         let mut f = std::fs::File::open(path).with_context(|| path.display().to_string())?;
         loop {
-            let n = f.read(&mut buf).with_context(|| path.display().to_string())?;
+            let n = f
+                .read(&mut buf)
+                .with_context(|| path.display().to_string())?;
             if n == 0 {
                 break;
             }
@@ -140,11 +174,19 @@ pub fn run_files(files: &[PathBuf], cfg: CoreConfig, mut on_event: impl FnMut(&E
             events.iter().for_each(&mut on_event);
         }
         // Between files the stream breaks: nothing spans two files.
-        let ev = if i + 1 == files.len() { core.finish() } else { core.disconnected() };
+        let ev = if i + 1 == files.len() {
+            core.finish()
+        } else {
+            core.disconnected()
+        };
         count += ev.len();
         ev.iter().for_each(&mut on_event);
     }
-    Ok(LogRun { core, events: count, bytes })
+    Ok(LogRun {
+        core,
+        events: count,
+        bytes,
+    })
 }
 
 fn read_head(path: &Path) -> anyhow::Result<Vec<u8>> {
@@ -152,7 +194,9 @@ fn read_head(path: &Path) -> anyhow::Result<Vec<u8>> {
     let mut head = vec![0u8; 16 * 1024];
     let mut n = 0;
     while n < head.len() {
-        let k = f.read(&mut head[n..]).with_context(|| path.display().to_string())?;
+        let k = f
+            .read(&mut head[n..])
+            .with_context(|| path.display().to_string())?;
         if k == 0 {
             break;
         }
@@ -169,8 +213,14 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     if head.is_empty() {
         bail!("{}: the file is empty", first.display());
     }
-    let format = format_spec(&a.format, &head, a.columns.as_deref(), a.rate).with_context(|| first.display().to_string())?;
-    let mut cfg = CoreConfig { format, min_poses: a.min_poses, g_source: gravity.describe(), ..CoreConfig::default() };
+    let format = format_spec(&a.format, &head, a.columns.as_deref(), a.rate)
+        .with_context(|| first.display().to_string())?;
+    let mut cfg = CoreConfig {
+        format,
+        min_poses: a.min_poses,
+        g_source: gravity.describe(),
+        ..CoreConfig::default()
+    };
     cfg.fit.g = gravity.value();
     if let Some(m) = a.merge_deg {
         if !(m.is_finite() && (0.0..=45.0).contains(&m)) {
@@ -187,11 +237,19 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     })?;
     let core = &run.core;
     let st = core.decode_stats();
-    let name = a.files.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
+    let name = a
+        .files
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join(", ");
     if st.frames == 0 {
         let why = match &st.first_error {
             Some(e) => format!("{e} ({} bad lines)", st.errors()),
-            None => format!("{} lines, all headers, comments or metadata", st.skipped_lines),
+            None => format!(
+                "{} lines, all headers, comments or metadata",
+                st.skipped_lines
+            ),
         };
         bail!("{name}: no samples decoded: {why}");
     }
@@ -199,19 +257,28 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         eprintln!(
             "accelcal: {name}: skipped {} bad input(s){}",
             st.errors(),
-            st.first_error.as_ref().map(|e| format!(", first at {e}")).unwrap_or_default()
+            st.first_error
+                .as_ref()
+                .map(|e| format!(", first at {e}"))
+                .unwrap_or_default()
         );
     }
     let Some(fit_ev) = core.fit_event() else {
         let status = core.status();
-        let why = status.refused.unwrap_or_else(|| format!("{} poses found", status.poses));
+        let why = status
+            .refused
+            .unwrap_or_else(|| format!("{} poses found", status.poses));
         eprintln!("accelcal: {name}: cannot calibrate: {why}");
         return Ok(ExitCode::from(1));
     };
     let fit = core.fit().context("internal: fit event without fit")?;
     let doc = &fit_ev.params;
     if let Some(out) = &a.output {
-        let text = if out.extension().is_some_and(|e| e == "toml") { doc.to_toml() } else { doc.to_json() };
+        let text = if out.extension().is_some_and(|e| e == "toml") {
+            doc.to_toml()
+        } else {
+            doc.to_json()
+        };
         std::fs::write(out, text).with_context(|| out.display().to_string())?;
     }
     if a.json {
@@ -220,7 +287,13 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         print!("{}", doc.to_toml());
         let g = fit.g;
         println!();
-        println!("# {} frames, {} poses used, {} rejected, {}", st.frames, fit.used.len(), fit.rejected.len(), gravity.describe());
+        println!(
+            "# {} frames, {} poses used, {} rejected, {}",
+            st.frames,
+            fit.used.len(),
+            fit.rejected.len(),
+            gravity.describe()
+        );
         if fit.used.len() < 15 {
             println!("# only {} poses for 9 parameters ({} degrees of freedom): barely enough; the skew angles are weakly constrained", fit.used.len(), fit.used.len() - 9);
         }

@@ -4,8 +4,8 @@
 use std::process::ExitCode;
 
 pub mod bound;
-pub mod fit;
 pub mod compare;
+pub mod fit;
 pub mod simulate;
 
 /// Print an error the way ripgrep does — `accelcal: <what>: <why>` on one line — and map it to

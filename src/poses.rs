@@ -470,7 +470,10 @@ mod tests {
     #[test]
     fn poses_a_different_position_is_not_averaged() {
         // With a neighbourhood wider than the same-position tolerance.
-        let mut set = PoseSet::new(PoseSetConfig { merge_deg: 10.0, ..PoseSetConfig::default() });
+        let mut set = PoseSet::new(PoseSetConfig {
+            merge_deg: 10.0,
+            ..PoseSetConfig::default()
+        });
         set.offer(pose_at(tilt(0.0), 400.0, 100), DIR);
         // 5° away and measured better (more samples): it replaces the old one, unaveraged.
         let better = pose_at(tilt(5.0), 400.0, 400);

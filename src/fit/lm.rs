@@ -36,44 +36,41 @@ pub(crate) struct Solution {
 }
 
 impl Problem<'_> {
-    fn chi2(&self, p: &Params) -> f64 {
-        let Some(lin) = Linearisation::new(p) else {
-            return f64::INFINITY;
-        };
-        let mut s = 0.0;
-        for (pose, w) in self.poses.iter().zip(self.weights) {
-            let r = (lin.magnitude(&pose.mean) - self.g) * w;
-            s += r * r;
-        }
-        if s.is_finite() {
-            s
-        } else {
-            f64::INFINITY
-        }
-    }
-
-    /// `(χ², JᵀJ, Jᵀr)` for the weighted residuals.
+    /// `(χ², JᵀJ, Jᵀr)` for the weighted residuals. The rank-one updates are plain array
+    /// loops over the lower triangle: nalgebra's generic `syger` was the single largest cost
+    /// of a refit (measured), and a fixed 9×9 triangle is easy for the compiler to unroll.
     fn normal_equations(&self, p: &Params) -> Option<(f64, M9, V9)> {
         let lin = Linearisation::new(p)?;
-        let mut jtj = M9::zeros();
-        let mut jtr = V9::zeros();
+        let mut tri = [0.0f64; 45];
+        let mut jtr = [0.0f64; 9];
         let mut chi2 = 0.0;
+        let mask: [f64; 9] = std::array::from_fn(|k| if self.free[k] { 1.0 } else { 0.0 });
         for (pose, w) in self.poses.iter().zip(self.weights) {
             let (n, grad) = lin.magnitude_and_grad(&pose.mean);
             let r = (n - self.g) * w;
-            let mut j = V9::from(grad) * *w;
-            for k in 0..9 {
-                if !self.free[k] {
-                    j[k] = 0.0;
+            let j: [f64; 9] = std::array::from_fn(|k| grad[k] * w * mask[k]);
+            let mut t = 0;
+            for a in 0..9 {
+                let ja = j[a];
+                for b in 0..=a {
+                    tri[t] += ja * j[b];
+                    t += 1;
                 }
+                jtr[a] += ja * r;
             }
-            jtj.syger(1.0, &j, &j, 1.0);
-            jtr += j * r;
             chi2 += r * r;
         }
-        jtj.fill_upper_triangle_with_lower_triangle();
+        let mut jtj = M9::zeros();
+        let mut t = 0;
+        for a in 0..9 {
+            for b in 0..=a {
+                jtj[(a, b)] = tri[t];
+                jtj[(b, a)] = tri[t];
+                t += 1;
+            }
+        }
         if chi2.is_finite() {
-            Some((chi2, jtj, jtr))
+            Some((chi2, jtj, V9::from(jtr)))
         } else {
             None
         }
@@ -87,6 +84,16 @@ impl Problem<'_> {
         let mut iterations = 0;
         let mut converged = false;
         'outer: while iterations < max_iter {
+            // MINPACK's gtol: every Jacobian column orthogonal to the residual vector means we
+            // are at a stationary point; stop before trying steps that rounding will reject.
+            let cos_max = (0..9)
+                .filter(|&k| self.free[k])
+                .map(|k| jtr[k].abs() / (jtj[(k, k)].max(1e-300).sqrt() * chi2.max(1e-300).sqrt()))
+                .fold(0.0f64, f64::max);
+            if cos_max < 1e-7 || chi2 < 1e-28 {
+                converged = true;
+                break;
+            }
             iterations += 1;
             let diag = V9::from_fn(|k, _| {
                 if self.free[k] {
@@ -118,28 +125,30 @@ impl Problem<'_> {
                 let step = ch.solve(&rhs).component_mul(&s);
                 let cand = x + step;
                 let cand_params = Params::from_array(&cand.into());
-                let cand_chi2 = self.chi2(&cand_params);
+                // One pass gives the candidate's χ² and, if it is accepted (the usual case
+                // near the minimum), its normal equations too.
+                let cand_eval = self.normal_equations(&cand_params);
+                let cand_chi2 = cand_eval.as_ref().map_or(f64::INFINITY, |e| e.0);
                 // Scaled step length: relative to each parameter's own curvature scale.
                 let scaled: f64 = step.component_div(&s).norm();
-                if cand_chi2 <= chi2 {
+                if let (true, Some((c, jj, jr))) = (cand_chi2 <= chi2, cand_eval) {
                     let improvement = chi2 - cand_chi2;
                     x = cand;
                     params = cand_params;
-                    let Some((c, jj, jr)) = self.normal_equations(&params) else {
-                        break 'outer;
-                    };
                     chi2 = c;
                     jtj = jj;
                     jtr = jr;
                     lambda = (lambda * 0.1).max(1e-12);
-                    if scaled < 1e-9 || improvement <= 1e-15 * chi2.max(1e-300) || chi2 < 1e-28 {
+                    // A step below 1e-7 of each parameter's noise scale, or no measurable
+                    // gain: nothing left to find.
+                    if scaled < 1e-7 || improvement <= 1e-12 * chi2.max(1e-300) || chi2 < 1e-28 {
                         converged = true;
                         break 'outer;
                     }
                     break;
                 }
                 lambda *= 10.0;
-                if lambda > 1e12 || scaled < 1e-12 {
+                if lambda > 1e12 || scaled < 1e-7 {
                     // No downhill step exists at any damping: we are at the minimum to
                     // machine precision.
                     converged = true;

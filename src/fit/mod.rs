@@ -202,21 +202,39 @@ fn solve(poses: &[&Pose], g: f64, start: Params, free: [bool; 9], max_iter: u32)
     };
     let s1 = prob.solve(start, max_iter)?;
     let lin = Linearisation::new(&s1.params)?;
-    let w = weights(&lin, poses);
-    let prob = Problem {
-        poses,
-        weights: &w,
-        g,
-        free,
+    let w2 = weights(&lin, poses);
+    // The weights depend on the calibration only through the direction of each pose: when they
+    // moved by less than 0.1 % (a warm start, or a good closed-form start) the first solution
+    // stands — a second solve would change nothing measurable.
+    let moved = w
+        .iter()
+        .zip(&w2)
+        .any(|(a, b)| (a - b).abs() > 1e-3 * a.abs());
+    let (s2, w) = if moved {
+        let prob = Problem {
+            poses,
+            weights: &w2,
+            g,
+            free,
+        };
+        let s2 = prob.solve(s1.params, max_iter)?;
+        let iters = s1.iterations + s2.iterations;
+        (
+            lm::Solution {
+                iterations: iters,
+                ..s2
+            },
+            w2,
+        )
+    } else {
+        (s1, w)
     };
-    let s2 = prob.solve(s1.params, max_iter)?;
-    let _ = s2.converged;
     Some(Core {
         params: s2.params.with_positive_scales(),
         chi2: s2.chi2,
         jtj: s2.jtj,
         weights: w,
-        iterations: s1.iterations + s2.iterations,
+        iterations: s2.iterations,
     })
 }
 
@@ -291,6 +309,27 @@ pub fn direction_with(params: &Params) -> impl Fn([f64; 3]) -> [f64; 3] + '_ {
         }
         None => nominal_direction(raw),
     }
+}
+
+/// Just the nine parameters and their σ: closed-form start (unless `warm`), weighted LM,
+/// covariance. No outlier screening, hold-out or six-parameter comparison — this is the part
+/// that runs on every refit and the part the benchmarks compare with other solvers.
+pub fn calibrate(poses: &[Pose], g: f64, warm: Option<&Params>) -> Option<(Params, [f64; 9])> {
+    let ps: Vec<&Pose> = poses.iter().collect();
+    if ps.len() < MIN_POSES {
+        return None;
+    }
+    let start = match warm.filter(|w| Linearisation::new(w).is_some()) {
+        Some(w) => *w,
+        None => init::ellipsoid(&ps, g).ok()?,
+    };
+    let core = solve(&ps, g, start, ALL_FREE, 100)?;
+    let s2 = core.chi2 / (ps.len() - 9) as f64;
+    let cov = covariance(&core.jtj, ALL_FREE)?;
+    Some((
+        core.params,
+        std::array::from_fn(|k| (cov[(k, k)] * s2).max(0.0).sqrt()),
+    ))
 }
 
 /// Calibrate from pose means. `warm` (the previous solution) skips the closed-form start.

@@ -27,8 +27,18 @@ impl Linearisation {
     /// zero scale): the solver treats that as an infinitely bad step.
     pub(crate) fn new(p: &Params) -> Option<Self> {
         let e = p.axes().ok()?;
-        let m = p.matrix().ok()?;
+        if p.scale.iter().any(|b| !b.is_finite() || *b == 0.0) {
+            return None;
+        }
         let e_inv = e.try_inverse()?;
+        // M = E⁻ᵀ·diag(1/b), from the one inverse.
+        let mut m = e_inv.transpose();
+        for j in 0..3 {
+            let ib = 1.0 / p.scale[j];
+            for i in 0..3 {
+                m[(i, j)] *= ib;
+            }
+        }
         let (sf, cf) = p.phi_rad.sin_cos();
         let (sp, cp) = p.psi_rad.sin_cos();
         let (st, _ct) = p.theta_rad.sin_cos();

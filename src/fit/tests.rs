@@ -441,3 +441,12 @@ fn agrees_with_minpack_port() {
     }
     assert!((ours.chi2 - 2.0 * report.objective_function).abs() < 1e-9 * ours.chi2);
 }
+
+#[test]
+fn converges_in_few_iterations() {
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let truth = random_truth(&mut rng, true);
+    let ps = poses(&truth, 9.80665, 30, 4.0, 100, &mut rng);
+    let f = fit(&ps, &FitOptions::default(), None).unwrap();
+    assert!(f.iterations <= 12, "{} iterations", f.iterations);
+}

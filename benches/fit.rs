@@ -1,0 +1,188 @@
+//! Fit latency, side by side with the Rust peer `imu-calib` (0.3) on the same pose means.
+//!
+//! `cargo bench --bench fit`. Before timing it prints an accuracy table: both solvers on the
+//! same 30 poses in m/s² (where imu-calib's identity start is close) and in raw 16-bit counts,
+//! uncentred (where it is not) and centred (what imu-calib needs).
+
+use accelcal::fit::{calibrate, fit, FitOptions};
+use accelcal::model::Params;
+use accelcal::pose::Pose;
+use criterion::{criterion_group, criterion_main, Criterion};
+use imu_calib::estimate::{estimate_accel_intrinsics, AccelParametrization, StaticPose};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use std::hint::black_box;
+
+const G: f64 = 9.80665;
+
+fn truth(counts: bool) -> Params {
+    let r = std::f64::consts::FRAC_PI_2;
+    let (d1, d2, d3) = (
+        0.8f64.to_radians(),
+        -1.2f64.to_radians(),
+        0.5f64.to_radians(),
+    );
+    if counts {
+        Params {
+            offset: [30950.0, 29420.0, 31810.0],
+            scale: [414.0, 409.7, 419.2],
+            phi_rad: r + d1,
+            psi_rad: r + d2,
+            theta_rad: r + d3,
+        }
+    } else {
+        Params {
+            offset: [0.31, -0.22, 0.45],
+            scale: [1.012, 0.987, 1.004],
+            phi_rad: r + d1,
+            psi_rad: r + d2,
+            theta_rad: r + d3,
+        }
+    }
+}
+
+fn poses(p: &Params, n: usize, seed: u64) -> Vec<Pose> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let noise = 0.01 * p.scale[0];
+    let nd = Normal::new(0.0, noise / 10.0).unwrap();
+    (0..n)
+        .map(|_| {
+            let u = loop {
+                let v: [f64; 3] = [
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                ];
+                let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                if l > 0.2 && l < 1.0 {
+                    break [v[0] / l, v[1] / l, v[2] / l];
+                }
+            };
+            let raw = p.invert([u[0] * G, u[1] * G, u[2] * G]).unwrap();
+            Pose::from_mean(
+                [
+                    raw[0] + nd.sample(&mut rng),
+                    raw[1] + nd.sample(&mut rng),
+                    raw[2] + nd.sample(&mut rng),
+                ],
+                [noise * noise; 3],
+                100,
+            )
+        })
+        .collect()
+}
+
+fn peer_poses(ps: &[Pose], centre: [f64; 3]) -> Vec<StaticPose> {
+    ps.iter()
+        .map(|p| StaticPose {
+            accel_mean: [
+                p.mean[0] - centre[0],
+                p.mean[1] - centre[1],
+                p.mean[2] - centre[2],
+            ],
+            gyro_mean: [0.0; 3],
+            accel_std: p.var.map(f64::sqrt),
+            gyro_std: [0.0; 3],
+            samples: p.n as usize,
+            start_time: 0.0,
+            end_time: 1.0,
+        })
+        .collect()
+}
+
+/// RMS of |a| − g over the poses for a calibration.
+fn rms(p: &Params, ps: &[Pose]) -> f64 {
+    let c = p.calibration().unwrap();
+    (ps.iter()
+        .map(|q| (c.magnitude(q.mean) - G).powi(2))
+        .sum::<f64>()
+        / ps.len() as f64)
+        .sqrt()
+}
+
+fn accuracy_table() {
+    println!("accuracy on 30 poses (σ = 0.01 m/s² per sample, 100 samples per pose):");
+    for (label, counts) in [("m/s²", false), ("raw counts", true)] {
+        let t = truth(counts);
+        let ps = poses(&t, 30, 1);
+        let ours = calibrate(&ps, G, None).map(|(p, _)| rms(&p, &ps));
+        println!(
+            "  {label:11} accelcal             RMS |a|−g = {}",
+            ours.map(|v| format!("{v:.2e} m/s²"))
+                .unwrap_or("failed".into())
+        );
+        let r = estimate_accel_intrinsics(
+            &peer_poses(&ps, [0.0; 3]),
+            G,
+            AccelParametrization::ScaleMisalignmentBias,
+        );
+        println!(
+            "  {label:11} imu-calib (as given) RMS |a|−g = {}",
+            match r {
+                Ok(e) => format!(
+                    "{:.2e} m/s² (reported {:.2e})",
+                    e.rms_residual / if counts { 1.0 } else { 1.0 },
+                    e.rms_residual
+                ),
+                Err(e) => format!("error: {e}"),
+            }
+        );
+        if counts {
+            let c = [32768.0; 3];
+            let r = estimate_accel_intrinsics(
+                &peer_poses(&ps, c),
+                G,
+                AccelParametrization::ScaleMisalignmentBias,
+            );
+            println!(
+                "  {label:11} imu-calib (centred)  RMS |a|−g = {}",
+                match r {
+                    Ok(e) => format!("{:.2e} m/s²", e.rms_residual),
+                    Err(e) => format!("error: {e}"),
+                }
+            );
+        }
+    }
+}
+
+fn benches(c: &mut Criterion) {
+    accuracy_table();
+    let t = truth(false);
+    let ps = poses(&t, 31, 2);
+    let thirty = &ps[..30];
+    let peer = peer_poses(thirty, [0.0; 3]);
+    let (prev, _) = calibrate(thirty, G, None).unwrap();
+    let mut g = c.benchmark_group("fit_30_poses");
+    g.bench_function("accelcal_cold", |b| {
+        b.iter(|| calibrate(black_box(thirty), G, None))
+    });
+    g.bench_function("imu_calib_cold", |b| {
+        b.iter(|| {
+            estimate_accel_intrinsics(
+                black_box(&peer),
+                G,
+                AccelParametrization::ScaleMisalignmentBias,
+            )
+        })
+    });
+    g.bench_function("accelcal_warm_one_more_pose", |b| {
+        b.iter(|| calibrate(black_box(&ps), G, Some(&prev)))
+    });
+    g.bench_function("accelcal_full_report", |b| {
+        b.iter(|| {
+            fit(
+                black_box(thirty),
+                &FitOptions {
+                    g: G,
+                    ..FitOptions::default()
+                },
+                None,
+            )
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(fit_benches, benches);
+criterion_main!(fit_benches);

@@ -12,9 +12,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::frame::Frame;
 
+pub mod csvhead;
 pub mod text;
 pub mod witmotion;
 
+pub use csvhead::{CsvHeaderDecoder, CsvHeaderSpec, Profile, Refusal};
 pub use text::TextDecoder;
 pub use witmotion::WitMotionDecoder;
 
@@ -40,6 +42,19 @@ pub enum FormatSpec {
         #[serde(default = "default_rate_hz")]
         rate_hz: f64,
     },
+    /// phyphox CSV export (`Raw Data.csv` of "Acceleration with g", or `Accelerometer.csv`),
+    /// any of its five separator/decimal variants; m/s², time in s.
+    Phyphox,
+    /// Sensor Logger `TotalAcceleration.csv` / `AccelerometerUncalibrated.csv`, read by header
+    /// name (`time,seconds_elapsed,z,y,x`).
+    #[serde(rename = "sensor-logger", alias = "sensorlogger")]
+    SensorLogger,
+    /// Physics Toolbox Sensor Suite (`time,gFx,gFy,gFz,…`), in g.
+    #[serde(rename = "physics-toolbox", alias = "physicstoolbox")]
+    PhysicsToolbox,
+    /// Any CSV whose header names the x, y, z (and t) columns.
+    #[serde(rename = "csv-header", alias = "csvheader")]
+    CsvHeader(CsvHeaderSpec),
 }
 
 impl FormatSpec {
@@ -283,6 +298,11 @@ pub trait Decoder: Send {
     fn metadata_rate_hz(&self) -> Option<f64> {
         None
     }
+    /// Set when the stream turned out to be data that cannot calibrate (gravity removed): the
+    /// decoder then emits nothing, and the caller reports this instead of "too few poses".
+    fn refusal(&self) -> Option<Refusal> {
+        None
+    }
 }
 
 /// Builds the decoder for a spec.
@@ -290,6 +310,10 @@ pub fn decoder_for(spec: &FormatSpec) -> Box<dyn Decoder> {
     match spec {
         FormatSpec::Text(t) => Box::new(TextDecoder::new(t)),
         FormatSpec::WitMotion { rate_hz } => Box::new(WitMotionDecoder::new(*rate_hz)),
+        FormatSpec::Phyphox => Box::new(CsvHeaderDecoder::new(Profile::Phyphox)),
+        FormatSpec::SensorLogger => Box::new(CsvHeaderDecoder::new(Profile::SensorLogger)),
+        FormatSpec::PhysicsToolbox => Box::new(CsvHeaderDecoder::new(Profile::PhysicsToolbox)),
+        FormatSpec::CsvHeader(s) => Box::new(CsvHeaderDecoder::new(Profile::Named(s.clone()))),
     }
 }
 

@@ -7,6 +7,7 @@
 //! simulator — only move bytes and events.
 pub mod cmd;
 pub mod decode;
+pub mod detect;
 pub mod fit;
 pub mod frame;
 pub mod model;

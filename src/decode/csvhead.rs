@@ -451,7 +451,7 @@ pub(crate) fn header_matches(profile: &Profile, line: &[u8]) -> Result<bool, Ref
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::super::{decoder_for, FormatSpec};
     use super::*;
     use proptest::prelude::*;

@@ -8,6 +8,7 @@
 pub mod cmd;
 pub mod decode;
 pub mod detect;
+pub mod export;
 pub mod fit;
 pub mod frame;
 pub mod model;

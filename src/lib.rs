@@ -14,3 +14,4 @@ pub mod frame;
 pub mod model;
 pub mod params_doc;
 pub mod pose;
+pub mod report;

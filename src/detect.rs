@@ -70,6 +70,31 @@ pub struct Detected {
     pub gravity_hint: Option<f64>,
 }
 
+impl Detected {
+    /// Applies `--rate` (Hz) where the format has no time of its own: text without a `t`
+    /// column and WitMotion. Formats with timestamps ignore it, since the stream's own times
+    /// are better than a nominal rate.
+    pub fn with_rate(mut self, rate_hz: Option<f64>) -> Self {
+        let Some(r) = rate_hz.filter(|r| r.is_finite() && *r > 0.0) else {
+            return self;
+        };
+        match &mut self.spec {
+            FormatSpec::Text(t) if !t.columns.has_time() => {
+                t.rate_hz = Some(r);
+                self.description.push_str(&format!(", rate {r} Hz given"));
+            }
+            FormatSpec::WitMotion { rate_hz } => {
+                *rate_hz = r;
+                self.description = self
+                    .description
+                    .replace("100 Hz assumed", &format!("{r} Hz given"));
+            }
+            _ => {}
+        }
+        self
+    }
+}
+
 /// The `--format` argument.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FormatArg {
@@ -714,6 +739,11 @@ mod tests {
             "{msg}"
         );
         assert!(!msg.contains('\n'));
+        // phyphox's own Accelerometer.csv (simple experiments) includes g: the name alone
+        // refuses only Sensor Logger's file.
+        let s = phyphox_sample(',', false);
+        let d = detect(Path::new("Accelerometer.csv"), s.as_bytes()).expect("phyphox");
+        assert_eq!(d.spec, FormatSpec::Phyphox);
         // Naming the format does not bypass the refusal.
         let e =
             resolve(Path::new("x.csv"), lin.as_bytes(), FormatArg::Phyphox).expect_err("refused");
@@ -843,6 +873,15 @@ mod tests {
         assert!(e.to_string().contains("unknown format `xml`"));
         let d = resolve(Path::new("x"), b"", FormatArg::ImuTk).expect("forced");
         assert_eq!(text_spec(&d).columns.to_string(), "t,x,y,z");
+        // --rate applies only where the stream has no time.
+        assert_eq!(text_spec(&d.with_rate(Some(50.0))).rate_hz, None);
+        let d = resolve(Path::new("x"), b"", FormatArg::WitMotion).expect("forced");
+        assert_eq!(
+            d.with_rate(Some(200.0)).spec,
+            FormatSpec::WitMotion { rate_hz: 200.0 }
+        );
+        let d = detect(Path::new("a"), b"1 2 3\n4 5 6\n").expect("text");
+        assert_eq!(text_spec(&d.with_rate(Some(50.0))).rate_hz, Some(50.0));
     }
 
     proptest! {

@@ -250,8 +250,8 @@ fn ardupilot(fit: &FitResult, g_source: &str) -> String {
     s
 }
 
-/// Kalibr's accelerometer `M` (true → measured, measured in m/s² through the nominal driver
-/// scale) and the constant offset in the same unit: `M_kalibr = k·M⁻¹ = k·diag(b)·Eᵀ`, lower
+/// Kalibr's accelerometer `M` (true → measured, `alpha = M·(C_i_b·a) + b` in Kalibr's
+/// `IccScaledMisalignedImu`, measured in m/s² through the nominal driver scale) and the constant offset in the same unit: `M_kalibr = k·M⁻¹ = k·diag(b)·Eᵀ`, lower
 /// triangular like Kalibr's, `offset = k·s`.
 pub fn kalibr_matrix(fit: &FitResult) -> (Matrix3<f64>, Vector3<f64>, NominalUnit) {
     let nom = nominal_unit(&fit.params);
@@ -278,9 +278,10 @@ fn kalibr(fit: &FitResult, g_source: &str) -> String {
         "# Kalibr IMU parameters written by accelcal (imu0 block of an IMU results YAML)."
     );
     s.push_str(
-        "# Maps: accelerometers.M for Kalibr's scale-misalignment model, read as\n\
-         #   a_measured = M * a_true + bias, with a_measured in m/s^2 as the driver publishes it.\n\
-         #   M = k * diag(b) * E^T, the inverse of accelcal's M, lower triangular like Kalibr's.\n",
+        "# Maps: accelerometers.M of Kalibr's scale-misalignment model,\n\
+         #   alpha = M * (C_i_b * a) + bias (IccScaledMisalignedImu), alpha in m/s^2 as the driver\n\
+         #   publishes it. M = k * diag(b) * E^T, the inverse of accelcal's M, lower triangular like\n\
+         #   Kalibr's; accelcal pins the frame to the sensor axes, so C_i_b is the identity here.\n",
     );
     let _ = writeln!(
         s,

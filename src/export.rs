@@ -91,8 +91,33 @@ pub fn imu_tk_factors(p: &Params) -> (Matrix3<f64>, Matrix3<f64>, Vector3<f64>) 
     (m * kinv, k, Vector3::from(p.offset))
 }
 
+/// Shortest text that reads back to the same `f64` (C, C++ `>>` and Rust all accept it).
 fn num(v: f64) -> String {
-    format!("{v:.16e}")
+    format!("{v:e}")
+}
+
+/// A float YAML 1.1 (PyYAML, which Kalibr uses) reads as a float: it needs a `.` in the
+/// mantissa and a signed exponent, else `1e0` is a string. Still the shortest round trip.
+fn yaml_num(v: f64) -> String {
+    if v.is_nan() {
+        return ".nan".into();
+    }
+    if v.is_infinite() {
+        return if v > 0.0 { ".inf" } else { "-.inf" }.into();
+    }
+    let e = format!("{v:e}");
+    let (mant, exp) = e.split_once('e').unwrap_or((e.as_str(), "0"));
+    let mant = if mant.contains('.') {
+        mant.to_string()
+    } else {
+        format!("{mant}.0")
+    };
+    let exp = if exp.starts_with('-') {
+        exp.to_string()
+    } else {
+        format!("+{exp}")
+    };
+    format!("{mant}e{exp}")
 }
 
 fn imu_tk(fit: &FitResult, g_source: &str) -> String {
@@ -268,9 +293,9 @@ fn kalibr(fit: &FitResult, g_source: &str) -> String {
     let row = |m: &Matrix3<f64>, i: usize| {
         format!(
             "[{}, {}, {}]",
-            num(m[(i, 0)]),
-            num(m[(i, 1)]),
-            num(m[(i, 2)])
+            yaml_num(m[(i, 0)]),
+            yaml_num(m[(i, 1)]),
+            yaml_num(m[(i, 2)])
         )
     };
     let _ = writeln!(
@@ -317,11 +342,11 @@ fn kalibr(fit: &FitResult, g_source: &str) -> String {
     let _ = writeln!(
         s,
         "    offset_m_s2: [{}, {}, {}]",
-        num(off[0]),
-        num(off[1]),
-        num(off[2])
+        yaml_num(off[0]),
+        yaml_num(off[1]),
+        yaml_num(off[2])
     );
-    let _ = writeln!(s, "    g: {}", num(fit.g));
+    let _ = writeln!(s, "    g: {}", yaml_num(fit.g));
     let _ = writeln!(s, "    g_source: {:?}", one_line(g_source));
     s
 }
@@ -574,6 +599,27 @@ pub(crate) mod tests {
             })
             .collect();
         assert_eq!(rows.len(), 3);
+        // Every float in the file in PyYAML's float form.
+        for tok in text
+            .lines()
+            .filter(|l| !l.trim_start().starts_with('#'))
+            .flat_map(|l| l.split([' ', '[', ']', ',']))
+            .filter(|t| t.parse::<f64>().is_ok())
+        {
+            assert!(tok.contains('.'), "{tok}");
+            if let Some((_, e)) = tok.split_once('e') {
+                assert!(e.starts_with(['+', '-']), "{tok}");
+            }
+        }
+        for n in [0.0, 1.0, -2.5e-7, 9.80665, 1.0235199966885027, 3e20] {
+            let y = yaml_num(n);
+            // PyYAML's float pattern: a dot, and a signed exponent if any.
+            assert!(
+                y.contains('.') && !y.contains("e0") && !y.contains("e2"),
+                "{y}"
+            );
+            assert_eq!(y.parse::<f64>().ok(), Some(n), "{y}");
+        }
         let mk = Matrix3::from_fn(|i, j| rows[i][j]);
         let off: Vec<f64> = text
             .lines()

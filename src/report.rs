@@ -40,6 +40,9 @@ pub struct ReportInfo {
 pub const COVER_DEG: f64 = 25.0;
 
 /// Writes `dir/index.html` (creating `dir`) and returns its path.
+///
+/// `poses` must be the slice that was passed to [`crate::fit::fit`]: `fit.used` and
+/// `fit.rejected` index into it, and rejected poses are drawn as red crosses.
 pub fn write_report(
     dir: &Path,
     fit: &FitResult,

@@ -15,6 +15,8 @@
 pub mod cmd;
 pub mod compare;
 pub mod decode;
+pub mod detect;
+pub mod export;
 pub mod fit;
 pub mod frame;
 pub mod model;
@@ -22,5 +24,6 @@ pub mod params_doc;
 pub mod pipeline;
 pub mod pose;
 pub mod poses;
+pub mod report;
 pub mod simulate;
 pub mod still;

@@ -16,7 +16,10 @@ fn stream(format: Format, units: Units) -> (Vec<u8>, u64) {
         units,
         format,
         rate_hz: 1000.0,
-        script: ScriptSpec::Spread { poses: 60, hold_s: 3.0 },
+        script: ScriptSpec::Spread {
+            poses: 60,
+            hold_s: 3.0,
+        },
         ..SimConfig::default()
     };
     let mut s = Simulator::new(cfg).expect("sim");
@@ -30,7 +33,11 @@ fn stream(format: Format, units: Units) -> (Vec<u8>, u64) {
 }
 
 fn run(bytes: &[u8], format: FormatSpec, fit: bool) -> usize {
-    let cfg = CoreConfig { format, min_poses: if fit { 12 } else { usize::MAX }, ..CoreConfig::default() };
+    let cfg = CoreConfig {
+        format,
+        min_poses: if fit { 12 } else { usize::MAX },
+        ..CoreConfig::default()
+    };
     let mut core = Core::new(cfg);
     let mut ev = Vec::new();
     for c in bytes.chunks(64 * 1024) {
@@ -47,11 +54,19 @@ fn benches(c: &mut Criterion) {
     let mut g = c.benchmark_group("core");
     g.sample_size(10);
     g.throughput(Throughput::Elements(nt));
-    g.bench_function("text_no_fit", |b| b.iter(|| run(black_box(&text), text_spec.clone(), false)));
-    g.bench_function("text_with_refits", |b| b.iter(|| run(black_box(&text), text_spec.clone(), true)));
+    g.bench_function("text_no_fit", |b| {
+        b.iter(|| run(black_box(&text), text_spec.clone(), false))
+    });
+    g.bench_function("text_with_refits", |b| {
+        b.iter(|| run(black_box(&text), text_spec.clone(), true))
+    });
     g.throughput(Throughput::Elements(nw));
-    g.bench_function("witmotion_no_fit", |b| b.iter(|| run(black_box(&wit), wit_spec.clone(), false)));
-    g.bench_function("witmotion_with_refits", |b| b.iter(|| run(black_box(&wit), wit_spec.clone(), true)));
+    g.bench_function("witmotion_no_fit", |b| {
+        b.iter(|| run(black_box(&wit), wit_spec.clone(), false))
+    });
+    g.bench_function("witmotion_with_refits", |b| {
+        b.iter(|| run(black_box(&wit), wit_spec.clone(), true))
+    });
     g.finish();
 }
 

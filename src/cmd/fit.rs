@@ -5,7 +5,7 @@ use crate::model::Gravity;
 use crate::pipeline::{Core, CoreConfig, Event};
 use anyhow::{bail, Context};
 use std::io::Read;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(clap::Args, Debug)]
@@ -13,9 +13,9 @@ pub struct Args {
     /// Log file(s); several files form one session (poses pooled).
     #[arg(required = true)]
     pub files: Vec<PathBuf>,
-    /// text | witmotion | auto (by content).
-    #[arg(long, default_value = "auto")]
-    pub format: String,
+    /// auto (by name and content) | text | witmotion | phyphox | sensor-logger | physics-toolbox | imu-tk.
+    #[arg(long, default_value = "auto", value_parser = crate::detect::parse_format_arg)]
+    pub format: crate::detect::FormatArg,
     /// Field map for text logs, e.g. `t,x,y,z` or `x,y,z,_,_,_` (`_` skips a field).
     #[arg(long)]
     pub columns: Option<String>,
@@ -47,6 +47,19 @@ pub struct Args {
     /// Also print every core event (JSON lines) on stderr, as the daemon's socket would.
     #[arg(long)]
     pub events: bool,
+    /// Also write the calibration for another tool: imu-tk, kalibr, ardupilot or c-header,
+    /// as FMT or FMT=PATH (repeatable; default path: the format's usual name in the current directory).
+    #[arg(long = "export", value_name = "FMT[=PATH]")]
+    pub exports: Vec<String>,
+    /// Write an HTML report with plots (self-contained, opens offline) into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
+    /// Use only samples from this time on (s, the log's own clock).
+    #[arg(long)]
+    pub from: Option<f64>,
+    /// Use only samples up to this time (s).
+    #[arg(long)]
+    pub to: Option<f64>,
 }
 
 pub fn gravity_from(g: Option<f64>, lat: Option<f64>, h: Option<f64>) -> anyhow::Result<Gravity> {
@@ -73,71 +86,6 @@ pub fn gravity_from(g: Option<f64>, lat: Option<f64>, h: Option<f64>) -> anyhow:
         }
         (None, None, _) => Gravity::Standard,
     })
-}
-
-/// Guess the format from the first bytes: WitMotion frames, or the field count of the first
-/// numeric text line.
-fn sniff(head: &[u8], columns: Option<&str>, rate: Option<f64>) -> anyhow::Result<FormatSpec> {
-    if let Some(c) = columns {
-        let cols = Columns::parse(c).map_err(|e| anyhow::anyhow!("--columns {c:?}: {e}"))?;
-        return Ok(FormatSpec::Text(TextSpec {
-            rate_hz: rate,
-            ..TextSpec::new(cols)
-        }));
-    }
-    let wit = head
-        .windows(11)
-        .filter(|w| {
-            w[0] == 0x55
-                && w[1] == 0x51
-                && w[..10].iter().map(|b| *b as u32).sum::<u32>() as u8 == w[10]
-        })
-        .count();
-    if wit >= 3 {
-        return Ok(FormatSpec::WitMotion {
-            rate_hz: rate.unwrap_or(crate::decode::DEFAULT_RATE_HZ),
-        });
-    }
-    let text = String::from_utf8_lossy(head);
-    for line in text.lines() {
-        let t = line.trim();
-        if !t.starts_with(|c: char| c.is_ascii_digit() || c == '-' || c == '+' || c == '.') {
-            continue;
-        }
-        let n = t
-            .split([',', ';', '\t', ' '])
-            .filter(|f| !f.is_empty())
-            .count();
-        let spec = match n {
-            3 => "x,y,z",
-            4 => "t,x,y,z",
-            6 => "x,y,z,_,_,_",
-            7 => "t,x,y,z,_,_,_",
-            _ => continue,
-        };
-        let cols = Columns::parse(spec).map_err(|e| anyhow::anyhow!("{e}"))?;
-        return Ok(FormatSpec::Text(TextSpec {
-            rate_hz: rate,
-            ..TextSpec::new(cols)
-        }));
-    }
-    bail!("cannot tell the format: no WitMotion frames and no line of 3, 4, 6 or 7 numbers in the first {} bytes (give --format/--columns)", head.len())
-}
-
-pub fn format_spec(
-    arg: &str,
-    head: &[u8],
-    columns: Option<&str>,
-    rate: Option<f64>,
-) -> anyhow::Result<FormatSpec> {
-    match arg {
-        "auto" => sniff(head, columns, rate),
-        "text" => sniff(head, Some(columns.unwrap_or("t,x,y,z")), rate),
-        "witmotion" => Ok(FormatSpec::WitMotion {
-            rate_hz: rate.unwrap_or(crate::decode::DEFAULT_RATE_HZ),
-        }),
-        other => bail!("--format {other:?}: expected auto, text or witmotion"),
-    }
 }
 
 /// What a log run produced, for the command and for tests that compare live with replay.
@@ -189,32 +137,29 @@ pub fn run_files(
     })
 }
 
-fn read_head(path: &Path) -> anyhow::Result<Vec<u8>> {
-    let mut f = std::fs::File::open(path).with_context(|| path.display().to_string())?;
-    let mut head = vec![0u8; 16 * 1024];
-    let mut n = 0;
-    while n < head.len() {
-        let k = f
-            .read(&mut head[n..])
-            .with_context(|| path.display().to_string())?;
-        if k == 0 {
-            break;
-        }
-        n += k;
-    }
-    head.truncate(n);
-    Ok(head)
-}
-
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let gravity = gravity_from(a.g, a.latitude_deg, a.height_m)?;
     let first = &a.files[0];
-    let head = read_head(first)?;
+    let head = crate::detect::read_head(first)?;
     if head.is_empty() {
         bail!("{}: the file is empty", first.display());
     }
-    let format = format_spec(&a.format, &head, a.columns.as_deref(), a.rate)
-        .with_context(|| first.display().to_string())?;
+    let format = match &a.columns {
+        Some(c) => {
+            let cols = Columns::parse(c).map_err(|e| anyhow::anyhow!("--columns {c:?}: {e}"))?;
+            FormatSpec::Text(TextSpec {
+                rate_hz: a.rate,
+                ..TextSpec::new(cols)
+            })
+        }
+        None => {
+            let d = crate::detect::resolve(first, &head, a.format)?.with_rate(a.rate);
+            if !a.json {
+                eprintln!("accelcal: {}: {}", first.display(), d.description);
+            }
+            d.spec
+        }
+    };
     let mut cfg = CoreConfig {
         format,
         min_poses: a.min_poses,
@@ -222,6 +167,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         ..CoreConfig::default()
     };
     cfg.fit.g = gravity.value();
+    cfg.window = crate::pipeline::TimeWindow {
+        from_s: a.from,
+        to_s: a.to,
+    };
     if let Some(m) = a.merge_deg {
         if !(m.is_finite() && (0.0..=45.0).contains(&m)) {
             bail!("--merge-deg {m}: expected 0 to 45 degrees");
@@ -263,6 +212,12 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                 .unwrap_or_default()
         );
     }
+    if let Some(r) = core.refusal() {
+        bail!("{name}: {r}");
+    }
+    if let Some(r) = core.refusal() {
+        bail!("{name}: {r}");
+    }
     let Some(fit_ev) = core.fit_event() else {
         let status = core.status();
         let why = status
@@ -281,6 +236,58 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         };
         std::fs::write(out, text).with_context(|| out.display().to_string())?;
     }
+    for spec in &a.exports {
+        let (fmt, path) = match spec.split_once('=') {
+            Some((f, p)) => (f, Some(PathBuf::from(p))),
+            None => (spec.as_str(), None),
+        };
+        let fmt: crate::export::ExportFormat = fmt
+            .parse()
+            .map_err(|e| anyhow::anyhow!("--export {spec:?}: {e}"))?;
+        let path = path.unwrap_or_else(|| PathBuf::from(fmt.default_file_name()));
+        std::fs::write(&path, crate::export::export(fmt, fit, &doc.g_source))
+            .with_context(|| path.display().to_string())?;
+        eprintln!("accelcal: wrote {}", path.display());
+    }
+    if let Some(dir) = &a.report {
+        let info = crate::report::ReportInfo {
+            title: format!("accelcal calibration of {name}"),
+            source: name.clone(),
+            format: format!("{:?}", core.config().format),
+            g_source: doc.g_source.clone(),
+            stats: Some(st.clone()),
+            generated_by: format!("accelcal {}", env!("CARGO_PKG_VERSION")),
+        };
+        let page = crate::report::write_report(dir, fit, core.poses(), &info)
+            .with_context(|| dir.display().to_string())?;
+        eprintln!("accelcal: report {}", page.display());
+    }
+    for spec in &a.exports {
+        let (fmt, path) = match spec.split_once('=') {
+            Some((f, p)) => (f, Some(PathBuf::from(p))),
+            None => (spec.as_str(), None),
+        };
+        let fmt: crate::export::ExportFormat = fmt
+            .parse()
+            .map_err(|e| anyhow::anyhow!("--export {spec:?}: {e}"))?;
+        let path = path.unwrap_or_else(|| PathBuf::from(fmt.default_file_name()));
+        std::fs::write(&path, crate::export::export(fmt, fit, &doc.g_source))
+            .with_context(|| path.display().to_string())?;
+        eprintln!("accelcal: wrote {}", path.display());
+    }
+    if let Some(dir) = &a.report {
+        let info = crate::report::ReportInfo {
+            title: format!("accelcal calibration of {name}"),
+            source: name.clone(),
+            format: format!("{:?}", core.config().format),
+            g_source: doc.g_source.clone(),
+            stats: Some(st.clone()),
+            generated_by: format!("accelcal {}", env!("CARGO_PKG_VERSION")),
+        };
+        let page = crate::report::write_report(dir, fit, core.poses(), &info)
+            .with_context(|| dir.display().to_string())?;
+        eprintln!("accelcal: report {}", page.display());
+    }
     if a.json {
         println!("{}", doc.to_json());
     } else {
@@ -295,7 +302,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             gravity.describe()
         );
         if fit.used.len() < 15 {
-            println!("# only {} poses for 9 parameters ({} degrees of freedom): barely enough; the skew angles are weakly constrained", fit.used.len(), fit.used.len() - 9);
+            println!("# only {} poses for 9 parameters ({} degree(s) of freedom): barely enough; the skew angles are weakly constrained", fit.used.len(), fit.used.len() - 9);
         }
         println!(
             "# RMS |a|−g {:.3e} m/s² ({:.4} % of g), held-out RMS {:.4} % / max {:.4} %, reduced χ² {:.2}",

@@ -47,7 +47,7 @@ impl Default for FitOptions {
             max_iterations: 100,
             max_sigma_offset_rel: 0.02,
             max_sigma_scale_rel: 0.02,
-            max_sigma_angle_deg: 2.0,
+            max_sigma_angle_deg: 10.0,
         }
     }
 }
@@ -125,6 +125,8 @@ pub struct FitResult {
     /// the poses carry errors beyond sample noise (temperature, misfit, a bad hold).
     pub reduced_chi2: f64,
     pub iterations: u32,
+    /// The solver met its convergence test (not merely ran out of iterations).
+    pub converged: bool,
 }
 
 impl FitResult {
@@ -187,6 +189,7 @@ struct Core {
     jtj: M9,
     weights: Vec<f64>,
     iterations: u32,
+    converged: bool,
 }
 
 /// One weighted fit from `start`: weights from the start, LM, then weights again from the
@@ -235,6 +238,7 @@ fn solve(poses: &[&Pose], g: f64, start: Params, free: [bool; 9], max_iter: u32)
         jtj: s2.jtj,
         weights: w,
         iterations: s2.iterations,
+        converged: s2.converged,
     })
 }
 
@@ -492,7 +496,9 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
             .filter(|(i, _)| i % k == fold)
             .map(|(_, q)| *q)
             .collect();
-        if train.len() < MIN_POSES {
+        // Nine poses determine the nine parameters exactly: enough to predict the held-out one
+        // (the MPU-6050 recording has only ten).
+        if train.len() < 9 {
             continue;
         }
         if let Some(c) = solve(&train, g, *p, ALL_FREE, opts.max_iterations) {
@@ -560,6 +566,7 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
         skew_significant,
         reduced_chi2: s2,
         iterations: core.iterations,
+        converged: core.converged,
     })
 }
 

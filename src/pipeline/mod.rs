@@ -45,9 +45,24 @@ impl Default for Targets {
     }
 }
 
+/// Only frames with `from_s ≤ t ≤ to_s` (stream time) reach the detector: `fit --from/--to`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TimeWindow {
+    pub from_s: Option<f64>,
+    pub to_s: Option<f64>,
+}
+
+impl TimeWindow {
+    fn contains(&self, t_s: f64) -> bool {
+        self.from_s.is_none_or(|f| t_s >= f) && self.to_s.is_none_or(|t| t_s <= t)
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CoreConfig {
+    pub window: TimeWindow,
     pub format: FormatSpec,
     pub still: StillConfig,
     pub poses: PoseSetConfig,
@@ -62,6 +77,7 @@ pub struct CoreConfig {
 impl Default for CoreConfig {
     fn default() -> Self {
         CoreConfig {
+            window: TimeWindow::default(),
             format: FormatSpec::Text(crate::decode::TextSpec::new(
                 crate::decode::Columns::parse("t,x,y,z").unwrap_or_else(|_| unreachable!()),
             )),
@@ -171,6 +187,11 @@ impl Core {
         s
     }
 
+    /// The decoder's verdict that this input cannot calibrate (gravity removed, …).
+    pub fn refusal(&self) -> Option<crate::decode::Refusal> {
+        self.decoder.refusal()
+    }
+
     pub fn metadata_rate_hz(&self) -> Option<f64> {
         self.decoder.metadata_rate_hz()
     }
@@ -195,6 +216,9 @@ impl Core {
     pub fn frames_into(&mut self, frames: &[Frame], out: &mut Vec<Event>) {
         let mut se = std::mem::take(&mut self.still_events);
         for f in frames {
+            if !self.cfg.window.contains(f.t_s) {
+                continue;
+            }
             se.clear();
             self.detector.push(f, &mut se);
             self.last_t_s = f.t_s;

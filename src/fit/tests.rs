@@ -450,3 +450,46 @@ fn converges_in_few_iterations() {
     let f = fit(&ps, &FitOptions::default(), None).unwrap();
     assert!(f.iterations <= 12, "{} iterations", f.iterations);
 }
+
+/// A direction the set lacks is worth more than one it already has.
+#[test]
+fn information_gain_prefers_missing_directions() {
+    let mut rng = ChaCha8Rng::seed_from_u64(61);
+    let g = 9.80665;
+    let truth = random_truth(&mut rng, false);
+    let nd = Normal::new(0.0, 0.001).unwrap();
+    // Poses everywhere except near −Z.
+    let ps: Vec<Pose> = (0..40)
+        .filter_map(|_| {
+            let u = unit(&mut rng);
+            (u[2] > -0.3).then(|| {
+                let raw = truth.invert([u[0] * g, u[1] * g, u[2] * g]).unwrap();
+                Pose::from_mean(
+                    [
+                        raw[0] + nd.sample(&mut rng),
+                        raw[1] + nd.sample(&mut rng),
+                        raw[2] + nd.sample(&mut rng),
+                    ],
+                    [1e-4; 3],
+                    100,
+                )
+            })
+        })
+        .collect();
+    let f = fit(
+        &ps,
+        &FitOptions {
+            g,
+            ..Default::default()
+        },
+        None,
+    )
+    .unwrap();
+    let gains = expected_gain(&f, &ps, &[[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]]);
+    assert!(
+        gains[0] > 2.0 * gains[1],
+        "−Z {} vs +Z {}",
+        gains[0],
+        gains[1]
+    );
+}

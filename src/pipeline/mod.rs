@@ -93,8 +93,8 @@ impl Default for CoreConfig {
 
 /// How often a `hold` progress event is emitted, in stream seconds.
 const HOLD_EVENT_EVERY_S: f64 = 0.25;
-/// How many suggestions a status carries.
-const SUGGESTIONS: usize = 3;
+/// How many suggestions a status carries: every missing reference direction, best first.
+const SUGGESTIONS: usize = 26;
 
 pub struct Core {
     cfg: CoreConfig,

@@ -628,6 +628,8 @@ impl Config {
             min_poses: self.min_poses(),
             targets: self.targets.clone(),
             g_source: self.gravity().describe(),
+            // A daemon takes the stream as it comes; time windows are for `fit` on a log.
+            window: Default::default(),
         }
     }
 }

@@ -22,6 +22,12 @@ enum Command {
     Run(accelcal::cmd::run::Args),
     /// Validate a daemon configuration file without running it.
     CheckConfig(accelcal::cmd::check_config::Args),
+    /// Calibrate from a log file (text, WitMotion…), through the same core as the daemon.
+    Fit(accelcal::cmd::fit::Args),
+    /// A simulated accelerometer on a pty, in a file or on stdout (known truth, scripted poses, faults).
+    Simulate(Box<accelcal::cmd::simulate::Args>),
+    /// Compare an estimate with the true parameters: errors, σ, worst-case |a| error.
+    Compare(accelcal::cmd::compare::Args),
 }
 
 fn main() -> ExitCode {
@@ -30,6 +36,9 @@ fn main() -> ExitCode {
         Command::Bound(a) => accelcal::cmd::bound::run(a),
         Command::Run(a) => accelcal::cmd::run::run(a),
         Command::CheckConfig(a) => accelcal::cmd::check_config::run(a),
+        Command::Fit(a) => accelcal::cmd::fit::run(a),
+        Command::Simulate(a) => accelcal::cmd::simulate::run(*a),
+        Command::Compare(a) => accelcal::cmd::compare::run(a),
     };
     accelcal::cmd::finish(result)
 }

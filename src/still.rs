@@ -7,7 +7,7 @@
 //! # How a pose is made
 //! 1. **Window.** Per-axis sample variance over the last `window_s` seconds, kept as sums of
 //!    `x − c` and `(x − c)²` around a centre `c` that is re-chosen (and the sums recomputed)
-//!    each time the window has been fully replaced. Raw counts near 32768 with a noise of a few
+//!    every few window lengths. Raw counts near 32768 with a noise of a few
 //!    counts lose nothing to cancellation, and rounding cannot accumulate over a long stream;
 //!    the recomputation is amortised O(1).
 //! 2. **Threshold.** The window is *quiet* when every axis' variance is at most
@@ -26,17 +26,25 @@
 //! than `window_s + trim_s` before the knock, and a new hold starts only after the window has
 //! cleared the knock, so the samples around it are in no pose.
 //!
+//! The first hold of a stream starts only once the noise floor has been learned, about four
+//! windows (2 s by default) into it; later holds need only the window and the trim.
+//!
 //! # Events
 //! Every `Still` is followed by exactly one `Moving` (motion, a time discontinuity or
 //! `finish`) and by exactly one `Final` or `Discarded` for that interval, in that order.
+
+// Three-axis loops index several parallel arrays; the indexed form reads like the maths.
+#![allow(clippy::needless_range_loop)]
 
 use crate::frame::Frame;
 use crate::pose::Pose;
 use serde::{Deserialize, Serialize};
 
-/// Largest number of samples kept (window plus delay line). 65 536 samples cover the default
-/// 0.75 s of window and trim up to 87 kHz; beyond that the oldest samples leave early, so the
-/// effective window (in seconds) shrinks but memory stays bounded (2 MiB).
+/// Largest number of samples kept (window plus delay line). The ring starts at 1024 samples
+/// and doubles when the rate needs it (the only allocations after `new`, a few at most);
+/// 65 536 samples cover the default 0.75 s of window and trim up to 87 kHz. Beyond that the
+/// oldest samples leave early, so the effective window (in seconds) shrinks, but memory stays
+/// bounded (2 MiB) however long or fast the stream.
 pub const MAX_RING_SAMPLES: usize = 1 << 16;
 
 /// A window needs a few samples before its variance means anything.
@@ -46,13 +54,17 @@ const MIN_POSE_SAMPLES: u64 = 8;
 /// Consecutive non-overlapping windows pooled into one noise-floor candidate.
 const FLOOR_BLOCK_WINDOWS: usize = 4;
 const INITIAL_RING: usize = 1 << 10;
+/// The window sums are recomputed exactly after this many window lengths of add/remove:
+/// rarely enough to cost nothing, often enough that rounding cannot build up.
+const RECENTRE_WINDOWS: u64 = 8;
 
 /// Settings of the stillness detector. All durations in seconds of stream time.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct StillConfig {
     /// Length of the sliding variance window. Long enough to average the noise (25 samples at
-    /// 50 Hz), short enough that motion is seen within a fraction of a second.
+    /// 50 Hz), short enough that motion is seen within a fraction of a second. A window with
+    /// fewer than 4 samples is never called quiet, so the default needs ≥ 8 Hz.
     pub window_s: f64,
     /// A still interval becomes a pose once its trimmed span reaches this.
     pub min_hold_s: f64,
@@ -166,6 +178,13 @@ pub enum StillState {
     },
 }
 
+/// `v − v` is 0 for a finite value and NaN otherwise: one compare and branch for all four.
+#[allow(clippy::eq_op)]
+#[inline(always)]
+fn all_finite(t: f64, x: &[f64; 3]) -> bool {
+    (t - t) + (x[0] - x[0]) + (x[1] - x[1]) + (x[2] - x[2]) == 0.0
+}
+
 #[derive(Debug, Clone, Copy, Default)]
 struct Sample {
     t_s: f64,
@@ -232,11 +251,9 @@ impl PoseAcc {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
     Moving,
-    /// Quiet since `since_s`; samples from `pose_from_s` on go into the pose.
+    /// Quiet since `since_s`.
     Quiet {
         since_s: f64,
-        pose_from_s: f64,
-        captured: bool,
     },
 }
 
@@ -259,12 +276,16 @@ pub struct StillDetector {
     s2: [f64; 3],
     removed_since_recentre: u64,
 
-    /// First sample time since the last discontinuity, for the window warm-up.
-    t_first_s: Option<f64>,
-    t_last_s: Option<f64>,
-    prev_raw: [f64; 3],
+    /// When the window, restarted at the last discontinuity, first spans `window_s`.
+    warm_at_s: f64,
+    /// NaN before the first frame (and after a reset).
+    t_last_s: f64,
 
     phase: Phase,
+    /// Samples from this time on go into the pose; +∞ while moving (one compare per sample).
+    pose_from_s: f64,
+    /// The pose reaches `min_hold_s` with the sample at this time; +∞ once captured.
+    capture_at_s: f64,
     acc: PoseAcc,
 
     // Noise-floor learning.
@@ -273,8 +294,10 @@ pub struct StillDetector {
     epoch_mean: [[f64; 3]; FLOOR_BLOCK_WINDOWS],
     epochs: usize,
     floor: Option<[f64; 3]>,
-    /// Smallest non-zero step seen per axis: the quantisation step of integer-count sensors.
+    /// Smallest non-zero step between consecutive samples seen per axis (scanned in the
+    /// first windows and then every 16th, in `epoch`, off the hot path): the quantisation step of integer-count sensors.
     lsb: [f64; 3],
+    lsb_scans: u64,
     /// Variance threshold per axis, `None` until the floor is known.
     thr: Option<[f64; 3]>,
 
@@ -299,10 +322,11 @@ impl StillDetector {
             s1: [0.0; 3],
             s2: [0.0; 3],
             removed_since_recentre: 0,
-            t_first_s: None,
-            t_last_s: None,
-            prev_raw: [f64::NAN; 3],
+            warm_at_s: f64::INFINITY,
+            t_last_s: f64::NAN,
             phase: Phase::Moving,
+            pose_from_s: f64::INFINITY,
+            capture_at_s: f64::INFINITY,
             acc: PoseAcc::default(),
             next_epoch_s: f64::NEG_INFINITY,
             epoch_var: [[0.0; 3]; FLOOR_BLOCK_WINDOWS],
@@ -310,6 +334,7 @@ impl StillDetector {
             epochs: 0,
             floor: None,
             lsb: [f64::INFINITY; 3],
+            lsb_scans: 0,
             thr,
             rejected_frames: 0,
         }
@@ -336,34 +361,16 @@ impl StillDetector {
     pub fn push(&mut self, f: &Frame, out: &mut Vec<StillEvent>) {
         let t = f.t_s;
         let x = f.raw;
-        if !(t.is_finite() && x[0].is_finite() && x[1].is_finite() && x[2].is_finite()) {
+        if !all_finite(t, &x) {
             self.rejected_frames += 1;
             return;
         }
-        match self.t_last_s {
-            Some(tl) if t < tl || t - tl > self.cfg.window_s => {
-                self.end_interval(tl, out);
-                self.reset_window();
-            }
-            _ => {}
+        // NaN `t_last_s` (no previous frame) fails the test too and takes the cold path.
+        let dt = t - self.t_last_s;
+        if !(dt >= 0.0 && dt <= self.cfg.window_s) {
+            self.restart(t, x, out);
         }
-        let t_first = match self.t_first_s {
-            Some(t0) => t0,
-            None => {
-                self.t_first_s = Some(t);
-                self.centre = x;
-                self.next_epoch_s = t + self.cfg.window_s;
-                t
-            }
-        };
-        self.t_last_s = Some(t);
-        for i in 0..3 {
-            let d = (x[i] - self.prev_raw[i]).abs();
-            if d > 0.0 && d < self.lsb[i] {
-                self.lsb[i] = d;
-            }
-        }
-        self.prev_raw = x;
+        self.t_last_s = t;
 
         if self.head - self.tail > self.mask {
             self.make_room(out);
@@ -371,12 +378,15 @@ impl StillDetector {
         let s = Sample { t_s: t, raw: x };
         self.ring[(self.head & self.mask) as usize] = s;
         self.head += 1;
+        // The sums live in locals for the whole update and the test below: re-loading them
+        // from `self` right after scalar stores defeats store forwarding and doubles the cost.
+        let c = self.centre;
+        let (mut s1, mut s2) = (self.s1, self.s2);
         for i in 0..3 {
-            let d = x[i] - self.centre[i];
-            self.s1[i] += d;
-            self.s2[i] += d * d;
+            let d = x[i] - c[i];
+            s1[i] += d;
+            s2[i] += d * d;
         }
-
         // Samples leaving the variance window (they stay in the delay line).
         let w_edge = t - self.cfg.window_s;
         while self.win < self.head {
@@ -384,8 +394,16 @@ impl StillDetector {
             if old.t_s > w_edge {
                 break;
             }
-            self.remove_from_window(&old);
+            for i in 0..3 {
+                let d = old.raw[i] - c[i];
+                s1[i] -= d;
+                s2[i] -= d * d;
+            }
+            self.win += 1;
+            self.removed_since_recentre += 1;
         }
+        self.s1 = s1;
+        self.s2 = s2;
         // Samples leaving the delay line: into the pose, if one is being built.
         let d_edge = t - self.delay_s;
         while self.tail < self.win {
@@ -394,14 +412,16 @@ impl StillDetector {
                 break;
             }
             self.tail += 1;
-            self.to_pose(&old, out);
+            self.feed_pose(&old, out);
         }
         let n = self.head - self.win;
-        if self.removed_since_recentre >= n.max(16) {
+        if self.removed_since_recentre >= RECENTRE_WINDOWS * n.max(16) {
             self.recentre();
+            s1 = self.s1;
+            s2 = self.s2;
         }
 
-        if t - t_first < self.cfg.window_s || n < MIN_WINDOW_SAMPLES {
+        if t < self.warm_at_s || n < MIN_WINDOW_SAMPLES {
             return;
         }
         let nf = n as f64;
@@ -416,18 +436,16 @@ impl StillDetector {
                 let nn = nf * (nf - 1.0);
                 let mut busy = false;
                 for i in 0..3 {
-                    busy |= nf * self.s2[i] - self.s1[i] * self.s1[i] > thr[i] * nn;
+                    busy |= nf * s2[i] - s1[i] * s1[i] > thr[i] * nn;
                 }
                 busy
             }
         };
         match (self.phase, busy) {
             (Phase::Moving, false) => {
-                self.phase = Phase::Quiet {
-                    since_s: t,
-                    pose_from_s: t + self.cfg.trim_s,
-                    captured: false,
-                };
+                self.phase = Phase::Quiet { since_s: t };
+                self.pose_from_s = t + self.cfg.trim_s;
+                self.capture_at_s = f64::INFINITY;
                 self.acc = PoseAcc::default();
                 out.push(StillEvent::Still { t_s: t });
             }
@@ -436,12 +454,25 @@ impl StillDetector {
         }
     }
 
+    /// The first frame after a start or a discontinuity (see [`StillDetector::push`]).
+    #[cold]
+    #[inline(never)]
+    fn restart(&mut self, t: f64, x: [f64; 3], out: &mut Vec<StillEvent>) {
+        if !self.t_last_s.is_nan() {
+            self.end_interval(self.t_last_s, out);
+            self.reset_window();
+        }
+        self.centre = x;
+        self.warm_at_s = t + self.cfg.window_s;
+        self.next_epoch_s = t + self.cfg.window_s;
+    }
+
     /// End of stream: the interval in progress ends here, its pose is validated and reported.
     /// The samples still in the delay line are not used (the device may have been picked up
     /// before the window could tell). The learned floor is kept.
     pub fn finish(&mut self, out: &mut Vec<StillEvent>) {
-        if let Some(t) = self.t_last_s {
-            self.end_interval(t, out);
+        if !self.t_last_s.is_nan() {
+            self.end_interval(self.t_last_s, out);
         }
         self.reset_window();
     }
@@ -531,25 +562,17 @@ impl StillDetector {
     }
 
     #[inline(always)]
-    fn to_pose(&mut self, s: &Sample, out: &mut Vec<StillEvent>) {
-        if let Phase::Quiet {
-            pose_from_s,
-            captured,
-            since_s,
-        } = self.phase
-        {
-            if s.t_s >= pose_from_s {
-                self.acc.add(s);
-                if !captured && self.acc.held_s() >= self.cfg.min_hold_s {
-                    self.phase = Phase::Quiet {
-                        since_s,
-                        pose_from_s,
-                        captured: true,
-                    };
-                    out.push(StillEvent::Captured {
-                        pose: self.acc.pose(),
-                    });
-                }
+    fn feed_pose(&mut self, s: &Sample, out: &mut Vec<StillEvent>) {
+        if s.t_s >= self.pose_from_s {
+            if self.acc.n == 0 {
+                self.capture_at_s = s.t_s + self.cfg.min_hold_s;
+            }
+            self.acc.add(s);
+            if s.t_s >= self.capture_at_s {
+                self.capture_at_s = f64::INFINITY;
+                out.push(StillEvent::Captured {
+                    pose: self.acc.pose(),
+                });
             }
         }
     }
@@ -575,7 +598,7 @@ impl StillDetector {
             self.remove_from_window(&old);
         }
         self.tail += 1;
-        self.to_pose(&old, out);
+        self.feed_pose(&old, out);
     }
 
     /// Re-centre the window sums on the window's mean and recompute them exactly.
@@ -607,6 +630,32 @@ impl StillDetector {
     /// Record the current window for the noise-floor learner (every `window_s`).
     #[cold]
     fn epoch(&mut self, nf: f64) {
+        // The quantum is found in the first windows; later, a sparse check is plenty.
+        self.lsb_scans += 1;
+        if self.lsb_scans <= 4 || self.lsb_scans.is_multiple_of(16) {
+            self.scan_lsb();
+        }
+        self.epoch_floor(nf);
+    }
+
+    fn scan_lsb(&mut self) {
+        if self.head == self.win {
+            return;
+        }
+        let mut prev = self.ring[(self.win & self.mask) as usize].raw;
+        for j in self.win + 1..self.head {
+            let x = self.ring[(j & self.mask) as usize].raw;
+            for i in 0..3 {
+                let d = (x[i] - prev[i]).abs();
+                if d > 0.0 && d < self.lsb[i] {
+                    self.lsb[i] = d;
+                }
+            }
+            prev = x;
+        }
+    }
+
+    fn epoch_floor(&mut self, nf: f64) {
         let slot = self.epochs % FLOOR_BLOCK_WINDOWS;
         for i in 0..3 {
             self.epoch_var[slot][i] =
@@ -647,14 +696,17 @@ impl StillDetector {
     fn end_interval(&mut self, t_s: f64, out: &mut Vec<StillEvent>) {
         if let Phase::Quiet { .. } = self.phase {
             self.phase = Phase::Moving;
+            self.pose_from_s = f64::INFINITY;
+            self.capture_at_s = f64::INFINITY;
             out.push(StillEvent::Moving { t_s });
             let acc = std::mem::take(&mut self.acc);
             let held = acc.held_s();
-            if acc.n == 0 || held < self.cfg.min_hold_s {
+            // The same test as the capture in `feed_pose`, so a captured pose is never "too short".
+            if acc.n == 0 || acc.t_last_s < acc.t_first_s + self.cfg.min_hold_s {
                 out.push(StillEvent::Discarded {
                     t_s,
                     reason: format!(
-                        "hold too short: {held:.2} s of {:.2} s after trimming",
+                        "hold too short: {held:.3} s of {:.3} s after trimming",
                         self.cfg.min_hold_s
                     ),
                 });
@@ -702,11 +754,12 @@ impl StillDetector {
         self.s1 = [0.0; 3];
         self.s2 = [0.0; 3];
         self.removed_since_recentre = 0;
-        self.t_first_s = None;
-        self.t_last_s = None;
-        self.prev_raw = [f64::NAN; 3];
+        self.warm_at_s = f64::INFINITY;
+        self.t_last_s = f64::NAN;
         self.epochs = 0;
         self.phase = Phase::Moving;
+        self.pose_from_s = f64::INFINITY;
+        self.capture_at_s = f64::INFINITY;
         self.acc = PoseAcc::default();
     }
 }
@@ -1202,5 +1255,115 @@ mod tests {
         let poses = finals(&ev);
         assert_eq!(poses.len(), 1);
         check_against_truth(&poses, &sim, 20.0);
+    }
+
+    #[test]
+    fn still_long_stream_of_large_swings_keeps_the_variance_exact() {
+        // 20 min at 1 kHz of ±0.5 g swings (±8192 counts around 32768), then a hold with σ = 3
+        // counts: the re-centred sums must see 9 counts², not rounding debris of 1e8-size terms.
+        let p = sensor();
+        let mut rng = ChaCha8Rng::seed_from_u64(15);
+        let noise = Normal::new(0.0, 3.0).unwrap();
+        let mut det = StillDetector::new(StillConfig::default());
+        let mut out = Vec::new();
+        let rate = 1000.0;
+        let n_move = (1200.0 * rate) as u64;
+        for i in 0..n_move + (6.0 * rate) as u64 {
+            let t = i as f64 / rate;
+            let up = if i < n_move {
+                let a = 2.0 * std::f64::consts::PI * 0.7 * t;
+                unit([0.5 * a.sin(), 0.5 * a.cos(), 1.0])
+            } else {
+                Z
+            };
+            let clean = p.invert(up.map(|c| c * G)).unwrap();
+            let raw = clean.map(|c| c + noise.sample(&mut rng));
+            det.push(
+                &Frame {
+                    t_s: t,
+                    raw,
+                    temp_c: None,
+                },
+                &mut out,
+            );
+        }
+        det.finish(&mut out);
+        let poses = finals(&out);
+        assert_eq!(poses.len(), 1, "{out:#?}");
+        let floor = det.noise_floor().unwrap();
+        for v in floor {
+            assert!((v - 9.0).abs() < 1.5, "{floor:?}");
+        }
+        let truth = p.invert(Z.map(|c| c * G)).unwrap();
+        for i in 0..3 {
+            assert!((poses[0].mean[i] - truth[i]).abs() < 0.5);
+        }
+    }
+
+    #[test]
+    fn still_progress_runs_from_settling_to_holding() {
+        let sim = simulate(Z, &[Seg::Hold { dur_s: 6.0 }], 100.0, 20.0, 16);
+        let mut det = StillDetector::new(StillConfig::default());
+        let mut out = Vec::new();
+        let mut seen = (false, false);
+        let mut last = 0.0;
+        for f in &sim.frames {
+            det.push(f, &mut out);
+            match det.state() {
+                StillState::Settling { .. } => {
+                    seen.0 = true;
+                    assert_eq!(det.hold_progress(), Some(0.0));
+                    assert!(det.current_pose().is_none());
+                }
+                StillState::Holding { held_s, .. } => {
+                    seen.1 = true;
+                    let p = det.hold_progress().unwrap();
+                    assert!(p >= last && p <= 1.0);
+                    assert!((p - (held_s / 1.0).min(1.0)).abs() < 1e-12);
+                    last = p;
+                    assert!(det.current_pose().is_some());
+                }
+                StillState::Moving => assert!(det.hold_progress().is_none()),
+            }
+        }
+        assert!(seen.0 && seen.1 && last == 1.0);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        /// Arbitrary junk — NaN, infinities, time going back and forth, huge values — never
+        /// panics, and the events stay well-formed.
+        #[test]
+        fn still_never_panics_on_junk(
+            steps in proptest::collection::vec(
+                (-1.0f64..2.0, proptest::prelude::any::<u8>(), -1e6f64..1e6), 1..400)
+        ) {
+            let mut det = StillDetector::new(StillConfig::default());
+            let mut out = Vec::new();
+            let mut t = 0.0;
+            for (dt, kind, v) in steps {
+                t += dt * 0.02;
+                let raw = match kind % 8 {
+                    0 => [f64::NAN, v, v],
+                    1 => [f64::INFINITY, 0.0, v],
+                    2 | 3 => [v, v, v],
+                    _ => [32768.0, 32768.0, 32768.0 + (kind as f64)],
+                };
+                let ts = if kind == 255 { f64::NAN } else { t };
+                det.push(&Frame { t_s: ts, raw, temp_c: None }, &mut out);
+                let _ = det.state();
+                let _ = det.hold_progress();
+                if kind == 254 {
+                    det.reset_stream();
+                }
+            }
+            det.finish(&mut out);
+            for e in &out {
+                if let StillEvent::Final { pose } = e {
+                    proptest::prop_assert!(pose.mean.iter().all(|m| m.is_finite()));
+                    proptest::prop_assert!(pose.t_end_s >= pose.t_start_s);
+                }
+            }
+        }
     }
 }

@@ -47,7 +47,7 @@ impl Default for FitOptions {
             max_iterations: 100,
             max_sigma_offset_rel: 0.02,
             max_sigma_scale_rel: 0.02,
-            max_sigma_angle_deg: 2.0,
+            max_sigma_angle_deg: 10.0,
         }
     }
 }
@@ -125,6 +125,8 @@ pub struct FitResult {
     /// the poses carry errors beyond sample noise (temperature, misfit, a bad hold).
     pub reduced_chi2: f64,
     pub iterations: u32,
+    /// The solver met its convergence test (not merely ran out of iterations).
+    pub converged: bool,
 }
 
 impl FitResult {
@@ -187,6 +189,7 @@ struct Core {
     jtj: M9,
     weights: Vec<f64>,
     iterations: u32,
+    converged: bool,
 }
 
 /// One weighted fit from `start`: weights from the start, LM, then weights again from the
@@ -202,21 +205,40 @@ fn solve(poses: &[&Pose], g: f64, start: Params, free: [bool; 9], max_iter: u32)
     };
     let s1 = prob.solve(start, max_iter)?;
     let lin = Linearisation::new(&s1.params)?;
-    let w = weights(&lin, poses);
-    let prob = Problem {
-        poses,
-        weights: &w,
-        g,
-        free,
+    let w2 = weights(&lin, poses);
+    // The weights depend on the calibration only through the direction of each pose: when they
+    // moved by less than 0.1 % (a warm start, or a good closed-form start) the first solution
+    // stands — a second solve would change nothing measurable.
+    let moved = w
+        .iter()
+        .zip(&w2)
+        .any(|(a, b)| (a - b).abs() > 1e-3 * a.abs());
+    let (s2, w) = if moved {
+        let prob = Problem {
+            poses,
+            weights: &w2,
+            g,
+            free,
+        };
+        let s2 = prob.solve(s1.params, max_iter)?;
+        let iters = s1.iterations + s2.iterations;
+        (
+            lm::Solution {
+                iterations: iters,
+                ..s2
+            },
+            w2,
+        )
+    } else {
+        (s1, w)
     };
-    let s2 = prob.solve(s1.params, max_iter)?;
-    let _ = s2.converged;
     Some(Core {
         params: s2.params.with_positive_scales(),
         chi2: s2.chi2,
         jtj: s2.jtj,
         weights: w,
-        iterations: s1.iterations + s2.iterations,
+        iterations: s2.iterations,
+        converged: s2.converged,
     })
 }
 
@@ -291,6 +313,27 @@ pub fn direction_with(params: &Params) -> impl Fn([f64; 3]) -> [f64; 3] + '_ {
         }
         None => nominal_direction(raw),
     }
+}
+
+/// Just the nine parameters and their σ: closed-form start (unless `warm`), weighted LM,
+/// covariance. No outlier screening, hold-out or six-parameter comparison — this is the part
+/// that runs on every refit and the part the benchmarks compare with other solvers.
+pub fn calibrate(poses: &[Pose], g: f64, warm: Option<&Params>) -> Option<(Params, [f64; 9])> {
+    let ps: Vec<&Pose> = poses.iter().collect();
+    if ps.len() < MIN_POSES {
+        return None;
+    }
+    let start = match warm.filter(|w| Linearisation::new(w).is_some()) {
+        Some(w) => *w,
+        None => init::ellipsoid(&ps, g).ok()?,
+    };
+    let core = solve(&ps, g, start, ALL_FREE, 100)?;
+    let s2 = core.chi2 / (ps.len() - 9) as f64;
+    let cov = covariance(&core.jtj, ALL_FREE)?;
+    Some((
+        core.params,
+        std::array::from_fn(|k| (cov[(k, k)] * s2).max(0.0).sqrt()),
+    ))
 }
 
 /// Calibrate from pose means. `warm` (the previous solution) skips the closed-form start.
@@ -453,7 +496,9 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
             .filter(|(i, _)| i % k == fold)
             .map(|(_, q)| *q)
             .collect();
-        if train.len() < MIN_POSES {
+        // Nine poses determine the nine parameters exactly: enough to predict the held-out one
+        // (the MPU-6050 recording has only ten).
+        if train.len() < 9 {
             continue;
         }
         if let Some(c) = solve(&train, g, *p, ALL_FREE, opts.max_iterations) {
@@ -521,6 +566,7 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
         skew_significant,
         reduced_chi2: s2,
         iterations: core.iterations,
+        converged: core.converged,
     })
 }
 

@@ -151,34 +151,6 @@ impl Inner {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn atomic_replaces_and_leaves_no_temp() {
-        let d = tempfile::tempdir().expect("tempdir");
-        let p = d.path().join("out.json");
-        write_atomic(&p, b"one", 0o644).expect("write");
-        write_atomic(&p, b"two", 0o644).expect("write");
-        assert_eq!(std::fs::read(&p).expect("read"), b"two");
-        let n = std::fs::read_dir(d.path()).expect("ls").count();
-        assert_eq!(n, 1);
-    }
-
-    #[tokio::test]
-    async fn atomic_persisted_latest_wins() {
-        let d = tempfile::tempdir().expect("tempdir");
-        let p = d.path().join("s.json");
-        let w = Persisted::new(p.clone(), 0o600);
-        for i in 0..100 {
-            w.set(format!("{i}").into_bytes());
-        }
-        w.flush().await.expect("flush");
-        assert_eq!(std::fs::read_to_string(&p).expect("read"), "99");
-    }
-}
-
 /// An exclusive lock held for the life of the daemon: two daemons on one state file would
 /// each overwrite the other's poses. `flock` is released by the kernel when the process dies
 /// (`kill -9` included), so a stale lock file never blocks a restart.
@@ -210,5 +182,33 @@ impl LockFile {
             });
         }
         Ok(LockFile { _file: f })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn atomic_replaces_and_leaves_no_temp() {
+        let d = tempfile::tempdir().expect("tempdir");
+        let p = d.path().join("out.json");
+        write_atomic(&p, b"one", 0o644).expect("write");
+        write_atomic(&p, b"two", 0o644).expect("write");
+        assert_eq!(std::fs::read(&p).expect("read"), b"two");
+        let n = std::fs::read_dir(d.path()).expect("ls").count();
+        assert_eq!(n, 1);
+    }
+
+    #[tokio::test]
+    async fn atomic_persisted_latest_wins() {
+        let d = tempfile::tempdir().expect("tempdir");
+        let p = d.path().join("s.json");
+        let w = Persisted::new(p.clone(), 0o600);
+        for i in 0..100 {
+            w.set(format!("{i}").into_bytes());
+        }
+        w.flush().await.expect("flush");
+        assert_eq!(std::fs::read_to_string(&p).expect("read"), "99");
     }
 }

@@ -396,6 +396,7 @@ fn pty_delivers_every_byte_through_the_link() {
             link: Some(link.clone()),
             pacing: Pacing::Fast,
             drain_timeout_s: 10.0,
+            follow: None,
         },
     )
     .unwrap();
@@ -431,6 +432,7 @@ fn unplug_gives_a_new_pty_behind_the_same_link() {
             link: Some(link.clone()),
             pacing: Pacing::Speed(20.0),
             drain_timeout_s: 10.0,
+            follow: None,
         },
     )
     .unwrap();
@@ -627,6 +629,7 @@ fn pty_keeps_the_data_until_a_late_reader_has_drained_it() {
             link: Some(link.clone()),
             pacing: Pacing::Fast,
             drain_timeout_s: 20.0,
+            follow: None,
         },
     )
     .unwrap();
@@ -674,6 +677,7 @@ fn drain_gives_up_when_nobody_reads() {
             link: None,
             pacing: Pacing::Fast,
             drain_timeout_s: 0.2,
+            follow: None,
         },
     )
     .unwrap();
@@ -794,4 +798,89 @@ fn ellipsoid_fit_of_simulated_holds_recovers_the_truth() {
             );
         }
     }
+}
+
+/// A followed script: the same requests at the same samples give the same bytes; a script
+/// appended hold by hold is the script built at once; an idle device waits, then moves.
+#[test]
+fn followed_script_is_deterministic_and_idles_then_moves() {
+    let cfg = SimConfig {
+        seed: 9,
+        script: ScriptSpec::Follow {
+            hold_s: 2.0,
+            idle_s: 1.0,
+        },
+        ..SimConfig::default()
+    };
+    let run = |requests: &[(u64, [f64; 3])], samples: u64| {
+        let mut sim = Simulator::new(cfg.clone()).unwrap();
+        let mut out = Vec::new();
+        let mut k = 0;
+        let mut starts = Vec::new();
+        while k < samples {
+            for (at, up) in requests {
+                if *at == k {
+                    sim.push_hold(HoldSpec { up: *up, hold_s: 2.0 });
+                }
+            }
+            let c = sim.next_chunk().unwrap();
+            for e in &c.events {
+                if let SimEvent::HoldStart { up, .. } = e {
+                    starts.push(*up);
+                }
+            }
+            out.extend_from_slice(&c.bytes);
+            k += 1;
+        }
+        (out, starts)
+    };
+    // +X is pushed during the first hold, −Y while waiting after the +X hold (ends ≈ 5.5 s).
+    let reqs = [(100, [1.0, 0.0, 0.0]), (600, [0.0, -1.0, 0.0])];
+    let (a, sa) = run(&reqs, 1500);
+    let (b, _) = run(&reqs, 1500);
+    assert!(a == b);
+    let (c, _) = run(&[(100, [1.0, 0.0, 0.0]), (601, [0.0, -1.0, 0.0])], 1500);
+    assert!(a != c, "a request one sample later must change the stream");
+    // +Z (start), +X (pushed while still scripted: after the first hold), −Y, then on its own.
+    assert_eq!(sa[0], [0.0, 0.0, 1.0]);
+    assert_eq!(sa[1], [1.0, 0.0, 0.0]);
+    assert_eq!(sa[2], [0.0, -1.0, 0.0]);
+    assert!(sa.len() >= 3);
+    let mut idle = Simulator::new(cfg.clone()).unwrap();
+    let mut holds = 0;
+    for _ in 0..1200 {
+        let c = idle.next_chunk().unwrap();
+        holds += c
+            .events
+            .iter()
+            .filter(|e| matches!(e, SimEvent::HoldStart { .. }))
+            .count();
+    }
+    // 2 s hold + 1 s idle + move + 2 s hold… within 12 s: at least three holds, all by itself.
+    assert!(holds >= 3, "{holds}");
+    // Building at once and appending give the same stream.
+    let listed = listed(&["+z", "+x", "-y"], 2.0);
+    let (_, whole) = all(SimConfig {
+        script: listed,
+        ..cfg.clone()
+    });
+    let mut pushed = Simulator::new(SimConfig {
+        script: listed_one(),
+        ..cfg.clone()
+    })
+    .unwrap();
+    pushed.push_hold(HoldSpec {
+        up: [1.0, 0.0, 0.0],
+        hold_s: 2.0,
+    });
+    pushed.push_hold(HoldSpec {
+        up: [0.0, -1.0, 0.0],
+        hold_s: 2.0,
+    });
+    let appended: Vec<Chunk> = pushed.by_ref().collect();
+    assert!(bytes(&whole) == bytes(&appended));
+}
+
+fn listed_one() -> ScriptSpec {
+    listed(&["+z"], 2.0)
 }

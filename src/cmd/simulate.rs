@@ -59,6 +59,14 @@ pub struct Args {
     /// All poses within 20° of +Z plus one at 45°: a session a fit must refuse.
     #[arg(long)]
     pub poses_clustered: bool,
+    /// Take orientation requests from this Unix socket (the session's `--socket`): turn to
+    /// each requested direction and hold it `--hold-s`. Ends when the socket hangs up.
+    #[arg(long, value_name = "SOCKET", conflicts_with_all = ["script", "poses", "poses_clustered", "output"])]
+    pub follow: Option<PathBuf>,
+    /// With --follow: how long to wait after a hold for the next request before turning to a
+    /// random direction by itself (simulated seconds).
+    #[arg(long, default_value_t = 3.0, requires = "follow")]
+    pub idle_s: f64,
     /// Fraction of output bytes that are inserted garbage.
     #[arg(long, default_value_t = 0.0)]
     pub garbage_rate: f64,
@@ -153,7 +161,21 @@ pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
         }
         None => (None, None),
     };
-    let script = if let Some(path) = &a.script {
+    let script = if a.follow.is_some() {
+        if !(a.hold_s.is_finite() && a.hold_s > 0.0) {
+            anyhow::bail!(
+                "--hold-s must be a positive number of seconds, got {}",
+                a.hold_s
+            );
+        }
+        if !(a.idle_s.is_finite() && a.idle_s >= 0.0) {
+            anyhow::bail!("--idle-s must be ≥ 0 seconds, got {}", a.idle_s);
+        }
+        ScriptSpec::Follow {
+            hold_s: a.hold_s,
+            idle_s: a.idle_s,
+        }
+    } else if let Some(path) = &a.script {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("reading the script {}", path.display()))?;
         let is_toml = path.extension().is_some_and(|e| e == "toml");
@@ -246,6 +268,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                 link: a.link.clone(),
                 pacing,
                 drain_timeout_s: a.drain_timeout_s,
+                follow: a.follow.clone(),
             },
         )?;
         let mut err = std::io::stderr();
@@ -272,6 +295,17 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                 }
                 DeviceEvent::Sim(SimEvent::Unplug { t_s, down_s }) => Some(format!(
                     "accelcal-simulate: unplug at {t_s:.3} s for {down_s:.3} s"
+                )),
+                DeviceEvent::FollowConnected { path } => Some(format!(
+                    "accelcal-simulate: following {}",
+                    path.display()
+                )),
+                DeviceEvent::FollowClosed => {
+                    Some("accelcal-simulate: the follow socket hung up: ending".into())
+                }
+                DeviceEvent::Request { up } if a.events => Some(format!(
+                    "{{\"event\":\"request\",\"up\":[{},{},{}]}}",
+                    up[0], up[1], up[2]
                 )),
                 DeviceEvent::Sim(e) if a.events => serde_json::to_string(e).ok(),
                 DeviceEvent::Drained { complete: false } => Some(

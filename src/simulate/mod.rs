@@ -180,6 +180,20 @@ pub struct Simulator {
     prev_up: Option<[f64; 3]>,
     stats: FaultStats,
     done: bool,
+    /// Draws of the script (move durations, wobble): kept for holds appended while running.
+    rng_script: ChaCha8Rng,
+    follow: Option<FollowState>,
+}
+
+/// An externally driven script: what the generator does between requests.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct FollowState {
+    hold_s: f64,
+    idle_s: f64,
+    /// Since when the device has been waiting past the end of its last hold.
+    idle_since_s: Option<f64>,
+    /// `end()` was called: finish at the end of the current timeline.
+    ending: bool,
 }
 
 fn stream(seed: u64, id: u64) -> ChaCha8Rng {
@@ -224,14 +238,26 @@ impl Simulator {
         let n_total = (timeline.end_s * cfg.rate_hz).ceil() as u64;
         let knocks = plan_knocks(&timeline, cfg.faults.knocks, &mut stream(cfg.seed, 4));
         let mut unplugs = Vec::new();
-        if let Some(every) = cfg.faults.unplug_every_s {
-            let mut t = every;
-            while t < timeline.end_s {
-                unplugs.push((t, t + cfg.faults.unplug_s));
-                t += every;
+        plan_unplugs(&mut unplugs, &cfg.faults, timeline.end_s);
+        let follow = match cfg.script {
+            ScriptSpec::Follow { hold_s, idle_s } => {
+                if !(hold_s.is_finite() && hold_s > 0.0 && idle_s.is_finite() && idle_s >= 0.0) {
+                    return bad(format!(
+                        "follow: hold time must be > 0 and idle time ≥ 0 s, got {hold_s} and {idle_s}"
+                    ));
+                }
+                Some(FollowState {
+                    hold_s,
+                    idle_s,
+                    idle_since_s: None,
+                    ending: false,
+                })
             }
-        }
+            _ => None,
+        };
         Ok(Simulator {
+            rng_script,
+            follow,
             truth,
             holds,
             motion: Motion::new(timeline),
@@ -278,6 +304,67 @@ impl Simulator {
         self.stats
     }
 
+    /// Append a hold: the device turns to `h.up` after what is already scripted and holds
+    /// there. For a followed script (a rig, or `simulate --follow`); the bytes depend only on the
+    /// holds and the sample at which each was pushed, so a replayed request log replays exactly.
+    pub fn push_hold(&mut self, h: HoldSpec) {
+        let rate = self.cfg.rate_hz;
+        let now_s = self.k as f64 / rate;
+        let tl = self.motion.timeline_mut();
+        // A device waiting past its last hold turns now, not at the end of its scripted hold.
+        tl.extend_last_hold(now_s);
+        tl.push(&h, &mut self.rng_script);
+        let end_s = tl.end_s;
+        self.holds.push(h);
+        self.n_total = (end_s * rate).ceil() as u64;
+        plan_unplugs(&mut self.unplugs, &self.cfg.faults, end_s);
+        if let Some(f) = self.follow.as_mut() {
+            f.idle_since_s = None;
+        }
+    }
+
+    /// A followed script is waiting for its next request (its last hold is over).
+    pub fn is_idle(&self) -> bool {
+        self.follow.is_some_and(|f| f.idle_since_s.is_some())
+    }
+
+    /// Ask a followed script to end once what is scripted is done.
+    pub fn end(&mut self) {
+        if let Some(f) = self.follow.as_mut() {
+            f.ending = true;
+        }
+    }
+
+    /// Past the end of the timeline, a followed device waits in place, and after `idle_s`
+    /// turns by itself to a random direction (a script draw, so still deterministic).
+    fn follow_past_end(&mut self) -> bool {
+        let Some(f) = self.follow else {
+            return false;
+        };
+        if f.ending {
+            return false;
+        }
+        let rate = self.cfg.rate_hz;
+        let t = self.k as f64 / rate;
+        let since = f.idle_since_s.unwrap_or(t);
+        if t - since >= f.idle_s {
+            let up = script::random_unit(&mut self.rng_script);
+            self.push_hold(HoldSpec {
+                up,
+                hold_s: f.hold_s,
+            });
+        } else {
+            self.motion
+                .timeline_mut()
+                .extend_last_hold((self.k + 1) as f64 / rate);
+            self.n_total = self.k + 1;
+            if let Some(fs) = self.follow.as_mut() {
+                fs.idle_since_s = Some(since);
+            }
+        }
+        self.k < self.n_total
+    }
+
     /// The next sample period that has bytes or events; `None` after the `End` event.
     pub fn next_chunk(&mut self) -> Option<Chunk> {
         while !self.done {
@@ -291,7 +378,7 @@ impl Simulator {
 
     fn step(&mut self) -> Chunk {
         let dt = 1.0 / self.cfg.rate_hz;
-        if self.k >= self.n_total {
+        if self.k >= self.n_total && !self.follow_past_end() {
             self.done = true;
             let end = self.duration_s();
             let mut events = Vec::new();
@@ -489,6 +576,17 @@ impl Iterator for Simulator {
     type Item = Chunk;
     fn next(&mut self) -> Option<Chunk> {
         self.next_chunk()
+    }
+}
+
+/// Unplug times up to `end_s`, continuing the list (a followed script grows).
+fn plan_unplugs(unplugs: &mut Vec<(f64, f64)>, faults: &FaultConfig, end_s: f64) {
+    if let Some(every) = faults.unplug_every_s {
+        let mut t = unplugs.last().map_or(every, |&(at, _)| at + every);
+        while t < end_s {
+            unplugs.push((t, t + faults.unplug_s));
+            t += every;
+        }
     }
 }
 

@@ -35,6 +35,14 @@ pub enum ScriptSpec {
         hold_s: f64,
     },
     Listed(Vec<HoldSpec>),
+    /// Driven from outside ([`crate::simulate::Simulator::push_hold`]): the device starts lying
+    /// flat (+Z up) and, once a hold is over and no request has come, stays where it is for
+    /// `idle_s` before turning to a random direction by itself — as a person would rather than
+    /// freeze, and so a session that keeps asking for the same thing still gets new poses.
+    Follow {
+        hold_s: f64,
+        idle_s: f64,
+    },
 }
 
 pub const CLUSTER_HALF_ANGLE_DEG: f64 = 20.0;
@@ -204,7 +212,7 @@ pub fn parse_script(
     Ok(holds)
 }
 
-fn random_unit<R: Rng>(rng: &mut R) -> [f64; 3] {
+pub(crate) fn random_unit<R: Rng>(rng: &mut R) -> [f64; 3] {
     loop {
         let v: [f64; 3] = [
             StandardNormal.sample(rng),
@@ -310,6 +318,10 @@ pub fn holds<R: Rng>(spec: &ScriptSpec, rng: &mut R) -> Vec<HoldSpec> {
             })
             .collect(),
         ScriptSpec::Listed(h) => h.clone(),
+        ScriptSpec::Follow { hold_s, .. } => vec![HoldSpec {
+            up: [0.0, 0.0, 1.0],
+            hold_s: *hold_s,
+        }],
     }
 }
 
@@ -358,37 +370,63 @@ pub struct Timeline {
 impl Timeline {
     /// Moves take 1–2 s, longer for larger turns, with some human variation.
     pub fn build<R: Rng>(holds: &[HoldSpec], rng: &mut R) -> Timeline {
-        let mut segments = Vec::with_capacity(2 * holds.len());
-        let mut t = 0.0;
-        let mut prev: Option<[f64; 3]> = None;
-        for (index, h) in holds.iter().enumerate() {
-            if let Some(from) = prev {
-                let angle = dot(from, h.up).clamp(-1.0, 1.0).acos();
-                let dur = 1.0 + 0.8 * angle / PI + rng.random_range(0.0..0.2);
-                segments.push(Segment::Move {
-                    from,
-                    to: h.up,
-                    start_s: t,
-                    end_s: t + dur,
-                    accel_dir: random_unit(rng),
-                });
-                t += dur;
-            }
-            let wobble_axis = prev.map(|_| {
-                let p = perpendicular(h.up);
-                rotate(p, h.up, rng.random_range(0.0..2.0 * PI))
-            });
-            segments.push(Segment::Hold {
-                index,
-                up: h.up,
-                start_s: t,
-                end_s: t + h.hold_s,
-                wobble_axis,
-            });
-            t += h.hold_s;
-            prev = Some(h.up);
+        let mut tl = Timeline {
+            segments: Vec::with_capacity(2 * holds.len()),
+            end_s: 0.0,
+        };
+        for h in holds {
+            tl.push(h, rng);
         }
-        Timeline { segments, end_s: t }
+        tl
+    }
+
+    /// Append a hold (and the move to it) at the end: `build` is this in a loop, so a script
+    /// appended hold by hold draws exactly what the same script built at once draws.
+    pub fn push<R: Rng>(&mut self, h: &HoldSpec, rng: &mut R) {
+        let index = self
+            .segments
+            .iter()
+            .filter(|s| matches!(s, Segment::Hold { .. }))
+            .count();
+        let prev = self.segments.iter().rev().find_map(|s| match s {
+            Segment::Hold { up, .. } => Some(*up),
+            Segment::Move { .. } => None,
+        });
+        let mut t = self.end_s;
+        if let Some(from) = prev {
+            let angle = dot(from, h.up).clamp(-1.0, 1.0).acos();
+            let dur = 1.0 + 0.8 * angle / PI + rng.random_range(0.0..0.2);
+            self.segments.push(Segment::Move {
+                from,
+                to: h.up,
+                start_s: t,
+                end_s: t + dur,
+                accel_dir: random_unit(rng),
+            });
+            t += dur;
+        }
+        let wobble_axis = prev.map(|_| {
+            let p = perpendicular(h.up);
+            rotate(p, h.up, rng.random_range(0.0..2.0 * PI))
+        });
+        self.segments.push(Segment::Hold {
+            index,
+            up: h.up,
+            start_s: t,
+            end_s: t + h.hold_s,
+            wobble_axis,
+        });
+        self.end_s = t + h.hold_s;
+    }
+
+    /// Make the last hold last until `end_s` (a device waiting where it is).
+    pub fn extend_last_hold(&mut self, end_s: f64) {
+        if let Some(Segment::Hold { end_s: e, .. }) = self.segments.last_mut() {
+            if end_s > *e {
+                *e = end_s;
+                self.end_s = end_s;
+            }
+        }
     }
 }
 
@@ -442,6 +480,11 @@ impl Motion {
 
     pub fn timeline(&self) -> &Timeline {
         &self.timeline
+    }
+
+    /// For appending (followed scripts); only the future may change.
+    pub fn timeline_mut(&mut self) -> &mut Timeline {
+        &mut self.timeline
     }
 
     /// The state at `t_s`; calls must come with non-decreasing `t_s`, `dt_s` apart.

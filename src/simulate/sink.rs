@@ -147,6 +147,10 @@ pub struct PtyOptions {
     pub pacing: Pacing,
     /// How long to wait at the end for the reader to take the queued bytes before closing.
     pub drain_timeout_s: f64,
+    /// A Unix socket to take orientation requests from (`{"event":"next","dir":[x,y,z]}`
+    /// lines, the session's protocol) for a [`super::script::ScriptSpec::Follow`] script.
+    /// Connection is retried until it succeeds; when the server hangs up, the script ends.
+    pub follow: Option<PathBuf>,
 }
 
 impl Default for PtyOptions {
@@ -155,6 +159,7 @@ impl Default for PtyOptions {
             link: None,
             pacing: Pacing::RealTime,
             drain_timeout_s: 10.0,
+            follow: None,
         }
     }
 }
@@ -171,6 +176,12 @@ pub enum DeviceEvent {
     Closed { path: PathBuf },
     /// A script event, sent when the wall clock reaches it.
     Sim(SimEvent),
+    /// Connected to the `follow` socket.
+    FollowConnected { path: PathBuf },
+    /// A request read from the `follow` socket (applied once the current hold is over).
+    Request { up: [f64; 3] },
+    /// The `follow` socket hung up (the script ends after the current hold).
+    FollowClosed,
     /// End of the script: `complete` is false when the drain timed out with bytes unread.
     Drained { complete: bool },
     /// The thread is done; `PtyDevice::wait` returns at once.
@@ -350,6 +361,88 @@ pub fn spawn_pty(cfg: SimConfig, opts: PtyOptions) -> Result<PtyDevice, SimError
     })
 }
 
+/// What the follow thread hands to the pty thread: only the latest request counts (a session
+/// that changed its mind while the device was still busy wants the new one).
+#[derive(Debug, Default)]
+struct FollowInbox {
+    latest: Option<[f64; 3]>,
+    closed: bool,
+}
+
+/// The direction of a `next` line, if it is one.
+pub fn parse_next_line(line: &str) -> Option<[f64; 3]> {
+    let v: serde_json::Value = serde_json::from_str(line).ok()?;
+    if v.get("event")?.as_str()? != "next" {
+        return None;
+    }
+    let d = v.get("dir")?.as_array()?;
+    if d.len() != 3 {
+        return None;
+    }
+    let mut u = [0.0; 3];
+    for (o, x) in u.iter_mut().zip(d) {
+        *o = x.as_f64()?;
+    }
+    let n = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+    (n.is_finite() && n > 1e-9).then(|| u.map(|x| x / n))
+}
+
+fn spawn_follow(
+    path: PathBuf,
+    inbox: Arc<Mutex<FollowInbox>>,
+    stop: Arc<AtomicBool>,
+    tx: Sender<DeviceEvent>,
+) -> io::Result<JoinHandle<()>> {
+    use std::io::BufRead;
+    std::thread::Builder::new()
+        .name("accelcal-simulate-follow".into())
+        .spawn(move || {
+            let stream = loop {
+                if stop.load(Ordering::Relaxed) {
+                    return;
+                }
+                match std::os::unix::net::UnixStream::connect(&path) {
+                    Ok(s) => break s,
+                    Err(_) => std::thread::sleep(Duration::from_millis(100)),
+                }
+            };
+            let _ = stream.set_read_timeout(Some(Duration::from_millis(200)));
+            let _ = tx.send(DeviceEvent::FollowConnected { path: path.clone() });
+            let mut r = io::BufReader::new(stream);
+            let mut line = String::new();
+            loop {
+                if stop.load(Ordering::Relaxed) {
+                    return;
+                }
+                match r.read_line(&mut line) {
+                    Ok(0) => break,
+                    Ok(_) => {
+                        if let Some(up) = parse_next_line(line.trim()) {
+                            if let Ok(mut g) = inbox.lock() {
+                                g.latest = Some(up);
+                            }
+                            let _ = tx.send(DeviceEvent::Request { up });
+                        }
+                        line.clear();
+                    }
+                    // A timeout keeps the partial line in `line`; read_line appends the rest.
+                    Err(e)
+                        if matches!(
+                            e.kind(),
+                            io::ErrorKind::WouldBlock
+                                | io::ErrorKind::TimedOut
+                                | io::ErrorKind::Interrupted
+                        ) => {}
+                    Err(_) => break,
+                }
+            }
+            if let Ok(mut g) = inbox.lock() {
+                g.closed = true;
+            }
+            let _ = tx.send(DeviceEvent::FollowClosed);
+        })
+}
+
 fn run_pty(
     mut sim: Simulator,
     first: Pty,
@@ -386,7 +479,38 @@ fn run_pty(
     let mut opened = 1;
     let mut samples = 0;
     let mut stopped = false;
-    while let Some(chunk) = sim.next_chunk() {
+    let follow_hold_s = match sim.config().script {
+        super::script::ScriptSpec::Follow { hold_s, .. } => hold_s,
+        _ => 0.0,
+    };
+    let inbox = Arc::new(Mutex::new(FollowInbox::default()));
+    let follow_stop = Arc::new(AtomicBool::new(false));
+    let follower = match &opts.follow {
+        Some(p) => Some(
+            spawn_follow(p.clone(), inbox.clone(), follow_stop.clone(), tx.clone())
+                .map_err(|e| SimError::io("starting the follow thread", e))?,
+        ),
+        None => None,
+    };
+    loop {
+        if follower.is_some() {
+            if let Ok(mut g) = inbox.lock() {
+                if g.closed {
+                    sim.end();
+                }
+                if sim.is_idle() {
+                    if let Some(up) = g.latest.take() {
+                        sim.push_hold(super::script::HoldSpec {
+                            up,
+                            hold_s: follow_hold_s,
+                        });
+                    }
+                }
+            }
+        }
+        let Some(chunk) = sim.next_chunk() else {
+            break;
+        };
         if !pacer.wait_until(chunk.t_s, stop) {
             stopped = true;
             break;
@@ -430,6 +554,10 @@ fn run_pty(
     }
     if !stopped && !flush(&mut pty, &mut pending, stop)? {
         stopped = true;
+    }
+    follow_stop.store(true, Ordering::Relaxed);
+    if let Some(h) = follower {
+        let _ = h.join();
     }
     let mut drained = true;
     if let Some(p) = pty.take() {

@@ -22,5 +22,6 @@ pub mod params_doc;
 pub mod pipeline;
 pub mod pose;
 pub mod poses;
+pub mod session;
 pub mod simulate;
 pub mod still;

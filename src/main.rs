@@ -22,6 +22,8 @@ enum Command {
     Fit(accelcal::cmd::fit::Args),
     /// A simulated accelerometer on a pty, in a file or on stdout (known truth, scripted poses, faults).
     Simulate(Box<accelcal::cmd::simulate::Args>),
+    /// Guided calibration: asks for the most useful orientation, shows progress, saves when done.
+    Session(accelcal::cmd::session::Args),
     /// Compare an estimate with the true parameters: errors, σ, worst-case |a| error.
     Compare(accelcal::cmd::compare::Args),
 }
@@ -33,6 +35,7 @@ fn main() -> ExitCode {
         Command::Fit(a) => accelcal::cmd::fit::run(a),
         Command::Simulate(a) => accelcal::cmd::simulate::run(*a),
         Command::Compare(a) => accelcal::cmd::compare::run(a),
+        Command::Session(a) => accelcal::cmd::session::run(a),
     };
     accelcal::cmd::finish(result)
 }

@@ -395,14 +395,23 @@ pub fn describe_direction(up: [f64; 3]) -> String {
 /// the first fit replaces it anyway. Returns `[0, 0, 0]` when there is no direction (a zero or
 /// non-finite reading), which [`PoseSet::offer`] rejects.
 pub fn nominal_direction(raw: [f64; 3]) -> [f64; 3] {
-    let mid = raw.iter().all(|v| (8192.0..=57344.0).contains(v));
-    let offset = if mid { 32768.0 } else { 0.0 };
+    let offset = nominal_offset(raw);
     let v = raw.map(|c| c - offset);
     let n = norm(v);
     if n.is_finite() && n > 0.0 {
         v.map(|c| c / n)
     } else {
         [0.0; 3]
+    }
+}
+
+/// The zero-force reading assumed before any fit: mid-scale (32768) for unsigned counts, else
+/// 0 (the rule of [`nominal_direction`]). The session's "before calibration" error uses it.
+pub fn nominal_offset(raw: [f64; 3]) -> f64 {
+    if raw.iter().all(|v| (8192.0..=57344.0).contains(v)) {
+        32768.0
+    } else {
+        0.0
     }
 }
 

@@ -820,7 +820,10 @@ fn followed_script_is_deterministic_and_idles_then_moves() {
         while k < samples {
             for (at, up) in requests {
                 if *at == k {
-                    sim.push_hold(HoldSpec { up: *up, hold_s: 2.0 });
+                    sim.push_hold(HoldSpec {
+                        up: *up,
+                        hold_s: 2.0,
+                    });
                 }
             }
             let c = sim.next_chunk().unwrap();

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 pub mod bound;
 pub mod compare;
 pub mod fit;
+pub mod session;
 pub mod simulate;
 
 /// Print an error the way ripgrep does — `accelcal: <what>: <why>` on one line — and map it to

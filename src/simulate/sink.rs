@@ -560,8 +560,10 @@ fn run_pty(
         let _ = h.join();
     }
     let mut drained = true;
+    // A follower whose session hung up has no reader left to drain for.
+    let abandoned = inbox.lock().is_ok_and(|g| g.closed);
     if let Some(p) = pty.take() {
-        if !stopped {
+        if !stopped && !abandoned {
             drained = drain(&p, opts.drain_timeout_s, stop);
             let _ = tx.send(DeviceEvent::Drained { complete: drained });
         }

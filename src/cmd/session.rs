@@ -1,0 +1,88 @@
+//! `accelcal session`: a guided calibration on a live port (see [`crate::session`]).
+
+use crate::cmd::fit::{format_spec, gravity_from};
+use crate::pipeline::CoreConfig;
+use crate::session::{Display, SessionOptions};
+use anyhow::Context;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Core settings (TOML: `format`, `still`, `poses`, `fit`, `min_poses`, `targets`,
+    /// `g_source`); the flags below override it.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// The device: a serial port or pty (reopened after an unplug), or a log file (the session
+    /// ends at its end).
+    #[arg(long, value_name = "PATH")]
+    pub port: PathBuf,
+    /// text | witmotion.
+    #[arg(long, default_value = "text")]
+    pub format: String,
+    /// Field map for text, e.g. `t,x,y,z` or `x,y,z,_,_,_` (`_` skips a field).
+    #[arg(long, value_name = "SPEC")]
+    pub columns: Option<String>,
+    /// Sample rate for streams without a time column (Hz).
+    #[arg(long, value_name = "HZ")]
+    pub rate: Option<f64>,
+    #[arg(long, value_name = "N", default_value_t = 115_200)]
+    pub baud: u32,
+    /// Where the parameters go (JSON, or TOML by extension); written only once the targets are
+    /// met, atomically, and re-read before it is reported as saved.
+    #[arg(long, value_name = "FILE", default_value = "accelcal-calibration.json")]
+    pub output: PathBuf,
+    /// Also serve the protocol (JSON lines: core events, `next` requests, `end`) on this Unix
+    /// socket: for a rig, a GUI, or `accelcal simulate --follow`.
+    #[arg(long, value_name = "PATH")]
+    pub socket: Option<PathBuf>,
+    /// JSON lines on stdout instead of the text screen.
+    #[arg(long)]
+    pub json: bool,
+    /// Local gravity (m/s²) [default: 9.80665].
+    #[arg(long, value_name = "G")]
+    pub g: Option<f64>,
+}
+
+pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    let mut cfg = match &a.config {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str::<CoreConfig>(&text).with_context(|| p.display().to_string())?
+        }
+        None => CoreConfig::default(),
+    };
+    if a.config.is_none() || a.columns.is_some() || a.rate.is_some() || a.format != "text" {
+        if a.format == "auto" {
+            anyhow::bail!("--format auto needs a file to look at: give text or witmotion");
+        }
+        cfg.format = format_spec(&a.format, b"", a.columns.as_deref(), a.rate)?;
+    }
+    if a.g.is_some() || a.config.is_none() {
+        let gravity = gravity_from(a.g, None, None)?;
+        cfg.fit.g = gravity.value();
+        cfg.g_source = gravity.describe();
+    }
+    if let Err(e) = cfg.still.validate() {
+        anyhow::bail!("still settings: {e}");
+    }
+    let display = if a.json {
+        Display::Json
+    } else if std::io::stdout().is_terminal() {
+        Display::Tty
+    } else {
+        Display::Plain
+    };
+    crate::session::run(
+        cfg,
+        SessionOptions {
+            port: a.port,
+            baud: a.baud,
+            output: a.output,
+            socket: a.socket,
+            display,
+        },
+    )
+}

@@ -2,7 +2,7 @@
 //!
 //! Words alone ("halfway between +Y up and +Z up") are easy to misread under time pressure;
 //! a picture of the box with the named faces on top is not. ASCII only, at most 40 columns and
-//! 9 lines, so it survives any terminal, font and SSH session and leaves room on an 80×24
+//! 10 lines, so it survives any terminal, font and SSH session and leaves room on an 80×24
 //! screen for the rest.
 
 use crate::poses::reference_directions;
@@ -57,22 +57,24 @@ pub fn drawing(up: [f64; 3]) -> Vec<String> {
         ],
         [a, b] => vec![
             "          ^ up".into(),
-            "          |".into(),
-            format!("   {}   /\\   {}", pad(a), pad(b)),
-            "        /    \\       tilted 45° onto an edge:".into(),
-            format!("        \\    /       {a} and {b} equally up"),
+            format!("   {:<4}   /\\   {}", a, b),
+            "         /  \\        tilted 45° onto an edge:".into(),
+            format!("        /    \\       {a} and {b} equally up"),
+            "        \\    /".into(),
+            "         \\  /".into(),
             "          \\/".into(),
             "  ~~~~~~~~~~~~~~~~~~  table".into(),
         ],
         [a, b, c] => vec![
             "          ^ up".into(),
-            "          |".into(),
             "         /\\".into(),
-            format!("        /{}\\       balanced on a corner:", pad(c)),
-            format!("  {} |\\    /| {}  {a}, {b} and {c}", pad(a), pad(b)),
-            "       | \\  / |      equally up".into(),
-            "        \\ \\/ /".into(),
-            "         \\||/".into(),
+            "        /  \\".into(),
+            format!("       /{}\\       balanced on a corner:", pad(c)),
+            format!("      |\\    /|      {a}, {b} and {c} equally up"),
+            format!(" {:<4} | \\  / |  {}", a, b),
+            "       \\ \\/ /".into(),
+            "        \\ | /".into(),
+            "         \\|/".into(),
             "  ~~~~~~~~~~~~~~~~~~  table".into(),
         ],
         _ => vec!["  (no picture for this direction)".into()],
@@ -96,7 +98,7 @@ mod tests {
             for f in &faces {
                 assert!(text.contains(f.as_str()), "{f} missing in\n{text}");
             }
-            assert!(d.len() <= 9);
+            assert!(d.len() <= 10);
             for l in &d {
                 assert!(l.chars().count() <= 60, "{l}");
                 assert!(l.chars().all(|c| c.is_ascii() || c == '°'), "{l}");

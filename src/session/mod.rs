@@ -444,17 +444,24 @@ impl Session {
         self.core.config().poses.cover_deg
     }
 
-    fn replan(&mut self) {
+    /// Recompute the request; on a change, send the `next` line and return true (the caller
+    /// shows the block once the event lines are printed, so the screen reads in order).
+    fn replan(&mut self) -> bool {
         let st = self.core.status();
         let req = view::choose_request(&st.next, self.holding, self.cover_deg());
-        if view::same_request(req.as_ref(), self.request.as_ref()) {
-            self.request = req;
-            return;
-        }
+        let changed = !view::same_request(req.as_ref(), self.request.as_ref());
         self.request = req;
-        if let Some(r) = &self.request {
-            self.out.proto(&view::next_json(r), true);
+        if changed {
+            if let Some(r) = &self.request {
+                self.out.proto(&view::next_json(r), true);
+            }
         }
+        changed
+    }
+
+    /// Coverage, quality and the instruction: the screen a person acts on.
+    fn show_request(&self) {
+        let st = self.core.status();
         self.out.say("");
         self.out
             .say_all(&view::coverage_lines(&st, self.request.as_ref()));
@@ -500,20 +507,23 @@ impl Session {
                 _ => {}
             }
         }
-        if replan {
-            self.replan();
-        }
+        let done = self.core.state() == CalState::Converged;
+        let changed = replan && !done && self.replan();
         for ev in &events {
             if let Some(l) = view::event_line(ev, self.request.as_ref()) {
                 self.out.say(&l);
             }
-            if let Event::Fit(f) = ev {
+            // The request block carries the quality line; the summary does at the end.
+            if let (Event::Fit(f), false, false) = (ev, changed, done) {
                 self.out
                     .say(&view::quality_line(Some(f), &self.core.status()));
             }
         }
+        if changed {
+            self.show_request();
+        }
         self.refresh_live();
-        (self.core.state() == CalState::Converged).then_some(End::Converged)
+        done.then_some(End::Converged)
     }
 
     fn handle(&mut self, input: Input) -> Option<End> {
@@ -660,6 +670,7 @@ pub fn run(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<ExitCode> {
     s.out
         .say("\"+Z up\" means the sensor's +Z axis points to the sky. Press q to stop.");
     s.replan();
+    s.show_request();
     s.refresh_live();
     let end = loop {
         if INTERRUPTED.load(Ordering::Relaxed) {

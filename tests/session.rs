@@ -1,0 +1,505 @@
+//! The guided session, end to end with the real binary: a closed loop with the simulator
+//! following the session's requests over the socket, a run inside tmux (what a person sees),
+//! `q`, and the end of a file input. Waits are on events and screens, never fixed sleeps.
+
+use accelcal::compare::compare;
+use accelcal::params_doc::ParamsDoc;
+use accelcal::pipeline::{CalState, Core, CoreConfig, Event};
+use accelcal::poses::reference_directions;
+use accelcal::simulate::script::{HoldSpec, ScriptSpec};
+use accelcal::simulate::{SimConfig, Simulator};
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_accelcal");
+
+/// Kills the child if the test fails half-way, so no simulator outlives its test.
+struct Kill(Child);
+
+impl Drop for Kill {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn wait_for(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
+    let until = Instant::now() + timeout;
+    while !ok() {
+        assert!(Instant::now() < until, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn simulator(dir: &Path, seed: u64, speed: &str) -> (Kill, PathBuf, PathBuf, PathBuf) {
+    simulator_with(dir, seed, speed, &[])
+}
+
+fn simulator_with(
+    dir: &Path,
+    seed: u64,
+    speed: &str,
+    extra: &[&str],
+) -> (Kill, PathBuf, PathBuf, PathBuf) {
+    let link = dir.join("ttyACM0");
+    let sock = dir.join("session.sock");
+    let truth = dir.join("truth.json");
+    let child = Command::new(BIN)
+        .args(["simulate", "--follow"])
+        .arg(&sock)
+        .arg("--link")
+        .arg(&link)
+        .args(["--speed", speed, "--seed", &seed.to_string(), "--truth"])
+        .arg(&truth)
+        .args(extra)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start the simulator");
+    let k = Kill(child);
+    wait_for("the simulator's link", Duration::from_secs(10), || {
+        link.exists() && truth.exists()
+    });
+    (k, link, sock, truth)
+}
+
+/// Largest σ of each group (offsets m/s², scales relative, angles degrees).
+fn sigma_summary(doc: &ParamsDoc) -> String {
+    let s = doc.sigma.expect("a fit has σ");
+    let off = s.offset.iter().copied().fold(0.0, f64::max);
+    let sc = (0..3)
+        .map(|i| s.scale[i] / doc.scale[i].abs())
+        .fold(0.0, f64::max);
+    let an = [s.angles.phi, s.angles.psi, s.angles.theta]
+        .iter()
+        .map(|a| a.to_degrees())
+        .fold(0.0, f64::max);
+    format!("max σ: offset {off:.2e} m/s², scale {sc:.2e}, angle {an:.4}°")
+}
+
+struct Sweep {
+    /// (poses, state, worst σ/target, params) after each fit.
+    fits: Vec<(usize, CalState, f64, ParamsDoc)>,
+}
+
+/// The fixed-prompt way: all 26 reference directions in order, 3 s each, through the core.
+fn fixed_sweep(seed: u64) -> Sweep {
+    let holds = reference_directions()
+        .iter()
+        .map(|d| HoldSpec {
+            up: *d,
+            hold_s: 3.0,
+        })
+        .collect();
+    let mut sim = Simulator::new(SimConfig {
+        seed,
+        script: ScriptSpec::Listed(holds),
+        ..SimConfig::default()
+    })
+    .unwrap();
+    let mut core = Core::new(CoreConfig::default());
+    let mut fits = Vec::new();
+    let mut take = |core: &Core, evs: Vec<Event>| {
+        for e in evs {
+            if let Event::Fit(f) = e {
+                fits.push((
+                    core.poses().len(),
+                    f.state,
+                    f.worst_sigma_ratio,
+                    f.params.clone(),
+                ));
+            }
+        }
+    };
+    while let Some(c) = sim.next_chunk() {
+        let evs = core.feed(&c.bytes);
+        take(&core, evs);
+    }
+    let evs = core.finish();
+    take(&core, evs);
+    Sweep { fits }
+}
+
+#[test]
+fn closed_loop_session_converges_with_fewer_poses_than_a_fixed_sweep() {
+    let t0 = Instant::now();
+    let dir = tempfile::tempdir().unwrap();
+    let seed = 11;
+    let (_sim, link, sock, truth) = simulator(dir.path(), seed, "20");
+    let out = dir.path().join("cal.json");
+    let mut session = Kill(
+        Command::new(BIN)
+            .args(["session", "--json", "--socket"])
+            .arg(&sock)
+            .arg("--port")
+            .arg(&link)
+            .arg("--output")
+            .arg(&out)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("start the session"),
+    );
+    // A second client (a GUI, say) gets the current request first, then every line.
+    wait_for("the session's socket", Duration::from_secs(10), || {
+        sock.exists()
+    });
+    let observer = {
+        let s = std::os::unix::net::UnixStream::connect(&sock).expect("connect to the session");
+        std::thread::spawn(move || {
+            std::io::BufReader::new(s)
+                .lines()
+                .map_while(Result::ok)
+                .collect::<Vec<String>>()
+        })
+    };
+    let stdout = session.0.stdout.take().unwrap();
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout).lines() {
+            let Ok(line) = line else { break };
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let mut lines: Vec<serde_json::Value> = Vec::new();
+    let until = Instant::now() + Duration::from_secs(45);
+    loop {
+        let left = until
+            .checked_duration_since(Instant::now())
+            .expect("the session did not end within 45 s");
+        match rx.recv_timeout(left) {
+            Ok(l) => {
+                let v: serde_json::Value =
+                    serde_json::from_str(&l).unwrap_or_else(|e| panic!("not JSON: {l}: {e}"));
+                let end = v["event"] == "end";
+                lines.push(v);
+                if end {
+                    break;
+                }
+            }
+            Err(_) => panic!("the session's stdout ended without an end line"),
+        }
+    }
+    let status = session.0.wait().unwrap();
+    assert!(status.success(), "session exit {status:?}");
+    let end = lines.last().unwrap();
+    assert_eq!(end["ok"], true, "{end}");
+    assert_eq!(end["saved"], out.display().to_string());
+    let guided_poses = end["poses"].as_u64().unwrap() as usize;
+    let nexts = lines.iter().filter(|v| v["event"] == "next").count();
+    assert!(nexts >= 3, "the session asked for {nexts} orientations");
+    let last_fit = lines
+        .iter()
+        .rev()
+        .find(|v| v["event"] == "fit")
+        .expect("a fit event");
+    assert_eq!(last_fit["state"], "converged");
+    let guided_worst = last_fit["worst_sigma_ratio"].as_f64().unwrap();
+
+    let seen = observer.join().unwrap();
+    assert!(
+        seen.first()
+            .is_some_and(|l| l.contains(r#""event":"next""#)),
+        "{:?}",
+        seen.first()
+    );
+    assert!(seen.last().is_some_and(|l| l.contains(r#""event":"end""#)));
+    assert!(seen.iter().any(|l| l.contains(r#""event":"fit""#)));
+
+    let t = ParamsDoc::load(&truth).unwrap();
+    let est = ParamsDoc::load(&out).unwrap();
+    let cmp = compare(&t, &est, 4.0).unwrap();
+    assert!(cmp.within, "not within 4 σ:\n{}", cmp.to_text());
+    let worst_z = cmp
+        .params
+        .iter()
+        .filter_map(|p| p.error_sigma)
+        .fold(0.0f64, |m, z| m.max(z.abs()));
+    let guided_wall = t0.elapsed().as_secs_f64();
+
+    let sweep = fixed_sweep(seed);
+    let (full_poses, _, full_worst, full_doc) = sweep.fits.last().cloned().unwrap();
+    let converged_at = sweep
+        .fits
+        .iter()
+        .find(|f| f.1 == CalState::Converged)
+        .map(|f| f.0);
+    let same_sigma_at = sweep
+        .fits
+        .iter()
+        .find(|f| f.1 == CalState::Converged && f.2 <= guided_worst)
+        .map(|f| f.0);
+    println!("guided session: {guided_poses} poses, {nexts} requests, converged, worst σ/target {guided_worst:.3}, {}; truth within {worst_z:.2} σ; {guided_wall:.1} s wall at --speed 20", sigma_summary(&est));
+    println!(
+        "fixed 26-direction sweep: {full_poses} poses, worst σ/target {full_worst:.3}, {}",
+        sigma_summary(&full_doc)
+    );
+    println!(
+        "fixed sweep (reference order) first converged at {converged_at:?} poses; converged with σ/target ≤ the guided session's {guided_worst:.3} at {same_sigma_at:?} poses"
+    );
+    let needed = same_sigma_at.unwrap_or(full_poses + 1);
+    assert!(
+        guided_poses < needed,
+        "guided {guided_poses} poses, fixed sweep needs {needed} for the same σ"
+    );
+    assert!(guided_poses < full_poses);
+    assert!(t0.elapsed() < Duration::from_secs(60));
+}
+
+/// Unplugged twice mid-session: the session says so, waits, reopens the port and still
+/// converges (plain lines: stdout is a pipe).
+#[test]
+fn unplugged_device_is_waited_for_and_the_session_still_converges() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_sim, link, sock, truth) = simulator_with(
+        dir.path(),
+        21,
+        "20",
+        &["--unplug-every", "15", "--unplug-s", "2"],
+    );
+    let out = dir.path().join("cal.toml");
+    let mut child = Kill(
+        Command::new(BIN)
+            .args(["session", "--socket"])
+            .arg(&sock)
+            .arg("--port")
+            .arg(&link)
+            .arg("--output")
+            .arg(&out)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let mut text = String::new();
+    std::io::Read::read_to_string(&mut child.0.stdout.take().unwrap(), &mut text).unwrap();
+    let status = child.0.wait().unwrap();
+    assert!(status.success(), "{text}");
+    let unplugs = text.matches("device disconnected — waiting").count();
+    assert!(unplugs >= 1, "{text}");
+    assert!(text.matches("device connected").count() > unplugs, "{text}");
+    assert!(text.contains("saved: "), "{text}");
+    assert!(!text.contains('\x1b'));
+    let cmp = compare(
+        &ParamsDoc::load(&truth).unwrap(),
+        &ParamsDoc::load(&out).unwrap(),
+        4.0,
+    )
+    .unwrap();
+    assert!(cmp.within, "{}", cmp.to_text());
+}
+
+/// The session on a log file: at its end the session stops, says why and what is missing, and
+/// saves nothing.
+#[test]
+fn file_input_that_ends_early_saves_nothing_and_says_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("short.log");
+    let st = Command::new(BIN)
+        .args([
+            "simulate", "--fast", "--poses", "4", "--seed", "3", "--output",
+        ])
+        .arg(&log)
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let out = dir.path().join("cal.json");
+    let o = Command::new(BIN)
+        .args(["session", "--port"])
+        .arg(&log)
+        .arg("--output")
+        .arg(&out)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{text}");
+    assert!(text.contains("ENDED EARLY: the input ended"), "{text}");
+    assert!(text.contains("nothing saved"), "{text}");
+    assert!(text.contains("more pose(s) before a first fit"), "{text}");
+    assert!(text.contains("✓ pose captured"), "{text}");
+    assert!(!text.contains('\x1b'), "escape codes on a pipe: {text:?}");
+    assert!(!out.exists());
+}
+
+struct Tmux {
+    server: String,
+}
+
+impl Tmux {
+    fn cmd(&self) -> Command {
+        let mut c = Command::new("tmux");
+        c.env("LANG", "C.UTF-8")
+            .args(["-u", "-L", &self.server])
+            .stdin(Stdio::null());
+        c
+    }
+
+    fn capture(&self) -> String {
+        self.cmd()
+            .args(["capture-pane", "-p", "-t", "s"])
+            .output()
+            .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
+            .unwrap_or_default()
+    }
+
+    fn wait_screen(&self, what: &str, timeout: Duration, ok: impl Fn(&str) -> bool) -> String {
+        let until = Instant::now() + timeout;
+        loop {
+            let s = self.capture();
+            if ok(&s) {
+                return s;
+            }
+            assert!(
+                Instant::now() < until,
+                "timed out waiting for {what}; the screen:\n{s}"
+            );
+            std::thread::sleep(Duration::from_millis(25));
+        }
+    }
+}
+
+impl Drop for Tmux {
+    fn drop(&mut self) {
+        let _ = self.cmd().arg("kill-server").status();
+    }
+}
+
+fn tmux_session(name: &str, dir: &Path, args: &str) -> Option<Tmux> {
+    if Command::new("tmux").arg("-V").output().is_err() {
+        println!("note: tmux is not installed: skipping the terminal test");
+        return None;
+    }
+    let t = Tmux {
+        server: format!("accelcal-test-{name}-{}", std::process::id()),
+    };
+    let shell = format!(
+        "cd {} && {BIN} session {args}; echo \"session exited: $?\"; sleep 120",
+        dir.display()
+    );
+    let st = t
+        .cmd()
+        .args([
+            "new-session",
+            "-d",
+            "-s",
+            "s",
+            "-x",
+            "80",
+            "-y",
+            "30",
+            &shell,
+        ])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    Some(t)
+}
+
+/// A progress bar part-way through a hold: `hold still … [###>---]  40%`.
+fn has_bar(screen: &str) -> bool {
+    screen.lines().any(|l| {
+        let pct = l
+            .trim_end()
+            .strip_suffix('%')
+            .and_then(|r| r.rsplit(' ').next())
+            .and_then(|p| p.parse::<u32>().ok());
+        l.starts_with("hold still")
+            && l.contains("[#")
+            && pct.is_some_and(|p| (10..=90).contains(&p))
+    })
+}
+
+/// How many of the 26 directions the last coverage map on the screen shows as done.
+fn covered(screen: &str) -> usize {
+    screen
+        .lines()
+        .rev()
+        .filter_map(|l| l.strip_prefix("coverage "))
+        .find_map(|r| r.split('/').next()?.parse().ok())
+        .unwrap_or(0)
+}
+
+#[test]
+fn terminal_session_shows_instruction_progress_and_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    // Slow enough (a 3 s hold is 0.5 s of wall time) for the screen to be caught mid-hold.
+    let (_sim, link, sock, _truth) = simulator(dir.path(), 5, "6");
+    let args = format!(
+        "--port {} --socket {} --output cal.json",
+        link.display(),
+        sock.display()
+    );
+    let Some(t) = tmux_session("screen", dir.path(), &args) else {
+        return;
+    };
+    let first = t.wait_screen("the first instruction", Duration::from_secs(15), |s| {
+        s.contains("NEXT ▶ turn the device so that") && s.contains("coverage 0/26")
+    });
+    assert!(first.contains("~~  table"), "{first}");
+    let mid = t.wait_screen("a progress bar mid-hold", Duration::from_secs(30), |s| {
+        has_bar(s) && covered(s) >= 4
+    });
+    let end = t.wait_screen("the final summary", Duration::from_secs(45), |s| {
+        s.contains("session exited: ")
+    });
+    assert!(end.contains("session exited: 0"), "{end}");
+    assert!(end.contains("DONE ✓ calibration converged"), "{end}");
+    assert!(
+        end.contains("saved: cal.json (written, re-read and checked)"),
+        "{end}"
+    );
+    assert!(end.contains("before") && end.contains("after"), "{end}");
+    assert!(dir.path().join("cal.json").exists());
+    for l in mid.lines().chain(end.lines()) {
+        assert!(l.chars().count() <= 80, "{l}");
+    }
+    let capture = format!(
+        "# accelcal session in an 80×30 terminal (tmux capture-pane), simulator --follow --speed 6\n\n## mid-session\n\n{}\n\n## at the end\n\n{}\n",
+        mid.trim_end(),
+        end.trim_end()
+    );
+    println!("{capture}");
+    if std::env::var_os("ACCELCAL_UPDATE_CAPTURE").is_some() {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/session-capture.txt");
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(&p, capture).unwrap();
+    }
+}
+
+#[test]
+fn q_ends_the_session_early_and_says_what_is_missing() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_sim, link, _sock, _truth) = simulator(dir.path(), 6, "1");
+    let args = format!("--port {} --output cal.json", link.display());
+    let Some(t) = tmux_session("q", dir.path(), &args) else {
+        return;
+    };
+    t.wait_screen("the first instruction", Duration::from_secs(15), |s| {
+        s.contains("NEXT ▶ turn the device so that")
+    });
+    assert!(t
+        .cmd()
+        .args(["send-keys", "-t", "s", "q"])
+        .status()
+        .unwrap()
+        .success());
+    let end = t.wait_screen("the early end", Duration::from_secs(15), |s| {
+        s.contains("session exited: ")
+    });
+    assert!(end.contains("session exited: 1"), "{end}");
+    assert!(
+        end.contains("ENDED EARLY: you pressed q — nothing saved"),
+        "{end}"
+    );
+    assert!(end.contains("still missing:"), "{end}");
+    assert!(!dir.path().join("cal.json").exists());
+}

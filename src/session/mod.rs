@@ -220,7 +220,7 @@ impl Drop for RawStdin {
 
 /// `q` (a key on a terminal, or a line `q` on a pipe) ends the session. EOF on stdin does not:
 /// a session started with `< /dev/null` runs until done.
-fn spawn_keys(tx: Sender<Input>) {
+fn spawn_keys(tx: Sender<Input>, raw: bool) {
     let _ = std::thread::Builder::new()
         .name("accelcal-session-keys".into())
         .spawn(move || {
@@ -239,7 +239,9 @@ fn spawn_keys(tx: Sender<Input>) {
                     let _ = tx.send(Input::Quit("you pressed q".into()));
                     return;
                 }
-                if b[0] != b'\n' {
+                // On a pipe the rest of a line that is not `q` is skipped; in raw mode every
+                // key is read on its own, so a stray key before `q` cannot swallow it.
+                if !raw && b[0] != b'\n' {
                     let _ = lock.read_until(b'\n', &mut buf);
                 }
             }
@@ -437,6 +439,8 @@ struct Session {
     live: Option<Live>,
     started: Instant,
     output: PathBuf,
+    /// The port is open (a file input counts as open from the start).
+    connected: bool,
 }
 
 impl Session {
@@ -479,8 +483,13 @@ impl Session {
         let state = self.core.still_state();
         let progress = self.core.hold_progress();
         if let Some(b) = &self.out.bar {
-            b.set_message(view::live_message(state, progress, self.holding.is_some()));
-            b.set_position((100.0 * progress.unwrap_or(0.0)).round() as u64);
+            if self.connected {
+                b.set_message(view::live_message(state, progress, self.holding.is_some()));
+                b.set_position((100.0 * progress.unwrap_or(0.0)).round() as u64);
+            } else {
+                b.set_message("device disconnected — waiting");
+                b.set_position(0);
+            }
         }
         let live = view::live_of(state);
         if self.live != Some(live) {
@@ -533,20 +542,25 @@ impl Session {
                 self.events(ev)
             }
             Input::Connected => {
+                self.connected = true;
                 self.out.say("device connected");
+                self.refresh_live();
                 None
             }
             Input::Disconnected {
                 reason,
                 was_connected,
             } => {
-                self.out
-                    .say(&format!("device disconnected — waiting ({reason})"));
+                self.connected = false;
                 if was_connected {
+                    self.out
+                        .say(&format!("device disconnected — waiting ({reason})"));
                     let ev = self.core.disconnected();
                     self.holding = None;
                     return self.events(ev);
                 }
+                self.out.say(&format!("waiting for the device ({reason})"));
+                self.refresh_live();
                 None
             }
             Input::Eof => {
@@ -646,7 +660,7 @@ pub fn run(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<ExitCode> {
     let (tx, rx) = mpsc::channel();
     spawn_reader(opts.port.clone(), opts.baud, tx.clone()).context("starting the port reader")?;
     let raw = RawStdin::new();
-    spawn_keys(tx);
+    spawn_keys(tx, raw.saved.is_some());
     install_signal_handlers();
     let bar = (opts.display == Display::Tty).then(progress_bar);
     let mut s = Session {
@@ -661,6 +675,7 @@ pub fn run(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<ExitCode> {
         live: None,
         started: Instant::now(),
         output: opts.output.clone(),
+        connected: true,
     };
     s.out.say(&format!(
         "accelcal session on {} — results go to {}",
@@ -694,4 +709,59 @@ pub fn run(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<ExitCode> {
         let _ = std::fs::remove_file(p);
     }
     Ok(code)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params_doc::Sigma;
+
+    fn doc() -> ParamsDoc {
+        let mut p = crate::model::Params::orthogonal([0.1, -0.2, 0.3], [1.01, 0.99, 1.0]);
+        p.phi_rad = std::f64::consts::FRAC_PI_2 + 1e-3 / 3.0;
+        let mut d = ParamsDoc::from_params(&p, 9.80665, "standard gravity");
+        d.sigma = Some(Sigma::from_array(&[1.0 / 3.0; 9]));
+        d.rms_residual = Some(0.1 + 0.2);
+        d
+    }
+
+    #[test]
+    fn saves_are_atomic_and_verified_in_json_and_toml() {
+        let dir = tempfile::tempdir().unwrap();
+        for name in ["cal.json", "cal.toml"] {
+            let p = dir.path().join(name);
+            save_verified(&p, &doc()).unwrap();
+            assert_eq!(ParamsDoc::load(&p).unwrap(), doc());
+        }
+        // No temporary left behind.
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+        let missing = dir.path().join("no/such/dir/cal.json");
+        let e = save_verified(&missing, &doc()).unwrap_err().to_string();
+        assert!(e.contains("writing"), "{e}");
+    }
+
+    #[test]
+    fn socket_clients_get_the_current_request_then_every_line() {
+        use std::io::BufRead;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.sock");
+        let b = Broadcast::serve(&path).unwrap();
+        b.send_next(r#"{"event":"next","n":1}"#);
+        // A second server on the same path is refused while the first is alive.
+        assert!(Broadcast::serve(&path).is_err());
+        let c = UnixStream::connect(&path).unwrap();
+        c.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        let mut r = std::io::BufReader::new(c);
+        let mut line = String::new();
+        r.read_line(&mut line).unwrap();
+        assert_eq!(line.trim(), r#"{"event":"next","n":1}"#);
+        // The accept thread has registered the client once its first line arrived.
+        b.send(r#"{"event":"still"}"#);
+        line.clear();
+        r.read_line(&mut line).unwrap();
+        assert_eq!(line.trim(), r#"{"event":"still"}"#);
+        b.close();
+        line.clear();
+        assert_eq!(r.read_line(&mut line).unwrap(), 0);
+    }
 }

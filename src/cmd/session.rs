@@ -1,6 +1,7 @@
 //! `accelcal session`: a guided calibration on a live port (see [`crate::session`]).
 
-use crate::cmd::fit::{format_spec, gravity_from};
+use crate::cmd::fit::gravity_from;
+use crate::decode::{Columns, FormatSpec, TextSpec, DEFAULT_RATE_HZ};
 use crate::pipeline::CoreConfig;
 use crate::session::{Display, SessionOptions};
 use anyhow::Context;
@@ -45,6 +46,40 @@ pub struct Args {
     pub g: Option<f64>,
 }
 
+/// A live port cannot be sniffed like a log (nothing to look at before the person starts), so
+/// the format is named.
+fn live_format(
+    format: &str,
+    columns: Option<&str>,
+    rate: Option<f64>,
+) -> anyhow::Result<FormatSpec> {
+    if let Some(r) = rate {
+        if !(r.is_finite() && r > 0.0) {
+            anyhow::bail!("--rate {r}: expected a positive number of Hz");
+        }
+    }
+    match format {
+        "text" => {
+            let spec = columns.unwrap_or("t,x,y,z");
+            let cols =
+                Columns::parse(spec).map_err(|e| anyhow::anyhow!("--columns {spec:?}: {e}"))?;
+            Ok(FormatSpec::Text(TextSpec {
+                rate_hz: rate,
+                ..TextSpec::new(cols)
+            }))
+        }
+        "witmotion" => {
+            if columns.is_some() {
+                anyhow::bail!("--columns is for text streams, not witmotion");
+            }
+            Ok(FormatSpec::WitMotion {
+                rate_hz: rate.unwrap_or(DEFAULT_RATE_HZ),
+            })
+        }
+        other => anyhow::bail!("--format {other:?}: expected text or witmotion"),
+    }
+}
+
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let mut cfg = match &a.config {
         Some(p) => {
@@ -55,10 +90,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         None => CoreConfig::default(),
     };
     if a.config.is_none() || a.columns.is_some() || a.rate.is_some() || a.format != "text" {
-        if a.format == "auto" {
-            anyhow::bail!("--format auto needs a file to look at: give text or witmotion");
-        }
-        cfg.format = format_spec(&a.format, b"", a.columns.as_deref(), a.rate)?;
+        cfg.format = live_format(&a.format, a.columns.as_deref(), a.rate)?;
     }
     if a.g.is_some() || a.config.is_none() {
         let gravity = gravity_from(a.g, None, None)?;

@@ -52,7 +52,15 @@ fn simulator_with(
         .arg(&sock)
         .arg("--link")
         .arg(&link)
-        .args(["--speed", speed, "--seed", &seed.to_string(), "--truth"])
+        .args([
+            "--speed",
+            speed,
+            "--seed",
+            &seed.to_string(),
+            "--idle-s",
+            "5",
+            "--truth",
+        ])
         .arg(&truth)
         .args(extra)
         .stdin(Stdio::null())
@@ -129,7 +137,7 @@ fn closed_loop_session_converges_with_fewer_poses_than_a_fixed_sweep() {
     let t0 = Instant::now();
     let dir = tempfile::tempdir().unwrap();
     let seed = 11;
-    let (_sim, link, sock, truth) = simulator(dir.path(), seed, "20");
+    let (_sim, link, sock, truth) = simulator(dir.path(), seed, "10");
     let out = dir.path().join("cal.json");
     let mut session = Kill(
         Command::new(BIN)
@@ -236,7 +244,7 @@ fn closed_loop_session_converges_with_fewer_poses_than_a_fixed_sweep() {
         .iter()
         .find(|f| f.1 == CalState::Converged && f.2 <= guided_worst)
         .map(|f| f.0);
-    println!("guided session: {guided_poses} poses, {nexts} requests, converged, worst σ/target {guided_worst:.3}, {}; truth within {worst_z:.2} σ; {guided_wall:.1} s wall at --speed 20", sigma_summary(&est));
+    println!("guided session: {guided_poses} poses, {nexts} requests, converged, worst σ/target {guided_worst:.3}, {}; truth within {worst_z:.2} σ; {guided_wall:.1} s wall at --speed 10", sigma_summary(&est));
     println!(
         "fixed 26-direction sweep: {full_poses} poses, worst σ/target {full_worst:.3}, {}",
         sigma_summary(&full_doc)
@@ -338,6 +346,7 @@ impl Tmux {
     fn cmd(&self) -> Command {
         let mut c = Command::new("tmux");
         c.env("LANG", "C.UTF-8")
+            .env_remove("TMUX")
             .args(["-u", "-L", &self.server])
             .stdin(Stdio::null());
         c

@@ -512,3 +512,76 @@ fn q_ends_the_session_early_and_says_what_is_missing() {
     assert!(end.contains("still missing:"), "{end}");
     assert!(!dir.path().join("cal.json").exists());
 }
+
+/// The same comparison without processes or clocks, over several seeds: the session's own
+/// request rule (`choose_request`) drives a followed simulator through one core, against the
+/// fixed 26-direction sweep. Deterministic, so the numbers in the README can be reproduced.
+#[test]
+fn guided_needs_fewer_poses_than_the_fixed_sweep_over_seeds() {
+    use accelcal::pipeline::PoseAction;
+    use accelcal::session::view::choose_request;
+    let guided = |seed: u64| -> (usize, f64) {
+        let mut sim = Simulator::new(SimConfig {
+            seed,
+            script: ScriptSpec::Follow {
+                hold_s: 3.0,
+                idle_s: 5.0,
+            },
+            ..SimConfig::default()
+        })
+        .unwrap();
+        let mut core = Core::new(CoreConfig::default());
+        let cover = core.config().poses.cover_deg;
+        let mut holding = None;
+        let mut request = core.status().next.first().map(|s| s.dir);
+        while let Some(c) = sim.next_chunk() {
+            if sim.is_idle() {
+                if let Some(up) = request.take() {
+                    sim.push_hold(HoldSpec { up, hold_s: 3.0 });
+                }
+            }
+            let mut replan = false;
+            for e in core.feed(&c.bytes) {
+                match e {
+                    Event::Pose(p) => {
+                        holding = (p.action == PoseAction::Captured)
+                            .then_some(p.dir)
+                            .flatten();
+                        replan = true;
+                    }
+                    Event::Fit(f) if f.state == CalState::Converged => {
+                        return (core.poses().len(), f.worst_sigma_ratio);
+                    }
+                    _ => {}
+                }
+            }
+            if replan {
+                request = choose_request(&core.status().next, holding, cover).map(|s| s.dir);
+            }
+            assert!(
+                c.t_s < 600.0,
+                "seed {seed}: no convergence in 10 simulated minutes"
+            );
+        }
+        unreachable!("a followed script does not end by itself")
+    };
+    for seed in [11, 12, 13] {
+        let (g_poses, g_worst) = guided(seed);
+        let sweep = fixed_sweep(seed);
+        let first = sweep
+            .fits
+            .iter()
+            .find(|f| f.1 == CalState::Converged)
+            .map(|f| f.0);
+        let same = sweep
+            .fits
+            .iter()
+            .find(|f| f.1 == CalState::Converged && f.2 <= g_worst)
+            .map(|f| f.0);
+        let (full, _, full_worst, _) = sweep.fits.last().cloned().unwrap();
+        println!(
+            "seed {seed}: guided {g_poses} poses (σ/target {g_worst:.3}); fixed sweep converged at {first:?}, same σ at {same:?}, all {full} poses σ/target {full_worst:.3}"
+        );
+        assert!(g_poses < same.unwrap_or(full + 1));
+    }
+}

@@ -28,5 +28,6 @@ pub mod pipeline;
 pub mod pose;
 pub mod poses;
 pub mod report;
+pub mod session;
 pub mod simulate;
 pub mod still;

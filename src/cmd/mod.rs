@@ -8,6 +8,7 @@ pub mod check_config;
 pub mod compare;
 pub mod fit;
 pub mod run;
+pub mod session;
 pub mod simulate;
 
 /// Print an error the way ripgrep does — `accelcal: <what>: <why>` on one line — and map it to

@@ -16,6 +16,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the main job on the built-in simulated device: simulator → pty → daemon → verdict.
+    Demo(accelcal::cmd::demo::Args),
     /// Worst-case |a| error from ignoring axis non-orthogonality (the seed's estimate).
     Bound(accelcal::cmd::bound::Args),
     /// The calibration daemon: a serial port in, parameters file and event socket out.
@@ -35,6 +37,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Demo(a) => accelcal::cmd::demo::run(a),
         Command::Bound(a) => accelcal::cmd::bound::run(a),
         Command::Run(a) => accelcal::cmd::run::run(a),
         Command::CheckConfig(a) => accelcal::cmd::check_config::run(a),

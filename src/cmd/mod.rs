@@ -6,6 +6,7 @@ use std::process::ExitCode;
 pub mod bound;
 pub mod check_config;
 pub mod compare;
+pub mod demo;
 pub mod fit;
 pub mod run;
 pub mod session;

@@ -45,10 +45,11 @@ pub struct Args {
 }
 
 fn config_text(dir: &Path, link: &Path, witmotion: bool, g: f64) -> String {
+    // `columns` belongs to text input only; the config loader rejects it for WitMotion.
     let (format, columns) = if witmotion {
-        ("witmotion", "t,x,y,z")
+        ("witmotion", "")
     } else {
-        ("text", "t,x,y,z")
+        ("text", "columns = \"t,x,y,z\"\n")
     };
     format!(
         r#"# written by `accelcal demo`
@@ -57,8 +58,7 @@ port = "{link}"
 baud = 115200
 exclusive = false
 format = "{format}"
-columns = "{columns}"
-rate_hz = 100.0
+{columns}rate_hz = 100.0
 
 [fit]
 g = {g}

@@ -212,7 +212,7 @@ fn demo(a: &Args, dir: &Path, witmotion: bool) -> anyhow::Result<ExitCode> {
         },
     )
     .context("starting the simulated device")?;
-    let truth = device.truth().clone();
+    let truth = *device.truth();
     let truth_doc = ParamsDoc::from_params(&truth.params, truth.g, "the simulated world");
     let truth_path = dir.join("truth.json");
     std::fs::write(&truth_path, truth_doc.to_json())

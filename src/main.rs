@@ -22,6 +22,8 @@ enum Command {
     Bound(accelcal::cmd::bound::Args),
     /// The calibration daemon: a serial port in, parameters file and event socket out.
     Run(accelcal::cmd::run::Args),
+    /// Replay a recording through the daemon, serving its events on a socket.
+    Replay(accelcal::cmd::replay::Args),
     /// Validate a daemon configuration file without running it.
     CheckConfig(accelcal::cmd::check_config::Args),
     /// Calibrate from a log file (text, WitMotion…), through the same core as the daemon.
@@ -40,6 +42,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => accelcal::cmd::demo::run(a),
         Command::Bound(a) => accelcal::cmd::bound::run(a),
         Command::Run(a) => accelcal::cmd::run::run(a),
+        Command::Replay(a) => accelcal::cmd::replay::run(a),
         Command::CheckConfig(a) => accelcal::cmd::check_config::run(a),
         Command::Fit(a) => accelcal::cmd::fit::run(a),
         Command::Simulate(a) => accelcal::cmd::simulate::run(*a),

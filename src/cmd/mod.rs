@@ -8,6 +8,7 @@ pub mod check_config;
 pub mod compare;
 pub mod demo;
 pub mod fit;
+pub mod replay;
 pub mod run;
 pub mod session;
 pub mod simulate;

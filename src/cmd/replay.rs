@@ -1,0 +1,120 @@
+//! `accelcal replay FILE --socket PATH`: a recording through the real daemon, for testing a
+//! rig's consumers (dashboards, the session protocol, a motorised fixture) without hardware.
+
+use crate::config::Config;
+use crate::decode::FormatSpec;
+use anyhow::{bail, Context};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The recording (text or WitMotion bytes, e.g. the daemon's own `[record]` files).
+    pub file: PathBuf,
+    /// Serve the event stream (JSON lines) on this Unix socket.
+    #[arg(long)]
+    pub socket: Option<PathBuf>,
+    /// Also write the parameters file (JSON, or TOML by extension).
+    #[arg(long)]
+    pub output: Option<PathBuf>,
+    /// `rate`: at the recording's nominal rate (lines or frames per second); `fast`: as fast as
+    /// the consumers read.
+    #[arg(long, default_value = "rate")]
+    pub pace: String,
+    /// Field map for text recordings (default: detected).
+    #[arg(long)]
+    pub columns: Option<String>,
+    /// Nominal rate (Hz) for pacing and for logs without time.
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Local gravity (m/s²).
+    #[arg(long)]
+    pub g: Option<f64>,
+    /// Refit once this many poses are in the set (as `fit`, at least 10).
+    #[arg(long, default_value_t = 10)]
+    pub min_poses: usize,
+}
+
+fn toml_str(s: &str) -> String {
+    serde_json::to_string(s).unwrap_or_else(|_| "\"\"".into())
+}
+
+pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    if a.socket.is_none() && a.output.is_none() {
+        bail!("give --socket PATH (or --output FILE): a replay with no consumer does nothing");
+    }
+    let pace = match a.pace.as_str() {
+        "rate" | "fast" => a.pace.clone(),
+        other => bail!("--pace {other:?}: expected rate or fast"),
+    };
+    let head = crate::detect::read_head(&a.file)?;
+    let (format, columns, rate) = match &a.columns {
+        Some(c) => ("text", Some(c.clone()), a.rate),
+        None => match crate::detect::detect(&a.file, &head)?.with_rate(a.rate).spec {
+            FormatSpec::Text(t) => ("text", Some(t.columns.to_string()), t.rate_hz.or(a.rate)),
+            FormatSpec::WitMotion { rate_hz } => ("witmotion", None, Some(rate_hz)),
+            other => bail!(
+                "{}: replay runs the daemon, which reads text and WitMotion streams; this is {other:?} (use `accelcal fit`)",
+                a.file.display()
+            ),
+        },
+    };
+    let file = std::fs::canonicalize(&a.file).with_context(|| a.file.display().to_string())?;
+    let mut text = format!(
+        "[input]\nfile = {}\npace = {}\nformat = {}\n",
+        toml_str(&file.display().to_string()),
+        toml_str(&pace),
+        toml_str(format)
+    );
+    if let Some(c) = columns {
+        text.push_str(&format!("columns = {}\n", toml_str(&c)));
+    }
+    text.push_str(&format!(
+        "rate_hz = {}\n",
+        rate.unwrap_or(crate::decode::DEFAULT_RATE_HZ)
+    ));
+    text.push_str(&format!("\n[fit]\nmin_poses = {}\n", a.min_poses));
+    if let Some(g) = a.g {
+        text.push_str(&format!("g = {g}\n"));
+    }
+    text.push_str("\n[output]\n");
+    if let Some(s) = &a.socket {
+        text.push_str(&format!(
+            "socket = {}\n",
+            toml_str(&s.display().to_string())
+        ));
+    }
+    if let Some(o) = &a.output {
+        text.push_str(&format!("file = {}\n", toml_str(&o.display().to_string())));
+    }
+    // A replay starts fresh and keeps nothing: its state lives only as long as the run.
+    let state = std::env::temp_dir().join(format!("accelcal-replay-{}.json", std::process::id()));
+    text.push_str(&format!(
+        "\n[state]\npath = {}\n",
+        toml_str(&state.display().to_string())
+    ));
+    let here = std::env::current_dir()?;
+    let cfg = Config::parse(&text, &here.join("(replay)"), &here)?;
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_max_level(tracing::Level::INFO)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_target(false)
+        .try_init();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let result = rt.block_on(crate::daemon::run(
+        cfg,
+        crate::daemon::Options {
+            config_path: None,
+            fresh: true,
+            signals: true,
+            shutdown: None,
+        },
+    ));
+    let _ = std::fs::remove_file(&state);
+    let _ = std::fs::remove_file(state.with_extension("json.lock"));
+    result?;
+    Ok(ExitCode::SUCCESS)
+}

@@ -52,7 +52,7 @@ pub async fn run(cfg: Config, opts: Options) -> anyhow::Result<()> {
     });
     loop {
         tokio::select! {
-            m = d.input_rx.recv() => match m {
+            m = d.input_rx.recv(), if !d.input_ended => match m {
                 Some(m) => {
                     if d.on_input(m) {
                         break;
@@ -169,6 +169,7 @@ struct Daemon {
     connection: Connection,
     ready: bool,
     events: Vec<Event>,
+    input_ended: bool,
     _lock: LockFile,
 }
 
@@ -257,6 +258,7 @@ impl Daemon {
             connection: Connection::Starting,
             ready: false,
             events: Vec::new(),
+            input_ended: false,
             _lock: lock,
         };
         // Saving at once makes `--fresh` stick and records the device identity.
@@ -274,6 +276,7 @@ impl Daemon {
         self.input.abort();
         let (tx, rx) = mpsc::channel(256);
         self.input_rx = rx;
+        self.input_ended = false;
         self.input = serial::spawn(InputSpec::from_config(&self.cfg), tx);
     }
 
@@ -337,6 +340,9 @@ impl Daemon {
                 ev.push(Event::Status(Box::new(self.core.status())));
                 self.publish(ev);
                 self.notify_ready();
+                // Without exit_on_eof the daemon keeps serving the result; the input is not
+                // read again until a SIGHUP changes it.
+                self.input_ended = true;
                 return self.cfg.input.exit_on_eof;
             }
         }

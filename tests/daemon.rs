@@ -475,6 +475,31 @@ fn daemon_replays_a_file_or_stdin_and_exits() {
     assert_eq!(from_file.poses, dirs.len());
     assert_within(&from_file, 4.0);
 
+    // Without exit_on_eof it stays up, serving the result, and does not read the file again.
+    let stay_cfg = d.path().join("stay.toml");
+    std::fs::write(
+        &stay_cfg,
+        text.replace(
+            "port = \"unused\"",
+            "file = \"session.log\"\nexit_on_eof = false",
+        )
+        .replace("state.json", "state-stay.json"),
+    )
+    .expect("cfg");
+    let stay = Daemon::start(&stay_cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    c.wait("the end of the input", T, |v| {
+        is_event(v, "status") && connection(v).starts_with("input ended")
+    });
+    assert_eq!(
+        c.seen.last().map(|v| v["poses"].clone()),
+        Some(dirs.len().into())
+    );
+    let log = stay.log.clone();
+    assert!(stay.stop().success());
+    let log = std::fs::read_to_string(log).expect("log");
+    assert_eq!(log.matches("connected device").count(), 1, "{log}");
+
     let stdin_cfg = d.path().join("stdin.toml");
     std::fs::write(
         &stdin_cfg,

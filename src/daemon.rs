@@ -511,6 +511,10 @@ impl Daemon {
         self.cfg = new;
         if input_changed {
             tracing::info!("SIGHUP: input settings changed; reopening");
+            self.connection = Connection::Disconnected {
+                since: SystemTime::now(),
+                reason: "reopening with new settings".into(),
+            };
             ev.extend(self.core.disconnected());
             self.restart_input();
         }

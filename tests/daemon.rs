@@ -441,6 +441,17 @@ fn daemon_notifies_systemd_and_reloads_on_sighup() {
     c.wait("status after reload", T, |v| {
         is_event(v, "status") && v["min_poses"] == 20
     });
+    // An input setting changed: the port is reopened.
+    let text = std::fs::read_to_string(&cfg).expect("cfg");
+    std::fs::write(&cfg, text.replace("baud = 115200", "baud = 9600")).expect("write");
+    daemon.signal(libc::SIGHUP);
+    eventually("the reopen in the log", T, || {
+        daemon
+            .log_text()
+            .contains("input settings changed; reopening")
+            .then_some(())
+    });
+    wait_connected(&mut c);
     // A broken file is refused and the daemon carries on with what it has.
     std::fs::write(&cfg, "[input\n").expect("write");
     daemon.signal(libc::SIGHUP);

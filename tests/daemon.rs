@@ -445,11 +445,8 @@ fn daemon_notifies_systemd_and_reloads_on_sighup() {
     let text = std::fs::read_to_string(&cfg).expect("cfg");
     std::fs::write(&cfg, text.replace("baud = 115200", "baud = 9600")).expect("write");
     daemon.signal(libc::SIGHUP);
-    eventually("the reopen in the log", T, || {
-        daemon
-            .log_text()
-            .contains("input settings changed; reopening")
-            .then_some(())
+    c.wait("the reopen", T, |v| {
+        is_event(v, "status") && connection(v).contains("reopening with new settings")
     });
     wait_connected(&mut c);
     // A broken file is refused and the daemon carries on with what it has.

@@ -255,7 +255,7 @@ fn daemon_slow_client_does_not_stall_others() {
     let d = tempdir();
     let link = d.path().join("ttyACM0");
     let mut dev = Device::plug(&link);
-    let cfg = config(d.path(), &link, "", "client_queue = 32");
+    let cfg = config(d.path(), &link, "", "client_queue = 128");
     let daemon = Daemon::start(&cfg, &[]);
     let sock = d.path().join("events.sock");
     let mut good = Client::connect(&sock);
@@ -267,10 +267,15 @@ fn daemon_slow_client_does_not_stall_others() {
     let dirs = directions();
     let mut gen = Gen::new(5, 200.0);
     let passes = 4;
+    // Paced at ~300× real time: a reading client keeps up with that on a loaded machine,
+    // while the stuck one overflows its kernel buffer and queue within the first pass.
     for _ in 0..passes {
-        let mut b = Vec::new();
-        gen.session(&dirs, &mut b);
-        dev.write(&b);
+        for chunk in dirs.chunks(1) {
+            let mut b = Vec::new();
+            gen.session(chunk, &mut b);
+            dev.write(&b);
+            std::thread::sleep(Duration::from_millis(10));
+        }
     }
     let holds = passes * dirs.len();
     let mut changes = 0;

@@ -120,11 +120,8 @@ fn accuracy_table() {
         println!(
             "  {label:11} imu-calib (as given) RMS |a|−g = {}",
             match r {
-                Ok(e) => format!(
-                    "{:.2e} m/s² (reported {:.2e})",
-                    e.rms_residual / if counts { 1.0 } else { 1.0 },
-                    e.rms_residual
-                ),
+                // imu-calib's own RMS is over the same poses and the same residual.
+                Ok(e) => format!("{:.2e} m/s² (no error reported)", e.rms_residual),
                 Err(e) => format!("error: {e}"),
             }
         );

@@ -16,6 +16,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the main job on the built-in simulated device: simulator → pty → daemon → verdict.
+    Demo(accelcal::cmd::demo::Args),
     /// Worst-case |a| error from ignoring axis non-orthogonality (the seed's estimate).
     Bound(accelcal::cmd::bound::Args),
     /// The calibration daemon: a serial port in, parameters file and event socket out.
@@ -26,6 +28,8 @@ enum Command {
     Fit(accelcal::cmd::fit::Args),
     /// A simulated accelerometer on a pty, in a file or on stdout (known truth, scripted poses, faults).
     Simulate(Box<accelcal::cmd::simulate::Args>),
+    /// Guided calibration: asks for the most useful orientation, shows progress, saves when done.
+    Session(accelcal::cmd::session::Args),
     /// Compare an estimate with the true parameters: errors, σ, worst-case |a| error.
     Compare(accelcal::cmd::compare::Args),
 }
@@ -33,12 +37,14 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Demo(a) => accelcal::cmd::demo::run(a),
         Command::Bound(a) => accelcal::cmd::bound::run(a),
         Command::Run(a) => accelcal::cmd::run::run(a),
         Command::CheckConfig(a) => accelcal::cmd::check_config::run(a),
         Command::Fit(a) => accelcal::cmd::fit::run(a),
         Command::Simulate(a) => accelcal::cmd::simulate::run(*a),
         Command::Compare(a) => accelcal::cmd::compare::run(a),
+        Command::Session(a) => accelcal::cmd::session::run(a),
     };
     accelcal::cmd::finish(result)
 }

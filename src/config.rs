@@ -460,8 +460,9 @@ impl Config {
                 }
             }
             Format::Witmotion => {
+                // `columns` is tolerated (the daemon warns): the issue lists it among the keys
+                // every config has, and a rig switching format keeps its file otherwise intact.
                 for (k, set) in [
-                    ("columns", i.columns.is_some()),
                     ("time_unit", i.time_unit.is_some()),
                     ("label", i.label.is_some()),
                 ] {

@@ -216,6 +216,11 @@ impl Daemon {
     async fn start(cfg: Config, fresh: bool) -> anyhow::Result<Daemon> {
         let device = cfg.source().identity();
         let core_cfg = cfg.core_config();
+        if cfg.input.format == crate::config::Format::Witmotion && cfg.input.columns.is_some() {
+            tracing::warn!(
+                "input.columns is ignored for format = \"witmotion\" (fixed frame layout)"
+            );
+        }
         let lock_path = {
             let mut s = cfg.state.path.clone().into_os_string();
             s.push(".lock");

@@ -52,7 +52,7 @@ pub async fn run(cfg: Config, opts: Options) -> anyhow::Result<()> {
     });
     loop {
         tokio::select! {
-            m = d.input_rx.recv() => match m {
+            m = d.input_rx.recv(), if !d.input_ended => match m {
                 Some(m) => {
                     if d.on_input(m) {
                         break;
@@ -169,6 +169,7 @@ struct Daemon {
     connection: Connection,
     ready: bool,
     events: Vec<Event>,
+    input_ended: bool,
     _lock: LockFile,
 }
 
@@ -215,6 +216,11 @@ impl Daemon {
     async fn start(cfg: Config, fresh: bool) -> anyhow::Result<Daemon> {
         let device = cfg.source().identity();
         let core_cfg = cfg.core_config();
+        if cfg.input.format == crate::config::Format::Witmotion && cfg.input.columns.is_some() {
+            tracing::warn!(
+                "input.columns is ignored for format = \"witmotion\" (fixed frame layout)"
+            );
+        }
         let lock_path = {
             let mut s = cfg.state.path.clone().into_os_string();
             s.push(".lock");
@@ -257,6 +263,7 @@ impl Daemon {
             connection: Connection::Starting,
             ready: false,
             events: Vec::new(),
+            input_ended: false,
             _lock: lock,
         };
         // Saving at once makes `--fresh` stick and records the device identity.
@@ -274,6 +281,7 @@ impl Daemon {
         self.input.abort();
         let (tx, rx) = mpsc::channel(256);
         self.input_rx = rx;
+        self.input_ended = false;
         self.input = serial::spawn(InputSpec::from_config(&self.cfg), tx);
     }
 
@@ -337,6 +345,9 @@ impl Daemon {
                 ev.push(Event::Status(Box::new(self.core.status())));
                 self.publish(ev);
                 self.notify_ready();
+                // Without exit_on_eof the daemon keeps serving the result; the input is not
+                // read again until a SIGHUP changes it.
+                self.input_ended = true;
                 return self.cfg.input.exit_on_eof;
             }
         }
@@ -505,6 +516,10 @@ impl Daemon {
         self.cfg = new;
         if input_changed {
             tracing::info!("SIGHUP: input settings changed; reopening");
+            self.connection = Connection::Disconnected {
+                since: SystemTime::now(),
+                reason: "reopening with new settings".into(),
+            };
             ev.extend(self.core.disconnected());
             self.restart_input();
         }

@@ -255,7 +255,7 @@ fn daemon_slow_client_does_not_stall_others() {
     let d = tempdir();
     let link = d.path().join("ttyACM0");
     let mut dev = Device::plug(&link);
-    let cfg = config(d.path(), &link, "", "client_queue = 32");
+    let cfg = config(d.path(), &link, "", "client_queue = 128");
     let daemon = Daemon::start(&cfg, &[]);
     let sock = d.path().join("events.sock");
     let mut good = Client::connect(&sock);
@@ -267,10 +267,15 @@ fn daemon_slow_client_does_not_stall_others() {
     let dirs = directions();
     let mut gen = Gen::new(5, 200.0);
     let passes = 4;
+    // Paced at ~300× real time: a reading client keeps up with that on a loaded machine,
+    // while the stuck one overflows its kernel buffer and queue within the first pass.
     for _ in 0..passes {
-        let mut b = Vec::new();
-        gen.session(&dirs, &mut b);
-        dev.write(&b);
+        for chunk in dirs.chunks(1) {
+            let mut b = Vec::new();
+            gen.session(chunk, &mut b);
+            dev.write(&b);
+            std::thread::sleep(Duration::from_millis(10));
+        }
     }
     let holds = passes * dirs.len();
     let mut changes = 0;
@@ -441,6 +446,14 @@ fn daemon_notifies_systemd_and_reloads_on_sighup() {
     c.wait("status after reload", T, |v| {
         is_event(v, "status") && v["min_poses"] == 20
     });
+    // An input setting changed: the port is reopened.
+    let text = std::fs::read_to_string(&cfg).expect("cfg");
+    std::fs::write(&cfg, text.replace("baud = 115200", "baud = 9600")).expect("write");
+    daemon.signal(libc::SIGHUP);
+    c.wait("the reopen", T, |v| {
+        is_event(v, "status") && connection(v).contains("reopening with new settings")
+    });
+    wait_connected(&mut c);
     // A broken file is refused and the daemon carries on with what it has.
     std::fs::write(&cfg, "[input\n").expect("write");
     daemon.signal(libc::SIGHUP);
@@ -474,6 +487,31 @@ fn daemon_replays_a_file_or_stdin_and_exits() {
     let from_file = ParamsDoc::load(&d.path().join("params.json")).expect("params");
     assert_eq!(from_file.poses, dirs.len());
     assert_within(&from_file, 4.0);
+
+    // Without exit_on_eof it stays up, serving the result, and does not read the file again.
+    let stay_cfg = d.path().join("stay.toml");
+    std::fs::write(
+        &stay_cfg,
+        text.replace(
+            "port = \"unused\"",
+            "file = \"session.log\"\nexit_on_eof = false",
+        )
+        .replace("state.json", "state-stay.json"),
+    )
+    .expect("cfg");
+    let stay = Daemon::start(&stay_cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    c.wait("the end of the input", T, |v| {
+        is_event(v, "status") && connection(v).starts_with("input ended")
+    });
+    assert_eq!(
+        c.seen.last().map(|v| v["poses"].clone()),
+        Some(dirs.len().into())
+    );
+    let log = stay.log.clone();
+    assert!(stay.stop().success());
+    let log = std::fs::read_to_string(log).expect("log");
+    assert_eq!(log.matches("connected device").count(), 1, "{log}");
 
     let stdin_cfg = d.path().join("stdin.toml");
     std::fs::write(

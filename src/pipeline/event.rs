@@ -104,6 +104,9 @@ pub struct Status {
     /// Best next orientations, most useful first.
     pub next: Vec<Suggestion>,
     pub decode: DecodeStats,
+    /// Frames dropped as single-sample spikes (garbage that parsed as numbers, bit flips).
+    #[serde(default)]
+    pub spikes: u64,
     /// Why the last refit was refused, if it was.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub refused: Option<String>,

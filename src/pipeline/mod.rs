@@ -91,6 +91,34 @@ impl Default for CoreConfig {
     }
 }
 
+/// A spike is a single frame at least this many noise σ from both neighbours (on one axis),
+/// while the neighbours agree with each other to within half of it.
+const SPIKE_SIGMAS: f64 = 12.0;
+
+/// A single-sample glitch: garbage bytes that happen to form a valid number (a digit inserted
+/// into `31000.5` makes `310070.5`) or a bit flip on the wire. No accelerometer signal jumps
+/// away and straight back within one sample while its neighbours agree, so such a frame is
+/// dropped rather than let it break a hold. A knock spans several samples and is left to the
+/// stillness detector.
+fn is_spike(prev: &Frame, p: &Frame, next: &Frame, floor: &[f64; 3]) -> bool {
+    // A corrupted timestamp: out of order between two neighbours that are in order.
+    if prev.t_s <= next.t_s && !(prev.t_s <= p.t_s && p.t_s <= next.t_s) {
+        return true;
+    }
+    let mut out = false;
+    for i in 0..3 {
+        let thr = SPIKE_SIGMAS * floor[i].max(1e-300).sqrt();
+        if (next.raw[i] - prev.raw[i]).abs() > 0.5 * thr {
+            return false;
+        }
+        let (a, b) = (p.raw[i] - prev.raw[i], p.raw[i] - next.raw[i]);
+        if a.abs() > thr && b.abs() > thr && a.signum() == b.signum() {
+            out = true;
+        }
+    }
+    out
+}
+
 /// How often a `hold` progress event is emitted, in stream seconds.
 const HOLD_EVENT_EVERY_S: f64 = 0.25;
 /// How many suggestions a status carries: every missing reference direction, best first.
@@ -110,6 +138,11 @@ pub struct Core {
     last_hold_event_s: f64,
     /// Decode counters of decoders replaced by `reset_decoder` (a reconnect).
     decode_before: DecodeStats,
+    /// The frame waiting for its successor before the spike check.
+    pending: Option<Frame>,
+    /// The last frame the detector saw.
+    prev: Option<Frame>,
+    spikes: u64,
 }
 
 impl Core {
@@ -135,6 +168,9 @@ impl Core {
             last_t_s: 0.0,
             last_hold_event_s: f64::NEG_INFINITY,
             decode_before: DecodeStats::default(),
+            pending: None,
+            prev: None,
+            spikes: 0,
             cfg,
         };
         if !core.set.is_empty() {
@@ -214,33 +250,64 @@ impl Core {
 
     /// Frames that were decoded elsewhere (tests, other front ends).
     pub fn frames_into(&mut self, frames: &[Frame], out: &mut Vec<Event>) {
-        let mut se = std::mem::take(&mut self.still_events);
         for f in frames {
             if !self.cfg.window.contains(f.t_s) {
                 continue;
             }
-            se.clear();
-            self.detector.push(f, &mut se);
-            self.last_t_s = f.t_s;
-            if !se.is_empty() {
-                for e in se.drain(..) {
-                    self.on_still(e, out);
-                }
-            }
-            if let StillState::Holding { held_s, .. } = self.detector.state() {
-                if f.t_s - self.last_hold_event_s >= HOLD_EVENT_EVERY_S
-                    && held_s < self.cfg.still.min_hold_s
-                {
-                    self.last_hold_event_s = f.t_s;
-                    out.push(Event::Hold {
-                        t_s: f.t_s,
-                        held_s,
-                        need_s: self.cfg.still.min_hold_s,
-                    });
+            // One frame of delay: a frame is judged by its neighbours before the detector sees
+            // it (see `is_spike`).
+            match self.pending.replace(*f) {
+                None => {}
+                Some(p) => {
+                    let spike = match (self.prev, self.detector.noise_floor()) {
+                        (Some(prev), Some(floor)) => is_spike(&prev, &p, f, &floor),
+                        _ => false,
+                    };
+                    if spike {
+                        self.spikes += 1;
+                    } else {
+                        self.step(&p, out);
+                    }
                 }
             }
         }
+    }
+
+    /// The frame held back for the spike check goes to the detector (end of stream or gap:
+    /// there is no next frame to judge it by).
+    fn flush_pending(&mut self, out: &mut Vec<Event>) {
+        if let Some(p) = self.pending.take() {
+            self.step(&p, out);
+        }
+    }
+
+    fn step(&mut self, f: &Frame, out: &mut Vec<Event>) {
+        let mut se = std::mem::take(&mut self.still_events);
+        se.clear();
+        self.detector.push(f, &mut se);
+        self.prev = Some(*f);
+        self.last_t_s = f.t_s;
+        for e in se.drain(..) {
+            self.on_still(e, out);
+        }
         self.still_events = se;
+        if let StillState::Holding { held_s, .. } = self.detector.state() {
+            if f.t_s - self.last_hold_event_s >= HOLD_EVENT_EVERY_S
+                && held_s < self.cfg.still.min_hold_s
+            {
+                self.last_hold_event_s = f.t_s;
+                out.push(Event::Hold {
+                    t_s: f.t_s,
+                    held_s,
+                    need_s: self.cfg.still.min_hold_s,
+                });
+            }
+        }
+    }
+
+    /// Frames dropped as single-sample spikes.
+    pub fn spikes(&self) -> u64 {
+        self.spikes
     }
 
     /// End of stream: the last line without newline is decoded and a hold in progress becomes
@@ -252,6 +319,7 @@ impl Core {
         self.decoder.finish(&mut frames);
         self.frames_into(&frames, &mut out);
         self.frames = frames;
+        self.flush_pending(&mut out);
         let mut se = Vec::new();
         self.detector.finish(&mut se);
         for e in se {
@@ -265,6 +333,8 @@ impl Core {
     /// starts afresh (a partial line or frame from before the gap is dropped).
     pub fn disconnected(&mut self) -> Vec<Event> {
         let mut out = Vec::new();
+        self.flush_pending(&mut out);
+        self.prev = None;
         let mut se = Vec::new();
         self.detector.finish(&mut se);
         for e in se {
@@ -539,6 +609,7 @@ impl Core {
             spread: cov.spread,
             next,
             decode: self.decode_stats(),
+            spikes: self.spikes,
             refused: self.refused.clone(),
             connection: None,
         }

@@ -386,6 +386,7 @@ mod tests {
             spread: 0.0,
             next: vec![sugg([1.0, 0.0, 0.0]), sugg([0.0, 1.0, 0.0])],
             decode: DecodeStats::default(),
+            spikes: 0,
             refused: None,
             connection: None,
         }

@@ -88,6 +88,8 @@ struct Seen {
     poses_at: Vec<(Instant, u64)>,
     connects: u64,
     eofs: u64,
+    /// Why each connection ended ("eof" or the error kind), counted.
+    ends: std::collections::BTreeMap<String, u64>,
     bad_lines: u64,
 }
 
@@ -100,15 +102,19 @@ fn observer(sock: PathBuf, seen: Arc<Mutex<Seen>>, stop: Arc<AtomicBool>) {
         let _ = s.set_read_timeout(Some(Duration::from_millis(200)));
         lock(&seen).connects += 1;
         let mut r = BufReader::new(s);
-        let mut line = String::new();
+        // Bytes, not a String: a read timeout may split a multi-byte character (σ, ×).
+        let mut line = Vec::new();
         loop {
             if stop.load(Ordering::Relaxed) {
                 return;
             }
-            match r.read_line(&mut line) {
-                Ok(0) => break,
-                Ok(_) if line.ends_with('\n') => {
-                    let v: Option<Value> = serde_json::from_str(&line).ok();
+            match r.read_until(b'\n', &mut line) {
+                Ok(0) => {
+                    *lock(&seen).ends.entry("eof".into()).or_default() += 1;
+                    break;
+                }
+                Ok(_) if line.ends_with(b"\n") => {
+                    let v: Option<Value> = serde_json::from_slice(&line).ok();
                     line.clear();
                     let mut g = lock(&seen);
                     let Some(v) = v else {
@@ -133,9 +139,7 @@ fn observer(sock: PathBuf, seen: Arc<Mutex<Seen>>, stop: Arc<AtomicBool>) {
                             }
                             g.last_connection = c;
                         }
-                        Some("pose")
-                            if v["action"] == "added" || v["action"] == "merged" =>
-                        {
+                        Some("pose") if v["action"] == "added" || v["action"] == "merged" => {
                             g.set_changes += 1
                         }
                         Some("fit") => g.fits += 1,
@@ -148,7 +152,13 @@ fn observer(sock: PathBuf, seen: Arc<Mutex<Seen>>, stop: Arc<AtomicBool>) {
                         e.kind(),
                         std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
                     ) => {}
-                Err(_) => break,
+                Err(e) => {
+                    *lock(&seen)
+                        .ends
+                        .entry(format!("{:?}", e.kind()))
+                        .or_default() += 1;
+                    break;
+                }
             }
         }
         lock(&seen).eofs += 1;
@@ -171,7 +181,9 @@ struct Churn {
 fn churn(sock: PathBuf, st: Arc<Mutex<Churn>>, stop: Arc<AtomicBool>, seed: u64) {
     let mut k = seed;
     while !stop.load(Ordering::Relaxed) {
-        k = k.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        k = k
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         std::thread::sleep(Duration::from_millis(20 + (k >> 33) % 150));
         let Ok(s) = UnixStream::connect(&sock) else {
             lock(&st).refused += 1;
@@ -395,7 +407,9 @@ fn generate(seed: u64, total_frames: u64, tx: mpsc::SyncSender<Block>, stop: Arc
             let Some(s) = c.sample else { continue };
             last_t = s.t_s;
             let t = offset_s + s.t_s;
-            block.bytes.extend_from_slice(&text_line(Some(t), s.raw, decimals));
+            block
+                .bytes
+                .extend_from_slice(&text_line(Some(t), s.raw, decimals));
             block.frames += 1;
             block.t_end_s = t;
             sent += 1;
@@ -641,6 +655,9 @@ fn main() {
 
     let (mut unplugs, mut kills, mut reloads, mut reloads_seen) = (0u64, 0u64, 0u64, 0u64);
     let mut kill_checks: Vec<String> = Vec::new();
+    // Kills after which the state had fewer poses than the very last status seen: a save
+    // still in flight (the state is written by a background task after the announcement).
+    let mut strict_behind = 0u64;
     let unplug_s = a.unplug_every_min * 60.0;
     let reload_s = a.reload_every_min * 60.0;
     let kill_s = a.kill_every_min * 60.0;
@@ -651,7 +668,10 @@ fn main() {
 
     for b in brx.iter() {
         if Instant::now() > deadline {
-            failures.push(format!("wall-clock limit of {} min reached", a.max_wall_min));
+            failures.push(format!(
+                "wall-clock limit of {} min reached",
+                a.max_wall_min
+            ));
             break;
         }
         if !dev.write_all(&b.bytes, WAIT) {
@@ -664,7 +684,9 @@ fn main() {
         if t >= next_unplug {
             next_unplug += unplug_s;
             if !dev.drain(WAIT) {
-                failures.push(format!("unplug at {t:.0} s: the daemon did not drain the pty"));
+                failures.push(format!(
+                    "unplug at {t:.0} s: the daemon did not drain the pty"
+                ));
             }
             let before = lock(&seen).disconnected_statuses;
             drop(dev);
@@ -712,10 +734,8 @@ fn main() {
                 (g.last_status_poses, grace)
             };
             if let Some(s) = stalled.as_mut() {
-                lifetimes
-                    .last_mut()
-                    .expect("a lifetime")
-                    .stalled_dropped = Some(stalled_was_dropped(s));
+                lifetimes.last_mut().expect("a lifetime").stalled_dropped =
+                    Some(stalled_was_dropped(s));
             }
             // SAFETY: kill(2) on our own child.
             unsafe {
@@ -745,6 +765,9 @@ fn main() {
                 "kill {kills} at {:.1} h: state {on_disk}, last status {seen_n}, status ≥0.2 s before kill {grace_n}",
                 t / 3600.0
             ));
+            if on_disk < seen_n {
+                strict_behind += 1;
+            }
             if on_disk < grace_n {
                 failures.push(format!(
                     "kill {kills}: state has {on_disk} poses, {grace_n} were announced ≥ 0.2 s before"
@@ -850,15 +873,18 @@ fn main() {
         "unplugs {unplugs}, kill -9 + restart {kills}, SIGHUP reloads {reloads} ({reloads_seen} confirmed by status)"
     );
     println!(
-        "observer: {} connects, {} events ({} status, {} pose set changes, {} fits), {} unparsable lines",
-        g.connects, g.events, g.statuses, g.set_changes, g.fits, g.bad_lines
+        "observer: {} connects (ends of stream: {} {:?}), {} events ({} status, {} pose set changes, {} fits), {} unparsable lines",
+        g.connects, g.eofs, g.ends, g.events, g.statuses, g.set_changes, g.fits, g.bad_lines
     );
     println!(
         "churn clients: {} connected ({} refused while restarting), first line status/fit {}, bad {}",
         c.connects, c.refused, c.first_line_ok, c.first_line_bad
     );
     if c.first_line_bad > 0 {
-        failures.push(format!("{} churn clients got a bad first line", c.first_line_bad));
+        failures.push(format!(
+            "{} churn clients got a bad first line",
+            c.first_line_bad
+        ));
     }
     if g.bad_lines > 0 {
         failures.push(format!("{} unparsable event lines", g.bad_lines));
@@ -877,6 +903,9 @@ fn main() {
         failures.push(format!("{} parameter file reads failed", p.failed));
     }
     println!("poses: final status {final_seen}, state file {end_state:?}");
+    println!(
+        "kills with the state behind the last status seen (a save in flight): {strict_behind} of {kills}"
+    );
     for k in &kill_checks {
         println!("  {k}");
     }
@@ -923,10 +952,15 @@ fn main() {
             println!("    {e}");
         }
         if !errors.is_empty() {
-            failures.push(format!("life {i}: {} ERROR/panic lines in the log", errors.len()));
+            failures.push(format!(
+                "life {i}: {} ERROR/panic lines in the log",
+                errors.len()
+            ));
         }
-        // Flat: after a warm-up quarter, RSS grows by at most 20 % + 4 MB; fds end within 4
-        // of the lowest count and never exceed it by more than 16 (clients come and go).
+        // Flat: after a warm-up quarter (the first sample may be taken before the daemon has
+        // opened its port and socket), RSS grows by at most 20 % + 4 MB, and the fd count
+        // ends within 4 of its median and never exceeds it by more than 16 (clients come
+        // and go).
         if rss.len() >= 5 {
             let base = rss[rss.len() / 4];
             let last = rss[rss.len() - 1];
@@ -934,7 +968,12 @@ fn main() {
                 failures.push(format!("life {i}: RSS grew from {base} kB to {last} kB"));
             }
         }
-        if fds[fds.len() - 1] > minv(&fds) + 4 || peak(&fds) > minv(&fds) + 16 {
+        let median = {
+            let mut v = fds.clone();
+            v.sort_unstable();
+            v[v.len() / 2]
+        };
+        if fds[fds.len() - 1] > median + 4 || peak(&fds) > median + 16 {
             failures.push(format!("life {i}: fds {fds:?}"));
         }
     }

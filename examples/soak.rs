@@ -566,8 +566,6 @@ struct Lifetime {
 
 fn main() {
     let a = Args::parse();
-    let wall0 = Instant::now();
-    let deadline = wall0 + Duration::from_secs_f64(a.max_wall_min * 60.0);
     let bin = match &a.bin {
         Some(b) => b.clone(),
         None => {
@@ -583,6 +581,9 @@ fn main() {
         }
     };
     assert!(bin.exists(), "no daemon binary at {}", bin.display());
+    // From here: the build is not part of the soak's wall time.
+    let wall0 = Instant::now();
+    let deadline = wall0 + Duration::from_secs_f64(a.max_wall_min * 60.0);
     let mut tmp = tempfile::Builder::new()
         .prefix("accelcal-soak")
         .tempdir()

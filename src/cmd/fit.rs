@@ -106,8 +106,27 @@ pub fn run_files(
     let mut events = Vec::new();
     let mut count = 0usize;
     let mut bytes = 0u64;
+    // A progress bar on a terminal, for logs big enough to take more than about a second
+    // (≈ 100 MB at the measured speed); indicatif hides it when stderr is not a TTY.
+    let total: u64 = files
+        .iter()
+        .filter_map(|p| std::fs::metadata(p).ok())
+        .map(|m| m.len())
+        .sum();
+    let bar = if total > 64 * 1024 * 1024 && std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        let b = indicatif::ProgressBar::new(total);
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "{spinner} {bytes}/{total_bytes} {wide_bar} {eta} {msg}",
+        ) {
+            b.set_style(style);
+        }
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
     for (i, path) in files.iter().enumerate() {
         let mut f = std::fs::File::open(path).with_context(|| path.display().to_string())?;
+        bar.set_message(path.display().to_string());
         loop {
             let n = f
                 .read(&mut buf)
@@ -116,6 +135,7 @@ pub fn run_files(
                 break;
             }
             bytes += n as u64;
+            bar.inc(n as u64);
             events.clear();
             core.feed_into(&buf[..n], &mut events);
             count += events.len();
@@ -130,6 +150,7 @@ pub fn run_files(
         count += ev.len();
         ev.iter().for_each(&mut on_event);
     }
+    bar.finish_and_clear();
     Ok(LogRun {
         core,
         events: count,

@@ -175,20 +175,31 @@ impl ParamsDoc {
             path: p.clone(),
             source,
         })?;
-        let doc: ParamsDoc = if path.extension().is_some_and(|e| e == "toml") {
-            toml::from_str(&text).map_err(|e| DocError::Parse {
-                path: p.clone(),
+        Self::parse_named(&text, path.extension().is_some_and(|e| e == "toml"), &p)
+    }
+
+    /// [`ParamsDoc::load`] without the file: documents also arrive over sockets and from
+    /// tests, and the fuzzer needs the parser without touching the disk. Errors name the
+    /// source `<text>`.
+    pub fn parse(text: &str, is_toml: bool) -> Result<Self, DocError> {
+        Self::parse_named(text, is_toml, "<text>")
+    }
+
+    fn parse_named(text: &str, is_toml: bool, p: &str) -> Result<Self, DocError> {
+        let doc: ParamsDoc = if is_toml {
+            toml::from_str(text).map_err(|e| DocError::Parse {
+                path: p.to_string(),
                 msg: e.to_string(),
             })?
         } else {
-            serde_json::from_str(&text).map_err(|e| DocError::Parse {
-                path: p.clone(),
+            serde_json::from_str(text).map_err(|e| DocError::Parse {
+                path: p.to_string(),
                 msg: format!("line {}, column {}: {e}", e.line(), e.column()),
             })?
         };
         if doc.model != "seed9" {
             return Err(DocError::WrongModel {
-                path: p,
+                path: p.to_string(),
                 model: doc.model,
             });
         }
@@ -199,5 +210,26 @@ impl ParamsDoc {
 impl Default for ParamsDoc {
     fn default() -> Self {
         Self::from_params(&Params::identity(), STANDARD_GRAVITY, "standard gravity")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn params_doc_parse_round_trips_both_writers() {
+        let doc = ParamsDoc::default();
+        assert_eq!(ParamsDoc::parse(&doc.to_json(), false).expect("json"), doc);
+        assert_eq!(ParamsDoc::parse(&doc.to_toml(), true).expect("toml"), doc);
+        let e = ParamsDoc::parse("{", false)
+            .expect_err("bad json")
+            .to_string();
+        assert!(e.starts_with("<text>: line 1, column 1"), "{e}");
+        let wrong = doc.to_json().replace("seed9", "six");
+        assert!(matches!(
+            ParamsDoc::parse(&wrong, false),
+            Err(DocError::WrongModel { .. })
+        ));
     }
 }

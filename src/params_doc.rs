@@ -222,6 +222,10 @@ mod tests {
         let doc = ParamsDoc::default();
         assert_eq!(ParamsDoc::parse(&doc.to_json(), false).expect("json"), doc);
         assert_eq!(ParamsDoc::parse(&doc.to_toml(), true).expect("toml"), doc);
+        // serde_json's default parser reads this one ulp low (found by fuzz/params_doc).
+        let mut m = doc.clone();
+        m.matrix[1][1] = 0.9943823747765839;
+        assert_eq!(ParamsDoc::parse(&m.to_json(), false).expect("json"), m);
         let e = ParamsDoc::parse("{", false)
             .expect_err("bad json")
             .to_string();

@@ -103,6 +103,9 @@ pub struct Status {
     pub spread: f64,
     /// Best next orientations, most useful first.
     pub next: Vec<Suggestion>,
+    /// Decoder counters when the status was made. The decoder runs over a whole fed chunk
+    /// before its frames reach the detector, so these may already count input after `t_s`:
+    /// the one part of the event stream that depends on how the bytes were chunked.
     pub decode: DecodeStats,
     /// Why the last refit was refused, if it was.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -4,7 +4,8 @@
 //! The daemon runs it on a serial port, `accelcal fit` on a file, the session on a port, the
 //! tests on simulator bytes: the same bytes give the same events and bit-identical parameters
 //! however they are chunked, live or replayed, because nothing here looks at anything but the
-//! bytes (time comes from the frames).
+//! bytes (time comes from the frames). The exception is [`Status::decode`], a snapshot of the
+//! decoder's counters, which may already include the rest of the chunk being processed.
 
 pub mod event;
 

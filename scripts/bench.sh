@@ -1,0 +1,112 @@
+#!/usr/bin/env bash
+# Reproduces the README's speed figures in one run:
+#   1. cargo bench --bench fit       accelcal vs imu-calib on the same 30 poses
+#   2. cargo bench --bench pipeline  core throughput (decoder + stillness + poses [+ refits])
+#   3. cargo bench --bench decode    decoders alone
+#   4. cargo bench --bench still     stillness detector alone
+#   5. `accelcal fit` on a BENCH_LINES-line text log from the simulator, under
+#      /usr/bin/time -v, next to `wc -l` on the same file (the floor for reading the bytes).
+# and prints one summary table at the end.
+#
+# Usage: scripts/bench.sh            (10 M lines; about 1 GB of temporary disk in BENCH_DIR)
+#        BENCH_LINES=1000000 scripts/bench.sh
+#        BENCH_SKIP_CRITERION=1 scripts/bench.sh   (only part 5)
+# Needs: cargo, python3 (reads criterion's estimates), GNU time at /usr/bin/time.
+# The machine should be otherwise idle: on 2 shared cores the figures are indicative only.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export CARGO_TERM_COLOR=never
+LINES=${BENCH_LINES:-10000000}
+DIR=${BENCH_DIR:-target/bench-data}
+LOG=$DIR/bench.log
+mkdir -p "$DIR"
+: > "$LOG"
+CRIT=$(cargo metadata --format-version 1 --no-deps \
+  | sed -n 's/.*"target_directory":"\([^"]*\)".*/\1/p')/criterion
+
+if [ -z "${BENCH_SKIP_CRITERION:-}" ]; then
+  for b in fit pipeline decode still; do
+    echo "== cargo bench --bench $b" | tee -a "$LOG"
+    cargo bench --quiet --bench "$b" 2>&1 | tee -a "$LOG"
+  done
+fi
+
+echo "== accelcal fit on $LINES lines" | tee -a "$LOG"
+cargo build --release --quiet --bin accelcal
+BIN=target/release/accelcal
+LOGFILE=$DIR/sim-$LINES.csv
+if [ ! -f "$LOGFILE" ] || [ "$(wc -l < "$LOGFILE")" -ne "$LINES" ]; then
+  # 24 well-spread holds at 1 kHz; the hold time makes the session at least LINES samples
+  # (moves between holds add more), then the file is cut to exactly LINES lines.
+  hold=$(python3 -c "print(max(2.0, $LINES / 24 / 1000))")
+  "$BIN" simulate --fast --seed 3 --rate 1000 --poses 24 --hold-s "$hold" \
+    --output "$DIR/sim-full.csv"
+  head -n "$LINES" "$DIR/sim-full.csv" > "$LOGFILE"
+  rm -f "$DIR/sim-full.csv"
+fi
+wc -l "$LOGFILE" > /dev/null # page cache warm for both timed runs
+/usr/bin/time -v -o "$DIR/wc.time" wc -l "$LOGFILE" | tee -a "$LOG"
+/usr/bin/time -v -o "$DIR/fit.time" "$BIN" fit "$LOGFILE" > "$DIR/fit.out" 2>&1 || {
+  echo "accelcal fit failed:"; cat "$DIR/fit.out"; exit 1; }
+tail -n 20 "$DIR/fit.out" | tee -a "$LOG"
+
+python3 - "$CRIT" "$DIR" "$LINES" "$(stat -c %s "$LOGFILE")" <<'PY'
+import json, os, re, sys
+crit, d, lines, size = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+
+def est(group, name):
+    p = os.path.join(crit, group, name, "new")
+    try:
+        e = json.load(open(os.path.join(p, "estimates.json")))
+        b = json.load(open(os.path.join(p, "benchmark.json")))
+    except OSError:
+        return None, None
+    ns = e["median"]["point_estimate"]
+    elems = (b.get("throughput") or {}).get("Elements")
+    return ns, elems
+
+def t(ns):
+    return f"{ns/1e3:.1f} µs" if ns < 1e6 else f"{ns/1e6:.2f} ms"
+
+rows = []
+def crow(group, name, label):
+    ns, elems = est(group, name)
+    if ns is None:
+        rows.append((label, "not run", ""))
+        return None
+    rate = f"{elems / (ns * 1e-9) / 1e6:.1f} M frames/s" if elems else ""
+    rows.append((label, t(ns), rate))
+    return ns
+
+a = crow("fit_30_poses", "accelcal_cold", "fit: accelcal cold, 30 poses")
+i = crow("fit_30_poses", "imu_calib_cold", "fit: imu-calib estimate_accel_intrinsics")
+if a and i:
+    rows.append(("fit: imu-calib / accelcal", f"{i / a:.1f}×", ""))
+crow("fit_30_poses", "accelcal_warm_one_more_pose", "fit: accelcal warm refit (+1 pose)")
+crow("fit_30_poses", "accelcal_full_report", "fit: accelcal full report")
+for n in ["text_no_fit", "text_with_refits", "witmotion_no_fit", "witmotion_with_refits"]:
+    crow("core", n, f"core: {n}")
+crow("decode", "text_t_x_y_z", "decode: text t,x,y,z")
+crow("decode", "witmotion_0x51", "decode: WitMotion 0x51")
+crow("still", "push", "still: detector push")
+
+def gnu_time(path):
+    txt = open(path).read()
+    m = re.search(r"Elapsed \(wall clock\) time.*: (?:(\d+):)?(\d+):([\d.]+)", txt)
+    wall = (int(m.group(1) or 0) * 3600 + int(m.group(2)) * 60 + float(m.group(3)))
+    rss = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", txt).group(1))
+    return wall, rss
+
+for label, f in [("wc -l", "wc.time"), ("accelcal fit", "fit.time")]:
+    wall, rss = gnu_time(os.path.join(d, f))
+    rows.append((f"{label}, {lines/1e6:g} M lines ({size/1e6:.0f} MB)",
+                 f"{wall:.2f} s wall, {rss/1024:.1f} MiB max RSS",
+                 f"{lines / wall / 1e6:.2f} M lines/s"))
+
+w = max(len(r[0]) for r in rows)
+w2 = max(len(r[1]) for r in rows)
+print("\n== summary")
+print(f"{'what':<{w}}  {'median / time':<{w2}}  throughput")
+for r in rows:
+    print(f"{r[0]:<{w}}  {r[1]:<{w2}}  {r[2]}")
+PY

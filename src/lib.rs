@@ -14,16 +14,20 @@
 
 pub mod cmd;
 pub mod compare;
+pub mod config;
+pub mod daemon;
 pub mod decode;
 pub mod detect;
 pub mod export;
 pub mod fit;
 pub mod frame;
+pub mod io;
 pub mod model;
 pub mod params_doc;
 pub mod pipeline;
 pub mod pose;
 pub mod poses;
 pub mod report;
+pub mod session;
 pub mod simulate;
 pub mod still;

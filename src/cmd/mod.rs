@@ -4,8 +4,12 @@
 use std::process::ExitCode;
 
 pub mod bound;
+pub mod check_config;
 pub mod compare;
+pub mod demo;
 pub mod fit;
+pub mod run;
+pub mod session;
 pub mod simulate;
 
 /// Print an error the way ripgrep does — `accelcal: <what>: <why>` on one line — and map it to

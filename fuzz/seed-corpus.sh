@@ -22,7 +22,7 @@ if [ -z "$BIN" ]; then
     | sed -n 's/.*"target_directory":"\([^"]*\)".*/\1/p')/release/accelcal
 fi
 
-TARGETS="decode_text decode_witmotion decode_csvhead core_feed detect params_doc"
+TARGETS="decode_text decode_witmotion decode_csvhead core_feed detect params_doc config_file state_file"
 for t in $TARGETS; do mkdir -p "$OUT/$t"; done
 
 # seed TARGET NAME PREFIX(printf format) FILE [OFFSET [LEN]]: a LEN-byte slice from OFFSET.
@@ -115,6 +115,33 @@ dseed "Accelerometer.csv" "$TMP/phyphox_linear.csv" 3 phyphox_linear
 dseed TotalAcceleration.csv "$TMP/sensorlogger.csv" 0 sensorlogger
 dseed Accelerometer.csv "$TMP/sensorlogger.csv" 4 sensorlogger_acc
 dseed physics.csv "$TMP/physicstoolbox.csv" 5 physicstoolbox
+
+# The daemon's configuration: the shipped example, and small variants of it.
+cfg=../config/accelcal.toml
+if [ -f "$cfg" ]; then
+  cp "$cfg" "$OUT/config_file/shipped"
+  sed 's/^format = "text"/format = "witmotion"/; s/^port = .*/file = "session.log"/' "$cfg" \
+    > "$OUT/config_file/witmotion_file"
+  grep -v '^#' "$cfg" | grep -v '^ *$' | sed 's/^g = .*/latitude_deg = 48.15/' \
+    > "$OUT/config_file/latitude"
+fi
+printf '[input]\nport = "-"\n' > "$OUT/config_file/minimal"
+printf '[input]\nvid = 0x1a86\npid = 0x7523\nserial = "A5"\nformat = "text"\ncolumns = "x,y,z,_,_,_"\n' \
+  > "$OUT/config_file/usb"
+
+# State files (selector: low bit 0 = WitMotion, 1 = text t,x,y,z), six poses of a 1 g sensor.
+poses='[{"mean":[9.8,0.1,0.2],"var":[0.001,0.001,0.001],"n":300,"t_start_s":1.0,"t_end_s":4.0},
+{"mean":[-9.7,0.0,0.1],"var":[0.001,0.002,0.001],"n":300,"t_start_s":6.0,"t_end_s":9.0},
+{"mean":[0.1,9.9,0.0],"var":[0.001,0.001,0.001],"n":300,"t_start_s":11.0,"t_end_s":14.0},
+{"mean":[0.0,-9.8,0.2],"var":[0.001,0.001,0.003],"n":300,"t_start_s":16.0,"t_end_s":19.0},
+{"mean":[0.2,0.1,9.8],"var":[0.001,0.001,0.001],"n":300,"t_start_s":21.0,"t_end_s":24.0},
+{"mean":[0.0,0.2,-9.8],"var":[0.001,0.001,0.001],"n":300,"t_start_s":26.0,"t_end_s":29.0}]'
+printf '\x00{"version":1,"device":"stdin","format":{"format":"witmotion","rate_hz":100.0},"model":"seed9","poses":%s}\n' \
+  "$poses" > "$OUT/state_file/witmotion"
+printf '\x01{"version":1,"device":"stdin","format":{"format":"text","columns":"t,x,y,z","rate_hz":null,"time_unit":"s","label":null},"model":"seed9","poses":%s}\n' \
+  "$poses" > "$OUT/state_file/text"
+printf '\x00{"version":1,"device":"stdin","format":{"format":"witmotion","rate_hz":100.0},"model":"seed9","poses":[]}\n' \
+  > "$OUT/state_file/empty"
 
 # --- real recordings ---
 if [ -d "$DATA" ]; then

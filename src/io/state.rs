@@ -76,7 +76,20 @@ impl StateFile {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(source) => return Err(StateError::Io { path: p, source }),
         };
-        let s: StateFile = serde_json::from_slice(&text).map_err(|e| StateError::Parse {
+        Self::parse(&text, &p, device, format).map(Some)
+    }
+
+    /// [`StateFile::load`] on bytes already read: the checks are the same whatever the bytes
+    /// came from, and the fuzzer reaches them without a file. `path` only names the source in
+    /// errors.
+    pub fn parse(
+        text: &[u8],
+        path: &str,
+        device: &str,
+        format: &FormatSpec,
+    ) -> Result<StateFile, StateError> {
+        let p = path.to_string();
+        let s: StateFile = serde_json::from_slice(text).map_err(|e| StateError::Parse {
             path: p.clone(),
             msg: format!("line {}, column {}: {e}", e.line(), e.column()),
         })?;
@@ -105,7 +118,7 @@ impl StateFile {
                 found: serde_json::to_string(&s.format).unwrap_or_default(),
             });
         }
-        Ok(Some(s))
+        Ok(s)
     }
 }
 

@@ -103,6 +103,9 @@ pub struct Status {
     pub spread: f64,
     /// Best next orientations, most useful first.
     pub next: Vec<Suggestion>,
+    /// Decoder counters when the status was made. The decoder runs over a whole fed chunk
+    /// before its frames reach the detector, so these may already count input after `t_s`:
+    /// the one part of the event stream that depends on how the bytes were chunked.
     pub decode: DecodeStats,
     /// Frames dropped as single-sample spikes (garbage that parsed as numbers, bit flips).
     #[serde(default)]

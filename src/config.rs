@@ -122,8 +122,10 @@ fn default_data_bits() -> u8 {
 fn default_stop_bits() -> u8 {
     1
 }
+/// Half a second: a replugged device is back in use within ~0.5 s (the issue asks for ≤ 1 s),
+/// and two opens a second on a missing path cost nothing.
 fn default_reconnect_max_s() -> f64 {
-    1.0
+    0.5
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]

@@ -86,8 +86,11 @@ fn daemon_survives_unplug_replug_without_losing_poses() {
     let mut gen = Gen::new(2, 200.0);
     let mut recorded = Vec::new();
     let mut all = Vec::new();
-    let groups: Vec<&[[f64; 3]]> = dirs.chunks(7).collect();
+    // 21 groups of one or two holds: 20 unplugs.
+    let bounds: Vec<usize> = (0..=21).map(|i| i * dirs.len() / 21).collect();
+    let groups: Vec<&[[f64; 3]]> = bounds.windows(2).map(|w| &dirs[w[0]..w[1]]).collect();
     let mut expected = 0;
+    let mut worst_reconnect = Duration::ZERO;
     for (gi, g) in groups.iter().enumerate() {
         let mut bytes = Vec::new();
         gen.session(g, &mut bytes);
@@ -103,27 +106,32 @@ fn daemon_survives_unplug_replug_without_losing_poses() {
         if gi + 1 == groups.len() {
             break;
         }
-        // Unplug: the master closes, the path dangles.
+        // Unplug: the master closes (once the daemon has read every byte), the path dangles.
+        if let Some(dv) = dev.as_ref() {
+            eventually("the pty drained", T, || dv.drained().then_some(()));
+        }
         drop(dev.take());
         recorded.extend_from_slice(b"\n# accelcal: disconnected\n");
         c.wait("disconnected status", T, |v| {
             is_event(v, "status") && connection(v).starts_with("disconnected since")
         });
         // Away for a while (the daemon backs off to its cap meanwhile).
-        std::thread::sleep(Duration::from_millis(1200));
+        std::thread::sleep(Duration::from_millis(700));
         dev = Some(Device::plug(&link));
         let back = Instant::now();
         wait_connected(&mut c);
         let took = back.elapsed();
-        assert!(
-            took < Duration::from_millis(1300),
-            "reconnect took {took:?}"
-        );
+        assert!(took < Duration::from_secs(1), "reconnect took {took:?}");
+        worst_reconnect = worst_reconnect.max(took);
         // Saved by a background writer: wait for it (it is not on the pipeline's path).
         eventually("the saved poses", T, || {
             (state_poses(&d.path().join("state.json")) == Some(expected)).then_some(())
         });
     }
+    eprintln!(
+        "{} unplugs, slowest reconnect {worst_reconnect:?}",
+        groups.len() - 1
+    );
     let fit = c.wait("final fit", T, |v| {
         is_event(v, "fit") && v["params"]["poses"].as_u64() == Some(dirs.len() as u64)
     });

@@ -170,6 +170,19 @@ impl Device {
         }
     }
 
+    /// Every byte written has been read by the daemon: nothing queued on either side of the
+    /// pty. (Closing the master earlier would throw the unread bytes away.)
+    pub fn drained(&self) -> bool {
+        let mut a: libc::c_int = 0;
+        let mut b: libc::c_int = 0;
+        // SAFETY: FIONREAD/TIOCOUTQ write one int into the pointer we pass, on fds we own.
+        let ok = unsafe {
+            libc::ioctl(self._slave.as_raw_fd(), libc::FIONREAD, &mut a) == 0
+                && libc::ioctl(self.master.as_raw_fd(), libc::TIOCOUTQ, &mut b) == 0
+        };
+        ok && a == 0 && b == 0
+    }
+
     pub fn write(&mut self, bytes: &[u8]) {
         self.master.write_all(bytes).expect("write to pty");
         self.master.flush().expect("flush");

@@ -88,7 +88,12 @@ pub fn imu_tk_factors(p: &Params) -> (Matrix3<f64>, Matrix3<f64>, Vector3<f64>) 
     let m = matrix(p);
     let k = Matrix3::from_diagonal(&m.diagonal());
     let kinv = Matrix3::from_diagonal(&m.diagonal().map(|d| 1.0 / d));
-    (m * kinv, k, Vector3::from(p.offset))
+    let mut t = m * kinv;
+    // m_ii · (1/m_ii) can round to 1 − ε; imu_tk's T has an exact unit diagonal.
+    for i in 0..3 {
+        t[(i, i)] = 1.0;
+    }
+    (t, k, Vector3::from(p.offset))
 }
 
 /// Shortest text that reads back to the same `f64` (C, C++ `>>` and Rust all accept it).

@@ -33,6 +33,9 @@ pub(crate) struct Solution {
     pub jtj: M9,
     pub iterations: u32,
     pub converged: bool,
+    /// Length of the path travelled, in Jacobi-scaled units (1 ≈ a change of one noise σ in
+    /// a residual): a warm start that barely moved needs no second look at the weights.
+    pub travel: f64,
 }
 
 impl Problem<'_> {
@@ -83,14 +86,16 @@ impl Problem<'_> {
         let mut lambda = 1e-4;
         let mut iterations = 0;
         let mut converged = false;
+        let mut travel = 0.0;
         'outer: while iterations < max_iter {
-            // MINPACK's gtol: every Jacobian column orthogonal to the residual vector means we
-            // are at a stationary point; stop before trying steps that rounding will reject.
+            // MINPACK's gtol: every Jacobian column (nearly) orthogonal to the residual vector
+            // means we are at a stationary point. 1e-4 leaves a step of about 1e-4·|r|, i.e. a
+            // few ten-thousandths of each parameter's σ: far below anything the data can tell.
             let cos_max = (0..9)
                 .filter(|&k| self.free[k])
                 .map(|k| jtr[k].abs() / (jtj[(k, k)].max(1e-300).sqrt() * chi2.max(1e-300).sqrt()))
                 .fold(0.0f64, f64::max);
-            if cos_max < 1e-7 || chi2 < 1e-28 {
+            if cos_max < 1e-4 || chi2 < 1e-28 {
                 converged = true;
                 break;
             }
@@ -133,6 +138,7 @@ impl Problem<'_> {
                 let scaled: f64 = step.component_div(&s).norm();
                 if let (true, Some((c, jj, jr))) = (cand_chi2 <= chi2, cand_eval) {
                     let improvement = chi2 - cand_chi2;
+                    travel += scaled;
                     x = cand;
                     params = cand_params;
                     chi2 = c;
@@ -162,6 +168,7 @@ impl Problem<'_> {
             jtj,
             iterations,
             converged,
+            travel,
         })
     }
 }

@@ -204,6 +204,18 @@ fn solve(poses: &[&Pose], g: f64, start: Params, free: [bool; 9], max_iter: u32)
         free,
     };
     let s1 = prob.solve(start, max_iter)?;
+    // A step of a couple of noise σ changes the pose directions — and with them the
+    // weights — by parts in 1e4 at most: skip the check (the warm refit's common case).
+    if s1.travel < 2.0 {
+        return Some(Core {
+            params: s1.params.with_positive_scales(),
+            chi2: s1.chi2,
+            jtj: s1.jtj,
+            weights: w,
+            iterations: s1.iterations,
+            converged: s1.converged,
+        });
+    }
     let lin = Linearisation::new(&s1.params)?;
     let w2 = weights(&lin, poses);
     // The weights depend on the calibration only through the direction of each pose: when they

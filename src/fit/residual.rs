@@ -91,9 +91,13 @@ impl Linearisation {
         for i in 0..3 {
             g[3 + i] = -(d[i] * self.inv_b[i] * self.inv_b[i]) * v[i];
         }
-        for k in 0..3 {
-            g[6 + k] = -a.dot(&(self.de[k] * v));
-        }
+        // ∂E/∂φ touches columns 1 and 2, ∂E/∂ψ and ∂E/∂θ only column 2: spell the sparse
+        // products out (this is the inner loop of every refit).
+        let (dp, ds, dt) = (&self.de[0], &self.de[1], &self.de[2]);
+        g[6] = -(v[1] * (dp[(0, 1)] * a[0] + dp[(1, 1)] * a[1])
+            + v[2] * (dp[(1, 2)] * a[1] + dp[(2, 2)] * a[2]));
+        g[7] = -(v[2] * (ds[(0, 2)] * a[0] + ds[(1, 2)] * a[1] + ds[(2, 2)] * a[2]));
+        g[8] = -(v[2] * (dt[(1, 2)] * a[1] + dt[(2, 2)] * a[2]));
         (n, g)
     }
 

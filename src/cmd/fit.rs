@@ -165,6 +165,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     if head.is_empty() {
         bail!("{}: the file is empty", first.display());
     }
+    let mut format_words = String::new();
     let format = match &a.columns {
         Some(c) => {
             let cols = Columns::parse(c).map_err(|e| anyhow::anyhow!("--columns {c:?}: {e}"))?;
@@ -175,6 +176,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         }
         None => {
             let d = crate::detect::resolve(first, &head, a.format)?.with_rate(a.rate);
+            format_words = d.description.clone();
             if !a.json {
                 eprintln!("accelcal: {}: {}", first.display(), d.description);
             }
@@ -274,33 +276,11 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         let info = crate::report::ReportInfo {
             title: format!("accelcal calibration of {name}"),
             source: name.clone(),
-            format: format!("{:?}", core.config().format),
-            g_source: doc.g_source.clone(),
-            stats: Some(st.clone()),
-            generated_by: format!("accelcal {}", env!("CARGO_PKG_VERSION")),
-        };
-        let page = crate::report::write_report(dir, fit, core.poses(), &info)
-            .with_context(|| dir.display().to_string())?;
-        eprintln!("accelcal: report {}", page.display());
-    }
-    for spec in &a.exports {
-        let (fmt, path) = match spec.split_once('=') {
-            Some((f, p)) => (f, Some(PathBuf::from(p))),
-            None => (spec.as_str(), None),
-        };
-        let fmt: crate::export::ExportFormat = fmt
-            .parse()
-            .map_err(|e| anyhow::anyhow!("--export {spec:?}: {e}"))?;
-        let path = path.unwrap_or_else(|| PathBuf::from(fmt.default_file_name()));
-        std::fs::write(&path, crate::export::export(fmt, fit, &doc.g_source))
-            .with_context(|| path.display().to_string())?;
-        eprintln!("accelcal: wrote {}", path.display());
-    }
-    if let Some(dir) = &a.report {
-        let info = crate::report::ReportInfo {
-            title: format!("accelcal calibration of {name}"),
-            source: name.clone(),
-            format: format!("{:?}", core.config().format),
+            format: if format_words.is_empty() {
+                format!("text, columns {}", a.columns.as_deref().unwrap_or("?"))
+            } else {
+                format_words.clone()
+            },
             g_source: doc.g_source.clone(),
             stats: Some(st.clone()),
             generated_by: format!("accelcal {}", env!("CARGO_PKG_VERSION")),

@@ -10,9 +10,8 @@ use crate::simulate::sink::{spawn_pty, write_stream, DeviceEvent, Pacing, PtyOpt
 use crate::simulate::{SimConfig, SimEvent, Simulator, Temperature};
 use anyhow::Context;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 #[derive(clap::Args, Debug)]
@@ -108,43 +107,6 @@ pub struct Args {
     /// Print every script event (hold start/end, knock, unplug) on stderr as a JSON line.
     #[arg(long)]
     pub events: bool,
-}
-
-static INTERRUPTED: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_: libc::c_int) {
-    INTERRUPTED.store(true, Ordering::Relaxed);
-}
-
-/// Ctrl-C ends the run cleanly: the link is removed and the pty closed, so a daemon under test
-/// sees an unplug rather than a dangling symlink.
-fn install_signal_handlers() {
-    let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
-    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
-    unsafe {
-        libc::signal(libc::SIGINT, handler);
-        libc::signal(libc::SIGTERM, handler);
-    }
-}
-
-/// Write `text` to `path` atomically (temp file in the same directory, then rename), so a
-/// reader never sees half a truth file.
-pub fn write_atomic(path: &Path, text: &str) -> anyhow::Result<()> {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .with_context(|| format!("{}: not a file name", path.display()))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
-    Ok(())
 }
 
 /// The library configuration for the command-line options.
@@ -248,16 +210,23 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         } else {
             doc.to_json() + "\n"
         };
-        write_atomic(path, &text).context("writing the truth file")?;
+        // A reader (a test, `compare`) never sees half a truth file.
+        crate::io::atomic::write_atomic(path, text.as_bytes(), 0o644)
+            .with_context(|| format!("writing the truth file {}", path.display()))?;
     }
-    install_signal_handlers();
+    crate::cmd::install_interrupt_handlers();
     let report = if let Some(out) = &a.output {
         if out.as_os_str() == "-" {
-            write_stream(&mut sim, std::io::stdout().lock(), pacing, &INTERRUPTED)?
+            write_stream(
+                &mut sim,
+                std::io::stdout().lock(),
+                pacing,
+                &crate::cmd::INTERRUPTED,
+            )?
         } else {
             let f = std::fs::File::create(out)
                 .with_context(|| format!("creating {}", out.display()))?;
-            write_stream(&mut sim, f, pacing, &INTERRUPTED)?
+            write_stream(&mut sim, f, pacing, &crate::cmd::INTERRUPTED)?
         }
     } else {
         let cfg = sim.config().clone();
@@ -273,7 +242,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         )?;
         let mut err = std::io::stderr();
         loop {
-            if INTERRUPTED.load(Ordering::Relaxed) {
+            if crate::cmd::interrupted() {
                 dev.stop();
             }
             let ev = match dev.events().recv_timeout(Duration::from_millis(100)) {

@@ -310,14 +310,15 @@ pub fn missing_faces(poses: &[&Pose], dir: &dyn Fn([f64; 3]) -> [f64; 3]) -> Vec
 
 pub use crate::poses::nominal_direction;
 
-/// Up-directions by a calibration (the nominal direction if it is not a valid geometry).
-pub fn direction_with(params: &Params) -> impl Fn([f64; 3]) -> [f64; 3] + '_ {
-    let cal = params.calibration().ok();
+/// Up-directions by a calibration, the nominal direction without one (or for an invalid
+/// geometry). The calibration matrix is computed once, not per reading.
+pub fn direction_with(params: Option<&Params>) -> impl Fn([f64; 3]) -> [f64; 3] + 'static {
+    let cal = params.and_then(|p| p.calibration().ok());
     move |raw| match &cal {
         Some(c) => {
             let a = Vector3::from(c.apply(raw));
             let n = a.norm();
-            if n > 0.0 {
+            if n > 0.0 && n.is_finite() {
                 [a[0] / n, a[1] / n, a[2] / n]
             } else {
                 [0.0; 3]
@@ -360,10 +361,7 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
     let mut rejected: Vec<Rejected> = Vec::new();
     let too_few = |idx: &[usize], start: Option<&Params>| {
         let ps: Vec<&Pose> = idx.iter().map(|&i| &all[i]).collect();
-        let missing = match start {
-            Some(p) => missing_faces(&ps, &direction_with(p)),
-            None => missing_faces(&ps, &nominal_direction),
-        };
+        let missing = missing_faces(&ps, &direction_with(start));
         FitError::TooFewPoses {
             have: idx.len(),
             need: MIN_POSES,
@@ -448,7 +446,7 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
     let n = ps.len();
     let dof = (n - 9) as f64;
     let s2 = core.chi2 / dof;
-    let dir_now = direction_with(&core.params);
+    let dir_now = direction_with(Some(&core.params));
     let cov = covariance(&core.jtj, ALL_FREE).ok_or_else(|| FitError::Degenerate {
         detail: "the Jacobian is singular".into(),
         missing: missing_faces(&ps, &dir_now),

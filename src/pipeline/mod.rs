@@ -16,7 +16,7 @@ use crate::fit::{self, FitError, FitOptions, FitResult};
 use crate::frame::Frame;
 use crate::model::Params;
 use crate::pose::Pose;
-use crate::poses::{describe_direction, nominal_direction, Offer, PoseSet, PoseSetConfig};
+use crate::poses::{describe_direction, Offer, PoseSet, PoseSetConfig};
 use crate::still::{StillConfig, StillDetector, StillEvent, StillState};
 use serde::{Deserialize, Serialize};
 
@@ -382,19 +382,9 @@ impl Core {
         self.fit.as_ref().map(|f| &f.params)
     }
 
-    fn direction_of(&self, raw: [f64; 3]) -> [f64; 3] {
-        match self.current_params().and_then(|p| p.calibration().ok()) {
-            Some(c) => {
-                let a = c.apply(raw);
-                let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
-                if n > 0.0 && n.is_finite() {
-                    [a[0] / n, a[1] / n, a[2] / n]
-                } else {
-                    [0.0; 3]
-                }
-            }
-            None => nominal_direction(raw),
-        }
+    /// Up-directions by the current calibration (nominal before the first fit).
+    fn directions(&self) -> impl Fn([f64; 3]) -> [f64; 3] + 'static {
+        fit::direction_with(self.current_params())
     }
 
     fn on_still(&mut self, e: StillEvent, out: &mut Vec<Event>) {
@@ -402,7 +392,7 @@ impl Core {
             StillEvent::Still { t_s } => out.push(Event::Still { t_s }),
             StillEvent::Moving { t_s } => out.push(Event::Moving { t_s }),
             StillEvent::Captured { pose } => {
-                let d = self.direction_of(pose.mean);
+                let d = self.directions()(pose.mean);
                 out.push(Event::Pose(PoseEvent {
                     action: PoseAction::Captured,
                     t_s: pose.t_end_s,
@@ -432,10 +422,7 @@ impl Core {
 
     fn on_pose(&mut self, pose: Pose, out: &mut Vec<Event>) {
         let params = self.current_params().copied();
-        let dir_fn = |raw: [f64; 3]| match params.as_ref() {
-            Some(p) => fit::direction_with(p)(raw),
-            None => nominal_direction(raw),
-        };
+        let dir_fn = fit::direction_with(params.as_ref());
         let d = dir_fn(pose.mean);
         let offer = self.set.offer(pose, &dir_fn);
         let (action, index, angle_deg, reason) = match offer {
@@ -509,9 +496,10 @@ impl Core {
             let e = FitError::TooFewPoses {
                 have: n,
                 need: self.min_poses(),
-                missing: fit::missing_faces(&self.set.poses().iter().collect::<Vec<_>>(), &|r| {
-                    self.direction_of(r)
-                }),
+                missing: fit::missing_faces(
+                    &self.set.poses().iter().collect::<Vec<_>>(),
+                    &self.directions(),
+                ),
             };
             self.refused = Some(e.to_string());
         }
@@ -570,7 +558,7 @@ impl Core {
 
     /// Where the calibration stands, and what to do next.
     pub fn status(&self) -> Status {
-        let dir = |r: [f64; 3]| self.direction_of(r);
+        let dir = self.directions();
         let cov = self.set.coverage(&dir);
         let mut next: Vec<Suggestion> = match &self.fit {
             Some(f) => {

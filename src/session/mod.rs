@@ -24,7 +24,6 @@ use std::os::unix::fs::FileTypeExt;
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError, Sender};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -248,23 +247,6 @@ fn spawn_keys(tx: Sender<Input>, raw: bool) {
         });
 }
 
-static INTERRUPTED: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_: libc::c_int) {
-    INTERRUPTED.store(true, Ordering::Relaxed);
-}
-
-/// Ctrl-C and SIGTERM end the session through the normal path, so the terminal is restored
-/// and the person is told what is missing.
-fn install_signal_handlers() {
-    let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
-    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
-    unsafe {
-        libc::signal(libc::SIGINT, handler);
-        libc::signal(libc::SIGTERM, handler);
-    }
-}
-
 /// The `--socket` server: every client gets every line, and the current `next` right after
 /// connecting. A client that does not keep up (1 s write timeout) is dropped, never waited for.
 #[derive(Clone)]
@@ -346,30 +328,8 @@ pub fn save_verified(path: &Path, doc: &ParamsDoc) -> anyhow::Result<()> {
     } else {
         doc.to_json() + "\n"
     };
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .with_context(|| format!("{}: not a file name", path.display()))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let write = || -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(text.as_bytes())?;
-        f.sync_all()?;
-        drop(f);
-        std::fs::rename(&tmp, path)?;
-        std::fs::File::open(dir)?.sync_all()
-    };
-    if let Err(e) = write() {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(anyhow::anyhow!("writing {}: {e}", path.display()));
-    }
+    crate::io::atomic::write_atomic(path, text.as_bytes(), 0o644)
+        .map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
     let back = ParamsDoc::load(path).map_err(|e| anyhow::anyhow!("reading it back: {e}"))?;
     if &back != doc {
         anyhow::bail!(
@@ -661,7 +621,7 @@ pub fn run(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<ExitCode> {
     spawn_reader(opts.port.clone(), opts.baud, tx.clone()).context("starting the port reader")?;
     let raw = RawStdin::new();
     spawn_keys(tx, raw.saved.is_some());
-    install_signal_handlers();
+    crate::cmd::install_interrupt_handlers();
     let bar = (opts.display == Display::Tty).then(progress_bar);
     let mut s = Session {
         core: Core::new(cfg),
@@ -688,7 +648,7 @@ pub fn run(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<ExitCode> {
     s.show_request();
     s.refresh_live();
     let end = loop {
-        if INTERRUPTED.load(Ordering::Relaxed) {
+        if crate::cmd::interrupted() {
             break End::Early("interrupted".into());
         }
         match rx.recv_timeout(Duration::from_millis(100)) {

@@ -4,10 +4,10 @@
 //! same 30 poses in m/s² (where imu-calib's identity start is close) and in raw 16-bit counts,
 //! uncentred (where it is not) and centred (what imu-calib needs).
 
-use accelcal::fit::{calibrate, fit, FitOptions};
+use accelcal::fit::{calibrate, fit, FitOptions, Refit};
 use accelcal::model::Params;
 use accelcal::pose::Pose;
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use imu_calib::estimate::{estimate_accel_intrinsics, AccelParametrization, StaticPose};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -163,7 +163,40 @@ fn benches(c: &mut Criterion) {
             )
         })
     });
-    g.bench_function("accelcal_warm_one_more_pose", |b| {
+    // The refit the issue asks for: a converged 30-pose fit takes a 31st pose and reports the
+    // new parameters and σ. The state is cloned outside the timed part.
+    let state = Refit::new(thirty, G, None).unwrap();
+    g.bench_function("accelcal_refit_one_more_pose", |b| {
+        b.iter_batched(
+            || state.clone(),
+            // The state is returned, so criterion drops it outside the timed part: freeing
+            // memory is not part of a refit.
+            |mut r| {
+                r.push(black_box(ps[30]));
+                (r.params(), r.sigma(), r)
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    // Amortised over a session's growth: a 10-pose fit takes 20 more poses one by one,
+    // including the pushes that re-evaluate JᵀJ or need the full solver. Per pose = time / 20.
+    let grow = poses(&t, 30, 3);
+    let ten = Refit::new(&grow[..10], G, None).unwrap();
+    g.bench_function("accelcal_refit_20_poses_from_10", |b| {
+        b.iter_batched(
+            || ten.clone(),
+            |mut r| {
+                for p in &grow[10..] {
+                    r.push(black_box(*p));
+                    black_box(r.sigma());
+                }
+                r
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    // A warm restart: no state kept, every pose evaluated from the previous parameters.
+    g.bench_function("accelcal_warm_restart_31_poses", |b| {
         b.iter(|| calibrate(black_box(&ps), G, Some(&prev)))
     });
     g.bench_function("accelcal_full_report", |b| {

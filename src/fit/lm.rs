@@ -12,13 +12,16 @@ use super::residual::Linearisation;
 use crate::model::Params;
 use crate::pose::Pose;
 use nalgebra::{SMatrix, SVector};
+use std::borrow::Borrow;
 
 pub(crate) type M9 = SMatrix<f64, 9, 9>;
 pub(crate) type V9 = SVector<f64, 9>;
 
 /// A weighted problem: poses, their weights (1/σ of the residual) and which parameters move.
-pub(crate) struct Problem<'a> {
-    pub poses: &'a [&'a Pose],
+/// `P` is `Pose` or `&Pose`: a fit over a subset (folds, outlier screening) borrows, the
+/// incremental refit owns.
+pub(crate) struct Problem<'a, P: Borrow<Pose>> {
+    pub poses: &'a [P],
     pub weights: &'a [f64],
     pub g: f64,
     /// `false` pins a parameter (the six-parameter model pins the three angles).
@@ -31,6 +34,8 @@ pub(crate) struct Solution {
     pub chi2: f64,
     /// Weighted `JᵀJ` at the solution (pinned rows/columns are zero).
     pub jtj: M9,
+    /// Weighted `Jᵀr` at the solution (≈ 0 at a minimum; [`super::Refit`] carries it on).
+    pub jtr: V9,
     pub iterations: u32,
     pub converged: bool,
     /// Length of the path travelled, in Jacobi-scaled units (1 ≈ a change of one noise σ in
@@ -38,45 +43,68 @@ pub(crate) struct Solution {
     pub travel: f64,
 }
 
-impl Problem<'_> {
-    /// `(χ², JᵀJ, Jᵀr)` for the weighted residuals. The rank-one updates are plain array
-    /// loops over the lower triangle: nalgebra's generic `syger` was the single largest cost
-    /// of a refit (measured), and a fixed 9×9 triangle is easy for the compiler to unroll.
-    fn normal_equations(&self, p: &Params) -> Option<(f64, M9, V9)> {
+impl<P: Borrow<Pose>> Problem<'_, P> {
+    /// `(χ², JᵀJ, Jᵀr)` for the weighted residuals.
+    pub(crate) fn normal_equations(&self, p: &Params) -> Option<(f64, M9, V9)> {
         let lin = Linearisation::new(p)?;
-        let mut tri = [0.0f64; 45];
+        self.normal_equations_visiting(&lin, &mut Vec::new(), |_, _| {})
+    }
+
+    /// `(χ², Jᵀr)` only: what the stationarity test needs, a fifth of the products of the
+    /// normal equations. `visit` sees each pose's index and gradient.
+    #[inline]
+    pub(crate) fn gradient_visiting(
+        &self,
+        lin: &Linearisation,
+        mut visit: impl FnMut(usize, &[f64; 9]),
+    ) -> Option<(f64, V9)> {
+        let mask: [f64; 9] = std::array::from_fn(|k| if self.free[k] { 1.0 } else { 0.0 });
         let mut jtr = [0.0f64; 9];
         let mut chi2 = 0.0;
-        let mask: [f64; 9] = std::array::from_fn(|k| if self.free[k] { 1.0 } else { 0.0 });
-        for (pose, w) in self.poses.iter().zip(self.weights) {
-            let (n, grad) = lin.magnitude_and_grad(&pose.mean);
-            let r = (n - self.g) * w;
-            let j: [f64; 9] = std::array::from_fn(|k| grad[k] * w * mask[k]);
-            let mut t = 0;
-            for a in 0..9 {
-                let ja = j[a];
-                for b in 0..=a {
-                    tri[t] += ja * j[b];
-                    t += 1;
-                }
-                jtr[a] += ja * r;
+        for (i, (pose, w)) in self.poses.iter().zip(self.weights).enumerate() {
+            let (m, grad) = lin.magnitude_and_grad(&pose.borrow().mean);
+            visit(i, &grad);
+            let r = (m - self.g) * w;
+            let wr = w * r;
+            for k in 0..9 {
+                jtr[k] += grad[k] * mask[k] * wr;
             }
             chi2 += r * r;
         }
-        let mut jtj = M9::zeros();
-        let mut t = 0;
-        for a in 0..9 {
-            for b in 0..=a {
-                jtj[(a, b)] = tri[t];
-                jtj[(b, a)] = tri[t];
-                t += 1;
+        chi2.is_finite().then_some((chi2, V9::from(jtr)))
+    }
+
+    /// [`Self::normal_equations`], showing `visit` each pose's index and gradient on the way
+    /// (the incremental refit checks the weights with it at no extra pass), in the caller's
+    /// scratch buffer (the refit keeps one, so a pass does not allocate).
+    #[inline]
+    pub(crate) fn normal_equations_visiting(
+        &self,
+        lin: &Linearisation,
+        cols: &mut Vec<f64>,
+        mut visit: impl FnMut(usize, &[f64; 9]),
+    ) -> Option<(f64, M9, V9)> {
+        // Column-major `[J | r]`: ten columns of n, each padded with zeros to a multiple of 4.
+        // The 55 products of the normal equations are then dot products over contiguous
+        // columns, which vectorise; accumulating the triangle pose by pose did not and was two
+        // thirds of a pass (measured).
+        let n = self.poses.len().div_ceil(4) * 4;
+        cols.clear();
+        cols.resize(10 * n, 0.0);
+        let mask: [f64; 9] = std::array::from_fn(|k| if self.free[k] { 1.0 } else { 0.0 });
+        for (i, (pose, w)) in self.poses.iter().zip(self.weights).enumerate() {
+            let (m, grad) = lin.magnitude_and_grad(&pose.borrow().mean);
+            visit(i, &grad);
+            for k in 0..9 {
+                cols[k * n + i] = grad[k] * w * mask[k];
             }
+            cols[9 * n + i] = (m - self.g) * w;
         }
-        if chi2.is_finite() {
-            Some((chi2, jtj, V9::from(jtr)))
-        } else {
-            None
+        let (chi2, jtj, jtr) = gram(cols, n);
+        if !chi2.is_finite() {
+            return None;
         }
+        Some((chi2, jtj, jtr))
     }
 
     pub(crate) fn solve(&self, start: Params, max_iter: u32) -> Option<Solution> {
@@ -88,14 +116,7 @@ impl Problem<'_> {
         let mut converged = false;
         let mut travel = 0.0;
         'outer: while iterations < max_iter {
-            // MINPACK's gtol: every Jacobian column (nearly) orthogonal to the residual vector
-            // means we are at a stationary point. 1e-4 leaves a step of about 1e-4·|r|, i.e. a
-            // few ten-thousandths of each parameter's σ: far below anything the data can tell.
-            let cos_max = (0..9)
-                .filter(|&k| self.free[k])
-                .map(|k| jtr[k].abs() / (jtj[(k, k)].max(1e-300).sqrt() * chi2.max(1e-300).sqrt()))
-                .fold(0.0f64, f64::max);
-            if cos_max < 1e-4 || chi2 < 1e-28 {
+            if stationary(chi2, &jtj, &jtr, self.free) {
                 converged = true;
                 break;
             }
@@ -166,9 +187,74 @@ impl Problem<'_> {
             params,
             chi2,
             jtj,
+            jtr,
             iterations,
             converged,
             travel,
         })
     }
+}
+
+/// `(rᵀr, JᵀJ, Jᵀr)` from the column-major `[J | r]`.
+///
+/// On x86-64 the same code is also compiled for AVX and picked at run time: twice the lanes
+/// for the 55 dot products. AVX without FMA keeps every product and sum rounded exactly as
+/// the baseline build rounds them, so a replay on another machine gives the same bits.
+fn gram(cols: &[f64], n: usize) -> (f64, M9, V9) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked on the line above).
+        return unsafe { gram_avx(cols, n) };
+    }
+    gram_any(cols, n)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn gram_avx(cols: &[f64], n: usize) -> (f64, M9, V9) {
+    gram_any(cols, n)
+}
+
+#[inline(always)]
+fn gram_any(cols: &[f64], n: usize) -> (f64, M9, V9) {
+    let col = |k: usize| &cols[k * n..(k + 1) * n];
+    // G = [J | r]ᵀ[J | r], lower triangle, four products of one column at a time: each load
+    // of column `a` serves four dot products (loads, not multiplies, bound this loop).
+    let mut gm = [[0.0f64; 10]; 10];
+    for a in 0..10 {
+        let ca = col(a);
+        let mut b = 0;
+        while b <= a {
+            let m = (a + 1 - b).min(4);
+            let mut acc = [[0.0f64; 4]; 4];
+            let cbs: [&[f64]; 4] = std::array::from_fn(|q| col(if b + q <= a { b + q } else { a }));
+            for c in 0..n / 4 {
+                let x = &ca[4 * c..4 * c + 4];
+                for q in 0..4 {
+                    let y = &cbs[q][4 * c..4 * c + 4];
+                    for l in 0..4 {
+                        acc[q][l] += x[l] * y[l];
+                    }
+                }
+            }
+            for q in 0..m {
+                gm[a][b + q] = (acc[q][0] + acc[q][2]) + (acc[q][1] + acc[q][3]);
+            }
+            b += m;
+        }
+    }
+    let jtj = M9::from_fn(|i, j| if j <= i { gm[i][j] } else { gm[j][i] });
+    let jtr = V9::from_fn(|k, _| gm[9][k]);
+    (gm[9][9], jtj, jtr)
+}
+
+/// MINPACK's gtol: every Jacobian column (nearly) orthogonal to the residual vector means we
+/// are at a stationary point. 1e-4 leaves a step of about 1e-4·|r|, i.e. a few
+/// ten-thousandths of each parameter's σ: far below anything the data can tell.
+pub(crate) fn stationary(chi2: f64, jtj: &M9, jtr: &V9, free: [bool; 9]) -> bool {
+    let cos_max = (0..9)
+        .filter(|&k| free[k])
+        .map(|k| jtr[k].abs() / (jtj[(k, k)].max(1e-300).sqrt() * chi2.max(1e-300).sqrt()))
+        .fold(0.0f64, f64::max);
+    cos_max < 1e-4 || chi2 < 1e-28
 }

@@ -6,11 +6,14 @@
 //! streaming core calls [`fit`] after every pose change (warm-started); `accelcal fit` calls it
 //! once at the end of a log.
 
+mod chol;
 mod init;
 mod lm;
+mod refit;
 mod residual;
 
 pub use init::InitError;
+pub use refit::Refit;
 
 use crate::model::Params;
 use crate::params_doc::{Angles, Holdout, ParamsDoc, Rejected, Sigma, SixParam};
@@ -157,15 +160,8 @@ impl FitResult {
 
 /// Weight of a pose: 1/σ of its residual, from the variance of its mean propagated through
 /// the current calibration. A long quiet hold counts for more than a short noisy one.
-fn weights(lin: &Linearisation, poses: &[&Pose]) -> Vec<f64> {
-    let raw: Vec<f64> = poses
-        .iter()
-        .map(|p| {
-            let gx = lin.magnitude_grad_in_x(&p.mean);
-            let vm = p.var_of_mean();
-            (0..3).map(|i| gx[i] * gx[i] * vm[i]).sum::<f64>()
-        })
-        .collect();
+fn weights(lin: &Linearisation, poses: &[&Pose]) -> (Vec<f64>, f64) {
+    let raw: Vec<f64> = poses.iter().map(|p| residual_variance(lin, p)).collect();
     // A quantised, perfectly quiet axis has zero variance: floor each pose's variance at a
     // millionth of the median so it cannot take all the weight.
     let mut sorted: Vec<f64> = raw
@@ -175,19 +171,34 @@ fn weights(lin: &Linearisation, poses: &[&Pose]) -> Vec<f64> {
         .collect();
     sorted.sort_by(f64::total_cmp);
     let floor = sorted.get(sorted.len() / 2).copied().unwrap_or(1.0) * 1e-6;
-    raw.iter()
-        .map(|v| {
-            let v = if v.is_finite() { v.max(floor) } else { floor };
-            1.0 / v.max(1e-300).sqrt()
-        })
-        .collect()
+    (raw.iter().map(|&v| weight_of(v, floor)).collect(), floor)
+}
+
+/// Variance of one pose's residual `|a| − g` from the variance of its mean.
+fn residual_variance(lin: &Linearisation, p: &Pose) -> f64 {
+    let gx = lin.magnitude_grad_in_x(&p.mean);
+    let vm = p.var_of_mean();
+    (0..3).map(|i| gx[i] * gx[i] * vm[i]).sum::<f64>()
+}
+
+/// 1/σ from a residual variance, floored (see [`weights`]).
+fn weight_of(v: f64, floor: f64) -> f64 {
+    let v = if v.is_finite() { v.max(floor) } else { floor };
+    1.0 / v.max(1e-300).sqrt()
 }
 
 struct Core {
+    /// The solution with its scales made positive, as reported.
     params: Params,
+    /// The solution as solved, which `jtj` and `jtr` belong to (a flipped scale flips the
+    /// sign of its Jacobian column).
+    solved: Params,
     chi2: f64,
     jtj: M9,
+    jtr: lm::V9,
     weights: Vec<f64>,
+    /// Floor of a pose's residual variance (see [`weights`]).
+    var_floor: f64,
     iterations: u32,
     converged: bool,
 }
@@ -196,7 +207,7 @@ struct Core {
 /// solution and a second (short) LM — the weights depend on the calibration only weakly.
 fn solve(poses: &[&Pose], g: f64, start: Params, free: [bool; 9], max_iter: u32) -> Option<Core> {
     let lin = Linearisation::new(&start)?;
-    let w = weights(&lin, poses);
+    let (w, floor) = weights(&lin, poses);
     let prob = Problem {
         poses,
         weights: &w,
@@ -209,15 +220,18 @@ fn solve(poses: &[&Pose], g: f64, start: Params, free: [bool; 9], max_iter: u32)
     if s1.travel < 2.0 {
         return Some(Core {
             params: s1.params.with_positive_scales(),
+            solved: s1.params,
             chi2: s1.chi2,
             jtj: s1.jtj,
+            jtr: s1.jtr,
             weights: w,
+            var_floor: floor,
             iterations: s1.iterations,
             converged: s1.converged,
         });
     }
     let lin = Linearisation::new(&s1.params)?;
-    let w2 = weights(&lin, poses);
+    let (w2, floor2) = weights(&lin, poses);
     // The weights depend on the calibration only through the direction of each pose: when they
     // moved by less than 0.1 % (a warm start, or a good closed-form start) the first solution
     // stands — a second solve would change nothing measurable.
@@ -225,7 +239,7 @@ fn solve(poses: &[&Pose], g: f64, start: Params, free: [bool; 9], max_iter: u32)
         .iter()
         .zip(&w2)
         .any(|(a, b)| (a - b).abs() > 1e-3 * a.abs());
-    let (s2, w) = if moved {
+    let (s2, w, floor) = if moved {
         let prob = Problem {
             poses,
             weights: &w2,
@@ -240,15 +254,19 @@ fn solve(poses: &[&Pose], g: f64, start: Params, free: [bool; 9], max_iter: u32)
                 ..s2
             },
             w2,
+            floor2,
         )
     } else {
-        (s1, w)
+        (s1, w, floor)
     };
     Some(Core {
         params: s2.params.with_positive_scales(),
+        solved: s2.params,
         chi2: s2.chi2,
         jtj: s2.jtj,
+        jtr: s2.jtr,
         weights: w,
+        var_floor: floor,
         iterations: s2.iterations,
         converged: s2.converged,
     })
@@ -336,17 +354,24 @@ pub fn calibrate(poses: &[Pose], g: f64, warm: Option<&Params>) -> Option<(Param
     if ps.len() < MIN_POSES {
         return None;
     }
-    let start = match warm.filter(|w| Linearisation::new(w).is_some()) {
-        Some(w) => *w,
-        None => init::ellipsoid(&ps, g).ok()?,
-    };
-    let core = solve(&ps, g, start, ALL_FREE, 100)?;
-    let s2 = core.chi2 / (ps.len() - 9) as f64;
-    let cov = covariance(&core.jtj, ALL_FREE)?;
-    Some((
-        core.params,
-        std::array::from_fn(|k| (cov[(k, k)] * s2).max(0.0).sqrt()),
-    ))
+    let core = solve(&ps, g, start_for(&ps, g, warm)?, ALL_FREE, 100)?;
+    Some((core.params, sigma_of(&core.jtj, core.chi2, ps.len())?))
+}
+
+/// The warm start if it is a valid geometry, else the closed-form ellipsoid.
+fn start_for(ps: &[&Pose], g: f64, warm: Option<&Params>) -> Option<Params> {
+    match warm.filter(|w| Linearisation::new(w).is_some()) {
+        Some(w) => Some(*w),
+        None => init::ellipsoid(ps, g).ok(),
+    }
+}
+
+/// 1-σ of the nine parameters: `(JᵀJ)⁻¹` scaled by the residual variance `χ²/(n − 9)`.
+fn sigma_of(jtj: &M9, chi2: f64, n: usize) -> Option<[f64; 9]> {
+    let dof = n.checked_sub(9).filter(|d| *d > 0)? as f64;
+    let s2 = chi2 / dof;
+    let var = chol::Chol9::new(jtj)?.inverse_diagonal();
+    Some(var.map(|v| (v * s2).max(0.0).sqrt()))
 }
 
 /// Calibrate from pose means. `warm` (the previous solution) skips the closed-form start.

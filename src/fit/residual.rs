@@ -13,6 +13,7 @@ use crate::model::Params;
 use nalgebra::{Matrix3, Vector3};
 
 /// Everything about the current parameters that every pose's residual needs, computed once.
+#[derive(Debug, Clone, Copy)]
 pub(crate) struct Linearisation {
     offset: Vector3<f64>,
     inv_b: [f64; 3],
@@ -77,22 +78,38 @@ impl Linearisation {
     }
 
     /// `|a|` and `∂|a|/∂p` for one pose (the residual's gradient; `g` is a constant).
+    ///
+    /// This is the inner loop of every fit, so it is spelled out on the triangles: `M` is
+    /// lower and `E⁻¹` upper triangular, and `Mᵀu = diag(1/b)·E⁻¹u` reuses `v = E⁻¹u`
+    /// instead of a second product (measured: a third of the cost of a pass).
+    #[inline]
     pub(crate) fn magnitude_and_grad(&self, x: &[f64; 3]) -> (f64, [f64; 9]) {
-        let d = Vector3::from(*x) - self.offset;
-        let a = self.m * d;
-        let n = a.norm();
-        let u = if n > 0.0 { a / n } else { Vector3::zeros() };
-        let ds = -(self.m.transpose() * u);
-        let v = self.e_inv * u;
+        let (m, ei, ib) = (&self.m, &self.e_inv, &self.inv_b);
+        let d = [
+            x[0] - self.offset[0],
+            x[1] - self.offset[1],
+            x[2] - self.offset[2],
+        ];
+        let a = [
+            m[(0, 0)] * d[0],
+            m[(1, 0)] * d[0] + m[(1, 1)] * d[1],
+            m[(2, 0)] * d[0] + m[(2, 1)] * d[1] + m[(2, 2)] * d[2],
+        ];
+        let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+        let inv_n = if n > 0.0 { 1.0 / n } else { 0.0 };
+        let u = [a[0] * inv_n, a[1] * inv_n, a[2] * inv_n];
+        let v = [
+            ei[(0, 0)] * u[0] + ei[(0, 1)] * u[1] + ei[(0, 2)] * u[2],
+            ei[(1, 1)] * u[1] + ei[(1, 2)] * u[2],
+            ei[(2, 2)] * u[2],
+        ];
         let mut g = [0.0; 9];
-        g[0] = ds[0];
-        g[1] = ds[1];
-        g[2] = ds[2];
         for i in 0..3 {
-            g[3 + i] = -(d[i] * self.inv_b[i] * self.inv_b[i]) * v[i];
+            // ∂r/∂s_i = −(Mᵀu)_i, ∂r/∂b_i = −(d_i/b_i²)·v_i = (∂r/∂s_i)·d_i/b_i.
+            g[i] = -ib[i] * v[i];
+            g[3 + i] = g[i] * d[i] * ib[i];
         }
-        // ∂E/∂φ touches columns 1 and 2, ∂E/∂ψ and ∂E/∂θ only column 2: spell the sparse
-        // products out (this is the inner loop of every refit).
+        // ∂E/∂φ touches columns 1 and 2, ∂E/∂ψ and ∂E/∂θ only column 2.
         let (dp, ds, dt) = (&self.de[0], &self.de[1], &self.de[2]);
         g[6] = -(v[1] * (dp[(0, 1)] * a[0] + dp[(1, 1)] * a[1])
             + v[2] * (dp[(1, 2)] * a[1] + dp[(2, 2)] * a[2]));

@@ -408,7 +408,7 @@ fn agrees_with_minpack_port() {
     let refs: Vec<&Pose> = ps.iter().collect();
     let start = init::ellipsoid(&refs, g).unwrap();
     let lin = Linearisation::new(&start).unwrap();
-    let w = weights(&lin, &refs);
+    let (w, _) = weights(&lin, &refs);
     let ours = Problem {
         poses: &refs,
         weights: &w,
@@ -493,4 +493,89 @@ fn information_gain_prefers_missing_directions() {
         gains[0],
         gains[1]
     );
+}
+
+/// The incremental refit must give the full solver's answer: after each of 20 pushes (on
+/// sets of 10 → 30 poses, m/s² and counts) the parameters agree with a cold fit of the same
+/// poses to 1 % of their σ, and σ itself to 0.1 %. Drift of the carried `JᵀJ` would show
+/// here: the pushes are consecutive, each starting from the previous push's state.
+#[test]
+fn incremental_refit_matches_a_full_fit_pose_by_pose() {
+    let mut worst_param = 0.0f64;
+    let mut worst_sigma = 0.0f64;
+    let mut fast = 0;
+    let mut total = 0;
+    let mut relin = 0;
+    for seed in 0..6u64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(900 + seed);
+        let counts = seed % 2 == 1;
+        let truth = random_truth(&mut rng, counts);
+        let noise = 0.01 * truth.scale[0];
+        let all = poses(&truth, 9.80665, 30, noise, 100, &mut rng);
+        let mut r = Refit::new(&all[..10], 9.80665, None).unwrap();
+        for (k, p) in all.iter().enumerate().skip(10) {
+            r.push(*p).unwrap();
+            total += 1;
+            let (cold, cold_sigma) = calibrate(&all[..=k], 9.80665, None).unwrap();
+            let (ours, sigma) = (r.params().to_array(), r.sigma().unwrap());
+            let cold = cold.to_array();
+            for i in 0..9 {
+                worst_param = worst_param.max((ours[i] - cold[i]).abs() / cold_sigma[i]);
+                worst_sigma = worst_sigma.max((sigma[i] / cold_sigma[i] - 1.0).abs());
+            }
+        }
+        fast += r.paths().0;
+        relin += r.relinearisations();
+    }
+    eprintln!(
+        "worst Δparam {worst_param:.2e} σ, worst Δσ {:.2e} %, {fast}/{total} one-pass, {relin} relinearisations",
+        100.0 * worst_sigma
+    );
+    assert!(worst_param < 0.01, "parameters differ by {worst_param} σ");
+    assert!(
+        worst_sigma < 0.001,
+        "σ differs by {:.3} %",
+        100.0 * worst_sigma
+    );
+    // The point of the exercise: pushes need no damped solver.
+    assert!(
+        fast * 20 >= total * 19,
+        "{fast} of {total} pushes avoided the damped solver"
+    );
+}
+
+/// A pose 30 % off (a knock averaged into a hold, before the outlier screen sees it) pulls the
+/// fit so far that the poses' weights change: the refit hands over to the full solver and
+/// lands where a warm restart from the same fit lands. A non-finite pose is refused and leaves
+/// the fit as it was.
+#[test]
+fn incremental_refit_falls_back_and_refuses_garbage() {
+    let mut rng = ChaCha8Rng::seed_from_u64(77);
+    let truth = random_truth(&mut rng, false);
+    let mut all = poses(&truth, 9.80665, 21, 0.01, 100, &mut rng);
+    all[20].mean = all[20].mean.map(|v| v * 1.3);
+    let mut r = Refit::new(&all[..20], 9.80665, None).unwrap();
+    let before = r.params();
+    let mut bad = all[0];
+    bad.mean[1] = f64::NAN;
+    assert!(r.push(bad).is_none());
+    assert_eq!(r.params(), before);
+    assert_eq!(r.poses().len(), 20);
+    r.push(all[20]).unwrap();
+    assert_eq!(
+        r.paths(),
+        (0, 1),
+        "the 30 % pose must hand over to the damped solver"
+    );
+    let (cold, cold_sigma) = calibrate(&all, 9.80665, Some(&before)).unwrap();
+    let (ours, cold) = (r.params().to_array(), cold.to_array());
+    for i in 0..9 {
+        assert!(
+            (ours[i] - cold[i]).abs() < 0.01 * cold_sigma[i],
+            "{}: {} vs {}",
+            Params::NAMES[i],
+            ours[i],
+            cold[i]
+        );
+    }
 }

@@ -90,8 +90,15 @@ fn sigma_summary(doc: &ParamsDoc) -> String {
 }
 
 struct Sweep {
-    /// (poses, state, worst σ/target, params) after each fit.
+    /// (poses, state, worst σ/target from the pose geometry alone, params) after each fit.
     fits: Vec<(usize, CalState, f64, ParamsDoc)>,
+}
+
+/// The worst σ/target that the poses' geometry and their own noise deliver, without the luck
+/// of the residual variance (a dozen poses measure it with three degrees of freedom): what a
+/// comparison of two ways of choosing poses must compare.
+fn geometry_ratio(worst_sigma_ratio: f64, reduced_chi2: f64) -> f64 {
+    worst_sigma_ratio / reduced_chi2.max(1.0).sqrt()
 }
 
 /// The fixed-prompt way: all 26 reference directions in order, 3 s each, through the core.
@@ -117,7 +124,7 @@ fn fixed_sweep(seed: u64) -> Sweep {
                 fits.push((
                     core.poses().len(),
                     f.state,
-                    f.worst_sigma_ratio,
+                    geometry_ratio(f.worst_sigma_ratio, f.reduced_chi2),
                     f.params.clone(),
                 ));
             }
@@ -209,7 +216,10 @@ fn closed_loop_session_converges_with_fewer_poses_than_a_fixed_sweep() {
         .find(|v| v["event"] == "fit")
         .expect("a fit event");
     assert_eq!(last_fit["state"], "converged");
-    let guided_worst = last_fit["worst_sigma_ratio"].as_f64().unwrap();
+    let guided_worst = geometry_ratio(
+        last_fit["worst_sigma_ratio"].as_f64().unwrap(),
+        last_fit["reduced_chi2"].as_f64().unwrap(),
+    );
 
     let seen = observer.join().unwrap();
     assert!(
@@ -550,7 +560,10 @@ fn guided_needs_fewer_poses_than_the_fixed_sweep_over_seeds() {
                         replan = true;
                     }
                     Event::Fit(f) if f.state == CalState::Converged => {
-                        return (core.poses().len(), f.worst_sigma_ratio);
+                        return (
+                            core.poses().len(),
+                            geometry_ratio(f.worst_sigma_ratio, f.reduced_chi2),
+                        );
                     }
                     _ => {}
                 }
@@ -580,11 +593,14 @@ fn guided_needs_fewer_poses_than_the_fixed_sweep_over_seeds() {
             .map(|f| f.0);
         let (full, _, full_worst, _) = sweep.fits.last().cloned().unwrap();
         println!(
-            "seed {seed}: guided {g_poses} poses (σ/target {g_worst:.3}); fixed sweep converged at {first:?}, same σ at {same:?}, all {full} poses σ/target {full_worst:.3}"
+            "seed {seed}: guided {g_poses} poses (geometry σ/target {g_worst:.3}); fixed sweep converged at {first:?}, same σ at {same:?}, all {full} poses σ/target {full_worst:.3}"
         );
-        // Both reach the targets at the core's 12-pose minimum on these seeds: the guided
-        // session must never need more than the fixed sweep for the same σ. (It is not
-        // strictly fewer here — README "The guided session" says so.)
-        assert!(g_poses <= same.unwrap_or(full + 1));
+        // Both reach the default targets at the core's 12-pose minimum; the guided session's
+        // twelve carry more information, so the sweep needs more poses for the same σ.
+        let needed = same.unwrap_or(full + 1);
+        assert!(
+            g_poses < needed,
+            "seed {seed}: guided {g_poses} poses, the fixed sweep needs {needed} for the same σ"
+        );
     }
 }

@@ -605,17 +605,39 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
     })
 }
 
-/// Expected information gain (nats) of one more pose held with up-direction `dir` — how much
-/// it would shrink the parameters' uncertainty ellipsoid: `½·ln(1 + jᵀΣj/σ²)` for the
-/// residual's gradient `j` at the reading such a pose would give, `Σ` the current covariance
-/// and `σ²` the residual variance of a typical pose. The guided session asks for the largest.
-pub fn expected_gain(fit: &FitResult, poses: &[Pose], dirs: &[[f64; 3]]) -> Vec<f64> {
+/// What one more pose held with up-direction `d` is worth: the expected drop of
+/// `Σ_k (σ_k / t_k)²`, the parameters' variances in units of their targets `t` (parameter
+/// units, seed order). With `Σ` the current covariance, `j` the residual's gradient at the
+/// reading such a pose would give and `v` the variance of a pose's residual, adding the pose
+/// turns `Σ` into `Σ − Σj(Σj)ᵀ/(v + jᵀΣj)`, so the drop is `‖T⁻¹Σj‖² / (v + jᵀΣj)`.
+///
+/// Why not the plain information gain `½·ln(1 + jᵀΣj/v)` (the shrinking of the uncertainty
+/// volume): it is blind to the targets. Measured on the simulator, it asks for corners that
+/// pin the angles while the offsets and scales — the σ that decide "done" — wait; its first
+/// twelve poses left the worst σ/target at 0.171 where the fixed faces-then-edges sweep had
+/// 0.144 (`tests/session.rs`). Weighting by the targets asks for what the targets need.
+fn target_gain(cov: &M9, v: f64, j: &lm::V9, t: &[f64; 9]) -> f64 {
+    let cj = cov * j;
+    let den = v + j.dot(&cj);
+    if !(den > 0.0) {
+        return 0.0;
+    }
+    let num: f64 = (0..9).map(|k| (cj[k] / t[k]).powi(2)).sum();
+    if num.is_finite() {
+        num / den
+    } else {
+        0.0
+    }
+}
+
+/// [`target_gain`] of a pose at each of `dirs` for the current fit; `targets` are the σ
+/// targets in parameter units (seed order). The guided session asks for the largest.
+pub fn expected_gain(fit: &FitResult, dirs: &[[f64; 3]], targets: &[f64; 9]) -> Vec<f64> {
     let Some(lin) = Linearisation::new(&fit.params) else {
         return vec![0.0; dirs.len()];
     };
     // σ² of a typical pose's residual: the fit's own residual variance.
-    let s2 = (fit.rms_residual * fit.rms_residual).max(1e-300);
-    let _ = poses;
+    let v = (fit.rms_residual * fit.rms_residual).max(1e-300);
     let cov = M9::from_fn(|i, j| fit.covariance[i][j]);
     dirs.iter()
         .map(|d| {
@@ -624,10 +646,71 @@ pub fn expected_gain(fit: &FitResult, poses: &[Pose], dirs: &[[f64; 3]]) -> Vec<
                 return 0.0;
             };
             let (_, grad) = lin.magnitude_and_grad(&raw);
-            let j = nalgebra::SVector::<f64, 9>::from(grad);
-            0.5 * (1.0 + (j.transpose() * cov * j)[0] / s2).ln()
+            target_gain(&cov, v, &lm::V9::from(grad), targets)
         })
         .collect()
+}
+
+/// The order in which to ask for `dirs` before there is any fit, most useful first, for an
+/// ideal sensor (no offset, unit scales, right angles, g = 1) and targets relative to it
+/// (`targets_rel`: offsets in units of g, scales relative, angles in rad).
+///
+/// Built backwards: from all of `dirs`, repeatedly drop the direction whose loss raises the
+/// worst σ/target least, down to ten; those ten (in the given order) come first, then the
+/// dropped ones, last dropped first. Why not a forward greedy from nothing: below nine poses
+/// the covariance does not exist, a ridge has to stand in for it, and the ridge makes an edge
+/// and a corner look alike — the forward sets were measurably worse than the fixed
+/// faces-then-edges order (worst σ/target at twelve poses 2350 against 1985 per unit noise).
+/// This order's twelve (+X, +Y, +Z and nine edges) reach 1464, six faces and six corners
+/// 1621; its first ten already determine all nine parameters (1994), where the fixed order's
+/// first ten (six faces, four x–y edges) do not. Only directions matter, so this is computed
+/// once per set of targets.
+pub fn design_order(dirs: &[[f64; 3]], targets_rel: &[f64; 9]) -> Vec<usize> {
+    let ideal = Params {
+        offset: [0.0; 3],
+        scale: [1.0; 3],
+        phi_rad: std::f64::consts::FRAC_PI_2,
+        psi_rad: std::f64::consts::FRAC_PI_2,
+        theta_rad: std::f64::consts::FRAC_PI_2,
+    };
+    let Some(lin) = Linearisation::new(&ideal) else {
+        return (0..dirs.len()).collect();
+    };
+    let js: Vec<lm::V9> = dirs
+        .iter()
+        .map(|d| lm::V9::from(lin.magnitude_and_grad(d).1))
+        .collect();
+    // Worst and sum of (σ/target)² of a set, per unit pose noise; ∞ if singular.
+    let score = |set: &[usize]| -> (f64, f64) {
+        let mut a = M9::zeros();
+        for &i in set {
+            a += js[i] * js[i].transpose();
+        }
+        match chol::Chol9::new(&a) {
+            Some(c) => {
+                let d = c.inverse_diagonal();
+                let r: Vec<f64> = (0..9)
+                    .map(|k| d[k] / (targets_rel[k] * targets_rel[k]))
+                    .collect();
+                (r.iter().fold(0.0, |m: f64, v| m.max(*v)), r.iter().sum())
+            }
+            None => (f64::INFINITY, f64::INFINITY),
+        }
+    };
+    let mut kept: Vec<usize> = (0..dirs.len()).collect();
+    let mut dropped: Vec<usize> = Vec::new();
+    while kept.len() > 10 {
+        let best = (0..kept.len())
+            .map(|q| {
+                let rest: Vec<usize> = kept.iter().copied().filter(|&i| i != kept[q]).collect();
+                (q, score(&rest))
+            })
+            .min_by(|a, b| a.1 .0.total_cmp(&b.1 .0).then(a.1 .1.total_cmp(&b.1 .1)));
+        let Some((q, _)) = best else { break };
+        dropped.push(kept.remove(q));
+    }
+    kept.extend(dropped.iter().rev());
+    kept
 }
 
 #[cfg(test)]

@@ -486,7 +486,13 @@ fn information_gain_prefers_missing_directions() {
         None,
     )
     .unwrap();
-    let gains = expected_gain(&f, &ps, &[[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]]);
+    let p = &f.params;
+    let targets: [f64; 9] = std::array::from_fn(|k| match k {
+        0..=2 => 0.005 * p.scale[k],
+        3..=5 => 5e-4 * p.scale[k - 3],
+        _ => 0.05f64.to_radians(),
+    });
+    let gains = expected_gain(&f, &[[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]], &targets);
     assert!(
         gains[0] > 2.0 * gains[1],
         "−Z {} vs +Z {}",
@@ -578,4 +584,50 @@ fn incremental_refit_falls_back_and_refuses_garbage() {
             cold[i]
         );
     }
+}
+
+/// The order of the first requests: its first twelve directions must pin the nine parameters
+/// better (worst σ/target, ideal sensor, unit noise) than the first twelve of the fixed
+/// faces-then-edges order, and its first ten must already determine them.
+#[test]
+fn design_order_beats_the_fixed_order() {
+    let ideal = Params {
+        offset: [0.0; 3],
+        scale: [1.0; 3],
+        phi_rad: std::f64::consts::FRAC_PI_2,
+        psi_rad: std::f64::consts::FRAC_PI_2,
+        theta_rad: std::f64::consts::FRAC_PI_2,
+    };
+    let lin = Linearisation::new(&ideal).unwrap();
+    let t: [f64; 9] = std::array::from_fn(|k| match k {
+        0..=2 => 0.005 / 9.80665,
+        3..=5 => 5e-4,
+        _ => 0.05f64.to_radians(),
+    });
+    let worst = |dirs: &[[f64; 3]]| -> f64 {
+        let mut a = M9::zeros();
+        for d in dirs {
+            let j = lm::V9::from(lin.magnitude_and_grad(d).1);
+            a += j * j.transpose();
+        }
+        match chol::Chol9::new(&a) {
+            Some(c) => {
+                let d = c.inverse_diagonal();
+                (0..9).map(|k| d[k].sqrt() / t[k]).fold(0.0, f64::max)
+            }
+            None => f64::INFINITY,
+        }
+    };
+    let r = crate::poses::reference_directions();
+    let order = design_order(&r, &t);
+    let mut seen = order.clone();
+    seen.sort();
+    assert_eq!(seen, (0..26).collect::<Vec<_>>(), "a permutation of the 26");
+    let first = |n: usize| -> Vec<[f64; 3]> { order[..n].iter().map(|&i| r[i]).collect() };
+    let (ours12, fixed12) = (worst(&first(12)), worst(&r[..12]));
+    assert!(
+        ours12 < 0.8 * fixed12,
+        "12 poses: {ours12} vs fixed {fixed12}"
+    );
+    assert!(worst(&first(10)).is_finite());
 }

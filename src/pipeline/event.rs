@@ -85,7 +85,9 @@ pub struct FitEvent {
     pub reduced_chi2: f64,
     /// Which targets are not met yet (empty when converged).
     pub unmet: Vec<String>,
-    /// Largest σ relative to its target (≤ 1 means every σ target is met).
+    /// Largest σ relative to its target (≤ 1 means every σ target is met), σ taken with the
+    /// residual variance floored at the poses' own noise (`reduced_chi2` below 1 counts as 1).
+    /// `worst_sigma_ratio / √max(reduced_chi2, 1)` is what the pose geometry alone delivers.
     pub worst_sigma_ratio: f64,
     pub iterations: u32,
 }

@@ -35,6 +35,27 @@ pub struct Targets {
     pub holdout_rel: f64,
 }
 
+impl Targets {
+    /// The σ targets in the units of `p`'s parameters (seed order): offsets and scales scale
+    /// with the sensor's own scale, angles in radians.
+    pub fn in_units_of(&self, p: &Params) -> [f64; 9] {
+        std::array::from_fn(|k| match k {
+            0..=2 => self.sigma_offset_ms2 * p.scale[k].abs(),
+            3..=5 => self.sigma_scale_rel * p.scale[k - 3].abs(),
+            _ => self.sigma_angle_deg.to_radians(),
+        })
+    }
+
+    /// The σ targets for an ideal sensor that reads g as 1: offsets in units of g.
+    pub fn relative(&self, g: f64) -> [f64; 9] {
+        std::array::from_fn(|k| match k {
+            0..=2 => self.sigma_offset_ms2 / g,
+            3..=5 => self.sigma_scale_rel,
+            _ => self.sigma_angle_deg.to_radians(),
+        })
+    }
+}
+
 impl Default for Targets {
     fn default() -> Self {
         Targets {
@@ -144,6 +165,9 @@ pub struct Core {
     /// The last frame the detector saw.
     prev: Option<Frame>,
     spikes: u64,
+    /// Per reference direction, its place in the order of requests before the first fit
+    /// ([`fit::design_order`] for these targets).
+    design_rank: Vec<usize>,
 }
 
 impl Core {
@@ -172,6 +196,17 @@ impl Core {
             pending: None,
             prev: None,
             spikes: 0,
+            design_rank: {
+                let order = fit::design_order(
+                    &crate::poses::reference_directions(),
+                    &cfg.targets.relative(cfg.fit.g),
+                );
+                let mut rank = vec![usize::MAX; order.len()];
+                for (r, &i) in order.iter().enumerate() {
+                    rank[i] = r;
+                }
+                rank
+            },
             cfg,
         };
         if !core.set.is_empty() {
@@ -511,10 +546,19 @@ impl Core {
         let mut unmet = Vec::new();
         let mut worst: f64 = 0.0;
         let p = &f.params;
+        // σ is scaled by the residual variance, which a dozen poses measure with a handful of
+        // degrees of freedom: by luck it can come out at a third of the poses' known noise and
+        // declare the targets met early. The targets are checked against σ with the residual
+        // variance never below that noise (reduced χ² floored at 1).
+        let lucky = if f.reduced_chi2 > 0.0 && f.reduced_chi2 < 1.0 {
+            1.0 / f.reduced_chi2.sqrt()
+        } else {
+            1.0
+        };
         for i in 0..3 {
-            let r_off = f.sigma[i] / p.scale[i] / t.sigma_offset_ms2;
-            let r_sc = f.sigma[3 + i] / p.scale[i] / t.sigma_scale_rel;
-            let r_an = f.sigma[6 + i].to_degrees() / t.sigma_angle_deg;
+            let r_off = lucky * f.sigma[i] / p.scale[i] / t.sigma_offset_ms2;
+            let r_sc = lucky * f.sigma[3 + i] / p.scale[i] / t.sigma_scale_rel;
+            let r_an = lucky * f.sigma[6 + i].to_degrees() / t.sigma_angle_deg;
             for (r, name) in [
                 (r_off, Params::NAMES[i]),
                 (r_sc, Params::NAMES[3 + i]),
@@ -563,7 +607,7 @@ impl Core {
         let mut next: Vec<Suggestion> = match &self.fit {
             Some(f) => {
                 let dirs: Vec<[f64; 3]> = cov.missing.iter().map(|m| m.dir).collect();
-                let gains = fit::expected_gain(f, self.set.poses(), &dirs);
+                let gains = fit::expected_gain(f, &dirs, &self.cfg.targets.in_units_of(&f.params));
                 cov.missing
                     .iter()
                     .zip(gains)
@@ -574,17 +618,34 @@ impl Core {
                     })
                     .collect()
             }
-            // Before a fit the faces come first (they pin offsets and scales), in the order of
-            // the reference set.
-            None => cov
-                .missing
-                .iter()
-                .map(|m| Suggestion {
-                    dir: m.dir,
-                    name: m.name.clone(),
-                    gain: 0.0,
-                })
-                .collect(),
+            // Before a fit: the precomputed design order (`fit::design_order`), skipping what
+            // is covered. No gain is known yet.
+            None => {
+                let mut v: Vec<(usize, Suggestion)> = cov
+                    .missing
+                    .iter()
+                    .map(|m| {
+                        let same = |r: &[f64; 3]| {
+                            r[0] * m.dir[0] + r[1] * m.dir[1] + r[2] * m.dir[2] > 1.0 - 1e-9
+                        };
+                        let rank = crate::poses::reference_directions()
+                            .iter()
+                            .position(same)
+                            .and_then(|i| self.design_rank.get(i).copied())
+                            .unwrap_or(usize::MAX);
+                        (
+                            rank,
+                            Suggestion {
+                                dir: m.dir,
+                                name: m.name.clone(),
+                                gain: 0.0,
+                            },
+                        )
+                    })
+                    .collect();
+                v.sort_by_key(|(rank, _)| *rank);
+                v.into_iter().map(|(_, s)| s).collect()
+            }
         };
         next.sort_by(|a, b| b.gain.total_cmp(&a.gain));
         next.truncate(SUGGESTIONS);

@@ -9,8 +9,8 @@
 //! wait for stillness, failing a whole run on one bad pose without saying why, a fixed order,
 //! claiming success when nothing was saved, and taking too long. Hence: live still/hold state
 //! with a progress bar, per-pose verdicts (merged, discarded and why), the next orientation
-//! chosen by expected information gain, a save that is re-read before it is reported, and an
-//! end as soon as the targets are met.
+//! chosen by what it would do for the σ targets (`fit::design_order`, `fit::expected_gain`), a
+//! save that is re-read before it is reported, and an end as soon as the targets are met.
 
 pub mod drawing;
 pub mod view;

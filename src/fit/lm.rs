@@ -258,3 +258,27 @@ pub(crate) fn stationary(chi2: f64, jtj: &M9, jtr: &V9, free: [bool; 9]) -> bool
         .fold(0.0f64, f64::max);
     cos_max < 1e-4 || chi2 < 1e-28
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The AVX build of the normal equations must give the baseline build's bits (no FMA, the
+    /// same lanes): a replay on a machine without AVX gives the same parameters.
+    #[test]
+    fn avx_and_baseline_normal_equations_agree_bit_for_bit() {
+        let n = 36;
+        let cols: Vec<f64> = (0..10 * n)
+            .map(|i| ((i as f64) * 0.7311).sin() * 10f64.powi((i % 7) as i32 - 3))
+            .collect();
+        let (c0, j0, r0) = gram_any(&cols, n);
+        let (c1, j1, r1) = gram(&cols, n);
+        assert_eq!(c0.to_bits(), c1.to_bits());
+        for k in 0..81 {
+            assert_eq!(j0[k].to_bits(), j1[k].to_bits(), "JᵀJ entry {k}");
+        }
+        for k in 0..9 {
+            assert_eq!(r0[k].to_bits(), r1[k].to_bits(), "Jᵀr entry {k}");
+        }
+    }
+}

@@ -103,6 +103,10 @@ fn geometry_ratio(worst_sigma_ratio: f64, reduced_chi2: f64) -> f64 {
 
 /// The fixed-prompt way: all 26 reference directions in order, 3 s each, through the core.
 fn fixed_sweep(seed: u64) -> Sweep {
+    fixed_sweep_with(seed, CoreConfig::default())
+}
+
+fn fixed_sweep_with(seed: u64, cfg: CoreConfig) -> Sweep {
     let holds = reference_directions()
         .iter()
         .map(|d| HoldSpec {
@@ -116,7 +120,7 @@ fn fixed_sweep(seed: u64) -> Sweep {
         ..SimConfig::default()
     })
     .unwrap();
-    let mut core = Core::new(CoreConfig::default());
+    let mut core = Core::new(cfg);
     let mut fits = Vec::new();
     let mut take = |core: &Core, evs: Vec<Event>| {
         for e in evs {
@@ -523,61 +527,68 @@ fn q_ends_the_session_early_and_says_what_is_missing() {
     assert!(!dir.path().join("cal.json").exists());
 }
 
-/// The same comparison without processes or clocks, over several seeds: the session's own
-/// request rule (`choose_request`) drives a followed simulator through one core, against the
-/// fixed 26-direction sweep. Deterministic, so the numbers in the README can be reproduced.
-#[test]
-fn guided_needs_fewer_poses_than_the_fixed_sweep_over_seeds() {
+/// The session's own request rule (`choose_request`) driving a followed simulator through one
+/// core, no processes or clocks: (poses, worst σ/target from the geometry) when the targets
+/// are met, `None` if the core runs out of directions to ask for first.
+fn guided_run(seed: u64, cfg: CoreConfig) -> Option<(usize, f64)> {
     use accelcal::pipeline::PoseAction;
     use accelcal::session::view::choose_request;
-    let guided = |seed: u64| -> (usize, f64) {
-        let mut sim = Simulator::new(SimConfig {
-            seed,
-            script: ScriptSpec::Follow {
-                hold_s: 3.0,
-                idle_s: 5.0,
-            },
-            ..SimConfig::default()
-        })
-        .unwrap();
-        let mut core = Core::new(CoreConfig::default());
-        let cover = core.config().poses.cover_deg;
-        let mut holding = None;
-        let mut request = core.status().next.first().map(|s| s.dir);
-        while let Some(c) = sim.next_chunk() {
-            if sim.is_idle() {
-                if let Some(up) = request.take() {
-                    sim.push_hold(HoldSpec { up, hold_s: 3.0 });
-                }
+    let mut sim = Simulator::new(SimConfig {
+        seed,
+        script: ScriptSpec::Follow {
+            hold_s: 3.0,
+            idle_s: 5.0,
+        },
+        ..SimConfig::default()
+    })
+    .unwrap();
+    let mut core = Core::new(cfg);
+    let cover = core.config().poses.cover_deg;
+    let mut holding = None;
+    let mut request = core.status().next.first().map(|s| s.dir);
+    while let Some(c) = sim.next_chunk() {
+        if sim.is_idle() {
+            match request.take() {
+                Some(up) => sim.push_hold(HoldSpec { up, hold_s: 3.0 }),
+                None if core.status().next.is_empty() => return None,
+                None => {}
             }
-            let mut replan = false;
-            for e in core.feed(&c.bytes) {
-                match e {
-                    Event::Pose(p) => {
-                        holding = (p.action == PoseAction::Captured)
-                            .then_some(p.dir)
-                            .flatten();
-                        replan = true;
-                    }
-                    Event::Fit(f) if f.state == CalState::Converged => {
-                        return (
-                            core.poses().len(),
-                            geometry_ratio(f.worst_sigma_ratio, f.reduced_chi2),
-                        );
-                    }
-                    _ => {}
-                }
-            }
-            if replan {
-                request = choose_request(&core.status().next, holding, cover).map(|s| s.dir);
-            }
-            assert!(
-                c.t_s < 600.0,
-                "seed {seed}: no convergence in 10 simulated minutes"
-            );
         }
-        unreachable!("a followed script does not end by itself")
-    };
+        let mut replan = false;
+        for e in core.feed(&c.bytes) {
+            match e {
+                Event::Pose(p) => {
+                    holding = (p.action == PoseAction::Captured)
+                        .then_some(p.dir)
+                        .flatten();
+                    replan = true;
+                }
+                Event::Fit(f) if f.state == CalState::Converged => {
+                    return Some((
+                        core.poses().len(),
+                        geometry_ratio(f.worst_sigma_ratio, f.reduced_chi2),
+                    ));
+                }
+                _ => {}
+            }
+        }
+        if replan {
+            request = choose_request(&core.status().next, holding, cover).map(|s| s.dir);
+        }
+        assert!(
+            c.t_s < 600.0,
+            "seed {seed}: no convergence in 10 simulated minutes"
+        );
+    }
+    unreachable!("a followed script does not end by itself")
+}
+
+/// The same comparison as the closed-loop test without processes or clocks, over several
+/// seeds, against the fixed 26-direction sweep. Deterministic, so the numbers in the README
+/// can be reproduced.
+#[test]
+fn guided_needs_fewer_poses_than_the_fixed_sweep_over_seeds() {
+    let guided = |seed: u64| guided_run(seed, CoreConfig::default()).expect("converges");
     for seed in [11, 12, 13] {
         let (g_poses, g_worst) = guided(seed);
         let sweep = fixed_sweep(seed);
@@ -602,5 +613,39 @@ fn guided_needs_fewer_poses_than_the_fixed_sweep_over_seeds() {
             g_poses < needed,
             "seed {seed}: guided {g_poses} poses, the fixed sweep needs {needed} for the same σ"
         );
+    }
+}
+
+/// With σ targets 8 and 12 times tighter (a rig), "done" is no longer the 12-pose minimum:
+/// the guided session stops with fewer poses than the fixed sweep needs, or meets targets the
+/// sweep never meets (after all 26 directions it asks again where a second pose helps most).
+#[test]
+fn with_tight_targets_the_guided_session_stops_first() {
+    for tighter in [8.0, 12.0] {
+        let cfg = || {
+            let mut c = CoreConfig::default();
+            c.targets.sigma_offset_ms2 /= tighter;
+            c.targets.sigma_scale_rel /= tighter;
+            c.targets.sigma_angle_deg /= tighter;
+            c
+        };
+        for seed in [11, 12, 13] {
+            let guided = guided_run(seed, cfg());
+            let sweep = fixed_sweep_with(seed, cfg());
+            let sweep_at = sweep
+                .fits
+                .iter()
+                .find(|f| f.1 == CalState::Converged)
+                .map(|f| f.0);
+            println!(
+                "targets / {tighter}, seed {seed}: guided {:?} poses, fixed sweep converged at {sweep_at:?}",
+                guided.map(|g| g.0)
+            );
+            let (g_poses, _) = guided.expect("the guided session meets the tight targets");
+            assert!(
+                g_poses < sweep_at.unwrap_or(usize::MAX),
+                "targets / {tighter}, seed {seed}: guided {g_poses}, fixed sweep {sweep_at:?}"
+            );
+        }
     }
 }

@@ -103,7 +103,8 @@ pub struct Status {
     pub missing: Vec<String>,
     /// Smallest eigenvalue of the direction scatter (1/3 ideal, 0 for a plane).
     pub spread: f64,
-    /// Best next orientations, most useful first.
+    /// Best next orientations, most useful first: the missing reference directions, or all
+    /// covered ones again once none is missing and the targets are not met.
     pub next: Vec<Suggestion>,
     /// Decoder counters when the status was made. The decoder runs over a whole fed chunk
     /// before its frames reach the detector, so these may already count input after `t_s`:

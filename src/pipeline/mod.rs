@@ -606,14 +606,30 @@ impl Core {
         let cov = self.set.coverage(&dir);
         let mut next: Vec<Suggestion> = match &self.fit {
             Some(f) => {
-                let dirs: Vec<[f64; 3]> = cov.missing.iter().map(|m| m.dir).collect();
+                // Every direction covered and the targets still not met (a rig's tight
+                // targets): ask again where a second pose helps most. A re-take lands a degree
+                // or more from the first (a hand, a fixture's play) and counts as a pose of its
+                // own; one within `same_deg` is averaged with it.
+                let again = cov.missing.is_empty() && self.state() != CalState::Converged;
+                let cands: Vec<(&[f64; 3], String)> = if again {
+                    cov.covered
+                        .iter()
+                        .map(|c| (&c.dir, format!("{} (again)", c.name)))
+                        .collect()
+                } else {
+                    cov.missing
+                        .iter()
+                        .map(|m| (&m.dir, m.name.clone()))
+                        .collect()
+                };
+                let dirs: Vec<[f64; 3]> = cands.iter().map(|(d, _)| **d).collect();
                 let gains = fit::expected_gain(f, &dirs, &self.cfg.targets.in_units_of(&f.params));
-                cov.missing
-                    .iter()
+                cands
+                    .into_iter()
                     .zip(gains)
-                    .map(|(m, gain)| Suggestion {
-                        dir: m.dir,
-                        name: m.name.clone(),
+                    .map(|((dir, name), gain)| Suggestion {
+                        dir: *dir,
+                        name,
                         gain,
                     })
                     .collect()

@@ -680,34 +680,34 @@ pub fn design_order(dirs: &[[f64; 3]], targets_rel: &[f64; 9]) -> Vec<usize> {
         .iter()
         .map(|d| lm::V9::from(lin.magnitude_and_grad(d).1))
         .collect();
-    // Worst and sum of (σ/target)² of a set, per unit pose noise; ∞ if singular.
-    let score = |set: &[usize]| -> (f64, f64) {
-        let mut a = M9::zeros();
-        for &i in set {
-            a += js[i] * js[i].transpose();
-        }
+    // Worst and sum of (σ/target)² of the kept set less one direction, per unit pose noise
+    // (∞ if singular): the kept set's matrix less one rank-one term.
+    let score = |a: &M9, without: &lm::V9| -> (f64, f64) {
+        let mut a = *a;
+        a.ger(-1.0, without, without, 1.0);
         match chol::Chol9::new(&a) {
             Some(c) => {
                 let d = c.inverse_diagonal();
-                let r: Vec<f64> = (0..9)
-                    .map(|k| d[k] / (targets_rel[k] * targets_rel[k]))
-                    .collect();
+                let r: [f64; 9] = std::array::from_fn(|k| d[k] / (targets_rel[k] * targets_rel[k]));
                 (r.iter().fold(0.0, |m: f64, v| m.max(*v)), r.iter().sum())
             }
             None => (f64::INFINITY, f64::INFINITY),
         }
     };
     let mut kept: Vec<usize> = (0..dirs.len()).collect();
+    let mut a = M9::zeros();
+    for j in &js {
+        a.ger(1.0, j, j, 1.0);
+    }
     let mut dropped: Vec<usize> = Vec::new();
     while kept.len() > 10 {
         let best = (0..kept.len())
-            .map(|q| {
-                let rest: Vec<usize> = kept.iter().copied().filter(|&i| i != kept[q]).collect();
-                (q, score(&rest))
-            })
-            .min_by(|a, b| a.1 .0.total_cmp(&b.1 .0).then(a.1 .1.total_cmp(&b.1 .1)));
+            .map(|q| (q, score(&a, &js[kept[q]])))
+            .min_by(|x, y| x.1 .0.total_cmp(&y.1 .0).then(x.1 .1.total_cmp(&y.1 .1)));
         let Some((q, _)) = best else { break };
-        dropped.push(kept.remove(q));
+        let i = kept.remove(q);
+        a.ger(-1.0, &js[i], &js[i], 1.0);
+        dropped.push(i);
     }
     kept.extend(dropped.iter().rev());
     kept

@@ -637,6 +637,7 @@ impl Core {
             // Before a fit: the precomputed design order (`fit::design_order`), skipping what
             // is covered. No gain is known yet.
             None => {
+                let refs = crate::poses::reference_directions();
                 let mut v: Vec<(usize, Suggestion)> = cov
                     .missing
                     .iter()
@@ -644,7 +645,7 @@ impl Core {
                         let same = |r: &[f64; 3]| {
                             r[0] * m.dir[0] + r[1] * m.dir[1] + r[2] * m.dir[2] > 1.0 - 1e-9
                         };
-                        let rank = crate::poses::reference_directions()
+                        let rank = refs
                             .iter()
                             .position(same)
                             .and_then(|i| self.design_rank.get(i).copied())

@@ -94,6 +94,21 @@ struct Sweep {
     fits: Vec<(usize, CalState, f64, ParamsDoc)>,
 }
 
+impl Sweep {
+    /// Poses at the first converged fit whose geometry σ/target is at most `worst`.
+    fn converged_with(&self, worst: f64) -> Option<usize> {
+        self.fits
+            .iter()
+            .find(|f| f.1 == CalState::Converged && f.2 <= worst)
+            .map(|f| f.0)
+    }
+
+    /// Poses at the first converged fit.
+    fn converged_at(&self) -> Option<usize> {
+        self.converged_with(f64::INFINITY)
+    }
+}
+
 /// The worst σ/target that the poses' geometry and their own noise deliver, without the luck
 /// of the residual variance (a dozen poses measure it with three degrees of freedom): what a
 /// comparison of two ways of choosing poses must compare.
@@ -248,16 +263,8 @@ fn closed_loop_session_converges_with_fewer_poses_than_a_fixed_sweep() {
 
     let sweep = fixed_sweep(seed);
     let (full_poses, _, full_worst, full_doc) = sweep.fits.last().cloned().unwrap();
-    let converged_at = sweep
-        .fits
-        .iter()
-        .find(|f| f.1 == CalState::Converged)
-        .map(|f| f.0);
-    let same_sigma_at = sweep
-        .fits
-        .iter()
-        .find(|f| f.1 == CalState::Converged && f.2 <= guided_worst)
-        .map(|f| f.0);
+    let converged_at = sweep.converged_at();
+    let same_sigma_at = sweep.converged_with(guided_worst);
     println!("guided session: {guided_poses} poses, {nexts} requests, converged, worst σ/target {guided_worst:.3}, {}; truth within {worst_z:.2} σ; {guided_wall:.1} s wall at --speed 10", sigma_summary(&est));
     println!(
         "fixed 26-direction sweep: {full_poses} poses, worst σ/target {full_worst:.3}, {}",
@@ -592,16 +599,8 @@ fn guided_needs_fewer_poses_than_the_fixed_sweep_over_seeds() {
     for seed in [11, 12, 13] {
         let (g_poses, g_worst) = guided(seed);
         let sweep = fixed_sweep(seed);
-        let first = sweep
-            .fits
-            .iter()
-            .find(|f| f.1 == CalState::Converged)
-            .map(|f| f.0);
-        let same = sweep
-            .fits
-            .iter()
-            .find(|f| f.1 == CalState::Converged && f.2 <= g_worst)
-            .map(|f| f.0);
+        let first = sweep.converged_at();
+        let same = sweep.converged_with(g_worst);
         let (full, _, full_worst, _) = sweep.fits.last().cloned().unwrap();
         println!(
             "seed {seed}: guided {g_poses} poses (geometry σ/target {g_worst:.3}); fixed sweep converged at {first:?}, same σ at {same:?}, all {full} poses σ/target {full_worst:.3}"
@@ -631,12 +630,7 @@ fn with_tight_targets_the_guided_session_stops_first() {
         };
         for seed in [11, 12, 13] {
             let guided = guided_run(seed, cfg());
-            let sweep = fixed_sweep_with(seed, cfg());
-            let sweep_at = sweep
-                .fits
-                .iter()
-                .find(|f| f.1 == CalState::Converged)
-                .map(|f| f.0);
+            let sweep_at = fixed_sweep_with(seed, cfg()).converged_at();
             println!(
                 "targets / {tighter}, seed {seed}: guided {:?} poses, fixed sweep converged at {sweep_at:?}",
                 guided.map(|g| g.0)

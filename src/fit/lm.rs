@@ -101,10 +101,7 @@ impl<P: Borrow<Pose>> Problem<'_, P> {
             cols[9 * n + i] = (m - self.g) * w;
         }
         let (chi2, jtj, jtr) = gram(cols, n);
-        if !chi2.is_finite() {
-            return None;
-        }
-        Some((chi2, jtj, jtr))
+        chi2.is_finite().then_some((chi2, jtj, jtr))
     }
 
     pub(crate) fn solve(&self, start: Params, max_iter: u32) -> Option<Solution> {

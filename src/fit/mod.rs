@@ -176,22 +176,36 @@ fn weights(lin: &Linearisation, poses: &[&Pose]) -> (Vec<f64>, f64) {
 
 /// Variance of one pose's residual `|a| − g` from the variance of its mean.
 fn residual_variance(lin: &Linearisation, p: &Pose) -> f64 {
-    let gx = lin.magnitude_grad_in_x(&p.mean);
-    let vm = p.var_of_mean();
-    (0..3).map(|i| gx[i] * gx[i] * vm[i]).sum::<f64>()
+    variance_from_grad(&lin.magnitude_and_grad(&p.mean).1, &p.var_of_mean())
 }
 
-/// 1/σ from a residual variance, floored (see [`weights`]).
+/// The residual's variance from the variance of the mean (per axis) and the residual's
+/// gradient: `∂r/∂x = Mᵀu = −∂r/∂s`, so the offset part of the gradient carries the noise.
+#[inline]
+fn variance_from_grad(grad: &[f64; 9], var_of_mean: &[f64; 3]) -> f64 {
+    grad[0] * grad[0] * var_of_mean[0]
+        + grad[1] * grad[1] * var_of_mean[1]
+        + grad[2] * grad[2] * var_of_mean[2]
+}
+
+/// A residual variance, floored (see [`weights`]); a non-finite one is the floor.
+#[inline]
+fn floored(v: f64, floor: f64) -> f64 {
+    if v.is_finite() {
+        v.max(floor)
+    } else {
+        floor
+    }
+}
+
+/// 1/σ from a residual variance, floored.
 fn weight_of(v: f64, floor: f64) -> f64 {
-    let v = if v.is_finite() { v.max(floor) } else { floor };
-    1.0 / v.max(1e-300).sqrt()
+    1.0 / floored(v, floor).max(1e-300).sqrt()
 }
 
 struct Core {
-    /// The solution with its scales made positive, as reported.
-    params: Params,
     /// The solution as solved, which `jtj` and `jtr` belong to (a flipped scale flips the
-    /// sign of its Jacobian column).
+    /// sign of its Jacobian column); [`Core::params`] is what is reported.
     solved: Params,
     chi2: f64,
     jtj: M9,
@@ -201,6 +215,13 @@ struct Core {
     var_floor: f64,
     iterations: u32,
     converged: bool,
+}
+
+impl Core {
+    /// The solution with its scales made positive, as reported.
+    fn params(&self) -> Params {
+        self.solved.with_positive_scales()
+    }
 }
 
 /// One weighted fit from `start`: weights from the start, LM, then weights again from the
@@ -219,7 +240,6 @@ fn solve(poses: &[&Pose], g: f64, start: Params, free: [bool; 9], max_iter: u32)
     // weights — by parts in 1e4 at most: skip the check (the warm refit's common case).
     if s1.travel < 2.0 {
         return Some(Core {
-            params: s1.params.with_positive_scales(),
             solved: s1.params,
             chi2: s1.chi2,
             jtj: s1.jtj,
@@ -260,7 +280,6 @@ fn solve(poses: &[&Pose], g: f64, start: Params, free: [bool; 9], max_iter: u32)
         (s1, w, floor)
     };
     Some(Core {
-        params: s2.params.with_positive_scales(),
         solved: s2.params,
         chi2: s2.chi2,
         jtj: s2.jtj,
@@ -355,7 +374,7 @@ pub fn calibrate(poses: &[Pose], g: f64, warm: Option<&Params>) -> Option<(Param
         return None;
     }
     let core = solve(&ps, g, start_for(&ps, g, warm)?, ALL_FREE, 100)?;
-    Some((core.params, sigma_of(&core.jtj, core.chi2, ps.len())?))
+    Some((core.params(), sigma_of(&core.jtj, core.chi2, ps.len())?))
 }
 
 /// The warm start if it is a valid geometry, else the closed-form ellipsoid.
@@ -420,14 +439,14 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
                 missing: missing_faces(&ps, &nominal_direction),
             }
         })?;
-        start = core.params;
+        start = core.params();
         if used.len() <= MIN_POSES {
             break;
         }
         let Some(cov) = covariance(&core.jtj, ALL_FREE) else {
             break;
         };
-        let Some(lin) = Linearisation::new(&core.params) else {
+        let Some(lin) = Linearisation::new(&core.params()) else {
             break;
         };
         // Studentised residuals: r / √(1 − h), h the leverage, so a pose that drags the fit
@@ -471,7 +490,8 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
     let n = ps.len();
     let dof = (n - 9) as f64;
     let s2 = core.chi2 / dof;
-    let dir_now = direction_with(Some(&core.params));
+    let p = &core.params();
+    let dir_now = direction_with(Some(p));
     let cov = covariance(&core.jtj, ALL_FREE).ok_or_else(|| FitError::Degenerate {
         detail: "the Jacobian is singular".into(),
         missing: missing_faces(&ps, &dir_now),
@@ -480,7 +500,6 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
 
     // Ill-conditioned: some parameter is barely constrained. Say which, and which
     // orientations would constrain it.
-    let p = &core.params;
     let mut loose: Vec<String> = Vec::new();
     for i in 0..3 {
         if sigma[i] / p.scale[i] / g > opts.max_sigma_offset_rel {
@@ -537,7 +556,7 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
             continue;
         }
         if let Some(c) = solve(&train, g, *p, ALL_FREE, opts.max_iterations) {
-            if let Some(l) = Linearisation::new(&c.params) {
+            if let Some(l) = Linearisation::new(&c.params()) {
                 held.extend(test.iter().map(|q| (l.magnitude(&q.mean) - g).abs() / g));
             }
         }
@@ -559,7 +578,7 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
     let six = solve(&ps, g, six_start, SIX_FREE, opts.max_iterations);
     let (six_param, six_rms) = match six
         .as_ref()
-        .and_then(|c| Linearisation::new(&c.params).map(|l| (c.params, l)))
+        .and_then(|c| Linearisation::new(&c.params()).map(|l| (c.params(), l)))
     {
         Some((sp, l)) => {
             let ss = ps
@@ -666,14 +685,7 @@ pub fn expected_gain(fit: &FitResult, dirs: &[[f64; 3]], targets: &[f64; 9]) -> 
 /// first ten (six faces, four x–y edges) do not. Only directions matter, so this is computed
 /// once per set of targets.
 pub fn design_order(dirs: &[[f64; 3]], targets_rel: &[f64; 9]) -> Vec<usize> {
-    let ideal = Params {
-        offset: [0.0; 3],
-        scale: [1.0; 3],
-        phi_rad: std::f64::consts::FRAC_PI_2,
-        psi_rad: std::f64::consts::FRAC_PI_2,
-        theta_rad: std::f64::consts::FRAC_PI_2,
-    };
-    let Some(lin) = Linearisation::new(&ideal) else {
+    let Some(lin) = Linearisation::new(&Params::identity()) else {
         return (0..dirs.len()).collect();
     };
     let js: Vec<lm::V9> = dirs

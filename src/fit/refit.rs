@@ -5,18 +5,18 @@
 //! normal equations by a rank-one term `jjᵀ`, `jr` that is known after evaluating that pose
 //! alone, and the kept inverse `(JᵀJ)⁻¹` gives the updated one by Sherman–Morrison. One
 //! Gauss–Newton step lands, to second order in the step, on the new minimum; one pass over all
-//! poses at the candidate then checks it with the same stationarity test the
-//! Levenberg–Marquardt solver uses, and hands back fresh normal equations, whose inverse is
-//! the new covariance. With few poses a new one can move the fit far enough that a second
-//! step (and pass) is needed; if Gauss–Newton goes uphill, or the weights would move, the full
-//! solver takes over. So the usual refit costs one pose evaluation, one pass and one 9×9
-//! factorisation — not the two or three passes of a warm restart — and its answer is the full
-//! solver's answer, which the tests check.
+//! poses at the candidate evaluates `χ²` and `Jᵀr` afresh and checks them with the same
+//! stationarity test the Levenberg–Marquardt solver uses. With few poses a new one can move
+//! the fit far enough that a second step (and pass) is needed; if Gauss–Newton goes uphill, or
+//! the weights would move, the full solver takes over. `JᵀJ` itself is carried forward and
+//! re-evaluated only once the fit has moved (see [`Refit::push`]). So the usual refit costs one
+//! pose evaluation and one pass, no factorisation — not the two or three passes of a warm
+//! restart — and its answer is the full solver's answer, which the tests check.
 
 use super::chol::Chol9;
 use super::lm::{stationary, Problem, M9, V9};
 use super::residual::Linearisation;
-use super::{solve, start_for, ALL_FREE, MIN_POSES};
+use super::{floored, solve, start_for, variance_from_grad, ALL_FREE, MIN_POSES};
 use crate::model::Params;
 use crate::pose::Pose;
 
@@ -166,10 +166,8 @@ impl Refit {
             return None;
         }
         let (n, grad) = self.lin.magnitude_and_grad(&pose.mean);
-        // −∂r/∂s = Mᵀu is also the gradient that carries the pose's noise into its residual.
         let vm = pose.var_of_mean();
-        let v = (grad[0] * grad[0] * vm[0] + grad[1] * grad[1] * vm[1] + grad[2] * grad[2] * vm[2])
-            .max(self.var_floor);
+        let v = floored(variance_from_grad(&grad, &vm), self.var_floor);
         let w = 1.0 / v.max(1e-300).sqrt();
         let r = (n - self.g) * w;
         let j = V9::from(grad) * w;
@@ -207,9 +205,10 @@ impl Refit {
             };
             let mut weights_moved = false;
             let (vm, var, floor) = (&self.var_of_mean, &self.var, self.var_floor);
+            // The same gradient gives each pose's noise variance, so the pass that checks the
+            // step also sees how far the weights moved.
             let Some((c, jr)) = prob.gradient_visiting(&lin, |k, g| {
-                let v = (g[0] * g[0] * vm[k][0] + g[1] * g[1] * vm[k][1] + g[2] * g[2] * vm[k][2])
-                    .max(floor);
+                let v = floored(variance_from_grad(g, &vm[k]), floor);
                 // A 0.1 % change of the weight is a 0.2 % change of the variance.
                 weights_moved |= (v - var[k]).abs() > 2e-3 * var[k];
             }) else {
@@ -232,8 +231,10 @@ impl Refit {
             self.fast += 1;
             (self.params, self.chi2, self.jtj, self.jtr) = (p, chi2, jtj, jtr);
             (self.inv, self.lin, self.lag) = (inv, lin, lag);
+            // A failed re-evaluation (a singular fresh `JᵀJ`, which the carried one is not)
+            // leaves the carried equations in place and is tried again on the next push.
             if lag > RELINEARISE_AT {
-                self.relinearise()?;
+                let _ = self.relinearise();
             }
             return Some(());
         }
@@ -291,7 +292,7 @@ impl Refit {
         (self.fast, self.slow)
     }
 
-    /// How often `JᵀJ` was re-evaluated because the fit had moved half a σ.
+    /// How often `JᵀJ` was re-evaluated because the fit had moved by [`RELINEARISE_AT`].
     pub fn relinearisations(&self) -> u32 {
         self.relinearised
     }

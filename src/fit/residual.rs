@@ -117,17 +117,6 @@ impl Linearisation {
         g[8] = -(v[2] * (dt[(1, 2)] * a[1] + dt[(2, 2)] * a[2]));
         (n, g)
     }
-
-    /// `∂|a|/∂x` for a reading: how the noise of a pose mean propagates to its residual.
-    pub(crate) fn magnitude_grad_in_x(&self, x: &[f64; 3]) -> Vector3<f64> {
-        let a = self.m * (Vector3::from(*x) - self.offset);
-        let n = a.norm();
-        if n > 0.0 {
-            self.m.transpose() * (a / n)
-        } else {
-            Vector3::zeros()
-        }
-    }
 }
 
 #[cfg(test)]

@@ -591,14 +591,7 @@ fn incremental_refit_falls_back_and_refuses_garbage() {
 /// faces-then-edges order, and its first ten must already determine them.
 #[test]
 fn design_order_beats_the_fixed_order() {
-    let ideal = Params {
-        offset: [0.0; 3],
-        scale: [1.0; 3],
-        phi_rad: std::f64::consts::FRAC_PI_2,
-        psi_rad: std::f64::consts::FRAC_PI_2,
-        theta_rad: std::f64::consts::FRAC_PI_2,
-    };
-    let lin = Linearisation::new(&ideal).unwrap();
+    let lin = Linearisation::new(&Params::identity()).unwrap();
     let t: [f64; 9] = std::array::from_fn(|k| match k {
         0..=2 => 0.005 / 9.80665,
         3..=5 => 5e-4,

@@ -1,14 +1,14 @@
-//! Fit latency, side by side with the Rust peer `imu-calib` (0.3) on the same pose means.
+//! Fit latency on 30 pose means: cold fit, refit after one more pose, warm restart, full report.
 //!
-//! `cargo bench --bench fit`. Before timing it prints an accuracy table: both solvers on the
-//! same 30 poses in m/s² (where imu-calib's identity start is close) and in raw 16-bit counts,
-//! uncentred (where it is not) and centred (what imu-calib needs).
+//! `cargo bench --bench fit`. Before timing it prints the fit's accuracy on the same 30 poses
+//! in m/s² and in raw 16-bit counts. The side-by-side with the Rust peer `imu-calib` is not
+//! built here: imu-calib needs nalgebra 0.35, the core's reference solver in tests
+//! (`levenberg-marquardt`) needs 0.34, and the lock carries one nalgebra.
 
 use accelcal::fit::{calibrate, fit, FitOptions, Refit};
 use accelcal::model::Params;
 use accelcal::pose::Pose;
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
-use imu_calib::estimate::{estimate_accel_intrinsics, AccelParametrization, StaticPose};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -73,24 +73,6 @@ fn poses(p: &Params, n: usize, seed: u64) -> Vec<Pose> {
         .collect()
 }
 
-fn peer_poses(ps: &[Pose], centre: [f64; 3]) -> Vec<StaticPose> {
-    ps.iter()
-        .map(|p| StaticPose {
-            accel_mean: [
-                p.mean[0] - centre[0],
-                p.mean[1] - centre[1],
-                p.mean[2] - centre[2],
-            ],
-            gyro_mean: [0.0; 3],
-            accel_std: p.var.map(f64::sqrt),
-            gyro_std: [0.0; 3],
-            samples: p.n as usize,
-            start_time: 0.0,
-            end_time: 1.0,
-        })
-        .collect()
-}
-
 /// RMS of |a| − g over the poses for a calibration.
 fn rms(p: &Params, ps: &[Pose]) -> f64 {
     let c = p.calibration().unwrap();
@@ -112,34 +94,6 @@ fn accuracy_table() {
             ours.map(|v| format!("{v:.2e} m/s²"))
                 .unwrap_or("failed".into())
         );
-        let r = estimate_accel_intrinsics(
-            &peer_poses(&ps, [0.0; 3]),
-            G,
-            AccelParametrization::ScaleMisalignmentBias,
-        );
-        println!(
-            "  {label:11} imu-calib (as given) RMS |a|−g = {}",
-            match r {
-                // imu-calib's own RMS is over the same poses and the same residual.
-                Ok(e) => format!("{:.2e} m/s² (no error reported)", e.rms_residual),
-                Err(e) => format!("error: {e}"),
-            }
-        );
-        if counts {
-            let c = [32768.0; 3];
-            let r = estimate_accel_intrinsics(
-                &peer_poses(&ps, c),
-                G,
-                AccelParametrization::ScaleMisalignmentBias,
-            );
-            println!(
-                "  {label:11} imu-calib (centred)  RMS |a|−g = {}",
-                match r {
-                    Ok(e) => format!("{:.2e} m/s²", e.rms_residual),
-                    Err(e) => format!("error: {e}"),
-                }
-            );
-        }
     }
 }
 
@@ -148,20 +102,10 @@ fn benches(c: &mut Criterion) {
     let t = truth(false);
     let ps = poses(&t, 31, 2);
     let thirty = &ps[..30];
-    let peer = peer_poses(thirty, [0.0; 3]);
     let (prev, _) = calibrate(thirty, G, None).unwrap();
     let mut g = c.benchmark_group("fit_30_poses");
     g.bench_function("accelcal_cold", |b| {
         b.iter(|| calibrate(black_box(thirty), G, None))
-    });
-    g.bench_function("imu_calib_cold", |b| {
-        b.iter(|| {
-            estimate_accel_intrinsics(
-                black_box(&peer),
-                G,
-                AccelParametrization::ScaleMisalignmentBias,
-            )
-        })
     });
     // The refit the issue asks for: a converged 30-pose fit takes a 31st pose and reports the
     // new parameters and σ. The state is cloned outside the timed part.

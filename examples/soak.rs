@@ -19,6 +19,7 @@
 //! `client_queue = 64` (so the stalled client is dropped early).
 
 use accelcal::params_doc::ParamsDoc;
+use accelcal::params_file::ParamsDocFile;
 use accelcal::simulate::encode::text_line;
 use accelcal::simulate::script::ScriptSpec;
 use accelcal::simulate::sink::replace_symlink;

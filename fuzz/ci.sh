@@ -12,7 +12,8 @@ if ! cargo fuzz --version >/dev/null 2>&1; then
   cargo install cargo-fuzz --locked
 fi
 
-cargo fuzz build -s none
+# `shell`: the targets for the readers that live in the binary (see Cargo.toml).
+cargo fuzz build -s none --features shell
 ./seed-corpus.sh corpus
 
 logs=$(mktemp -d)
@@ -20,7 +21,7 @@ trap 'rm -rf "$logs"' EXIT
 status=0
 for t in $(cargo fuzz list); do
   echo "== $t (${SECONDS_EACH}s)"
-  if ! cargo fuzz run -s none "$t" "corpus/$t" -- \
+  if ! cargo fuzz run -s none --features shell "$t" "corpus/$t" -- \
       -max_total_time="$SECONDS_EACH" -rss_limit_mb=512 -timeout=5 -print_final_stats=1 \
       2>"$logs/$t.log"; then
     echo "FAIL: $t"; tail -n 40 "$logs/$t.log"; status=1

@@ -6,7 +6,10 @@
 #   4. cargo bench --bench still     stillness detector alone
 #   5. `accelcal fit` on a BENCH_LINES-line text log from the simulator, under
 #      /usr/bin/time -v, next to `wc -l` on the same file (the floor for reading the bytes).
-# and prints one summary table at the end.
+# and prints one summary table at the end. Every criterion row of the summary is in BENCHES
+# below; before anything runs the script checks that each is defined (`cargo bench -- --list`)
+# and fails if one is not, and afterwards it fails if one did not produce an estimate in this
+# run.
 #
 # Usage: scripts/bench.sh            (10 M lines; about 1 GB of temporary disk in BENCH_DIR)
 #        BENCH_LINES=1000000 scripts/bench.sh
@@ -24,8 +27,41 @@ mkdir -p "$DIR"
 CRIT=$(cargo metadata --format-version 1 --no-deps \
   | sed -n 's/.*"target_directory":"\([^"]*\)".*/\1/p')/criterion
 
+# bench target | criterion id (group/name) | label in the summary
+BENCHES=(
+  "fit|fit_30_poses/accelcal_cold|fit: accelcal cold, 30 poses"
+  "fit|fit_30_poses/imu_calib_cold|fit: imu-calib estimate_accel_intrinsics"
+  "fit|fit_30_poses/accelcal_refit_one_more_pose|fit: accelcal refit (+1 pose, 30 → 31)"
+  "fit|fit_30_poses/accelcal_refit_20_poses_from_10|fit: accelcal refit, 10 → 30 poses (20 pushes)"
+  "fit|fit_30_poses/accelcal_warm_restart_31_poses|fit: accelcal warm restart, 31 poses"
+  "fit|fit_30_poses/accelcal_full_report|fit: accelcal full report"
+  "pipeline|core/text_no_fit|core: text_no_fit"
+  "pipeline|core/text_with_refits|core: text_with_refits"
+  "pipeline|core/witmotion_no_fit|core: witmotion_no_fit"
+  "pipeline|core/witmotion_with_refits|core: witmotion_with_refits"
+  "decode|decode/text_t_x_y_z|decode: text t,x,y,z"
+  "decode|decode/witmotion_0x51|decode: WitMotion 0x51"
+  "still|still/push|still: detector push"
+)
+TARGETS=(fit pipeline decode still)
+STAMP=$DIR/bench.start
+: > "$STAMP"
+
 if [ -z "${BENCH_SKIP_CRITERION:-}" ]; then
-  for b in fit pipeline decode still; do
+  # Every benchmark the summary names must exist before an hour is spent running the others.
+  for b in "${TARGETS[@]}"; do
+    cargo bench --quiet --bench "$b" -- --list 2>/dev/null > "$DIR/list-$b.txt"
+  done
+  missing=0
+  for row in "${BENCHES[@]}"; do
+    IFS='|' read -r target id _ <<< "$row"
+    if ! grep -qxF "$id: benchmark" "$DIR/list-$target.txt"; then
+      echo "bench.sh: benches/$target.rs defines no benchmark $id" >&2
+      missing=1
+    fi
+  done
+  [ "$missing" -eq 0 ] || exit 1
+  for b in "${TARGETS[@]}"; do
     echo "== cargo bench --bench $b" | tee -a "$LOG"
     cargo bench --quiet --bench "$b" 2>&1 | tee -a "$LOG"
   done
@@ -50,13 +86,19 @@ wc -l "$LOGFILE" > /dev/null # page cache warm for both timed runs
   echo "accelcal fit failed:"; cat "$DIR/fit.out"; exit 1; }
 tail -n 20 "$DIR/fit.out" | tee -a "$LOG"
 
-python3 - "$CRIT" "$DIR" "$LINES" "$(stat -c %s "$LOGFILE")" <<'PY'
+python3 - "$CRIT" "$DIR" "$LINES" "$(stat -c %s "$LOGFILE")" "${BENCH_SKIP_CRITERION:-}" \
+  "${BENCHES[@]}" <<'PY'
 import json, os, re, sys
-crit, d, lines, size = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+crit, d, lines, size, skip = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
+benches = [r.split("|") for r in sys.argv[6:]]
+start = os.path.getmtime(os.path.join(d, "bench.start"))
 
-def est(group, name):
-    p = os.path.join(crit, group, name, "new")
+def est(cid):
+    """Median (ns) and elements per iteration of a benchmark run by this invocation."""
+    p = os.path.join(crit, *cid.split("/"), "new")
     try:
+        if os.path.getmtime(os.path.join(p, "estimates.json")) < start:
+            return None, None  # left over from an earlier run
         e = json.load(open(os.path.join(p, "estimates.json")))
         b = json.load(open(os.path.join(p, "benchmark.json")))
     except OSError:
@@ -68,27 +110,22 @@ def est(group, name):
 def t(ns):
     return f"{ns/1e3:.1f} µs" if ns < 1e6 else f"{ns/1e6:.2f} ms"
 
-rows = []
-def crow(group, name, label):
-    ns, elems = est(group, name)
+rows, medians, not_run = [], {}, []
+for _target, cid, label in ([] if skip else benches):
+    ns, elems = est(cid)
     if ns is None:
-        rows.append((label, "not run", ""))
-        return None
+        not_run.append(cid)
+        rows.append((label, "NOT RUN", ""))
+        continue
+    medians[cid] = ns
     rate = f"{elems / (ns * 1e-9) / 1e6:.1f} M frames/s" if elems else ""
     rows.append((label, t(ns), rate))
-    return ns
-
-a = crow("fit_30_poses", "accelcal_cold", "fit: accelcal cold, 30 poses")
-i = crow("fit_30_poses", "imu_calib_cold", "fit: imu-calib estimate_accel_intrinsics")
+    if cid == "fit_30_poses/accelcal_refit_20_poses_from_10":
+        rows.append(("  per pose (÷ 20)", t(ns / 20), ""))
+a = medians.get("fit_30_poses/accelcal_cold")
+i = medians.get("fit_30_poses/imu_calib_cold")
 if a and i:
     rows.append(("fit: imu-calib / accelcal", f"{i / a:.1f}×", ""))
-crow("fit_30_poses", "accelcal_warm_one_more_pose", "fit: accelcal warm refit (+1 pose)")
-crow("fit_30_poses", "accelcal_full_report", "fit: accelcal full report")
-for n in ["text_no_fit", "text_with_refits", "witmotion_no_fit", "witmotion_with_refits"]:
-    crow("core", n, f"core: {n}")
-crow("decode", "text_t_x_y_z", "decode: text t,x,y,z")
-crow("decode", "witmotion_0x51", "decode: WitMotion 0x51")
-crow("still", "push", "still: detector push")
 
 def gnu_time(path):
     txt = open(path).read()
@@ -109,4 +146,7 @@ print("\n== summary")
 print(f"{'what':<{w}}  {'median / time':<{w2}}  throughput")
 for r in rows:
     print(f"{r[0]:<{w}}  {r[1]:<{w2}}  {r[2]}")
+if not_run:
+    print(f"bench.sh: no estimate from this run for: {', '.join(not_run)}", file=sys.stderr)
+    sys.exit(1)
 PY

@@ -41,21 +41,41 @@ pub struct Comparison {
     pub max_sigma: f64,
     /// Every parameter within `max_sigma` σ (or exactly equal where there is no σ).
     pub within: bool,
+    /// Largest worst-case `||a| − g|` that passes, relative to `g`.
+    pub max_error_rel: f64,
+    /// The worst-case error is within `max_error_rel · g`.
+    pub error_ok: bool,
 }
+
+/// The default `--max-error`: 0.1 % of g in the worst direction.
+pub const DEFAULT_MAX_ERROR_REL: f64 = 1e-3;
 
 /// An error that is zero up to rounding passes without a σ: identical documents agree.
 fn negligible(err: f64, truth: f64) -> bool {
     err.abs() <= 1e-12 * truth.abs().max(1.0)
 }
 
-/// Compare an estimate with the truth; the `g` is the truth's (the world the data came from).
-///
-/// Both are first brought to positive scales (ERRATA 5): an estimate with a flipped axis sign
-/// is the same calibration of `|a|`, and should not be reported as a 200 % scale error.
+/// [`compare_with`] at the default absolute limit ([`DEFAULT_MAX_ERROR_REL`]).
 pub fn compare(
     truth: &ParamsDoc,
     estimate: &ParamsDoc,
     max_sigma: f64,
+) -> Result<Comparison, ModelError> {
+    compare_with(truth, estimate, max_sigma, DEFAULT_MAX_ERROR_REL)
+}
+
+/// Compare an estimate with the truth; the `g` is the truth's (the world the data came from).
+/// Two tests: every parameter within `max_sigma` of its own σ, and the worst-case error of
+/// `|a|` over all directions within `max_error_rel · g`. The second does not trust σ: a fit
+/// whose σ are inflated by the same misfit that makes it wrong passes the first, not this one.
+///
+/// Both are first brought to positive scales (ERRATA 5): an estimate with a flipped axis sign
+/// is the same calibration of `|a|`, and should not be reported as a 200 % scale error.
+pub fn compare_with(
+    truth: &ParamsDoc,
+    estimate: &ParamsDoc,
+    max_sigma: f64,
+    max_error_rel: f64,
 ) -> Result<Comparison, ModelError> {
     let tp = truth.params().with_positive_scales();
     let ep = estimate.params().with_positive_scales();
@@ -81,12 +101,15 @@ pub fn compare(
         .collect();
     let worst = worst_abs_a_error(&tp, &ep, truth.g)?;
     let within = params.iter().all(|p| p.ok);
+    let error_ok = worst.max_abs_error <= max_error_rel * truth.g;
     Ok(Comparison {
         params,
         worst,
         g: truth.g,
         max_sigma,
         within,
+        max_error_rel,
+        error_ok,
     })
 }
 
@@ -189,7 +212,34 @@ pub fn worst_abs_a_error(truth: &Params, est: &Params, g: f64) -> Result<WorstCa
 }
 
 impl Comparison {
+    /// Both tests pass: within σ, and within the absolute limit.
+    pub fn passed(&self) -> bool {
+        self.within && self.error_ok
+    }
+
+    /// One line on the absolute test: the worst error against its limit.
+    pub fn error_verdict(&self) -> String {
+        let pct = 100.0 * self.worst.max_abs_error / self.g;
+        let lim = 100.0 * self.max_error_rel;
+        if self.error_ok {
+            format!("worst-case error {pct:.4} % of g ≤ {lim} %")
+        } else {
+            format!("worst-case error {pct:.4} % of g > {lim} % (NOT within the absolute limit)")
+        }
+    }
+
+    /// Both tests, e.g. "FAIL: within 4 σ; worst-case error 4.0000 % of g > 0.1 % (…)".
     pub fn verdict(&self) -> String {
+        format!(
+            "{}: {}; {}",
+            if self.passed() { "pass" } else { "FAIL" },
+            self.sigma_verdict(),
+            self.error_verdict()
+        )
+    }
+
+    /// One line on the σ test.
+    pub fn sigma_verdict(&self) -> String {
         if self.within {
             format!("within {} σ", self.max_sigma)
         } else {
@@ -218,6 +268,9 @@ impl Comparison {
             "g": self.g,
             "max_sigma": self.max_sigma,
             "within": self.within,
+            "max_error_rel": self.max_error_rel,
+            "error_ok": self.error_ok,
+            "passed": self.passed(),
             "verdict": self.verdict(),
         })
     }

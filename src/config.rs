@@ -33,6 +33,10 @@ pub struct Config {
     pub record: Option<Record>,
     #[serde(default)]
     pub log: Log,
+    #[serde(default)]
+    pub accept: Option<crate::accept::AcceptLimits>,
+    #[serde(default)]
+    pub archive: Option<crate::archive::ArchiveConfig>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -80,6 +84,18 @@ pub struct Input {
     /// A recorded log to replay instead of a port.
     #[serde(default)]
     pub file: Option<PathBuf>,
+    /// A phone running phyphox with remote access on, instead of a port: `http://PHONE:8080`.
+    #[serde(default)]
+    pub phyphox: Option<String>,
+    /// phyphox: seconds between two polls of the phone.
+    #[serde(default)]
+    pub poll_interval_s: Option<f64>,
+    /// phyphox: a request the phone has not answered in this many seconds fails.
+    #[serde(default)]
+    pub phyphox_timeout_s: Option<f64>,
+    /// phyphox: start the measurement (`/control?cmd=start`) when the phone is paused.
+    #[serde(default)]
+    pub autostart: bool,
     #[serde(default)]
     pub pace: Pace,
     /// File or stdin: exit when the input ends (after the last pose is saved).
@@ -99,6 +115,8 @@ pub struct Input {
     /// Longest wait between reopen attempts after an unplug (seconds, ≤ 1).
     #[serde(default = "default_reconnect_max_s")]
     pub reconnect_max_s: f64,
+    /// Not needed with `phyphox` (its samples are structured).
+    #[serde(default = "default_format")]
     pub format: Format,
     #[serde(default)]
     pub columns: Option<Columns>,
@@ -108,10 +126,16 @@ pub struct Input {
     pub time_unit: Option<TimeUnit>,
     #[serde(default)]
     pub label: Option<String>,
+    /// Text streams: a regex whose first group is the unit's identity, e.g. `^# id: (\\S+)`.
+    #[serde(default)]
+    pub id_line: Option<String>,
 }
 
 fn yes() -> bool {
     true
+}
+fn default_format() -> Format {
+    Format::Text
 }
 fn default_baud() -> u32 {
     115_200
@@ -122,8 +146,8 @@ fn default_data_bits() -> u8 {
 fn default_stop_bits() -> u8 {
     1
 }
-/// Half a second: a replugged device is back in use within ~0.5 s (the issue asks for ≤ 1 s),
-/// and two opens a second on a missing path cost nothing.
+/// Half a second: a replugged device is back in use within ~0.5 s (a person replugging
+/// expects it within a second), and two opens a second on a missing path cost nothing.
 fn default_reconnect_max_s() -> f64 {
     0.5
 }
@@ -164,6 +188,13 @@ pub struct Output {
     /// Lines queued per client before a client that does not read is dropped.
     #[serde(default = "default_client_queue")]
     pub client_queue: usize,
+    /// Serve `tcp` on an address other than loopback. The event stream has no authentication,
+    /// so exposing it takes this explicit `true`; the daemon warns at start when it is used.
+    #[serde(default)]
+    pub allow_remote: bool,
+    /// One parameters document per unit, `<dir>/<device>.json`.
+    #[serde(default)]
+    pub dir: Option<PathBuf>,
 }
 
 fn default_client_queue() -> usize {
@@ -226,6 +257,8 @@ pub enum Source {
     },
     File(PathBuf),
     Stdin,
+    /// A phone running phyphox (`[input] phyphox = URL`).
+    Phyphox(String),
 }
 
 impl Source {
@@ -239,6 +272,7 @@ impl Source {
             ),
             Source::File(p) => format!("file:{}", p.display()),
             Source::Stdin => "stdin".into(),
+            Source::Phyphox(url) => format!("phyphox:{url}"),
         }
     }
 }
@@ -392,6 +426,10 @@ impl Config {
             err_at(offset, key, message)
         })?;
         cfg.resolve_paths(base);
+        cfg.check_collisions().map_err(|(key, message)| {
+            let offset = find_key(text, &key).unwrap_or(0);
+            err_at(offset, key, message)
+        })?;
         Ok(cfg)
     }
 
@@ -402,6 +440,7 @@ impl Config {
             i.port.is_some(),
             i.vid.is_some() || i.pid.is_some(),
             i.file.is_some(),
+            i.phyphox.is_some(),
         ]
         .iter()
         .filter(|b| **b)
@@ -409,14 +448,15 @@ impl Config {
         if n == 0 {
             return Err((
                 "input.port".into(),
-                "missing: give `port` (a device path or \"-\" for stdin), `vid` and `pid`, or `file`"
+                "missing: give `port` (a device path or \"-\" for stdin), `vid` and `pid`, `file`, \
+                 or `phyphox`"
                     .into(),
             ));
         }
         if n > 1 {
             return Err((
                 "input.port".into(),
-                "give only one of `port`, `vid`/`pid` and `file`".into(),
+                "give only one of `port`, `vid`/`pid`, `file` and `phyphox`".into(),
             ));
         }
         if i.vid.is_some() != i.pid.is_some() {
@@ -452,7 +492,11 @@ impl Config {
                 return Err(("input.rate_hz".into(), "must be > 0".into()));
             }
         }
+        if let Some(e) = crate::io::phyphox::validate_input(i) {
+            return Err(e);
+        }
         match i.format {
+            Format::Text if i.phyphox.is_some() => {}
             Format::Text => {
                 if i.columns.is_none() {
                     return Err((
@@ -462,8 +506,8 @@ impl Config {
                 }
             }
             Format::Witmotion => {
-                // `columns` is tolerated (the daemon warns): the issue lists it among the keys
-                // every config has, and a rig switching format keeps its file otherwise intact.
+                // `columns` is tolerated (the daemon warns): it is among the keys every text
+                // config has, and a rig switching format keeps its file otherwise intact.
                 for (k, set) in [
                     ("time_unit", i.time_unit.is_some()),
                     ("label", i.label.is_some()),
@@ -480,6 +524,7 @@ impl Config {
                 "pace = \"rate\" needs `rate_hz`".into(),
             ));
         }
+        self.check_ranges()?;
         self.still
             .validate()
             .map_err(|m| ("still".to_string(), m))?;
@@ -528,6 +573,129 @@ impl Config {
                 "must be error, warn, info, debug or trace".into(),
             ));
         }
+        crate::rig::validate_config(self)
+    }
+
+    /// The range of every numeric key (the README's configuration table lists them). A value
+    /// outside is a typo or a trap: a negative σ target always counts as met, `folds = 0` has
+    /// no held-out check, `client_queue = 1` drops every client at the first fit and `1e11`
+    /// never drops a stalled one, NaN passes every comparison.
+    fn check_ranges(&self) -> Result<(), (String, String)> {
+        let i = &self.input;
+        int("input.baud", i.baud.into(), 1, 4_000_000, "")?;
+        if let Some(r) = i.rate_hz {
+            real("input.rate_hz", r, Open(0.0), 100_000.0, " Hz")?;
+        }
+        let s = &self.still;
+        real("still.window_s", s.window_s, Open(0.0), 60.0, " s")?;
+        real("still.min_hold_s", s.min_hold_s, Closed(0.0), 600.0, " s")?;
+        real("still.k", s.k, Open(0.0), 1e6, "")?;
+        if let Some(a) = s.abs_threshold {
+            real("still.abs_threshold", a, Open(0.0), f64::MAX, " raw units²")?;
+        }
+        real("still.trim_s", s.trim_s, Closed(0.0), 60.0, " s")?;
+        let p = &self.poses;
+        real("poses.merge_deg", p.merge_deg, Closed(0.0), 90.0, "°")?;
+        real("poses.same_deg", p.same_deg, Closed(0.0), 90.0, "°")?;
+        real("poses.cover_deg", p.cover_deg, Open(0.0), 90.0, "°")?;
+        let f = &self.fit;
+        if let Some(h) = f.height_m {
+            real("fit.height_m", h, Closed(-1_000.0), 20_000.0, " m")?;
+        }
+        if let Some(n) = f.min_poses {
+            int(
+                "fit.min_poses",
+                n as u64,
+                10,
+                100_000,
+                " (the fit needs 10)",
+            )?;
+        }
+        if let Some(o) = f.outlier_sigma {
+            real("fit.outlier_sigma", o, Closed(1.0), 100.0, "")?;
+        }
+        if let Some(k) = f.folds {
+            int("fit.folds", k as u64, 2, 1_000, "")?;
+        }
+        if let Some(m) = f.max_iterations {
+            int("fit.max_iterations", m.into(), 1, 100_000, "")?;
+        }
+        let t = &self.targets;
+        real(
+            "targets.sigma_offset_ms2",
+            t.sigma_offset_ms2,
+            Open(0.0),
+            10.0,
+            " m/s²",
+        )?;
+        real(
+            "targets.sigma_scale_rel",
+            t.sigma_scale_rel,
+            Open(0.0),
+            1.0,
+            "",
+        )?;
+        real(
+            "targets.sigma_angle_deg",
+            t.sigma_angle_deg,
+            Open(0.0),
+            90.0,
+            "°",
+        )?;
+        real("targets.holdout_rel", t.holdout_rel, Open(0.0), 1.0, "")?;
+        let o = &self.output;
+        int(
+            "output.client_queue",
+            o.client_queue as u64,
+            16,
+            1_000_000,
+            " lines",
+        )?;
+        if let Some(a) = o
+            .tcp
+            .as_deref()
+            .and_then(|t| t.parse::<std::net::SocketAddr>().ok())
+        {
+            if !a.ip().is_loopback() && !o.allow_remote {
+                return Err((
+                    "output.tcp".into(),
+                    format!(
+                        "{a} is not a loopback address; the event stream has no authentication: \
+                         use 127.0.0.1, or set `allow_remote = true` in [output]"
+                    ),
+                ));
+            }
+        }
+        if let Some(r) = &self.record {
+            int("record.max_bytes", r.max_bytes, 4096, 1 << 40, " bytes")?;
+            int("record.keep", r.keep.into(), 0, 1_000, "")?;
+        }
+        Ok(())
+    }
+
+    /// Two keys naming one file would overwrite each other: the state with the parameters
+    /// (after a kill -9 the poses are gone), or the recording appended to the file being
+    /// replayed and read back. Checked on the resolved paths.
+    fn check_collisions(&self) -> Result<(), (String, String)> {
+        let mut files: Vec<(&str, &Path)> = Vec::new();
+        if let Some(f) = &self.input.file {
+            files.push(("input.file", f));
+        }
+        if let Some(f) = &self.output.file {
+            files.push(("output.file", f));
+        }
+        files.push(("state.path", &self.state.path));
+        if let Some(r) = &self.record {
+            files.push(("record.path", &r.path));
+        }
+        for (k, (key, path)) in files.iter().enumerate() {
+            if let Some((first, _)) = files[..k].iter().find(|(_, p)| same_file(p, path)) {
+                return Err((
+                    key.to_string(),
+                    format!("{} is also {first}: give each its own file", path.display()),
+                ));
+            }
+        }
         Ok(())
     }
 
@@ -555,11 +723,14 @@ impl Config {
         if let Some(r) = self.record.as_mut() {
             fix(&mut r.path);
         }
+        crate::rig::resolve_paths(self, base);
     }
 
     pub fn source(&self) -> Source {
         let i = &self.input;
-        if let Some(f) = &i.file {
+        if let Some(url) = &i.phyphox {
+            Source::Phyphox(url.trim_end_matches('/').to_string())
+        } else if let Some(f) = &i.file {
             Source::File(f.clone())
         } else if let (Some(vid), Some(pid)) = (i.vid, i.pid) {
             Source::Usb {
@@ -631,6 +802,7 @@ impl Config {
             min_poses: self.min_poses(),
             targets: self.targets.clone(),
             g_source: self.gravity().describe(),
+            accept: self.accept.clone(),
             // A daemon takes the stream as it comes; time windows are for `fit` on a log.
             window: Default::default(),
         }
@@ -638,6 +810,53 @@ impl Config {
 }
 
 /// Byte offset of `key = …` for a dotted path `table.key`, inside that table.
+/// The lower end of a range: excluded (`(0, …]`) or included (`[0, …]`).
+#[derive(Clone, Copy)]
+enum Low {
+    Open(f64),
+    Closed(f64),
+}
+use Low::{Closed, Open};
+
+/// `v` within the range, and a real number (NaN and infinities fail).
+fn real(key: &str, v: f64, lo: Low, hi: f64, unit: &str) -> Result<(), (String, String)> {
+    let (ok_lo, lo_text) = match lo {
+        Open(l) => (v > l, format!("({l}")),
+        Closed(l) => (v >= l, format!("[{l}")),
+    };
+    if v.is_finite() && ok_lo && v <= hi {
+        return Ok(());
+    }
+    let hi_text = if hi == f64::MAX {
+        "∞)".to_string()
+    } else {
+        format!("{hi}]")
+    };
+    Err((
+        key.to_string(),
+        format!("{v} is outside {lo_text}, {hi_text}{unit}"),
+    ))
+}
+
+fn int(key: &str, v: u64, lo: u64, hi: u64, note: &str) -> Result<(), (String, String)> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err((key.to_string(), format!("{v} is outside {lo}..={hi}{note}")))
+    }
+}
+
+/// The same file: equal resolved paths, or (when both exist) the same file on disk.
+fn same_file(a: &Path, b: &Path) -> bool {
+    if a == b {
+        return true;
+    }
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    }
+}
+
 fn find_key(text: &str, path: &str) -> Option<usize> {
     let (table, key) = path.rsplit_once('.')?;
     let mut off = 0;
@@ -760,6 +979,10 @@ mod example {
             "pid",
             "serial",
             "file",
+            "phyphox",
+            "poll_interval_s",
+            "phyphox_timeout_s",
+            "autostart",
             "pace",
             "exit_on_eof",
             "baud",
@@ -795,6 +1018,7 @@ mod example {
             "socket",
             "tcp",
             "client_queue",
+            "allow_remote",
             "path",
             "max_bytes",
             "keep",

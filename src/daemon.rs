@@ -1,26 +1,45 @@
 //! `accelcal run`: the core on a live port, for months, unattended (modelled on gpsd).
 //!
 //! One task owns the [`Core`] and everything that mutates with it; the port, the listeners,
-//! each client and each output file have their own tasks, so nothing slow — a disk, a client,
-//! a device being replugged — can stall the pipeline. The invariants:
+//! each client, each output file and the raw recording have their own tasks or threads, so
+//! nothing slow — a disk, a client, a device being replugged — can stall the pipeline. The
+//! invariants:
 //! - a captured pose is never lost: the pose set is saved (atomically) after every change,
 //!   reloaded at start, and an unplug or shutdown first finalises a hold in progress;
+//! - what clients are told is on disk: events from a change of the pose set onwards are held
+//!   back until the state file holding it is written (or the write failed — then the status
+//!   says so), so a crash can never leave a client with a pose the restart does not have;
 //! - the parameters file is replaced atomically on each published fit, never torn;
-//! - a client that does not read is dropped, not waited for.
+//! - a run whose last state or parameters could not be written ends with an error, not 0;
+//! - a client that does not read is dropped, not waited for; one that hangs up is freed at once.
 
 use crate::config::Config;
-use crate::io::atomic::{LockFile, Persisted};
-use crate::io::record::Recorder;
+use crate::io::atomic::{LockFile, Outcome, Persisted};
+use crate::io::record::RecorderTask;
 use crate::io::serial::{self, InputMsg, InputSpec};
-use crate::io::socket::{self, Client, Hub, Listener};
-use crate::io::state::StateFile;
+use crate::io::socket::{self, Admission, Hub, HubMsg, Listener};
+use crate::io::state::{Loaded, StateFile};
+use crate::params_file::ParamsDocFile;
 use crate::pipeline::{Core, Event, PoseAction};
 use crate::pose::Pose;
-use std::path::PathBuf;
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, SystemTime};
 use tokio::signal::unix::{signal, Signal, SignalKind};
 use tokio::sync::{mpsc, watch};
+
+/// First wait before restarting an input task that died (panicked); doubled per death up to
+/// [`INPUT_RESTART_MAX`], and back to this after a task that lived [`INPUT_RESTART_RESET`].
+pub const INPUT_RESTART_FIRST: Duration = Duration::from_millis(100);
+pub const INPUT_RESTART_MAX: Duration = Duration::from_secs(30);
+pub const INPUT_RESTART_RESET: Duration = Duration::from_secs(60);
+
+/// The run ended but its last state or parameters are not on disk: exit non-zero so that
+/// whoever ran it (systemd, a script) knows.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct NotSaved(pub String);
 
 /// How the daemon is embedded.
 #[derive(Debug, Default)]
@@ -37,13 +56,16 @@ pub struct Options {
 }
 
 /// Runs until SIGTERM/SIGINT, `shutdown`, or the end of a file/stdin input with
-/// `exit_on_eof`. Errors are start-up errors (bad state file, socket cannot be bound); once
-/// running, I/O trouble is logged and retried, never fatal.
+/// `exit_on_eof`. Errors are start-up errors (bad state file, socket cannot be bound, an output
+/// directory that cannot be written) or [`NotSaved`] at the end; once running, I/O trouble is
+/// logged and retried, never fatal.
 pub async fn run(cfg: Config, opts: Options) -> anyhow::Result<()> {
-    let mut d = Daemon::start(cfg, opts.fresh).await?;
+    // Handlers first: a SIGTERM during start-up (which waits for the first state write) is
+    // then a clean stop once started, not the default action's abrupt exit.
     let mut sighup = opt_signal(opts.signals, SignalKind::hangup())?;
     let mut sigterm = opt_signal(opts.signals, SignalKind::terminate())?;
     let mut sigint = opt_signal(opts.signals, SignalKind::interrupt())?;
+    let mut d = Daemon::start(cfg, opts.fresh).await?;
     let mut shutdown = opts.shutdown;
     let mut watchdog = sd_notify::watchdog_enabled().map(|t| {
         let mut i = tokio::time::interval((t / 2).max(Duration::from_millis(100)));
@@ -51,8 +73,9 @@ pub async fn run(cfg: Config, opts: Options) -> anyhow::Result<()> {
         i
     });
     loop {
+        let restart_at = d.input_restart_at;
         tokio::select! {
-            m = d.input_rx.recv(), if !d.input_ended => match m {
+            m = d.input_rx.recv(), if !d.input_ended && restart_at.is_none() => match m {
                 Some(m) => {
                     if d.on_input(m) {
                         break;
@@ -63,13 +86,14 @@ pub async fn run(cfg: Config, opts: Options) -> anyhow::Result<()> {
                         tokio::task::yield_now().await;
                     }
                 }
-                None => {
-                    // The input task ended without `End` (it panicked): start it again.
-                    tracing::error!("input task ended unexpectedly; restarting it");
-                    d.restart_input();
-                }
+                None => d.input_died().await,
             },
-            Some(c) = d.joins_rx.recv() => d.hub.add(c),
+            _ = sleep_until(restart_at) => {
+                d.input_restart_at = None;
+                d.restart_input();
+            }
+            Some(m) = d.hub_rx.recv() => d.hub.handle(m),
+            Ok(()) = d.state_outcome.changed() => d.on_saved(),
             _ = recv(&mut sighup) => {
                 match &opts.config_path {
                     Some(p) => d.reload(p).await,
@@ -84,10 +108,15 @@ pub async fn run(cfg: Config, opts: Options) -> anyhow::Result<()> {
             }
         }
     }
-    d.stop().await;
-    Ok(())
+    d.stop().await
 }
 
+async fn sleep_until(t: Option<tokio::time::Instant>) {
+    match t {
+        Some(t) => tokio::time::sleep_until(t).await,
+        None => std::future::pending().await,
+    }
+}
 fn opt_signal(on: bool, k: SignalKind) -> std::io::Result<Option<Signal>> {
     if on {
         signal(k).map(Some)
@@ -158,18 +187,35 @@ struct Daemon {
     device: String,
     input: tokio::task::JoinHandle<()>,
     input_rx: mpsc::Receiver<InputMsg>,
-    joins_tx: mpsc::UnboundedSender<Client>,
-    joins_rx: mpsc::UnboundedReceiver<Client>,
+    input_started: tokio::time::Instant,
+    input_backoff: Duration,
+    input_restart_at: Option<tokio::time::Instant>,
+    hub_tx: mpsc::UnboundedSender<HubMsg>,
+    hub_rx: mpsc::UnboundedReceiver<HubMsg>,
     hub: Hub,
-    listeners: Vec<Listener>,
+    admission: Arc<Admission>,
+    unix: Option<(PathBuf, Listener)>,
+    tcp: Option<(String, Listener)>,
     state: Persisted,
-    saved_poses: Vec<Pose>,
+    state_outcome: watch::Receiver<Outcome>,
+    /// Pose count of each queued state write, by sequence number, until it is settled.
+    state_counts: VecDeque<(u64, usize)>,
+    /// Poses in the last state write that reached the disk.
+    saved_count: usize,
+    /// The pose set last handed to the state writer.
+    queued_poses: Option<Vec<Pose>>,
+    /// Events waiting for the state write with that sequence number.
+    held: VecDeque<(u64, Event)>,
     params: Option<Persisted>,
-    recorder: Option<Recorder>,
+    recorder: Option<RecorderTask>,
     connection: Connection,
+    /// What is probably wrong, for the status and the log (a state file set aside, a state
+    /// that cannot be written).
+    problems: Vec<String>,
     ready: bool,
     events: Vec<Event>,
     input_ended: bool,
+    rig: crate::rig::Rig,
     _lock: LockFile,
 }
 
@@ -180,36 +226,59 @@ fn params_writer(cfg: &Config) -> Option<Persisted> {
         .map(|p| Persisted::new(p.clone(), 0o644))
 }
 
-fn recorder(cfg: &Config) -> Option<Recorder> {
-    cfg.record
-        .as_ref()
-        .map(|r| Recorder::new(r.path.clone(), r.max_bytes, r.keep))
-}
-
-async fn listeners(
-    cfg: &Config,
-    joins: &mpsc::UnboundedSender<Client>,
-) -> anyhow::Result<Vec<Listener>> {
-    let mut v = Vec::new();
-    let q = cfg.output.client_queue;
-    if let Some(p) = &cfg.output.socket {
-        v.push(
-            socket::listen_unix(p, q, joins.clone())
-                .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
-        );
-        tracing::info!(socket = %p.display(), "listening");
-    }
-    if let Some(a) = &cfg.output.tcp {
-        v.push(
-            socket::listen_tcp(a, q, joins.clone())
-                .await
-                .map_err(|e| anyhow::anyhow!("{a}: {e}"))?,
-        );
-        if let Some(l) = v.last() {
-            tracing::info!(tcp = %l.local_addr().unwrap_or_else(|| a.clone()), "listening");
+fn recorder(cfg: &Config) -> Option<RecorderTask> {
+    let r = cfg.record.as_ref()?;
+    match RecorderTask::spawn(r.path.clone(), r.max_bytes, r.keep) {
+        Ok(t) => Some(t),
+        Err(e) => {
+            tracing::error!(path = %r.path.display(), error = %e, "recording not started");
+            None
         }
     }
-    Ok(v)
+}
+
+/// The directory a file will be written in exists (created if missing: the daemon owns its
+/// output locations) and accepts a new file. Checked at start, so that a typo or a read-only
+/// mount is a refusal with the path, not an error per fit for the daemon's life.
+fn check_writable_dir(file: &Path, what: &str) -> anyhow::Result<()> {
+    let dir = match file.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&dir).map_err(|e| {
+        anyhow::anyhow!("{}: cannot create the {what} directory: {e}", dir.display())
+    })?;
+    let probe = dir.join(format!(".accelcal-probe.{}", std::process::id()));
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)
+        .map_err(|e| anyhow::anyhow!("{}: cannot write the {what} there: {e}", dir.display()))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+async fn bind_unix(
+    p: &Path,
+    admission: &Arc<Admission>,
+    hub: &mpsc::UnboundedSender<HubMsg>,
+) -> anyhow::Result<Listener> {
+    let l = socket::listen_unix(p, admission.clone(), hub.clone())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+    tracing::info!(socket = %p.display(), "listening");
+    Ok(l)
+}
+
+async fn bind_tcp(
+    a: &str,
+    admission: &Arc<Admission>,
+    hub: &mpsc::UnboundedSender<HubMsg>,
+) -> anyhow::Result<Listener> {
+    let l = socket::listen_tcp(a, admission.clone(), hub.clone())
+        .await
+        .map_err(|e| anyhow::anyhow!("{a}: {e}"))?;
+    tracing::info!(tcp = %l.local_addr().unwrap_or_else(|| a.to_string()), "listening");
+    Ok(l)
 }
 
 impl Daemon {
@@ -221,6 +290,7 @@ impl Daemon {
                 "input.columns is ignored for format = \"witmotion\" (fixed frame layout)"
             );
         }
+        check_writable_dir(&cfg.state.path, "state")?;
         let lock_path = {
             let mut s = cfg.state.path.clone().into_os_string();
             s.push(".lock");
@@ -228,24 +298,59 @@ impl Daemon {
         };
         let lock = LockFile::acquire(&lock_path)
             .map_err(|e| anyhow::anyhow!("{}: {e}", lock_path.display()))?;
+        if let Some(p) = &cfg.output.file {
+            check_writable_dir(p, "parameters file")?;
+        }
+        if let Some(r) = &cfg.record {
+            check_writable_dir(&r.path, "recording")?;
+        }
+        let mut problems = Vec::new();
         let poses = if fresh {
             tracing::info!("--fresh: starting with no poses");
             Vec::new()
         } else {
-            match StateFile::load(&cfg.state.path, &device, &core_cfg.format)? {
-                Some(s) => {
-                    tracing::info!(poses = s.poses.len(), state = %cfg.state.path.display(), "resuming");
-                    s.poses
+            match StateFile::load_or_set_aside(&cfg.state.path, &device, &core_cfg.format)? {
+                Loaded::Resumed { state, note } => {
+                    if let Some(n) = note {
+                        tracing::info!(state = %cfg.state.path.display(), "{n}");
+                    }
+                    tracing::info!(poses = state.poses.len(), state = %cfg.state.path.display(), "resuming");
+                    state.poses
                 }
-                None => Vec::new(),
+                Loaded::SetAside { to, why } => {
+                    let msg = format!(
+                        "state file set aside as {} ({why}); started with no poses",
+                        to.display()
+                    );
+                    tracing::error!("{msg}");
+                    problems.push(msg);
+                    tracing::info!(poses = 0, state = %cfg.state.path.display(), "resuming");
+                    Vec::new()
+                }
+                Loaded::None => Vec::new(),
             }
         };
         let core = Core::with_poses(core_cfg, poses);
-        let (joins_tx, joins_rx) = mpsc::unbounded_channel();
-        let listeners = listeners(&cfg, &joins_tx).await?;
+        let rig = crate::rig::Rig::open(&cfg, fresh)?;
+        let (hub_tx, hub_rx) = mpsc::unbounded_channel();
+        let admission = Admission::new(cfg.output.client_queue, None);
+        let unix = match &cfg.output.socket {
+            Some(p) => Some((p.clone(), bind_unix(p, &admission, &hub_tx).await?)),
+            None => None,
+        };
+        let tcp = match &cfg.output.tcp {
+            Some(a) => {
+                if cfg.output.allow_remote {
+                    tracing::warn!(tcp = %a, "allow_remote: the event stream is served without authentication beyond this host");
+                }
+                Some((a.clone(), bind_tcp(a, &admission, &hub_tx).await?))
+            }
+            None => None,
+        };
         let (tx, input_rx) = mpsc::channel(256);
         let input = serial::spawn(InputSpec::from_config(&cfg), tx);
         let state = Persisted::new(cfg.state.path.clone(), 0o644);
+        let state_outcome = state.outcome();
         let mut d = Daemon {
             params: params_writer(&cfg),
             recorder: recorder(&cfg),
@@ -254,20 +359,36 @@ impl Daemon {
             device,
             input,
             input_rx,
-            joins_tx,
-            joins_rx,
+            input_started: tokio::time::Instant::now(),
+            input_backoff: INPUT_RESTART_FIRST,
+            input_restart_at: None,
+            hub_tx,
+            hub_rx,
             hub: Hub::default(),
-            listeners,
+            admission,
+            unix,
+            tcp,
             state,
-            saved_poses: Vec::new(),
+            state_outcome,
+            state_counts: VecDeque::new(),
+            saved_count: 0,
+            queued_poses: None,
+            held: VecDeque::new(),
             connection: Connection::Starting,
+            problems,
             ready: false,
             events: Vec::new(),
             input_ended: false,
+            rig,
             _lock: lock,
         };
-        // Saving at once makes `--fresh` stick and records the device identity.
+        // Saving at once makes `--fresh` stick, records the device identity, and proves the
+        // state can be written before anything is captured.
         d.save_state();
+        if let Err(e) = d.state.flush().await {
+            anyhow::bail!("{}: cannot save the state: {e}", d.state.path().display());
+        }
+        d.on_saved();
         let mut first = Vec::new();
         if let Some(f) = d.core.fit_event() {
             first.push(Event::Fit(Box::new(f.clone())));
@@ -282,7 +403,44 @@ impl Daemon {
         let (tx, rx) = mpsc::channel(256);
         self.input_rx = rx;
         self.input_ended = false;
+        self.input_started = tokio::time::Instant::now();
         self.input = serial::spawn(InputSpec::from_config(&self.cfg), tx);
+    }
+
+    /// The input task ended without `End`: it panicked (or was cancelled). Log why and start
+    /// it again after a backoff that doubles per death, so a task that dies at once is retried
+    /// a few times a minute rather than in a hot loop.
+    async fn input_died(&mut self) {
+        let why = match (&mut self.input).await {
+            Err(e) if e.is_panic() => {
+                format!("panicked: {}", serial::panic_text(e.into_panic().as_ref()))
+            }
+            Err(e) => e.to_string(),
+            Ok(()) => "ended".into(),
+        };
+        if self.input_started.elapsed() >= INPUT_RESTART_RESET {
+            self.input_backoff = INPUT_RESTART_FIRST;
+        }
+        let wait = self.input_backoff;
+        self.input_backoff = (self.input_backoff * 2).min(INPUT_RESTART_MAX);
+        tracing::error!(
+            reason = %why,
+            retry_in_ms = wait.as_millis() as u64,
+            "input task died; restarting it"
+        );
+        self.set_disconnected(format!("input task {why}"));
+        self.publish(vec![Event::Status(Box::new(self.core.status()))]);
+        self.input_restart_at = Some(tokio::time::Instant::now() + wait);
+    }
+
+    /// Disconnected with this reason; `since` is kept across changes of reason within one
+    /// outage, so the status shows the current cause and how long the outage has lasted.
+    fn set_disconnected(&mut self, reason: String) {
+        let since = match &self.connection {
+            Connection::Disconnected { since, .. } => *since,
+            _ => SystemTime::now(),
+        };
+        self.connection = Connection::Disconnected { since, reason };
     }
 
     /// Returns true when the daemon should stop (the input ended and `exit_on_eof`).
@@ -290,13 +448,24 @@ impl Daemon {
         match m {
             InputMsg::Data(b) => {
                 if let Some(r) = self.recorder.as_mut() {
-                    if let Err(e) = r.write(&b) {
-                        tracing::error!(path = %r.path().display(), error = %e, "recording");
-                    }
+                    r.write(&b);
                 }
                 let mut ev = std::mem::take(&mut self.events);
                 ev.clear();
-                self.core.feed_into(&b, &mut ev);
+                self.rig.feed(&mut self.core, &b, &mut ev);
+                if !ev.is_empty() {
+                    self.publish_drain(&mut ev);
+                }
+                self.events = ev;
+            }
+            InputMsg::Frames(frames) => {
+                if let Some(r) = self.recorder.as_mut() {
+                    let text: String = frames.iter().map(crate::io::phyphox::frame_line).collect();
+                    r.write(text.as_bytes());
+                }
+                let mut ev = std::mem::take(&mut self.events);
+                ev.clear();
+                self.core.frames_into(&frames, &mut ev);
                 if !ev.is_empty() {
                     self.publish_drain(&mut ev);
                 }
@@ -304,29 +473,31 @@ impl Daemon {
             }
             InputMsg::Connected(dev) => {
                 tracing::info!(device = %dev, "connected");
+                let mut ev = self.rig.connected(&mut self.core, &dev);
                 self.connection = Connection::Connected {
                     device: dev,
                     since: SystemTime::now(),
                 };
                 self.notify_ready();
-                self.publish(vec![Event::Status(Box::new(self.core.status()))]);
+                ev.push(Event::Status(Box::new(self.core.status())));
+                self.publish(ev);
+            }
+            InputMsg::Identified(id) => {
+                let ev = self.rig.identified(&mut self.core, id);
+                if !ev.is_empty() {
+                    self.publish(ev);
+                }
             }
             InputMsg::Retrying(why) => {
                 tracing::warn!(error = %why, "cannot open input; retrying");
-                if !matches!(self.connection, Connection::Disconnected { .. }) {
-                    self.connection = Connection::Disconnected {
-                        since: SystemTime::now(),
-                        reason: why,
-                    };
-                }
+                self.set_disconnected(why);
                 self.notify_ready();
                 self.publish(vec![Event::Status(Box::new(self.core.status()))]);
             }
             InputMsg::Disconnected(why) => {
                 tracing::warn!(reason = %why, "disconnected");
                 if let Some(r) = self.recorder.as_mut() {
-                    let text = matches!(self.cfg.input.format, crate::config::Format::Text);
-                    let _ = r.mark_gap(text);
+                    r.mark_gap(matches!(self.cfg.input.format, crate::config::Format::Text));
                 }
                 self.connection = Connection::Disconnected {
                     since: SystemTime::now(),
@@ -365,11 +536,16 @@ impl Daemon {
         self.publish_drain(&mut ev);
     }
 
-    /// Sends events to clients and files; saves the pose set if it changed.
+    /// Writes the parameters file and logs; saves the pose set if it changed; then announces
+    /// the events to clients — at once, or once the state holding the change is on disk.
     fn publish_drain(&mut self, ev: &mut Vec<Event>) {
         let mut poses_changed = false;
-        for mut e in ev.drain(..) {
-            match &mut e {
+        for e in ev.iter_mut() {
+            self.rig.on_event(e);
+            match e {
+                Event::DeviceChanged { .. } => poses_changed = true,
+                // The connection as it is now, not when a held status is released.
+                Event::Status(s) => s.connection = Some(self.connection.describe()),
                 Event::Pose(p) if matches!(p.action, PoseAction::Added | PoseAction::Merged) => {
                     poses_changed = true;
                     tracing::info!(
@@ -378,17 +554,6 @@ impl Daemon {
                         dir = p.dir_name.as_deref().unwrap_or(""),
                         "pose"
                     );
-                }
-                Event::Status(s) => {
-                    s.connection = Some(self.connection.describe());
-                    let msg = format!(
-                        "{}: {} poses (min {}); {}",
-                        s.state.as_str(),
-                        s.poses,
-                        s.min_poses,
-                        s.connection.as_deref().unwrap_or("")
-                    );
-                    let _ = sd_notify::notify(&[sd_notify::NotifyState::Status(&msg)]);
                 }
                 Event::Fit(f) => {
                     if let Some(w) = &self.params {
@@ -410,42 +575,138 @@ impl Daemon {
                 }
                 _ => {}
             }
-            if self.hub.is_empty() && !matches!(e, Event::Status(_) | Event::Fit(_)) {
-                continue;
-            }
-            let mut line = e.to_json_line();
-            line.push('\n');
-            let line: Arc<str> = line.into();
-            match e {
-                Event::Status(_) => self.hub.set_latest_status(line.clone()),
-                Event::Fit(_) => self.hub.set_latest_fit(line.clone()),
-                _ => {}
-            }
-            self.hub.broadcast(&line);
         }
-        if poses_changed {
-            self.save_state();
+        let gate = if poses_changed {
+            self.save_state()
+        } else {
+            None
+        };
+        // Anything after a held event waits too: clients see events in order.
+        match gate.or(self.held.back().map(|(s, _)| *s)) {
+            Some(seq) => {
+                self.held.extend(ev.drain(..).map(|e| (seq, e)));
+                self.release_saved();
+            }
+            None => {
+                for e in ev.drain(..) {
+                    self.announce(e);
+                }
+            }
         }
     }
 
-    fn save_state(&mut self) {
-        let poses = self.core.poses();
-        if !self.saved_poses.is_empty() && self.saved_poses == poses {
+    /// To clients (and, for a status, systemd).
+    fn announce(&mut self, mut e: Event) {
+        let mut extra = String::new();
+        if let Event::Status(s) = &mut e {
+            if s.connection.is_none() {
+                s.connection = Some(self.connection.describe());
+            }
+            let msg = format!(
+                "{}: {} poses (min {}); {}; {} saved{}",
+                s.state.as_str(),
+                s.poses,
+                s.min_poses,
+                s.connection.as_deref().unwrap_or(""),
+                self.saved_count,
+                self.problems
+                    .iter()
+                    .map(|p| format!("; {p}"))
+                    .collect::<String>()
+            );
+            let _ = sd_notify::notify(&[sd_notify::NotifyState::Status(&msg)]);
+            extra = format!(",\"saved_poses\":{}", self.saved_count);
+            if !self.problems.is_empty() {
+                extra.push_str(",\"problems\":");
+                extra.push_str(&serde_json::to_string(&self.problems).unwrap_or_default());
+            }
+        }
+        if self.hub.is_empty() && !matches!(e, Event::Status(_) | Event::Fit(_)) {
             return;
         }
-        self.saved_poses = poses.to_vec();
+        let mut line = self.rig.tag(e.to_json_line());
+        // The daemon's own status fields, beside the core's (the core knows nothing of disks).
+        if !extra.is_empty() && line.ends_with('}') {
+            line.pop();
+            line.push_str(&extra);
+            line.push('}');
+        }
+        line.push('\n');
+        let line: Arc<str> = line.into();
+        match e {
+            Event::Status(_) => self.hub.set_latest_status(line.clone()),
+            Event::Fit(_) => self.hub.set_latest_fit(line.clone()),
+            _ => {}
+        }
+        self.hub.broadcast(&line);
+    }
+
+    /// Hands the pose set to the state writer if it changed; returns the write's number.
+    fn save_state(&mut self) -> Option<u64> {
+        let poses = self.core.poses();
+        if self.queued_poses.as_deref() == Some(poses) {
+            return None;
+        }
+        self.queued_poses = Some(poses.to_vec());
         let s = StateFile::new(
             self.device.clone(),
             self.core.config().format.clone(),
-            self.saved_poses.clone(),
+            poses.to_vec(),
         );
-        self.state.set(s.to_json());
+        let seq = self.state.set(s.to_json());
+        self.state_counts.push_back((seq, poses.len()));
+        Some(seq)
+    }
+
+    /// The state writer made progress: update the saved count and problems, release events.
+    fn on_saved(&mut self) {
+        let o = self.state_outcome.borrow_and_update().clone();
+        while let Some(&(seq, n)) = self.state_counts.front() {
+            if seq > o.settled {
+                break;
+            }
+            if seq <= o.ok {
+                self.saved_count = n;
+            }
+            self.state_counts.pop_front();
+        }
+        let was = self.problems.len();
+        self.problems.retain(|p| !p.starts_with("state not saved"));
+        if let Some(e) = &o.error {
+            self.problems.push(format!(
+                "state not saved ({}: {e}); {} poses on disk",
+                self.state.path().display(),
+                self.saved_count
+            ));
+        }
+        let changed = was != self.problems.len() || o.error.is_some();
+        let before = self.held.len();
+        self.release_saved();
+        if changed && before == self.held.len() {
+            // No held status carries the news: send one.
+            self.announce(Event::Status(Box::new(self.core.status())));
+        }
+    }
+
+    fn release_saved(&mut self) {
+        let settled = self.state_outcome.borrow().settled;
+        while self.held.front().is_some_and(|(seq, _)| *seq <= settled) {
+            if let Some((_, e)) = self.held.pop_front() {
+                self.announce(e);
+            }
+        }
+    }
+
+    fn release_all(&mut self) {
+        while let Some((_, e)) = self.held.pop_front() {
+            self.announce(e);
+        }
     }
 
     /// SIGHUP. A bad file is logged and the running configuration kept.
     async fn reload(&mut self, path: &std::path::Path) {
         let _ = sd_notify::notify(&[sd_notify::NotifyState::Reloading]);
-        let new = match Config::load(path) {
+        let mut new = match Config::load(path) {
             Ok(c) => c,
             Err(e) => {
                 tracing::error!(error = %e, "SIGHUP: configuration not reloaded");
@@ -456,18 +717,30 @@ impl Daemon {
         tracing::info!(config = %path.display(), "SIGHUP: reloading");
         let old_cc = self.core.config().clone();
         let new_cc = new.core_config();
-        if new.source().identity() != self.device || new_cc.format != old_cc.format {
+        let same_poses = crate::io::state::pose_identity(&new_cc.format)
+            == crate::io::state::pose_identity(&old_cc.format);
+        if new.source().identity() != self.device || !same_poses {
             tracing::error!(
-                "SIGHUP: the device or input format changed; the saved poses belong to the old \
-                 one, so the input is kept — restart with --fresh to switch"
+                "SIGHUP: the device, the axis mapping or the format's units changed; the saved \
+                 poses belong to the old ones, so the input is kept — restart with --fresh to \
+                 switch"
             );
             let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
             return;
         }
+        if new_cc.format != old_cc.format {
+            tracing::info!(
+                "SIGHUP: input timing settings changed (they do not change the poses); applied"
+            );
+        }
         let mut ev = Vec::new();
         let input_changed = InputSpec::from_config(&new) != InputSpec::from_config(&self.cfg);
-        if new_cc.still != old_cc.still || new_cc.poses != old_cc.poses {
-            // Detector and pose-set settings live inside the core: rebuild it from its poses.
+        if new_cc.still != old_cc.still
+            || new_cc.poses != old_cc.poses
+            || new_cc.format != old_cc.format
+        {
+            // Detector, pose-set and decoder settings live inside the core: rebuild it from
+            // its poses.
             ev.extend(self.core.disconnected());
             let poses = self.core.poses().to_vec();
             self.core = Core::with_poses(new_cc.clone(), poses);
@@ -487,25 +760,42 @@ impl Daemon {
             ));
         }
         if new.output.file != self.cfg.output.file {
-            self.params = params_writer(&new);
-            if let (Some(w), Some(f)) = (&self.params, self.core.fit_event()) {
-                let _ = w;
-                ev.push(Event::Fit(Box::new(f.clone())));
+            let ok = match &new.output.file {
+                Some(p) => match check_writable_dir(p, "parameters file") {
+                    Ok(()) => true,
+                    Err(e) => {
+                        tracing::error!(error = %e, "SIGHUP: parameters file kept where it was");
+                        new.output.file = self.cfg.output.file.clone();
+                        false
+                    }
+                },
+                None => true,
+            };
+            if ok {
+                self.params = params_writer(&new);
+                if let (Some(_), Some(f)) = (&self.params, self.core.fit_event()) {
+                    ev.push(Event::Fit(Box::new(f.clone())));
+                }
             }
         }
-        if new.output.socket != self.cfg.output.socket
-            || new.output.tcp != self.cfg.output.tcp
-            || new.output.client_queue != self.cfg.output.client_queue
-        {
-            self.listeners.clear();
-            match listeners(&new, &self.joins_tx).await {
-                Ok(l) => self.listeners = l,
-                Err(e) => tracing::error!(error = %e, "SIGHUP: cannot listen"),
-            }
-        }
+        self.admission.set_queue(new.output.client_queue);
+        self.rebind(&mut new).await;
         if new.state.path != self.cfg.state.path {
-            self.state = Persisted::new(new.state.path.clone(), 0o644);
-            self.saved_poses.clear();
+            match check_writable_dir(&new.state.path, "state") {
+                Ok(()) => {
+                    // Writes to the old file are settled or moot: announce what was held.
+                    self.release_all();
+                    self.state = Persisted::new(new.state.path.clone(), 0o644);
+                    self.state_outcome = self.state.outcome();
+                    self.state_counts.clear();
+                    self.queued_poses = None;
+                    self.saved_count = 0;
+                }
+                Err(e) => {
+                    tracing::error!(error = %e, "SIGHUP: state file kept where it was");
+                    new.state.path = self.cfg.state.path.clone();
+                }
+            }
         }
         if new.record != self.cfg.record {
             self.recorder = recorder(&new);
@@ -521,6 +811,7 @@ impl Daemon {
                 reason: "reopening with new settings".into(),
             };
             ev.extend(self.core.disconnected());
+            self.input_restart_at = None;
             self.restart_input();
         }
         ev.push(Event::Status(Box::new(self.core.status())));
@@ -529,8 +820,73 @@ impl Daemon {
         let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
     }
 
-    /// Finalise a hold in progress, write everything, close the listeners.
-    async fn stop(mut self) {
+    /// New listeners are bound before the old ones are dropped, and only if every one of them
+    /// binds: a SIGHUP never leaves the daemon without a socket. On failure the old listeners
+    /// stay and `new` is given the old addresses back, so the running configuration says
+    /// what is actually served.
+    async fn rebind(&mut self, new: &mut Config) {
+        let unix_changed = new.output.socket.as_ref() != self.unix.as_ref().map(|(p, _)| p);
+        let tcp_changed = new.output.tcp.as_ref() != self.tcp.as_ref().map(|(a, _)| a);
+        if !unix_changed && !tcp_changed {
+            return;
+        }
+        let mut unix = None;
+        let mut tcp = None;
+        let mut failed = None;
+        if unix_changed {
+            if let Some(p) = &new.output.socket {
+                match bind_unix(p, &self.admission, &self.hub_tx).await {
+                    Ok(l) => unix = Some((p.clone(), l)),
+                    Err(e) => failed = Some(e),
+                }
+            }
+        }
+        if tcp_changed && failed.is_none() {
+            if let Some(a) = &new.output.tcp {
+                match bind_tcp(a, &self.admission, &self.hub_tx).await {
+                    Ok(l) => tcp = Some((a.clone(), l)),
+                    Err(e) => failed = Some(e),
+                }
+            }
+        }
+        if let Some(e) = failed {
+            // A new Unix listener that did bind is dropped here, removing only its own path.
+            drop(unix);
+            tracing::error!(
+                error = %e,
+                "SIGHUP: cannot listen; keeping the old listeners ({})",
+                self.listening()
+            );
+            new.output.socket = self.unix.as_ref().map(|(p, _)| p.clone());
+            new.output.tcp = self.tcp.as_ref().map(|(a, _)| a.clone());
+            return;
+        }
+        if unix_changed {
+            self.unix = unix;
+        }
+        if tcp_changed {
+            self.tcp = tcp;
+        }
+    }
+
+    fn listening(&self) -> String {
+        let mut v: Vec<String> = Vec::new();
+        if let Some((p, _)) = &self.unix {
+            v.push(p.display().to_string());
+        }
+        if let Some((a, l)) = &self.tcp {
+            v.push(l.local_addr().unwrap_or_else(|| a.clone()));
+        }
+        if v.is_empty() {
+            "none".into()
+        } else {
+            v.join(", ")
+        }
+    }
+
+    /// Finalise a hold in progress, write everything, close the listeners. An error if the
+    /// last state or parameters could not be written.
+    async fn stop(mut self) -> anyhow::Result<()> {
         let _ = sd_notify::notify(&[sd_notify::NotifyState::Stopping]);
         self.input.abort();
         if !matches!(self.connection, Connection::Ended { .. }) {
@@ -538,16 +894,35 @@ impl Daemon {
             self.publish(ev);
         }
         self.save_state();
+        let mut unsaved = Vec::new();
         if let Err(e) = self.state.flush().await {
             tracing::error!(path = %self.state.path().display(), error = %e, "state not saved");
+            unsaved.push(format!(
+                "{}: state not saved: {e} ({} poses in memory)",
+                self.state.path().display(),
+                self.core.poses().len()
+            ));
         }
+        self.on_saved();
+        self.release_all();
         if let Some(w) = &self.params {
             if let Err(e) = w.flush().await {
                 tracing::error!(path = %w.path().display(), error = %e, "parameters not saved");
+                unsaved.push(format!("{}: parameters not saved: {e}", w.path().display()));
             }
         }
-        self.listeners.clear();
+        self.rig.flush().await;
+        if let Some(r) = self.recorder.take() {
+            let _ = tokio::task::spawn_blocking(move || r.finish()).await;
+        }
+        self.unix = None;
+        self.tcp = None;
         tracing::info!(poses = self.core.poses().len(), "stopped");
+        if unsaved.is_empty() {
+            Ok(())
+        } else {
+            Err(NotSaved(unsaved.join("; ")).into())
+        }
     }
 }
 

@@ -648,18 +648,68 @@ fn guess_text(lines: &[String]) -> Option<Detected> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::decode::csvhead::tests::phyphox_sample;
     use proptest::prelude::*;
 
-    fn shared(path: &str) -> Option<(std::path::PathBuf, Vec<u8>)> {
-        let p = std::path::PathBuf::from("/work/shared/data").join(path);
-        match read_head(&p) {
-            Ok(h) => Some((p, h)),
-            Err(e) => {
-                eprintln!("skipping: {e}");
-                None
-            }
+    /// A phyphox "Acceleration with g" export in one of the five CSV variants (the same sample
+    /// the core's CSV decoder tests use).
+    fn phyphox_sample(sep: char, comma_decimal: bool) -> String {
+        let q = |s: &str| format!("\"{s}\"");
+        let head = [
+            "Time (s)",
+            "Acceleration x (m/s^2)",
+            "Acceleration y (m/s^2)",
+            "Acceleration z (m/s^2)",
+            "Absolute acceleration (m/s^2)",
+        ]
+        .map(q)
+        .join(&sep.to_string());
+        let rows = [
+            [
+                "1.000000000E-2",
+                "1.234567890E-2",
+                "-2.000000000E-1",
+                "9.806650000E0",
+                "9.808E0",
+            ],
+            [
+                "2.000000000E-2",
+                "NaN",
+                "0.000000000E0",
+                "9.806650000E0",
+                "NaN",
+            ],
+            [
+                "3.000000000E-2",
+                "-1.500000000E0",
+                "2.500000000E-1",
+                "9.700000000E0",
+                "9.8E0",
+            ],
+        ];
+        let mut s = head + "\n";
+        for r in rows {
+            let cells: Vec<String> = r
+                .iter()
+                .map(|c| {
+                    if comma_decimal {
+                        c.replace('.', ",")
+                    } else {
+                        c.to_string()
+                    }
+                })
+                .collect();
+            s += &cells.join(&sep.to_string());
+            s.push('\n');
         }
+        s
+    }
+
+    /// A recording and its head (the bytes `detect` looks at); see [`crate::testdata`] for
+    /// what happens when it is missing.
+    fn shared(path: &str) -> Option<(std::path::PathBuf, Vec<u8>)> {
+        let p = crate::testdata::recording(path)?;
+        let head = read_head(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        Some((p, head))
     }
 
     /// The detected spec reads the whole file without a single bad line.

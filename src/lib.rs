@@ -1,10 +1,11 @@
 //! accelcal: calibrate a MEMS accelerometer from a stream of still poses.
 //!
-//! The pipeline, in dependency order: [`decode`] (bytes → [`frame::Frame`]s), `still`
-//! (frames → still intervals → [`pose::Pose`]s), `poses` (the well-spread set), [`fit`]
-//! (poses → [`model::Params`] with σ), `core` (all of it as one synchronous state machine:
-//! bytes in, events out). The shells — the daemon, the guided session, `fit` on a log, the
-//! simulator — only move bytes and events.
+//! The work is done by the I/O-free core, the `accelcal-core` crate: [`decode`] (bytes →
+//! [`frame::Frame`]s), [`still`] (frames → still intervals → [`pose::Pose`]s), [`poses`] (the
+//! well-spread set), [`fit`] (poses → [`model::Params`] with σ), [`pipeline`] (all of it as
+//! one synchronous state machine: bytes in, events out). This crate holds the shells — the
+//! daemon, the guided session, `fit` on a log, replay, the report — which only move bytes and
+//! format what the core computed, and [`simulate`] is the simulated device (`accelcal-sim`).
 // `!(x > lim)` is how this crate says "fails unless a real number above the limit": NaN must
 // fail every check, and `x <= lim` would let it through.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -12,22 +13,29 @@
 // three zipped arrays read worse than `for k in 0..9`.
 #![allow(clippy::needless_range_loop)]
 
+/// The core's modules at the paths they have inside the core (`accelcal::still`,
+/// `accelcal::pipeline::Core`, …): the shells here (`crate::still`), the binary's tests,
+/// benches and examples, and the fuzz targets that need a shell name them so, and one path per
+/// module keeps the two crates' code reading alike.
+pub use accelcal_core::{
+    accept, decode, fit, frame, model, params_doc, pipeline, pose, poses, still,
+};
+/// The simulated device under the name the shells and tests use for it.
+pub use accelcal_sim as simulate;
+
+pub mod accept_file;
+pub mod archive;
 pub mod cmd;
 pub mod compare;
 pub mod config;
 pub mod daemon;
-pub mod decode;
 pub mod detect;
 pub mod export;
-pub mod fit;
-pub mod frame;
+pub mod identity;
 pub mod io;
-pub mod model;
-pub mod params_doc;
-pub mod pipeline;
-pub mod pose;
-pub mod poses;
+pub mod params_file;
 pub mod report;
+pub mod rig;
 pub mod session;
-pub mod simulate;
-pub mod still;
+#[doc(hidden)]
+pub mod testdata;

@@ -34,9 +34,12 @@ enum Command {
     Session(accelcal::cmd::session::Args),
     /// Compare an estimate with the true parameters: errors, σ, worst-case |a| error.
     Compare(accelcal::cmd::compare::Args),
+    /// The calibrations in the archive (SQLite): list them, or `show ROW` for one in full.
+    Results(accelcal::cmd::results::Args),
 }
 
 fn main() -> ExitCode {
+    quiet_broken_pipe();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo(a) => accelcal::cmd::demo::run(a),
@@ -48,6 +51,26 @@ fn main() -> ExitCode {
         Command::Simulate(a) => accelcal::cmd::simulate::run(*a),
         Command::Compare(a) => accelcal::cmd::compare::run(a),
         Command::Session(a) => accelcal::cmd::session::run(a),
+        Command::Results(a) => accelcal::cmd::results::run(a),
     };
     accelcal::cmd::finish(result)
+}
+
+/// `accelcal fit LOG | head -1`: when the reader goes away, `println!` panics on EPIPE (Rust
+/// ignores SIGPIPE). Like `cat` or `grep` under a shell, end quietly instead — with 0, since
+/// the reader got what it asked for.
+fn quiet_broken_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let p = info.payload();
+        let msg = p
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| p.downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if msg.contains("failed printing to stdout") && msg.contains("Broken pipe") {
+            std::process::exit(0);
+        }
+        default(info)
+    }));
 }

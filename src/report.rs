@@ -619,13 +619,9 @@ mod tests {
         chromium_loads(&path);
     }
 
-    /// Loads the page in headless Chromium when it is installed (CI images may lack it).
+    /// Loads the page in headless Chromium (a skip note without it; a failure under CI).
     fn chromium_loads(path: &Path) {
-        let bin = ["/usr/bin/chromium", "/usr/bin/chromium-browser"]
-            .into_iter()
-            .find(|b| Path::new(b).exists());
-        let Some(bin) = bin else {
-            eprintln!("note: chromium not installed; skipped the headless load check");
+        let Some(bin) = crate::testdata::tool("Chromium", &["chromium", "chromium-browser"]) else {
             return;
         };
         let out = std::process::Command::new(bin)

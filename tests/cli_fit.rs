@@ -1,6 +1,5 @@
-//! `accelcal fit` and `bound` as a user runs them: the real binary, real files.
+//! `accelcal fit` on bad input as a user runs it: the real binary, real files.
 
-use std::path::Path;
 use std::process::Command;
 
 fn accelcal(args: &[&str]) -> (i32, String, String) {
@@ -13,18 +12,6 @@ fn accelcal(args: &[&str]) -> (i32, String, String) {
         String::from_utf8_lossy(&out.stdout).into_owned(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
-}
-
-fn shared(rel: &str) -> Option<String> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data")
-        .join(rel);
-    if p.exists() {
-        Some(p.display().to_string())
-    } else {
-        eprintln!("skipping: {} not present", p.display());
-        None
-    }
 }
 
 #[test]
@@ -68,70 +55,4 @@ fn non_finite_numbers_are_named_by_line() {
     assert!(!err.contains("panicked"), "{err}");
 }
 
-#[test]
-fn xsens_recording_calibrates() {
-    let Some(p) = shared("imu_tk/xsens_acc.mat") else {
-        return;
-    };
-    let (code, out, err) = accelcal(&["fit", &p, "--g", "9.81744", "--json"]);
-    assert_eq!(code, 0, "{err}");
-    let v: serde_json::Value = serde_json::from_str(&out).expect("one JSON object");
-    for key in [
-        "model",
-        "g",
-        "offset",
-        "scale",
-        "angles",
-        "matrix",
-        "sigma",
-        "poses",
-        "rejected",
-        "rms_residual",
-        "max_relative_error",
-        "holdout_relative_error",
-        "six_param",
-        "skew_significant",
-    ] {
-        assert!(v.get(key).is_some(), "missing key {key}");
-    }
-    assert_eq!(v["model"], "seed9");
-    assert!(v["poses"].as_u64().unwrap() >= 30, "{}", v["poses"]);
-    let rms = v["rms_residual"].as_f64().unwrap();
-    assert!(rms < 2e-3, "per-pose RMS {rms} m/s²");
-    let scale = v["scale"][0].as_f64().unwrap();
-    assert!(
-        (405.0..425.0).contains(&scale),
-        "about 414 counts per m/s²: {scale}"
-    );
-}
-
-#[test]
-fn one_pose_log_is_refused_with_missing_orientations() {
-    let Some(p) = shared("mpu6050-tomisuarez/imu_static_test.csv") else {
-        return;
-    };
-    let (code, _, err) = accelcal(&["fit", &p]);
-    assert_eq!(code, 1, "{err}");
-    assert!(err.contains("need at least 10"), "{err}");
-    assert!(err.contains("no pose with −Z near up"), "{err}");
-}
-
-#[test]
-fn mpu6050_session_is_barely_enough() {
-    let Some(p) = shared("mpu6050-tomisuarez/example_data_calibration.csv") else {
-        return;
-    };
-    let (code, out, err) = accelcal(&["fit", &p]);
-    assert_eq!(code, 0, "{err}");
-    assert!(out.contains("barely enough"), "{out}");
-    assert!(err.contains("rate 100 Hz from metadata"), "{err}");
-}
-
-#[test]
-fn bound_reproduces_the_seed_estimate() {
-    let (code, out, _) = accelcal(&["bound", "--max-skew-deg", "1.8", "--g", "9.8", "--json"]);
-    assert_eq!(code, 0);
-    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
-    assert!((v["max_error"].as_f64().unwrap() - 0.312817).abs() < 5e-6);
-    assert!((v["position_error_m"].as_f64().unwrap() - 15.6409).abs() < 1e-3);
-}
+// The real recordings and the seed bound: tests/figures.rs, against the README's figures.

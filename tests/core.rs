@@ -140,7 +140,7 @@ fn any_chunking_gives_bit_identical_parameters() {
 }
 
 #[test]
-fn sample_rate_does_not_change_the_result() {
+fn sample_rate_changes_the_result_only_within_noise() {
     // The same physical scenario (same seed → same truth and script) at three rates.
     let mut fits = Vec::new();
     for rate in [50.0, 100.0, 1000.0] {

@@ -4,6 +4,7 @@
 mod common;
 
 use accelcal::params_doc::ParamsDoc;
+use accelcal::params_file::ParamsDocFile;
 use common::*;
 use serialport::SerialPort;
 use std::path::Path;
@@ -202,6 +203,8 @@ fn kill_nine(kills: usize, seed: u64) {
     let params = d.path().join("params.json");
     let state = d.path().join("state.json");
     let mut daemon = Daemon::start(&cfg, &[]);
+    let sock = d.path().join("events.sock");
+    let mut client = Client::connect(&sock);
     let stop = Arc::new(AtomicBool::new(false));
     let writer = {
         let stop = stop.clone();
@@ -220,6 +223,7 @@ fn kill_nine(kills: usize, seed: u64) {
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut last = 0;
+    let mut max_announced = 0;
     for k in 0..kills {
         std::thread::sleep(Duration::from_millis(rng.random_range(20..400)));
         let before = state_poses(&state).unwrap_or(0);
@@ -228,9 +232,23 @@ fn kill_nine(kills: usize, seed: u64) {
         if params.exists() {
             ParamsDoc::load(&params).expect("parameters file parses after kill -9");
         }
-        let on_disk = state_poses(&state).expect("state file parses after kill -9");
+        // No file yet is fine (killed before its first write); a file always parses.
+        let on_disk = if state.exists() {
+            state_poses(&state).expect("state file parses after kill -9")
+        } else {
+            0
+        };
         assert!(on_disk >= before, "kill {k}: {on_disk} < {before}");
+        // What clients were told is on disk: a pose is announced only once it is saved.
+        client.drain_until_closed(Duration::from_secs(5));
+        let announced = client.announced_poses();
+        assert!(
+            on_disk as u64 >= announced,
+            "kill {k}: clients saw {announced} poses, {on_disk} were saved"
+        );
+        max_announced = max_announced.max(announced);
         daemon = Daemon::start(&cfg, &[]);
+        client = Client::connect(&sock);
         let resumed = resumed_poses(&daemon);
         assert_eq!(
             resumed, on_disk,
@@ -239,11 +257,17 @@ fn kill_nine(kills: usize, seed: u64) {
         assert!(resumed >= last, "pose count went down");
         last = resumed;
     }
-    eprintln!("{kills} kills, {last} poses at the end");
+    eprintln!("{kills} kills, {last} poses at the end, up to {max_announced} announced");
     assert!(last > 0, "no pose was ever saved");
     stop.store(true, Ordering::Relaxed);
     writer.join().expect("writer");
-    assert!(daemon.stop().success());
+    let log = daemon.log.clone();
+    let st = daemon.stop();
+    assert!(
+        st.success(),
+        "{st:?}: {}",
+        std::fs::read_to_string(log).unwrap_or_default()
+    );
 }
 
 #[test]
@@ -263,7 +287,7 @@ fn daemon_slow_client_does_not_stall_others() {
     let d = tempdir();
     let link = d.path().join("ttyACM0");
     let mut dev = Device::plug(&link);
-    let cfg = config(d.path(), &link, "", "client_queue = 128");
+    let cfg = config(d.path(), &link, "", "client_queue = 512");
     let daemon = Daemon::start(&cfg, &[]);
     let sock = d.path().join("events.sock");
     let mut good = Client::connect(&sock);
@@ -275,14 +299,15 @@ fn daemon_slow_client_does_not_stall_others() {
     let dirs = directions();
     let mut gen = Gen::new(5, 200.0);
     let passes = 4;
-    // Paced at ~300× real time: a reading client keeps up with that on a loaded machine,
-    // while the stuck one overflows its kernel buffer and queue within the first pass.
+    // Paced at ~120× real time with a 512-line queue: a reading client keeps up with that on a
+    // loaded machine (its reader thread may be descheduled for a while), while the stuck one
+    // overflows its kernel buffer and queue well before the last pass.
     for _ in 0..passes {
         for chunk in dirs.chunks(1) {
             let mut b = Vec::new();
             gen.session(chunk, &mut b);
             dev.write(&b);
-            std::thread::sleep(Duration::from_millis(10));
+            std::thread::sleep(Duration::from_millis(25));
         }
     }
     let holds = passes * dirs.len();
@@ -334,9 +359,10 @@ fn daemon_bad_config_names_file_line_column_and_key() {
         (
             good.replace("baud = 115200", "baud = 115200\nspeed = 9600"),
             "4:1: `input.speed`: unknown field `speed`, expected one of `port`, `vid`, `pid`, \
-             `serial`, `file`, `pace`, `exit_on_eof`, `baud`, `data_bits`, `parity`, \
+             `serial`, `file`, `phyphox`, `poll_interval_s`, `phyphox_timeout_s`, `autostart`, \
+             `pace`, `exit_on_eof`, `baud`, `data_bits`, `parity`, \
              `stop_bits`, `exclusive`, `reconnect_max_s`, `format`, `columns`, `rate_hz`, \
-             `time_unit`, `label`",
+             `time_unit`, `label`, `id_line`",
         ),
         (
             good.replace("baud = 115200", "baud = \"fast\""),
@@ -348,7 +374,7 @@ fn daemon_bad_config_names_file_line_column_and_key() {
                 .collect::<Vec<_>>()
                 .join("\n"),
             "1:1: `input.port`: missing: give `port` (a device path or \"-\" for stdin), \
-             `vid` and `pid`, or `file`",
+             `vid` and `pid`, `file`, or `phyphox`",
         ),
     ];
     for (i, (text, want)) in cases.iter().enumerate() {
@@ -543,5 +569,15 @@ fn daemon_replays_a_file_or_stdin_and_exits() {
     let st = wait_timeout(&mut child, T).expect("exits at the end of stdin");
     assert!(st.success());
     let from_stdin = ParamsDoc::load(&d.path().join("params-stdin.json")).expect("params");
-    assert_eq!(from_stdin, from_file, "same bytes, same parameters");
+    // The shell's stamps (the input's name, the time) differ; the calibration may not.
+    let unstamped = |mut d: ParamsDoc| {
+        d.device = None;
+        d.calibrated_at = None;
+        d
+    };
+    assert_eq!(
+        unstamped(from_stdin),
+        unstamped(from_file),
+        "same bytes, same parameters"
+    );
 }

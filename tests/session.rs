@@ -2,12 +2,16 @@
 //! following the session's requests over the socket, a run inside tmux (what a person sees),
 //! `q`, and the end of a file input. Waits are on events and screens, never fixed sleeps.
 
+mod common;
+
 use accelcal::compare::compare;
 use accelcal::params_doc::ParamsDoc;
+use accelcal::params_file::ParamsDocFile;
 use accelcal::pipeline::{CalState, Core, CoreConfig, Event};
 use accelcal::poses::reference_directions;
 use accelcal::simulate::script::{HoldSpec, ScriptSpec};
 use accelcal::simulate::{SimConfig, Simulator};
+use common::figures::{check, check_bool};
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -404,10 +408,8 @@ impl Drop for Tmux {
 }
 
 fn tmux_session(name: &str, dir: &Path, args: &str) -> Option<Tmux> {
-    if Command::new("tmux").arg("-V").output().is_err() {
-        println!("note: tmux is not installed: skipping the terminal test");
-        return None;
-    }
+    // Missing tmux: a skip note, or a failure under CI.
+    accelcal::testdata::tool("tmux", &["tmux"])?;
     let t = Tmux {
         server: format!("accelcal-test-{name}-{}", std::process::id()),
     };
@@ -534,12 +536,14 @@ fn q_ends_the_session_early_and_says_what_is_missing() {
     assert!(!dir.path().join("cal.json").exists());
 }
 
-/// The session's own request rule (`choose_request`) driving a followed simulator through one
-/// core, no processes or clocks: (poses, worst σ/target from the geometry) when the targets
-/// are met, `None` if the core runs out of directions to ask for first.
+/// The session's own planning (`session::Guide`, what `accelcal session` runs) driving a
+/// followed simulator in one process, the way `simulate --follow` does over its socket: each
+/// changed request replaces the one waiting, and the device takes the waiting one when its
+/// hold is over (idle `idle_s` with none, it turns somewhere by itself). No processes or
+/// clocks, so the result is deterministic. (poses, worst σ/target from the geometry) when the
+/// targets are met; `None` if they are not met within 10 simulated minutes.
 fn guided_run(seed: u64, cfg: CoreConfig) -> Option<(usize, f64)> {
-    use accelcal::pipeline::PoseAction;
-    use accelcal::session::view::choose_request;
+    use accelcal::session::Guide;
     let mut sim = Simulator::new(SimConfig {
         seed,
         script: ScriptSpec::Follow {
@@ -549,45 +553,38 @@ fn guided_run(seed: u64, cfg: CoreConfig) -> Option<(usize, f64)> {
         ..SimConfig::default()
     })
     .unwrap();
-    let mut core = Core::new(cfg);
-    let cover = core.config().poses.cover_deg;
-    let mut holding = None;
-    let mut request = core.status().next.first().map(|s| s.dir);
-    while let Some(c) = sim.next_chunk() {
+    let mut guide = Guide::new(cfg);
+    // The session's first `next` line, sent before any data.
+    let mut waiting = if guide.replan() {
+        guide.request().map(|r| r.dir)
+    } else {
+        None
+    };
+    loop {
         if sim.is_idle() {
-            match request.take() {
-                Some(up) => sim.push_hold(HoldSpec { up, hold_s: 3.0 }),
-                None if core.status().next.is_empty() => return None,
-                None => {}
+            if let Some(up) = waiting.take() {
+                sim.push_hold(HoldSpec { up, hold_s: 3.0 });
             }
         }
-        let mut replan = false;
-        for e in core.feed(&c.bytes) {
-            match e {
-                Event::Pose(p) => {
-                    holding = (p.action == PoseAction::Captured)
-                        .then_some(p.dir)
-                        .flatten();
-                    replan = true;
-                }
-                Event::Fit(f) if f.state == CalState::Converged => {
-                    return Some((
-                        core.poses().len(),
-                        geometry_ratio(f.worst_sigma_ratio, f.reduced_chi2),
-                    ));
-                }
-                _ => {}
-            }
+        let c = sim
+            .next_chunk()
+            .expect("a followed script does not end by itself");
+        let events = guide.feed(&c.bytes);
+        let step = guide.take(&events);
+        if step.changed {
+            waiting = guide.request().map(|r| r.dir);
         }
-        if replan {
-            request = choose_request(&core.status().next, holding, cover).map(|s| s.dir);
+        if step.done {
+            let f = guide.core().fit_event().expect("converged on a fit");
+            return Some((
+                guide.core().poses().len(),
+                geometry_ratio(f.worst_sigma_ratio, f.reduced_chi2),
+            ));
         }
-        assert!(
-            c.t_s < 600.0,
-            "seed {seed}: no convergence in 10 simulated minutes"
-        );
+        if c.t_s > 600.0 {
+            return None;
+        }
     }
-    unreachable!("a followed script does not end by itself")
 }
 
 /// The same comparison as the closed-loop test without processes or clocks, over several
@@ -605,6 +602,14 @@ fn guided_needs_fewer_poses_than_the_fixed_sweep_over_seeds() {
         println!(
             "seed {seed}: guided {g_poses} poses (geometry σ/target {g_worst:.3}); fixed sweep converged at {first:?}, same σ at {same:?}, all {full} poses σ/target {full_worst:.3}"
         );
+        // The README's table, row by row (tests/README.md holds the values and tolerances).
+        check(&format!("guided.seed{seed}.poses"), g_poses as f64);
+        check(&format!("guided.seed{seed}.worst"), g_worst);
+        check(
+            &format!("sweep.seed{seed}.same_sigma_poses"),
+            same.map_or(f64::NAN, |n| n as f64),
+        );
+        check(&format!("sweep.seed{seed}.all_worst"), full_worst);
         // Both reach the default targets at the core's 12-pose minimum; the guided session's
         // twelve carry more information, so the sweep needs more poses for the same σ.
         let needed = same.unwrap_or(full + 1);
@@ -636,6 +641,16 @@ fn with_tight_targets_the_guided_session_stops_first() {
                 guided.map(|g| g.0)
             );
             let (g_poses, _) = guided.expect("the guided session meets the tight targets");
+            let t = tighter as u32;
+            check(&format!("tight{t}.seed{seed}.guided_poses"), g_poses as f64);
+            match (t, sweep_at) {
+                (12, _) => check_bool(
+                    &format!("tight12.seed{seed}.sweep_converges"),
+                    sweep_at.is_some(),
+                ),
+                (_, Some(n)) => check(&format!("tight{t}.seed{seed}.sweep_poses"), n as f64),
+                (_, None) => panic!("targets / {t}, seed {seed}: the fixed sweep never converged"),
+            }
             assert!(
                 g_poses < sweep_at.unwrap_or(usize::MAX),
                 "targets / {tighter}, seed {seed}: guided {g_poses}, fixed sweep {sweep_at:?}"

@@ -5,6 +5,7 @@ mod common;
 
 use accelcal::compare;
 use accelcal::params_doc::ParamsDoc;
+use accelcal::params_file::ParamsDocFile;
 use accelcal::simulate::device::Units;
 use accelcal::simulate::encode::Format;
 use accelcal::simulate::script::{HoldSpec, ScriptSpec};
@@ -64,10 +65,12 @@ fn session(sim: SimConfig) -> (ParamsDoc, ParamsDoc, Vec<Value>) {
     });
     let _ = end_s;
     let poses = last["poses"].as_u64().unwrap_or(0) as usize;
+    // The fit of every pose in the set, not an earlier one still on disk: comparing two runs
+    // (the garbage test) on fits of different pose counts compares timing, not the data.
     let est = common::eventually("the final parameters file", Duration::from_secs(20), || {
         ParamsDoc::load(&dir.path().join("params.json"))
             .ok()
-            .filter(|d| d.poses + d.rejected.len() >= poses.min(12))
+            .filter(|d| d.poses + d.rejected.len() == poses)
     });
     drop(daemon);
     (
@@ -105,7 +108,7 @@ fn converges_for_three_seeds_in_text_and_witmotion() {
 }
 
 #[test]
-fn one_percent_garbage_stays_within_one_sigma_of_the_clean_run() {
+fn one_percent_garbage_keeps_every_parameter_within_4_sigma_delta_of_the_clean_run() {
     let clean = SimConfig {
         seed: 111,
         units: Units::Counts,
@@ -133,8 +136,9 @@ fn one_percent_garbage_stays_within_one_sigma_of_the_clean_run() {
     assert!(errors > 0, "the garbage was seen and counted");
     // The dirty run keeps a subset of the clean run's samples (lines hit by garbage are
     // rejected, single-sample spikes dropped), so the two estimates differ by noise with
-    // σ_Δ = √(σ_dirty² − σ_clean²). Within 1 σ of the clean run on average, nothing beyond 4 σ_Δ,
-    // and no bias: the RMS of Δ/σ_Δ is that of a unit normal.
+    // σ_Δ = √(σ_dirty² − σ_clean²) (floored at 0.1 σ_clean: two runs that share most samples
+    // can have nearly equal σ). Asserted: every |Δ| ≤ 4 σ_Δ, the RMS of Δ/σ_Δ below 2, and the
+    // README's two figures (RMS Δ/σ_Δ, largest Δ in σ of the clean run) from tests/README.md.
     let (pa, pb) = (a.params().to_array(), b.params().to_array());
     let (sa, sb) = (a.sigma.unwrap().to_array(), b.sigma.unwrap().to_array());
     let mut z2 = 0.0;
@@ -161,11 +165,13 @@ fn one_percent_garbage_stays_within_one_sigma_of_the_clean_run() {
         worst_clean_sigma
     );
     assert!(z2.sqrt() < 2.0, "RMS Δ/σ_Δ = {}", z2.sqrt());
+    common::figures::check("garbage.rms_delta_z", z2.sqrt());
+    common::figures::check("garbage.largest_delta_clean_sigmas", worst_clean_sigma);
     assert!(compare::compare(&truth, &b, 4.0).unwrap().within);
 }
 
 #[test]
-fn knocks_do_not_spoil_the_calibration() {
+fn knocks_still_give_the_truth_within_4_sigma() {
     let mut sim = SimConfig {
         seed: 121,
         units: Units::Counts,

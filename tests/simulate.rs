@@ -4,6 +4,7 @@
 use accelcal::compare::{compare, worst_abs_a_error};
 use accelcal::model::Params;
 use accelcal::params_doc::{ParamsDoc, Sigma};
+use accelcal::params_file::ParamsDocFile;
 use accelcal::simulate::device::Units;
 use accelcal::simulate::encode::{witmotion_checksum, witmotion_value_g, Format};
 use accelcal::simulate::faults::FaultConfig;

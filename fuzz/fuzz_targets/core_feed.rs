@@ -1,8 +1,8 @@
 //! The whole core (decoder → stillness → poses → fit) on arbitrary bytes. Byte 0 picks the
 //! format, byte 1 the chunk length; the events and counters must not depend on the chunking.
 #![no_main]
-use accelcal::decode::{Columns, DecodeStats, FormatSpec, TextSpec};
-use accelcal::pipeline::{Core, CoreConfig, Event};
+use accelcal_core::decode::{Columns, DecodeStats, FormatSpec, TextSpec};
+use accelcal_core::pipeline::{Core, CoreConfig, Event};
 use libfuzzer_sys::fuzz_target;
 
 fn run(cfg: &CoreConfig, data: &[u8], chunk: usize) -> (String, String) {

@@ -1,7 +1,7 @@
 //! Header-named CSV decoder: phyphox, Sensor Logger, Physics Toolbox and a named header
 //! (byte 0 picks), byte 1 the second chunking.
 #![no_main]
-use accelcal::decode::{CsvHeaderSpec, FormatSpec, TimeUnit};
+use accelcal_core::decode::{CsvHeaderSpec, FormatSpec, TimeUnit};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -1,7 +1,7 @@
 //! Text decoder with several column maps, labels, time units and rates (byte 0 picks them,
 //! byte 1 the second chunking).
 #![no_main]
-use accelcal::decode::{Columns, FormatSpec, TextSpec, TimeUnit};
+use accelcal_core::decode::{Columns, FormatSpec, TextSpec, TimeUnit};
 use libfuzzer_sys::fuzz_target;
 
 const MAPS: [&str; 6] = [

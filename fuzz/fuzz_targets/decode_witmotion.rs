@@ -1,7 +1,7 @@
 //! WitMotion binary decoder; byte 0 picks the rate (including unusable ones), byte 1 the
 //! second chunking.
 #![no_main]
-use accelcal::decode::FormatSpec;
+use accelcal_core::decode::FormatSpec;
 use libfuzzer_sys::fuzz_target;
 
 const RATES: [f64; 5] = [100.0, 200.0, 0.0, -1.0, f64::NAN];

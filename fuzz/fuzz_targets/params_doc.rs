@@ -2,6 +2,7 @@
 //! must survive its own writer: what `fit --json` writes, `compare` must read back.
 #![no_main]
 use accelcal::params_doc::ParamsDoc;
+use accelcal::params_file::ParamsDocFile;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -1,8 +1,8 @@
 //! Shared checks for the fuzz targets. Every target ends in one of these so the invariants
 //! (finite frames, split-independence) are stated once and hold for all decoders alike.
 
-use accelcal::decode::{decoder_for, DecodeStats, FormatSpec};
-use accelcal::frame::Frame;
+use accelcal_core::decode::{decoder_for, DecodeStats, FormatSpec};
+use accelcal_core::frame::Frame;
 
 /// Chunk lengths to re-split an input with. 1 exercises every carry boundary; the odd sizes
 /// cut text lines and 11-byte WitMotion frames at every offset.

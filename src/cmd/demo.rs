@@ -10,6 +10,7 @@
 use crate::compare;
 use crate::config::Config;
 use crate::params_doc::ParamsDoc;
+use crate::params_file::ParamsDocFile;
 use crate::pipeline::{CalState, Event, PoseAction};
 use crate::simulate::device::Units;
 use crate::simulate::encode::Format;

@@ -2,6 +2,7 @@
 
 use crate::decode::{Columns, FormatSpec, TextSpec};
 use crate::model::Gravity;
+use crate::params_file::ParamsDocFile;
 use crate::pipeline::{Core, CoreConfig, Event};
 use anyhow::{bail, Context};
 use std::io::Read;
@@ -60,6 +61,87 @@ pub struct Args {
     /// Use only samples up to this time (s).
     #[arg(long)]
     pub to: Option<f64>,
+    /// Acceptance limits (TOML, an `[accept]` table): the verdict goes into the document;
+    /// exit code 3 when the unit fails.
+    #[arg(long, value_name = "FILE")]
+    pub accept: Option<PathBuf>,
+    /// Stillness window (s), as `[still] window_s`.
+    #[arg(long)]
+    pub window_s: Option<f64>,
+    /// Seconds of still samples a hold needs to become a pose, as `[still] min_hold_s`.
+    #[arg(long)]
+    pub min_hold_s: Option<f64>,
+    /// Stillness threshold: variance at most k × the local noise level, as `[still] k`.
+    #[arg(long)]
+    pub k: Option<f64>,
+}
+
+/// Why a log gave no calibration, as `fit --json` prints it (and the one-line message says).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct FitRefusal {
+    pub refused: bool,
+    /// The one line printed on stderr, without the `accelcal: FILE: ` prefix.
+    pub reason: String,
+    pub poses: usize,
+    pub min_poses: usize,
+    /// Still intervals that did not become poses, by reason.
+    pub discarded_holds: crate::still::DiscardCounts,
+    /// Faces with no pose within 60°.
+    pub missing: Vec<String>,
+    /// The sample rate assumed for a log without a time column, if one was.
+    pub assumed_rate_hz: Option<f64>,
+    pub frames: u64,
+}
+
+/// The refusal for a log run that published no fit: how far the poses got, what was
+/// discarded and why, what is missing, and the rate assumed if the log has no time.
+pub fn refusal_of(core: &Core, min_hold_s: f64, assumed_rate_hz: Option<f64>) -> FitRefusal {
+    let status = core.status();
+    let poses: Vec<&crate::pose::Pose> = core.poses().iter().collect();
+    let missing = crate::fit::missing_faces(&poses, &crate::fit::direction_with(None));
+    let mut parts = vec![status.refused.clone().unwrap_or_else(|| {
+        crate::fit::FitError::TooFewPoses {
+            have: status.poses,
+            need: status.min_poses,
+            missing: missing.clone(),
+        }
+        .to_string()
+    })];
+    let discarded = core.discarded_holds();
+    parts.extend(discarded.phrases(min_hold_s));
+    if discarded.too_short > 0 {
+        parts.push(format!(
+            "hold each orientation longer, or pass --min-hold-s below {min_hold_s:.1}"
+        ));
+    }
+    if let Some(r) = assumed_rate_hz {
+        parts.push(format!("assumed {r} Hz; pass --rate"));
+    }
+    FitRefusal {
+        refused: true,
+        reason: parts.join("; "),
+        poses: status.poses,
+        min_poses: status.min_poses,
+        discarded_holds: discarded,
+        missing,
+        assumed_rate_hz,
+        frames: status.decode.frames,
+    }
+}
+
+/// The rate a log's decoder had to assume: no time column, no `--rate`, no `Fs,` line.
+fn assumed_rate(spec: &FormatSpec, given: Option<f64>, core: &Core) -> Option<f64> {
+    if given.is_some() {
+        return None;
+    }
+    match spec {
+        FormatSpec::Text(t) if !t.columns.has_time() && t.rate_hz.is_none() => core
+            .metadata_rate_hz()
+            .is_none()
+            .then_some(crate::decode::DEFAULT_RATE_HZ),
+        FormatSpec::WitMotion { rate_hz } => Some(*rate_hz),
+        _ => None,
+    }
 }
 
 pub fn gravity_from(g: Option<f64>, lat: Option<f64>, h: Option<f64>) -> anyhow::Result<Gravity> {
@@ -158,7 +240,40 @@ pub fn run_files(
     })
 }
 
-pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+/// `fit -`: stdin is spooled to a private temp file (removed on drop), because detection
+/// reads the head first and then the whole stream, and a pipe cannot be read twice.
+struct Spool(PathBuf);
+
+impl Spool {
+    fn stdin() -> anyhow::Result<Spool> {
+        use std::os::unix::fs::OpenOptionsExt;
+        let p = std::env::temp_dir().join(format!(".accelcal-stdin.{}", std::process::id()));
+        let mut f = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(&p)
+            .with_context(|| format!("stdin: spooling to {}", p.display()))?;
+        let spool = Spool(p);
+        std::io::copy(&mut std::io::stdin().lock(), &mut f).context("stdin")?;
+        Ok(spool)
+    }
+}
+
+impl Drop for Spool {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
+    let _spool = if a.files.len() == 1 && a.files[0].as_os_str() == "-" {
+        let s = Spool::stdin()?;
+        a.files[0] = s.0.clone();
+        Some(s)
+    } else {
+        None
+    };
     let gravity = gravity_from(a.g, a.latitude_deg, a.height_m)?;
     let first = &a.files[0];
     let head = crate::detect::read_head(first)?;
@@ -190,6 +305,25 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         ..CoreConfig::default()
     };
     cfg.fit.g = gravity.value();
+    cfg.accept = a
+        .accept
+        .as_deref()
+        .map(crate::accept_file::load)
+        .transpose()?;
+    if let Some(w) = a.window_s {
+        cfg.still.window_s = w;
+    }
+    if let Some(m) = a.min_hold_s {
+        cfg.still.min_hold_s = m;
+    }
+    if let Some(k) = a.k {
+        cfg.still.k = k;
+    }
+    if let Err(e) = cfg.still.validate() {
+        bail!("--window-s/--min-hold-s/--k: {e}");
+    }
+    let min_hold_s = cfg.still.min_hold_s;
+    let spec = cfg.format.clone();
     cfg.window = crate::pipeline::TimeWindow {
         from_s: a.from,
         to_s: a.to,
@@ -242,15 +376,20 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         bail!("{name}: {r}");
     }
     let Some(fit_ev) = core.fit_event() else {
-        let status = core.status();
-        let why = status
-            .refused
-            .unwrap_or_else(|| format!("{} poses found", status.poses));
-        eprintln!("accelcal: {name}: cannot calibrate: {why}");
+        let r = refusal_of(core, min_hold_s, assumed_rate(&spec, a.rate, core));
+        eprintln!("accelcal: {name}: cannot calibrate: {}", r.reason);
+        if a.json {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&r).context("refusal document")?
+            );
+        }
         return Ok(ExitCode::from(1));
     };
     let fit = core.fit().context("internal: fit event without fit")?;
-    let doc = &fit_ev.params;
+    let mut doc = fit_ev.params.clone();
+    doc.calibrated_at = Some(crate::daemon::utc(std::time::SystemTime::now()));
+    let doc = &doc;
     if let Some(out) = &a.output {
         let text = if out.extension().is_some_and(|e| e == "toml") {
             doc.to_toml()
@@ -324,6 +463,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         for r in &fit.rejected {
             println!("# rejected pose {}: {}", r.pose, r.reason);
         }
+    }
+    if let Some(v) = doc.verdict.as_ref().filter(|v| !v.passed()) {
+        eprintln!("accelcal: {name}: {}", v.describe());
+        return Ok(ExitCode::from(3));
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -10,6 +10,7 @@ pub mod compare;
 pub mod demo;
 pub mod fit;
 pub mod replay;
+pub mod results;
 pub mod run;
 pub mod session;
 pub mod simulate;

@@ -32,7 +32,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         .with_target(false)
         .try_init();
     // One thread: the pipeline is one task and the load is a few kB/s; a second worker would
-    // only cost memory. File writes go to tokio's blocking pool.
+    // only cost memory. File writes go to tokio's blocking pool, the recording to a thread.
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .max_blocking_threads(4)
@@ -48,6 +48,14 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     ));
     // A stdin reader blocked in read(2) cannot be cancelled; do not wait for it.
     rt.shutdown_timeout(std::time::Duration::from_millis(200));
-    result?;
-    Ok(ExitCode::SUCCESS)
+    match result {
+        Ok(()) => Ok(ExitCode::SUCCESS),
+        // It ran, but what it captured is not all on disk: exit 1, not the 2 of a start-up
+        // refusal (the unit does not restart on 2).
+        Err(e) if e.is::<crate::daemon::NotSaved>() => {
+            eprintln!("accelcal: {e}");
+            Ok(ExitCode::FAILURE)
+        }
+        Err(e) => Err(e),
+    }
 }

@@ -17,8 +17,18 @@ pub struct Args {
     pub config: Option<PathBuf>,
     /// The device: a serial port or pty (reopened after an unplug), or a log file (the session
     /// ends at its end).
-    #[arg(long, value_name = "PATH")]
-    pub port: PathBuf,
+    #[arg(long, value_name = "PATH", required_unless_present = "phyphox")]
+    pub port: Option<PathBuf>,
+    /// A phone running phyphox ("Acceleration with g", remote access on) instead of a port:
+    /// the address the app shows, e.g. `http://192.168.1.23:8080`.
+    #[arg(long, value_name = "URL", conflicts_with = "port")]
+    pub phyphox: Option<String>,
+    /// With --phyphox: seconds between two polls of the phone.
+    #[arg(long, value_name = "S", default_value_t = 0.1, requires = "phyphox")]
+    pub poll_interval_s: f64,
+    /// With --phyphox: start the measurement on the phone when it is paused.
+    #[arg(long, requires = "phyphox")]
+    pub autostart: bool,
     /// text | witmotion.
     #[arg(long, default_value = "text")]
     pub format: String,
@@ -107,10 +117,30 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     } else {
         Display::Plain
     };
+    let phyphox = match &a.phyphox {
+        Some(url) => {
+            let p = a.poll_interval_s;
+            if !(p.is_finite() && p > 0.0 && p <= 10.0) {
+                anyhow::bail!("--poll-interval-s {p}: expected > 0 and ≤ 10 seconds");
+            }
+            if !url.starts_with("http://") {
+                anyhow::bail!(
+                    "--phyphox {url:?}: expected the address phyphox shows, e.g. http://192.168.1.23:8080"
+                );
+            }
+            let mut spec = crate::io::phyphox::PhoneSpec::new(url);
+            spec.poll_interval = std::time::Duration::from_secs_f64(p);
+            spec.autostart = a.autostart;
+            spec.reconnect_max = std::time::Duration::from_secs(1);
+            Some(spec)
+        }
+        None => None,
+    };
     crate::session::run(
         cfg,
         SessionOptions {
-            port: a.port,
+            port: a.port.unwrap_or_default(),
+            phyphox,
             baud: a.baud,
             output: a.output,
             socket: a.socket,

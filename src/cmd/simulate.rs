@@ -2,6 +2,7 @@
 
 use crate::model::STANDARD_GRAVITY;
 use crate::params_doc::ParamsDoc;
+use crate::params_file::ParamsDocFile;
 use crate::simulate::device::Units;
 use crate::simulate::encode::Format;
 use crate::simulate::faults::FaultConfig;
@@ -107,10 +108,20 @@ pub struct Args {
     /// Print every script event (hold start/end, knock, unplug) on stderr as a JSON line.
     #[arg(long)]
     pub events: bool,
+    /// Announce this unit identity in the stream (`# id: ID` lines, text formats), for a
+    /// daemon with `[input] id_line`.
+    #[arg(long, value_name = "ID")]
+    pub id: Option<String>,
 }
 
 /// The library configuration for the command-line options.
 pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
+    if let Some(id) = &a.id {
+        // One token on one line: the daemon's identity pattern takes `\S+`.
+        if id.is_empty() || id.chars().any(|c| c.is_whitespace() || c.is_control()) {
+            anyhow::bail!("--id {id:?}: expected one word without spaces or control characters");
+        }
+    }
     let units = a.units.unwrap_or(if a.format == Format::Witmotion {
         Units::G
     } else {
@@ -191,6 +202,7 @@ pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
             unplug_s: a.unplug_s,
         },
         format: a.format,
+        id: a.id.clone(),
     })
 }
 

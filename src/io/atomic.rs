@@ -51,9 +51,20 @@ pub fn write_atomic(path: &Path, bytes: &[u8], mode: u32) -> std::io::Result<()>
 /// One file written from a background task with "latest wins": the pipeline hands over new
 /// content without waiting for the disk, writes that are overtaken are skipped, and an older
 /// write can never land after a newer one (the sequence number is checked under the lock).
+/// Each [`Persisted::set`] returns a sequence number, and [`Persisted::outcome`] says which
+/// ones have reached the disk — so the daemon can announce a pose only once it is saved.
 #[derive(Clone)]
 pub struct Persisted {
     inner: Arc<Inner>,
+}
+
+/// Where the writes stand: every content up to `settled` was written or overtaken by a
+/// later one, successfully up to `ok`; `error` is the last failure, cleared by a success.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Outcome {
+    pub settled: u64,
+    pub ok: u64,
+    pub error: Option<String>,
 }
 
 struct Inner {
@@ -62,6 +73,7 @@ struct Inner {
     written: Mutex<u64>,
     latest: Mutex<Option<(u64, Arc<Vec<u8>>)>>,
     notify: tokio::sync::Notify,
+    outcome: tokio::sync::watch::Sender<Outcome>,
 }
 
 impl Persisted {
@@ -74,6 +86,7 @@ impl Persisted {
                 written: Mutex::new(0),
                 latest: Mutex::new(None),
                 notify: tokio::sync::Notify::new(),
+                outcome: tokio::sync::watch::channel(Outcome::default()).0,
             }),
         };
         let inner = p.inner.clone();
@@ -97,13 +110,19 @@ impl Persisted {
         &self.inner.path
     }
 
-    /// Queue new content; returns at once.
-    pub fn set(&self, bytes: Vec<u8>) {
+    /// Queue new content; returns at once with its sequence number (1, 2, …).
+    pub fn set(&self, bytes: Vec<u8>) -> u64 {
         let mut l = self.inner.latest.lock().unwrap_or_else(|e| e.into_inner());
         let seq = l.as_ref().map(|(s, _)| s + 1).unwrap_or(1);
         *l = Some((seq, Arc::new(bytes)));
         drop(l);
         self.inner.notify.notify_one();
+        seq
+    }
+
+    /// Follows the writes' [`Outcome`].
+    pub fn outcome(&self) -> tokio::sync::watch::Receiver<Outcome> {
+        self.inner.outcome.subscribe()
     }
 
     /// Write the latest content now (shutdown), waiting for the disk.
@@ -141,10 +160,23 @@ impl Inner {
         match write_atomic(&self.path, &bytes, self.mode) {
             Ok(()) => {
                 *written = seq;
+                self.outcome.send_replace(Outcome {
+                    settled: seq,
+                    ok: seq,
+                    error: None,
+                });
                 Ok(())
             }
             Err(e) => {
-                tracing::error!(path = %self.path.display(), error = %e, "cannot write");
+                let was_failing = self.outcome.borrow().error.is_some();
+                // Every pose change retries; a full disk would log each of them.
+                if !was_failing {
+                    tracing::error!(path = %self.path.display(), error = %e, "cannot write");
+                }
+                self.outcome.send_modify(|o| {
+                    o.settled = seq;
+                    o.error = Some(e.to_string());
+                });
                 Err(e)
             }
         }
@@ -210,5 +242,17 @@ mod tests {
         }
         w.flush().await.expect("flush");
         assert_eq!(std::fs::read_to_string(&p).expect("read"), "99");
+        assert_eq!(w.outcome().borrow().ok, 100);
+    }
+
+    #[tokio::test]
+    async fn atomic_persisted_reports_a_failed_write() {
+        let d = tempfile::tempdir().expect("tempdir");
+        let w = Persisted::new(d.path().join("missing").join("s.json"), 0o600);
+        let seq = w.set(b"x".to_vec());
+        assert!(w.flush().await.is_err());
+        let o = w.outcome().borrow().clone();
+        assert_eq!((o.settled, o.ok), (seq, 0));
+        assert!(o.error.is_some());
     }
 }

@@ -24,10 +24,15 @@ pub enum InputMsg {
     /// Opened; the description names the device.
     Connected(String),
     Data(Vec<u8>),
+    /// Samples that arrive structured, with their own time (a phone).
+    Frames(Vec<crate::frame::Frame>),
     /// The stream broke (unplug); the task is retrying.
     Disconnected(String),
-    /// An open attempt failed (sent once per outage, on the first failure).
+    /// An open attempt failed (sent on the first failure of an outage and whenever the reason
+    /// changes, not on every retry).
     Retrying(String),
+    /// The device named itself (a phone's `/meta`): its calibration is kept apart.
+    Identified(String),
     /// A file or stdin ended; the task has exited.
     End,
 }
@@ -45,6 +50,8 @@ pub struct InputSpec {
     pub pace: Pace,
     pub rate_hz: Option<f64>,
     pub format: Format,
+    /// `[input] phyphox` and its settings.
+    pub phone: Option<crate::io::phyphox::PhoneSpec>,
 }
 
 impl InputSpec {
@@ -61,6 +68,7 @@ impl InputSpec {
             pace: i.pace,
             rate_hz: i.rate_hz,
             format: i.format,
+            phone: crate::io::phyphox::spec_from_input(i),
         }
     }
 }
@@ -73,6 +81,10 @@ pub fn spawn(spec: InputSpec, tx: mpsc::Sender<InputMsg>) -> tokio::task::JoinHa
         Source::Stdin => tokio::task::spawn_blocking(move || {
             replay(&spec, std::io::stdin().lock(), "stdin", &tx)
         }),
+        Source::Phyphox(_) => match spec.phone {
+            Some(phone) => tokio::task::spawn_blocking(move || phone_input(&phone, &tx)),
+            None => tokio::spawn(async {}),
+        },
         Source::File(p) => tokio::task::spawn_blocking(move || match std::fs::File::open(&p) {
             Ok(f) => replay(&spec, f, &p.display().to_string(), &tx),
             Err(e) => {
@@ -83,9 +95,37 @@ pub fn spawn(spec: InputSpec, tx: mpsc::Sender<InputMsg>) -> tokio::task::JoinHa
     }
 }
 
-/// The first port that matches a USB identity.
+/// A phone, polled on this blocking thread until the daemon drops the receiver. Waiting (not
+/// reachable, paused, the wrong experiment) is reported like a port that cannot be opened: the
+/// status says why, and nothing is finalised, because the phone keeps its samples and the
+/// poller fetches them once it is back. A restarted experiment breaks the stream.
+fn phone_input(spec: &crate::io::phyphox::PhoneSpec, tx: &mpsc::Sender<InputMsg>) {
+    use crate::io::phyphox::PhoneMsg;
+    let alive = tx.clone();
+    crate::io::phyphox::run(
+        spec,
+        move || !alive.is_closed(),
+        |m| {
+            let msg = match m {
+                PhoneMsg::Identified(id) => InputMsg::Identified(id),
+                PhoneMsg::Connected(d) => InputMsg::Connected(d),
+                PhoneMsg::Frames(f) => InputMsg::Frames(f),
+                PhoneMsg::Waiting(why) => InputMsg::Retrying(why),
+                PhoneMsg::Restarted(why) => InputMsg::Disconnected(why),
+            };
+            tx.blocking_send(msg).is_ok()
+        },
+    );
+}
+
+/// The first port that matches a USB identity. The enumeration runs under `catch_unwind`:
+/// serialport's udev-less scan of `/sys/class/tty` has been seen to panic when the directory
+/// is missing (a container, a minimal initramfs), and that must be one more failed attempt,
+/// retried with backoff, not the end of the input task.
 pub fn find_usb(vid: u16, pid: u16, serial: Option<&str>) -> Result<PathBuf, String> {
-    let ports = serialport::available_ports().map_err(|e| e.to_string())?;
+    let ports = std::panic::catch_unwind(serialport::available_ports)
+        .map_err(|p| format!("listing serial ports panicked: {}", panic_text(p.as_ref())))?
+        .map_err(|e| e.to_string())?;
     pick_usb(&ports, vid, pid, serial)
         .map(PathBuf::from)
         .ok_or_else(|| {
@@ -94,6 +134,14 @@ pub fn find_usb(vid: u16, pid: u16, serial: Option<&str>) -> Result<PathBuf, Str
                 serial.map(|s| format!(", serial {s}")).unwrap_or_default()
             )
         })
+}
+
+/// The message of a panic payload (`&str` or `String`; anything else is unnamed).
+pub fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "(no message)".into())
 }
 
 fn pick_usb(
@@ -147,12 +195,15 @@ fn open_port(spec: &InputSpec) -> Result<(tokio_serial::SerialStream, PathBuf), 
 
 async fn port_loop(spec: InputSpec, tx: mpsc::Sender<InputMsg>) {
     let mut backoff = FIRST_RETRY;
-    let mut failing = false;
+    // The last open error reported: a new one is reported when the reason changes (the
+    // device node came back as a regular file, permissions changed), so the status shows the
+    // current cause rather than the first of the outage.
+    let mut reported: Option<String> = None;
     loop {
         match open_port(&spec) {
             Ok((s, path)) => {
                 backoff = FIRST_RETRY;
-                failing = false;
+                reported = None;
                 if tx
                     .send(InputMsg::Connected(path.display().to_string()))
                     .await
@@ -166,8 +217,8 @@ async fn port_loop(spec: InputSpec, tx: mpsc::Sender<InputMsg>) {
                 }
             }
             Err(e) => {
-                if !failing {
-                    failing = true;
+                if reported.as_deref() != Some(e.as_str()) {
+                    reported = Some(e.clone());
                     if tx.send(InputMsg::Retrying(e)).await.is_err() {
                         return;
                     }

@@ -4,16 +4,37 @@
 //! a client whose queue is full is not reading, and is dropped — waiting for it would stall the
 //! calibration and every other client (gpsd does the same). A new client first gets the latest
 //! `status` and `fit`, so it does not have to wait for the next pose to know where things stand.
+//!
+//! The writer task also watches the read half: a client that closes (EOF, reset) is freed at
+//! once, not at the next event — with the device unplugged or held still there may be none for
+//! hours, and each forgotten connection would hold a file descriptor. The number of clients is
+//! capped below the descriptor limit so that a flood of them can never leave the daemon unable
+//! to reopen its port or write its state.
 
+use crate::io::limit::LogLimit;
 use std::os::unix::fs::{FileTypeExt, PermissionsExt};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use tokio::io::{AsyncWrite, AsyncWriteExt};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::mpsc;
 use tokio::task::AbortHandle;
 
+/// File descriptors kept for the daemon itself (port, state and parameter writes, recording,
+/// listeners, the runtime) when the client cap is derived from `RLIMIT_NOFILE`.
+pub const RESERVED_FDS: usize = 32;
+
+/// What the accept tasks tell the pipeline.
+pub enum HubMsg {
+    Join(Client),
+    /// The client with this id closed its end (or its writer failed).
+    Gone(u64),
+}
+
 /// A connected client, handed from an accept task to the pipeline.
 pub struct Client {
+    pub id: u64,
     pub peer: String,
     tx: mpsc::Sender<Arc<str>>,
     writer: AbortHandle,
@@ -25,18 +46,144 @@ impl Drop for Client {
     }
 }
 
-/// Spawns the writer task of one connection.
-fn client<W: AsyncWrite + Unpin + Send + 'static>(peer: String, mut w: W, queue: usize) -> Client {
-    let (tx, mut rx) = mpsc::channel::<Arc<str>>(queue);
+/// Shared by every listener of one daemon: the per-client queue length (changed by SIGHUP
+/// without rebinding), the number of live connections and their cap.
+pub struct Admission {
+    queue: AtomicUsize,
+    live: AtomicUsize,
+    cap: usize,
+    next_id: AtomicU64,
+    refused_log: Mutex<LogLimit>,
+    accept_log: Mutex<LogLimit>,
+}
+
+impl Admission {
+    /// `cap` clients at most; `None` derives it from the soft `RLIMIT_NOFILE`.
+    pub fn new(queue: usize, cap: Option<usize>) -> Arc<Self> {
+        Arc::new(Admission {
+            queue: AtomicUsize::new(queue.max(1)),
+            live: AtomicUsize::new(0),
+            cap: cap.unwrap_or_else(fd_cap).max(1),
+            next_id: AtomicU64::new(1),
+            refused_log: Mutex::new(LogLimit::new(Duration::from_secs(10))),
+            accept_log: Mutex::new(LogLimit::new(Duration::from_secs(10))),
+        })
+    }
+
+    pub fn set_queue(&self, queue: usize) {
+        self.queue.store(queue.max(1), Ordering::Relaxed);
+    }
+
+    /// Connections whose writer task is running.
+    pub fn live(&self) -> usize {
+        self.live.load(Ordering::Relaxed)
+    }
+
+    pub fn cap(&self) -> usize {
+        self.cap
+    }
+
+    fn refused(&self, peer: &str) {
+        let mut l = self.refused_log.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(held) = l.allow(Instant::now()) {
+            tracing::warn!(
+                peer,
+                clients = self.live(),
+                cap = self.cap,
+                similar = held,
+                "too many clients: connection closed"
+            );
+        }
+    }
+
+    fn accept_failed(&self, kind: &str, e: &std::io::Error) {
+        let mut l = self.accept_log.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(held) = l.allow(Instant::now()) {
+            tracing::warn!(error = %e, similar = held, "accept on {kind} socket");
+        }
+    }
+}
+
+/// The client cap for the current `RLIMIT_NOFILE`: what is left after [`RESERVED_FDS`].
+fn fd_cap() -> usize {
+    let mut r = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes one struct into the pointer we pass.
+    let ok = unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut r) } == 0;
+    let soft = if ok { r.rlim_cur as usize } else { 1024 };
+    soft.saturating_sub(RESERVED_FDS).clamp(1, 65_536)
+}
+
+/// Decrements the live count when a writer task ends, however it ends (abort included), and
+/// tells the pipeline.
+struct LiveGuard {
+    id: u64,
+    admission: Arc<Admission>,
+    hub: mpsc::UnboundedSender<HubMsg>,
+}
+
+impl Drop for LiveGuard {
+    fn drop(&mut self) {
+        self.admission.live.fetch_sub(1, Ordering::Relaxed);
+        let _ = self.hub.send(HubMsg::Gone(self.id));
+    }
+}
+
+/// Accepts one connection: spawns its writer task, which also reads (and discards) what the
+/// client sends so that its EOF or reset is seen at once.
+fn admit<R, W>(
+    peer: String,
+    mut r: R,
+    mut w: W,
+    admission: &Arc<Admission>,
+    hub: &mpsc::UnboundedSender<HubMsg>,
+) -> bool
+where
+    R: AsyncRead + Unpin + Send + 'static,
+    W: AsyncWrite + Unpin + Send + 'static,
+{
+    if admission.live() >= admission.cap {
+        admission.refused(&peer);
+        return true;
+    }
+    admission.live.fetch_add(1, Ordering::Relaxed);
+    let id = admission.next_id.fetch_add(1, Ordering::Relaxed);
+    let guard = LiveGuard {
+        id,
+        admission: admission.clone(),
+        hub: hub.clone(),
+    };
+    let (tx, mut rx) = mpsc::channel::<Arc<str>>(admission.queue.load(Ordering::Relaxed));
     let writer = tokio::spawn(async move {
-        while let Some(line) = rx.recv().await {
-            if w.write_all(line.as_bytes()).await.is_err() {
-                return;
+        let _guard = guard;
+        let mut sink = [0u8; 256];
+        loop {
+            tokio::select! {
+                line = rx.recv() => match line {
+                    Some(line) => {
+                        if w.write_all(line.as_bytes()).await.is_err() {
+                            return;
+                        }
+                    }
+                    None => return,
+                },
+                n = r.read(&mut sink) => match n {
+                    Ok(0) | Err(_) => return,
+                    Ok(_) => {}
+                },
             }
         }
     })
     .abort_handle();
-    Client { peer, tx, writer }
+    hub.send(HubMsg::Join(Client {
+        id,
+        peer,
+        tx,
+        writer,
+    }))
+    .is_ok()
 }
 
 /// All clients and the lines a newcomer gets first.
@@ -48,7 +195,18 @@ pub struct Hub {
 }
 
 impl Hub {
+    pub fn handle(&mut self, m: HubMsg) {
+        match m {
+            HubMsg::Join(c) => self.add(c),
+            HubMsg::Gone(id) => self.remove(id),
+        }
+    }
+
     pub fn add(&mut self, c: Client) {
+        if c.tx.is_closed() {
+            // Gone before it was handed over.
+            return;
+        }
         tracing::info!(peer = %c.peer, clients = self.clients.len() + 1, "client connected");
         for l in [&self.latest_status, &self.latest_fit]
             .into_iter()
@@ -59,6 +217,13 @@ impl Hub {
             }
         }
         self.clients.push(c);
+    }
+
+    fn remove(&mut self, id: u64) {
+        if let Some(i) = self.clients.iter().position(|c| c.id == id) {
+            let c = self.clients.swap_remove(i);
+            tracing::info!(peer = %c.peer, clients = self.clients.len(), "client disconnected");
+        }
     }
 
     pub fn set_latest_status(&mut self, line: Arc<str>) {
@@ -117,14 +282,29 @@ impl Drop for Listener {
 }
 
 /// Binds a Unix socket, mode 0660 (the group — e.g. the rig's operators — may read the
-/// stream). A stale socket left by a crash is replaced; any other file at the path is not.
+/// stream). A socket at the path is probed first: if something accepts a connection there,
+/// another daemon serves it and the bind is refused (taking the path over would leave that
+/// daemon unreachable, and whichever exits first would remove the other's socket); a socket
+/// nobody answers on was left by a crash and is replaced. Any other file is left alone.
 pub fn listen_unix(
     path: &Path,
-    queue: usize,
-    joins: mpsc::UnboundedSender<Client>,
+    admission: Arc<Admission>,
+    hub: mpsc::UnboundedSender<HubMsg>,
 ) -> std::io::Result<Listener> {
     match std::fs::symlink_metadata(path) {
-        Ok(m) if m.file_type().is_socket() => std::fs::remove_file(path)?,
+        Ok(m) if m.file_type().is_socket() => {
+            if std::os::unix::net::UnixStream::connect(path).is_ok() {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::AddrInUse,
+                    format!(
+                        "another daemon serves {} (it accepted a connection); stop it or give \
+                         this one another [output] socket",
+                        path.display()
+                    ),
+                ));
+            }
+            std::fs::remove_file(path)?
+        }
         Ok(_) => {
             return Err(std::io::Error::new(
                 std::io::ErrorKind::AlreadyExists,
@@ -146,14 +326,14 @@ pub fn listen_unix(
             match l.accept().await {
                 Ok((s, _)) => {
                     n += 1;
-                    let (_r, w) = s.into_split();
-                    if joins.send(client(format!("unix#{n}"), w, queue)).is_err() {
+                    let (r, w) = s.into_split();
+                    if !admit(format!("unix#{n}"), r, w, &admission, &hub) {
                         return;
                     }
                 }
                 Err(e) => {
-                    tracing::warn!(error = %e, "accept on unix socket");
-                    tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+                    admission.accept_failed("unix", &e);
+                    tokio::time::sleep(Duration::from_millis(100)).await;
                 }
             }
         }
@@ -168,8 +348,8 @@ pub fn listen_unix(
 
 pub async fn listen_tcp(
     addr: &str,
-    queue: usize,
-    joins: mpsc::UnboundedSender<Client>,
+    admission: Arc<Admission>,
+    hub: mpsc::UnboundedSender<HubMsg>,
 ) -> std::io::Result<Listener> {
     let l = tokio::net::TcpListener::bind(addr).await?;
     let local = l.local_addr().ok().map(|a| a.to_string());
@@ -177,14 +357,14 @@ pub async fn listen_tcp(
         loop {
             match l.accept().await {
                 Ok((s, peer)) => {
-                    let (_r, w) = s.into_split();
-                    if joins.send(client(format!("tcp:{peer}"), w, queue)).is_err() {
+                    let (r, w) = s.into_split();
+                    if !admit(format!("tcp:{peer}"), r, w, &admission, &hub) {
                         return;
                     }
                 }
                 Err(e) => {
-                    tracing::warn!(error = %e, "accept on tcp socket");
-                    tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+                    admission.accept_failed("tcp", &e);
+                    tokio::time::sleep(Duration::from_millis(100)).await;
                 }
             }
         }

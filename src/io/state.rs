@@ -2,12 +2,80 @@
 //!
 //! Poses are in raw sensor units, so they mean something only for the same sensor read the same
 //! way: the file records the device identity, the wire format and the model, and a mismatch is
-//! refused rather than mixing two sensors' poses into one calibration.
+//! refused rather than mixing two sensors' poses into one calibration. "The same way" is what
+//! determines a pose's numbers — the device, the kind of format (its units) and which field is
+//! which axis ([`pose_identity`]); a nominal rate, a time unit or a label only affect timing
+//! and framing, so a change to them is applied, not refused.
+//!
+//! A file that cannot be read as a state (empty, truncated, garbage) or that holds a pose no
+//! decoder could have produced is not trusted and not deleted: [`StateFile::load_or_set_aside`]
+//! renames it beside the original and the daemon starts with no poses, saying so.
 
-use crate::decode::FormatSpec;
+use crate::decode::{FormatSpec, TimeUnit};
 use crate::pose::Pose;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// Largest raw component accepted in a saved pose: far beyond any sensor's range (32-bit counts
+/// reach 2.1e9) and low enough that the fit's squares and sums of many poses stay finite.
+pub const MAX_ABS_RAW: f64 = 1e12;
+
+/// The part of a wire format that determines a pose's numbers: the format kind (its units) and,
+/// for text, which field is which axis. Rate, time unit and label are reset to their defaults.
+pub fn pose_identity(f: &FormatSpec) -> FormatSpec {
+    match f {
+        FormatSpec::Text(t) => {
+            let mut t = t.clone();
+            t.rate_hz = None;
+            t.time_unit = TimeUnit::default();
+            t.label = None;
+            FormatSpec::Text(t)
+        }
+        FormatSpec::WitMotion { .. } => FormatSpec::witmotion(),
+        other => other.clone(),
+    }
+}
+
+/// Why a saved pose cannot be one a decoder produced; `None` if it is fine.
+pub fn pose_problem(p: &Pose) -> Option<String> {
+    if !p
+        .mean
+        .iter()
+        .all(|m| m.is_finite() && m.abs() <= MAX_ABS_RAW)
+    {
+        return Some(format!(
+            "mean {:?} is not finite or beyond ±{MAX_ABS_RAW:e}",
+            p.mean
+        ));
+    }
+    if p.mean.iter().all(|m| *m == 0.0) {
+        return Some("mean 0,0,0 (no gravity)".into());
+    }
+    if !p.var.iter().all(|v| v.is_finite() && *v >= 0.0) {
+        return Some(format!("variance {:?} is negative or not finite", p.var));
+    }
+    if p.n == 0 {
+        return Some("n = 0 samples".into());
+    }
+    if !(p.t_start_s.is_finite() && p.t_end_s.is_finite()) {
+        return Some("times are not finite".into());
+    }
+    None
+}
+
+/// What [`StateFile::load_or_set_aside`] found.
+#[derive(Debug)]
+pub enum Loaded {
+    /// No state file yet.
+    None,
+    /// A compatible file. `note` says which non-identity settings differ from the file's.
+    Resumed {
+        state: StateFile,
+        note: Option<String>,
+    },
+    /// The file was not a valid state; it was renamed to `to`.
+    SetAside { to: PathBuf, why: String },
+}
 
 pub const VERSION: u32 = 1;
 pub const MODEL: &str = "seed9";
@@ -45,6 +113,26 @@ pub enum StateError {
     Model { path: String, found: String },
     #[error("{path}: the saved poses were read with another input format ({found}); start over with --fresh")]
     Format { path: String, found: String },
+    #[error("{path}: pose {index}: {what}")]
+    Pose {
+        path: String,
+        index: usize,
+        what: String,
+    },
+    #[error("{path}: not a state file and cannot be moved aside to {to}: {source}")]
+    SetAside {
+        path: String,
+        to: String,
+        source: std::io::Error,
+    },
+}
+
+impl StateError {
+    /// The file's content is unusable (as opposed to a valid state of another device, model or
+    /// version, which is refused so the operator decides).
+    pub fn is_corrupt(&self) -> bool {
+        matches!(self, StateError::Parse { .. } | StateError::Pose { .. })
+    }
 }
 
 impl StateFile {
@@ -77,6 +165,58 @@ impl StateFile {
             Err(source) => return Err(StateError::Io { path: p, source }),
         };
         Self::parse(&text, &p, device, format).map(Some)
+    }
+
+    /// [`StateFile::load`], except that a corrupt file (see [`StateError::is_corrupt`]) is
+    /// renamed to `<path>.corrupt-<unix seconds>` and reported instead of refused: a daemon
+    /// that stays down until someone deletes a truncated file loses more poses than one that
+    /// starts over, and the old file is kept for a post-mortem.
+    pub fn load_or_set_aside(
+        path: &Path,
+        device: &str,
+        format: &FormatSpec,
+    ) -> Result<Loaded, StateError> {
+        match Self::load(path, device, format) {
+            Ok(None) => Ok(Loaded::None),
+            Ok(Some(state)) => {
+                let note = (&state.format != format).then(|| {
+                    format!(
+                        "the saved poses were read with other timing settings ({}); they do not \
+                         change the poses, so the current ones apply",
+                        serde_json::to_string(&state.format).unwrap_or_default()
+                    )
+                });
+                Ok(Loaded::Resumed { state, note })
+            }
+            Err(e) if e.is_corrupt() => {
+                let secs = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_secs())
+                    .unwrap_or(0);
+                let aside = |k: u32| {
+                    let mut to = path.as_os_str().to_owned();
+                    to.push(format!(".corrupt-{secs}"));
+                    if k > 0 {
+                        to.push(format!(".{k}"));
+                    }
+                    PathBuf::from(to)
+                };
+                let to = (0..1000)
+                    .map(aside)
+                    .find(|t| !t.exists())
+                    .unwrap_or_else(|| aside(0));
+                std::fs::rename(path, &to).map_err(|source| StateError::SetAside {
+                    path: path.display().to_string(),
+                    to: to.display().to_string(),
+                    source,
+                })?;
+                Ok(Loaded::SetAside {
+                    to,
+                    why: e.to_string(),
+                })
+            }
+            Err(e) => Err(e),
+        }
     }
 
     /// [`StateFile::load`] on bytes already read: the checks are the same whatever the bytes
@@ -112,10 +252,22 @@ impl StateFile {
                 want: device.into(),
             });
         }
-        if &s.format != format {
+        if pose_identity(&s.format) != pose_identity(format) {
             return Err(StateError::Format {
                 path: p,
                 found: serde_json::to_string(&s.format).unwrap_or_default(),
+            });
+        }
+        if let Some((index, what)) = s
+            .poses
+            .iter()
+            .enumerate()
+            .find_map(|(i, q)| pose_problem(q).map(|w| (i, w)))
+        {
+            return Err(StateError::Pose {
+                path: p,
+                index,
+                what,
             });
         }
         Ok(s)
@@ -149,5 +301,64 @@ mod tests {
         std::fs::write(&p, m.to_json()).expect("write");
         let e = StateFile::load(&p, "port:/dev/x", &f).expect_err("model");
         assert!(e.to_string().contains("model `six`"), "{e}");
+    }
+
+    #[test]
+    fn state_rejects_poses_no_decoder_produces() {
+        let f = FormatSpec::witmotion();
+        let ok = Pose::from_mean([1.0, 2.0, 3.0], [0.1; 3], 10);
+        let bad = [
+            Pose::from_mean([1e308, 0.0, 0.0], [0.1; 3], 10),
+            Pose::from_mean([0.0, 0.0, 0.0], [0.1; 3], 10),
+            Pose::from_mean([1.0, 2.0, 3.0], [0.1, -0.1, 0.1], 10),
+            Pose::from_mean([1.0, 2.0, 3.0], [0.1; 3], 0),
+        ];
+        for b in bad {
+            let s = StateFile::new("stdin".into(), f.clone(), vec![ok, b]);
+            let e = StateFile::parse(&s.to_json(), "s", "stdin", &f).expect_err("invalid pose");
+            assert!(
+                e.is_corrupt() && e.to_string().contains("pose 1"),
+                "{b:?}: {e}"
+            );
+        }
+        // JSON has no NaN: serde writes null, which does not parse as a pose.
+        let nan = Pose::from_mean([f64::NAN, 2.0, 3.0], [0.1; 3], 10);
+        let s = StateFile::new("stdin".into(), f.clone(), vec![nan]);
+        let e = StateFile::parse(&s.to_json(), "s", "stdin", &f).expect_err("NaN");
+        assert!(e.is_corrupt(), "{e}");
+    }
+
+    #[test]
+    fn state_identity_ignores_timing_settings() {
+        use crate::decode::{Columns, TextSpec};
+        let cols = Columns::parse("t,x,y,z").expect("cols");
+        let saved = FormatSpec::Text(TextSpec::new(cols.clone()));
+        let mut with_rate = TextSpec::new(cols);
+        with_rate.rate_hz = Some(200.0);
+        with_rate.time_unit = TimeUnit::Ms;
+        let now = FormatSpec::Text(with_rate);
+        let s = StateFile::new("stdin".into(), saved, Vec::new());
+        assert!(StateFile::parse(&s.to_json(), "s", "stdin", &now).is_ok());
+        let swapped = FormatSpec::Text(TextSpec::new(Columns::parse("t,y,x,z").expect("c")));
+        let e = StateFile::parse(&s.to_json(), "s", "stdin", &swapped).expect_err("axes");
+        assert!(matches!(e, StateError::Format { .. }), "{e}");
+    }
+
+    #[test]
+    fn state_corrupt_file_is_set_aside_not_deleted() {
+        let d = tempfile::tempdir().expect("tempdir");
+        let p = d.path().join("state.json");
+        let f = FormatSpec::witmotion();
+        for bytes in [&b""[..], b"{\"version\": 1, \"dev", b"\x00\xff garbage"] {
+            std::fs::write(&p, bytes).expect("write");
+            match StateFile::load_or_set_aside(&p, "stdin", &f).expect("set aside") {
+                Loaded::SetAside { to, why } => {
+                    assert!(!p.exists());
+                    assert_eq!(std::fs::read(&to).expect("kept"), bytes, "{why}");
+                    std::fs::remove_file(&to).expect("rm");
+                }
+                other => panic!("{other:?}"),
+            }
+        }
     }
 }

@@ -13,9 +13,11 @@
 //! save that is re-read before it is reported, and an end as soon as the targets are met.
 
 pub mod drawing;
+pub mod phone;
 pub mod view;
 
 use crate::params_doc::ParamsDoc;
+use crate::params_file::ParamsDocFile;
 use crate::pipeline::{CalState, Core, CoreConfig, Event, PoseAction, Suggestion};
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -47,12 +49,16 @@ pub struct SessionOptions {
     pub output: PathBuf,
     pub socket: Option<PathBuf>,
     pub display: Display,
+    /// A phone running phyphox instead of `port`.
+    pub phyphox: Option<crate::io::phyphox::PhoneSpec>,
 }
 
 /// What the reader and keyboard threads tell the loop.
 #[derive(Debug)]
 pub enum Input {
     Data(Vec<u8>),
+    /// Samples with their own time (a phone).
+    Frames(Vec<crate::frame::Frame>),
     /// The port (re)opened.
     Connected,
     /// The port broke or cannot be opened; `was_connected` tells an unplug from a device that
@@ -66,7 +72,7 @@ pub enum Input {
     Quit(String),
 }
 
-/// Longest wait between attempts to reopen a port (the brief: reconnect within 1 s).
+/// Longest wait between attempts to reopen a port: a replugged device is back within 1 s.
 const MAX_BACKOFF: Duration = Duration::from_secs(1);
 
 enum Source {
@@ -389,49 +395,138 @@ impl Out {
     }
 }
 
-/// The session's state beyond the core's: what was last asked for and shown.
-struct Session {
+/// The session's decisions without its I/O: the core, what was last asked for, and the pose
+/// being held. Deterministic (bytes in, requests out), so a test can drive exactly what the
+/// command does with a simulator in the same process.
+pub struct Guide {
     core: Core,
-    out: Out,
     request: Option<Suggestion>,
     /// Direction of a pose captured but not final yet (the person is still on it).
     holding: Option<[f64; 3]>,
+}
+
+/// What one batch of the core's events did to the session's plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Step {
+    /// The request changed: a new `next` line goes out.
+    pub changed: bool,
+    /// The targets are met: the session ends.
+    pub done: bool,
+}
+
+impl Guide {
+    pub fn new(cfg: CoreConfig) -> Self {
+        Guide {
+            core: Core::new(cfg),
+            request: None,
+            holding: None,
+        }
+    }
+
+    pub fn core(&self) -> &Core {
+        &self.core
+    }
+
+    /// The current request (what the last `next` line said).
+    pub fn request(&self) -> Option<&Suggestion> {
+        self.request.as_ref()
+    }
+
+    /// Recompute the request; true if it changed (a new `next` line is due).
+    pub fn replan(&mut self) -> bool {
+        let st = self.core.status();
+        let cover = self.core.config().poses.cover_deg;
+        let req = view::choose_request(&st.next, self.holding, cover);
+        let changed = !view::same_request(req.as_ref(), self.request.as_ref());
+        self.request = req;
+        changed
+    }
+
+    pub fn feed(&mut self, bytes: &[u8]) -> Vec<Event> {
+        self.core.feed(bytes)
+    }
+
+    /// Frames that arrive already decoded (a phone's samples with their own time).
+    pub fn feed_frames(&mut self, frames: &[crate::frame::Frame]) -> Vec<Event> {
+        let mut ev = Vec::new();
+        self.core.frames_into(frames, &mut ev);
+        ev
+    }
+
+    /// The device went away: a hold in progress is over.
+    pub fn disconnected(&mut self) -> Vec<Event> {
+        let ev = self.core.disconnected();
+        self.holding = None;
+        ev
+    }
+
+    pub fn finish(&mut self) -> Vec<Event> {
+        self.core.finish()
+    }
+
+    /// Take the core's events: track the pose being held, and replan after a pose, fit,
+    /// status or refusal unless the targets are met.
+    pub fn take(&mut self, events: &[Event]) -> Step {
+        let mut replan = false;
+        for ev in events {
+            match ev {
+                Event::Pose(p) => {
+                    match p.action {
+                        PoseAction::Captured => self.holding = p.dir,
+                        _ => self.holding = None,
+                    }
+                    replan = true;
+                }
+                Event::Fit(_) | Event::Status(_) | Event::Refused { .. } => replan = true,
+                _ => {}
+            }
+        }
+        let done = self.core.state() == CalState::Converged;
+        let changed = replan && !done && self.replan();
+        Step { changed, done }
+    }
+}
+
+/// The session's state beyond the guide's: where lines go and what was last shown.
+struct Session {
+    guide: Guide,
+    out: Out,
     live: Option<Live>,
     started: Instant,
     output: PathBuf,
     /// The port is open (a file input counts as open from the start).
     connected: bool,
+    /// The device is a phone: orientations are said the way a person holding one says them.
+    phone: bool,
 }
 
 impl Session {
-    fn cover_deg(&self) -> f64 {
-        self.core.config().poses.cover_deg
-    }
-
     /// Recompute the request; on a change, send the `next` line and return true (the caller
     /// shows the block once the event lines are printed, so the screen reads in order).
     fn replan(&mut self) -> bool {
-        let st = self.core.status();
-        let req = view::choose_request(&st.next, self.holding, self.cover_deg());
-        let changed = !view::same_request(req.as_ref(), self.request.as_ref());
-        self.request = req;
+        let changed = self.guide.replan();
         if changed {
-            if let Some(r) = &self.request {
-                self.out.proto(&view::next_json(r), true);
-            }
+            self.send_next();
         }
         changed
     }
 
+    fn send_next(&self) {
+        if let Some(r) = self.guide.request() {
+            self.out.proto(&view::next_json(r), true);
+        }
+    }
+
     /// Coverage, quality and the instruction: the screen a person acts on.
     fn show_request(&self) {
-        let st = self.core.status();
+        let st = self.guide.core.status();
         self.out.say("");
         self.out
-            .say_all(&view::coverage_lines(&st, self.request.as_ref()));
+            .say_all(&view::coverage_lines(&st, self.guide.request()));
         self.out
-            .say(&view::quality_line(self.core.fit_event(), &st));
-        match &self.request {
+            .say(&view::quality_line(self.guide.core.fit_event(), &st));
+        match self.guide.request() {
+            Some(r) if self.phone => self.out.say_all(&phone::instruction_lines(r)),
             Some(r) => self.out.say_all(&view::instruction_lines(r)),
             None => self
                 .out
@@ -440,11 +535,15 @@ impl Session {
     }
 
     fn refresh_live(&mut self) {
-        let state = self.core.still_state();
-        let progress = self.core.hold_progress();
+        let state = self.guide.core.still_state();
+        let progress = self.guide.core.hold_progress();
         if let Some(b) = &self.out.bar {
             if self.connected {
-                b.set_message(view::live_message(state, progress, self.holding.is_some()));
+                b.set_message(view::live_message(
+                    state,
+                    progress,
+                    self.guide.holding.is_some(),
+                ));
                 b.set_position((100.0 * progress.unwrap_or(0.0)).round() as u64);
             } else {
                 b.set_message("device disconnected — waiting");
@@ -461,31 +560,21 @@ impl Session {
     }
 
     fn events(&mut self, events: Vec<Event>) -> Option<End> {
-        let mut replan = false;
         for ev in &events {
             self.out.proto(&ev.to_json_line(), false);
-            match ev {
-                Event::Pose(p) => {
-                    match p.action {
-                        PoseAction::Captured => self.holding = p.dir,
-                        _ => self.holding = None,
-                    }
-                    replan = true;
-                }
-                Event::Fit(_) | Event::Status(_) | Event::Refused { .. } => replan = true,
-                _ => {}
-            }
         }
-        let done = self.core.state() == CalState::Converged;
-        let changed = replan && !done && self.replan();
+        let Step { changed, done } = self.guide.take(&events);
+        if changed {
+            self.send_next();
+        }
         for ev in &events {
-            if let Some(l) = view::event_line(ev, self.request.as_ref()) {
+            if let Some(l) = view::event_line(ev, self.guide.request()) {
                 self.out.say(&l);
             }
             // The request block carries the quality line; the summary does at the end.
             if let (Event::Fit(f), false, false) = (ev, changed, done) {
                 self.out
-                    .say(&view::quality_line(Some(f), &self.core.status()));
+                    .say(&view::quality_line(Some(f), &self.guide.core().status()));
             }
         }
         if changed {
@@ -498,7 +587,13 @@ impl Session {
     fn handle(&mut self, input: Input) -> Option<End> {
         match input {
             Input::Data(b) => {
-                let ev = self.core.feed(&b);
+                let ev = self.guide.feed(&b);
+                self.events(ev)
+            }
+            // An empty batch is the reader checking that the session is still there.
+            Input::Frames(f) if f.is_empty() => None,
+            Input::Frames(f) => {
+                let ev = self.guide.feed_frames(&f);
                 self.events(ev)
             }
             Input::Connected => {
@@ -515,8 +610,7 @@ impl Session {
                 if was_connected {
                     self.out
                         .say(&format!("device disconnected — waiting ({reason})"));
-                    let ev = self.core.disconnected();
-                    self.holding = None;
+                    let ev = self.guide.disconnected();
                     return self.events(ev);
                 }
                 self.out.say(&format!("waiting for the device ({reason})"));
@@ -524,7 +618,7 @@ impl Session {
                 None
             }
             Input::Eof => {
-                let ev = self.core.finish();
+                let ev = self.guide.finish();
                 self.events(ev).or(Some(End::Early(
                     "the input ended before the targets were met".into(),
                 )))
@@ -542,13 +636,13 @@ impl Session {
             bar: None,
             ..self.out
         };
-        let status = self.core.status();
-        let fit = self.core.fit_event();
-        let (ok, saved, reason) = match (&end, fit, self.core.fit()) {
+        let status = self.guide.core.status();
+        let fit = self.guide.core.fit_event();
+        let (ok, saved, reason) = match (&end, fit, self.guide.core.fit()) {
             (End::Converged, Some(fe), Some(fr)) => match save_verified(&self.output, &fe.params) {
                 Ok(()) => {
                     let path = self.output.display().to_string();
-                    let ba = view::before_after(self.core.poses(), &fr.params, fr.g);
+                    let ba = view::before_after(self.guide.core.poses(), &fr.params, fr.g);
                     out.say("");
                     out.say_all(&view::done_lines(
                         fe,
@@ -618,32 +712,40 @@ pub fn run(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<ExitCode> {
         None => None,
     };
     let (tx, rx) = mpsc::channel();
-    spawn_reader(opts.port.clone(), opts.baud, tx.clone()).context("starting the port reader")?;
+    match &opts.phyphox {
+        Some(spec) => phone::spawn_reader(spec.clone(), tx.clone()),
+        None => spawn_reader(opts.port.clone(), opts.baud, tx.clone()),
+    }
+    .context("starting the port reader")?;
     let raw = RawStdin::new();
     spawn_keys(tx, raw.saved.is_some());
     crate::cmd::install_interrupt_handlers();
     let bar = (opts.display == Display::Tty).then(progress_bar);
     let mut s = Session {
-        core: Core::new(cfg),
+        guide: Guide::new(cfg),
         out: Out {
             display: opts.display,
             bar,
             socket,
         },
-        request: None,
-        holding: None,
         live: None,
         started: Instant::now(),
         output: opts.output.clone(),
         connected: true,
+        phone: opts.phyphox.is_some(),
     };
     s.out.say(&format!(
         "accelcal session on {} — results go to {}",
-        opts.port.display(),
+        opts.phyphox
+            .as_ref()
+            .map_or(opts.port.display().to_string(), |p| p.url.clone()),
         opts.output.display()
     ));
-    s.out
-        .say("\"+Z up\" means the sensor's +Z axis points to the sky. Press q to stop.");
+    s.out.say(if s.phone {
+        "\"screen up\" means the phone lies on its back, screen to the sky. Press q to stop."
+    } else {
+        "\"+Z up\" means the sensor's +Z axis points to the sky. Press q to stop."
+    });
     s.replan();
     s.show_request();
     s.refresh_live();

@@ -387,6 +387,8 @@ mod tests {
             next: vec![sugg([1.0, 0.0, 0.0]), sugg([0.0, 1.0, 0.0])],
             decode: DecodeStats::default(),
             spikes: 0,
+            rejected_frames: Default::default(),
+            discarded_holds: Default::default(),
             refused: None,
             connection: None,
         }

@@ -2,6 +2,8 @@
 //! the real binary as a child process, and socket clients that wait on events.
 #![allow(dead_code)]
 
+pub mod figures;
+
 use accelcal::model::{Params, STANDARD_GRAVITY};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -323,6 +325,29 @@ impl Client {
                 Err(_) => panic!("timed out waiting for {what}"),
             }
         }
+    }
+
+    /// Everything until the daemon closes the connection (it exited or was killed).
+    pub fn drain_until_closed(&mut self, t: Duration) {
+        let end = Instant::now() + t;
+        loop {
+            let left = end.saturating_duration_since(Instant::now());
+            match self.rx.recv_timeout(left) {
+                Ok(v) => self.seen.push(v),
+                Err(mpsc::RecvTimeoutError::Disconnected) => return,
+                Err(mpsc::RecvTimeoutError::Timeout) => panic!("the connection stayed open"),
+            }
+        }
+    }
+
+    /// The largest pose count any event seen so far announced.
+    pub fn announced_poses(&self) -> u64 {
+        self.seen
+            .iter()
+            .filter(|v| is_set_change(v) || is_event(v, "status"))
+            .filter_map(|v| v["poses"].as_u64())
+            .max()
+            .unwrap_or(0)
     }
 
     pub fn count(&self, event: &str) -> usize {

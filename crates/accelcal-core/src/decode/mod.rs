@@ -1,0 +1,429 @@
+//! Incremental frame decoders: bytes from a port or a file in, [`Frame`]s out.
+//!
+//! Decoders are fed arbitrary chunks (a serial read returns whatever the UART had), so every
+//! decoder keeps only the unfinished tail of the previous chunk and must produce exactly the same
+//! frames and counters however the stream is split. Bad input is counted, never fatal: a daemon
+//! on a noisy cable has to keep going and tell the user *what kind* of junk it is seeing.
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+use crate::frame::Frame;
+
+pub mod csvhead;
+pub mod text;
+pub mod witmotion;
+
+pub use csvhead::{CsvHeaderDecoder, CsvHeaderSpec, Profile, Refusal};
+pub use text::TextDecoder;
+pub use witmotion::WitMotionDecoder;
+
+/// Rate assumed when neither the configuration nor the stream says otherwise: the most common
+/// output rate of the sketches and modules we target.
+pub const DEFAULT_RATE_HZ: f64 = 100.0;
+
+/// Longest text line kept. Real lines are < 200 bytes; the limit bounds memory when a binary
+/// stream is read as text by mistake.
+pub const MAX_LINE: usize = 4096;
+
+/// Which wire format and how to read it.
+///
+/// Internally tagged by `format` so the daemon's TOML can embed it flat:
+/// `format = "text"`, `columns = "t,x,y,z"`, `rate_hz = 100.0` (or `format = "witmotion"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "format", rename_all = "lowercase")]
+pub enum FormatSpec {
+    /// Delimited text lines with a field map (`t,x,y,z`).
+    Text(TextSpec),
+    /// WitMotion frames carry no per-sample time, so the output rate configured on the device
+    /// (register RRATE) is needed to give samples a time.
+    WitMotion {
+        /// The device's output rate (Hz), which gives each sample its time.
+        #[serde(default = "default_rate_hz")]
+        rate_hz: f64,
+    },
+    /// phyphox CSV export (`Raw Data.csv` of "Acceleration with g", or `Accelerometer.csv`),
+    /// any of its five separator/decimal variants; m/s², time in s.
+    Phyphox,
+    /// Sensor Logger `TotalAcceleration.csv` / `AccelerometerUncalibrated.csv`, read by header
+    /// name (`time,seconds_elapsed,z,y,x`).
+    #[serde(rename = "sensor-logger", alias = "sensorlogger")]
+    SensorLogger,
+    /// Physics Toolbox Sensor Suite (`time,gFx,gFy,gFz,…`), in g.
+    #[serde(rename = "physics-toolbox", alias = "physicstoolbox")]
+    PhysicsToolbox,
+    /// Any CSV whose header names the x, y, z (and t) columns.
+    #[serde(rename = "csv-header", alias = "csvheader")]
+    CsvHeader(CsvHeaderSpec),
+}
+
+impl FormatSpec {
+    /// WitMotion at [`DEFAULT_RATE_HZ`].
+    pub fn witmotion() -> Self {
+        FormatSpec::WitMotion {
+            rate_hz: DEFAULT_RATE_HZ,
+        }
+    }
+}
+
+fn default_rate_hz() -> f64 {
+    DEFAULT_RATE_HZ
+}
+
+/// How to read delimited text lines.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TextSpec {
+    /// Role of each field, e.g. `"t,x,y,z"` or `"x,y,z,_,_,_"`.
+    pub columns: Columns,
+    /// Nominal rate for streams without a `t` column. `None`: use `Fs,<n>` (or `rate`, `rate_hz`,
+    /// `sample_rate`) metadata seen before the first frame, else [`DEFAULT_RATE_HZ`]. A value that
+    /// is not finite and positive is treated as `None`, because a decoder cannot fail.
+    #[serde(default)]
+    pub rate_hz: Option<f64>,
+    /// Unit of the `t` column.
+    #[serde(default)]
+    pub time_unit: TimeUnit,
+    /// Fixed leading label to strip, e.g. `"a/g:"` (i2cdevlib `MPU6050_raw`). Independently of
+    /// it, one leading non-numeric token is stripped when the rest has exactly the expected
+    /// number of fields.
+    #[serde(default)]
+    pub label: Option<String>,
+}
+
+impl TextSpec {
+    /// Defaults for everything but the column map.
+    pub fn new(columns: Columns) -> Self {
+        TextSpec {
+            columns,
+            rate_hz: None,
+            time_unit: TimeUnit::default(),
+            label: None,
+        }
+    }
+}
+
+/// Unit of a text stream's time column.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TimeUnit {
+    /// Seconds.
+    #[default]
+    S,
+    /// Milliseconds.
+    Ms,
+    /// Microseconds.
+    Us,
+    /// Nanoseconds.
+    Ns,
+}
+
+impl TimeUnit {
+    /// Divisor to seconds. A division (not a multiplication by 1e-3…) keeps `t_ms / 1000`
+    /// correctly rounded.
+    pub fn per_second(self) -> f64 {
+        match self {
+            TimeUnit::S => 1.0,
+            TimeUnit::Ms => 1e3,
+            TimeUnit::Us => 1e6,
+            TimeUnit::Ns => 1e9,
+        }
+    }
+}
+
+/// What one text field means.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Role {
+    /// Time.
+    T,
+    /// The x reading.
+    X,
+    /// The y reading.
+    Y,
+    /// The z reading.
+    Z,
+    /// Present on the wire, ignored (gyro columns, counters…).
+    Skip,
+}
+
+impl Role {
+    fn symbol(self) -> char {
+        match self {
+            Role::T => 't',
+            Role::X => 'x',
+            Role::Y => 'y',
+            Role::Z => 'z',
+            Role::Skip => '_',
+        }
+    }
+}
+
+/// The field map of a text line. Always holds x, y and z exactly once and t at most once, so
+/// decoders never have to handle a map that cannot produce a frame.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Columns {
+    roles: Vec<Role>,
+}
+
+/// Why a column map was rejected; the message is shown to the user as is.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ColumnsError {
+    /// The map is blank.
+    #[error("no columns given, expected e.g. `t,x,y,z`")]
+    Empty,
+    /// A field (1-based) between commas is empty.
+    #[error("field {0} is empty, expected t, x, y, z or _")]
+    EmptyField(usize),
+    /// A field is not one of t, x, y, z, _.
+    #[error("unknown field `{0}`, expected t, x, y, z or _")]
+    Unknown(String),
+    /// A role appears twice.
+    #[error("`{0}` appears twice")]
+    Duplicate(char),
+    /// One of x, y, z is absent.
+    #[error("`{0}` is missing; x, y and z are each required once")]
+    Missing(char),
+}
+
+impl Columns {
+    /// Parses a comma-separated role list such as `"t,x,y,z"` (blanks around names allowed).
+    pub fn parse(spec: &str) -> Result<Columns, ColumnsError> {
+        if spec.trim().is_empty() {
+            return Err(ColumnsError::Empty);
+        }
+        let mut roles = Vec::new();
+        for (i, name) in spec.split(',').map(str::trim).enumerate() {
+            let role = match name {
+                "t" => Role::T,
+                "x" => Role::X,
+                "y" => Role::Y,
+                "z" => Role::Z,
+                "_" => Role::Skip,
+                "" => return Err(ColumnsError::EmptyField(i + 1)),
+                other => return Err(ColumnsError::Unknown(other.to_string())),
+            };
+            if role != Role::Skip && roles.contains(&role) {
+                return Err(ColumnsError::Duplicate(role.symbol()));
+            }
+            roles.push(role);
+        }
+        for need in [Role::X, Role::Y, Role::Z] {
+            if !roles.contains(&need) {
+                return Err(ColumnsError::Missing(need.symbol()));
+            }
+        }
+        Ok(Columns { roles })
+    }
+
+    /// Number of fields a data line must have.
+    pub fn field_count(&self) -> usize {
+        self.roles.len()
+    }
+
+    /// Whether the lines carry a time field.
+    pub fn has_time(&self) -> bool {
+        self.roles.contains(&Role::T)
+    }
+
+    /// The role of each field, in line order.
+    pub fn roles(&self) -> &[Role] {
+        &self.roles
+    }
+}
+
+impl FromStr for Columns {
+    type Err = ColumnsError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Columns::parse(s)
+    }
+}
+
+impl fmt::Display for Columns {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, r) in self.roles.iter().enumerate() {
+            if i > 0 {
+                f.write_str(",")?;
+            }
+            write!(f, "{}", r.symbol())?;
+        }
+        Ok(())
+    }
+}
+
+/// Serialized as the same string the user writes in the config, not as a list of roles.
+impl Serialize for Columns {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for Columns {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        Columns::parse(&s).map_err(serde::de::Error::custom)
+    }
+}
+
+/// Counters per kind of bad or skipped input, so a status event can say *why* frames are
+/// missing (wrong column map, wrong baud rate, noisy cable…) instead of just "no data".
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct DecodeStats {
+    /// Frames emitted.
+    pub frames: u64,
+    /// Headers, comments, banners, metadata and blank lines: expected, not errors.
+    pub skipped_lines: u64,
+    /// Data-like line with the wrong number of fields.
+    pub bad_field_count: u64,
+    /// Data-like line with a field that is not a number.
+    pub bad_number: u64,
+    /// Data-like line with NaN or infinity in a used field.
+    pub non_finite: u64,
+    /// Line over [`MAX_LINE`] bytes, counted once and discarded.
+    pub overlong_line: u64,
+    /// WitMotion frame with a wrong checksum.
+    pub bad_checksum: u64,
+    /// WitMotion bytes dropped while searching for a frame header.
+    pub garbage_bytes: u64,
+    /// Valid WitMotion frames of other types (gyro, angle…): expected, not errors.
+    pub other_frames: u64,
+    /// Where the first bad input was, e.g. "line 1234: not a number", so a user can look.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_error: Option<String>,
+}
+
+impl DecodeStats {
+    /// Sum of the kinds that indicate a problem (everything except frames, skipped lines and
+    /// other frame types).
+    pub fn errors(&self) -> u64 {
+        self.bad_field_count
+            + self.bad_number
+            + self.non_finite
+            + self.overlong_line
+            + self.bad_checksum
+            + self.garbage_bytes
+    }
+}
+
+/// An incremental decoder. Feeding a stream in any split must give the same frames and stats as
+/// feeding it whole, so callers can pass whatever a read returned.
+pub trait Decoder: Send {
+    /// Feed any chunk; append the frames completed so far. Never panics on any bytes.
+    fn feed(&mut self, bytes: &[u8], out: &mut Vec<Frame>);
+    /// End of stream: a final line without newline is decoded (a text log's last line often
+    /// lacks one); a truncated binary frame is counted as garbage.
+    fn finish(&mut self, out: &mut Vec<Frame>);
+    /// The counters so far (frames, and every kind of bad input skipped).
+    fn stats(&self) -> &DecodeStats;
+    /// Rate picked up from metadata (`Fs,100`) if any — the fit report mentions it.
+    fn metadata_rate_hz(&self) -> Option<f64> {
+        None
+    }
+    /// Set when the stream turned out to be data that cannot calibrate (gravity removed): the
+    /// decoder then emits nothing, and the caller reports this instead of "too few poses".
+    fn refusal(&self) -> Option<Refusal> {
+        None
+    }
+}
+
+/// Builds the decoder for a spec.
+pub fn decoder_for(spec: &FormatSpec) -> Box<dyn Decoder> {
+    match spec {
+        FormatSpec::Text(t) => Box::new(TextDecoder::new(t)),
+        FormatSpec::WitMotion { rate_hz } => Box::new(WitMotionDecoder::new(*rate_hz)),
+        FormatSpec::Phyphox => Box::new(CsvHeaderDecoder::new(Profile::Phyphox)),
+        FormatSpec::SensorLogger => Box::new(CsvHeaderDecoder::new(Profile::SensorLogger)),
+        FormatSpec::PhysicsToolbox => Box::new(CsvHeaderDecoder::new(Profile::PhysicsToolbox)),
+        FormatSpec::CsvHeader(s) => Box::new(CsvHeaderDecoder::new(Profile::Named(s.clone()))),
+    }
+}
+
+/// A usable rate or `None`: a zero, negative or NaN rate would give every frame the same or a
+/// meaningless time.
+pub(crate) fn valid_rate(r: f64) -> Option<f64> {
+    (r.is_finite() && r > 0.0).then_some(r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decode_columns_parse_and_display() {
+        for s in ["t,x,y,z", "x,y,z,_,_,_", "x,y,z", "_,z,t,y,x"] {
+            let c = Columns::parse(s).expect("valid");
+            assert_eq!(c.to_string(), s);
+        }
+        let c = Columns::parse(" t , x,y ,z ").expect("valid");
+        assert_eq!(c.to_string(), "t,x,y,z");
+        assert_eq!(c.field_count(), 4);
+        assert!(c.has_time());
+        assert!(!Columns::parse("x,y,z,_").expect("valid").has_time());
+    }
+
+    #[test]
+    fn decode_columns_errors_say_what_is_wrong() {
+        let e = |s: &str| Columns::parse(s).expect_err("invalid").to_string();
+        assert_eq!(e("x,x,y,z"), "`x` appears twice");
+        assert_eq!(e("t,t,x,y,z"), "`t` appears twice");
+        assert_eq!(e("x,y,q"), "unknown field `q`, expected t, x, y, z or _");
+        assert_eq!(
+            e("x,y"),
+            "`z` is missing; x, y and z are each required once"
+        );
+        assert_eq!(e(""), "no columns given, expected e.g. `t,x,y,z`");
+        assert_eq!(e("x,,y,z"), "field 2 is empty, expected t, x, y, z or _");
+    }
+
+    #[test]
+    fn decode_spec_serde_flat_toml() {
+        let spec: FormatSpec =
+            toml::from_str("format = \"text\"\ncolumns = \"t,x,y,z\"\nrate_hz = 100.0\n")
+                .expect("toml");
+        let mut want = TextSpec::new(Columns::parse("t,x,y,z").expect("valid"));
+        want.rate_hz = Some(100.0);
+        assert_eq!(spec, FormatSpec::Text(want.clone()));
+        let back = toml::to_string(&spec).expect("ser");
+        assert_eq!(toml::from_str::<FormatSpec>(&back).expect("de"), spec);
+
+        let spec: FormatSpec = toml::from_str(
+            "format = \"text\"\ncolumns = \"x,y,z,_,_,_\"\ntime_unit = \"ms\"\nlabel = \"a/g:\"\n",
+        )
+        .expect("toml");
+        let FormatSpec::Text(t) = spec else {
+            panic!("not text")
+        };
+        assert_eq!(t.time_unit, TimeUnit::Ms);
+        assert_eq!(t.label.as_deref(), Some("a/g:"));
+        assert_eq!(t.rate_hz, None);
+
+        let w: FormatSpec = toml::from_str("format = \"witmotion\"\n").expect("toml");
+        assert_eq!(w, FormatSpec::witmotion());
+        let w: FormatSpec =
+            toml::from_str("format = \"witmotion\"\nrate_hz = 200.0\n").expect("toml");
+        assert_eq!(w, FormatSpec::WitMotion { rate_hz: 200.0 });
+
+        let bad = toml::from_str::<FormatSpec>("format = \"text\"\ncolumns = \"x,x,y,z\"\n")
+            .expect_err("dup");
+        assert!(bad.to_string().contains("`x` appears twice"), "{bad}");
+    }
+
+    #[test]
+    fn decode_stats_errors_and_json() {
+        let s = DecodeStats {
+            frames: 10,
+            skipped_lines: 3,
+            bad_field_count: 1,
+            bad_number: 2,
+            non_finite: 3,
+            overlong_line: 4,
+            bad_checksum: 5,
+            garbage_bytes: 6,
+            other_frames: 7,
+            first_error: None,
+        };
+        assert_eq!(s.errors(), 21);
+        let j = serde_json::to_string(&s).expect("json");
+        assert!(j.contains("\"bad_checksum\":5"), "{j}");
+    }
+}

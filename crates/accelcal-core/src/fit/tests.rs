@@ -1,0 +1,957 @@
+use super::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+pub(crate) fn unit(rng: &mut ChaCha8Rng) -> [f64; 3] {
+    loop {
+        let v: [f64; 3] = [
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        ];
+        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        if n > 0.2 && n <= 1.0 {
+            return [v[0] / n, v[1] / n, v[2] / n];
+        }
+    }
+}
+
+/// Pose means of `truth` at random directions: per-sample noise `noise` (raw units), `n`
+/// samples per pose, so the mean's noise is `noise/√n`.
+pub(crate) fn poses(
+    truth: &Params,
+    g: f64,
+    count: usize,
+    noise: f64,
+    n: u64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Pose> {
+    let nd = Normal::new(0.0, noise / (n as f64).sqrt()).unwrap();
+    (0..count)
+        .map(|_| {
+            let u = unit(rng);
+            let raw = truth.invert([u[0] * g, u[1] * g, u[2] * g]).unwrap();
+            let mean = [
+                raw[0] + nd.sample(rng),
+                raw[1] + nd.sample(rng),
+                raw[2] + nd.sample(rng),
+            ];
+            Pose::from_mean(mean, [noise * noise; 3], n)
+        })
+        .collect()
+}
+
+fn random_truth(rng: &mut ChaCha8Rng, counts: bool) -> Params {
+    let skew = 2.5f64.to_radians();
+    let r = std::f64::consts::FRAC_PI_2;
+    let (off, sc) = if counts {
+        (
+            [
+                30000.0 + rng.random_range(-2000.0..2000.0),
+                30000.0 + rng.random_range(-2000.0..2000.0),
+                30000.0 + rng.random_range(-2000.0..2000.0),
+            ],
+            [
+                414.0 * rng.random_range(0.97..1.03),
+                414.0 * rng.random_range(0.97..1.03),
+                414.0 * rng.random_range(0.97..1.03),
+            ],
+        )
+    } else {
+        (
+            [
+                rng.random_range(-0.5..0.5),
+                rng.random_range(-0.5..0.5),
+                rng.random_range(-0.5..0.5),
+            ],
+            [
+                rng.random_range(0.97..1.03),
+                rng.random_range(0.97..1.03),
+                rng.random_range(0.97..1.03),
+            ],
+        )
+    };
+    Params {
+        offset: off,
+        scale: sc,
+        phi_rad: r + rng.random_range(-skew..skew),
+        psi_rad: r + rng.random_range(-skew..skew),
+        theta_rad: r + rng.random_range(-skew..skew),
+    }
+}
+
+fn within_sigma(truth: &Params, fit: &FitResult, k: f64) -> Result<(), String> {
+    let t = truth.to_array();
+    let e = fit.params.to_array();
+    for i in 0..9 {
+        let z = (e[i] - t[i]).abs() / fit.sigma[i];
+        if !(z <= k) {
+            return Err(format!(
+                "{}: est {} truth {} σ {} → {z:.2} σ",
+                Params::NAMES[i],
+                e[i],
+                t[i],
+                fit.sigma[i]
+            ));
+        }
+    }
+    Ok(())
+}
+
+#[test]
+fn recovers_truth_in_ms2_and_counts_from_nothing() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let g = 9.80665;
+    let mut worst = 0.0f64;
+    let mut z2 = Vec::new();
+    for trial in 0..20 {
+        let counts = trial % 2 == 1;
+        let truth = random_truth(&mut rng, counts);
+        // Noise 0.004 … 0.02 m/s² per sample, expressed in raw units.
+        let noise_ms2 = 0.004 + 0.016 * (trial as f64 / 19.0);
+        let noise = noise_ms2 * truth.scale[0];
+        let ps = poses(&truth, g, 30, noise, 200, &mut rng);
+        let f = fit(
+            &ps,
+            &FitOptions {
+                g,
+                ..Default::default()
+            },
+            None,
+        )
+        .unwrap_or_else(|e| panic!("trial {trial}: {e}"));
+        within_sigma(&truth, &f, 4.0)
+            .unwrap_or_else(|e| panic!("trial {trial} (counts={counts}): {e}"));
+        assert!(f.rejected.is_empty(), "trial {trial}: {:?}", f.rejected);
+        worst = worst.max(f.rms_residual / truth.scale[0]);
+        let (t, e) = (truth.to_array(), f.params.to_array());
+        z2.extend((0..9).map(|k| ((e[k] - t[k]) / f.sigma[k]).powi(2)));
+    }
+    assert!(worst < 0.01);
+    // The errors in units of σ are spread like a unit normal: neither over- nor under-confident.
+    let rms_z = (z2.iter().sum::<f64>() / z2.len() as f64).sqrt();
+    assert!((0.8..1.25).contains(&rms_z), "RMS error/σ = {rms_z}");
+}
+
+/// The reported σ must match the spread of the estimates over repeated experiments.
+#[test]
+fn reported_sigma_matches_monte_carlo_spread() {
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let g = 9.80665;
+    let truth = random_truth(&mut rng, true);
+    let noise = 0.01 * truth.scale[0];
+    // The same 30 directions every trial, only the noise changes: σ describes that spread.
+    let mut dir_rng = ChaCha8Rng::seed_from_u64(99);
+    let dirs: Vec<[f64; 3]> = (0..30).map(|_| unit(&mut dir_rng)).collect();
+    let n = 100u64;
+    let nd = Normal::new(0.0, noise / (n as f64).sqrt()).unwrap();
+    let trials = 300;
+    let mut est = vec![[0.0; 9]; trials];
+    let mut sig2 = [0.0; 9];
+    for t in 0..trials {
+        let ps: Vec<Pose> = dirs
+            .iter()
+            .map(|u| {
+                let raw = truth.invert([u[0] * g, u[1] * g, u[2] * g]).unwrap();
+                let mean = [
+                    raw[0] + nd.sample(&mut rng),
+                    raw[1] + nd.sample(&mut rng),
+                    raw[2] + nd.sample(&mut rng),
+                ];
+                Pose::from_mean(mean, [noise * noise; 3], n)
+            })
+            .collect();
+        let f = fit(
+            &ps,
+            &FitOptions {
+                g,
+                outlier_sigma: f64::INFINITY,
+                ..Default::default()
+            },
+            None,
+        )
+        .unwrap();
+        est[t] = f.params.to_array();
+        for k in 0..9 {
+            sig2[k] += f.sigma[k] * f.sigma[k] / trials as f64;
+        }
+    }
+    for k in 0..9 {
+        let mean = est.iter().map(|e| e[k]).sum::<f64>() / trials as f64;
+        let sd =
+            (est.iter().map(|e| (e[k] - mean).powi(2)).sum::<f64>() / (trials - 1) as f64).sqrt();
+        let reported = sig2[k].sqrt();
+        let ratio = reported / sd;
+        assert!(
+            (0.75..=1.25).contains(&ratio),
+            "{}: reported σ {reported:.3e}, Monte-Carlo {sd:.3e}, ratio {ratio:.3}",
+            Params::NAMES[k]
+        );
+    }
+}
+
+#[test]
+fn refuses_too_few_poses_and_names_what_is_missing() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let truth = Params::identity();
+    let ps = poses(&truth, 9.8, 6, 0.01, 100, &mut rng);
+    let e = fit(&ps, &FitOptions::default(), None).unwrap_err();
+    assert!(matches!(e, FitError::TooFewPoses { have: 6, .. }), "{e}");
+    // Only one orientation: five faces are missing.
+    let one = vec![Pose::from_mean([0.0, 0.0, 9.8], [1e-4; 3], 100); 12];
+    let e = fit(&one, &FitOptions::default(), None).unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.contains("no pose with −Y near up"), "{msg}");
+    assert!(!msg.contains("+Z near up"), "{msg}");
+}
+
+#[test]
+fn refuses_a_cone_of_poses() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let truth = random_truth(&mut rng, false);
+    let g = 9.80665;
+    let nd = Normal::new(0.0, 0.001).unwrap();
+    // 20 poses within 25° of +Z up.
+    let ps: Vec<Pose> = (0..20)
+        .map(|i| {
+            let a = (i as f64) * 2.4;
+            let tilt = 25f64.to_radians() * ((i % 5) as f64 + 1.0) / 5.0;
+            let u = [tilt.sin() * a.cos(), tilt.sin() * a.sin(), tilt.cos()];
+            let raw = truth.invert([u[0] * g, u[1] * g, u[2] * g]).unwrap();
+            Pose::from_mean(
+                [
+                    raw[0] + nd.sample(&mut rng),
+                    raw[1] + nd.sample(&mut rng),
+                    raw[2] + nd.sample(&mut rng),
+                ],
+                [1e-4; 3],
+                100,
+            )
+        })
+        .collect();
+    let e = fit(
+        &ps,
+        &FitOptions {
+            g,
+            ..Default::default()
+        },
+        None,
+    )
+    .unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.contains("−Z near up"), "{msg}");
+    assert!(msg.contains("+X near up"), "{msg}");
+}
+
+#[test]
+fn rejects_an_outlier_pose_and_says_why() {
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let truth = random_truth(&mut rng, false);
+    let g = 9.80665;
+    let mut ps = poses(&truth, g, 24, 0.01, 100, &mut rng);
+    // A knocked hold: 1 % too long.
+    ps[7].mean = [
+        ps[7].mean[0] * 1.01,
+        ps[7].mean[1] * 1.01,
+        ps[7].mean[2] * 1.01,
+    ];
+    let f = fit(
+        &ps,
+        &FitOptions {
+            g,
+            ..Default::default()
+        },
+        None,
+    )
+    .unwrap();
+    assert_eq!(f.rejected.len(), 1, "{:?}", f.rejected);
+    assert_eq!(f.rejected[0].pose, 7);
+    assert!(f.rejected[0].reason.contains("outlier"));
+    within_sigma(&truth, &f, 4.0).unwrap();
+}
+
+#[test]
+fn six_parameter_model_and_skew_significance() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let g = 9.80665;
+    let mut truth = random_truth(&mut rng, false);
+    truth.phi_rad = std::f64::consts::FRAC_PI_2 + 1.5f64.to_radians();
+    let ps = poses(&truth, g, 30, 0.005, 200, &mut rng);
+    let f = fit(
+        &ps,
+        &FitOptions {
+            g,
+            ..Default::default()
+        },
+        None,
+    )
+    .unwrap();
+    assert!(f.skew_significant);
+    assert!(f.six_param_rms_residual > 5.0 * f.rms_residual);
+    let ortho = truth.orthogonalised();
+    let ps = poses(&ortho, g, 30, 0.005, 200, &mut rng);
+    let f = fit(
+        &ps,
+        &FitOptions {
+            g,
+            ..Default::default()
+        },
+        None,
+    )
+    .unwrap();
+    assert!(!f.skew_significant, "{:?}", f.skew_z);
+}
+
+#[test]
+fn warm_start_lands_on_the_same_minimum() {
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let g = 9.80665;
+    let truth = random_truth(&mut rng, true);
+    let mut ps = poses(&truth, g, 30, 4.0, 200, &mut rng);
+    let first = fit(
+        &ps[..29],
+        &FitOptions {
+            g,
+            ..Default::default()
+        },
+        None,
+    )
+    .unwrap();
+    let cold = fit(
+        &ps,
+        &FitOptions {
+            g,
+            ..Default::default()
+        },
+        None,
+    )
+    .unwrap();
+    let warm = fit(
+        &ps,
+        &FitOptions {
+            g,
+            ..Default::default()
+        },
+        Some(&first.params),
+    )
+    .unwrap();
+    // The same minimum to within a percent of σ (the solver stops once the remaining step is
+    // a small fraction of the noise).
+    for k in 0..9 {
+        assert!(
+            (cold.params.to_array()[k] - warm.params.to_array()[k]).abs() < 1e-2 * cold.sigma[k]
+        );
+    }
+    ps.clear();
+}
+
+#[test]
+fn non_finite_pose_is_an_error_not_a_panic() {
+    let mut ps = vec![Pose::from_mean([0.0, 0.0, 9.8], [1e-4; 3], 100); 12];
+    ps[3].mean[1] = f64::NAN;
+    assert_eq!(
+        fit(&ps, &FitOptions::default(), None).unwrap_err(),
+        FitError::NonFinite(3)
+    );
+}
+
+/// Reference check against the MINPACK port: the same weighted problem, the same minimum.
+#[test]
+fn agrees_with_minpack_port() {
+    use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
+    use nalgebra::{storage::Owned, DVector, Dyn, OMatrix, OVector, U9};
+
+    struct P<'a> {
+        poses: &'a [Pose],
+        w: Vec<f64>,
+        g: f64,
+        x: OVector<f64, U9>,
+    }
+    impl LeastSquaresProblem<f64, Dyn, U9> for P<'_> {
+        type ResidualStorage = Owned<f64, Dyn>;
+        type JacobianStorage = Owned<f64, Dyn, U9>;
+        type ParameterStorage = Owned<f64, U9>;
+        fn set_params(&mut self, x: &OVector<f64, U9>) {
+            self.x = *x;
+        }
+        fn params(&self) -> OVector<f64, U9> {
+            self.x
+        }
+        fn residuals(&self) -> Option<DVector<f64>> {
+            let lin = Linearisation::new(&Params::from_array(&self.x.into()))?;
+            Some(DVector::from_iterator(
+                self.poses.len(),
+                self.poses
+                    .iter()
+                    .zip(&self.w)
+                    .map(|(p, w)| (lin.magnitude(&p.mean) - self.g) * w),
+            ))
+        }
+        fn jacobian(&self) -> Option<OMatrix<f64, Dyn, U9>> {
+            let lin = Linearisation::new(&Params::from_array(&self.x.into()))?;
+            let mut j = OMatrix::<f64, Dyn, U9>::zeros(self.poses.len());
+            for (r, (p, w)) in self.poses.iter().zip(&self.w).enumerate() {
+                let (_, gr) = lin.magnitude_and_grad(&p.mean);
+                for c in 0..9 {
+                    j[(r, c)] = gr[c] * w;
+                }
+            }
+            Some(j)
+        }
+    }
+
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let g = 9.80665;
+    let truth = random_truth(&mut rng, true);
+    let ps = poses(&truth, g, 30, 4.0, 200, &mut rng);
+    let refs: Vec<&Pose> = ps.iter().collect();
+    let start = init::ellipsoid(&refs, g).unwrap();
+    let lin = Linearisation::new(&start).unwrap();
+    let (v, _) = noise_variances(&lin, &refs);
+    let w: Vec<f64> = v.iter().map(|&v| weight_of(v, 0.0)).collect();
+    let ours = Problem {
+        poses: &refs,
+        weights: &w,
+        g,
+        free: ALL_FREE,
+    }
+    .solve(start, 100)
+    .unwrap();
+    let (theirs, report) = LevenbergMarquardt::new().minimize(P {
+        poses: &ps,
+        w: w.clone(),
+        g,
+        x: OVector::<f64, U9>::from(start.to_array()),
+    });
+    assert!(
+        report.termination.was_successful(),
+        "{:?}",
+        report.termination
+    );
+    let cov = covariance(&ours.jtj, ALL_FREE).unwrap();
+    for k in 0..9 {
+        let d = (ours.params.to_array()[k] - theirs.x[k]).abs();
+        // Agreement far inside the parameter's own σ (unit residual variance).
+        assert!(
+            d < 1e-3 * cov[(k, k)].sqrt(),
+            "{}: ours {} minpack {}",
+            Params::NAMES[k],
+            ours.params.to_array()[k],
+            theirs.x[k]
+        );
+    }
+    assert!((ours.chi2 - 2.0 * report.objective_function).abs() < 1e-9 * ours.chi2);
+}
+
+#[test]
+fn converges_in_few_iterations() {
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let truth = random_truth(&mut rng, true);
+    let ps = poses(&truth, 9.80665, 30, 4.0, 100, &mut rng);
+    let f = fit(&ps, &FitOptions::default(), None).unwrap();
+    assert!(f.iterations <= 12, "{} iterations", f.iterations);
+}
+
+/// A direction the set lacks is worth more than one it already has.
+#[test]
+fn information_gain_prefers_missing_directions() {
+    let mut rng = ChaCha8Rng::seed_from_u64(61);
+    let g = 9.80665;
+    let truth = random_truth(&mut rng, false);
+    let nd = Normal::new(0.0, 0.001).unwrap();
+    // Poses everywhere except near −Z.
+    let ps: Vec<Pose> = (0..40)
+        .filter_map(|_| {
+            let u = unit(&mut rng);
+            (u[2] > -0.3).then(|| {
+                let raw = truth.invert([u[0] * g, u[1] * g, u[2] * g]).unwrap();
+                Pose::from_mean(
+                    [
+                        raw[0] + nd.sample(&mut rng),
+                        raw[1] + nd.sample(&mut rng),
+                        raw[2] + nd.sample(&mut rng),
+                    ],
+                    [1e-4; 3],
+                    100,
+                )
+            })
+        })
+        .collect();
+    let f = fit(
+        &ps,
+        &FitOptions {
+            g,
+            ..Default::default()
+        },
+        None,
+    )
+    .unwrap();
+    let p = &f.params;
+    let targets: [f64; 9] = std::array::from_fn(|k| match k {
+        0..=2 => 0.005 * p.scale[k],
+        3..=5 => 5e-4 * p.scale[k - 3],
+        _ => 0.05f64.to_radians(),
+    });
+    let gains = expected_gain(&f, &[[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]], &targets);
+    assert!(
+        gains[0] > 2.0 * gains[1],
+        "−Z {} vs +Z {}",
+        gains[0],
+        gains[1]
+    );
+}
+
+/// The incremental refit must give the full solver's answer: after each of 20 pushes (on
+/// sets of 10 → 30 poses, m/s² and counts, pure noise and with a misfit) the parameters agree with a cold fit of the same
+/// poses to 1 % of their σ, and σ itself to 0.1 %. Drift of the carried `JᵀJ` would show
+/// here: the pushes are consecutive, each starting from the previous push's state.
+#[test]
+fn incremental_refit_matches_a_full_fit_pose_by_pose() {
+    let mut worst_param = 0.0f64;
+    let mut worst_sigma = 0.0f64;
+    let mut fast = 0;
+    let mut total = 0;
+    let mut relin = 0;
+    for seed in 0..8u64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(900 + seed);
+        let counts = seed % 2 == 1;
+        let truth = random_truth(&mut rng, counts);
+        let noise = 0.01 * truth.scale[0];
+        // The last two sets miss the model: the model-error variance moves with every push.
+        let all = if seed < 6 {
+            poses(&truth, 9.80665, 30, noise, 100, &mut rng)
+        } else {
+            misfit_poses(&truth, 9.80665, 30, noise, 0.003, &mut rng)
+        };
+        let mut r = Refit::new(&all[..10], 9.80665, None).unwrap();
+        for (k, p) in all.iter().enumerate().skip(10) {
+            r.push(*p).unwrap();
+            total += 1;
+            let (cold, cold_sigma) = calibrate(&all[..=k], 9.80665, None).unwrap();
+            let (ours, sigma) = (r.params().to_array(), r.sigma().unwrap());
+            let cold = cold.to_array();
+            for i in 0..9 {
+                worst_param = worst_param.max((ours[i] - cold[i]).abs() / cold_sigma[i]);
+                worst_sigma = worst_sigma.max((sigma[i] / cold_sigma[i] - 1.0).abs());
+            }
+        }
+        fast += r.paths().0;
+        relin += r.relinearisations();
+    }
+    eprintln!(
+        "worst Δparam {worst_param:.2e} σ, worst Δσ {:.2e} %, {fast}/{total} one-pass, {relin} relinearisations",
+        100.0 * worst_sigma
+    );
+    assert!(worst_param < 0.01, "parameters differ by {worst_param} σ");
+    assert!(
+        worst_sigma < 0.001,
+        "σ differs by {:.3} %",
+        100.0 * worst_sigma
+    );
+    // The point of the exercise: pushes need no damped solver.
+    assert!(
+        fast * 20 >= total * 19,
+        "{fast} of {total} pushes avoided the damped solver"
+    );
+}
+
+/// A pose 30 % off (a knock averaged into a hold, before the outlier screen sees it) pulls the
+/// fit so far that the poses' weights change: the refit hands over to the full solver and
+/// lands where a warm restart from the same fit lands. A non-finite pose is refused and leaves
+/// the fit as it was.
+#[test]
+fn incremental_refit_falls_back_and_refuses_garbage() {
+    let mut rng = ChaCha8Rng::seed_from_u64(77);
+    let truth = random_truth(&mut rng, false);
+    let mut all = poses(&truth, 9.80665, 21, 0.01, 100, &mut rng);
+    all[20].mean = all[20].mean.map(|v| v * 1.3);
+    let mut r = Refit::new(&all[..20], 9.80665, None).unwrap();
+    let before = r.params();
+    let mut bad = all[0];
+    bad.mean[1] = f64::NAN;
+    assert!(r.push(bad).is_none());
+    assert_eq!(r.params(), before);
+    assert_eq!(r.poses().len(), 20);
+    r.push(all[20]).unwrap();
+    assert_eq!(
+        r.paths(),
+        (0, 1),
+        "the 30 % pose must hand over to the damped solver"
+    );
+    let (cold, cold_sigma) = calibrate(&all, 9.80665, Some(&before)).unwrap();
+    let (ours, cold) = (r.params().to_array(), cold.to_array());
+    for i in 0..9 {
+        assert!(
+            (ours[i] - cold[i]).abs() < 0.01 * cold_sigma[i],
+            "{}: {} vs {}",
+            Params::NAMES[i],
+            ours[i],
+            cold[i]
+        );
+    }
+}
+
+/// The order of the first requests: its first twelve directions must pin the nine parameters
+/// better (worst σ/target, ideal sensor, unit noise) than the first twelve of the fixed
+/// faces-then-edges order, and its first ten must already determine them.
+#[test]
+fn design_order_beats_the_fixed_order() {
+    let lin = Linearisation::new(&Params::identity()).unwrap();
+    let t: [f64; 9] = std::array::from_fn(|k| match k {
+        0..=2 => 0.005 / 9.80665,
+        3..=5 => 5e-4,
+        _ => 0.05f64.to_radians(),
+    });
+    let worst = |dirs: &[[f64; 3]]| -> f64 {
+        let mut a = M9::zeros();
+        for d in dirs {
+            let j = lm::V9::from(lin.magnitude_and_grad(d).1);
+            a += j * j.transpose();
+        }
+        match chol::Chol9::new(&a) {
+            Some(c) => {
+                let d = c.inverse_diagonal();
+                (0..9).map(|k| d[k].sqrt() / t[k]).fold(0.0, f64::max)
+            }
+            None => f64::INFINITY,
+        }
+    };
+    let r = crate::poses::reference_directions();
+    let order = design_order(&r, &t);
+    let mut seen = order.clone();
+    seen.sort();
+    assert_eq!(seen, (0..26).collect::<Vec<_>>(), "a permutation of the 26");
+    let first = |n: usize| -> Vec<[f64; 3]> { order[..n].iter().map(|&i| r[i]).collect() };
+    let (ours12, fixed12) = (worst(&first(12)), worst(&r[..12]));
+    assert!(
+        ours12 < 0.8 * fixed12,
+        "12 poses: {ours12} vs fixed {fixed12}"
+    );
+    assert!(worst(&first(10)).is_finite());
+}
+
+/// A simulated sensor that misses the nine-parameter model: each pose's specific force gains a
+/// cross-axis product term `c·(a_y a_z, a_x a_z, a_x a_y)/g`, which moves `|a|` by
+/// `3c·g·u_x u_y u_z` — a nonlinearity no offset, scale or angle can absorb (it is orthogonal to
+/// all nine gradients over the sphere), so the nine true parameters stay the best fit and the
+/// misfit acts on random directions like an error of RMS `misfit_ms2` per pose. Holds are of
+/// random length (`n` from 40 to 400 samples), so the poses' noise differs up to √10×, as on
+/// a real recording.
+pub(crate) fn misfit_poses(
+    truth: &Params,
+    g: f64,
+    count: usize,
+    noise: f64,
+    misfit_ms2: f64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Pose> {
+    // RMS of u_x u_y u_z over the sphere is 1/√105.
+    let c = misfit_ms2 / (3.0 * g / 105f64.sqrt());
+    let unit_normal = Normal::new(0.0, 1.0).unwrap();
+    (0..count)
+        .map(|_| {
+            let u = unit(rng);
+            let n: u64 = rng.random_range(40..=400);
+            let a = [
+                g * (u[0] + c * u[1] * u[2]),
+                g * (u[1] + c * u[0] * u[2]),
+                g * (u[2] + c * u[0] * u[1]),
+            ];
+            let raw = truth.invert(a).unwrap();
+            let sd = noise / (n as f64).sqrt();
+            let mean = raw.map(|x| x + sd * unit_normal.sample(rng));
+            Pose::from_mean(mean, [noise * noise; 3], n)
+        })
+        .collect()
+}
+
+/// error/σ of all nine parameters of one fit.
+fn z_of(truth: &Params, f: &FitResult) -> [f64; 9] {
+    let (t, e) = (truth.to_array(), f.params.to_array());
+    std::array::from_fn(|k| (e[k] - t[k]) / f.sigma[k])
+}
+
+/// One row of the σ-honesty table: pose-count band, fits, RMS of error/σ, fraction of fits
+/// with some |error/σ| > 4.
+struct Band {
+    lo: usize,
+    hi: usize,
+    fits: usize,
+    z2: f64,
+    count: usize,
+    beyond4: usize,
+}
+
+/// `fits` simulated fits with pose counts spread evenly over 10–40 (random sensor, random
+/// directions, random hold lengths), grouped into the bands 10–12, 13–17, 18–40.
+fn sigma_honesty(seed: u64, fits: usize, misfit_ms2: f64) -> Vec<Band> {
+    let mut bands: Vec<Band> = [(10, 12), (13, 17), (18, 40)]
+        .iter()
+        .map(|&(lo, hi)| Band {
+            lo,
+            hi,
+            fits: 0,
+            z2: 0.0,
+            count: 0,
+            beyond4: 0,
+        })
+        .collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let g = 9.80665;
+    let opts = FitOptions {
+        g,
+        outlier_sigma: f64::INFINITY,
+        ..Default::default()
+    };
+    let mut done = 0;
+    let mut tries = 0;
+    while done < fits {
+        tries += 1;
+        assert!(tries < 2 * fits, "too many refused fits");
+        let count = 10 + done % 31;
+        let truth = random_truth(&mut rng, done % 2 == 1);
+        let noise = 0.01 * truth.scale[0];
+        let ps = misfit_poses(&truth, g, count, noise, misfit_ms2, &mut rng);
+        // A random set of ten can be ill-conditioned, and is then refused (not a σ to check).
+        let Ok(f) = fit(&ps, &opts, None) else {
+            continue;
+        };
+        done += 1;
+        let z = z_of(&truth, &f);
+        let b = bands
+            .iter_mut()
+            .find(|b| (b.lo..=b.hi).contains(&count))
+            .unwrap();
+        b.fits += 1;
+        b.z2 += z.iter().map(|v| v * v).sum::<f64>();
+        b.count += 9;
+        b.beyond4 += usize::from(z.iter().any(|v| v.abs() > 4.0));
+    }
+    bands
+}
+
+fn rms_z(b: &Band) -> f64 {
+    (b.z2 / b.count as f64).sqrt()
+}
+
+/// σ is honest at every pose count: over 248 simulated fits spread over 10–40 poses (pure
+/// noise, hold lengths varying tenfold), the RMS of error/σ is within 0.8–1.25 in every band
+/// and at most 1 % of the fits have an error beyond 4 σ. (With a misfit the few-pose bands
+/// are not: see the README's table, printed by [`print_sigma_honesty_table`].)
+#[test]
+fn sigma_is_honest_in_every_pose_count_band() {
+    for (seed, misfit) in [(500, 0.0), (503, 0.0)] {
+        let bands = sigma_honesty(seed, 248, misfit);
+        let fits: usize = bands.iter().map(|b| b.fits).sum();
+        let beyond: usize = bands.iter().map(|b| b.beyond4).sum();
+        for b in &bands {
+            let r = rms_z(b);
+            assert!(
+                (0.8..=1.25).contains(&r),
+                "misfit {misfit}: {}–{} poses: RMS error/σ {r:.3} over {} fits",
+                b.lo,
+                b.hi,
+                b.fits
+            );
+        }
+        assert!(
+            beyond * 100 <= fits,
+            "misfit {misfit}: {beyond} of {fits} fits have an error beyond 4 σ"
+        );
+    }
+}
+
+/// Prints the σ-honesty table of the README:
+/// `cargo test --release --lib print_sigma_honesty_table -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn print_sigma_honesty_table() {
+    println!("| misfit (m/s²) | poses | fits | RMS error/σ | fits with some \\|error/σ\\| > 4 |");
+    println!("|---|---|---|---|---|");
+    for (seed, misfit) in [(500, 0.0), (501, 0.002), (502, 0.005)] {
+        for b in sigma_honesty(seed, 1000, misfit) {
+            println!(
+                "| {misfit} | {}–{} | {} | {:.3} | {:.1} % |",
+                b.lo,
+                b.hi,
+                b.fits,
+                rms_z(&b),
+                100.0 * b.beyond4 as f64 / b.fits as f64
+            );
+        }
+    }
+}
+
+/// The nine parameters fitted with the noise weights alone (no model-error term), from the
+/// closed-form start: the fit as it was before the term existed, for comparison.
+fn noise_weighted_fit(ps: &[Pose], g: f64) -> Params {
+    let refs: Vec<&Pose> = ps.iter().collect();
+    let mut p = init::ellipsoid(&refs, g).unwrap();
+    for _ in 0..3 {
+        let (v, _) = noise_variances(&Linearisation::new(&p).unwrap(), &refs);
+        let w: Vec<f64> = v.iter().map(|&v| weight_of(v, 0.0)).collect();
+        p = Problem {
+            poses: &refs,
+            weights: &w,
+            g,
+            free: ALL_FREE,
+        }
+        .solve(p, 100)
+        .unwrap()
+        .params;
+    }
+    p.with_positive_scales()
+}
+
+/// Mean squared error per parameter of the fit and of the noise-weighted fit over `trials`
+/// simulated sets of 30 poses with hold lengths from 40 to 400 samples.
+fn mse_against_noise_weights(seed: u64, trials: usize, misfit_ms2: f64) -> ([f64; 9], [f64; 9]) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let g = 9.80665;
+    let opts = FitOptions {
+        g,
+        outlier_sigma: f64::INFINITY,
+        ..Default::default()
+    };
+    let (mut ours, mut theirs) = ([0.0; 9], [0.0; 9]);
+    for _ in 0..trials {
+        let truth = random_truth(&mut rng, false);
+        let ps = misfit_poses(&truth, g, 30, 0.01, misfit_ms2, &mut rng);
+        let t = truth.to_array();
+        let a = fit(&ps, &opts, None).unwrap().params.to_array();
+        let b = noise_weighted_fit(&ps, g).to_array();
+        for k in 0..9 {
+            ours[k] += (a[k] - t[k]).powi(2) / trials as f64;
+            theirs[k] += (b[k] - t[k]).powi(2) / trials as f64;
+        }
+    }
+    (ours, theirs)
+}
+
+/// With pure noise the model-error term is zero or nearly so: the fit is as precise as the
+/// noise-weighted one (mean squared error within 2 % on average, 5 % for any parameter),
+/// although the poses' noise differs up to √10×. With a misfit of twice the typical pose
+/// noise the noise weights let the long holds dominate, and the term wins clearly.
+#[test]
+fn model_error_costs_no_precision_on_pure_noise() {
+    let (ours, theirs) = mse_against_noise_weights(600, 200, 0.0);
+    let ratios: Vec<f64> = (0..9).map(|k| ours[k] / theirs[k]).collect();
+    let mean = ratios.iter().sum::<f64>() / 9.0;
+    assert!(mean <= 1.02, "pure noise: MSE ratios {ratios:.3?}");
+    assert!(
+        ratios.iter().all(|r| *r <= 1.05),
+        "pure noise: MSE ratios {ratios:.3?}"
+    );
+    let (ours, theirs) = mse_against_noise_weights(601, 200, 0.002);
+    let ratios: Vec<f64> = (0..9).map(|k| ours[k] / theirs[k]).collect();
+    let mean = ratios.iter().sum::<f64>() / 9.0;
+    assert!(mean < 0.9, "misfit: MSE ratios {ratios:.3?}");
+}
+
+/// With a misfit (random directions every trial, so it is a random error per pose) the
+/// reported σ still describes the spread of the errors over 300 fits of 30 poses: RMS of
+/// error/σ within 0.8–1.35 for every parameter (measured: 1.28 at worst, the angle φ — the
+/// misfit is largest where the poses that pin the angles are, and the sandwich that sees it is
+/// noisy with 21 degrees of freedom). The model-error σ is found, too.
+#[test]
+fn sigma_matches_monte_carlo_with_misfit() {
+    let mut rng = ChaCha8Rng::seed_from_u64(610);
+    let g = 9.80665;
+    let opts = FitOptions {
+        g,
+        outlier_sigma: f64::INFINITY,
+        ..Default::default()
+    };
+    let trials = 300;
+    let misfit = 0.003;
+    let mut z2 = [0.0; 9];
+    let mut model = 0.0;
+    for t in 0..trials {
+        let truth = random_truth(&mut rng, t % 2 == 1);
+        let noise = 0.01 * truth.scale[0];
+        let ps = misfit_poses(&truth, g, 30, noise, misfit, &mut rng);
+        let f = fit(&ps, &opts, None).unwrap();
+        let z = z_of(&truth, &f);
+        for k in 0..9 {
+            z2[k] += z[k] * z[k] / trials as f64;
+        }
+        model += f.model_error / trials as f64;
+    }
+    for k in 0..9 {
+        let r = z2[k].sqrt();
+        assert!(
+            (0.8..=1.35).contains(&r),
+            "{}: RMS error/σ {r:.3}",
+            Params::NAMES[k]
+        );
+    }
+    assert!(
+        (0.6 * misfit..1.2 * misfit).contains(&model),
+        "mean model-error σ {model:.2e} for a misfit of {misfit:.1e}"
+    );
+}
+
+/// A reduced χ² below one never shrinks σ: ten poses (one degree of freedom) fitted exactly
+/// give σ at least the unscaled one; and the Student-t widening for the targets.
+#[test]
+fn sigma_is_never_scaled_below_the_noise() {
+    let mut rng = ChaCha8Rng::seed_from_u64(620);
+    let g = 9.80665;
+    let truth = random_truth(&mut rng, false);
+    let mut seen_lucky = false;
+    for _ in 0..40 {
+        let ps = poses(&truth, g, 10, 0.01, 100, &mut rng);
+        let Ok(f) = fit(
+            &ps,
+            &FitOptions {
+                g,
+                ..Default::default()
+            },
+            None,
+        ) else {
+            continue;
+        };
+        let refs: Vec<&Pose> = ps.iter().collect();
+        let (v, _) = noise_variances(&Linearisation::new(&f.params).unwrap(), &refs);
+        let w: Vec<f64> = v.iter().map(|&v| weight_of(v, 0.0)).collect();
+        let (_, jtj, _) = Problem {
+            poses: &refs,
+            weights: &w,
+            g,
+            free: ALL_FREE,
+        }
+        .normal_equations(&f.params)
+        .unwrap();
+        let unscaled = chol::Chol9::new(&jtj).unwrap().inverse_diagonal();
+        seen_lucky |= f.reduced_chi2 < 0.3;
+        for k in 0..9 {
+            assert!(
+                f.sigma[k] >= 0.999 * unscaled[k].sqrt(),
+                "{}: σ {} below the unscaled {} (reduced χ² {})",
+                Params::NAMES[k],
+                f.sigma[k],
+                unscaled[k].sqrt(),
+                f.reduced_chi2
+            );
+        }
+        assert_eq!(f.dof, 1);
+        assert!((f.sigma_for_targets()[0] / f.sigma[0] - t_widening(1)).abs() < 1e-12);
+    }
+    assert!(seen_lucky, "no lucky χ² among 40 fits of 10 poses");
+    assert!((t_widening(1) - 1.8373).abs() < 1e-3, "{}", t_widening(1));
+    assert!((t_widening(10) - 1.0526).abs() < 1e-3, "{}", t_widening(10));
+    assert!(t_widening(1000) < 1.001);
+}
+
+/// The model-error variance: zero when the noise explains the residuals, and the root of
+/// `Σ r²/(v + τ²) = dof` otherwise.
+#[test]
+fn model_variance_solves_reduced_chi2_one() {
+    let r = [0.3, -0.1, 0.25, -0.4, 0.05];
+    let v = [0.01, 0.04, 0.002, 0.02, 0.01];
+    let t = model_variance(&r, &v, 2.0);
+    let chi2: f64 = r.iter().zip(&v).map(|(r, v)| r * r / (v + t)).sum();
+    assert!((chi2 - 2.0).abs() < 1e-9, "χ² {chi2} at τ² {t}");
+    assert_eq!(model_variance(&[0.01, -0.02], &[1.0, 1.0], 1.0), 0.0);
+}

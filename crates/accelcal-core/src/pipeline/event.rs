@@ -1,0 +1,220 @@
+//! What the core tells its shells. One JSON object per line on the daemon's socket, in the
+//! session's `--json` output and in logs: `{"event":"pose",...}`. The schema is documented in
+//! the README ("Events"); shells must ignore keys they do not know, so it can grow.
+
+use crate::decode::DecodeStats;
+use crate::params_doc::ParamsDoc;
+use crate::pose::Pose;
+use serde::{Deserialize, Serialize};
+
+/// Where a calibration stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CalState {
+    /// Fewer poses than `min_poses`, or the set is degenerate.
+    Waiting,
+    /// A fit is published but some target is not met yet.
+    Calibrating,
+    /// Every σ and the held-out error are under their targets. Still refines as poses arrive.
+    Converged,
+}
+
+impl CalState {
+    /// The state's name as it appears in events.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            CalState::Waiting => "waiting",
+            CalState::Calibrating => "calibrating",
+            CalState::Converged => "converged",
+        }
+    }
+
+    /// The state a published fit's document carries (a fit is never `waiting`).
+    pub fn doc_state(&self) -> crate::params_doc::DocState {
+        match self {
+            CalState::Converged => crate::params_doc::DocState::Converged,
+            _ => crate::params_doc::DocState::Calibrating,
+        }
+    }
+}
+
+/// What became of a still interval.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseAction {
+    /// The hold reached the minimum time: provisional, still improving while the device stays.
+    Captured,
+    /// The final pose joined the set as a new orientation.
+    Added,
+    /// The final pose was within `merge_deg` of one in the set (averaged or the better kept).
+    Merged,
+    /// A still interval that did not become a pose (too short, failed validation, not finite).
+    Discarded,
+}
+
+/// A direction the session may ask for, with the information a pose there would add.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Suggestion {
+    /// Up-direction in the sensor frame (unit vector).
+    pub dir: [f64; 3],
+    /// In words: "+X up", "halfway between +Y up and +Z up".
+    pub name: String,
+    /// Expected information gain (nats); 0 before the first fit.
+    pub gain: f64,
+}
+
+/// A still interval's outcome: a capture, a new pose, a merge or a discard.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PoseEvent {
+    /// What happened.
+    pub action: PoseAction,
+    /// Stream time (s) of the event.
+    pub t_s: f64,
+    /// Index in the pose set (added / merged).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub index: Option<usize>,
+    /// The pose (mean, variance, span), except for a discard.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pose: Option<Pose>,
+    /// Up-direction in the sensor frame, by the current calibration.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dir: Option<[f64; 3]>,
+    /// The direction in words ("+X up", "halfway between +X up and +Y up").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dir_name: Option<String>,
+    /// Angle to the pose it merged with.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub angle_deg: Option<f64>,
+    /// Why (merged: how; discarded: why).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    /// Poses in the set after this event.
+    pub poses: usize,
+}
+
+/// A published calibration with its quality and what is still missing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FitEvent {
+    /// Stream time (s) of the fit.
+    pub t_s: f64,
+    /// Waiting, calibrating or converged.
+    pub state: CalState,
+    /// The parameters document the daemon writes to its output file.
+    pub params: ParamsDoc,
+    /// Residual variance in units of the poses' sample noise.
+    pub reduced_chi2: f64,
+    /// Which targets are not met yet (empty when converged).
+    pub unmet: Vec<String>,
+    /// Largest σ relative to its target (≤ 1 means every σ target is met), σ taken with the
+    /// residual variance floored at the poses' own noise (`reduced_chi2` below 1 counts as 1).
+    /// `worst_sigma_ratio / √max(reduced_chi2, 1)` is what the pose geometry alone delivers.
+    pub worst_sigma_ratio: f64,
+    /// Solver iterations.
+    pub iterations: u32,
+}
+
+/// The calibration's progress: poses, coverage, what to do next.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Status {
+    /// Stream time (s) of the status.
+    pub t_s: f64,
+    /// Waiting, calibrating or converged.
+    pub state: CalState,
+    /// Poses in the set.
+    pub poses: usize,
+    /// Poses needed before the first fit.
+    pub min_poses: usize,
+    /// The 26 reference directions with a pose within `cover_deg`, and those without.
+    pub covered: Vec<String>,
+    /// The reference directions without a pose within `cover_deg`.
+    pub missing: Vec<String>,
+    /// Smallest eigenvalue of the direction scatter (1/3 ideal, 0 for a plane).
+    pub spread: f64,
+    /// Best next orientations, most useful first: the missing reference directions, or all
+    /// covered ones again once none is missing and the targets are not met.
+    pub next: Vec<Suggestion>,
+    /// Decoder counters when the status was made. The decoder runs over a whole fed chunk
+    /// before its frames reach the detector, so these may already count input after `t_s`:
+    /// the one part of the event stream that depends on how the bytes were chunked.
+    pub decode: DecodeStats,
+    /// Frames dropped as single-sample spikes (garbage that parsed as numbers, bit flips).
+    #[serde(default)]
+    pub spikes: u64,
+    /// Frames the stillness detector kept out of its window: not finite, absurd (beyond any
+    /// sensor's range), a reading or timestamp stuck for many frames. Counted, never fatal.
+    #[serde(default)]
+    pub rejected_frames: crate::still::FrameRejects,
+    /// Still intervals that did not become poses, by reason (too short, creeping, …).
+    #[serde(default)]
+    pub discarded_holds: crate::still::DiscardCounts,
+    /// Why the last refit was refused, if it was.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refused: Option<String>,
+    /// Filled by the daemon: "connected", "disconnected since …".
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub connection: Option<String>,
+}
+
+/// One line on the socket: the `event` key names the variant.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum Event {
+    /// The signal went quiet.
+    Still {
+        /// Stream time (s).
+        t_s: f64,
+    },
+    /// The signal moved, or the stream broke.
+    Moving {
+        /// Stream time (s).
+        t_s: f64,
+    },
+    /// While holding, at most every 0.25 s of stream time: progress towards a capture.
+    Hold {
+        /// Stream time (s).
+        t_s: f64,
+        /// How long the device has been held so far (s).
+        held_s: f64,
+        /// How long a hold must last to count (s).
+        need_s: f64,
+    },
+    /// A still interval's outcome.
+    Pose(PoseEvent),
+    /// A new calibration.
+    Fit(Box<FitEvent>),
+    /// A refit was refused: nothing is published; says what is missing.
+    Refused {
+        /// Stream time (s).
+        t_s: f64,
+        /// Why, in words.
+        reason: String,
+        /// Orientations that would fix it, in words.
+        missing: Vec<String>,
+        /// Poses in the set.
+        poses: usize,
+    },
+    /// The calibration's progress, after every pose and on request.
+    Status(Box<Status>),
+    /// Another unit is on the link (a new identity): the calibration of `from` is closed and
+    /// one for `to` starts with no poses. Never pooled.
+    DeviceChanged {
+        /// Stream time of the change (s).
+        t_s: f64,
+        /// The identity of the closed calibration.
+        from: String,
+        /// The identity of the new one.
+        to: String,
+        /// What told: `identity line: U-2`, `usb serial … on /dev/ttyUSB0`.
+        reason: String,
+        /// Poses the closed calibration had.
+        previous_poses: usize,
+    },
+}
+
+impl Event {
+    /// One line of JSON, without the newline.
+    pub fn to_json_line(&self) -> String {
+        serde_json::to_string(self)
+            .unwrap_or_else(|e| format!("{{\"event\":\"error\",\"reason\":\"{e}\"}}"))
+    }
+}

@@ -1,0 +1,680 @@
+//! The well-spread pose set: what the fit is given, and what is still missing.
+//!
+//! # Merging near-duplicates
+//! The seed's phone 3 had two nearly identical positions, and including both made the held-out
+//! error four times worse: a fit with two poses in one spot weights that spot twice and the
+//! rest of the sphere less. So a pose within `merge_deg` of one already in the set never
+//! enters as an independent pose. What happens instead depends on whether the two are the
+//! *same physical position*:
+//!
+//! - **Same position** (angle ≤ `same_deg`, or within [`SAME_SIGMAS`] standard deviations of
+//!   the two means' direction noise): they are two measurements of one point, and the
+//!   sample-weighted mean with the pooled variance is a better measurement of it
+//!   ([`MergeHow::Averaged`]).
+//! - **Different positions** closer than `merge_deg`: averaging would fabricate a pose. Two
+//!   raw vectors 10° apart average to a point `1 − cos 5° = 0.4 %` inside the ellipsoid — forty
+//!   times a typical noise floor of 1e-4 g — which the fit would read as a scale error. So one
+//!   of them is kept whole: the one whose mean is more precise (smaller `Σ var/n`),
+//!   [`MergeHow::KeptBetter`] or [`MergeHow::ReplacedByNew`].
+//!
+//! Directions come from a caller-supplied map (the current calibration, or
+//! [`nominal_direction`] before the first fit), so the same set can be re-judged as the
+//! calibration improves.
+//!
+//! # Invalid poses
+//! A pose whose mean or variance is not finite, or whose direction cannot be computed, is
+//! refused ([`Offer::Rejected`]) and the set is unchanged: one NaN must not poison the
+//! averages or the nearest-neighbour search.
+
+// Three-axis loops index several parallel arrays; the indexed form reads like the maths.
+#![allow(clippy::needless_range_loop)]
+
+use crate::pose::Pose;
+use nalgebra::Matrix3;
+use serde::{Deserialize, Serialize};
+
+/// How many standard deviations of direction noise still count as "the same position".
+pub const SAME_SIGMAS: f64 = 3.0;
+
+/// The angles that decide when two poses are one and when a direction is covered.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PoseSetConfig {
+    /// Poses closer than this are one orientation. Default 0.5°, the same as `same_deg`: only
+    /// a re-take of the same position is merged (averaged). A 10° merge looks natural, but on
+    /// the real Xsens recording (`xsens_acc.mat`) treating holds 0.5°–10° apart as duplicates
+    /// throws away 17 genuinely different positions and doubles the held-out error
+    /// (0.027 % → 0.0124 % of g with them kept; README "Design"). Between `same_deg` and
+    /// `merge_deg` the better-measured pose is kept — raise `merge_deg` to get that.
+    pub merge_deg: f64,
+    /// Below this angle two poses are the same physical position and are averaged. 0.5°:
+    /// re-placing a device on the same face of a jig repeats to a few tenths of a degree,
+    /// and the cost of averaging two positions 0.5° apart is `1 − cos 0.25° ≈ 1e-5` of g,
+    /// an order of magnitude below a typical noise floor.
+    pub same_deg: f64,
+    /// A reference direction is covered when a pose is within this angle. 25°: just over
+    /// half the 35° spacing of the reference set, so a set that covers all 26 leaves no
+    /// direction more than ~25° from a pose.
+    pub cover_deg: f64,
+}
+
+impl Default for PoseSetConfig {
+    fn default() -> Self {
+        PoseSetConfig {
+            merge_deg: 0.5,
+            same_deg: 0.5,
+            cover_deg: 25.0,
+        }
+    }
+}
+
+/// How a near-duplicate was resolved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MergeHow {
+    /// Same position: sample-weighted mean and pooled variance.
+    Averaged,
+    /// Different positions; the pose already in the set was measured better and stays.
+    KeptBetter,
+    /// Different positions; the new pose was measured better and took the old one's place.
+    ReplacedByNew,
+}
+
+/// What [`PoseSet::offer`] did.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "offer", rename_all = "snake_case")]
+pub enum Offer {
+    /// A new orientation, appended.
+    Added {
+        /// Its index in the set.
+        index: usize,
+    },
+    /// Close to a pose in the set (within `merge_deg`).
+    Merged {
+        /// The index of the pose it met.
+        index: usize,
+        /// The angle between them (degrees).
+        angle_deg: f64,
+        /// Which of the two the set keeps.
+        how: MergeHow,
+    },
+    /// Not finite, or no direction: the set is unchanged.
+    Rejected {
+        /// Why, in words.
+        reason: String,
+    },
+}
+
+/// One of the 26 reference directions (faces, edges and corners of a cube).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RefDir {
+    /// Its index in [`reference_directions`].
+    pub index: usize,
+    /// Unit up-vector in the sensor frame.
+    pub dir: [f64; 3],
+    /// In words: "+X up", "halfway between +X up and +Y up".
+    pub name: String,
+    /// Angle to the nearest pose, `None` for an empty set.
+    pub nearest_deg: Option<f64>,
+}
+
+/// Which reference directions have a pose nearby.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Coverage {
+    /// Directions with a pose within `cover_deg`.
+    pub covered: Vec<RefDir>,
+    /// Directions without.
+    pub missing: Vec<RefDir>,
+    /// Smallest eigenvalue of the direction scatter `Σ u uᵀ / n`: 1/3 for a perfect spread,
+    /// 0 when all poses lie in a plane (then one combination of parameters is unobservable).
+    pub spread: f64,
+}
+
+/// The well-spread set of poses the fit uses: near-duplicates merged, never unbounded in
+/// one direction.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct PoseSet {
+    cfg: PoseSetConfig,
+    poses: Vec<Pose>,
+}
+
+impl PoseSet {
+    /// An empty set.
+    pub fn new(cfg: PoseSetConfig) -> Self {
+        PoseSet {
+            cfg,
+            poses: Vec::new(),
+        }
+    }
+
+    /// Restores a saved set as it was, with the default configuration: no merging, since the
+    /// saved set was already merged (under the calibration of its time); non-finite poses are
+    /// dropped.
+    pub fn from_poses(poses: Vec<Pose>) -> Self {
+        Self::from_poses_with(PoseSetConfig::default(), poses)
+    }
+
+    /// [`PoseSet::from_poses`] with a given configuration.
+    pub fn from_poses_with(cfg: PoseSetConfig, poses: Vec<Pose>) -> Self {
+        PoseSet {
+            cfg,
+            poses: poses.into_iter().filter(pose_is_finite).collect(),
+        }
+    }
+
+    /// The configuration it merges with.
+    pub fn config(&self) -> &PoseSetConfig {
+        &self.cfg
+    }
+
+    /// The poses, in the order they joined.
+    pub fn poses(&self) -> &[Pose] {
+        &self.poses
+    }
+
+    /// How many poses.
+    pub fn len(&self) -> usize {
+        self.poses.len()
+    }
+
+    /// Whether the set is empty.
+    pub fn is_empty(&self) -> bool {
+        self.poses.is_empty()
+    }
+
+    /// Removes and returns pose `index`, `None` if out of range.
+    pub fn remove(&mut self, index: usize) -> Option<Pose> {
+        (index < self.poses.len()).then(|| self.poses.remove(index))
+    }
+
+    /// Adds a pose, or resolves it against its nearest neighbour if that is within
+    /// `merge_deg` (see the module documentation for the rule and why).
+    pub fn offer(&mut self, pose: Pose, dir: &dyn Fn([f64; 3]) -> [f64; 3]) -> Offer {
+        if !pose_is_finite(&pose) {
+            return Offer::Rejected {
+                reason: "pose mean or variance is not finite".into(),
+            };
+        }
+        let Some(u) = unit_dir(dir, pose.mean) else {
+            return Offer::Rejected {
+                reason: "pose has no direction".into(),
+            };
+        };
+        let nearest = self
+            .poses
+            .iter()
+            .enumerate()
+            .filter_map(|(i, p)| unit_dir(dir, p.mean).map(|v| (i, angle_deg(u, v))))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let Some((index, angle)) = nearest.filter(|(_, a)| *a < self.cfg.merge_deg) else {
+            self.poses.push(pose);
+            return Offer::Added {
+                index: self.poses.len() - 1,
+            };
+        };
+        let old = self.poses[index];
+        let sigma_deg = (direction_sigma_deg(&old, dir).powi(2)
+            + direction_sigma_deg(&pose, dir).powi(2))
+        .sqrt();
+        let how = if angle <= self.cfg.same_deg || angle <= SAME_SIGMAS * sigma_deg {
+            self.poses[index] = average(&old, &pose);
+            MergeHow::Averaged
+        } else if precision_cost(&pose) < precision_cost(&old) {
+            self.poses[index] = pose;
+            MergeHow::ReplacedByNew
+        } else {
+            MergeHow::KeptBetter
+        };
+        Offer::Merged {
+            index,
+            angle_deg: angle,
+            how,
+        }
+    }
+
+    /// Which of the 26 reference directions have a pose within `cover_deg`, and how well the
+    /// poses span all three dimensions. Poses without a direction are ignored.
+    pub fn coverage(&self, dir: &dyn Fn([f64; 3]) -> [f64; 3]) -> Coverage {
+        let us: Vec<[f64; 3]> = self
+            .poses
+            .iter()
+            .filter_map(|p| unit_dir(dir, p.mean))
+            .collect();
+        let mut covered = Vec::new();
+        let mut missing = Vec::new();
+        for (index, r) in reference_directions().into_iter().enumerate() {
+            let nearest_deg = us
+                .iter()
+                .map(|u| angle_deg(*u, r))
+                .min_by(|a, b| a.total_cmp(b));
+            let rd = RefDir {
+                index,
+                dir: r,
+                name: describe_direction(r),
+                nearest_deg,
+            };
+            if nearest_deg.is_some_and(|a| a <= self.cfg.cover_deg) {
+                covered.push(rd);
+            } else {
+                missing.push(rd);
+            }
+        }
+        let spread = if us.is_empty() {
+            0.0
+        } else {
+            let mut s = Matrix3::zeros();
+            for u in &us {
+                let v = nalgebra::Vector3::from(*u);
+                s += v * v.transpose();
+            }
+            s /= us.len() as f64;
+            s.symmetric_eigenvalues().min().max(0.0)
+        };
+        Coverage {
+            covered,
+            missing,
+            spread,
+        }
+    }
+}
+
+fn pose_is_finite(p: &Pose) -> bool {
+    p.mean.iter().chain(&p.var).all(|v| v.is_finite())
+}
+
+/// The direction of a raw mean, or `None` if the map gives nothing usable.
+fn unit_dir(dir: &dyn Fn([f64; 3]) -> [f64; 3], raw: [f64; 3]) -> Option<[f64; 3]> {
+    let v = dir(raw);
+    let n = norm(v);
+    (n.is_finite() && n > 1e-12).then(|| v.map(|c| c / n))
+}
+
+fn norm(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+/// Angle between two unit vectors, accurate at small angles (atan2 of |u×v| and u·v, where
+/// acos of the dot product loses half its digits).
+fn angle_deg(u: [f64; 3], v: [f64; 3]) -> f64 {
+    let c = [
+        u[1] * v[2] - u[2] * v[1],
+        u[2] * v[0] - u[0] * v[2],
+        u[0] * v[1] - u[1] * v[0],
+    ];
+    let d = u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
+    norm(c).atan2(d).to_degrees()
+}
+
+/// Standard deviation (degrees) of a pose's mean direction: each axis' standard error pushed
+/// through the direction map, combined in quadrature. 0 when unknown.
+fn direction_sigma_deg(p: &Pose, dir: &dyn Fn([f64; 3]) -> [f64; 3]) -> f64 {
+    let Some(u) = unit_dir(dir, p.mean) else {
+        return 0.0;
+    };
+    let vom = p.var_of_mean();
+    let mut s2 = 0.0;
+    for (i, v) in vom.iter().enumerate() {
+        let mut m = p.mean;
+        m[i] += v.sqrt();
+        if let Some(w) = unit_dir(dir, m) {
+            s2 += angle_deg(u, w).powi(2);
+        }
+    }
+    if s2.is_finite() {
+        s2.sqrt()
+    } else {
+        0.0
+    }
+}
+
+/// The sum of the per-axis variances of the mean: smaller is better measured.
+fn precision_cost(p: &Pose) -> f64 {
+    p.var_of_mean().iter().sum()
+}
+
+/// Two measurements of one position: sample-weighted mean, and the variance of the union of
+/// their samples (within-pose variances pooled plus the spread between the two means).
+fn average(a: &Pose, b: &Pose) -> Pose {
+    let (na, nb) = (a.n.max(1) as f64, b.n.max(1) as f64);
+    let n = na + nb;
+    let mut mean = [0.0; 3];
+    let mut var = [0.0; 3];
+    for i in 0..3 {
+        mean[i] = (na * a.mean[i] + nb * b.mean[i]) / n;
+        let d = a.mean[i] - b.mean[i];
+        var[i] = ((na - 1.0) * a.var[i] + (nb - 1.0) * b.var[i] + na * nb / n * d * d)
+            / (n - 1.0).max(1.0);
+    }
+    Pose {
+        mean,
+        var,
+        n: a.n.max(1) + b.n.max(1),
+        t_start_s: a.t_start_s.min(b.t_start_s),
+        t_end_s: a.t_end_s.max(b.t_end_s),
+    }
+}
+
+/// The 26 directions a well-spread set should approach: the 6 faces, 12 edges and 8 corners
+/// of a cube, as unit vectors (faces first, then edges, then corners).
+pub fn reference_directions() -> [[f64; 3]; 26] {
+    let mut out = [[0.0; 3]; 26];
+    let mut k = 0;
+    // Faces, edges, corners are the sign patterns with 1, 2 and 3 non-zero components.
+    for nonzero in 1..=3usize {
+        for code in 0..27usize {
+            let c = [code % 3, (code / 3) % 3, code / 9].map(|d| d as f64 - 1.0);
+            if c.iter().filter(|v| **v != 0.0).count() == nonzero {
+                let n = (nonzero as f64).sqrt();
+                out[k] = c.map(|v| v / n);
+                k += 1;
+            }
+        }
+    }
+    out
+}
+
+fn axis_name(i: usize, positive: bool) -> String {
+    format!("{}{}", if positive { '+' } else { '−' }, ["X", "Y", "Z"][i])
+}
+
+/// Words for "which way the device must point". `up` is the up direction in the sensor
+/// frame: at rest an accelerometer reads +g along the axis that points up, so the mean raw
+/// reading, once calibrated, *is* this direction. Faces read "+X up", edges "halfway between
+/// +Y up and +Z up", corners "a corner up: +X, −Y and +Z equally up"; a direction more than
+/// 5° from every reference is described by the nearest one and the angle to it.
+pub fn describe_direction(up: [f64; 3]) -> String {
+    let n = norm(up);
+    if !(n.is_finite() && n > 0.0) {
+        return "an undefined direction".into();
+    }
+    let u = up.map(|c| c / n);
+    let Some((r, angle)) = reference_directions()
+        .into_iter()
+        .map(|r| (r, angle_deg(u, r)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+    else {
+        return "an undefined direction".into();
+    };
+    let axes: Vec<String> = (0..3)
+        .filter(|i| r[*i] != 0.0)
+        .map(|i| axis_name(i, r[i] > 0.0))
+        .collect();
+    let name = match axes.as_slice() {
+        [a] => format!("{a} up"),
+        [a, b] => format!("halfway between {a} up and {b} up"),
+        [a, b, c] => format!("a corner up: {a}, {b} and {c} equally up"),
+        _ => return "an undefined direction".into(),
+    };
+    if angle <= 5.0 {
+        name
+    } else {
+        format!("{angle:.0}° from {name}")
+    }
+}
+
+/// The direction of a raw mean before any fit. Sensors that emit unsigned 16-bit counts sit
+/// at mid-scale (32768) at zero force and stay within about ±24576 counts of it for any
+/// orientation at common ranges, so when all three components lie in 8192..57344 the nominal
+/// offset is taken as 32768; otherwise (signed counts, g, m/s²) it is 0. The rule can misfire
+/// only for a signed sensor with 1 g ≥ 14189 counts (8192·√3) pointing near the +X+Y+Z corner;
+/// the first fit replaces it anyway. Returns `[0, 0, 0]` when there is no direction (a zero or
+/// non-finite reading), which [`PoseSet::offer`] rejects.
+pub fn nominal_direction(raw: [f64; 3]) -> [f64; 3] {
+    let offset = nominal_offset(raw);
+    let v = raw.map(|c| c - offset);
+    let n = norm(v);
+    if n.is_finite() && n > 0.0 {
+        v.map(|c| c / n)
+    } else {
+        [0.0; 3]
+    }
+}
+
+/// The zero-force reading assumed before any fit: mid-scale (32768) for unsigned counts, else
+/// 0 (the rule of [`nominal_direction`]). The session's "before calibration" error uses it.
+pub fn nominal_offset(raw: [f64; 3]) -> f64 {
+    if raw.iter().all(|v| (8192.0..=57344.0).contains(v)) {
+        32768.0
+    } else {
+        0.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal};
+
+    /// Unsigned counts, 1 g = 16384.
+    fn raw_of(up: [f64; 3]) -> [f64; 3] {
+        let u = up.map(|c| c / norm(up));
+        u.map(|c| 32768.0 + 16384.0 * c)
+    }
+
+    fn pose_at(up: [f64; 3], var: f64, n: u64) -> Pose {
+        Pose::from_mean(raw_of(up), [var; 3], n)
+    }
+
+    fn tilt(deg: f64) -> [f64; 3] {
+        let r = deg.to_radians();
+        [r.sin(), 0.0, r.cos()]
+    }
+
+    const DIR: &dyn Fn([f64; 3]) -> [f64; 3] = &nominal_direction;
+
+    #[test]
+    fn poses_near_duplicates_of_one_position_are_averaged() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let noise = Normal::new(0.0, 20.0 / 10.0).unwrap(); // σ of a 100-sample mean
+        let mut set = PoseSet::new(PoseSetConfig::default());
+        let truth = raw_of([0.0, 0.0, 1.0]);
+        let mut total = 0;
+        for _ in 0..8 {
+            let mean = truth.map(|c| c + noise.sample(&mut rng));
+            let offer = set.offer(Pose::from_mean(mean, [400.0; 3], 100), DIR);
+            total += 100;
+            if set.len() == 1 && total > 100 {
+                assert!(
+                    matches!(
+                        offer,
+                        Offer::Merged {
+                            index: 0,
+                            how: MergeHow::Averaged,
+                            ..
+                        }
+                    ),
+                    "{offer:?}"
+                );
+            }
+        }
+        assert_eq!(set.len(), 1);
+        let p = set.poses()[0];
+        assert_eq!(p.n, 800);
+        for i in 0..3 {
+            assert!((p.mean[i] - truth[i]).abs() < 4.0 * 20.0 / 800f64.sqrt());
+            assert!((p.var[i] - 400.0).abs() < 100.0, "{:?}", p.var);
+        }
+    }
+
+    #[test]
+    fn poses_a_different_position_is_not_averaged() {
+        // With a neighbourhood wider than the same-position tolerance.
+        let mut set = PoseSet::new(PoseSetConfig {
+            merge_deg: 10.0,
+            ..PoseSetConfig::default()
+        });
+        set.offer(pose_at(tilt(0.0), 400.0, 100), DIR);
+        // 5° away and measured better (more samples): it replaces the old one, unaveraged.
+        let better = pose_at(tilt(5.0), 400.0, 400);
+        match set.offer(better, DIR) {
+            Offer::Merged {
+                index: 0,
+                angle_deg,
+                how: MergeHow::ReplacedByNew,
+            } => assert!((angle_deg - 5.0).abs() < 0.01),
+            o => panic!("{o:?}"),
+        }
+        assert_eq!(set.poses(), &[better]);
+        // 5° away and measured worse: ignored.
+        let worse = pose_at(tilt(0.0), 900.0, 50);
+        assert!(matches!(
+            set.offer(worse, DIR),
+            Offer::Merged {
+                how: MergeHow::KeptBetter,
+                ..
+            }
+        ));
+        assert_eq!(set.poses(), &[better]);
+    }
+
+    #[test]
+    fn poses_distinct_poses_are_added() {
+        let mut set = PoseSet::new(PoseSetConfig::default());
+        for (k, deg) in [0.0, 30.0, 60.0, 90.0].into_iter().enumerate() {
+            assert_eq!(
+                set.offer(pose_at(tilt(deg), 400.0, 100), DIR),
+                Offer::Added { index: k }
+            );
+        }
+        assert_eq!(set.len(), 4);
+    }
+
+    #[test]
+    fn poses_nan_is_rejected_and_does_not_poison_the_set() {
+        let mut set = PoseSet::new(PoseSetConfig::default());
+        set.offer(pose_at(tilt(0.0), 400.0, 100), DIR);
+        let mut bad = pose_at(tilt(0.1), 400.0, 100);
+        bad.mean[1] = f64::NAN;
+        assert!(matches!(set.offer(bad, DIR), Offer::Rejected { .. }));
+        let mut bad = pose_at(tilt(0.1), 400.0, 100);
+        bad.var[2] = f64::INFINITY;
+        assert!(matches!(set.offer(bad, DIR), Offer::Rejected { .. }));
+        let zero = Pose::from_mean([32768.0; 3], [1.0; 3], 10);
+        assert!(matches!(set.offer(zero, DIR), Offer::Rejected { .. }));
+        assert_eq!(set.poses(), &[pose_at(tilt(0.0), 400.0, 100)]);
+        let restored = PoseSet::from_poses(vec![bad, pose_at(tilt(40.0), 1.0, 1)]);
+        assert_eq!(restored.len(), 1);
+        // A map that yields NaN for everything: nothing is added, nothing panics.
+        let nan_map = |_: [f64; 3]| [f64::NAN; 3];
+        assert!(matches!(
+            set.offer(pose_at(tilt(50.0), 1.0, 10), &nan_map),
+            Offer::Rejected { .. }
+        ));
+        let c = set.coverage(&nan_map);
+        assert_eq!(c.covered.len(), 0);
+        assert_eq!(c.spread, 0.0);
+    }
+
+    #[test]
+    fn poses_remove() {
+        let mut set = PoseSet::new(PoseSetConfig::default());
+        set.offer(pose_at(tilt(0.0), 1.0, 10), DIR);
+        set.offer(pose_at(tilt(90.0), 1.0, 10), DIR);
+        assert!(set.remove(5).is_none());
+        assert_eq!(set.remove(0), Some(pose_at(tilt(0.0), 1.0, 10)));
+        assert_eq!(set.len(), 1);
+    }
+
+    #[test]
+    fn poses_reference_directions_are_the_cube() {
+        let r = reference_directions();
+        for u in r {
+            assert!((norm(u) - 1.0).abs() < 1e-15);
+        }
+        for i in 0..26 {
+            for j in 0..i {
+                assert!(angle_deg(r[i], r[j]) > 35.0, "{:?} {:?}", r[i], r[j]);
+            }
+        }
+        let nz = |u: [f64; 3]| u.iter().filter(|c| **c != 0.0).count();
+        assert!(r[..6].iter().all(|u| nz(*u) == 1));
+        assert!(r[6..18].iter().all(|u| nz(*u) == 2));
+        assert!(r[18..].iter().all(|u| nz(*u) == 3));
+    }
+
+    #[test]
+    fn poses_coverage_and_spread() {
+        let faces = [
+            [1.0, 0.0, 0.0],
+            [-1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, -1.0, 0.0],
+            [0.0, 0.0, 1.0],
+            [0.0, 0.0, -1.0],
+        ];
+        let set = PoseSet::from_poses(faces.iter().map(|u| pose_at(*u, 1.0, 100)).collect());
+        let c = set.coverage(DIR);
+        assert_eq!(c.covered.len(), 6);
+        assert_eq!(c.missing.len(), 20);
+        assert!(c.covered.iter().all(|r| r.index < 6));
+        for m in &c.missing {
+            let a = m.nearest_deg.unwrap();
+            assert!(a > 44.9, "{m:?}");
+        }
+        assert!((c.spread - 1.0 / 3.0).abs() < 1e-9, "{}", c.spread);
+
+        // All in the x–z plane: spread 0.
+        let plane = PoseSet::from_poses(
+            (0..8)
+                .map(|k| pose_at(tilt(45.0 * k as f64), 1.0, 100))
+                .collect(),
+        );
+        assert!(plane.coverage(DIR).spread < 1e-9);
+
+        let empty = PoseSet::new(PoseSetConfig::default()).coverage(DIR);
+        assert_eq!(empty.missing.len(), 26);
+        assert!(empty.missing.iter().all(|r| r.nearest_deg.is_none()));
+        assert_eq!(empty.spread, 0.0);
+    }
+
+    #[test]
+    fn poses_describe_direction_in_words() {
+        assert_eq!(describe_direction([1.0, 0.0, 0.0]), "+X up");
+        assert_eq!(describe_direction([0.0, -2.0, 0.0]), "−Y up");
+        assert_eq!(
+            describe_direction([0.0, 1.0, 1.0]),
+            "halfway between +Y up and +Z up"
+        );
+        assert_eq!(
+            describe_direction([1.0, -1.0, 1.0]),
+            "a corner up: +X, −Y and +Z equally up"
+        );
+        assert_eq!(describe_direction(tilt(3.0)), "+Z up");
+        assert_eq!(describe_direction(tilt(15.0)), "15° from +Z up");
+        assert_eq!(describe_direction([0.0; 3]), "an undefined direction");
+        assert_eq!(
+            describe_direction([f64::NAN, 0.0, 1.0]),
+            "an undefined direction"
+        );
+        let names: std::collections::HashSet<String> = reference_directions()
+            .into_iter()
+            .map(describe_direction)
+            .collect();
+        assert_eq!(names.len(), 26);
+    }
+
+    #[test]
+    fn poses_nominal_direction_on_counts() {
+        let d = nominal_direction([32768.0, 32768.0, 32768.0 + 16384.0]);
+        assert_eq!(d, [0.0, 0.0, 1.0]);
+        let d = nominal_direction([32768.0 - 16384.0, 32768.0, 32768.0]);
+        assert_eq!(d, [-1.0, 0.0, 0.0]);
+        // Signed counts / physical units: no offset.
+        let d = nominal_direction([0.0, -16384.0, 10.0]);
+        assert!((d[1] + 1.0).abs() < 1e-6);
+        let d = nominal_direction([0.1, 0.2, 9.8]);
+        assert!((d[2] - 0.9997).abs() < 1e-3);
+        assert_eq!(nominal_direction([32768.0; 3]), [0.0; 3]);
+        assert_eq!(nominal_direction([f64::NAN, 1.0, 1.0]), [0.0; 3]);
+    }
+
+    #[test]
+    fn poses_config_serde() {
+        let c: PoseSetConfig = toml::from_str("merge_deg = 8.0").unwrap();
+        assert_eq!(c.merge_deg, 8.0);
+        assert_eq!(c.same_deg, 0.5);
+        assert!(toml::from_str::<PoseSetConfig>("merge = 8.0").is_err());
+    }
+}

@@ -1,0 +1,657 @@
+//! `accelcal simulate`: a simulated accelerometer on a serial link.
+//!
+//! The core, [`Simulator`], is deterministic and does no I/O: for a seed it yields the same
+//! bytes every time, each chunk stamped with the simulated time it belongs to and the script
+//! events (holds, knocks, unplugs) that happen at it. The shells in [`sink`] only pace and
+//! write, so every property of the stream can be tested without a pty or a clock, and the pty
+//! tests only have to test the pty.
+//!
+//! Independent random streams (one per concern: truth, script, noise, tremor, faults) keep
+//! e.g. `--garbage-rate` from changing the noise draws: the same seed gives the same sensor and
+//! the same session whatever faults are added on top.
+//!
+//! The binary re-exports this crate as `accelcal::simulate`.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+#![allow(clippy::needless_range_loop)]
+
+pub mod device;
+pub mod encode;
+pub mod faults;
+pub mod script;
+pub mod sink;
+
+// The core's modules under the names the simulator has always used for them.
+use accelcal_core::{model, params_doc};
+
+use crate::model::{ModelError, Params, STANDARD_GRAVITY};
+use device::{Truth, Units};
+use encode::Format;
+use faults::{FaultConfig, FaultStats, RecordKind};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use script::{HoldSpec, Motion, ScriptSpec, Segment, Timeline};
+use serde::Serialize;
+
+/// Everything that determines the byte stream.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    pub seed: u64,
+    pub units: Units,
+    /// The true parameters; `None` draws them from `seed` within the `units` preset.
+    pub params: Option<Params>,
+    pub g: f64,
+    /// White-noise σ per sample in m/s² of specific force (scaled into raw units per axis).
+    pub noise_ms2: f64,
+    pub rate_hz: f64,
+    pub temperature: Temperature,
+    pub script: ScriptSpec,
+    pub faults: FaultConfig,
+    pub format: Format,
+    /// Text formats: announce this identity as `# id: ID` at the start and at every hold, as
+    /// a rig's units do, so a reader that joins late (or reconnects) learns it soon.
+    pub id: Option<String>,
+}
+
+/// The temperature WitMotion's 0x51 frames carry: constant plus a slow linear drift. It does
+/// not affect the readings (the seed model has no temperature term).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Temperature {
+    pub start_c: f64,
+    pub drift_c_per_min: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            seed: 1,
+            units: Units::Ms2,
+            params: None,
+            g: STANDARD_GRAVITY,
+            noise_ms2: 0.01,
+            rate_hz: 100.0,
+            temperature: Temperature {
+                start_c: 25.0,
+                drift_c_per_min: 0.0,
+            },
+            script: ScriptSpec::Spread {
+                poses: 12,
+                hold_s: 3.0,
+            },
+            faults: FaultConfig::default(),
+            format: Format::Text,
+            id: None,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("{0}")]
+    Config(String),
+    #[error("the true parameters are not a valid sensor: {0}")]
+    Model(#[from] ModelError),
+    #[error("{what}: {err}")]
+    Io { what: String, err: std::io::Error },
+}
+
+impl SimError {
+    pub(crate) fn io(what: impl Into<String>, err: std::io::Error) -> Self {
+        SimError::Io {
+            what: what.into(),
+            err,
+        }
+    }
+}
+
+/// Something the script does at a moment of simulated time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum SimEvent {
+    /// The device comes to rest in pose `index`. Until `still_from_s` it is still settling
+    /// (a decaying wobble of a few mrad).
+    HoldStart {
+        index: usize,
+        t_s: f64,
+        still_from_s: f64,
+        up: [f64; 3],
+    },
+    HoldEnd {
+        index: usize,
+        t_s: f64,
+    },
+    Knock {
+        hold: usize,
+        t_s: f64,
+        duration_s: f64,
+    },
+    /// The device disappears for `down_s`; the samples of that interval are never sent.
+    Unplug {
+        t_s: f64,
+        down_s: f64,
+    },
+    Replug {
+        t_s: f64,
+    },
+    End {
+        t_s: f64,
+    },
+}
+
+/// One sample as sent (before byte faults).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SimSample {
+    pub index: u64,
+    pub t_s: f64,
+    /// Exactly what a correct decoder reads back (already quantised by the wire format).
+    pub raw: [f64; 3],
+    /// The true specific force (m/s²), knocks included.
+    pub force_ms2: [f64; 3],
+    pub temp_c: Option<f64>,
+    pub hold: Option<usize>,
+}
+
+/// The output for one sample period: its bytes (faults applied), the sample if it was sent,
+/// and the events that happen in it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Chunk {
+    pub t_s: f64,
+    pub bytes: Vec<u8>,
+    pub sample: Option<SimSample>,
+    pub events: Vec<SimEvent>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct KnockPlan {
+    hold: usize,
+    t_s: f64,
+    dir: [f64; 3],
+}
+
+/// WitMotion modules send a burst of frame types per period; every this many samples the
+/// simulator adds a 0x52 and a 0x53 so a decoder has to skip them.
+pub const WITMOTION_EXTRA_EVERY: u64 = 10;
+
+/// The deterministic generator.
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    cfg: SimConfig,
+    truth: Truth,
+    holds: Vec<HoldSpec>,
+    motion: Motion,
+    knocks: Vec<KnockPlan>,
+    unplugs: Vec<(f64, f64)>,
+    rng_noise: ChaCha8Rng,
+    rng_tremor: ChaCha8Rng,
+    rng_faults: ChaCha8Rng,
+    k: u64,
+    n_total: u64,
+    last_hold: Option<usize>,
+    next_unplug: usize,
+    down_until_s: Option<f64>,
+    prev_up: Option<[f64; 3]>,
+    stats: FaultStats,
+    done: bool,
+    /// Draws of the script (move durations, wobble): kept for holds appended while running.
+    rng_script: ChaCha8Rng,
+    follow: Option<FollowState>,
+}
+
+/// An externally driven script: what the generator does between requests.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct FollowState {
+    hold_s: f64,
+    idle_s: f64,
+    /// Since when the device has been waiting past the end of its last hold.
+    idle_since_s: Option<f64>,
+    /// `end()` was called: finish at the end of the current timeline.
+    ending: bool,
+}
+
+fn stream(seed: u64, id: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(id);
+    r
+}
+
+impl Simulator {
+    pub fn new(cfg: SimConfig) -> Result<Simulator, SimError> {
+        let bad = |m: String| Err(SimError::Config(m));
+        if !(cfg.rate_hz.is_finite() && cfg.rate_hz > 0.0 && cfg.rate_hz <= 100_000.0) {
+            return bad(format!(
+                "sample rate must be in (0, 100000] Hz, got {}",
+                cfg.rate_hz
+            ));
+        }
+        if !(cfg.g.is_finite() && cfg.g > 0.0) {
+            return bad(format!(
+                "g must be a positive number of m/s², got {}",
+                cfg.g
+            ));
+        }
+        if !(cfg.noise_ms2.is_finite() && cfg.noise_ms2 >= 0.0) {
+            return bad(format!("noise must be ≥ 0 m/s², got {}", cfg.noise_ms2));
+        }
+        if cfg.format == Format::Witmotion && cfg.units != Units::G {
+            return bad("the WitMotion format carries g: use units g".into());
+        }
+        cfg.faults.validate().map_err(SimError::Config)?;
+        let truth = match cfg.params {
+            Some(p) => Truth::new(p, cfg.units, cfg.g, cfg.noise_ms2),
+            None => Truth::random(&mut stream(cfg.seed, 0), cfg.units, cfg.g, cfg.noise_ms2),
+        };
+        truth.params.matrix()?;
+        let mut rng_script = stream(cfg.seed, 1);
+        let holds = script::holds(&cfg.script, &mut rng_script);
+        if holds.is_empty() {
+            return bad("the script has no poses".into());
+        }
+        let timeline = Timeline::build(&holds, &mut rng_script);
+        let n_total = (timeline.end_s * cfg.rate_hz).ceil() as u64;
+        let knocks = plan_knocks(&timeline, cfg.faults.knocks, &mut stream(cfg.seed, 4));
+        let mut unplugs = Vec::new();
+        plan_unplugs(&mut unplugs, &cfg.faults, timeline.end_s);
+        let follow = match cfg.script {
+            ScriptSpec::Follow { hold_s, idle_s } => {
+                if !(hold_s.is_finite() && hold_s > 0.0 && idle_s.is_finite() && idle_s >= 0.0) {
+                    return bad(format!(
+                        "follow: hold time must be > 0 and idle time ≥ 0 s, got {hold_s} and {idle_s}"
+                    ));
+                }
+                Some(FollowState {
+                    hold_s,
+                    idle_s,
+                    idle_since_s: None,
+                    ending: false,
+                })
+            }
+            _ => None,
+        };
+        Ok(Simulator {
+            rng_script,
+            follow,
+            truth,
+            holds,
+            motion: Motion::new(timeline),
+            knocks,
+            unplugs,
+            rng_noise: stream(cfg.seed, 2),
+            rng_tremor: stream(cfg.seed, 3),
+            rng_faults: stream(cfg.seed, 5),
+            k: 0,
+            n_total,
+            last_hold: None,
+            next_unplug: 0,
+            down_until_s: None,
+            prev_up: None,
+            stats: FaultStats::default(),
+            done: false,
+            cfg,
+        })
+    }
+
+    pub fn truth(&self) -> &Truth {
+        &self.truth
+    }
+
+    pub fn config(&self) -> &SimConfig {
+        &self.cfg
+    }
+
+    pub fn holds(&self) -> &[HoldSpec] {
+        &self.holds
+    }
+
+    pub fn timeline(&self) -> &Timeline {
+        self.motion.timeline()
+    }
+
+    /// Simulated length of the session.
+    pub fn duration_s(&self) -> f64 {
+        self.motion.timeline().end_s
+    }
+
+    /// What the faults actually did so far.
+    pub fn stats(&self) -> FaultStats {
+        self.stats
+    }
+
+    /// Append a hold: the device turns to `h.up` after what is already scripted and holds
+    /// there. For a followed script (a rig, or `simulate --follow`); the bytes depend only on the
+    /// holds and the sample at which each was pushed, so a replayed request log replays exactly.
+    pub fn push_hold(&mut self, h: HoldSpec) {
+        let rate = self.cfg.rate_hz;
+        let now_s = self.k as f64 / rate;
+        let tl = self.motion.timeline_mut();
+        // A device waiting past its last hold turns now, not at the end of its scripted hold.
+        tl.extend_last_hold(now_s);
+        tl.push(&h, &mut self.rng_script);
+        let end_s = tl.end_s;
+        self.holds.push(h);
+        self.n_total = (end_s * rate).ceil() as u64;
+        plan_unplugs(&mut self.unplugs, &self.cfg.faults, end_s);
+        if let Some(f) = self.follow.as_mut() {
+            f.idle_since_s = None;
+        }
+    }
+
+    /// A followed script is waiting for its next request (its last hold is over).
+    pub fn is_idle(&self) -> bool {
+        self.follow.is_some_and(|f| f.idle_since_s.is_some())
+    }
+
+    /// Ask a followed script to end once what is scripted is done.
+    pub fn end(&mut self) {
+        if let Some(f) = self.follow.as_mut() {
+            f.ending = true;
+        }
+    }
+
+    /// Past the end of the timeline, a followed device waits in place, and after `idle_s`
+    /// turns by itself to a random direction (a script draw, so still deterministic).
+    fn follow_past_end(&mut self) -> bool {
+        let Some(f) = self.follow else {
+            return false;
+        };
+        if f.ending {
+            return false;
+        }
+        let rate = self.cfg.rate_hz;
+        let t = self.k as f64 / rate;
+        let since = f.idle_since_s.unwrap_or(t);
+        if t - since >= f.idle_s {
+            let up = script::random_unit(&mut self.rng_script);
+            self.push_hold(HoldSpec {
+                up,
+                hold_s: f.hold_s,
+            });
+        } else {
+            self.motion
+                .timeline_mut()
+                .extend_last_hold((self.k + 1) as f64 / rate);
+            self.n_total = self.k + 1;
+            if let Some(fs) = self.follow.as_mut() {
+                fs.idle_since_s = Some(since);
+            }
+        }
+        self.k < self.n_total
+    }
+
+    /// The next sample period that has bytes or events; `None` after the `End` event.
+    pub fn next_chunk(&mut self) -> Option<Chunk> {
+        while !self.done {
+            let c = self.step();
+            if !c.bytes.is_empty() || !c.events.is_empty() {
+                return Some(c);
+            }
+        }
+        None
+    }
+
+    fn step(&mut self) -> Chunk {
+        let dt = 1.0 / self.cfg.rate_hz;
+        if self.k >= self.n_total && !self.follow_past_end() {
+            self.done = true;
+            let end = self.duration_s();
+            let mut events = Vec::new();
+            if let Some(i) = self.last_hold.take() {
+                events.push(SimEvent::HoldEnd { index: i, t_s: end });
+            }
+            events.push(SimEvent::End { t_s: end });
+            return Chunk {
+                t_s: end,
+                bytes: Vec::new(),
+                sample: None,
+                events,
+            };
+        }
+        let k = self.k;
+        self.k += 1;
+        // Division, not k·dt: 35/100 is the double nearest 0.35, 35·0.01 is not.
+        let t = k as f64 / self.cfg.rate_hz;
+        let mut events = Vec::new();
+        let st = self.motion.at(t, dt, self.truth.g, &mut self.rng_tremor);
+        if st.hold != self.last_hold {
+            if let Some(i) = self.last_hold {
+                let end_s = self.hold_segment(i).map_or(t, |s| s.end_s());
+                events.push(SimEvent::HoldEnd {
+                    index: i,
+                    t_s: end_s,
+                });
+            }
+            if let Some(j) = st.hold {
+                if let Some(Segment::Hold {
+                    start_s,
+                    wobble_axis,
+                    up,
+                    ..
+                }) = self.hold_segment(j)
+                {
+                    let settle = if wobble_axis.is_some() {
+                        script::SETTLE_S
+                    } else {
+                        0.0
+                    };
+                    events.push(SimEvent::HoldStart {
+                        index: j,
+                        t_s: start_s,
+                        still_from_s: start_s + settle,
+                        up,
+                    });
+                }
+            }
+            self.last_hold = st.hold;
+        }
+        let mut force = st.force_ms2;
+        for kn in &self.knocks {
+            let dtk = t - kn.t_s;
+            if (0.0..faults::KNOCK_S).contains(&dtk) {
+                if dtk < dt {
+                    events.push(SimEvent::Knock {
+                        hold: kn.hold,
+                        t_s: kn.t_s,
+                        duration_s: faults::KNOCK_S,
+                    });
+                    self.stats.knocks += 1;
+                }
+                let a = faults::KNOCK_G
+                    * self.truth.g
+                    * (std::f64::consts::PI * dtk / faults::KNOCK_S).sin();
+                for (f, d) in force.iter_mut().zip(kn.dir) {
+                    *f += a * d;
+                }
+            }
+        }
+        if let Some(until) = self.down_until_s {
+            if t >= until {
+                self.down_until_s = None;
+                events.push(SimEvent::Replug { t_s: until });
+            }
+        }
+        if self.down_until_s.is_none() {
+            if let Some(&(at, until)) = self.unplugs.get(self.next_unplug) {
+                if t >= at {
+                    self.next_unplug += 1;
+                    self.stats.unplugs += 1;
+                    events.push(SimEvent::Unplug {
+                        t_s: at,
+                        down_s: until - at,
+                    });
+                    if t >= until {
+                        events.push(SimEvent::Replug { t_s: until });
+                    } else {
+                        self.down_until_s = Some(until);
+                    }
+                }
+            }
+        }
+        // Noise is drawn for every period, sent or not, so unplugs do not shift the draws.
+        let raw = match self
+            .truth
+            .reading(force, &mut self.rng_noise, self.cfg.format)
+        {
+            Ok(r) => r,
+            // Unreachable: the geometry was checked in `new`; end the stream rather than panic.
+            Err(_) => {
+                self.done = true;
+                return Chunk {
+                    t_s: t,
+                    bytes: Vec::new(),
+                    sample: None,
+                    events,
+                };
+            }
+        };
+        let up = st.up;
+        let prev_up = self.prev_up.replace(up);
+        if self.down_until_s.is_some() {
+            return Chunk {
+                t_s: t,
+                bytes: Vec::new(),
+                sample: None,
+                events,
+            };
+        }
+        let temp_c = (self.cfg.format == Format::Witmotion).then(|| {
+            self.cfg.temperature.start_c + self.cfg.temperature.drift_c_per_min * t / 60.0
+        });
+        let mut bytes = Vec::with_capacity(40);
+        if let Some(id) = &self.cfg.id {
+            let hold_starts = events
+                .iter()
+                .any(|e| matches!(e, SimEvent::HoldStart { .. }));
+            if self.cfg.format != Format::Witmotion && (k == 0 || hold_starts) {
+                bytes.extend_from_slice(format!("# id: {id}\r\n").as_bytes());
+            }
+        }
+        let decimals = self.cfg.units.text_decimals();
+        let fc = self.cfg.faults;
+        match self.cfg.format {
+            Format::Text | Format::TextNotime => {
+                let ts = (self.cfg.format == Format::Text).then_some(t);
+                let line = encode::text_line(ts, raw, decimals);
+                faults::damage(
+                    &fc,
+                    &mut self.rng_faults,
+                    line,
+                    RecordKind::Line,
+                    &mut self.stats,
+                    &mut bytes,
+                );
+            }
+            Format::Witmotion => {
+                let mut records = vec![encode::witmotion_accel(raw, temp_c.unwrap_or(0.0))];
+                if k % WITMOTION_EXTRA_EVERY == WITMOTION_EXTRA_EVERY - 1 {
+                    let w = prev_up.map_or([0.0; 3], |p| {
+                        let c = [
+                            p[1] * up[2] - p[2] * up[1],
+                            p[2] * up[0] - p[0] * up[2],
+                            p[0] * up[1] - p[1] * up[0],
+                        ];
+                        c.map(|x| (x / dt).to_degrees())
+                    });
+                    records.push(encode::witmotion_gyro(w));
+                    let roll = up[1].atan2(up[2]).to_degrees();
+                    let pitch = (-up[0]).atan2(up[1].hypot(up[2])).to_degrees();
+                    records.push(encode::witmotion_angle(roll, pitch, 0.0));
+                }
+                for r in records {
+                    faults::damage(
+                        &fc,
+                        &mut self.rng_faults,
+                        r.to_vec(),
+                        RecordKind::Frame,
+                        &mut self.stats,
+                        &mut bytes,
+                    );
+                }
+            }
+        }
+        Chunk {
+            t_s: t,
+            bytes,
+            sample: Some(SimSample {
+                index: k,
+                t_s: t,
+                raw,
+                force_ms2: force,
+                temp_c,
+                hold: st.hold,
+            }),
+            events,
+        }
+    }
+
+    fn hold_segment(&self, index: usize) -> Option<Segment> {
+        self.motion
+            .timeline()
+            .segments
+            .iter()
+            .find(|s| matches!(s, Segment::Hold { index: i, .. } if *i == index))
+            .copied()
+    }
+}
+
+impl Iterator for Simulator {
+    type Item = Chunk;
+    fn next(&mut self) -> Option<Chunk> {
+        self.next_chunk()
+    }
+}
+
+/// Unplug times up to `end_s`, continuing the list (a followed script grows).
+fn plan_unplugs(unplugs: &mut Vec<(f64, f64)>, faults: &FaultConfig, end_s: f64) {
+    if let Some(every) = faults.unplug_every_s {
+        let mut t = unplugs.last().map_or(every, |&(at, _)| at + every);
+        while t < end_s {
+            unplugs.push((t, t + faults.unplug_s));
+            t += every;
+        }
+    }
+}
+
+/// Knocks go in distinct random holds, inside the still part and clear of its end, so that a
+/// pose detector that ignores them would visibly bias the mean.
+fn plan_knocks<R: Rng>(tl: &Timeline, n: usize, rng: &mut R) -> Vec<KnockPlan> {
+    let mut candidates: Vec<(usize, f64, f64)> = tl
+        .segments
+        .iter()
+        .filter_map(|s| match *s {
+            Segment::Hold {
+                index,
+                start_s,
+                end_s,
+                wobble_axis,
+                ..
+            } => {
+                let lo = start_s
+                    + if wobble_axis.is_some() {
+                        script::SETTLE_S
+                    } else {
+                        0.0
+                    }
+                    + 0.1;
+                let hi = end_s - 0.2 - faults::KNOCK_S;
+                (hi > lo).then_some((index, lo, hi))
+            }
+            _ => None,
+        })
+        .collect();
+    let mut out = Vec::new();
+    for _ in 0..n.min(candidates.len()) {
+        let pick = rng.random_range(0..candidates.len());
+        let (hold, lo, hi) = candidates.swap_remove(pick);
+        let dir = {
+            let z: f64 = rng.random_range(-1.0..=1.0);
+            let a: f64 = rng.random_range(0.0..2.0 * std::f64::consts::PI);
+            let r = (1.0 - z * z).max(0.0).sqrt();
+            [r * a.cos(), r * a.sin(), z]
+        };
+        out.push(KnockPlan {
+            hold,
+            t_s: rng.random_range(lo..hi),
+            dir,
+        });
+    }
+    out.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+    out
+}

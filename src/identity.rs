@@ -1,0 +1,264 @@
+//! Which unit is on the link. A rig mounts one unit after another on the same port, so the
+//! port's name says nothing: the identity comes from the USB device behind the port (its
+//! serial number in sysfs) or from the stream itself (an identity line such as `# id: U-0042`,
+//! `[input] id_line`).
+//!
+//! [`IdScanner`] is pure — bytes in, segments out, independent of how the bytes are chunked —
+//! so where in the stream a new unit begins is decided by the bytes alone.
+
+use regex::bytes::Regex;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+/// Identity lines are short; a longer line is data, and is not buffered past this.
+const MAX_ID_LINE: usize = 256;
+
+/// A piece of a chunk: bytes for the core, or a new identity announced at this point.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Segment {
+    Bytes(Range<usize>),
+    Id(String),
+}
+
+/// Finds identity lines in a text stream.
+#[derive(Debug, Clone)]
+pub struct IdScanner {
+    re: Regex,
+    /// The current line so far (up to [`MAX_ID_LINE`] bytes).
+    line: Vec<u8>,
+    /// The current line is longer than [`MAX_ID_LINE`]: not an identity line.
+    long: bool,
+}
+
+impl IdScanner {
+    /// `pattern` must have one capture group: the identity.
+    pub fn new(pattern: &str) -> Result<IdScanner, String> {
+        let re = Regex::new(pattern).map_err(|e| e.to_string().replace('\n', " "))?;
+        if re.captures_len() < 2 {
+            return Err(format!(
+                "{pattern:?} has no capture group: put the identity in ( ), e.g. \"^# id: (\\\\S+)\""
+            ));
+        }
+        Ok(IdScanner {
+            re,
+            line: Vec::new(),
+            long: false,
+        })
+    }
+
+    /// Split `bytes` at every complete identity line: the bytes up to and including the line,
+    /// then the identity. A line split across chunks is recognised when its end arrives.
+    pub fn split(&mut self, bytes: &[u8]) -> Vec<Segment> {
+        let mut out = Vec::new();
+        let mut start = 0;
+        let mut line_from = 0;
+        for (i, &b) in bytes.iter().enumerate() {
+            if b != b'\n' {
+                continue;
+            }
+            let id = self.take_line(&bytes[line_from..i]);
+            line_from = i + 1;
+            if let Some(id) = id {
+                out.push(Segment::Bytes(start..i + 1));
+                out.push(Segment::Id(id));
+                start = i + 1;
+            }
+        }
+        self.keep(&bytes[line_from..]);
+        if start < bytes.len() {
+            out.push(Segment::Bytes(start..bytes.len()));
+        }
+        out
+    }
+
+    fn keep(&mut self, part: &[u8]) {
+        if self.long || self.line.len() + part.len() > MAX_ID_LINE {
+            self.long = true;
+            self.line.clear();
+        } else {
+            self.line.extend_from_slice(part);
+        }
+    }
+
+    /// The identity on the line that ends with `tail`, if it is an identity line.
+    fn take_line(&mut self, tail: &[u8]) -> Option<String> {
+        self.keep(tail);
+        let long = std::mem::take(&mut self.long);
+        let mut line = std::mem::take(&mut self.line);
+        if long {
+            return None;
+        }
+        if line.last() == Some(&b'\r') {
+            line.pop();
+        }
+        let caps = self.re.captures(&line)?;
+        let id = std::str::from_utf8(caps.get(1)?.as_bytes()).ok()?.trim();
+        (!id.is_empty()).then(|| id.to_string())
+    }
+
+    /// Forget a partial line (the link broke: the next bytes start a new line).
+    pub fn reset(&mut self) {
+        self.line.clear();
+        self.long = false;
+    }
+}
+
+/// The USB device behind a serial port, from sysfs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UsbIdentity {
+    pub serial: String,
+    pub vid: String,
+    pub pid: String,
+    /// `/dev/serial/by-id/…` pointing at the same tty, when there is one.
+    pub by_id: Option<PathBuf>,
+}
+
+impl UsbIdentity {
+    /// `usb:0403:6001:A10K3XYZ`: the serial is what tells two units apart; vid:pid keeps two
+    /// vendors' serial numbers from colliding.
+    pub fn id(&self) -> String {
+        format!("usb:{}:{}:{}", self.vid, self.pid, self.serial)
+    }
+}
+
+/// The USB serial number of the device behind `port` (a `/dev/ttyUSB0`, `/dev/ttyACM0` or a
+/// symlink to one), if it is a USB device with one. `sys` is the sysfs root (`/sys`).
+pub fn usb_identity(port: &Path, sys: &Path, dev: &Path) -> Option<UsbIdentity> {
+    let tty = std::fs::canonicalize(port).ok()?;
+    let name = tty.file_name()?.to_str()?.to_string();
+    let mut d = std::fs::canonicalize(sys.join("class/tty").join(&name).join("device")).ok()?;
+    // Walk up from the interface to the USB device: the first directory with idVendor.
+    let sys_root = std::fs::canonicalize(sys).ok()?;
+    loop {
+        if d.join("idVendor").is_file() {
+            break;
+        }
+        if !d.pop() || !d.starts_with(&sys_root) || d == sys_root {
+            return None;
+        }
+    }
+    let read = |f: &str| {
+        std::fs::read_to_string(d.join(f))
+            .ok()
+            .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
+    };
+    let serial = read("serial")?;
+    let by_id = std::fs::read_dir(dev.join("serial/by-id"))
+        .ok()
+        .and_then(|entries| {
+            entries
+                .filter_map(|e| e.ok())
+                .map(|e| e.path())
+                .find(|p| std::fs::canonicalize(p).ok().as_deref() == Some(tty.as_path()))
+        });
+    Some(UsbIdentity {
+        serial,
+        vid: read("idVendor")?,
+        pid: read("idProduct")?,
+        by_id,
+    })
+}
+
+/// A file name for a device identity: `usb:0403:6001:A1/x` → `usb_0403_6001_A1_x`.
+pub fn file_stem(device: &str) -> String {
+    let s: String = device
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    match s.trim_start_matches('.') {
+        "" => "device".into(),
+        t => t.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ids(s: &mut IdScanner, chunks: &[&[u8]]) -> (Vec<String>, Vec<u8>) {
+        let mut ids = Vec::new();
+        let mut bytes = Vec::new();
+        for c in chunks {
+            for seg in s.split(c) {
+                match seg {
+                    Segment::Bytes(r) => bytes.extend_from_slice(&c[r]),
+                    Segment::Id(id) => {
+                        ids.push(id);
+                        bytes.extend_from_slice(b"|");
+                    }
+                }
+            }
+        }
+        (ids, bytes)
+    }
+
+    #[test]
+    fn identity_lines_found_however_the_stream_is_chunked() {
+        let stream: &[u8] = b"0.1,1,2,3\r\n# id: U-1\r\n0.2,1,2,3\n# id: U-2\n0.3,1,2,3\n";
+        let mut whole = IdScanner::new(r"^# id: (\S+)").expect("pattern");
+        let (a, bytes) = ids(&mut whole, &[stream]);
+        assert_eq!(a, ["U-1", "U-2"]);
+        assert_eq!(
+            bytes,
+            b"0.1,1,2,3\r\n# id: U-1\r\n|0.2,1,2,3\n# id: U-2\n|0.3,1,2,3\n"
+        );
+        for cut in 1..stream.len() {
+            let mut s = IdScanner::new(r"^# id: (\S+)").expect("pattern");
+            let (b, split_bytes) = ids(&mut s, &[&stream[..cut], &stream[cut..]]);
+            assert_eq!(b, a, "cut at {cut}");
+            assert_eq!(split_bytes, bytes, "cut at {cut}");
+        }
+        // A data line longer than any identity line is not buffered whole.
+        let mut s = IdScanner::new(r"^# id: (\S+)").expect("pattern");
+        let long = vec![b'7'; 10_000];
+        assert!(ids(&mut s, &[&long, b"\n# id: X\n"]).0 == ["X"]);
+        assert!(s.line.capacity() <= 4 * MAX_ID_LINE);
+    }
+
+    #[test]
+    fn identity_pattern_needs_a_capture_group() {
+        let e = IdScanner::new(r"^# id: \S+").expect_err("no group");
+        assert!(e.contains("capture group"), "{e}");
+        assert!(IdScanner::new(r"^# id: (").is_err());
+    }
+
+    #[test]
+    fn identity_from_a_sysfs_tree() {
+        // The layout of a real FTDI adapter: tty → interface → USB device with the serial.
+        let root = tempfile::tempdir().expect("tempdir");
+        let sys = root.path().join("sys");
+        let dev = root.path().join("dev");
+        let usb = sys.join("devices/pci0000:00/usb1/1-2");
+        let intf = usb.join("1-2:1.0");
+        std::fs::create_dir_all(intf.join("ttyUSB0")).expect("mkdir");
+        for (f, v) in [
+            ("idVendor", "0403\n"),
+            ("idProduct", "6001\n"),
+            ("serial", "A10K3XYZ\n"),
+        ] {
+            std::fs::write(usb.join(f), v).expect("write");
+        }
+        std::fs::create_dir_all(sys.join("class/tty/ttyUSB0")).expect("mkdir");
+        std::os::unix::fs::symlink(intf.join("ttyUSB0"), sys.join("class/tty/ttyUSB0/device"))
+            .expect("link");
+        std::fs::create_dir_all(dev.join("serial/by-id")).expect("mkdir");
+        std::fs::write(dev.join("ttyUSB0"), b"").expect("tty");
+        let by_id = dev.join("serial/by-id/usb-FTDI_FT232R_A10K3XYZ-if00-port0");
+        std::os::unix::fs::symlink(dev.join("ttyUSB0"), &by_id).expect("by-id");
+        let u = usb_identity(&by_id, &sys, &dev).expect("usb identity");
+        assert_eq!(u.id(), "usb:0403:6001:A10K3XYZ");
+        assert_eq!(u.by_id.as_deref(), Some(by_id.as_path()));
+        // A pty has no USB device behind it.
+        std::fs::write(dev.join("pts0"), b"").expect("pty");
+        assert_eq!(usb_identity(&dev.join("pts0"), &sys, &dev), None);
+        assert_eq!(file_stem("usb:0403:6001:A1/x"), "usb_0403_6001_A1_x");
+        assert_eq!(file_stem("../.."), "_..");
+    }
+}

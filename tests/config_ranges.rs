@@ -1,0 +1,187 @@
+//! `accelcal check-config` over the real binary: each value that used to pass and then misled
+//! the daemon is refused on one line ``file:line:column: `key`: what``, exit 2.
+
+use std::process::Command;
+
+const GOOD: &str = r#"[input]
+port = "tty0"
+format = "text"
+columns = "t,x,y,z"
+rate_hz = 100.0
+
+[still]
+window_s = 0.5
+
+[poses]
+merge_deg = 0.5
+cover_deg = 25.0
+
+[fit]
+min_poses = 12
+outlier_sigma = 5.0
+folds = 10
+
+[targets]
+sigma_offset_ms2 = 0.005
+holdout_rel = 0.002
+
+[output]
+file = "params.json"
+tcp = "127.0.0.1:2947"
+client_queue = 1024
+
+[state]
+path = "state.json"
+
+[record]
+path = "raw.log"
+"#;
+
+/// Runs check-config on `text` in a fresh directory: (exit code, stdout, stderr, file path).
+fn check(text: &str) -> (Option<i32>, String, String, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("rig.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_accelcal"))
+        .arg("check-config")
+        .arg(&file)
+        .output()
+        .expect("run accelcal");
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        file.display().to_string(),
+    )
+}
+
+/// `from` replaced by `to` in the good file is refused at `key`, on the line where `key` is.
+fn refused(from: &str, to: &str, key: &str) {
+    assert!(GOOD.contains(from), "{from}");
+    let text = GOOD.replacen(from, to, 1);
+    let (code, _, err, file) = check(&text);
+    assert_eq!(code, Some(2), "{to}: {err}");
+    let lines: Vec<&str> = err.lines().collect();
+    assert_eq!(lines.len(), 1, "one line: {err}");
+    let name = key.rsplit('.').next().unwrap();
+    let line = 1 + text
+        .lines()
+        .position(|l| l.trim_start().starts_with(&format!("{name} =")))
+        .unwrap_or_else(|| panic!("{name} in {text}"));
+    let want = format!("{file}:{line}:1: `{key}`: ");
+    assert!(lines[0].contains(&want), "want {want:?} in {err}");
+}
+
+#[test]
+fn good_config_is_ok() {
+    let (code, out, err, _) = check(GOOD);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(out.contains(": ok"), "{out}");
+}
+
+#[test]
+fn negative_merge_angle() {
+    refused("merge_deg = 0.5", "merge_deg = -5", "poses.merge_deg");
+}
+
+#[test]
+fn nan_cover_angle() {
+    refused("cover_deg = 25.0", "cover_deg = nan", "poses.cover_deg");
+}
+
+#[test]
+fn zero_folds() {
+    refused("folds = 10", "folds = 0", "fit.folds");
+}
+
+#[test]
+fn negative_outlier_sigma() {
+    refused(
+        "outlier_sigma = 5.0",
+        "outlier_sigma = -1",
+        "fit.outlier_sigma",
+    );
+}
+
+#[test]
+fn negative_offset_target() {
+    refused(
+        "sigma_offset_ms2 = 0.005",
+        "sigma_offset_ms2 = -1",
+        "targets.sigma_offset_ms2",
+    );
+}
+
+#[test]
+fn nan_holdout_target() {
+    refused(
+        "holdout_rel = 0.002",
+        "holdout_rel = nan",
+        "targets.holdout_rel",
+    );
+}
+
+#[test]
+fn min_poses_below_ten() {
+    refused("min_poses = 12", "min_poses = 3", "fit.min_poses");
+}
+
+#[test]
+fn window_of_a_billion_seconds() {
+    refused("window_s = 0.5", "window_s = 1e9", "still.window_s");
+}
+
+#[test]
+fn client_queue_of_one() {
+    refused(
+        "client_queue = 1024",
+        "client_queue = 1",
+        "output.client_queue",
+    );
+}
+
+#[test]
+fn client_queue_never_drops() {
+    refused(
+        "client_queue = 1024",
+        "client_queue = 100000000000",
+        "output.client_queue",
+    );
+}
+
+#[test]
+fn tcp_on_every_interface_needs_allow_remote() {
+    refused(
+        "tcp = \"127.0.0.1:2947\"",
+        "tcp = \"0.0.0.0:2947\"",
+        "output.tcp",
+    );
+    let (code, _, err, _) = check(&GOOD.replace(
+        "tcp = \"127.0.0.1:2947\"",
+        "tcp = \"0.0.0.0:2947\"\nallow_remote = true",
+    ));
+    assert_eq!(code, Some(0), "{err}");
+}
+
+#[test]
+fn parameters_file_is_the_state_file() {
+    refused(
+        "path = \"state.json\"",
+        "path = \"params.json\"",
+        "state.path",
+    );
+}
+
+#[test]
+fn recording_into_the_replayed_file() {
+    let text = GOOD
+        .replace("port = \"tty0\"", "file = \"raw.log\"")
+        .replace("tcp = \"127.0.0.1:2947\"\n", "");
+    let (code, _, err, file) = check(&text);
+    assert_eq!(code, Some(2), "{err}");
+    let line = 1 + text.lines().position(|l| l == "[record]").unwrap() + 1;
+    assert!(
+        err.contains(&format!("{file}:{line}:1: `record.path`: ")) && err.contains("input.file"),
+        "{err}"
+    );
+}

@@ -1,0 +1,475 @@
+//! What a hostile tester does to the daemon — floods of clients, a second daemon, a disk that
+//! goes away, a bad SIGHUP, a corrupt state file — over the real binary, a pty, real Unix
+//! sockets and real files. Each test fails on a daemon without the behaviour it names.
+
+mod common;
+
+use common::*;
+use std::os::unix::net::UnixStream;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+const T: Duration = Duration::from_secs(20);
+
+fn open_fds(pid: i32) -> usize {
+    std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .map(|d| d.count())
+        .unwrap_or(0)
+}
+
+fn rss_kib(pid: i32) -> u64 {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    s.lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+        .unwrap_or(0)
+}
+
+fn wait_connected(c: &mut Client) {
+    c.wait("connected status", T, |v| {
+        is_event(v, "status") && connection(v).starts_with("connected")
+    });
+}
+
+fn run_once(cfg: &Path) -> (i32, String) {
+    let out = Command::new(BIN)
+        .args(["run", "--config", cfg.to_str().expect("utf-8")])
+        .stdin(Stdio::null())
+        .output()
+        .expect("run accelcal");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// The daemon with a soft and hard `RLIMIT_NOFILE` of `n` (what `ulimit -n` sets).
+fn start_with_fd_limit(cfg: &Path, n: u64) -> Daemon {
+    use std::os::unix::process::CommandExt;
+    let log = cfg.with_extension("lowfd.log");
+    let f = std::fs::File::create(&log).expect("log");
+    let mut cmd = Command::new(BIN);
+    cmd.arg("run")
+        .arg("--config")
+        .arg(cfg)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(f);
+    // SAFETY: setrlimit is async-signal-safe; nothing else runs between fork and exec.
+    unsafe {
+        cmd.pre_exec(move || {
+            let r = libc::rlimit {
+                rlim_cur: n,
+                rlim_max: n,
+            };
+            if libc::setrlimit(libc::RLIMIT_NOFILE, &r) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    Daemon {
+        child: cmd.spawn().expect("spawn"),
+        log,
+    }
+}
+
+#[test]
+fn reliab_clients_that_hang_up_are_freed_while_no_events_flow() {
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    // Plugged in and silent: no frame, no event, for the whole storm.
+    let _dev = Device::plug(&link);
+    let cfg = config(d.path(), &link, "", "");
+    let daemon = Daemon::start(&cfg, &[]);
+    let sock = d.path().join("events.sock");
+    let mut c = Client::connect(&sock);
+    wait_connected(&mut c);
+    let pid = daemon.pid();
+    // Warm-up: the first few hundred connections grow the runtime's and allocator's pools.
+    for _ in 0..300 {
+        drop(UnixStream::connect(&sock).expect("connect"));
+    }
+    let settled = |base: usize| {
+        eventually("client fds released", T, || {
+            (open_fds(pid) <= base + 2).then_some(())
+        })
+    };
+    let fds0 = open_fds(pid);
+    let rss0 = rss_kib(pid);
+    for _ in 0..3000 {
+        drop(UnixStream::connect(&sock).expect("connect"));
+    }
+    settled(fds0);
+    let (fds1, rss1) = (open_fds(pid), rss_kib(pid));
+    eprintln!("3000 connect/drop: fds {fds0} -> {fds1}, RSS {rss0} -> {rss1} KiB");
+    assert!(
+        rss1 <= rss0 + 512,
+        "RSS grew {rss0} -> {rss1} KiB over 3000 closed clients"
+    );
+    // The daemon is still serving: a newcomer gets the latest status.
+    let mut late = Client::connect(&sock);
+    late.wait("the latest status", T, |v| is_event(v, "status"));
+    assert!(daemon.stop().success());
+}
+
+#[test]
+fn reliab_low_fd_limit_keeps_capturing_and_recovers() {
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    let mut dev = Some(Device::plug(&link));
+    let cfg = config(d.path(), &link, "", "");
+    let daemon = start_with_fd_limit(&cfg, 64);
+    let sock = d.path().join("events.sock");
+    let mut c = Client::connect(&sock);
+    wait_connected(&mut c);
+    // More clients than descriptors: those beyond the cap are closed at once.
+    let flood: Vec<UnixStream> = (0..100)
+        .map(|_| UnixStream::connect(&sock).expect("connect"))
+        .collect();
+    eventually("the cap in the log", T, || {
+        daemon
+            .log_text()
+            .contains("too many clients: connection closed")
+            .then_some(())
+    });
+    let dirs = directions();
+    let mut gen = Gen::new(11, 200.0);
+    let mut bytes = Vec::new();
+    gen.session(&dirs[..6], &mut bytes);
+    dev.as_mut().expect("dev").write(&bytes);
+    c.wait("poses while flooded", T, |v| {
+        is_set_change(v) && v["poses"].as_u64() == Some(6)
+    });
+    // Unplug and replug with the flood still connected: the port must reopen.
+    {
+        let dv = dev.as_ref().expect("dev");
+        eventually("the pty drained", T, || dv.drained().then_some(()));
+    }
+    drop(dev.take());
+    c.wait("disconnected", T, |v| {
+        is_event(v, "status") && connection(v).starts_with("disconnected")
+    });
+    dev = Some(Device::plug(&link));
+    wait_connected(&mut c);
+    let mut bytes = Vec::new();
+    gen.session(&dirs[6..10], &mut bytes);
+    dev.as_mut().expect("dev").write(&bytes);
+    c.wait("poses after the replug", T, |v| {
+        is_set_change(v) && v["poses"].as_u64() == Some(10)
+    });
+    drop(flood);
+    // Room again: a new client is served.
+    let mut late = Client::connect(&sock);
+    late.wait("status for a new client", T, |v| {
+        is_event(v, "status") && v["poses"] == 10
+    });
+    assert!(
+        !daemon.log_text().contains("Too many open files"),
+        "{}",
+        daemon.log_text()
+    );
+    assert!(daemon.stop().success());
+}
+
+#[test]
+fn reliab_a_live_socket_is_never_taken_over() {
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    let _dev = Device::plug(&link);
+    let cfg = config(d.path(), &link, "exclusive = false", "");
+    let mut first = Daemon::start(&cfg, &[]);
+    let sock = d.path().join("events.sock");
+    let mut c = Client::connect(&sock);
+    wait_connected(&mut c);
+    // Another instance, own state file, same socket.
+    let text = std::fs::read_to_string(&cfg).expect("cfg");
+    let other = d.path().join("other.toml");
+    std::fs::write(
+        &other,
+        text.replace("state.json", "other-state.json")
+            .replace("params.json", "other-params.json"),
+    )
+    .expect("cfg");
+    let (code, err) = run_once(&other);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains(&format!("another daemon serves {}", sock.display())),
+        "{err}"
+    );
+    // The first one still answers on its path.
+    let mut again = Client::connect(&sock);
+    again.wait("status from the first daemon", T, |v| is_event(v, "status"));
+    // A socket left by a crash is replaced.
+    first.signal(libc::SIGKILL);
+    wait_timeout(&mut first.child, T).expect("killed");
+    assert!(sock.exists(), "kill -9 leaves the socket file");
+    let second = Daemon::start(&other, &[]);
+    let mut c2 = Client::connect(&sock);
+    c2.wait("status from the second daemon", T, |v| {
+        is_event(v, "status")
+    });
+    assert!(second.stop().success());
+}
+
+/// The state directory replaced by a file: every write fails (ENOTDIR), even for root.
+fn break_dir(dir: &Path) {
+    std::fs::rename(dir, dir.with_extension("gone")).expect("move dir");
+    std::fs::write(dir, b"not a directory").expect("file");
+}
+
+#[test]
+fn reliab_unsaved_state_is_in_the_status_and_the_exit_code() {
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    let mut dev = Device::plug(&link);
+    let cfg = config(d.path(), &link, "", "");
+    let text = std::fs::read_to_string(&cfg).expect("cfg");
+    std::fs::write(&cfg, text.replace("\"state.json\"", "\"var/state.json\"")).expect("cfg");
+    let daemon = Daemon::start(&cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    wait_connected(&mut c);
+    let dirs = directions();
+    let mut gen = Gen::new(12, 200.0);
+    let mut bytes = Vec::new();
+    gen.session(&dirs[..3], &mut bytes);
+    dev.write(&bytes);
+    let st = c.wait("3 poses saved", T, |v| {
+        is_event(v, "status") && v["poses"] == 3 && v["saved_poses"] == 3
+    });
+    assert!(st.get("problems").is_none(), "{st}");
+    break_dir(&d.path().join("var"));
+    let mut bytes = Vec::new();
+    gen.session(&dirs[3..5], &mut bytes);
+    dev.write(&bytes);
+    let st = c.wait("the failure in the status", T, |v| {
+        is_event(v, "status") && v["poses"] == 5 && v["problems"].is_array()
+    });
+    assert_eq!(st["saved_poses"], 3, "{st}");
+    assert!(
+        st["problems"][0]
+            .as_str()
+            .is_some_and(|p| p.starts_with("state not saved")),
+        "{st}"
+    );
+    let mut daemon = daemon;
+    daemon.signal(libc::SIGTERM);
+    let code = wait_timeout(&mut daemon.child, T).expect("stops");
+    assert_eq!(code.code(), Some(1), "{}", daemon.log_text());
+    assert!(
+        daemon.log_text().contains("state not saved"),
+        "{}",
+        daemon.log_text()
+    );
+}
+
+#[test]
+fn reliab_output_directories_are_checked_at_start() {
+    let d = tempdir();
+    let link = d.path().join("tty");
+    let cfg = config(d.path(), &link, "", "");
+    let text = std::fs::read_to_string(&cfg).expect("cfg");
+    // A missing directory is created (the daemon owns its outputs)…
+    std::fs::write(
+        &cfg,
+        text.replace("\"params.json\"", "\"out/new/params.json\""),
+    )
+    .expect("cfg");
+    let daemon = Daemon::start(&cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    c.wait("a status", T, |v| is_event(v, "status"));
+    assert!(d.path().join("out/new").is_dir());
+    assert!(daemon.stop().success());
+    // …one that cannot be is a refusal naming it.
+    std::fs::write(d.path().join("blocked"), b"a file").expect("file");
+    std::fs::write(
+        &cfg,
+        text.replace("\"params.json\"", "\"blocked/params.json\""),
+    )
+    .expect("cfg");
+    let (code, err) = run_once(&cfg);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains(&format!(
+            "{}: cannot create the parameters file directory",
+            d.path().join("blocked").display()
+        )),
+        "{err}"
+    );
+}
+
+#[test]
+fn reliab_sighup_binds_before_it_drops() {
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    let _dev = Device::plug(&link);
+    let cfg = config(d.path(), &link, "", "");
+    let daemon = Daemon::start(&cfg, &[]);
+    let sock = d.path().join("events.sock");
+    let mut c = Client::connect(&sock);
+    wait_connected(&mut c);
+    let text = std::fs::read_to_string(&cfg).expect("cfg");
+    // The new path is a regular file: the bind fails, the old socket stays.
+    std::fs::write(d.path().join("plain"), b"x").expect("file");
+    std::fs::write(&cfg, text.replace("\"events.sock\"", "\"plain\"")).expect("cfg");
+    daemon.signal(libc::SIGHUP);
+    eventually("the refusal in the log", T, || {
+        daemon
+            .log_text()
+            .contains("SIGHUP: cannot listen; keeping the old listeners")
+            .then_some(())
+    });
+    let mut after = Client::connect(&sock);
+    after.wait("status on the old socket", T, |v| is_event(v, "status"));
+    // A good new path: served, and the old one removed.
+    std::fs::write(&cfg, text.replace("\"events.sock\"", "\"events2.sock\"")).expect("cfg");
+    daemon.signal(libc::SIGHUP);
+    let new_sock = d.path().join("events2.sock");
+    let mut moved = Client::connect(&new_sock);
+    moved.wait("status on the new socket", T, |v| is_event(v, "status"));
+    eventually("the old socket removed", T, || {
+        (!sock.exists()).then_some(())
+    });
+    assert!(daemon.stop().success());
+}
+
+fn write_state(
+    path: &Path,
+    cfg: &Path,
+    format: Option<accelcal::decode::FormatSpec>,
+    poses: Vec<accelcal::pose::Pose>,
+) {
+    let c = accelcal::config::Config::load(cfg).expect("cfg");
+    let s = accelcal::io::state::StateFile::new(
+        c.source().identity(),
+        format.unwrap_or_else(|| c.format()),
+        poses,
+    );
+    std::fs::write(path, s.to_json()).expect("state");
+}
+
+#[test]
+fn reliab_state_identity_is_what_determines_the_poses() {
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    let _dev = Device::plug(&link);
+    let cfg = config(d.path(), &link, "", "");
+    // Saved by a configuration without `rate_hz` (unused with a time column).
+    let cols = accelcal::decode::Columns::parse("t,x,y,z").expect("cols");
+    let old = accelcal::decode::FormatSpec::Text(accelcal::decode::TextSpec::new(cols));
+    let pose = accelcal::pose::Pose::from_mean([100.0, 200.0, 16_000.0], [16.0; 3], 500);
+    write_state(&d.path().join("state.json"), &cfg, Some(old), vec![pose]);
+    let daemon = Daemon::start(&cfg, &[]);
+    assert_eq!(resumed_poses(&daemon), 1, "{}", daemon.log_text());
+    assert!(daemon.log_text().contains("do not change the poses"));
+    assert!(daemon.stop().success());
+}
+
+#[test]
+fn reliab_corrupt_state_is_set_aside_and_the_daemon_starts() {
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    let _dev = Device::plug(&link);
+    let cfg = config(d.path(), &link, "", "");
+    let state = d.path().join("state.json");
+    let good = accelcal::pose::Pose::from_mean([100.0, 200.0, 16_000.0], [16.0; 3], 500);
+    let huge = accelcal::pose::Pose::from_mean([1e308, 0.0, 0.0], [16.0; 3], 500);
+    write_state(&state, &cfg, None, vec![good, huge]);
+    let whole = std::fs::read(&state).expect("state");
+    let cases: Vec<(&str, Vec<u8>)> = vec![
+        ("empty", Vec::new()),
+        ("truncated", whole[..whole.len() / 2].to_vec()),
+        ("a pose of mean 1e308", whole.clone()),
+    ];
+    for (what, bytes) in cases {
+        std::fs::write(&state, &bytes).expect("write");
+        let daemon = Daemon::start(&cfg, &[]);
+        let mut c = Client::connect(&d.path().join("events.sock"));
+        let st = c.wait("a status", T, |v| is_event(v, "status"));
+        assert_eq!(st["poses"], 0, "{what}");
+        let p = st["problems"][0].as_str().unwrap_or("").to_string();
+        assert!(p.starts_with("state file set aside as "), "{what}: {st}");
+        let aside = p["state file set aside as ".len()..]
+            .split(" (")
+            .next()
+            .expect("path")
+            .to_string();
+        assert_eq!(std::fs::read(&aside).expect("kept"), bytes, "{what}");
+        assert!(daemon.log_text().contains(&aside), "{what}: log names it");
+        assert!(daemon.stop().success(), "{what}");
+        std::fs::remove_file(&aside).expect("rm");
+    }
+}
+
+fn session_log(dir: &Path) -> std::path::PathBuf {
+    let mut bytes = Vec::new();
+    Gen::new(13, 200.0).session(&directions(), &mut bytes);
+    let p = dir.join("session.log");
+    std::fs::write(&p, bytes).expect("log");
+    p
+}
+
+#[test]
+fn reliab_fit_reads_stdin_like_a_file() {
+    use std::io::Write;
+    let d = tempdir();
+    let log = session_log(d.path());
+    let from_file = Command::new(BIN)
+        .args(["fit", "--columns", "t,x,y,z"])
+        .arg(&log)
+        .output()
+        .expect("fit FILE");
+    assert!(from_file.status.success());
+    let mut child = Command::new(BIN)
+        .args(["fit", "--columns", "t,x,y,z", "-"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fit -");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(&std::fs::read(&log).expect("log"))
+        .expect("write");
+    let out = child.wait_with_output().expect("wait");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // Everything but the publication stamp, which is the shell's clock.
+    let unstamped = |b: &[u8]| -> String {
+        String::from_utf8_lossy(b)
+            .lines()
+            .filter(|l| !l.starts_with("calibrated_at"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert_eq!(
+        unstamped(&out.stdout),
+        unstamped(&from_file.stdout),
+        "same bytes, same result"
+    );
+}
+
+#[test]
+fn reliab_fit_into_a_closed_pipe_ends_quietly() {
+    let d = tempdir();
+    let log = session_log(d.path());
+    let mut child = Command::new(BIN)
+        .args(["fit", "--columns", "t,x,y,z"])
+        .arg(&log)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fit");
+    // The reader is gone before anything is printed (`| head -0`).
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("wait");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}

@@ -37,6 +37,11 @@ pub struct Config {
     pub accept: Option<crate::accept::AcceptLimits>,
     #[serde(default)]
     pub archive: Option<crate::archive::ArchiveConfig>,
+    /// The instance this file configures: its file name without `.toml` (`rig1` for
+    /// `/etc/accelcal/rig1.toml`, also when that is a symbolic link to a shared template, as
+    /// systemd's `accelcal@rig1` reads it). `{instance}` in a path or name stands for it.
+    #[serde(skip)]
+    pub instance: String,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -418,6 +423,11 @@ impl Config {
             let offset = e.span().map(|s| s.start).unwrap_or(0);
             err_at(offset, key, msg)
         })?;
+        cfg.instance = instance_of(file);
+        cfg.expand_instance().map_err(|(key, message)| {
+            let offset = find_key(text, &key).unwrap_or(0);
+            err_at(offset, key, message)
+        })?;
         cfg.validate().map_err(|(key, message)| {
             let table = key.split('.').next().unwrap_or("");
             let offset = find_key(text, &key)
@@ -699,6 +709,72 @@ impl Config {
         Ok(())
     }
 
+    /// Replace `{instance}` in every path and name that may carry it, so that one template
+    /// serves every rig on a machine (`/var/lib/accelcal/{instance}/state.json`).
+    fn expand_instance(&mut self) -> Result<(), (String, String)> {
+        const PLACEHOLDER: &str = "{instance}";
+        let instance = self.instance.clone();
+        let valid = !instance.is_empty()
+            && instance
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+            && !instance.starts_with('.');
+        // The keys whose value uses the placeholder when the file name cannot stand for it.
+        let mut bad: Vec<&str> = Vec::new();
+        let mut text = |key: &'static str, v: &mut String| {
+            if v.contains(PLACEHOLDER) {
+                if valid {
+                    *v = v.replace(PLACEHOLDER, &instance);
+                } else {
+                    bad.push(key);
+                }
+            }
+        };
+        fn path_text(p: &mut PathBuf, f: &mut dyn FnMut(&mut String)) {
+            if let Some(s) = p.to_str() {
+                let mut s = s.to_string();
+                f(&mut s);
+                *p = PathBuf::from(s);
+            }
+        }
+        if let Some(p) = self.input.port.as_mut() {
+            text("input.port", p);
+        }
+        if let Some(p) = self.input.file.as_mut() {
+            path_text(p, &mut |s| text("input.file", s));
+        }
+        if let Some(p) = self.output.file.as_mut() {
+            path_text(p, &mut |s| text("output.file", s));
+        }
+        if let Some(p) = self.output.socket.as_mut() {
+            path_text(p, &mut |s| text("output.socket", s));
+        }
+        if let Some(p) = self.output.dir.as_mut() {
+            path_text(p, &mut |s| text("output.dir", s));
+        }
+        path_text(&mut self.state.path, &mut |s| text("state.path", s));
+        if let Some(r) = self.record.as_mut() {
+            path_text(&mut r.path, &mut |s| text("record.path", s));
+        }
+        if let Some(a) = self.archive.as_mut() {
+            path_text(&mut a.path, &mut |s| text("archive.path", s));
+            if let Some(r) = a.rig.as_mut() {
+                text("archive.rig", r);
+            }
+        }
+        let first_bad = bad.first().map(|k| k.to_string());
+        match first_bad {
+            Some(key) => Err((
+                key,
+                format!(
+                    "uses {{instance}}, but this file's name ({instance:?}) is not a usable \
+                     instance name: name the file after the rig, e.g. rig1.toml"
+                ),
+            )),
+            None => Ok(()),
+        }
+    }
+
     fn resolve_paths(&mut self, base: &Path) {
         let fix = |p: &mut PathBuf| {
             if p.is_relative() {
@@ -819,6 +895,15 @@ enum Low {
 use Low::{Closed, Open};
 
 /// `v` within the range, and a real number (NaN and infinities fail).
+/// The instance a configuration file is for: its name without the `.toml` extension, taken
+/// from the path as given (a symbolic link keeps its own name).
+fn instance_of(file: &Path) -> String {
+    file.file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or_default()
+        .to_string()
+}
+
 fn real(key: &str, v: f64, lo: Low, hi: f64, unit: &str) -> Result<(), (String, String)> {
     let (ok_lo, lo_text) = match lo {
         Open(l) => (v > l, format!("({l}")),
@@ -922,6 +1007,48 @@ path = "state.json"
         let cc = c.core_config();
         assert_eq!(cc.fit.g, 9.81);
         assert_eq!(cc.min_poses, 12);
+    }
+
+    #[test]
+    fn config_instance_is_the_file_name_in_every_path() {
+        let t = GOOD
+            .replace("\"tty0\"", "\"/dev/accelcal-{instance}\"")
+            .replace(
+                "\"params.json\"",
+                "\"/var/lib/accelcal/{instance}/params.json\"",
+            )
+            .replace(
+                "/run/accelcal/s.sock",
+                "/run/accelcal/{instance}/events.sock",
+            )
+            .replace("\"state.json\"", "\"{instance}/state.json\"");
+        let c = Config::parse(
+            &t,
+            Path::new("/etc/accelcal/rig2.toml"),
+            Path::new("/etc/accelcal"),
+        )
+        .expect("good");
+        assert_eq!(c.instance, "rig2");
+        assert_eq!(
+            c.source(),
+            Source::Port(PathBuf::from("/dev/accelcal-rig2"))
+        );
+        assert_eq!(
+            c.output.file.as_deref(),
+            Some(Path::new("/var/lib/accelcal/rig2/params.json"))
+        );
+        assert_eq!(
+            c.output.socket.as_deref(),
+            Some(Path::new("/run/accelcal/rig2/events.sock"))
+        );
+        assert_eq!(c.state.path, PathBuf::from("/etc/accelcal/rig2/state.json"));
+        // A file name that cannot name an instance is refused where the placeholder is used…
+        let e = Config::parse(&t, Path::new("/etc/my rig.toml"), Path::new("/etc")).unwrap_err();
+        assert_eq!(e.key, "input.port");
+        assert!(e.message.contains("not a usable instance name"), "{e}");
+        assert_eq!((e.line, e.column), (3, 1));
+        // …and is fine where it is not.
+        assert!(Config::parse(GOOD, Path::new("/etc/my rig.toml"), Path::new("/etc")).is_ok());
     }
 
     #[test]

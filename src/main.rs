@@ -36,6 +36,8 @@ enum Command {
     Compare(accelcal::cmd::compare::Args),
     /// The calibrations in the archive (SQLite): list them, or `show ROW` for one in full.
     Results(accelcal::cmd::results::Args),
+    /// What arrives on a port (or in a file, on stdin) and how it decodes: before configuring it.
+    Probe(accelcal::cmd::probe::Args),
 }
 
 fn main() -> ExitCode {
@@ -52,6 +54,7 @@ fn main() -> ExitCode {
         Command::Compare(a) => accelcal::cmd::compare::run(a),
         Command::Session(a) => accelcal::cmd::session::run(a),
         Command::Results(a) => accelcal::cmd::results::run(a),
+        Command::Probe(a) => accelcal::cmd::probe::run(a),
     };
     accelcal::cmd::finish(result)
 }

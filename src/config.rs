@@ -443,6 +443,37 @@ impl Config {
         Ok(cfg)
     }
 
+    /// A configuration built in code instead of read from a file (`demo`, `replay`): every key
+    /// at the default a file that leaves it out gets — serde's own defaults, so the two cannot
+    /// drift — with `input` empty and the state at `state_path`. Set what the command needs on
+    /// the typed fields, then pass it through [`Config::checked`], the checks a file gets.
+    pub fn built(state_path: PathBuf) -> anyhow::Result<Config> {
+        let defaults = serde_json::json!({
+            "input": {},
+            "output": {},
+            "state": { "path": state_path },
+        });
+        Ok(serde_json::from_value(defaults)?)
+    }
+
+    /// The checks [`Config::parse`] applies to a file, for a configuration built in code:
+    /// ranges, collisions, relative paths joined to `base`. `origin` stands where a file name
+    /// would in the error (`replay arguments: fit.min_poses: …`), as there is no line to name.
+    pub fn checked(mut self, origin: &str, base: &Path) -> Result<Config, ConfigError> {
+        let err = |(key, message): (String, String)| ConfigError {
+            file: PathBuf::from(origin),
+            line: 0,
+            column: 0,
+            message: format!("{key}: {message}"),
+            key,
+        };
+        self.expand_instance().map_err(err)?;
+        self.validate().map_err(err)?;
+        self.resolve_paths(base);
+        self.check_collisions().map_err(err)?;
+        Ok(self)
+    }
+
     /// Checks serde cannot express. Returns the key path and what is wrong.
     fn validate(&self) -> Result<(), (String, String)> {
         let i = &self.input;

@@ -45,39 +45,25 @@ pub struct Args {
     pub json: bool,
 }
 
-fn config_text(dir: &Path, link: &Path, witmotion: bool, g: f64) -> String {
-    // `columns` belongs to text input only; the config loader rejects it for WitMotion.
-    let (format, columns) = if witmotion {
-        ("witmotion", "")
+/// The daemon's configuration for the demo, built as values and given a file's checks.
+fn demo_config(dir: &Path, link: &Path, witmotion: bool, g: f64) -> anyhow::Result<Config> {
+    let mut cfg = Config::built(dir.join("state.json"))?;
+    cfg.input.port = Some(link.display().to_string());
+    // The simulator holds the pty itself; an exclusive open would shut it out.
+    cfg.input.exclusive = false;
+    cfg.input.rate_hz = Some(100.0);
+    if witmotion {
+        cfg.input.format = crate::config::Format::Witmotion;
     } else {
-        ("text", "columns = \"t,x,y,z\"\n")
-    };
-    format!(
-        r#"# written by `accelcal demo`
-[input]
-port = "{link}"
-baud = 115200
-exclusive = false
-format = "{format}"
-{columns}rate_hz = 100.0
-
-[fit]
-g = {g}
-min_poses = 12
-
-[output]
-file = "{dir}/params.json"
-socket = "{dir}/events.sock"
-
-[state]
-path = "{dir}/state.json"
-
-[log]
-level = "warn"
-"#,
-        link = link.display(),
-        dir = dir.display(),
-    )
+        cfg.input.format = crate::config::Format::Text;
+        cfg.input.columns = Some(crate::decode::Columns::parse("t,x,y,z")?);
+    }
+    cfg.fit.g = Some(g);
+    cfg.fit.min_poses = Some(12);
+    cfg.output.file = Some(dir.join("params.json"));
+    cfg.output.socket = Some(dir.join("events.sock"));
+    cfg.log.level = "warn".into();
+    Ok(cfg.checked("demo configuration", dir)?)
 }
 
 /// The narration: one line per thing a newcomer should notice.
@@ -242,10 +228,14 @@ fn demo(a: &Args, dir: &Path, witmotion: bool) -> anyhow::Result<ExitCode> {
     );
     println!();
 
+    let cfg = demo_config(dir, &link, witmotion, truth.g)?;
+    // For `--keep`: the configuration the daemon ran with, as a file would give it.
     let cfg_path = dir.join("accelcal.toml");
-    let text = config_text(dir, &link, witmotion, truth.g);
+    let text = format!(
+        "# the configuration `accelcal demo` ran the daemon with\n{}",
+        toml::to_string(&cfg).context("the demo configuration as TOML")?
+    );
     std::fs::write(&cfg_path, &text).with_context(|| cfg_path.display().to_string())?;
-    let cfg = Config::parse(&text, &cfg_path, dir)?;
     let out_path: PathBuf = dir.join("params.json");
     let sock = dir.join("events.sock");
 

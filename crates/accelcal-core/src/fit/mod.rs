@@ -11,9 +11,12 @@ mod init;
 mod lm;
 mod refit;
 mod residual;
+mod sigma;
 
 pub use init::InitError;
 pub use refit::Refit;
+use sigma::sigma_scale;
+pub use sigma::t_widening;
 
 use crate::model::Params;
 use crate::params_doc::{Angles, Holdout, ParamsDoc, Rejected, Sigma, SixParam};
@@ -474,41 +477,6 @@ fn solve(
     }
 }
 
-/// The covariance `cov` (from the model: every pose's variance `v + τ²`), widened per
-/// parameter where the residuals say more: the sandwich `A⁻¹(Σ ρ²/(1 − h)·jjᵀ)A⁻¹` (HC2; `A⁻¹`
-/// the unscaled inverse, `ρ` and `j` the weighted residual and gradient, `h` the leverage).
-///
-/// Why: a real misfit is a function of direction, not a random error of the same size
-/// everywhere — a cross-axis nonlinearity is zero along the axes and largest at the corners,
-/// exactly where the poses that pin the angles are. A common `τ²` then averages it out of
-/// those parameters' σ (measured on the simulator: RMS of error/σ 1.3 and 5 % of fits beyond
-/// 4 σ at 18–40 poses). The sandwich sees where the residuals are; it is unbiased, but noisy
-/// with few poses, so it only ever widens: with pure noise the model's σ stands.
-fn heteroscedastic_widening(ps: &[&Pose], g: f64, core: &Core, a_inv: &M9, cov: &M9) -> M9 {
-    let Some(lin) = Linearisation::new(&core.solved) else {
-        return *cov;
-    };
-    let mut meat = M9::zeros();
-    for (k, p) in ps.iter().enumerate() {
-        let (m, grad) = lin.magnitude_and_grad(&p.mean);
-        let w = core.weights[k];
-        let j = lm::V9::from(grad) * w;
-        let rho = (m - g) * w;
-        let h = (j.transpose() * a_inv * j)[0].clamp(0.0, 0.999_999);
-        meat.ger(rho * rho / (1.0 - h), &j, &j, 1.0);
-    }
-    let hc = a_inv * meat * a_inv;
-    let d = lm::V9::from_fn(|k, _| {
-        let r = hc[(k, k)] / cov[(k, k)];
-        if r.is_finite() {
-            r.max(1.0).sqrt()
-        } else {
-            1.0
-        }
-    });
-    M9::from_fn(|i, j| cov[(i, j)] * d[i] * d[j])
-}
-
 /// Inverse of the free block of `JᵀJ` (pinned parameters get zero variance).
 fn covariance(jtj: &M9, free: [bool; 9]) -> Option<M9> {
     let mut a = *jtj;
@@ -610,27 +578,6 @@ fn sigma_of(jtj: &M9, chi2: f64, n: usize) -> Option<[f64; 9]> {
     let s2 = sigma_scale(chi2, dof);
     let var = chol::Chol9::new(jtj)?.inverse_diagonal();
     Some(var.map(|v| (v * s2).max(0.0).sqrt()))
-}
-
-/// The factor on `(JᵀWJ)⁻¹`: the reduced χ², floored at one. The weights already hold what the
-/// poses' noise and the model error measured from the data give; a reduced χ² below one is
-/// luck (with ten poses, one degree of freedom, it is below 0.1 one time in four) and must not
-/// shrink σ below what the noise alone implies.
-pub(crate) fn sigma_scale(chi2: f64, dof: f64) -> f64 {
-    (chi2 / dof).max(1.0)
-}
-
-/// How much wider σ must be drawn for the same 68.3 % coverage when the variance it is
-/// scaled by is itself estimated from `dof` degrees of freedom: the Student-t quantile of
-/// 0.841 over the normal one (1.84 at one degree of freedom, 1.20 at three, 1.05 at ten,
-/// → 1). Infinite without any degree of freedom.
-pub fn t_widening(dof: usize) -> f64 {
-    use statrs::distribution::{ContinuousCDF, StudentsT};
-    if dof == 0 {
-        return f64::INFINITY;
-    }
-    let p = 0.841_344_746_068_542_9; // Φ(1)
-    StudentsT::new(0.0, 1.0, dof as f64).map_or(f64::INFINITY, |t| t.inverse_cdf(p))
 }
 
 /// Calibrate from pose means. `warm` (the previous solution) skips the closed-form start.
@@ -748,13 +695,7 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
         detail: "the Jacobian is singular".into(),
         missing: missing_faces(&ps, &dir_now),
     })?;
-    let cov = heteroscedastic_widening(
-        &ps,
-        g,
-        &core,
-        &unscaled,
-        &(unscaled * sigma_scale(core.chi2, dof)),
-    );
+    let cov = sigma::parameter_covariance(&ps, g, &core, &unscaled, dof);
     let sigma: [f64; 9] = std::array::from_fn(|k| cov[(k, k)].max(0.0).sqrt());
 
     // Ill-conditioned: some parameter is barely constrained. Say which, and which

@@ -686,7 +686,20 @@ struct Band {
 /// `fits` simulated fits with pose counts spread evenly over 10–40 (random sensor, random
 /// directions, random hold lengths), grouped into the bands 10–12, 13–17, 18–40.
 fn sigma_honesty(seed: u64, fits: usize, misfit_ms2: f64) -> Vec<Band> {
-    let mut bands: Vec<Band> = [(10, 12), (13, 17), (18, 40)]
+    sigma_honesty_in(seed, fits, misfit_ms2, &[(10, 12), (13, 17), (18, 40)])
+}
+
+/// [`sigma_honesty`] over the given bands (contiguous, in order), pose counts spread evenly
+/// over them.
+fn sigma_honesty_in(
+    seed: u64,
+    fits: usize,
+    misfit_ms2: f64,
+    bands: &[(usize, usize)],
+) -> Vec<Band> {
+    let first = bands[0].0;
+    let span = bands[bands.len() - 1].1 + 1 - first;
+    let mut bands: Vec<Band> = bands
         .iter()
         .map(|&(lo, hi)| Band {
             lo,
@@ -709,7 +722,7 @@ fn sigma_honesty(seed: u64, fits: usize, misfit_ms2: f64) -> Vec<Band> {
     while done < fits {
         tries += 1;
         assert!(tries < 2 * fits, "too many refused fits");
-        let count = 10 + done % 31;
+        let count = first + done % span;
         let truth = random_truth(&mut rng, done % 2 == 1);
         let noise = 0.01 * truth.scale[0];
         let ps = misfit_poses(&truth, g, count, noise, misfit_ms2, &mut rng);
@@ -737,8 +750,7 @@ fn rms_z(b: &Band) -> f64 {
 
 /// σ is honest at every pose count: over 248 simulated fits spread over 10–40 poses (pure
 /// noise, hold lengths varying tenfold), the RMS of error/σ is within 0.8–1.25 in every band
-/// and at most 1 % of the fits have an error beyond 4 σ. (With a misfit the few-pose bands
-/// are not: see the README's table, printed by [`print_sigma_honesty_table`].)
+/// and at most 1 % of the fits have an error beyond 4 σ.
 #[test]
 fn sigma_is_honest_in_every_pose_count_band() {
     for (seed, misfit) in [(500, 0.0), (503, 0.0)] {
@@ -762,19 +774,59 @@ fn sigma_is_honest_in_every_pose_count_band() {
     }
 }
 
+/// With a misfit 2.5× the pose noise, σ stays honest from 13 poses on: RMS of error/σ within
+/// 0.8–1.25 in the bands 13–17 and 18–40 over 620 fits. (At 10–12 poses, 1–3 degrees of
+/// freedom, the misfit hides in the noise too often for any σ from the residuals to be honest:
+/// the README's table, [`print_sigma_honesty_table`], gives 1.46 over 300 fits, and a band of
+/// 60 fits swings between 1.4 and 1.9 with the heavy tail, so it is not asserted.)
+#[test]
+fn sigma_is_honest_with_misfit_from_thirteen_poses() {
+    let bands = sigma_honesty(504, 620, 0.002);
+    for b in bands.iter().filter(|b| b.lo >= 13) {
+        let r = rms_z(b);
+        assert!(
+            (0.8..=1.25).contains(&r),
+            "misfit 0.002: {}–{} poses: RMS error/σ {r:.3} over {} fits",
+            b.lo,
+            b.hi,
+            b.fits
+        );
+    }
+}
+
 /// Prints the σ-honesty table of the README:
-/// `cargo test --release --lib print_sigma_honesty_table -- --ignored --nocapture`.
+/// `cargo test --release -p accelcal-core --lib print_sigma_honesty_table -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn print_sigma_honesty_table() {
     println!("| misfit (m/s²) | poses | fits | RMS error/σ | fits with some \\|error/σ\\| > 4 |");
     println!("|---|---|---|---|---|");
     for (seed, misfit) in [(500, 0.0), (501, 0.002), (502, 0.005)] {
-        for b in sigma_honesty(seed, 1000, misfit) {
+        for b in sigma_honesty(seed, 3100, misfit) {
             println!(
                 "| {misfit} | {}–{} | {} | {:.3} | {:.1} % |",
                 b.lo,
                 b.hi,
+                b.fits,
+                rms_z(&b),
+                100.0 * b.beyond4 as f64 / b.fits as f64
+            );
+        }
+    }
+}
+
+/// The few-pose band of the σ-honesty table split by pose count (1000 fits each):
+/// `cargo test --release -p accelcal-core --lib print_sigma_honesty_at_few_poses -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn print_sigma_honesty_at_few_poses() {
+    println!("| misfit (m/s²) | poses | fits | RMS error/σ | fits with some \\|error/σ\\| > 4 |");
+    println!("|---|---|---|---|---|");
+    for (seed, misfit) in [(510, 0.0), (511, 0.002), (512, 0.005)] {
+        for b in sigma_honesty_in(seed, 3000, misfit, &[(10, 10), (11, 11), (12, 12)]) {
+            println!(
+                "| {misfit} | {} | {} | {:.3} | {:.1} % |",
+                b.lo,
                 b.fits,
                 rms_z(&b),
                 100.0 * b.beyond4 as f64 / b.fits as f64

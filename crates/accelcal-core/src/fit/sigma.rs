@@ -1,0 +1,155 @@
+//! σ of the nine parameters: the covariance the weights imply, widened by what the residuals
+//! show, with the uncertainty of every variance estimated from the residuals accounted for.
+//!
+//! Two variances make up each pose's residual: the noise of its mean (measured from its own
+//! samples, hundreds of them: known) and the model error `τ²` (estimated from the `ν = n − 9`
+//! residuals: uncertain). With pure noise σ is the noise's and honest at any pose count. A
+//! variance estimated from `ν` degrees of freedom is a scaled `χ²_ν/ν`, and `σ² ∝ 1/precision`
+//! then underestimates on average: `E[ν/χ²_ν] = ν/(ν − 2)`. So the estimated *excess* over the
+//! noise — never the noise itself — is inflated by that factor ([`inflation`]), once for the
+//! pooled `τ²` with `ν`, and once per parameter for the residual-based (sandwich) variance with
+//! its own, smaller Satterthwaite degrees of freedom. The README's σ-honesty table measures
+//! it (`fit::tests::print_sigma_honesty_table`).
+
+use super::lm::{M9, V9};
+use super::residual::Linearisation;
+use super::Core;
+use crate::pose::Pose;
+
+/// The factor on `(JᵀWJ)⁻¹`: the reduced χ², floored at one. The weights already hold what the
+/// poses' noise and the model error measured from the data give; a reduced χ² below one is
+/// luck (with ten poses, one degree of freedom, it is below 0.1 one time in four) and must not
+/// shrink σ below what the noise alone implies.
+pub(crate) fn sigma_scale(chi2: f64, dof: f64) -> f64 {
+    (chi2 / dof).max(1.0)
+}
+
+/// Largest [`inflation`]: where `ν/(ν − 2)` exceeds it (`ν` below 2.22) or does not exist
+/// (`ν ≤ 2`: `E[1/χ²_ν]` is infinite), the excess variance is inflated by this much. Measured on
+/// the simulator (10–12 poses, misfit 2.5× the pose noise): a cap of 3 leaves RMS error/σ
+/// 1.85 / 1.59 / 1.49 at 10 / 11 / 12 poses, 10 gives 1.75 / 1.46 / 1.29 and 30 gives
+/// 1.75 / 1.36 / 1.28, while pure noise drops from 0.84 to 0.81 to 0.80: beyond 10 it buys
+/// nothing but conservatism.
+const INFLATION_CAP: f64 = 10.0;
+
+/// `ν/(ν − 2)`: the mean of `ν/χ²_ν`, i.e. how much a variance estimated with `ν` degrees of
+/// freedom must be inflated for its inverse (the precision the σ stands on) to be unbiased;
+/// capped at [`INFLATION_CAP`].
+pub(crate) fn inflation(nu: f64) -> f64 {
+    if nu > 2.0 {
+        (nu / (nu - 2.0)).min(INFLATION_CAP)
+    } else {
+        INFLATION_CAP
+    }
+}
+
+/// The covariance of the parameters of the weighted fit `core` of `ps` (`a_inv` = `(JᵀWJ)⁻¹`,
+/// `dof` = `n − 9`).
+///
+/// 1. Model-based: each pose's variance is `v + τ²`; the `τ²` part, estimated from `dof`
+///    residuals, counts `inflation(dof)` times: `A⁻¹(Σ w²(v + κτ²)·jjᵀ)A⁻¹` (`A⁻¹` itself when
+///    `τ² = 0`), scaled by the reduced χ² floored at one ([`sigma_scale`]).
+/// 2. Residual-based, per parameter: a real misfit is a function of direction (a cross-axis
+///    nonlinearity is zero along the axes and largest at the corners, where the poses that pin
+///    the angles are), which a common `τ²` averages away. The sandwich `A⁻¹(Σ ρ²/(1 − h)·jjᵀ)A⁻¹`
+///    (HC2; `ρ`, `j` the weighted residual and gradient, `h` the leverage) sees where the
+///    residuals are, but it rests on the few poses that carry each parameter: its degrees of
+///    freedom `ν_k` are Satterthwaite's, `(tr G)² / tr G²` of its quadratic form `G` in the
+///    residuals (Bell and McCaffrey's small-sample correction). Its excess over the noise-only
+///    variance counts `inflation(ν_k)` times.
+///
+/// Each parameter's σ is the larger of the two (the off-diagonal terms follow, correlations
+/// kept). With pure noise both excesses are zero or small and σ is the noise's.
+pub(super) fn parameter_covariance(ps: &[&Pose], g: f64, core: &Core, a_inv: &M9, dof: f64) -> M9 {
+    let scale = sigma_scale(core.chi2, dof);
+    let Some(lin) = Linearisation::new(&core.solved) else {
+        return a_inv * scale;
+    };
+    let tau2 = core.model_var;
+    let kappa = inflation(dof);
+    let n = ps.len();
+    let mut js: Vec<V9> = Vec::with_capacity(n);
+    let mut rho2 = Vec::with_capacity(n);
+    let mut one_minus_h = Vec::with_capacity(n);
+    let mut noise = M9::zeros();
+    let mut model = M9::zeros();
+    for (k, p) in ps.iter().enumerate() {
+        let (m, grad) = lin.magnitude_and_grad(&p.mean);
+        let w = core.weights[k];
+        let j = V9::from(grad) * w;
+        let v = core.noise_var[k];
+        let total = (v + tau2).max(1e-300);
+        noise.ger(v / total, &j, &j, 1.0);
+        model.ger((v + kappa * tau2) / total, &j, &j, 1.0);
+        let h = (j.transpose() * a_inv * j)[0].clamp(0.0, 0.999_999);
+        one_minus_h.push(1.0 - h);
+        rho2.push(((m - g) * w).powi(2));
+        js.push(j);
+    }
+    let base = if tau2 > 0.0 {
+        a_inv * model * a_inv * scale
+    } else {
+        a_inv * scale
+    };
+    let noise_cov = a_inv * noise * a_inv;
+    let d = V9::from_fn(|k, _| {
+        let c = a_inv.column(k);
+        // Parameter k's sandwich is Σ_i D_i ρ_i² with D_i = (cᵀj_i)²/(1 − h_i), a quadratic
+        // form ρᵀDρ in the residuals ρ = (I − H)e. With e ~ N(0, I) (the weights right),
+        // G = (I − H)D(I − H): tr G = Σ D_i(1 − h_i), and
+        // tr G² = Σ D_i²(1 − 2h_i) + Σ_ij D_i D_j h_ij², the last term tr((A⁻¹S)²) with
+        // S = Σ D_i j_i j_iᵀ, linear in n.
+        let mut hc = 0.0;
+        let mut tr = 0.0;
+        let mut tr2 = 0.0;
+        let mut s = M9::zeros();
+        for i in 0..n {
+            let a = c.dot(&js[i]).powi(2);
+            let di = a / one_minus_h[i];
+            hc += di * rho2[i];
+            tr += a;
+            tr2 += di * di * (1.0 - 2.0 * (1.0 - one_minus_h[i]));
+            s.ger(di, &js[i], &js[i], 1.0);
+        }
+        let as_ = a_inv * s;
+        tr2 += (as_ * as_).trace();
+        let nu_k = if tr2 > 0.0 { tr * tr / tr2 } else { 0.0 };
+        let nk = noise_cov[(k, k)];
+        let robust = nk + inflation(nu_k) * (hc - nk).max(0.0);
+        let r = robust / base[(k, k)];
+        if r.is_finite() {
+            r.max(1.0).sqrt()
+        } else {
+            1.0
+        }
+    });
+    M9::from_fn(|i, j| base[(i, j)] * d[i] * d[j])
+}
+
+/// How much wider σ must be drawn for the same 68.3 % coverage when the variance it is
+/// scaled by is itself estimated from `dof` degrees of freedom: the Student-t quantile of
+/// 0.841 over the normal one (1.84 at one degree of freedom, 1.20 at three, 1.05 at ten,
+/// → 1). Infinite without any degree of freedom.
+pub fn t_widening(dof: usize) -> f64 {
+    use statrs::distribution::{ContinuousCDF, StudentsT};
+    if dof == 0 {
+        return f64::INFINITY;
+    }
+    let p = 0.841_344_746_068_542_9; // Φ(1)
+    StudentsT::new(0.0, 1.0, dof as f64).map_or(f64::INFINITY, |t| t.inverse_cdf(p))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn inflation_is_the_inverse_chi2_mean_capped() {
+        assert!((inflation(3.0) - 3.0).abs() < 1e-12);
+        assert!((inflation(12.0) - 1.2).abs() < 1e-12);
+        assert_eq!(inflation(2.0), INFLATION_CAP);
+        assert_eq!(inflation(0.5), INFLATION_CAP);
+        assert_eq!(inflation(2.1), INFLATION_CAP);
+        assert!(inflation(1e6) < 1.000_01);
+    }
+}

@@ -1,14 +1,15 @@
-//! Fit latency on 30 pose means: cold fit, refit after one more pose, warm restart, full report.
+//! Fit latency on 30 pose means: the fit the core runs on every pose change (outliers, σ,
+//! 10-fold held-out, six-parameter model), cold and warm-started after one more pose.
 //!
 //! `cargo bench --bench fit`. Before timing it prints the fit's accuracy on the same 30 poses
 //! in m/s² and in raw 16-bit counts. The side-by-side with the Rust peer `imu-calib` is not
 //! built here: imu-calib needs nalgebra 0.35, the core's reference solver in tests
 //! (`levenberg-marquardt`) needs 0.34, and the lock carries one nalgebra.
 
-use accelcal::fit::{calibrate, fit, FitOptions, Refit};
+use accelcal::fit::{fit, FitOptions};
 use accelcal::model::Params;
 use accelcal::pose::Pose;
-use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use criterion::{criterion_group, criterion_main, Criterion};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -88,7 +89,7 @@ fn accuracy_table() {
     for (label, counts) in [("m/s²", false), ("raw counts", true)] {
         let t = truth(counts);
         let ps = poses(&t, 30, 1);
-        let ours = calibrate(&ps, G, None).map(|(p, _)| rms(&p, &ps));
+        let ours = fit(&ps, &opts(), None).map(|f| rms(&f.params, &ps));
         println!(
             "  {label:11} accelcal             RMS |a|−g = {}",
             ours.map(|v| format!("{v:.2e} m/s²"))
@@ -97,63 +98,28 @@ fn accuracy_table() {
     }
 }
 
+fn opts() -> FitOptions {
+    FitOptions {
+        g: G,
+        ..FitOptions::default()
+    }
+}
+
 fn benches(c: &mut Criterion) {
     accuracy_table();
     let t = truth(false);
     let ps = poses(&t, 31, 2);
     let thirty = &ps[..30];
-    let (prev, _) = calibrate(thirty, G, None).unwrap();
+    let prev = fit(thirty, &opts(), None).unwrap().params;
     let mut g = c.benchmark_group("fit_30_poses");
-    g.bench_function("accelcal_cold", |b| {
-        b.iter(|| calibrate(black_box(thirty), G, None))
-    });
-    // The refit the issue asks for: a converged 30-pose fit takes a 31st pose and reports the
-    // new parameters and σ. The state is cloned outside the timed part.
-    let state = Refit::new(thirty, G, None).unwrap();
-    g.bench_function("accelcal_refit_one_more_pose", |b| {
-        b.iter_batched(
-            || state.clone(),
-            // The state is returned, so criterion drops it outside the timed part: freeing
-            // memory is not part of a refit.
-            |mut r| {
-                r.push(black_box(ps[30]));
-                (r.params(), r.sigma(), r)
-            },
-            BatchSize::SmallInput,
-        )
-    });
-    // Amortised over a session's growth: a 10-pose fit takes 20 more poses one by one,
-    // including the pushes that re-evaluate JᵀJ or need the full solver. Per pose = time / 20.
-    let grow = poses(&t, 30, 3);
-    let ten = Refit::new(&grow[..10], G, None).unwrap();
-    g.bench_function("accelcal_refit_20_poses_from_10", |b| {
-        b.iter_batched(
-            || ten.clone(),
-            |mut r| {
-                for p in &grow[10..] {
-                    r.push(black_box(*p));
-                    black_box(r.sigma());
-                }
-                r
-            },
-            BatchSize::SmallInput,
-        )
-    });
-    // A warm restart: no state kept, every pose evaluated from the previous parameters.
-    g.bench_function("accelcal_warm_restart_31_poses", |b| {
-        b.iter(|| calibrate(black_box(&ps), G, Some(&prev)))
-    });
+    // `accelcal fit` on a log: one fit from nothing at the end.
     g.bench_function("accelcal_full_report", |b| {
-        b.iter(|| {
-            fit(
-                black_box(thirty),
-                &FitOptions {
-                    g: G,
-                    ..FitOptions::default()
-                },
-                None,
-            )
-        })
+        b.iter(|| fit(black_box(thirty), &opts(), None))
+    });
+    // What the core does when a pose arrives: the same fit of 31 poses, warm-started from the
+    // 30-pose solution.
+    g.bench_function("accelcal_full_report_one_more_pose", |b| {
+        b.iter(|| fit(black_box(&ps), &opts(), Some(&prev)))
     });
     g.finish();
 }

@@ -1,11 +1,12 @@
-//! A 9×9 Cholesky factorisation of Jacobi-scaled normal equations, for the refit's hot path:
-//! the inverse (the refit's next step and σ) and its diagonal (σ of [`super::calibrate`]).
+//! A 9×9 Cholesky factorisation of Jacobi-scaled normal equations and the diagonal of its
+//! inverse: what [`super::design_order`] evaluates a few hundred times per `Core::new` (every
+//! candidate set of directions less one) to rank the first requests.
 //!
 //! Why not nalgebra's `cholesky().inverse()`: that solves against the identity column by
-//! column (9 forward and 9 back substitutions); inverting the triangle once and forming
-//! `L⁻ᵀL⁻¹` is less work, and on fixed arrays with reciprocal pivots the compiler keeps it in
-//! registers (measured: σ from `JᵀJ` 1.2 µs → 0.45 µs). The report's covariance in
-//! [`super::fit`] still comes from nalgebra.
+//! column (9 forward and 9 back substitutions); inverting the triangle once and summing its
+//! squares is less work, and on fixed arrays with reciprocal pivots the compiler keeps it in
+//! registers (measured: 1.2 µs → 0.45 µs per matrix). The fit's covariance comes from
+//! nalgebra.
 
 use super::lm::M9;
 
@@ -70,21 +71,6 @@ impl Chol9 {
         inv
     }
 
-    /// `A⁻¹ = D·L⁻ᵀ·L⁻¹·D`.
-    pub(crate) fn inverse(&self) -> M9 {
-        let inv = self.l_inverse();
-        let mut out = M9::zeros();
-        for i in 0..9 {
-            for j in 0..=i {
-                let s: f64 = (i..9).map(|k| inv[k][i] * inv[k][j]).sum();
-                let v = s * self.d[i] * self.d[j];
-                out[(i, j)] = v;
-                out[(j, i)] = v;
-            }
-        }
-        out
-    }
-
     /// The diagonal of `A⁻¹`: `(A⁻¹)_kk = d_k²·Σ_i (L⁻¹)_ik²`.
     pub(crate) fn inverse_diagonal(&self) -> [f64; 9] {
         let inv = self.l_inverse();
@@ -99,7 +85,7 @@ impl Chol9 {
 mod tests {
     use super::*;
 
-    /// Inverse and its diagonal against nalgebra on a badly scaled (counts and radians) positive-definite matrix.
+    /// The inverse's diagonal against nalgebra on a badly scaled (counts and radians) positive-definite matrix.
     #[test]
     fn agrees_with_nalgebra() {
         let scales = [4e4, 3e4, 5e4, 400.0, 410.0, 420.0, 1.0, 1.0, 1.0];
@@ -111,13 +97,6 @@ mod tests {
         let c = Chol9::new(&a).unwrap();
         let inv = a.cholesky().unwrap().inverse();
         let diag = c.inverse_diagonal();
-        let full = c.inverse();
-        for i in 0..9 {
-            for j in 0..9 {
-                let scale = (inv[(i, i)] * inv[(j, j)]).sqrt();
-                assert!((full[(i, j)] - inv[(i, j)]).abs() < 1e-9 * scale, "{i},{j}");
-            }
-        }
         for k in 0..9 {
             assert!(
                 (diag[k] / inv[(k, k)] - 1.0).abs() < 1e-9,

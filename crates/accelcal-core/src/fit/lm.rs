@@ -18,8 +18,7 @@ pub(crate) type M9 = SMatrix<f64, 9, 9>;
 pub(crate) type V9 = SVector<f64, 9>;
 
 /// A weighted problem: poses, their weights (1/σ of the residual) and which parameters move.
-/// `P` is `Pose` or `&Pose`: a fit over a subset (folds, outlier screening) borrows, the
-/// incremental refit owns.
+/// `P` is `Pose` or `&Pose` (a fit over a subset — folds, outlier screening — borrows).
 pub(crate) struct Problem<'a, P: Borrow<Pose>> {
     pub poses: &'a [P],
     pub weights: &'a [f64],
@@ -34,8 +33,6 @@ pub(crate) struct Solution {
     pub chi2: f64,
     /// Weighted `JᵀJ` at the solution (pinned rows/columns are zero).
     pub jtj: M9,
-    /// Weighted `Jᵀr` at the solution (≈ 0 at a minimum; [`super::Refit`] carries it on).
-    pub jtr: V9,
     pub iterations: u32,
     pub converged: bool,
 }
@@ -44,60 +41,21 @@ impl<P: Borrow<Pose>> Problem<'_, P> {
     /// `(χ², JᵀJ, Jᵀr)` for the weighted residuals.
     pub(crate) fn normal_equations(&self, p: &Params) -> Option<(f64, M9, V9)> {
         let lin = Linearisation::new(p)?;
-        self.normal_equations_visiting(&lin, &mut Vec::new(), |_, _| {})
-    }
-
-    /// `(χ², Jᵀr)` only: what the stationarity test needs, a fifth of the products of the
-    /// normal equations. `visit` sees each pose's index, residual (unweighted) and gradient.
-    #[inline]
-    pub(crate) fn gradient_visiting(
-        &self,
-        lin: &Linearisation,
-        mut visit: impl FnMut(usize, f64, &[f64; 9]),
-    ) -> Option<(f64, V9)> {
-        let mask: [f64; 9] = std::array::from_fn(|k| if self.free[k] { 1.0 } else { 0.0 });
-        let mut jtr = [0.0f64; 9];
-        let mut chi2 = 0.0;
-        for (i, (pose, w)) in self.poses.iter().zip(self.weights).enumerate() {
-            let (m, grad) = lin.magnitude_and_grad(&pose.borrow().mean);
-            visit(i, m - self.g, &grad);
-            let r = (m - self.g) * w;
-            let wr = w * r;
-            for k in 0..9 {
-                jtr[k] += grad[k] * mask[k] * wr;
-            }
-            chi2 += r * r;
-        }
-        chi2.is_finite().then_some((chi2, V9::from(jtr)))
-    }
-
-    /// [`Self::normal_equations`], showing `visit` each pose's index and gradient on the way
-    /// (the incremental refit checks the weights with it at no extra pass), in the caller's
-    /// scratch buffer (the refit keeps one, so a pass does not allocate).
-    #[inline]
-    pub(crate) fn normal_equations_visiting(
-        &self,
-        lin: &Linearisation,
-        cols: &mut Vec<f64>,
-        mut visit: impl FnMut(usize, &[f64; 9]),
-    ) -> Option<(f64, M9, V9)> {
         // Column-major `[J | r]`: ten columns of n, each padded with zeros to a multiple of 4.
         // The 55 products of the normal equations are then dot products over contiguous
         // columns, which vectorise; accumulating the triangle pose by pose did not and was two
         // thirds of a pass (measured).
         let n = self.poses.len().div_ceil(4) * 4;
-        cols.clear();
-        cols.resize(10 * n, 0.0);
+        let mut cols = vec![0.0; 10 * n];
         let mask: [f64; 9] = std::array::from_fn(|k| if self.free[k] { 1.0 } else { 0.0 });
         for (i, (pose, w)) in self.poses.iter().zip(self.weights).enumerate() {
             let (m, grad) = lin.magnitude_and_grad(&pose.borrow().mean);
-            visit(i, &grad);
             for k in 0..9 {
                 cols[k * n + i] = grad[k] * w * mask[k];
             }
             cols[9 * n + i] = (m - self.g) * w;
         }
-        let (chi2, jtj, jtr) = gram(cols, n);
+        let (chi2, jtj, jtr) = gram(&cols, n);
         chi2.is_finite().then_some((chi2, jtj, jtr))
     }
 
@@ -179,7 +137,6 @@ impl<P: Borrow<Pose>> Problem<'_, P> {
             params,
             chi2,
             jtj,
-            jtr,
             iterations,
             converged,
         })

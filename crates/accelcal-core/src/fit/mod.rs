@@ -7,24 +7,31 @@
 //! once at the end of a log.
 
 mod chol;
+mod design;
+mod holdout;
 mod init;
 mod lm;
-mod refit;
+mod outliers;
 mod residual;
 mod sigma;
+mod weighted;
 
 pub use init::InitError;
-pub use refit::Refit;
-use sigma::sigma_scale;
 pub use sigma::t_widening;
 
 use crate::model::Params;
 use crate::params_doc::{Angles, Holdout, ParamsDoc, Rejected, Sigma, SixParam};
 use crate::pose::Pose;
-use lm::{Problem, M9};
+pub use design::{design_order, expected_gain};
+#[cfg(test)]
+use lm::Problem;
+use lm::M9;
 use nalgebra::Vector3;
 use residual::Linearisation;
 use serde::{Deserialize, Serialize};
+use weighted::{covariance, WeightedFit, ALL_FREE};
+#[cfg(test)]
+use weighted::{model_variance, noise_variances, weight_of};
 
 /// Tuning of the fit. Defaults suit a hand-held session; a rig may tighten the targets.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -233,280 +240,6 @@ impl FitResult {
     }
 }
 
-/// Each pose's noise variance: the variance of its residual from the variance of its mean
-/// (var/n), propagated through the current calibration, and the floor under it.
-fn noise_variances(lin: &Linearisation, poses: &[&Pose]) -> (Vec<f64>, f64) {
-    let raw: Vec<f64> = poses.iter().map(|p| residual_variance(lin, p)).collect();
-    let floor = variance_floor(&raw);
-    (raw.iter().map(|&v| floored(v, floor)).collect(), floor)
-}
-
-/// A quantised, perfectly quiet axis has zero variance: each pose's variance is floored at a
-/// millionth of the median of the positive ones, so that no pose can take all the weight.
-fn variance_floor(raw: &[f64]) -> f64 {
-    let mut sorted: Vec<f64> = raw
-        .iter()
-        .copied()
-        .filter(|v| v.is_finite() && *v > 0.0)
-        .collect();
-    sorted.sort_by(f64::total_cmp);
-    sorted.get(sorted.len() / 2).copied().unwrap_or(1.0) * 1e-6
-}
-
-/// Variance of one pose's residual `|a| − g` from the variance of its mean.
-fn residual_variance(lin: &Linearisation, p: &Pose) -> f64 {
-    variance_from_grad(&lin.magnitude_and_grad(&p.mean).1, &p.var_of_mean())
-}
-
-/// The residual's variance from the variance of the mean (per axis) and the residual's
-/// gradient: `∂r/∂x = Mᵀu = −∂r/∂s`, so the offset part of the gradient carries the noise.
-#[inline]
-fn variance_from_grad(grad: &[f64; 9], var_of_mean: &[f64; 3]) -> f64 {
-    grad[0] * grad[0] * var_of_mean[0]
-        + grad[1] * grad[1] * var_of_mean[1]
-        + grad[2] * grad[2] * var_of_mean[2]
-}
-
-/// A residual variance, floored (see [`noise_variances`]); a non-finite one is the floor.
-#[inline]
-fn floored(v: f64, floor: f64) -> f64 {
-    if v.is_finite() {
-        v.max(floor)
-    } else {
-        floor
-    }
-}
-
-/// The weight 1/σ of a pose's residual: its noise variance plus the common model-error
-/// variance.
-#[inline]
-fn weight_of(noise_var: f64, model_var: f64) -> f64 {
-    1.0 / (noise_var + model_var).max(1e-300).sqrt()
-}
-
-/// The common model-error variance `τ²` (units of `g`, squared) of a set of residuals `r` with
-/// noise variances `v` and `dof` degrees of freedom: the root of `Σ r²/(v + τ²) = dof`, i.e. the
-/// variance that makes the reduced χ² one (Paule–Mandel), and zero when the noise alone already
-/// explains the residuals (`Σ r²/v ≤ dof`).
-///
-/// Why a common additive term, and why estimate it: real sensors miss the nine-parameter model
-/// (nonlinearity, temperature, a hold that was not quite still) by far more than the noise of a
-/// long hold's mean. Weighting by that noise alone lets a few long, quiet poses dominate a fit
-/// whose error they do not share; an additive term the same for every pose turns the weights
-/// towards equal exactly as far as the data show misfit, and not at all when they show none.
-pub(crate) fn model_variance(r: &[f64], v: &[f64], dof: f64) -> f64 {
-    if !(dof >= 1.0) {
-        return 0.0;
-    }
-    let f = |t: f64| -> (f64, f64) {
-        let mut s = 0.0;
-        let mut ds = 0.0;
-        for (ri, vi) in r.iter().zip(v) {
-            let q = ri * ri / (vi + t);
-            s += q;
-            ds += q / (vi + t);
-        }
-        (s - dof, ds)
-    };
-    let (f0, _) = f(0.0);
-    if !(f0 > 0.0) {
-        return 0.0;
-    }
-    // `Σ r²/(v + τ²)` is convex and decreasing in τ², so Newton from zero approaches the root
-    // from below without overshooting.
-    let mut t = 0.0;
-    for _ in 0..200 {
-        let (fv, ds) = f(t);
-        if !(fv > 0.0 && ds > 0.0) {
-            break;
-        }
-        let next = t + fv / ds;
-        if !next.is_finite() || next - t <= 1e-12 * next {
-            t = if next.is_finite() { next } else { t };
-            break;
-        }
-        t = next;
-    }
-    t
-}
-
-/// The median of χ²₁: `t² = r²/((v + τ²)(1 − h))` of a clean pose has this median.
-const CHI2_1_MEDIAN: f64 = 0.454_936_423_119_572_8;
-
-/// [`model_variance`] from the median instead of the sum: the `τ²` at which the median of the
-/// squared studentised residuals `r²/((v + τ²)(1 − h))` is that of χ²₁. One gross outlier moves
-/// a sum without bound but a median not at all, so this is the scale the outlier screen measures
-/// residuals against; the fit itself uses the efficient estimate once the outliers are gone.
-fn robust_model_variance(r: &[f64], v: &[f64], one_minus_h: &[f64]) -> f64 {
-    let median_t2 = |t: f64| -> f64 {
-        let mut q: Vec<f64> = r
-            .iter()
-            .zip(v)
-            .zip(one_minus_h)
-            .map(|((ri, vi), c)| ri * ri / ((vi + t) * c))
-            .collect();
-        let mid = q.len() / 2;
-        *q.select_nth_unstable_by(mid, f64::total_cmp).1
-    };
-    if r.is_empty() || !(median_t2(0.0) > CHI2_1_MEDIAN) {
-        return 0.0;
-    }
-    // Bracket: at `hi` every t² is at most the target.
-    let mut hi = r
-        .iter()
-        .zip(one_minus_h)
-        .map(|(ri, c)| ri * ri / (c * CHI2_1_MEDIAN))
-        .fold(0.0, f64::max);
-    let mut lo = 0.0;
-    for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        if median_t2(mid) > CHI2_1_MEDIAN {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-        if hi - lo <= 1e-9 * hi {
-            break;
-        }
-    }
-    hi
-}
-
-struct Core {
-    /// The solution as solved, which `jtj` and `jtr` belong to (a flipped scale flips the
-    /// sign of its Jacobian column); [`Core::params`] is what is reported.
-    solved: Params,
-    /// Weighted sum of squared residuals, with the weights below.
-    chi2: f64,
-    jtj: M9,
-    jtr: lm::V9,
-    /// Per pose: 1/σ of its residual, `1/√(noise_var + model_var)`.
-    weights: Vec<f64>,
-    /// Per pose: the noise variance of its residual (floored, see [`noise_variances`]).
-    noise_var: Vec<f64>,
-    /// Floor of a pose's noise variance.
-    var_floor: f64,
-    /// The common model-error variance the weights include (see [`model_variance`]).
-    model_var: f64,
-    iterations: u32,
-    converged: bool,
-}
-
-impl Core {
-    /// The solution with its scales made positive, as reported.
-    fn params(&self) -> Params {
-        self.solved.with_positive_scales()
-    }
-}
-
-/// Rounds of "weights, then LM" at most; the weights depend on the calibration only weakly, so
-/// two or three nearly always settle them.
-const WEIGHT_ROUNDS: usize = 8;
-
-/// A change of a noise variance by this fraction of a pose's total variance (0.1 % of its
-/// weight) renews the weights: the poses' directions moved.
-const NOISE_VAR_MOVED: f64 = 2e-3;
-
-/// A change of the model-error variance by this fraction of the smallest total variance
-/// (0.01 % of the largest weight) renews the weights. Tighter than [`NOISE_VAR_MOVED`]: σ
-/// scales with it directly.
-const MODEL_VAR_MOVED: f64 = 2e-4;
-
-/// One weighted fit from `start`: weights from the start, LM, then the weights again from the
-/// solution — the noise variances through the poses' new directions, the model-error variance
-/// from the new residuals — and LM again until the weights stand still. `model_var` is where
-/// the model-error variance starts (a warm start passes the last one).
-fn solve(
-    poses: &[&Pose],
-    g: f64,
-    start: Params,
-    free: [bool; 9],
-    max_iter: u32,
-    model_var: f64,
-) -> Option<Core> {
-    let dof = poses.len() as f64 - free.iter().filter(|f| **f).count() as f64;
-    let mut model_var = model_var.max(0.0);
-    let (mut noise_var, mut floor) = noise_variances(&Linearisation::new(&start)?, poses);
-    let mut params = start;
-    let mut iterations = 0;
-    let mut round = 0;
-    loop {
-        round += 1;
-        let w: Vec<f64> = noise_var.iter().map(|&v| weight_of(v, model_var)).collect();
-        let prob = Problem {
-            poses,
-            weights: &w,
-            g,
-            free,
-        };
-        let s = prob.solve(params, max_iter)?;
-        iterations += s.iterations;
-        // One pass at the solution: residuals and noise variances (the same gradient).
-        let lin = Linearisation::new(&s.params)?;
-        let (r, raw): (Vec<f64>, Vec<f64>) = poses
-            .iter()
-            .map(|p| {
-                let (m, grad) = lin.magnitude_and_grad(&p.mean);
-                (m - g, variance_from_grad(&grad, &p.var_of_mean()))
-            })
-            .unzip();
-        let floor2 = variance_floor(&raw);
-        let nv2: Vec<f64> = raw.iter().map(|&v| floored(v, floor2)).collect();
-        let mv2 = model_variance(&r, &nv2, dof);
-        let noise_moved = noise_var
-            .iter()
-            .zip(&nv2)
-            .any(|(a, b)| (a - b).abs() > NOISE_VAR_MOVED * (a + model_var));
-        let smallest = nv2.iter().copied().fold(f64::INFINITY, f64::min) + model_var.max(mv2);
-        let model_moved = (mv2 - model_var).abs() > MODEL_VAR_MOVED * smallest;
-        if !(noise_moved || model_moved) || round >= WEIGHT_ROUNDS {
-            return Some(Core {
-                solved: s.params,
-                chi2: s.chi2,
-                jtj: s.jtj,
-                jtr: s.jtr,
-                weights: w,
-                noise_var,
-                var_floor: floor,
-                model_var,
-                iterations,
-                converged: s.converged,
-            });
-        }
-        (params, noise_var, floor, model_var) = (s.params, nv2, floor2, mv2);
-    }
-}
-
-/// Inverse of the free block of `JᵀJ` (pinned parameters get zero variance).
-fn covariance(jtj: &M9, free: [bool; 9]) -> Option<M9> {
-    let mut a = *jtj;
-    for k in 0..9 {
-        if !free[k] {
-            for j in 0..9 {
-                a[(k, j)] = 0.0;
-                a[(j, k)] = 0.0;
-            }
-            a[(k, k)] = 1.0;
-        }
-    }
-    let d = nalgebra::SVector::<f64, 9>::from_fn(|k, _| 1.0 / a[(k, k)].max(1e-300).sqrt());
-    let scaled = M9::from_fn(|i, j| a[(i, j)] * d[i] * d[j]);
-    let inv = scaled.cholesky()?.inverse();
-    let mut cov = M9::from_fn(|i, j| inv[(i, j)] * d[i] * d[j]);
-    for k in 0..9 {
-        if !free[k] {
-            for j in 0..9 {
-                cov[(k, j)] = 0.0;
-                cov[(j, k)] = 0.0;
-            }
-        }
-    }
-    Some(cov)
-}
-
-const ALL_FREE: [bool; 9] = [true; 9];
-const SIX_FREE: [bool; 9] = [true, true, true, true, true, true, false, false, false];
-
 /// The six faces (as up-directions) with no pose within 60°: what a user must add. Directions
 /// come from `dir` (the current calibration, or the nominal one before any fit).
 pub fn missing_faces(poses: &[&Pose], dir: &dyn Fn([f64; 3]) -> [f64; 3]) -> Vec<String> {
@@ -551,155 +284,108 @@ pub fn direction_with(params: Option<&Params>) -> impl Fn([f64; 3]) -> [f64; 3] 
     }
 }
 
-/// Just the nine parameters and their σ: closed-form start (unless `warm`), weighted LM,
-/// covariance. No outlier screening, hold-out or six-parameter comparison — this is the part
-/// that runs on every refit and the part the benchmarks compare with other solvers.
-pub fn calibrate(poses: &[Pose], g: f64, warm: Option<&Params>) -> Option<(Params, [f64; 9])> {
-    let ps: Vec<&Pose> = poses.iter().collect();
-    if ps.len() < MIN_POSES {
-        return None;
-    }
-    let core = solve(&ps, g, start_for(&ps, g, warm)?, ALL_FREE, 100, 0.0)?;
-    Some((core.params(), sigma_of(&core.jtj, core.chi2, ps.len())?))
-}
-
-/// The warm start if it is a valid geometry, else the closed-form ellipsoid.
-fn start_for(ps: &[&Pose], g: f64, warm: Option<&Params>) -> Option<Params> {
-    match warm.filter(|w| Linearisation::new(w).is_some()) {
-        Some(w) => Some(*w),
-        None => init::ellipsoid(ps, g).ok(),
-    }
-}
-
-/// 1-σ of the nine parameters: `(JᵀWJ)⁻¹` scaled by the reduced χ², never below one
-/// (see [`sigma_scale`]).
-fn sigma_of(jtj: &M9, chi2: f64, n: usize) -> Option<[f64; 9]> {
-    let dof = n.checked_sub(9).filter(|d| *d > 0)? as f64;
-    let s2 = sigma_scale(chi2, dof);
-    let var = chol::Chol9::new(jtj)?.inverse_diagonal();
-    Some(var.map(|v| (v * s2).max(0.0).sqrt()))
-}
-
 /// Calibrate from pose means. `warm` (the previous solution) skips the closed-form start.
+///
+/// The stages: the poses checked ([`FitError::NonFinite`], [`FitError::TooFewPoses`]), a
+/// start (`warm` or the closed-form ellipsoid), the weighted fit with outliers screened out,
+/// σ (and the refusal of a set that leaves a parameter unconstrained), the residual figures,
+/// the held-out error and the six-parameter comparison.
 pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<FitResult, FitError> {
-    for (i, p) in all.iter().enumerate() {
-        if p.mean.iter().chain(p.var.iter()).any(|v| !v.is_finite()) {
-            return Err(FitError::NonFinite(i));
-        }
+    if let Some(i) = all
+        .iter()
+        .position(|p| p.mean.iter().chain(p.var.iter()).any(|v| !v.is_finite()))
+    {
+        return Err(FitError::NonFinite(i));
+    }
+    if all.len() < MIN_POSES {
+        let ps: Vec<&Pose> = all.iter().collect();
+        return Err(FitError::TooFewPoses {
+            have: all.len(),
+            need: MIN_POSES,
+            missing: missing_faces(&ps, &direction_with(warm)),
+        });
     }
     let g = opts.g;
-    let mut used: Vec<usize> = (0..all.len()).collect();
-    let mut rejected: Vec<Rejected> = Vec::new();
-    let too_few = |idx: &[usize], start: Option<&Params>| {
-        let ps: Vec<&Pose> = idx.iter().map(|&i| &all[i]).collect();
-        let missing = missing_faces(&ps, &direction_with(start));
-        FitError::TooFewPoses {
-            have: idx.len(),
-            need: MIN_POSES,
-            missing,
-        }
-    };
-    if used.len() < MIN_POSES {
-        return Err(too_few(&used, warm));
-    }
-
-    let poses_of = |idx: &[usize]| -> Vec<&Pose> { idx.iter().map(|&i| &all[i]).collect() };
-    let start = match warm.filter(|w| Linearisation::new(w).is_some()) {
-        Some(w) => *w,
-        None => {
-            let ps = poses_of(&used);
-            init::ellipsoid(&ps, g).map_err(|e| FitError::Degenerate {
-                detail: e.to_string(),
-                missing: missing_faces(&ps, &nominal_direction),
-            })?
-        }
-    };
-
-    // Fit, then drop the worst outlier (if any) and refit, until none is left.
-    let mut core;
-    let mut start = start;
-    let mut model_var = 0.0;
-    loop {
-        let ps = poses_of(&used);
-        core = solve(&ps, g, start, ALL_FREE, opts.max_iterations, model_var).ok_or_else(|| {
-            FitError::Degenerate {
-                detail: "the solver left the model's domain".into(),
-                missing: missing_faces(&ps, &nominal_direction),
-            }
-        })?;
-        start = core.params();
-        if used.len() <= MIN_POSES {
-            break;
-        }
-        let Some(cov) = covariance(&core.jtj, ALL_FREE) else {
-            break;
-        };
-        let Some(lin) = Linearisation::new(&core.params()) else {
-            break;
-        };
-        // Studentised residuals: r / √((v + τ²)(1 − h)), h the leverage, so a pose that drags
-        // the fit towards itself is still seen. The model-error variance τ² they are measured
-        // against is the median-based one: an outlier inflates the fit's own τ² (a sum of
-        // squares) until it hides behind it, but cannot move a median.
-        let mut r = Vec::with_capacity(ps.len());
-        let mut one_minus_h = Vec::with_capacity(ps.len());
-        for (k, p) in ps.iter().enumerate() {
-            let (n, grad) = lin.magnitude_and_grad(&p.mean);
-            let w = core.weights[k];
-            let j = nalgebra::SVector::<f64, 9>::from(grad) * w;
-            let h = (j.transpose() * cov * j)[0].clamp(0.0, 0.999_999);
-            r.push(n - g);
-            one_minus_h.push(1.0 - h);
-        }
-        let tau2 = robust_model_variance(&r, &core.noise_var, &one_minus_h);
-        let t: Vec<f64> = (0..ps.len())
-            .map(|k| r[k] / ((core.noise_var[k] + tau2) * one_minus_h[k]).sqrt())
-            .collect();
-        let mut abs: Vec<f64> = t.iter().map(|v| v.abs()).collect();
-        abs.sort_by(f64::total_cmp);
-        let mad = abs[abs.len() / 2];
-        // The robust σ never goes below 1: the variances already say what noise and model
-        // error give, and perfect synthetic data must not make every pose an outlier.
-        let robust = (1.4826 * mad).max(1.0);
-        let worst = t
-            .iter()
-            .copied()
-            .enumerate()
-            .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()));
-        match worst {
-            Some((k, v)) if v.abs() > opts.outlier_sigma * robust => {
-                let idx = used.remove(k);
-                let resid = lin.magnitude(&all[idx].mean) - g;
-                rejected.push(Rejected {
-                    pose: idx,
-                    reason: format!(
-                        "outlier: |a| − g = {resid:+.3e} m/s², {:.1} robust σ (limit {})",
-                        v.abs() / robust,
-                        opts.outlier_sigma
-                    ),
-                });
-                // The outlier inflated the model error it was fitted with: start again from
-                // the robust one.
-                model_var = tau2;
-            }
-            _ => break,
-        }
-    }
-
-    let ps = poses_of(&used);
+    let start = starting_point(all, g, warm)?;
+    let (core, used, rejected) = outliers::screened_fit(all, opts, start)?;
+    let ps: Vec<&Pose> = used.iter().map(|&i| &all[i]).collect();
     let n = ps.len();
-    let dof = (n - 9) as f64;
-    let p = &core.params();
+    let p = core.params();
+    let cov = parameter_covariance(&ps, g, &core, &p, opts)?;
+    let sigma: [f64; 9] = std::array::from_fn(|k| cov[(k, k)].max(0.0).sqrt());
+    let lin = Linearisation::new(&p).ok_or_else(|| FitError::Degenerate {
+        detail: "invalid geometry".into(),
+        missing: vec![],
+    })?;
+    let residuals: Vec<f64> = ps.iter().map(|q| lin.magnitude(&q.mean) - g).collect();
+    let rms_residual = (residuals.iter().map(|r| r * r).sum::<f64>() / n as f64).sqrt();
+    let noise_chi2: f64 = residuals
+        .iter()
+        .zip(&core.noise_var)
+        .map(|(r, v)| r * r / v)
+        .sum();
+    let max_relative_error = residuals.iter().fold(0.0f64, |m, r| m.max(r.abs() / g));
+    let holdout = holdout::k_fold(&ps, g, &p, opts.folds, opts.max_iterations, core.model_var);
+    let (six_param, six_rms) = holdout::six_param(&ps, g, &p, opts.max_iterations, core.model_var);
+    let right = std::f64::consts::FRAC_PI_2;
+    let skew_z = [
+        (p.phi_rad - right).abs() / sigma[6],
+        (p.psi_rad - right).abs() / sigma[7],
+        (p.theta_rad - right).abs() / sigma[8],
+    ];
+    Ok(FitResult {
+        params: p,
+        sigma,
+        covariance: std::array::from_fn(|i| std::array::from_fn(|j| cov[(i, j)])),
+        g,
+        used,
+        rejected,
+        residuals,
+        rms_residual,
+        max_relative_error,
+        holdout,
+        six_param_rms_residual: six_rms,
+        six_param,
+        skew_z,
+        skew_significant: skew_z.iter().any(|z| *z > 3.0),
+        reduced_chi2: noise_chi2 / (n - 9) as f64,
+        model_error: core.model_var.sqrt(),
+        dof: n - 9,
+        iterations: core.iterations,
+        converged: core.converged,
+    })
+}
+
+/// `warm` if it is a valid geometry, else the closed-form ellipsoid through the poses.
+fn starting_point(all: &[Pose], g: f64, warm: Option<&Params>) -> Result<Params, FitError> {
+    if let Some(w) = warm.filter(|w| Linearisation::new(w).is_some()) {
+        return Ok(*w);
+    }
+    let ps: Vec<&Pose> = all.iter().collect();
+    init::ellipsoid(&ps, g).map_err(|e| FitError::Degenerate {
+        detail: e.to_string(),
+        missing: missing_faces(&ps, &nominal_direction),
+    })
+}
+
+/// The covariance of the screened fit ([`sigma::parameter_covariance`]), or the refusal of a
+/// set that leaves some parameter barely constrained: which one, and which orientations would
+/// constrain it.
+fn parameter_covariance(
+    ps: &[&Pose],
+    g: f64,
+    core: &WeightedFit,
+    p: &Params,
+    opts: &FitOptions,
+) -> Result<M9, FitError> {
     let dir_now = direction_with(Some(p));
     let unscaled = covariance(&core.jtj, ALL_FREE).ok_or_else(|| FitError::Degenerate {
         detail: "the Jacobian is singular".into(),
-        missing: missing_faces(&ps, &dir_now),
+        missing: missing_faces(ps, &dir_now),
     })?;
-    let cov = sigma::parameter_covariance(&ps, g, &core, &unscaled, dof);
+    let dof = (ps.len() - 9) as f64;
+    let cov = sigma::parameter_covariance(ps, g, core, &unscaled, dof);
     let sigma: [f64; 9] = std::array::from_fn(|k| cov[(k, k)].max(0.0).sqrt());
-
-    // Ill-conditioned: some parameter is barely constrained. Say which, and which
-    // orientations would constrain it.
     let mut loose: Vec<String> = Vec::new();
     for i in 0..3 {
         if sigma[i] / p.scale[i] / g > opts.max_sigma_offset_rel {
@@ -715,228 +401,17 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
     if sigma.iter().any(|s| !s.is_finite()) {
         loose.push("all parameters (σ not finite)".into());
     }
-    if !loose.is_empty() {
-        let mut missing = missing_faces(&ps, &dir_now);
-        if missing.is_empty() {
-            missing.push("a direction off the plane or cone the poses lie on".into());
-        }
-        return Err(FitError::Degenerate {
-            detail: format!("ill-conditioned: {} poorly constrained", loose.join(", ")),
-            missing,
-        });
+    if loose.is_empty() {
+        return Ok(cov);
     }
-
-    let lin = Linearisation::new(p).ok_or_else(|| FitError::Degenerate {
-        detail: "invalid geometry".into(),
-        missing: vec![],
-    })?;
-    let residuals: Vec<f64> = ps.iter().map(|q| lin.magnitude(&q.mean) - g).collect();
-    let rms_residual = (residuals.iter().map(|r| r * r).sum::<f64>() / n as f64).sqrt();
-    let noise_chi2: f64 = residuals
-        .iter()
-        .zip(&core.noise_var)
-        .map(|(r, v)| r * r / v)
-        .sum();
-    let max_relative_error = residuals.iter().fold(0.0f64, |m, r| m.max(r.abs() / g));
-
-    // k-fold held-out error, folds by index (deterministic), each warm-started.
-    let k = opts.folds.clamp(2, n);
-    let mut held: Vec<f64> = Vec::with_capacity(n);
-    for fold in 0..k {
-        let train: Vec<&Pose> = ps
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| i % k != fold)
-            .map(|(_, q)| *q)
-            .collect();
-        let test: Vec<&Pose> = ps
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| i % k == fold)
-            .map(|(_, q)| *q)
-            .collect();
-        // Nine poses determine the nine parameters exactly: enough to predict the held-out one
-        // (the MPU-6050 recording has only ten).
-        if train.len() < 9 {
-            continue;
-        }
-        if let Some(c) = solve(&train, g, *p, ALL_FREE, opts.max_iterations, core.model_var) {
-            if let Some(l) = Linearisation::new(&c.params()) {
-                held.extend(test.iter().map(|q| (l.magnitude(&q.mean) - g).abs() / g));
-            }
-        }
+    let mut missing = missing_faces(ps, &dir_now);
+    if missing.is_empty() {
+        missing.push("a direction off the plane or cone the poses lie on".into());
     }
-    let holdout = if held.is_empty() {
-        Holdout {
-            rms: f64::NAN,
-            max: f64::NAN,
-        }
-    } else {
-        Holdout {
-            rms: (held.iter().map(|e| e * e).sum::<f64>() / held.len() as f64).sqrt(),
-            max: held.iter().fold(0.0f64, |m, e| m.max(*e)),
-        }
-    };
-
-    // The reduced model: are the skew angles worth their three parameters?
-    let six_start = p.orthogonalised();
-    let six = solve(
-        &ps,
-        g,
-        six_start,
-        SIX_FREE,
-        opts.max_iterations,
-        core.model_var,
-    );
-    let (six_param, six_rms) = match six
-        .as_ref()
-        .and_then(|c| Linearisation::new(&c.params()).map(|l| (c.params(), l)))
-    {
-        Some((sp, l)) => {
-            let ss = ps
-                .iter()
-                .map(|q| (l.magnitude(&q.mean) - g).powi(2))
-                .sum::<f64>();
-            (sp, (ss / n as f64).sqrt())
-        }
-        None => (six_start, f64::NAN),
-    };
-    let right = std::f64::consts::FRAC_PI_2;
-    let skew_z = [
-        (p.phi_rad - right).abs() / sigma[6],
-        (p.psi_rad - right).abs() / sigma[7],
-        (p.theta_rad - right).abs() / sigma[8],
-    ];
-    let skew_significant = skew_z.iter().any(|z| *z > 3.0);
-
-    let mut covariance = [[0.0; 9]; 9];
-    for (i, row) in covariance.iter_mut().enumerate() {
-        for (j, c) in row.iter_mut().enumerate() {
-            *c = cov[(i, j)];
-        }
-    }
-    Ok(FitResult {
-        params: *p,
-        sigma,
-        covariance,
-        g,
-        used,
-        rejected,
-        residuals,
-        rms_residual,
-        max_relative_error,
-        holdout,
-        six_param_rms_residual: six_rms,
-        six_param,
-        skew_z,
-        skew_significant,
-        reduced_chi2: noise_chi2 / dof,
-        model_error: core.model_var.sqrt(),
-        dof: n - 9,
-        iterations: core.iterations,
-        converged: core.converged,
+    Err(FitError::Degenerate {
+        detail: format!("ill-conditioned: {} poorly constrained", loose.join(", ")),
+        missing,
     })
-}
-
-/// What one more pose held with up-direction `d` is worth: the expected drop of
-/// `Σ_k (σ_k / t_k)²`, the parameters' variances in units of their targets `t` (parameter
-/// units, seed order). With `Σ` the current covariance, `j` the residual's gradient at the
-/// reading such a pose would give and `v` the variance of a pose's residual, adding the pose
-/// turns `Σ` into `Σ − Σj(Σj)ᵀ/(v + jᵀΣj)`, so the drop is `‖T⁻¹Σj‖² / (v + jᵀΣj)`.
-///
-/// Why not the plain information gain `½·ln(1 + jᵀΣj/v)` (the shrinking of the uncertainty
-/// volume): it is blind to the targets. Measured on the simulator, it asks for corners that
-/// pin the angles while the offsets and scales — the σ that decide "done" — wait; its first
-/// twelve poses left the worst σ/target at 0.171 where the fixed faces-then-edges sweep had
-/// 0.144 (`tests/session.rs`). Weighting by the targets asks for what the targets need.
-fn target_gain(cov: &M9, v: f64, j: &lm::V9, t: &[f64; 9]) -> f64 {
-    let cj = cov * j;
-    let den = v + j.dot(&cj);
-    if !(den > 0.0) {
-        return 0.0;
-    }
-    let num: f64 = (0..9).map(|k| (cj[k] / t[k]).powi(2)).sum();
-    if num.is_finite() {
-        num / den
-    } else {
-        0.0
-    }
-}
-
-/// [`target_gain`] of a pose at each of `dirs` for the current fit; `targets` are the σ
-/// targets in parameter units (seed order). The guided session asks for the largest.
-pub fn expected_gain(fit: &FitResult, dirs: &[[f64; 3]], targets: &[f64; 9]) -> Vec<f64> {
-    let Some(lin) = Linearisation::new(&fit.params) else {
-        return vec![0.0; dirs.len()];
-    };
-    // σ² of a typical pose's residual: the fit's own residual variance.
-    let v = (fit.rms_residual * fit.rms_residual).max(1e-300);
-    let cov = M9::from_fn(|i, j| fit.covariance[i][j]);
-    dirs.iter()
-        .map(|d| {
-            let a = [d[0] * fit.g, d[1] * fit.g, d[2] * fit.g];
-            let Ok(raw) = fit.params.invert(a) else {
-                return 0.0;
-            };
-            let (_, grad) = lin.magnitude_and_grad(&raw);
-            target_gain(&cov, v, &lm::V9::from(grad), targets)
-        })
-        .collect()
-}
-
-/// The order in which to ask for `dirs` before there is any fit, most useful first, for an
-/// ideal sensor (no offset, unit scales, right angles, g = 1) and targets relative to it
-/// (`targets_rel`: offsets in units of g, scales relative, angles in rad).
-///
-/// Built backwards: from all of `dirs`, repeatedly drop the direction whose loss raises the
-/// worst σ/target least, down to ten; those ten (in the given order) come first, then the
-/// dropped ones, last dropped first. Why not a forward greedy from nothing: below nine poses
-/// the covariance does not exist, a ridge has to stand in for it, and the ridge makes an edge
-/// and a corner look alike — the forward sets were measurably worse than the fixed
-/// faces-then-edges order (worst σ/target at twelve poses 2350 against 1985 per unit noise).
-/// This order's twelve (+X, +Y, +Z and nine edges) reach 1464, six faces and six corners
-/// 1621; its first ten already determine all nine parameters (1994), where the fixed order's
-/// first ten (six faces, four x–y edges) do not. Only directions matter, so this is computed
-/// once per set of targets.
-pub fn design_order(dirs: &[[f64; 3]], targets_rel: &[f64; 9]) -> Vec<usize> {
-    let Some(lin) = Linearisation::new(&Params::identity()) else {
-        return (0..dirs.len()).collect();
-    };
-    let js: Vec<lm::V9> = dirs
-        .iter()
-        .map(|d| lm::V9::from(lin.magnitude_and_grad(d).1))
-        .collect();
-    // Worst and sum of (σ/target)² of the kept set less one direction, per unit pose noise
-    // (∞ if singular): the kept set's matrix less one rank-one term.
-    let score = |a: &M9, without: &lm::V9| -> (f64, f64) {
-        let mut a = *a;
-        a.ger(-1.0, without, without, 1.0);
-        match chol::Chol9::new(&a) {
-            Some(c) => {
-                let d = c.inverse_diagonal();
-                let r: [f64; 9] = std::array::from_fn(|k| d[k] / (targets_rel[k] * targets_rel[k]));
-                (r.iter().fold(0.0, |m: f64, v| m.max(*v)), r.iter().sum())
-            }
-            None => (f64::INFINITY, f64::INFINITY),
-        }
-    };
-    let mut kept: Vec<usize> = (0..dirs.len()).collect();
-    let mut a = M9::zeros();
-    for j in &js {
-        a.ger(1.0, j, j, 1.0);
-    }
-    let mut dropped: Vec<usize> = Vec::new();
-    while kept.len() > 10 {
-        let best = (0..kept.len())
-            .map(|q| (q, score(&a, &js[kept[q]])))
-            .min_by(|x, y| x.1 .0.total_cmp(&y.1 .0).then(x.1 .1.total_cmp(&y.1 .1)));
-        let Some((q, _)) = best else { break };
-        let i = kept.remove(q);
-        a.ger(-1.0, &js[i], &js[i], 1.0);
-        dropped.push(i);
-    }
-    kept.extend(dropped.iter().rev());
-    kept
 }
 
 #[cfg(test)]

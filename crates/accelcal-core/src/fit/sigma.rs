@@ -13,7 +13,7 @@
 
 use super::lm::{M9, V9};
 use super::residual::Linearisation;
-use super::Core;
+use super::weighted::WeightedFit;
 use crate::pose::Pose;
 
 /// The factor on `(JᵀWJ)⁻¹`: the reduced χ², floored at one. The weights already hold what the
@@ -60,7 +60,13 @@ pub(crate) fn inflation(nu: f64) -> f64 {
 ///
 /// Each parameter's σ is the larger of the two (the off-diagonal terms follow, correlations
 /// kept). With pure noise both excesses are zero or small and σ is the noise's.
-pub(super) fn parameter_covariance(ps: &[&Pose], g: f64, core: &Core, a_inv: &M9, dof: f64) -> M9 {
+pub(super) fn parameter_covariance(
+    ps: &[&Pose],
+    g: f64,
+    core: &WeightedFit,
+    a_inv: &M9,
+    dof: f64,
+) -> M9 {
     let scale = sigma_scale(core.chi2, dof);
     let Some(lin) = Linearisation::new(&core.solved) else {
         return a_inv * scale;

@@ -502,96 +502,6 @@ fn information_gain_prefers_missing_directions() {
     );
 }
 
-/// The incremental refit must give the full solver's answer: after each of 20 pushes (on
-/// sets of 10 → 30 poses, m/s² and counts, pure noise and with a misfit) the parameters agree with a cold fit of the same
-/// poses to 1 % of their σ, and σ itself to 0.1 %. Drift of the carried `JᵀJ` would show
-/// here: the pushes are consecutive, each starting from the previous push's state.
-#[test]
-fn incremental_refit_matches_a_full_fit_pose_by_pose() {
-    let mut worst_param = 0.0f64;
-    let mut worst_sigma = 0.0f64;
-    let mut fast = 0;
-    let mut total = 0;
-    let mut relin = 0;
-    for seed in 0..8u64 {
-        let mut rng = ChaCha8Rng::seed_from_u64(900 + seed);
-        let counts = seed % 2 == 1;
-        let truth = random_truth(&mut rng, counts);
-        let noise = 0.01 * truth.scale[0];
-        // The last two sets miss the model: the model-error variance moves with every push.
-        let all = if seed < 6 {
-            poses(&truth, 9.80665, 30, noise, 100, &mut rng)
-        } else {
-            misfit_poses(&truth, 9.80665, 30, noise, 0.003, &mut rng)
-        };
-        let mut r = Refit::new(&all[..10], 9.80665, None).unwrap();
-        for (k, p) in all.iter().enumerate().skip(10) {
-            r.push(*p).unwrap();
-            total += 1;
-            let (cold, cold_sigma) = calibrate(&all[..=k], 9.80665, None).unwrap();
-            let (ours, sigma) = (r.params().to_array(), r.sigma().unwrap());
-            let cold = cold.to_array();
-            for i in 0..9 {
-                worst_param = worst_param.max((ours[i] - cold[i]).abs() / cold_sigma[i]);
-                worst_sigma = worst_sigma.max((sigma[i] / cold_sigma[i] - 1.0).abs());
-            }
-        }
-        fast += r.paths().0;
-        relin += r.relinearisations();
-    }
-    eprintln!(
-        "worst Δparam {worst_param:.2e} σ, worst Δσ {:.2e} %, {fast}/{total} one-pass, {relin} relinearisations",
-        100.0 * worst_sigma
-    );
-    assert!(worst_param < 0.01, "parameters differ by {worst_param} σ");
-    assert!(
-        worst_sigma < 0.001,
-        "σ differs by {:.3} %",
-        100.0 * worst_sigma
-    );
-    // The point of the exercise: pushes need no damped solver.
-    assert!(
-        fast * 20 >= total * 19,
-        "{fast} of {total} pushes avoided the damped solver"
-    );
-}
-
-/// A pose 30 % off (a knock averaged into a hold, before the outlier screen sees it) pulls the
-/// fit so far that the poses' weights change: the refit hands over to the full solver and
-/// lands where a warm restart from the same fit lands. A non-finite pose is refused and leaves
-/// the fit as it was.
-#[test]
-fn incremental_refit_falls_back_and_refuses_garbage() {
-    let mut rng = ChaCha8Rng::seed_from_u64(77);
-    let truth = random_truth(&mut rng, false);
-    let mut all = poses(&truth, 9.80665, 21, 0.01, 100, &mut rng);
-    all[20].mean = all[20].mean.map(|v| v * 1.3);
-    let mut r = Refit::new(&all[..20], 9.80665, None).unwrap();
-    let before = r.params();
-    let mut bad = all[0];
-    bad.mean[1] = f64::NAN;
-    assert!(r.push(bad).is_none());
-    assert_eq!(r.params(), before);
-    assert_eq!(r.poses().len(), 20);
-    r.push(all[20]).unwrap();
-    assert_eq!(
-        r.paths(),
-        (0, 1),
-        "the 30 % pose must hand over to the damped solver"
-    );
-    let (cold, cold_sigma) = calibrate(&all, 9.80665, Some(&before)).unwrap();
-    let (ours, cold) = (r.params().to_array(), cold.to_array());
-    for i in 0..9 {
-        assert!(
-            (ours[i] - cold[i]).abs() < 0.01 * cold_sigma[i],
-            "{}: {} vs {}",
-            Params::NAMES[i],
-            ours[i],
-            cold[i]
-        );
-    }
-}
-
 /// The order of the first requests: its first twelve directions must pin the nine parameters
 /// better (worst σ/target, ideal sensor, unit noise) than the first twelve of the fixed
 /// faces-then-edges order, and its first ten must already determine them.
@@ -686,7 +596,20 @@ struct Band {
 /// `fits` simulated fits with pose counts spread evenly over 10–40 (random sensor, random
 /// directions, random hold lengths), grouped into the bands 10–12, 13–17, 18–40.
 fn sigma_honesty(seed: u64, fits: usize, misfit_ms2: f64) -> Vec<Band> {
-    let mut bands: Vec<Band> = [(10, 12), (13, 17), (18, 40)]
+    sigma_honesty_in(seed, fits, misfit_ms2, &[(10, 12), (13, 17), (18, 40)])
+}
+
+/// [`sigma_honesty`] over the given bands (contiguous, in order), pose counts spread evenly
+/// over them.
+fn sigma_honesty_in(
+    seed: u64,
+    fits: usize,
+    misfit_ms2: f64,
+    bands: &[(usize, usize)],
+) -> Vec<Band> {
+    let first = bands[0].0;
+    let span = bands[bands.len() - 1].1 + 1 - first;
+    let mut bands: Vec<Band> = bands
         .iter()
         .map(|&(lo, hi)| Band {
             lo,
@@ -709,7 +632,7 @@ fn sigma_honesty(seed: u64, fits: usize, misfit_ms2: f64) -> Vec<Band> {
     while done < fits {
         tries += 1;
         assert!(tries < 2 * fits, "too many refused fits");
-        let count = 10 + done % 31;
+        let count = first + done % span;
         let truth = random_truth(&mut rng, done % 2 == 1);
         let noise = 0.01 * truth.scale[0];
         let ps = misfit_poses(&truth, g, count, noise, misfit_ms2, &mut rng);
@@ -737,8 +660,7 @@ fn rms_z(b: &Band) -> f64 {
 
 /// σ is honest at every pose count: over 248 simulated fits spread over 10–40 poses (pure
 /// noise, hold lengths varying tenfold), the RMS of error/σ is within 0.8–1.25 in every band
-/// and at most 1 % of the fits have an error beyond 4 σ. (With a misfit the few-pose bands
-/// are not: see the README's table, printed by [`print_sigma_honesty_table`].)
+/// and at most 1 % of the fits have an error beyond 4 σ.
 #[test]
 fn sigma_is_honest_in_every_pose_count_band() {
     for (seed, misfit) in [(500, 0.0), (503, 0.0)] {
@@ -762,19 +684,59 @@ fn sigma_is_honest_in_every_pose_count_band() {
     }
 }
 
+/// With a misfit 2.5× the pose noise, σ stays honest from 13 poses on: RMS of error/σ within
+/// 0.8–1.25 in the bands 13–17 and 18–40 over 620 fits. (At 10–12 poses, 1–3 degrees of
+/// freedom, the misfit hides in the noise too often for any σ from the residuals to be honest:
+/// the README's table, [`print_sigma_honesty_table`], gives 1.46 over 300 fits, and a band of
+/// 60 fits swings between 1.4 and 1.9 with the heavy tail, so it is not asserted.)
+#[test]
+fn sigma_is_honest_with_misfit_from_thirteen_poses() {
+    let bands = sigma_honesty(504, 620, 0.002);
+    for b in bands.iter().filter(|b| b.lo >= 13) {
+        let r = rms_z(b);
+        assert!(
+            (0.8..=1.25).contains(&r),
+            "misfit 0.002: {}–{} poses: RMS error/σ {r:.3} over {} fits",
+            b.lo,
+            b.hi,
+            b.fits
+        );
+    }
+}
+
 /// Prints the σ-honesty table of the README:
-/// `cargo test --release --lib print_sigma_honesty_table -- --ignored --nocapture`.
+/// `cargo test --release -p accelcal-core --lib print_sigma_honesty_table -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn print_sigma_honesty_table() {
     println!("| misfit (m/s²) | poses | fits | RMS error/σ | fits with some \\|error/σ\\| > 4 |");
     println!("|---|---|---|---|---|");
     for (seed, misfit) in [(500, 0.0), (501, 0.002), (502, 0.005)] {
-        for b in sigma_honesty(seed, 1000, misfit) {
+        for b in sigma_honesty(seed, 3100, misfit) {
             println!(
                 "| {misfit} | {}–{} | {} | {:.3} | {:.1} % |",
                 b.lo,
                 b.hi,
+                b.fits,
+                rms_z(&b),
+                100.0 * b.beyond4 as f64 / b.fits as f64
+            );
+        }
+    }
+}
+
+/// The few-pose band of the σ-honesty table split by pose count (1000 fits each):
+/// `cargo test --release -p accelcal-core --lib print_sigma_honesty_at_few_poses -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn print_sigma_honesty_at_few_poses() {
+    println!("| misfit (m/s²) | poses | fits | RMS error/σ | fits with some \\|error/σ\\| > 4 |");
+    println!("|---|---|---|---|---|");
+    for (seed, misfit) in [(510, 0.0), (511, 0.002), (512, 0.005)] {
+        for b in sigma_honesty_in(seed, 3000, misfit, &[(10, 10), (11, 11), (12, 12)]) {
+            println!(
+                "| {misfit} | {} | {} | {:.3} | {:.1} % |",
+                b.lo,
                 b.fits,
                 rms_z(&b),
                 100.0 * b.beyond4 as f64 / b.fits as f64

@@ -1,4 +1,4 @@
-//! Soak test of the real daemon binary (issue 8). Not part of `cargo test`:
+//! Soak test of the real daemon binary. Not part of `cargo test`:
 //!
 //! ```text
 //! cargo run --release --example soak -- --hours 24
@@ -12,8 +12,10 @@
 //! announced pose was lost, the parameters file always parsed, RSS and open fds stayed flat
 //! and the log has no ERROR or panic, prints a report and exits 0 only if every check passed.
 //!
-//! The soak config sets `[poses] merge_deg = 10` (with the default 0.5° a day of random holds
-//! keeps adding poses: ~19 000 of them, each save and refit costing more), `exclusive = false`
+//! The soak config keeps the default `[poses] merge_deg = 0.5` and `max_poses = 200` (a day of
+//! random holds offers ~19 000 new orientations; the cap keeps the set, each save and each
+//! refit bounded), and during every unplug `--storm` clients connect and hang up at once while
+//! no events flow. It sets `exclusive = false`
 //! (the harness holds the pty slave open so the pty survives `kill -9`; a dead daemon's
 //! TIOCEXCL would otherwise lock its successor out), `reconnect_max_s = 0.1` and
 //! `client_queue = 64` (so the stalled client is dropped early).
@@ -37,7 +39,7 @@ use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
 #[derive(Parser, Debug)]
-#[command(about = "Soak test of `accelcal run` (issue 8)")]
+#[command(about = "Soak test of `accelcal run`")]
 struct Args {
     /// Hours of 100 Hz stream to push (simulated time).
     #[arg(long, default_value_t = 2.0)]
@@ -57,7 +59,7 @@ struct Args {
     #[arg(long, default_value_t = 40.0)]
     kill_every_min: f64,
     /// `[poses] merge_deg` of the soak config.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 0.5)]
     merge_deg: f64,
     /// RSS/fd sampling period (wall seconds; a simulated day takes about a wall minute).
     #[arg(long, default_value_t = 0.25)]
@@ -68,6 +70,9 @@ struct Args {
     /// Keep the temp dir (logs, state, config) and print its path.
     #[arg(long)]
     keep: bool,
+    /// Clients that connect and hang up at once during each unplug, while no events flow.
+    #[arg(long, default_value_t = 200)]
+    storm: usize,
 }
 
 const RATE_HZ: f64 = 100.0;
@@ -656,6 +661,7 @@ fn main() {
     });
 
     let (mut unplugs, mut kills, mut reloads, mut reloads_seen) = (0u64, 0u64, 0u64, 0u64);
+    let mut storm_clients = 0u64;
     let mut kill_checks: Vec<String> = Vec::new();
     // Kills after which the state had fewer poses than the very last status seen: a save
     // still in flight (the state is written by a background task after the announcement).
@@ -694,6 +700,14 @@ fn main() {
             drop(dev);
             if !wait_for(WAIT, || lock(&seen).disconnected_statuses > before) {
                 failures.push(format!("unplug at {t:.0} s: no disconnected status"));
+            }
+            // A storm of clients that connect and drop while nothing flows: each must be
+            // freed (the fd and RSS checks of the lifetime cover it).
+            for _ in 0..a.storm {
+                if let Ok(s) = UnixStream::connect(&sock) {
+                    drop(s);
+                    storm_clients += 1;
+                }
             }
             let before = lock(&seen).connected_statuses;
             dev = Device::plug(&link);
@@ -872,7 +886,7 @@ fn main() {
         wall0.elapsed().as_secs_f64()
     );
     println!(
-        "unplugs {unplugs}, kill -9 + restart {kills}, SIGHUP reloads {reloads} ({reloads_seen} confirmed by status)"
+        "unplugs {unplugs} (with {storm_clients} clients connecting and dropping while unplugged), kill -9 + restart {kills}, SIGHUP reloads {reloads} ({reloads_seen} confirmed by status)"
     );
     println!(
         "observer: {} connects (ends of stream: {} {:?}), {} events ({} status, {} pose set changes, {} fits), {} unparsable lines",

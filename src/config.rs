@@ -171,6 +171,9 @@ pub struct Fit {
     pub folds: Option<usize>,
     #[serde(default)]
     pub max_iterations: Option<u32>,
+    /// Warn when the poses' temperatures span more than this (°C); default 5.
+    #[serde(default)]
+    pub max_temp_span_c: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -598,6 +601,16 @@ impl Config {
         real("poses.merge_deg", p.merge_deg, Closed(0.0), 90.0, "°")?;
         real("poses.same_deg", p.same_deg, Closed(0.0), 90.0, "°")?;
         real("poses.cover_deg", p.cover_deg, Open(0.0), 90.0, "°")?;
+        if p.max_poses != 0 {
+            let lo = self.min_poses().max(10) as u64;
+            int(
+                "poses.max_poses",
+                p.max_poses as u64,
+                lo,
+                100_000,
+                " (0 for no cap; at least fit.min_poses)",
+            )?;
+        }
         let f = &self.fit;
         if let Some(h) = f.height_m {
             real("fit.height_m", h, Closed(-1_000.0), 20_000.0, " m")?;
@@ -619,6 +632,9 @@ impl Config {
         }
         if let Some(m) = f.max_iterations {
             int("fit.max_iterations", m.into(), 1, 100_000, "")?;
+        }
+        if let Some(t) = f.max_temp_span_c {
+            real("fit.max_temp_span_c", t, Open(0.0), 1_000.0, " °C")?;
         }
         let t = &self.targets;
         real(
@@ -803,6 +819,10 @@ impl Config {
             targets: self.targets.clone(),
             g_source: self.gravity().describe(),
             accept: self.accept.clone(),
+            max_temp_span_c: self
+                .fit
+                .max_temp_span_c
+                .unwrap_or_else(|| CoreConfig::default().max_temp_span_c),
             // A daemon takes the stream as it comes; time windows are for `fit` on a log.
             window: Default::default(),
         }

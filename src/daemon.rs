@@ -205,7 +205,7 @@ struct Daemon {
     /// The pose set last handed to the state writer.
     queued_poses: Option<Vec<Pose>>,
     /// Events waiting for the state write with that sequence number.
-    held: VecDeque<(u64, Event)>,
+    held: VecDeque<(u64, Event, String)>,
     params: Option<Persisted>,
     recorder: Option<RecorderTask>,
     connection: Connection,
@@ -215,6 +215,8 @@ struct Daemon {
     ready: bool,
     events: Vec<Event>,
     input_ended: bool,
+    /// The core's input hints last logged (`Core::hints`).
+    hints: Vec<String>,
     rig: crate::rig::Rig,
     _lock: LockFile,
 }
@@ -309,7 +311,12 @@ impl Daemon {
             tracing::info!("--fresh: starting with no poses");
             Vec::new()
         } else {
-            match StateFile::load_or_set_aside(&cfg.state.path, &device, &core_cfg.format)? {
+            match StateFile::load_or_set_aside(
+                &cfg.state.path,
+                &device,
+                &core_cfg.format,
+                core_cfg.poses.max_poses,
+            )? {
                 Loaded::Resumed { state, note } => {
                     if let Some(n) = note {
                         tracing::info!(state = %cfg.state.path.display(), "{n}");
@@ -379,6 +386,7 @@ impl Daemon {
             ready: false,
             events: Vec::new(),
             input_ended: false,
+            hints: Vec::new(),
             rig,
             _lock: lock,
         };
@@ -453,6 +461,16 @@ impl Daemon {
                 let mut ev = std::mem::take(&mut self.events);
                 ev.clear();
                 self.rig.feed(&mut self.core, &b, &mut ev);
+                let hints = self.core.hints();
+                if hints != self.hints {
+                    // The input went wrong, or right again: say so once, in the log and in a
+                    // status (no other event may come while nothing decodes).
+                    for h in hints.iter().filter(|h| !self.hints.contains(h)) {
+                        tracing::warn!("input: {h}");
+                    }
+                    self.hints = hints;
+                    ev.push(Event::Status(Box::new(self.core.status())));
+                }
                 if !ev.is_empty() {
                     self.publish_drain(&mut ev);
                 }
@@ -540,10 +558,17 @@ impl Daemon {
     /// the events to clients — at once, or once the state holding the change is on disk.
     fn publish_drain(&mut self, ev: &mut Vec<Event>) {
         let mut poses_changed = false;
+        // The unit each event is about, fixed now: a device change later in the batch must
+        // not relabel the events before it when they are announced.
+        let mut devices = Vec::with_capacity(ev.len());
         for e in ev.iter_mut() {
             self.rig.on_event(e);
+            devices.push(self.rig.device().to_string());
             match e {
                 Event::DeviceChanged { .. } => poses_changed = true,
+                Event::Warning { what, reason, .. } => {
+                    tracing::warn!(what = %what, "{reason}");
+                }
                 // The connection as it is now, not when a held status is released.
                 Event::Status(s) => s.connection = Some(self.connection.describe()),
                 Event::Pose(p) if matches!(p.action, PoseAction::Added | PoseAction::Merged) => {
@@ -582,21 +607,28 @@ impl Daemon {
             None
         };
         // Anything after a held event waits too: clients see events in order.
-        match gate.or(self.held.back().map(|(s, _)| *s)) {
+        match gate.or(self.held.back().map(|(s, _, _)| *s)) {
             Some(seq) => {
-                self.held.extend(ev.drain(..).map(|e| (seq, e)));
+                self.held
+                    .extend(ev.drain(..).zip(devices).map(|(e, d)| (seq, e, d)));
                 self.release_saved();
             }
             None => {
-                for e in ev.drain(..) {
-                    self.announce(e);
+                for (e, d) in ev.drain(..).zip(devices) {
+                    self.announce_for(e, &d);
                 }
             }
         }
     }
 
-    /// To clients (and, for a status, systemd).
-    fn announce(&mut self, mut e: Event) {
+    /// To clients (and, for a status, systemd), about the unit on the link now.
+    fn announce(&mut self, e: Event) {
+        let d = self.rig.device().to_string();
+        self.announce_for(e, &d);
+    }
+
+    /// To clients (and, for a status, systemd), about `device`.
+    fn announce_for(&mut self, mut e: Event, device: &str) {
         let mut extra = String::new();
         if let Event::Status(s) = &mut e {
             if s.connection.is_none() {
@@ -624,7 +656,7 @@ impl Daemon {
         if self.hub.is_empty() && !matches!(e, Event::Status(_) | Event::Fit(_)) {
             return;
         }
-        let mut line = self.rig.tag(e.to_json_line());
+        let mut line = crate::rig::tag(e.to_json_line(), device);
         // The daemon's own status fields, beside the core's (the core knows nothing of disks).
         if !extra.is_empty() && line.ends_with('}') {
             line.pop();
@@ -690,16 +722,16 @@ impl Daemon {
 
     fn release_saved(&mut self) {
         let settled = self.state_outcome.borrow().settled;
-        while self.held.front().is_some_and(|(seq, _)| *seq <= settled) {
-            if let Some((_, e)) = self.held.pop_front() {
-                self.announce(e);
+        while self.held.front().is_some_and(|(seq, _, _)| *seq <= settled) {
+            if let Some((_, e, d)) = self.held.pop_front() {
+                self.announce_for(e, &d);
             }
         }
     }
 
     fn release_all(&mut self) {
-        while let Some((_, e)) = self.held.pop_front() {
-            self.announce(e);
+        while let Some((_, e, d)) = self.held.pop_front() {
+            self.announce_for(e, &d);
         }
     }
 

@@ -30,6 +30,10 @@ pub struct Calibration {
     /// Where the identity came from, in words (`usb serial, /dev/serial/by-id/…`).
     #[serde(default)]
     pub context: String,
+    /// Units the core told apart on this link without an identity, this one included: names
+    /// them (`<link>#<start>.<n>`).
+    #[serde(default)]
+    pub unnamed: u32,
 }
 
 impl Calibration {
@@ -46,6 +50,7 @@ impl Calibration {
             key: format!("{device}@{started_utc}#{nonce:08x}"),
             started_utc,
             context: context.into(),
+            unnamed: 0,
         }
     }
 }
@@ -280,13 +285,33 @@ impl Rig {
         match e {
             Event::Fit(f) => self.on_fit(f),
             Event::DeviceChanged {
+                from,
                 to,
                 previous_poses,
                 reason,
                 ..
             } => {
+                let mut unnamed = 0;
+                if to.is_empty() {
+                    // The core told another sensor from the poses alone: it has no identity,
+                    // so it is named after the link, its start and its place on the link.
+                    unnamed = self.cal.unnamed + 1;
+                    *from = self.cal.device.clone();
+                    *to = format!(
+                        "{}#{}.{unnamed}",
+                        self.state_device,
+                        crate::daemon::utc(SystemTime::now())
+                    );
+                    self.feeding = to.clone();
+                }
                 let (device, n, why) = (to.clone(), *previous_poses, reason.clone());
                 self.close_and_start(&device, n, &why);
+                self.cal.unnamed = unnamed.max(self.cal.unnamed);
+                if unnamed > 0 {
+                    if let Err(e) = self.save_calibration() {
+                        tracing::error!(error = %e, "calibration record not saved");
+                    }
+                }
             }
             _ => {}
         }
@@ -369,19 +394,6 @@ impl Rig {
         self.dir_writer = self.writer_for(device);
     }
 
-    /// An event line with the unit it is about: `{…,"device":"U-1"}`.
-    pub fn tag(&self, mut line: String) -> String {
-        if line.ends_with('}') {
-            line.pop();
-            line.push_str(",\"device\":");
-            line.push_str(
-                &serde_json::to_string(&self.cal.device).unwrap_or_else(|_| "\"\"".into()),
-            );
-            line.push('}');
-        }
-        line
-    }
-
     /// Write the current unit's document now (shutdown).
     pub async fn flush(&mut self) {
         if let Some(w) = &self.dir_writer {
@@ -390,4 +402,15 @@ impl Rig {
             }
         }
     }
+}
+
+/// An event line with the unit it is about: `{…,"device":"U-1"}`.
+pub fn tag(mut line: String, device: &str) -> String {
+    if line.ends_with('}') {
+        line.pop();
+        line.push_str(",\"device\":");
+        line.push_str(&serde_json::to_string(device).unwrap_or_else(|_| "\"\"".into()));
+        line.push('}');
+    }
+    line
 }

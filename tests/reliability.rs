@@ -473,3 +473,220 @@ fn reliab_fit_into_a_closed_pipe_ends_quietly() {
     assert_eq!(out.status.code(), Some(0), "{err}");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+/// A user created for one test and removed after it.
+struct TempUser(String);
+
+impl Drop for TempUser {
+    fn drop(&mut self) {
+        let _ = Command::new("userdel").arg(&self.0).output();
+    }
+}
+
+struct TempGroup(String);
+
+impl Drop for TempGroup {
+    fn drop(&mut self) {
+        let _ = Command::new("groupdel").arg(&self.0).output();
+    }
+}
+
+fn id_of(args: &[&str]) -> u32 {
+    let o = Command::new("id").args(args).output().expect("id");
+    String::from_utf8_lossy(&o.stdout)
+        .trim()
+        .parse()
+        .expect("numeric id")
+}
+
+fn getent_gid(group: &str) -> u32 {
+    let o = Command::new("getent")
+        .args(["group", group])
+        .output()
+        .expect("getent");
+    String::from_utf8_lossy(&o.stdout)
+        .split(':')
+        .nth(2)
+        .and_then(|g| g.parse().ok())
+        .expect("gid")
+}
+
+/// `connect(2)` to `sock` as `uid` with primary group `gid` and supplementary `groups`, in a
+/// forked child that drops root first; the errno, 0 on success.
+fn connect_as(sock: &Path, uid: u32, gid: u32, groups: &[u32]) -> i32 {
+    use std::os::unix::ffi::OsStrExt;
+    // Everything the child needs is prepared before the fork: it only makes system calls.
+    // SAFETY: zeroed sockaddr_un is a valid value.
+    let mut addr: libc::sockaddr_un = unsafe { std::mem::zeroed() };
+    addr.sun_family = libc::AF_UNIX as libc::sa_family_t;
+    let p = sock.as_os_str().as_bytes();
+    assert!(p.len() < addr.sun_path.len(), "socket path too long");
+    for (d, s) in addr.sun_path.iter_mut().zip(p) {
+        *d = *s as libc::c_char;
+    }
+    let gs: Vec<libc::gid_t> = groups.to_vec();
+    // SAFETY: the child calls only async-signal-safe functions (setgroups, setgid, setuid,
+    // socket, connect, _exit) on memory prepared before the fork.
+    unsafe {
+        let pid = libc::fork();
+        assert!(pid >= 0, "fork");
+        if pid == 0 {
+            let code = if libc::setgroups(gs.len(), gs.as_ptr()) != 0
+                || libc::setgid(gid) != 0
+                || libc::setuid(uid) != 0
+            {
+                100
+            } else {
+                let fd = libc::socket(libc::AF_UNIX, libc::SOCK_STREAM, 0);
+                let r = libc::connect(
+                    fd,
+                    &addr as *const libc::sockaddr_un as *const libc::sockaddr,
+                    std::mem::size_of::<libc::sockaddr_un>() as libc::socklen_t,
+                );
+                if r == 0 {
+                    0
+                } else {
+                    *libc::__errno_location()
+                }
+            };
+            libc::_exit(code);
+        }
+        let mut st = 0;
+        libc::waitpid(pid, &mut st, 0);
+        libc::WEXITSTATUS(st)
+    }
+}
+
+/// The unit's group (`Group=accelcal` from `systemd/accelcal.sysusers`) owns the runtime
+/// directory (0750) and the socket (0660): an operator in the group connects, another user
+/// does not. Here a setgid directory gives the socket the test group, as systemd's
+/// `RuntimeDirectory=` with `Group=` gives it `accelcal`.
+#[test]
+fn reliab_socket_is_reachable_by_the_group_and_nobody_else() {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!(
+            "note: reliab_socket_is_reachable_by_the_group_and_nobody_else needs root \
+             (useradd, setuid): skipped"
+        );
+        return;
+    }
+    let tag = std::process::id();
+    let (grp, inside, outside) = (
+        format!("acg{tag}"),
+        format!("aci{tag}"),
+        format!("aco{tag}"),
+    );
+    let ok = |c: &mut Command| c.output().map(|o| o.status.success()).unwrap_or(false);
+    assert!(ok(Command::new("groupadd").arg(&grp)), "groupadd");
+    let _g = TempGroup(grp.clone());
+    assert!(
+        ok(Command::new("useradd").args(["-M", "-N", "-G", &grp, &inside])),
+        "useradd"
+    );
+    let _u1 = TempUser(inside.clone());
+    assert!(
+        ok(Command::new("useradd").args(["-M", "-N", &outside])),
+        "useradd"
+    );
+    let _u2 = TempUser(outside.clone());
+    let gid = getent_gid(&grp);
+
+    let d = tempdir();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(d.path(), std::fs::Permissions::from_mode(0o755)).expect("chmod");
+    let run = d.path().join("run");
+    std::fs::create_dir(&run).expect("run dir");
+    std::os::unix::fs::chown(&run, Some(0), Some(gid)).expect("chown");
+    std::fs::set_permissions(&run, std::fs::Permissions::from_mode(0o2750)).expect("chmod");
+    let link = d.path().join("ttyACM0");
+    let _dev = Device::plug(&link);
+    let cfg = config(d.path(), &link, "exclusive = false", "");
+    let text = std::fs::read_to_string(&cfg)
+        .expect("config")
+        .replace("socket = \"events.sock\"", "socket = \"run/events.sock\"");
+    std::fs::write(&cfg, text).expect("config");
+    let daemon = Daemon::start(&cfg, &[]);
+    let sock = run.join("events.sock");
+    let _c = Client::connect(&sock);
+    use std::os::unix::fs::MetadataExt;
+    let m = std::fs::metadata(&sock).expect("socket");
+    assert_eq!(m.mode() & 0o777, 0o660, "socket mode");
+    assert_eq!(m.gid(), gid, "socket group");
+    let (uin, uout) = (id_of(&["-u", &inside]), id_of(&["-u", &outside]));
+    let (gin, gout) = (id_of(&["-g", &inside]), id_of(&["-g", &outside]));
+    assert_eq!(
+        connect_as(&sock, uin, gin, &[gid]),
+        0,
+        "an operator in the group connects"
+    );
+    assert_eq!(
+        connect_as(&sock, uout, gout, &[]),
+        libc::EACCES,
+        "a user outside the group is refused"
+    );
+    assert!(daemon.stop().success());
+}
+
+/// The wrong `format` for the device: bytes arrive, no frame decodes. The status and the log
+/// say what the bytes look like; the same for a clock that does not advance.
+#[test]
+fn reliab_wrong_format_and_frozen_clock_are_named_in_status_and_log() {
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    let mut dev = Device::plug(&link);
+    let cfg = config(d.path(), &link, "exclusive = false", "");
+    let daemon = Daemon::start(&cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    wait_connected(&mut c);
+    let wit = d.path().join("wit.bin");
+    let o = Command::new(BIN)
+        .args([
+            "simulate",
+            "--format",
+            "witmotion",
+            "--poses",
+            "2",
+            "--fast",
+        ])
+        .arg("--output")
+        .arg(&wit)
+        .output()
+        .expect("simulate");
+    assert!(o.status.success());
+    dev.write(&std::fs::read(&wit).expect("bytes")[..20_000]);
+    let s = c.wait("a status with the format hint", T, |v| {
+        is_event(v, "status")
+            && v["hints"].as_array().is_some_and(|h| {
+                h.iter().any(|x| {
+                    x.as_str()
+                        .unwrap_or("")
+                        .contains("bytes look like WitMotion frames; format = \"witmotion\"?")
+                })
+            })
+    });
+    assert_eq!(s["poses"], 0);
+    eventually("the hint in the log", T, || {
+        daemon
+            .log_text()
+            .contains("bytes look like WitMotion frames")
+            .then_some(())
+    });
+    // Text that decodes, with a stuck clock.
+    let mut b = Vec::new();
+    for k in 0..200 {
+        b.extend(format!("5.000,{}.0,0.1,9.8\n", k % 7).into_bytes());
+    }
+    dev.write(&b);
+    c.wait("a status with the frozen-clock hint", T, |v| {
+        is_event(v, "status")
+            && v["hints"].as_array().is_some_and(|h| {
+                h.iter().any(|x| {
+                    x.as_str()
+                        .unwrap_or("")
+                        .contains("timestamps do not advance")
+                })
+            })
+    });
+    assert!(daemon.stop().success());
+}

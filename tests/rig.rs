@@ -391,3 +391,126 @@ fn rig_kill_nine_never_loses_or_duplicates_a_calibration() {
         assert_eq!(n[0][0], per_device.values().sum::<usize>().to_string());
     }
 }
+
+/// A unit's session from the simulator, as `t,x,y,z` lines with its clock from `t0_s`; its
+/// truth written to `truth` (for `compare`).
+fn sim_unit(seed: u64, t0_s: f64, truth: &Path) -> (Vec<u8>, f64) {
+    use accelcal::simulate::{script::ScriptSpec, SimConfig, Simulator};
+    let mut s = Simulator::new(SimConfig {
+        seed,
+        script: ScriptSpec::Spread {
+            poses: 26,
+            hold_s: 3.0,
+        },
+        ..SimConfig::default()
+    })
+    .expect("simulator");
+    let doc = ParamsDoc::from_params(&s.truth().params, s.truth().g, "standard gravity");
+    std::fs::write(truth, doc.to_json()).expect("truth");
+    let (mut bytes, mut end) = (Vec::new(), t0_s);
+    while let Some(c) = s.next_chunk() {
+        if let Some(smp) = c.sample {
+            end = t0_s + smp.t_s;
+            bytes.extend(accelcal::simulate::encode::text_line(Some(end), smp.raw, 4));
+        }
+    }
+    (bytes, end)
+}
+
+#[test]
+fn rig_three_units_without_identities_are_told_apart_by_their_poses() {
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    let cfg = rig_config(d.path(), &link, "exclusive = false");
+    let text = std::fs::read_to_string(&cfg).expect("config");
+    let text: String = text
+        .lines()
+        .filter(|l| !l.starts_with("id_line"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&cfg, text).expect("config without id_line");
+    let truths: Vec<PathBuf> = (0..3)
+        .map(|k| d.path().join(format!("truth-{k}.json")))
+        .collect();
+    let (u1, _) = sim_unit(11, 0.0, &truths[0]);
+    let (u2, end2) = sim_unit(12, 0.0, &truths[1]);
+    let (u3, _) = sim_unit(13, end2 + 2.0, &truths[2]);
+
+    let mut dev = Device::plug(&link);
+    let daemon = Daemon::start(&cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    let drain = |dev: &Device| eventually("the pty drained", T, || dev.drained().then_some(()));
+    // Unit 1, then unplugged; unit 2 on the replugged link (a swap after a disconnect), then
+    // unit 3 straight after it on the same link (a swap without one).
+    dev.write(&u1);
+    drain(&dev);
+    drop(dev);
+    c.wait("disconnected after unit 1", T, |v| {
+        is_event(v, "status") && connection(v).starts_with("disconnected")
+    });
+    let mut dev = Device::plug(&link);
+    dev.write(&u2);
+    dev.write(&u3);
+    drain(&dev);
+    drop(dev);
+    c.wait("the second device change", T, |v| {
+        is_event(v, "device_changed") && v["reason"].as_str().unwrap_or("").contains("without")
+    });
+    c.wait("disconnected after unit 3", T, |v| {
+        is_event(v, "status") && connection(v).starts_with("disconnected")
+    });
+    assert!(daemon.stop().success());
+
+    let changes: Vec<&Value> = c
+        .seen
+        .iter()
+        .filter(|v| is_event(v, "device_changed"))
+        .collect();
+    assert_eq!(changes.len(), 2, "{changes:?}");
+    assert!(
+        changes[0]["reason"]
+            .as_str()
+            .is_some_and(|r| r.contains("after a disconnect")),
+        "{}",
+        changes[0]
+    );
+    let devices: Vec<String> = std::iter::once(changes[0]["from"].as_str().unwrap_or(""))
+        .chain(changes.iter().map(|v| v["to"].as_str().unwrap_or("")))
+        .map(str::to_string)
+        .collect();
+    assert!(
+        devices[1] != devices[0] && devices[2] != devices[1],
+        "{devices:?}"
+    );
+    let truth_docs: Vec<ParamsDoc> = truths
+        .iter()
+        .map(|p| ParamsDoc::load(p).expect("truth"))
+        .collect();
+    // No published fit ever mixed two units: each is within 4 σ of its own unit's truth.
+    let mut fits = 0;
+    for v in c.seen.iter().filter(|v| is_event(v, "fit")) {
+        let dev = v["device"].as_str().unwrap_or("");
+        let k = devices.iter().position(|x| x == dev).expect("a known unit");
+        let doc: ParamsDoc = serde_json::from_value(v["params"].clone()).expect("document");
+        within(&doc, &truth_docs[k], 4.0).unwrap_or_else(|e| panic!("fit of unit {k}: {e}"));
+        fits += 1;
+    }
+    assert!(fits >= 30, "{fits} fits");
+    // Three rows, each unit's own document within 4 σ, and `compare` agrees.
+    let db = d.path().join("archive.sqlite");
+    let rows = archive_rows(&db);
+    assert_eq!(rows.len(), 3, "{rows:?}");
+    for (k, r) in rows.iter().enumerate() {
+        assert_eq!(r.record.device, devices[k]);
+        let doc: ParamsDoc = serde_json::from_str(&r.record.document).expect("document");
+        within(&doc, &truth_docs[k], 4.0).unwrap_or_else(|e| panic!("row {k}: {e}"));
+        let own = d.path().join("units").join(format!(
+            "{}.json",
+            accelcal::identity::file_stem(&devices[k])
+        ));
+        let (code, out, err) = accelcal(&["compare", path_str(&truths[k]), path_str(&own)]);
+        assert_eq!(code, 0, "unit {k}: {out}{err}");
+        assert!(out.contains("within 4 σ"), "unit {k}: {out}");
+    }
+    assert!(rows[0].record.finished_utc.is_some() && rows[1].record.finished_utc.is_some());
+}

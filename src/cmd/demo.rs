@@ -120,6 +120,10 @@ impl Narrator {
                     "  ✗ hold discarded: {}",
                     p.reason.as_deref().unwrap_or("")
                 )),
+                PoseAction::Held => self.say(&format!(
+                    "  ? pose held: {}",
+                    p.reason.as_deref().unwrap_or("")
+                )),
             },
             Event::Fit(f) => {
                 self.fits += 1;

@@ -340,6 +340,15 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         if show {
             eprintln!("{}", e.to_json_line());
         }
+        if let crate::pipeline::Event::Warning { reason, .. } = e {
+            eprintln!("accelcal: warning: {reason}");
+        }
+        if let crate::pipeline::Event::DeviceChanged { reason, .. } = e {
+            eprintln!(
+                "accelcal: another sensor in the log ({reason}): the calibration starts over \
+                 from that pose"
+            );
+        }
     })?;
     let core = &run.core;
     let st = core.decode_stats();

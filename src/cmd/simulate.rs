@@ -40,9 +40,12 @@ pub struct Args {
     /// Sample rate.
     #[arg(long = "rate", value_name = "HZ", default_value_t = 100.0)]
     pub rate_hz: f64,
-    /// Temperature sent in WitMotion frames (°C).
+    /// Temperature sent in WitMotion frames, and with --temp-column in text lines (°C).
     #[arg(long, default_value_t = 25.0)]
     pub temp_c: f64,
+    /// Text formats: a last `temp` column (°C), for `columns = "t,x,y,z,temp"`.
+    #[arg(long)]
+    pub temp_column: bool,
     /// Linear temperature drift (°C per minute).
     #[arg(long, default_value_t = 0.0)]
     pub temp_drift_c_per_min: f64,
@@ -191,6 +194,7 @@ pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
         temperature: Temperature {
             start_c: a.temp_c,
             drift_c_per_min: a.temp_drift_c_per_min,
+            text_column: a.temp_column,
         },
         script,
         faults: FaultConfig {

@@ -60,6 +60,11 @@ pub fn pose_problem(p: &Pose) -> Option<String> {
     if !(p.t_start_s.is_finite() && p.t_end_s.is_finite()) {
         return Some("times are not finite".into());
     }
+    if let Some(t) = p.temp_c {
+        if !(t.is_finite() && (-273.15..=1000.0).contains(&t)) {
+            return Some(format!("temperature {t} °C is not a temperature"));
+        }
+    }
     None
 }
 
@@ -119,6 +124,25 @@ pub enum StateError {
         index: usize,
         what: String,
     },
+    #[error(
+        "{path}: {bytes} bytes, more than a state of [poses] max_poses = {max_poses} can hold \
+         ({budget} bytes); not read (raise max_poses, or start over with --fresh)"
+    )]
+    TooLarge {
+        path: String,
+        bytes: u64,
+        budget: u64,
+        max_poses: usize,
+    },
+    #[error(
+        "{path}: {found} poses, more than [poses] max_poses = {max_poses} (raise max_poses, or \
+         start over with --fresh)"
+    )]
+    TooMany {
+        path: String,
+        found: usize,
+        max_poses: usize,
+    },
     #[error("{path}: not a state file and cannot be moved aside to {to}: {source}")]
     SetAside {
         path: String,
@@ -131,7 +155,30 @@ impl StateError {
     /// The file's content is unusable (as opposed to a valid state of another device, model or
     /// version, which is refused so the operator decides).
     pub fn is_corrupt(&self) -> bool {
-        matches!(self, StateError::Parse { .. } | StateError::Pose { .. })
+        matches!(
+            self,
+            StateError::Parse { .. }
+                | StateError::Pose { .. }
+                | StateError::TooLarge { .. }
+                | StateError::TooMany { .. }
+        )
+    }
+}
+
+/// The most bytes one saved pose takes (pretty JSON with every field at full precision is
+/// about 400); the state file of `max_poses` poses may take this many per pose plus
+/// [`STATE_SLACK_BYTES`].
+pub const STATE_BYTES_PER_POSE: u64 = 1024;
+/// Room for the header and formatting beyond the poses.
+pub const STATE_SLACK_BYTES: u64 = 64 * 1024;
+
+/// The largest state file a daemon with `max_poses` reads (0: no cap, then 64 MiB, the
+/// memory budget of the systemd unit).
+pub fn state_budget_bytes(max_poses: usize) -> u64 {
+    if max_poses == 0 {
+        64 << 20
+    } else {
+        max_poses as u64 * STATE_BYTES_PER_POSE + STATE_SLACK_BYTES
     }
 }
 
@@ -171,12 +218,34 @@ impl StateFile {
     /// renamed to `<path>.corrupt-<unix seconds>` and reported instead of refused: a daemon
     /// that stays down until someone deletes a truncated file loses more poses than one that
     /// starts over, and the old file is kept for a post-mortem.
+    ///
+    /// A file larger than a state of `max_poses` poses can be is not read at all, and one
+    /// with more poses is refused the same way: a resume must not take more memory than the
+    /// running daemon would (both are set aside with the reason, like a corrupt file).
     pub fn load_or_set_aside(
         path: &Path,
         device: &str,
         format: &FormatSpec,
+        max_poses: usize,
     ) -> Result<Loaded, StateError> {
-        match Self::load(path, device, format) {
+        let p = path.display().to_string();
+        let loaded = match std::fs::metadata(path) {
+            Ok(m) if m.len() > state_budget_bytes(max_poses) => Err(StateError::TooLarge {
+                path: p,
+                bytes: m.len(),
+                budget: state_budget_bytes(max_poses),
+                max_poses,
+            }),
+            _ => Self::load(path, device, format).and_then(|s| match s {
+                Some(s) if max_poses > 0 && s.poses.len() > max_poses => Err(StateError::TooMany {
+                    path: p,
+                    found: s.poses.len(),
+                    max_poses,
+                }),
+                s => Ok(s),
+            }),
+        };
+        match loaded {
             Ok(None) => Ok(Loaded::None),
             Ok(Some(state)) => {
                 let note = (&state.format != format).then(|| {
@@ -351,7 +420,7 @@ mod tests {
         let f = FormatSpec::witmotion();
         for bytes in [&b""[..], b"{\"version\": 1, \"dev", b"\x00\xff garbage"] {
             std::fs::write(&p, bytes).expect("write");
-            match StateFile::load_or_set_aside(&p, "stdin", &f).expect("set aside") {
+            match StateFile::load_or_set_aside(&p, "stdin", &f, 200).expect("set aside") {
                 Loaded::SetAside { to, why } => {
                     assert!(!p.exists());
                     assert_eq!(std::fs::read(&to).expect("kept"), bytes, "{why}");
@@ -359,6 +428,44 @@ mod tests {
                 }
                 other => panic!("{other:?}"),
             }
+        }
+    }
+
+    #[test]
+    fn state_beyond_the_pose_cap_is_refused_not_loaded() {
+        let d = tempfile::tempdir().expect("tempdir");
+        let p = d.path().join("state.json");
+        let f = FormatSpec::witmotion();
+        let poses: Vec<Pose> = (0..30)
+            .map(|k| Pose::from_mean([1.0, k as f64, 3.0], [0.1; 3], 10))
+            .collect();
+        let s = StateFile::new("stdin".into(), f.clone(), poses);
+        std::fs::write(&p, s.to_json()).expect("write");
+        // Within the cap: resumed.
+        assert!(matches!(
+            StateFile::load_or_set_aside(&p, "stdin", &f, 30).expect("ok"),
+            Loaded::Resumed { .. }
+        ));
+        // More poses than the cap: refused with the numbers, the file kept.
+        match StateFile::load_or_set_aside(&p, "stdin", &f, 20).expect("set aside") {
+            Loaded::SetAside { to, why } => {
+                assert!(
+                    why.contains("30 poses, more than [poses] max_poses = 20"),
+                    "{why}"
+                );
+                std::fs::rename(&to, &p).expect("back");
+            }
+            other => panic!("{other:?}"),
+        }
+        // A file far beyond what the cap allows is not even read.
+        let mut big = s.to_json();
+        big.resize(state_budget_bytes(12) as usize + 1, b' ');
+        std::fs::write(&p, &big).expect("write");
+        match StateFile::load_or_set_aside(&p, "stdin", &f, 12).expect("set aside") {
+            Loaded::SetAside { why, .. } => {
+                assert!(why.contains("not read"), "{why}");
+            }
+            other => panic!("{other:?}"),
         }
     }
 }

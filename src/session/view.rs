@@ -209,6 +209,17 @@ pub fn event_line(ev: &Event, request: Option<&Suggestion>) -> Option<String> {
                 .as_deref()
                 .unwrap_or("the hold did not become a pose")
         )),
+        Event::Pose(PoseEvent {
+            action: PoseAction::Held,
+            reason,
+            ..
+        }) => Some(format!(
+            "that pose does not fit the calibration so far — held ({})",
+            reason.as_deref().unwrap_or("")
+        )),
+        Event::DeviceChanged { reason, .. } => Some(format!(
+            "another sensor? a new calibration starts ({reason})"
+        )),
         Event::Refused { reason, .. } => Some(format!("cannot fit yet: {reason}")),
         _ => None,
     }
@@ -390,6 +401,8 @@ mod tests {
             rejected_frames: Default::default(),
             discarded_holds: Default::default(),
             refused: None,
+            held_poses: 0,
+            hints: Vec::new(),
             connection: None,
         }
     }
@@ -571,6 +584,7 @@ mod tests {
                     n: 100,
                     t_start_s: 0.0,
                     t_end_s: 1.0,
+                    temp_c: None,
                 }
             })
             .collect();

@@ -18,6 +18,9 @@ pub struct Pose {
     pub t_start_s: f64,
     /// Stream time (s) of the last sample.
     pub t_end_s: f64,
+    /// Mean sensor temperature over the interval (°C), where the stream carries one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub temp_c: Option<f64>,
 }
 
 impl Pose {
@@ -37,6 +40,7 @@ impl Pose {
             n,
             t_start_s: 0.0,
             t_end_s: 0.0,
+            temp_c: None,
         }
     }
 }

@@ -56,6 +56,19 @@ pub struct PoseSetConfig {
     /// half the 35° spacing of the reference set, so a set that covers all 26 leaves no
     /// direction more than ~25° from a pose.
     pub cover_deg: f64,
+    /// Watch for another sensor on the link (see [`crate::pipeline`], "Another sensor"):
+    /// poses that the current calibration cannot explain start a new calibration instead of
+    /// joining this one. On by default; a shell that knows the identity of every unit may
+    /// still leave it on (two units announced under one name are caught too).
+    pub detect_swap: bool,
+    /// At most this many poses (0: no cap). A permanently mounted sensor offers a new
+    /// orientation with every random hold (about 19 000 a day with the default merge), and
+    /// every pose costs a fit over the whole set and a state write: the cap keeps both bounded.
+    /// When a new pose would exceed it, one of the two closest poses goes — the less well
+    /// measured, or the older of two measured alike (a sensor that drifts is described better
+    /// by its recent poses) — so the set stays spread. 200: eight times the 26 reference
+    /// directions, where σ has long stopped improving in proportion to the pose count.
+    pub max_poses: usize,
 }
 
 impl Default for PoseSetConfig {
@@ -64,6 +77,8 @@ impl Default for PoseSetConfig {
             merge_deg: 0.5,
             same_deg: 0.5,
             cover_deg: 25.0,
+            detect_swap: true,
+            max_poses: 200,
         }
     }
 }
@@ -88,6 +103,9 @@ pub enum Offer {
     Added {
         /// Its index in the set.
         index: usize,
+        /// The set was full: the pose that made room for it.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        evicted: Option<Evicted>,
     },
     /// Close to a pose in the set (within `merge_deg`).
     Merged {
@@ -103,6 +121,17 @@ pub enum Offer {
         /// Why, in words.
         reason: String,
     },
+}
+
+/// A pose dropped to keep the set within `max_poses`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Evicted {
+    /// Its index before it was removed.
+    pub index: usize,
+    /// The index (after the removal) of the pose it was closest to.
+    pub near: usize,
+    /// The angle between the two (degrees).
+    pub angle_deg: f64,
 }
 
 /// One of the 26 reference directions (faces, edges and corners of a cube).
@@ -155,11 +184,19 @@ impl PoseSet {
     }
 
     /// [`PoseSet::from_poses`] with a given configuration.
+    /// More than `max_poses` are thinned as offers would have thinned them (the shells
+    /// refuse such a file before it gets here; this keeps the bound whatever the caller).
     pub fn from_poses_with(cfg: PoseSetConfig, poses: Vec<Pose>) -> Self {
-        PoseSet {
+        let mut s = PoseSet {
             cfg,
             poses: poses.into_iter().filter(pose_is_finite).collect(),
+        };
+        while s.cfg.max_poses > 0 && s.poses.len() > s.cfg.max_poses {
+            if s.evict(&nominal_direction).is_none() {
+                s.poses.truncate(s.cfg.max_poses);
+            }
         }
+        s
     }
 
     /// The configuration it merges with.
@@ -208,8 +245,30 @@ impl PoseSet {
             .min_by(|a, b| a.1.total_cmp(&b.1));
         let Some((index, angle)) = nearest.filter(|(_, a)| *a < self.cfg.merge_deg) else {
             self.poses.push(pose);
+            let new = self.poses.len() - 1;
+            if self.cfg.max_poses == 0 || self.poses.len() <= self.cfg.max_poses {
+                return Offer::Added {
+                    index: new,
+                    evicted: None,
+                };
+            }
+            let Some(e) = self.evict(dir) else {
+                return Offer::Added {
+                    index: new,
+                    evicted: None,
+                };
+            };
+            if e.index == new {
+                // The new pose is the one that goes: as if it had met a better one.
+                return Offer::Merged {
+                    index: e.near,
+                    angle_deg: e.angle_deg,
+                    how: MergeHow::KeptBetter,
+                };
+            }
             return Offer::Added {
                 index: self.poses.len() - 1,
+                evicted: Some(e),
             };
         };
         let old = self.poses[index];
@@ -230,6 +289,46 @@ impl PoseSet {
             angle_deg: angle,
             how,
         }
+    }
+
+    /// Removes one of the two closest poses (see [`PoseSetConfig::max_poses`]): the less well
+    /// measured, or the older when their precision is within 10 %. A pose without a direction
+    /// goes first. O(n²) in dot products: 20 000 for 200 poses.
+    fn evict(&mut self, dir: &dyn Fn([f64; 3]) -> [f64; 3]) -> Option<Evicted> {
+        let us: Vec<Option<[f64; 3]>> = self.poses.iter().map(|p| unit_dir(dir, p.mean)).collect();
+        if let Some(i) = us.iter().position(Option::is_none) {
+            self.poses.remove(i);
+            return Some(Evicted {
+                index: i,
+                near: i.min(self.poses.len().saturating_sub(1)),
+                angle_deg: f64::NAN,
+            });
+        }
+        let us: Vec<[f64; 3]> = us.into_iter().flatten().collect();
+        let mut best: Option<(f64, usize, usize)> = None;
+        for i in 0..us.len() {
+            for j in i + 1..us.len() {
+                let (a, b) = (us[i], us[j]);
+                let d = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+                if best.is_none_or(|(bd, _, _)| d > bd) {
+                    best = Some((d, i, j));
+                }
+            }
+        }
+        let (_, i, j) = best?;
+        let angle = angle_deg(us[i], us[j]);
+        // `i < j`: `i` joined first.
+        let (ci, cj) = (
+            precision_cost(&self.poses[i]),
+            precision_cost(&self.poses[j]),
+        );
+        let (drop, keep) = if cj > 1.1 * ci { (j, i) } else { (i, j) };
+        self.poses.remove(drop);
+        Some(Evicted {
+            index: drop,
+            near: if keep > drop { keep - 1 } else { keep },
+            angle_deg: angle,
+        })
     }
 
     /// Which of the 26 reference directions have a pose within `cover_deg`, and how well the
@@ -351,6 +450,10 @@ fn average(a: &Pose, b: &Pose) -> Pose {
         n: a.n.max(1) + b.n.max(1),
         t_start_s: a.t_start_s.min(b.t_start_s),
         t_end_s: a.t_end_s.max(b.t_end_s),
+        temp_c: match (a.temp_c, b.temp_c) {
+            (Some(ta), Some(tb)) => Some((na * ta + nb * tb) / n),
+            (t, None) | (None, t) => t,
+        },
     }
 }
 
@@ -530,12 +633,93 @@ mod tests {
     }
 
     #[test]
+    fn poses_the_cap_keeps_the_set_bounded_spread_and_recent() {
+        use rand::Rng;
+        let mut set = PoseSet::new(PoseSetConfig {
+            max_poses: 40,
+            ..PoseSetConfig::default()
+        });
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let n = Normal::new(0.0, 1.0).expect("normal");
+        for k in 0..2000 {
+            let up = [n.sample(&mut rng), n.sample(&mut rng), n.sample(&mut rng)];
+            // Alike measured, except for a few long holds.
+            let samples = if rng.random_range(0..50) == 0 {
+                5000
+            } else {
+                300
+            };
+            let mut p = pose_at(up, 400.0, samples);
+            p.t_end_s = k as f64;
+            set.offer(p, DIR);
+            assert!(set.len() <= 40);
+        }
+        assert_eq!(set.len(), 40);
+        // Spread: every reference direction stays within 30° of a pose (40 poses evenly
+        // spread are ~32° apart) and the scatter is near 1/3.
+        let cov = set.coverage(DIR);
+        assert!(
+            cov.missing
+                .iter()
+                .all(|m| m.nearest_deg.is_some_and(|a| a < 30.0)),
+            "{:?}",
+            cov.missing
+        );
+        assert!(cov.spread > 0.25, "spread {}", cov.spread);
+        // Among alike poses the older go first: most of the set is from the second half
+        // (28 of 40 with this seed).
+        let recent = set.poses().iter().filter(|p| p.t_end_s >= 1000.0).count();
+        assert!(recent > 24, "{recent} of 40 from the second half");
+    }
+
+    #[test]
+    fn poses_the_cap_drops_the_less_well_measured_of_the_closest_pair() {
+        let mut set = PoseSet::new(PoseSetConfig {
+            max_poses: 3,
+            ..PoseSetConfig::default()
+        });
+        set.offer(pose_at(tilt(0.0), 400.0, 1000), DIR);
+        set.offer(pose_at(tilt(90.0), 400.0, 100), DIR);
+        set.offer(pose_at(tilt(180.0), 400.0, 100), DIR);
+        // 10° from the well-measured first pose and worse measured: it is the one dropped.
+        let o = set.offer(pose_at(tilt(10.0), 400.0, 100), DIR);
+        assert!(
+            matches!(
+                o,
+                Offer::Merged {
+                    index: 0,
+                    how: MergeHow::KeptBetter,
+                    ..
+                }
+            ),
+            "{o:?}"
+        );
+        // Better measured than the first: the first goes.
+        let o = set.offer(pose_at(tilt(10.0), 400.0, 5000), DIR);
+        assert!(
+            matches!(
+                o,
+                Offer::Added {
+                    index: 2,
+                    evicted: Some(Evicted { index: 0, .. })
+                }
+            ),
+            "{o:?}"
+        );
+        assert_eq!(set.len(), 3);
+        assert_eq!(set.poses()[2].n, 5000);
+    }
+
+    #[test]
     fn poses_distinct_poses_are_added() {
         let mut set = PoseSet::new(PoseSetConfig::default());
         for (k, deg) in [0.0, 30.0, 60.0, 90.0].into_iter().enumerate() {
             assert_eq!(
                 set.offer(pose_at(tilt(deg), 400.0, 100), DIR),
-                Offer::Added { index: k }
+                Offer::Added {
+                    index: k,
+                    evicted: None
+                }
             );
         }
         assert_eq!(set.len(), 4);

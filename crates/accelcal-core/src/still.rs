@@ -378,6 +378,8 @@ fn all_finite(t: f64, x: &[f64; 3]) -> bool {
 struct Sample {
     t_s: f64,
     raw: [f64; 3],
+    /// The sensor's temperature (°C), NaN when the stream carries none.
+    temp_c: f64,
 }
 
 /// A run of consecutive pose samples, for the creep test.
@@ -393,10 +395,17 @@ struct Block {
     q: [f64; 3],
     nq: u64,
     last: [f64; 3],
+    /// Sum and count of the finite temperatures.
+    st: f64,
+    nt: u64,
 }
 
 impl Block {
-    fn add(&mut self, t: f64, raw: &[f64; 3], centre: &[f64; 3]) {
+    fn add(&mut self, t: f64, raw: &[f64; 3], centre: &[f64; 3], temp_c: f64) {
+        if temp_c.is_finite() {
+            self.st += temp_c;
+            self.nt += 1;
+        }
         if self.n == 0 {
             self.t_first_s = t;
         } else {
@@ -433,6 +442,8 @@ impl Block {
             m.q[i] += b.q[i];
         }
         m.nq += b.nq;
+        m.st += b.st;
+        m.nt += b.nt;
         m.n += b.n;
         m.t_last_s = b.t_last_s;
         m.last = b.last;
@@ -469,7 +480,7 @@ impl PoseAcc {
             self.centre = s.raw;
         }
         let c = self.centre;
-        self.total.add(s.t_s, &s.raw, &c);
+        self.total.add(s.t_s, &s.raw, &c, s.temp_c);
         let new_block = match self.blocks.last() {
             None => true,
             Some(b) => s.t_s - b.t_first_s >= self.block_s,
@@ -494,7 +505,7 @@ impl PoseAcc {
             self.blocks.push(Block::default());
         }
         if let Some(b) = self.blocks.last_mut() {
-            b.add(s.t_s, &s.raw, &c);
+            b.add(s.t_s, &s.raw, &c, s.temp_c);
         }
     }
 
@@ -524,6 +535,7 @@ impl PoseAcc {
             n: b.n,
             t_start_s: b.t_first_s,
             t_end_s: b.t_last_s,
+            temp_c: (b.nt > 0).then(|| b.st / b.nt as f64),
         }
     }
 
@@ -649,6 +661,7 @@ impl StillDetector {
             last_seen: Sample {
                 t_s: f64::NAN,
                 raw: [f64::NAN; 3],
+                temp_c: f64::NAN,
             },
             same_reading_run: 0,
             same_time_run: 0,
@@ -674,6 +687,12 @@ impl StillDetector {
         self.rejects
     }
 
+    /// The latest frames all carried the same timestamp (a frozen clock): they are being
+    /// rejected now, not only once.
+    pub fn clock_frozen(&self) -> bool {
+        self.same_time_run >= STUCK_RUN
+    }
+
     /// Is this frame data? Counts it if not. Called before anything else looks at it.
     #[inline(always)]
     fn admit(&mut self, t: f64, x: &[f64; 3]) -> bool {
@@ -696,7 +715,11 @@ impl StillDetector {
         } else {
             self.same_time_run = 0;
         }
-        self.last_seen = Sample { t_s: t, raw: *x };
+        self.last_seen = Sample {
+            t_s: t,
+            raw: *x,
+            temp_c: f64::NAN,
+        };
         if self.same_reading_run >= STUCK_RUN {
             self.rejects.stuck += 1;
             self.broken = true;
@@ -737,7 +760,11 @@ impl StillDetector {
         if self.head - self.tail > self.mask {
             self.make_room(out);
         }
-        let s = Sample { t_s: t, raw: x };
+        let s = Sample {
+            t_s: t,
+            raw: x,
+            temp_c: f.temp_c.unwrap_or(f64::NAN),
+        };
         let has_prev = self.head > self.win;
         let prev = self.ring[(self.head.wrapping_sub(1) & self.mask) as usize].raw;
         self.ring[(self.head & self.mask) as usize] = s;

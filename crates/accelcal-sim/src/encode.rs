@@ -24,7 +24,17 @@ pub const LINE_END: &[u8] = b"\r\n";
 /// One text line. `decimals` is fixed per unit so that the number printed is exactly the
 /// quantised value the generator reports as `raw`.
 pub fn text_line(t_s: Option<f64>, raw: [f64; 3], decimals: usize) -> Vec<u8> {
-    let mut v = Vec::with_capacity(48);
+    text_line_with_temp(t_s, raw, decimals, None)
+}
+
+/// [`text_line`] with a last `temp` column (°C, two decimals) when `temp_c` is given.
+pub fn text_line_with_temp(
+    t_s: Option<f64>,
+    raw: [f64; 3],
+    decimals: usize,
+    temp_c: Option<f64>,
+) -> Vec<u8> {
+    let mut v = Vec::with_capacity(56);
     if let Some(t) = t_s {
         push_fixed(&mut v, t, 4);
         v.push(b',');
@@ -34,6 +44,10 @@ pub fn text_line(t_s: Option<f64>, raw: [f64; 3], decimals: usize) -> Vec<u8> {
             v.push(b',');
         }
         push_fixed(&mut v, *x, decimals);
+    }
+    if let Some(t) = temp_c {
+        v.push(b',');
+        push_fixed(&mut v, t, 2);
     }
     v.extend_from_slice(LINE_END);
     v

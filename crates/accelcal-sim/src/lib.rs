@@ -52,12 +52,15 @@ pub struct SimConfig {
     pub id: Option<String>,
 }
 
-/// The temperature WitMotion's 0x51 frames carry: constant plus a slow linear drift. It does
-/// not affect the readings (the seed model has no temperature term).
+/// The sensor's temperature: constant plus a slow linear drift (a warming device). WitMotion's
+/// 0x51 frames always carry it; text streams as a last column (`t,x,y,z,temp`) with
+/// `text_column`. It does not affect the readings (the seed model has no temperature term).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Temperature {
     pub start_c: f64,
     pub drift_c_per_min: f64,
+    /// Text formats: send it as a last column.
+    pub text_column: bool,
 }
 
 impl Default for SimConfig {
@@ -72,6 +75,7 @@ impl Default for SimConfig {
             temperature: Temperature {
                 start_c: 25.0,
                 drift_c_per_min: 0.0,
+                text_column: false,
             },
             script: ScriptSpec::Spread {
                 poses: 12,
@@ -511,9 +515,10 @@ impl Simulator {
                 events,
             };
         }
-        let temp_c = (self.cfg.format == Format::Witmotion).then(|| {
-            self.cfg.temperature.start_c + self.cfg.temperature.drift_c_per_min * t / 60.0
-        });
+        let temp_c = (self.cfg.format == Format::Witmotion || self.cfg.temperature.text_column)
+            .then(|| {
+                self.cfg.temperature.start_c + self.cfg.temperature.drift_c_per_min * t / 60.0
+            });
         let mut bytes = Vec::with_capacity(40);
         if let Some(id) = &self.cfg.id {
             let hold_starts = events
@@ -528,7 +533,7 @@ impl Simulator {
         match self.cfg.format {
             Format::Text | Format::TextNotime => {
                 let ts = (self.cfg.format == Format::Text).then_some(t);
-                let line = encode::text_line(ts, raw, decimals);
+                let line = encode::text_line_with_temp(ts, raw, decimals, temp_c);
                 faults::damage(
                     &fc,
                     &mut self.rng_faults,

@@ -143,18 +143,22 @@ pub enum Role {
     Y,
     /// The z reading.
     Z,
+    /// The sensor's temperature (°C): most boards report their die temperature, and the
+    /// largest remaining error of a MEMS accelerometer is its temperature dependence.
+    Temp,
     /// Present on the wire, ignored (gyro columns, counters…).
     Skip,
 }
 
 impl Role {
-    fn symbol(self) -> char {
+    fn symbol(self) -> &'static str {
         match self {
-            Role::T => 't',
-            Role::X => 'x',
-            Role::Y => 'y',
-            Role::Z => 'z',
-            Role::Skip => '_',
+            Role::T => "t",
+            Role::X => "x",
+            Role::Y => "y",
+            Role::Z => "z",
+            Role::Temp => "temp",
+            Role::Skip => "_",
         }
     }
 }
@@ -173,17 +177,17 @@ pub enum ColumnsError {
     #[error("no columns given, expected e.g. `t,x,y,z`")]
     Empty,
     /// A field (1-based) between commas is empty.
-    #[error("field {0} is empty, expected t, x, y, z or _")]
+    #[error("field {0} is empty, expected t, x, y, z, temp or _")]
     EmptyField(usize),
     /// A field is not one of t, x, y, z, _.
-    #[error("unknown field `{0}`, expected t, x, y, z or _")]
+    #[error("unknown field `{0}`, expected t, x, y, z, temp or _")]
     Unknown(String),
     /// A role appears twice.
     #[error("`{0}` appears twice")]
-    Duplicate(char),
+    Duplicate(&'static str),
     /// One of x, y, z is absent.
     #[error("`{0}` is missing; x, y and z are each required once")]
-    Missing(char),
+    Missing(&'static str),
 }
 
 impl Columns {
@@ -199,6 +203,7 @@ impl Columns {
                 "x" => Role::X,
                 "y" => Role::Y,
                 "z" => Role::Z,
+                "temp" => Role::Temp,
                 "_" => Role::Skip,
                 "" => return Err(ColumnsError::EmptyField(i + 1)),
                 other => return Err(ColumnsError::Unknown(other.to_string())),
@@ -224,6 +229,11 @@ impl Columns {
     /// Whether the lines carry a time field.
     pub fn has_time(&self) -> bool {
         self.roles.contains(&Role::T)
+    }
+
+    /// Whether the lines carry a temperature field (°C).
+    pub fn has_temp(&self) -> bool {
+        self.roles.contains(&Role::Temp)
     }
 
     /// The role of each field, in line order.
@@ -324,6 +334,28 @@ pub trait Decoder: Send {
     fn refusal(&self) -> Option<Refusal> {
         None
     }
+}
+
+/// What undecodable bytes look like: `"witmotion"` when 0x55 frame headers recur the way
+/// WitMotion's 11-byte frames place them, `"text"` when they are printable lines, else `None`.
+/// For the hint that the configured `format` is the wrong one.
+pub fn sniff(bytes: &[u8]) -> Option<&'static str> {
+    if bytes.len() < 64 {
+        return None;
+    }
+    let headers = bytes
+        .windows(2)
+        .filter(|w| w[0] == 0x55 && (0x50..=0x5f).contains(&w[1]))
+        .count();
+    if headers * 11 * 2 >= bytes.len() {
+        return Some("witmotion");
+    }
+    let printable = bytes
+        .iter()
+        .filter(|&&b| b == b'\n' || b == b'\r' || b == b'\t' || (0x20..0x7f).contains(&b))
+        .count();
+    let lines = bytes.iter().filter(|&&b| b == b'\n' || b == b'\r').count();
+    (printable * 100 >= bytes.len() * 95 && lines >= 2).then_some("text")
 }
 
 /// Builds the decoder for a spec.

@@ -9,7 +9,8 @@ use crate::frame::Frame;
 
 /// Slot of each role in the value array handed from the field parser to the frame builder.
 const SLOT_T: u8 = 0;
-const SKIP: u8 = 4;
+const SLOT_TEMP: u8 = 4;
+const SKIP: u8 = 5;
 
 /// Why a data-like line produced no frame. One line counts once, field count first: with the
 /// wrong number of fields the column map does not apply, so number errors would be misleading.
@@ -25,6 +26,7 @@ enum LineError {
 pub struct TextDecoder {
     slots: Box<[u8]>,
     has_t: bool,
+    has_temp: bool,
     per_second: f64,
     spec_rate: Option<f64>,
     meta_rate: Option<f64>,
@@ -54,6 +56,7 @@ impl TextDecoder {
                 Role::X => 1,
                 Role::Y => 2,
                 Role::Z => 3,
+                Role::Temp => SLOT_TEMP,
                 Role::Skip => SKIP,
             })
             .collect();
@@ -61,6 +64,7 @@ impl TextDecoder {
         TextDecoder {
             slots,
             has_t: spec.columns.has_time(),
+            has_temp: spec.columns.has_temp(),
             per_second: spec.time_unit.per_second(),
             spec_rate,
             meta_rate: None,
@@ -114,7 +118,7 @@ impl TextDecoder {
         self.stats.skipped_lines += 1;
     }
 
-    fn emit(&mut self, r: Result<[f64; 4], LineError>, out: &mut Vec<Frame>) {
+    fn emit(&mut self, r: Result<[f64; 5], LineError>, out: &mut Vec<Frame>) {
         match r {
             Ok(v) => {
                 let t_s = if self.has_t {
@@ -125,7 +129,7 @@ impl TextDecoder {
                 out.push(Frame {
                     t_s,
                     raw: [v[1], v[2], v[3]],
-                    temp_c: None,
+                    temp_c: self.has_temp.then_some(v[4]),
                 });
                 self.stats.frames += 1;
             }
@@ -183,9 +187,9 @@ impl TextDecoder {
 
     /// Splits and parses the fields of a data-like line (`s` trimmed at both ends).
     #[inline]
-    fn fields(&self, s: &[u8]) -> Result<[f64; 4], LineError> {
+    fn fields(&self, s: &[u8]) -> Result<[f64; 5], LineError> {
         let n = self.slots.len();
-        let mut vals = [0.0f64; 4];
+        let mut vals = [0.0f64; 5];
         let mut err: Option<LineError> = None;
         let mut k = 0usize;
         let mut i = 0usize;

@@ -1000,3 +1000,38 @@ pub fn design_order(dirs: &[[f64; 3]], targets_rel: &[f64; 9]) -> Vec<usize> {
 
 #[cfg(test)]
 mod tests;
+
+/// How a pose that is not part of a fit compares with what the fit predicts for it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Consistency {
+    /// `|a| − g` of the pose under the fit's calibration (units of `g`).
+    pub residual: f64,
+    /// The standard deviation that residual has if the pose comes from the fitted sensor: the
+    /// noise of the pose's mean, the fit's model error and the fit's own uncertainty at that
+    /// direction (`jᵀ·C·j`), in quadrature.
+    pub sigma: f64,
+}
+
+impl Consistency {
+    /// The residual in units of its σ.
+    pub fn z(&self) -> f64 {
+        self.residual / self.sigma
+    }
+}
+
+/// [`Consistency`] of `pose` with `fit`; `None` when the calibration gives the pose no finite
+/// `|a|` (then nothing can be said).
+pub fn consistency(fit: &FitResult, pose: &Pose) -> Option<Consistency> {
+    let lin = Linearisation::new(&fit.params)?;
+    let (n, grad) = lin.magnitude_and_grad(&pose.mean);
+    let noise = variance_from_grad(&grad, &pose.var_of_mean());
+    let j = lm::V9::from(grad);
+    let cov = M9::from_fn(|i, k| fit.covariance[i][k]);
+    let pred = (j.transpose() * cov * j)[(0, 0)];
+    let var = noise + fit.model_error * fit.model_error + pred.max(0.0);
+    let c = Consistency {
+        residual: n - fit.g,
+        sigma: var.max(1e-300).sqrt(),
+    };
+    (c.residual.is_finite() && c.sigma.is_finite()).then_some(c)
+}

@@ -50,6 +50,10 @@ pub enum PoseAction {
     Merged,
     /// A still interval that did not become a pose (too short, failed validation, not finite).
     Discarded,
+    /// The final pose disagrees with the current calibration beyond noise and misfit (or came
+    /// behind one that did): kept out of the set until the next poses tell a knock from
+    /// another sensor (`Core`, "Another sensor on the link").
+    Held,
 }
 
 /// A direction the session may ask for, with the information a pose there would add.
@@ -150,6 +154,13 @@ pub struct Status {
     /// Why the last refit was refused, if it was.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub refused: Option<String>,
+    /// Poses held back as possibly another sensor's (not in `poses`, not saved).
+    #[serde(default)]
+    pub held_poses: usize,
+    /// What is probably wrong with the input (`Core::hints`): bytes that decode to no frame
+    /// and what they look like, a clock that does not advance. Empty when all is well.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub hints: Vec<String>,
     /// Filled by the daemon: "connected", "disconnected since …".
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub connection: Option<String>,
@@ -195,14 +206,24 @@ pub enum Event {
     },
     /// The calibration's progress, after every pose and on request.
     Status(Box<Status>),
-    /// Another unit is on the link (a new identity): the calibration of `from` is closed and
-    /// one for `to` starts with no poses. Never pooled.
+    /// Something the user should know about the calibration that does not stop it.
+    Warning {
+        /// Stream time (s).
+        t_s: f64,
+        /// What kind: `temperature_span`.
+        what: String,
+        /// In words, with what to do.
+        reason: String,
+    },
+    /// Another unit is on the link (a new identity, or poses the calibration cannot explain):
+    /// the calibration of `from` is closed and one for `to` starts with no poses (or, when the
+    /// core detected the change, with the poses that told it). Never pooled.
     DeviceChanged {
         /// Stream time of the change (s).
         t_s: f64,
-        /// The identity of the closed calibration.
+        /// The identity of the closed calibration (empty from the core: the shell names it).
         from: String,
-        /// The identity of the new one.
+        /// The identity of the new one (empty from the core: the shell names it).
         to: String,
         /// What told: `identity line: U-2`, `usb serial … on /dev/ttyUSB0`.
         reason: String,

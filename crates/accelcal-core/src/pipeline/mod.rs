@@ -6,6 +6,35 @@
 //! however they are chunked, live or replayed, because nothing here looks at anything but the
 //! bytes (time comes from the frames). The exception is [`Status::decode`], a snapshot of the
 //! decoder's counters, which may already include the rest of the chunk being processed.
+//!
+//! # Another sensor on the link
+//! A rig unplugs one unit and plugs in the next; without an identity on the wire the stream
+//! looks the same. Pooling the two would publish a calibration that fits neither (a second
+//! unit merged into the first's poses gave a document 4 % of g wrong in its worst
+//! direction). So once there is a fit, each new pose is first compared with what that fit
+//! predicts for it ([`fit::consistency`]): its `|a| − g` against the noise of its mean, the
+//! fit's model error and the fit's own uncertainty in that direction. A pose beyond
+//! [`SWAP_Z`] of that σ (and beyond [`SWAP_MIN_REL`] of g, so that a tiny σ cannot make a
+//! tenth of a per mille a verdict) is *held*, not added: neither the set nor the published
+//! fit sees it. Poses after it are held too, until either
+//! - [`SWAP_RUN`] held poses are inconsistent ([`SWAP_RUN_AFTER_GAP`] when the first came
+//!   after a disconnect, where a swap is most likely): another sensor. An
+//!   [`Event::DeviceChanged`] with the reason is emitted, the pose set starts empty and the
+//!   held poses become its first poses, so nothing of the new unit is lost; or
+//! - [`RELEASE_RUN`] poses in a row agree with the fit: a knocked or badly held pose, not
+//!   another sensor. The consistent held poses join the set; the inconsistent ones are
+//!   discarded with the reason (the fit's outlier screen would have rejected them: they are
+//!   further off than its threshold).
+//!
+//! Consistent poses inside a run are held, not released one by one: a second unit agrees
+//! with the first in the directions where their difference vanishes (a 4 % scale error on x
+//! is invisible with x horizontal), and those poses belong to the new unit.
+//!
+//! A noisy sensor is judged against its own noise (the σ grows with the variance of the pose
+//! mean), so it does not look like another unit; one knocked pose never makes a run. What it
+//! cannot do: tell two units apart before the first fit (nothing to compare with), or a unit
+//! that agrees with the first within noise (then pooling them costs nothing measurable).
+//! Held poses are not in the state file: a restart forgets them.
 
 pub mod event;
 
@@ -107,6 +136,9 @@ pub struct CoreConfig {
     pub g_source: String,
     /// Acceptance limits: every fit carries its verdict.
     pub accept: Option<crate::accept::AcceptLimits>,
+    /// A pose set whose pose temperatures span more than this (°C) gets a warning: the
+    /// nine-parameter model has no temperature term, and a MEMS part's offsets move with it.
+    pub max_temp_span_c: f64,
 }
 
 impl Default for CoreConfig {
@@ -123,6 +155,7 @@ impl Default for CoreConfig {
             targets: Targets::default(),
             g_source: "standard gravity".into(),
             accept: None,
+            max_temp_span_c: 5.0,
         }
     }
 }
@@ -160,6 +193,20 @@ const HOLD_EVENT_EVERY_S: f64 = 0.25;
 /// How many suggestions a status carries: every missing reference direction, best first.
 const SUGGESTIONS: usize = 26;
 
+/// A new pose this many σ (noise of its mean, model error and the fit's uncertainty in its
+/// direction) from the current fit's prediction is inconsistent with it. A pose of the same
+/// sensor is beyond 8 σ with a probability of about 1e-15 if the σ is right; the margin is
+/// for σ being wrong (a model error measured from few poses).
+pub const SWAP_Z: f64 = 8.0;
+/// … and at least this fraction of g from it (0.05 %), whatever its σ.
+pub const SWAP_MIN_REL: f64 = 5e-4;
+/// Inconsistent poses among the held ones that mean another sensor.
+pub const SWAP_RUN: usize = 3;
+/// The same, when the run began right after a disconnect.
+pub const SWAP_RUN_AFTER_GAP: usize = 2;
+/// Consistent poses in a row that end a run of held poses: it was a knock.
+pub const RELEASE_RUN: usize = 3;
+
 /// The whole calibration as one synchronous state machine: bytes in, events out. The daemon,
 /// the guided session, `fit` on a log and replay all drive this one type, so the same bytes
 /// give the same parameters whichever shell fed them.
@@ -187,7 +234,24 @@ pub struct Core {
     /// Per reference direction, its place in the order of requests before the first fit
     /// ([`fit::design_order`] for these targets).
     design_rank: Vec<usize>,
+    /// Poses held back from the set: the first was inconsistent with the fit (module doc);
+    /// with how far off each inconsistent one was.
+    held: Vec<(Pose, Option<fit::Consistency>)>,
+    /// How many of them are inconsistent.
+    held_bad: usize,
+    /// Consistent poses in a row at the end of `held`.
+    held_good_run: usize,
+    /// The stream broke since the last pose was judged consistent.
+    after_gap: bool,
+    /// The temperature span of the set was already reported as too wide.
+    temp_warned: bool,
+    /// Bytes fed since the last decoded frame, and the last of them (for [`Status::hints`]).
+    bytes_since_frame: u64,
+    tail: Vec<u8>,
 }
+
+/// Bytes without a single decoded frame after which the status says what they look like.
+pub const HINT_AFTER_BYTES: u64 = 4096;
 
 impl Core {
     /// A core with an empty pose set.
@@ -228,6 +292,13 @@ impl Core {
                 }
                 rank
             },
+            held: Vec::new(),
+            held_bad: 0,
+            held_good_run: 0,
+            after_gap: false,
+            temp_warned: false,
+            bytes_since_frame: 0,
+            tail: Vec::new(),
             cfg,
         };
         if !core.set.is_empty() {
@@ -308,8 +379,56 @@ impl Core {
         let mut frames = std::mem::take(&mut self.frames);
         frames.clear();
         self.decoder.feed(bytes, &mut frames);
+        if frames.is_empty() {
+            self.bytes_since_frame += bytes.len() as u64;
+            // Keep the last 1 KiB of undecodable input to say what it looks like.
+            let keep = 1024usize;
+            let from = bytes.len().saturating_sub(keep);
+            self.tail.extend_from_slice(&bytes[from..]);
+            let excess = self.tail.len().saturating_sub(keep);
+            self.tail.drain(..excess);
+        } else {
+            self.bytes_since_frame = 0;
+            self.tail.clear();
+        }
         self.frames_into(&frames, out);
         self.frames = frames;
+    }
+
+    /// What is probably wrong with the input, in words, from the bytes and frames alone:
+    /// bytes but no frame (and what the bytes look like), a clock that does not advance.
+    pub fn hints(&self) -> Vec<String> {
+        let mut h = Vec::new();
+        if self.bytes_since_frame >= HINT_AFTER_BYTES {
+            let is_text = matches!(self.cfg.format, FormatSpec::Text(_));
+            let what = match (crate::decode::sniff(&self.tail), is_text) {
+                (Some("witmotion"), true) => {
+                    "bytes look like WitMotion frames; format = \"witmotion\"?".to_string()
+                }
+                (Some("text"), false) => {
+                    "bytes look like text lines; format = \"text\" with columns?".to_string()
+                }
+                (Some("text"), true) => {
+                    "text lines that do not match columns (field count or numbers); check \
+                     columns and label"
+                        .to_string()
+                }
+                _ => "the bytes look like neither text lines nor WitMotion frames; check the \
+                      baud rate and format"
+                    .to_string(),
+            };
+            h.push(format!(
+                "over {HINT_AFTER_BYTES} bytes and no decoded frame: {what}"
+            ));
+        }
+        if self.detector.clock_frozen() {
+            h.push(format!(
+                "timestamps do not advance (t stuck at {} s): frames are rejected; is the \
+                 device's clock running, and is the right column t?",
+                self.last_t_s
+            ));
+        }
+        h
     }
 
     /// Frames that were decoded elsewhere (tests, other front ends).
@@ -416,6 +535,7 @@ impl Core {
         }
         self.detector.reset_stream();
         self.reset_decoder();
+        self.after_gap = self.fit.is_some();
         out
     }
 
@@ -448,6 +568,9 @@ impl Core {
         self.fit = None;
         self.fit_event = None;
         self.refused = None;
+        self.held.clear();
+        self.held_bad = 0;
+        self.held_good_run = 0;
         vec![Event::Status(Box::new(self.status()))]
     }
 
@@ -496,13 +619,160 @@ impl Core {
         }
     }
 
+    /// Poses held back as possibly another sensor's (see the module documentation).
+    pub fn held_poses(&self) -> Vec<Pose> {
+        self.held.iter().map(|(p, _)| *p).collect()
+    }
+
+    /// `Some` when `pose` is inconsistent with the current fit (module documentation).
+    fn inconsistent(&self, pose: &Pose) -> Option<fit::Consistency> {
+        if !self.cfg.poses.detect_swap {
+            return None;
+        }
+        let f = self.fit.as_ref()?;
+        let c = fit::consistency(f, pose)?;
+        (c.residual.abs() > SWAP_Z * c.sigma && c.residual.abs() > SWAP_MIN_REL * f.g).then_some(c)
+    }
+
     fn on_pose(&mut self, pose: Pose, out: &mut Vec<Event>) {
+        let bad = self.inconsistent(&pose);
+        if self.held.is_empty() && bad.is_none() {
+            self.after_gap = false;
+            self.accept_pose(pose, out);
+            return;
+        }
+        self.held.push((pose, bad));
+        let reason = match bad {
+            Some(c) => {
+                self.held_bad += 1;
+                self.held_good_run = 0;
+                format!(
+                    "inconsistent with the current calibration: |a|−g {:+.3e} ({:.0} σ); held \
+                     until the next poses tell a knock from another sensor",
+                    c.residual,
+                    c.z().abs()
+                )
+            }
+            None => {
+                self.held_good_run += 1;
+                format!(
+                    "consistent, held behind {} inconsistent pose(s)",
+                    self.held_bad
+                )
+            }
+        };
+        let need = if self.after_gap {
+            SWAP_RUN_AFTER_GAP
+        } else {
+            SWAP_RUN
+        };
+        if self.held_bad >= need {
+            self.device_changed(out);
+        } else if self.held_good_run >= RELEASE_RUN {
+            // A knock or a bad hold, not another sensor: the consistent poses join, the
+            // inconsistent ones are dropped with the reason.
+            self.after_gap = false;
+            self.held_bad = 0;
+            self.held_good_run = 0;
+            for (p, bad) in std::mem::take(&mut self.held) {
+                match bad {
+                    None => self.accept_pose(p, out),
+                    Some(c) => out.push(Event::Pose(PoseEvent {
+                        action: PoseAction::Discarded,
+                        t_s: p.t_end_s,
+                        index: None,
+                        pose: Some(p),
+                        dir: None,
+                        dir_name: None,
+                        angle_deg: None,
+                        reason: Some(format!(
+                            "inconsistent with the calibration (|a|−g {:+.3e}, {:.0} σ) while \
+                             the poses after it agree: a knock or a bad hold",
+                            c.residual,
+                            c.z().abs()
+                        )),
+                        poses: self.set.len(),
+                    })),
+                }
+            }
+        } else {
+            let d = self.directions()(pose.mean);
+            out.push(Event::Pose(PoseEvent {
+                action: PoseAction::Held,
+                t_s: pose.t_end_s,
+                index: None,
+                pose: Some(pose),
+                dir: Some(d),
+                dir_name: Some(describe_direction(d)),
+                angle_deg: None,
+                reason: Some(reason),
+                poses: self.set.len(),
+            }));
+        }
+    }
+
+    /// The held poses are another sensor's: close this calibration, start the next with them.
+    fn device_changed(&mut self, out: &mut Vec<Event>) {
+        let held = std::mem::take(&mut self.held);
+        self.held_bad = 0;
+        let bad: Vec<fit::Consistency> = held.iter().filter_map(|(_, c)| *c).collect();
+        let g = self.cfg.fit.g;
+        let list = |f: &dyn Fn(&fit::Consistency) -> String| {
+            bad.iter().map(f).collect::<Vec<_>>().join(", ")
+        };
+        let reason = format!(
+            "{} of {} new poses inconsistent with the calibration of the previous {} beyond \
+             noise and misfit (|a|−g {} % of g; {} σ){}",
+            bad.len(),
+            held.len(),
+            self.set.len(),
+            list(&|c| format!("{:+.2}", 100.0 * c.residual / g)),
+            list(&|c| format!("{:.0}", c.z().abs())),
+            if self.after_gap {
+                ", after a disconnect"
+            } else {
+                ", without a disconnect"
+            }
+        );
+        out.push(Event::DeviceChanged {
+            t_s: self.last_t_s,
+            from: String::new(),
+            to: String::new(),
+            reason,
+            previous_poses: self.set.len(),
+        });
+        self.set = PoseSet::new(self.cfg.poses.clone());
+        self.fit = None;
+        self.fit_event = None;
+        self.refused = None;
+        self.held_good_run = 0;
+        self.after_gap = false;
+        for (p, _) in held {
+            self.accept_pose(p, out);
+        }
+    }
+
+    fn accept_pose(&mut self, pose: Pose, out: &mut Vec<Event>) {
         let params = self.current_params().copied();
         let dir_fn = fit::direction_with(params.as_ref());
         let d = dir_fn(pose.mean);
         let offer = self.set.offer(pose, &dir_fn);
         let (action, index, angle_deg, reason) = match offer {
-            Offer::Added { index } => (PoseAction::Added, Some(index), None, None),
+            Offer::Added { index, evicted } => (
+                PoseAction::Added,
+                Some(index),
+                None,
+                evicted.map(|e| {
+                    format!(
+                        "the set holds max_poses = {}: pose {} made room ({:.2}° from pose {}; \
+                         the less well measured, or the older)",
+                        self.cfg.poses.max_poses,
+                        e.index + 1,
+                        e.angle_deg,
+                        e.near + 1
+                    )
+                }),
+            ),
             Offer::Merged {
                 index,
                 angle_deg,
@@ -536,7 +806,47 @@ impl Core {
             poses: self.set.len(),
         }));
         if action != PoseAction::Discarded {
+            self.check_temperature(out);
             self.refit(out);
+        }
+    }
+
+    /// Temperature over the poses of the set that carry one.
+    pub fn temperature(&self) -> Option<crate::params_doc::TemperatureC> {
+        let ts: Vec<f64> = self.set.poses().iter().filter_map(|p| p.temp_c).collect();
+        if ts.is_empty() {
+            return None;
+        }
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for &t in &ts {
+            lo = lo.min(t);
+            hi = hi.max(t);
+        }
+        Some(crate::params_doc::TemperatureC {
+            mean: ts.iter().sum::<f64>() / ts.len() as f64,
+            min: lo,
+            max: hi,
+        })
+    }
+
+    /// One warning when the set's temperatures first span more than `max_temp_span_c`.
+    fn check_temperature(&mut self, out: &mut Vec<Event>) {
+        let Some(t) = self.temperature() else { return };
+        let span = t.max - t.min;
+        if span > self.cfg.max_temp_span_c && !self.temp_warned {
+            self.temp_warned = true;
+            out.push(Event::Warning {
+                t_s: self.last_t_s,
+                what: "temperature_span".into(),
+                reason: format!(
+                    "the poses span {span:.1} °C ({:.1} to {:.1} °C), more than \
+                     max_temp_span_c = {} °C: the calibration mixes temperatures (the model has \
+                     no temperature term); calibrate at a steady temperature",
+                    t.min, t.max, self.cfg.max_temp_span_c
+                ),
+            });
+        } else if span <= self.cfg.max_temp_span_c {
+            self.temp_warned = false;
         }
     }
 
@@ -621,6 +931,7 @@ impl Core {
         };
         let mut params = f.to_doc(&self.cfg.g_source);
         params.state = Some(state.doc_state());
+        params.temperature_c = self.temperature();
         params.verdict = self.cfg.accept.as_ref().map(|a| a.verdict(&params));
         FitEvent {
             t_s: self.last_t_s,
@@ -721,6 +1032,8 @@ impl Core {
             rejected_frames: self.detector.frame_rejects(),
             discarded_holds: self.discarded,
             refused: self.refused.clone(),
+            held_poses: self.held.len(),
+            hints: self.hints(),
             connection: None,
         }
     }

@@ -654,7 +654,8 @@ fn reliab_wrong_format_and_frozen_clock_are_named_in_status_and_log() {
         .output()
         .expect("simulate");
     assert!(o.status.success());
-    dev.write(&std::fs::read(&wit).expect("bytes")[..20_000]);
+    let bytes = std::fs::read(&wit).expect("bytes");
+    dev.write(&bytes[..bytes.len().min(20_000)]);
     let s = c.wait("a status with the format hint", T, |v| {
         is_event(v, "status")
             && v["hints"].as_array().is_some_and(|h| {

@@ -21,12 +21,15 @@ fuzz_target!(|data: &[u8]| {
     let back = StateFile::parse(&s.to_json(), "state.json", "stdin", &format)
         .expect("own state file reads back");
     assert_eq!(back, s);
-    let cfg = CoreConfig {
+    let mut cfg = CoreConfig {
         format: s.format.clone(),
         ..CoreConfig::default()
     };
+    // A small cap: a resume beyond it is thinned by the eviction rule, never kept whole.
+    cfg.poses.max_poses = 24;
     let mut poses = s.poses;
-    poses.truncate(64);
+    poses.truncate(256);
     let core = Core::with_poses(cfg, poses);
+    assert!(core.poses().len() <= 24);
     let _ = core.status();
 });

@@ -1,24 +1,30 @@
-//! A one-page HTML report of a calibration: where the poses were, how much the calibration
-//! helped, how well it predicts poses it did not see, and the parameters with their σ.
+//! A one-page HTML report of a calibration — or of a log that could not be calibrated: the
+//! verdict first, then the parameters in raw and physical units, every pose, the stream with
+//! its holds, where the poses were, how much the calibration helped and how well it predicts
+//! poses it did not see.
 //!
-//! The page is self-contained (inline SVG, inline CSS, no scripts, no external assets) so it
-//! can be mailed, attached to an issue or opened on a lab machine without network. The plots
-//! are SVG from `plotters` without a font backend: text is emitted as `<text>` and the browser
-//! lays it out, so no font files are needed at build or run time.
+//! Every figure on the page is computed by the core (`magnitude`, `poses` coverage and
+//! direction names, `timeline`, the fit and its event); this module only lays them out. The
+//! page is self-contained (inline SVG, inline CSS, no scripts, no external assets) so it can be
+//! mailed or opened on a lab machine without network. The plots are SVG from `plotters`
+//! without a font backend: text is emitted as `<text>` and the browser lays it out.
 
 use std::fmt::Write as _;
-use std::io;
+use std::io::{self, Read};
 use std::path::{Path, PathBuf};
 
-use nalgebra::Vector3;
 use plotters::prelude::*;
 
-use crate::decode::DecodeStats;
+use crate::decode::{DecodeStats, FormatSpec};
 use crate::fit::FitResult;
-use crate::model::Params;
+use crate::magnitude::{self, ErrorStats};
+use crate::model::{Params, STANDARD_GRAVITY};
+use crate::pipeline::{CalState, FitEvent, TimeWindow};
 use crate::pose::Pose;
+use crate::poses::{describe_direction, Coverage, PoseSet, PoseSetConfig};
+use crate::timeline::{Hold, HoldOutcome, MagnitudeTrace, TracePoint};
 
-/// Context the fit itself does not know.
+/// Context the core does not know.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ReportInfo {
     /// Page heading; "accelcal calibration report" when empty.
@@ -29,132 +35,113 @@ pub struct ReportInfo {
     pub format: String,
     /// Where `g` came from.
     pub g_source: String,
+    /// The decoder's counters.
     pub stats: Option<DecodeStats>,
     /// Program and version, e.g. "accelcal 0.1.0".
     pub generated_by: String,
 }
 
-/// A pose counts as covering a reference direction within this angle: about half the 54.7°
-/// between a face and a corner direction, so neighbouring references are not covered by one
-/// pose.
-pub const COVER_DEG: f64 = 25.0;
+/// How the run ended.
+#[derive(Debug, Clone, Copy)]
+pub enum Outcome<'a> {
+    /// A calibration was published.
+    Fitted {
+        /// The fit.
+        fit: &'a FitResult,
+        /// The event that published it (state, unmet targets, acceptance verdict).
+        event: &'a FitEvent,
+    },
+    /// No calibration: why, in the core's words.
+    Refused {
+        /// The refusal.
+        reason: &'a str,
+    },
+}
+
+/// Everything the page shows, as the core computed it.
+#[derive(Debug, Clone, Copy)]
+pub struct ReportData<'a> {
+    /// Fitted or refused.
+    pub outcome: Outcome<'a>,
+    /// The pose set (`fit.used` and `fit.rejected` index into it).
+    pub poses: &'a [Pose],
+    /// The pose set's angles (coverage).
+    pub pose_cfg: &'a PoseSetConfig,
+    /// Every hold of the stream and what became of it.
+    pub holds: &'a [Hold],
+    /// `|raw|` over the stream.
+    pub trace: &'a [TracePoint],
+}
 
 /// Writes `dir/index.html` (creating `dir`) and returns its path.
-///
-/// `poses` must be the slice that was passed to [`crate::fit::fit`]: `fit.used` and
-/// `fit.rejected` index into it, and rejected poses are drawn as red crosses.
-pub fn write_report(
-    dir: &Path,
-    fit: &FitResult,
-    poses: &[Pose],
-    info: &ReportInfo,
-) -> io::Result<PathBuf> {
+pub fn write_report(dir: &Path, data: &ReportData, info: &ReportInfo) -> io::Result<PathBuf> {
     std::fs::create_dir_all(dir)?;
-    let html = render_report(fit, poses, info)?;
+    let html = render_report(data, info)?;
     let path = dir.join("index.html");
     std::fs::write(&path, html)?;
     Ok(path)
+}
+
+/// `|raw|` of the files as the core's decoder reads them (a second pass, so `fit` keeps its
+/// constant memory without `--report`), within the time window.
+pub fn trace_files(
+    files: &[PathBuf],
+    spec: &FormatSpec,
+    window: TimeWindow,
+) -> io::Result<MagnitudeTrace> {
+    let mut trace = MagnitudeTrace::new(600);
+    let mut buf = vec![0u8; 64 * 1024];
+    let mut frames = Vec::new();
+    let keep = |t: f64| window.from_s.is_none_or(|f| t >= f) && window.to_s.is_none_or(|e| t <= e);
+    for path in files {
+        let mut dec = crate::decode::decoder_for(spec);
+        let mut f = std::fs::File::open(path)?;
+        loop {
+            let n = f.read(&mut buf)?;
+            frames.clear();
+            if n == 0 {
+                dec.finish(&mut frames);
+            } else {
+                dec.feed(&buf[..n], &mut frames);
+            }
+            frames
+                .iter()
+                .filter(|fr| keep(fr.t_s))
+                .for_each(|fr| trace.push(fr));
+            if n == 0 {
+                break;
+            }
+        }
+    }
+    Ok(trace)
 }
 
 fn plot_err<E: std::fmt::Display>(e: E) -> io::Error {
     io::Error::other(format!("plot: {e}"))
 }
 
-/// The 26 directions of a cube seen from its centre: 6 faces, 12 edges, 8 corners.
-pub fn reference_directions() -> Vec<([f64; 3], String)> {
-    let mut v = Vec::with_capacity(26);
-    for x in -1i32..=1 {
-        for y in -1i32..=1 {
-            for z in -1i32..=1 {
-                let nz = (x != 0) as u8 + (y != 0) as u8 + (z != 0) as u8;
-                if nz == 0 {
-                    continue;
-                }
-                let d = Vector3::new(x as f64, y as f64, z as f64).normalize();
-                let mut name = String::new();
-                for (c, ax) in [(x, 'X'), (y, 'Y'), (z, 'Z')] {
-                    match c {
-                        1 => {
-                            name.push('+');
-                            name.push(ax);
-                        }
-                        -1 => {
-                            name.push('−');
-                            name.push(ax);
-                        }
-                        _ => {}
-                    }
-                }
-                v.push(([d[0], d[1], d[2]], name));
-            }
+/// Percent of g, the CLI's style: `0.0124 %`.
+fn pct(rel: f64) -> String {
+    if rel.is_finite() {
+        format!("{:.4} %", 100.0 * rel)
+    } else {
+        "not computed".into()
+    }
+}
+
+fn esc(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => o.push_str("&amp;"),
+            '<' => o.push_str("&lt;"),
+            '>' => o.push_str("&gt;"),
+            '"' => o.push_str("&quot;"),
+            '\'' => o.push_str("&#39;"),
+            _ => o.push(c),
         }
     }
-    v
-}
-
-/// The up-direction of each pose under the fitted calibration.
-fn pose_directions(p: &Params, poses: &[Pose]) -> Vec<[f64; 3]> {
-    let Ok(cal) = p.calibration() else {
-        return poses
-            .iter()
-            .map(|q| crate::fit::nominal_direction(q.mean))
-            .collect();
-    };
-    poses
-        .iter()
-        .map(|q| {
-            let a = Vector3::from(cal.apply(q.mean));
-            let n = a.norm();
-            if n > 0.0 && n.is_finite() {
-                [a[0] / n, a[1] / n, a[2] / n]
-            } else {
-                [0.0; 3]
-            }
-        })
-        .collect()
-}
-
-/// Which reference directions have a pose within [`COVER_DEG`].
-pub fn coverage(dirs: &[[f64; 3]]) -> Vec<([f64; 3], String, bool)> {
-    let lim = COVER_DEG.to_radians().cos();
-    reference_directions()
-        .into_iter()
-        .map(|(r, name)| {
-            let hit = dirs
-                .iter()
-                .any(|d| d[0] * r[0] + d[1] * r[1] + d[2] * r[2] >= lim);
-            (r, name, hit)
-        })
-        .collect()
-}
-
-/// `|a| − g` per pose "before calibration": the raw vector with only a nominal offset removed
-/// (mid-scale 32768 when every reading looks like an unsigned 16-bit count, else 0) and one
-/// common scale that makes the median pose read `g`. That is what a user gets from the
-/// datasheet sensitivity, up to its tolerance — errors a calibration is meant to remove —
-/// without pretending to know the sensor's unit.
-pub fn before_residuals(poses: &[Pose], g: f64) -> Vec<f64> {
-    let unsigned = !poses.is_empty()
-        && poses
-            .iter()
-            .all(|p| p.mean.iter().all(|v| (8192.0..57344.0).contains(v)));
-    let off = if unsigned { 32768.0 } else { 0.0 };
-    let norms: Vec<f64> = poses
-        .iter()
-        .map(|p| (Vector3::from(p.mean) - Vector3::from_element(off)).norm())
-        .collect();
-    let mut sorted: Vec<f64> = norms.iter().copied().filter(|v| v.is_finite()).collect();
-    sorted.sort_by(f64::total_cmp);
-    let med = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
-    norms.iter().map(|n| n * g / med - g).collect()
-}
-
-/// `|a| − g` per pose after calibration (every pose offered, rejected ones included).
-pub fn after_residuals(p: &Params, poses: &[Pose], g: f64) -> Vec<f64> {
-    match p.calibration() {
-        Ok(c) => poses.iter().map(|q| c.magnitude(q.mean) - g).collect(),
-        Err(_) => vec![f64::NAN; poses.len()],
-    }
+    o
 }
 
 /// Equal-area projection of one hemisphere (centred on +z or −z), radius √2 at the rim.
@@ -164,22 +151,30 @@ fn lambert(d: [f64; 3], upper: bool) -> (f64, f64) {
     (d[0] * k, d[1] * k)
 }
 
-fn sphere_svg(dirs: &[[f64; 3]], cov: &[([f64; 3], String, bool)]) -> io::Result<String> {
+const FONT: &str = "sans-serif";
+
+fn sphere_svg(dirs: &[[f64; 3]], cov: &Coverage) -> io::Result<String> {
+    let refs: Vec<([f64; 3], &str, bool)> = cov
+        .covered
+        .iter()
+        .map(|r| (r.dir, r.name.as_str(), true))
+        .chain(cov.missing.iter().map(|r| (r.dir, r.name.as_str(), false)))
+        .collect();
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (760, 400)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (900, 470)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
-        let (left, right) = root.split_horizontally(380);
+        let (left, right) = root.split_horizontally(450);
         for (area, upper) in [(left, true), (right, false)] {
             let title = if upper {
-                "upper hemisphere, z ≥ 0 (from +z)"
+                "upper half (z ≥ 0), seen from +Z"
             } else {
-                "lower hemisphere, z < 0 (through the sphere)"
+                "lower half (z < 0), seen through the sphere"
             };
             let mut chart = ChartBuilder::on(&area)
-                .caption(title, ("sans-serif", 15))
-                .margin(12)
-                .build_cartesian_2d(-1.55f64..1.55f64, -1.55f64..1.55f64)
+                .caption(title, (FONT, 18))
+                .margin(14)
+                .build_cartesian_2d(-1.6f64..1.6f64, -1.6f64..1.6f64)
                 .map_err(plot_err)?;
             let rim = (0..=120).map(|i| {
                 let a = i as f64 / 120.0 * std::f64::consts::TAU;
@@ -193,26 +188,23 @@ fn sphere_svg(dirs: &[[f64; 3]], cov: &[([f64; 3], String, bool)]) -> io::Result
                 .map_err(plot_err)?;
             let on_side = |d: &[f64; 3]| if upper { d[2] >= -1e-9 } else { d[2] < -1e-9 };
             chart
-                .draw_series(
-                    cov.iter()
-                        .filter(|(d, _, _)| on_side(d))
-                        .map(|(d, _, hit)| {
-                            let style = if *hit {
-                                GREEN.mix(0.8).filled()
-                            } else {
-                                RED.stroke_width(2)
-                            };
-                            Circle::new(lambert(*d, upper), 7, style)
-                        }),
-                )
+                .draw_series(refs.iter().filter(|r| on_side(&r.0)).map(|(d, _, hit)| {
+                    let style = if *hit {
+                        RGBColor(40, 160, 60).mix(0.85).filled()
+                    } else {
+                        RED.stroke_width(3)
+                    };
+                    Circle::new(lambert(*d, upper), 9, style)
+                }))
                 .map_err(plot_err)?;
+            // Faces carry their names ("+X up"); edges and corners are the circles between.
             chart
                 .draw_series(
-                    cov.iter()
-                        .filter(|(d, _, _)| on_side(d))
+                    refs.iter()
+                        .filter(|r| on_side(&r.0) && r.0.iter().filter(|c| **c != 0.0).count() == 1)
                         .map(|(d, name, _)| {
                             let (x, y) = lambert(*d, upper);
-                            Text::new(name.clone(), (x + 0.06, y + 0.06), ("sans-serif", 10))
+                            Text::new(name.to_string(), (x + 0.09, y + 0.12), (FONT, 17))
                         }),
                 )
                 .map_err(plot_err)?;
@@ -220,7 +212,7 @@ fn sphere_svg(dirs: &[[f64; 3]], cov: &[([f64; 3], String, bool)]) -> io::Result
                 .draw_series(
                     dirs.iter()
                         .filter(|d| on_side(d))
-                        .map(|d| Cross::new(lambert(*d, upper), 5, BLUE.stroke_width(2))),
+                        .map(|d| Cross::new(lambert(*d, upper), 6, BLUE.stroke_width(2))),
                 )
                 .map_err(plot_err)?;
         }
@@ -241,6 +233,101 @@ fn y_range(vals: &[f64]) -> (f64, f64) {
     (lo - 0.1 * span, hi + 0.1 * span)
 }
 
+fn hold_colour(o: HoldOutcome) -> RGBColor {
+    match o {
+        HoldOutcome::Added => RGBColor(40, 160, 60),
+        HoldOutcome::Merged => RGBColor(40, 110, 220),
+        HoldOutcome::Discarded => RGBColor(220, 40, 40),
+    }
+}
+
+/// `|raw|` over time, the holds shaded by what became of them.
+fn timeline_svg(trace: &[TracePoint], holds: &[Hold]) -> io::Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 330)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let ts = trace
+            .iter()
+            .map(|p| p.t_s)
+            .chain(holds.iter().flat_map(|h| [h.start_s, h.end_s]));
+        let (t0, t1) = ts.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| {
+            (a.min(t), b.max(t))
+        });
+        let (t0, t1) = if t0.is_finite() && t1 > t0 {
+            (t0, t1)
+        } else {
+            (0.0, 1.0)
+        };
+        let vals: Vec<f64> = trace.iter().flat_map(|p| [p.min, p.max]).collect();
+        let (lo, hi) = y_range(&vals);
+        // Decimals enough to tell the axis labels apart, and no more.
+        let decimals = (2.0 - (hi - lo).log10().floor()).clamp(0.0, 6.0) as usize;
+        // A hold shorter than a pixel or two (a discarded flicker) still shows as a bar.
+        let min_w = (t1 - t0) / 400.0;
+        let mut chart = ChartBuilder::on(&root)
+            .caption("|raw| over the stream, holds shaded", (FONT, 18))
+            .margin(12)
+            .x_label_area_size(45)
+            .y_label_area_size(95)
+            .build_cartesian_2d(t0..t1, lo..hi)
+            .map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .x_desc("stream time (s)")
+            .y_desc("|raw| (raw units)")
+            .label_style((FONT, 15))
+            .axis_desc_style((FONT, 16))
+            .y_label_formatter(&|v| format!("{v:.decimals$}"))
+            .draw()
+            .map_err(plot_err)?;
+        for o in [
+            HoldOutcome::Added,
+            HoldOutcome::Merged,
+            HoldOutcome::Discarded,
+        ] {
+            let c = hold_colour(o);
+            chart
+                .draw_series(holds.iter().filter(|h| h.outcome == o).map(|h| {
+                    let alpha = if o == HoldOutcome::Discarded {
+                        0.6
+                    } else {
+                        0.25
+                    };
+                    let end = h.end_s.max(h.start_s + min_w);
+                    Rectangle::new([(h.start_s, lo), (end, hi)], c.mix(alpha).filled())
+                }))
+                .map_err(plot_err)?
+                .label(o.as_str())
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 6), (x + 16, y + 6)], c.mix(0.5).filled())
+                });
+        }
+        chart
+            .draw_series(LineSeries::new(
+                trace.iter().map(|p| (p.t_s, p.max)),
+                BLACK.stroke_width(1),
+            ))
+            .map_err(plot_err)?;
+        chart
+            .draw_series(LineSeries::new(
+                trace.iter().map(|p| (p.t_s, p.min)),
+                BLACK.stroke_width(1),
+            ))
+            .map_err(plot_err)?;
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font((FONT, 15))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(plot_err)?;
+        root.present().map_err(plot_err)?;
+    }
+    Ok(svg)
+}
+
 /// Points per pose index, one panel per series (before and after differ by orders of
 /// magnitude, so a shared axis would flatten "after" to a line).
 fn residual_panels_svg(
@@ -251,8 +338,8 @@ fn residual_panels_svg(
 ) -> io::Result<String> {
     let mut svg = String::new();
     {
-        let h = 230 * panels.len() as u32;
-        let root = SVGBackend::with_string(&mut svg, (760, h.max(230))).into_drawing_area();
+        let h = 260 * panels.len() as u32;
+        let root = SVGBackend::with_string(&mut svg, (900, h.max(260))).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
         let areas = root.split_evenly((panels.len().max(1), 1));
         for (area, (title, vals, colour)) in areas.iter().zip(panels) {
@@ -262,16 +349,18 @@ fn residual_panels_svg(
             all.push(0.0);
             let (lo, hi) = y_range(&all);
             let mut chart = ChartBuilder::on(area)
-                .caption(*title, ("sans-serif", 15))
+                .caption(*title, (FONT, 18))
                 .margin(10)
-                .x_label_area_size(30)
-                .y_label_area_size(70)
+                .x_label_area_size(40)
+                .y_label_area_size(90)
                 .build_cartesian_2d(-0.5f64..n - 0.5, lo..hi)
                 .map_err(plot_err)?;
             chart
                 .configure_mesh()
                 .x_desc("pose")
                 .y_desc(y_label)
+                .label_style((FONT, 15))
+                .axis_desc_style((FONT, 16))
                 .y_label_formatter(&|v| format!("{v:.2e}"))
                 .x_label_formatter(&|v| format!("{v:.0}"))
                 .draw()
@@ -303,21 +392,22 @@ fn residual_panels_svg(
                     finite
                         .clone()
                         .filter(|(i, _)| !rejected.contains(&(*i as usize)))
-                        .map(move |p| Circle::new(p, 4, c.filled())),
+                        .map(move |p| Circle::new(p, 5, c.filled())),
                 )
                 .map_err(plot_err)?;
             chart
                 .draw_series(
                     finite
                         .filter(|(i, _)| rejected.contains(&(*i as usize)))
-                        .map(|p| Cross::new(p, 6, RED.stroke_width(2))),
+                        .map(|p| Cross::new(p, 7, RED.stroke_width(2))),
                 )
                 .map_err(plot_err)?;
             if !hlines.is_empty() {
                 chart
                     .configure_series_labels()
                     .position(SeriesLabelPosition::UpperLeft)
-                    .background_style(WHITE.mix(0.8))
+                    .label_font((FONT, 15))
+                    .background_style(WHITE.mix(0.85))
                     .border_style(BLACK)
                     .draw()
                     .map_err(plot_err)?;
@@ -328,59 +418,258 @@ fn residual_panels_svg(
     Ok(svg)
 }
 
-fn esc(s: &str) -> String {
-    let mut o = String::with_capacity(s.len());
-    for c in s.chars() {
-        match c {
-            '&' => o.push_str("&amp;"),
-            '<' => o.push_str("&lt;"),
-            '>' => o.push_str("&gt;"),
-            '"' => o.push_str("&quot;"),
-            '\'' => o.push_str("&#39;"),
-            _ => o.push(c),
+/// The verdict line: its CSS class and text.
+fn verdict(data: &ReportData) -> (&'static str, String) {
+    match data.outcome {
+        Outcome::Refused { reason } => ("bad", format!("Refused: no calibration. {reason}")),
+        Outcome::Fitted { fit, event } => {
+            let mut parts = Vec::new();
+            let mut class = match event.state {
+                CalState::Converged => {
+                    parts.push(
+                        "Converged: every σ and the held-out error are within their targets"
+                            .to_string(),
+                    );
+                    "ok"
+                }
+                _ => {
+                    parts.push(format!(
+                        "Not converged: {} target(s) not met ({})",
+                        event.unmet.len(),
+                        event.unmet.join("; ")
+                    ));
+                    "warn"
+                }
+            };
+            match &event.params.verdict {
+                Some(v) if v.passed() => parts.push("acceptance: pass".into()),
+                Some(v) => {
+                    parts.push(format!("acceptance: FAIL ({})", v.describe()));
+                    class = "bad";
+                }
+                None => parts.push("acceptance: no limits given".into()),
+            }
+            if !fit.converged {
+                parts.push("the solver stopped at its iteration cap".into());
+            }
+            (class, parts.join(" · "))
         }
     }
-    o
+}
+
+/// A figure in m/s² with mg beside it.
+fn ms2_mg(v: f64, prec: usize) -> String {
+    format!("{v:.prec$e} m/s² ({:.3} mg)", v / STANDARD_GRAVITY * 1000.0)
+}
+
+fn parameters_html(h: &mut String, fit: &FitResult) {
+    let _ = writeln!(h, "<h2 id=\"parameters\">Parameters</h2>");
+    let _ = writeln!(
+        h,
+        "<p>a = M·(raw − s), M = E<sup>−T</sup>·diag(1/b). Raw values in the sensor's own units \
+         (offsets in raw units, scales in raw units per m/s²); the physical column gives the same \
+         figure in m/s², mg (1 mg = 9.80665e-3 m/s²) or degrees.</p>"
+    );
+    let _ = writeln!(
+        h,
+        "<table>\n<tr><th class=\"l\">parameter</th><th>raw value</th><th>raw 1σ</th>\
+         <th>physical</th><th>physical 1σ</th></tr>"
+    );
+    let p = fit.params.to_array();
+    for (k, name) in Params::NAMES.iter().enumerate() {
+        let (v, s, pv, ps) = match k {
+            0..=2 => {
+                let b = fit.params.scale[k];
+                (
+                    format!("{:.6e}", p[k]),
+                    format!("{:.2e}", fit.sigma[k]),
+                    ms2_mg(p[k] / b, 4),
+                    ms2_mg(fit.sigma[k] / b.abs(), 2),
+                )
+            }
+            3..=5 => (
+                format!("{:.6e}", p[k]),
+                format!("{:.2e}", fit.sigma[k]),
+                format!("{:.6e} raw per g", p[k] * STANDARD_GRAVITY),
+                format!("{:.1} ppm", 1e6 * fit.sigma[k] / p[k].abs()),
+            ),
+            _ => (
+                format!("{:.4}°", p[k].to_degrees()),
+                format!("{:.4}°", fit.sigma[k].to_degrees()),
+                format!("{:+.4}° from 90°", p[k].to_degrees() - 90.0),
+                format!("{:.1} σ from 90°", fit.skew_z[k - 6]),
+            ),
+        };
+        let _ = writeln!(
+            h,
+            "<tr><td class=\"l\">{name}</td><td>{v}</td><td>{s}</td><td>{pv}</td><td>{ps}</td></tr>"
+        );
+    }
+    let _ = writeln!(h, "</table>");
+    if let Ok(m) = fit.params.matrix() {
+        let _ = writeln!(
+            h,
+            "<table><tr><th class=\"l\" colspan=\"3\">M (m/s² per raw unit)</th></tr>"
+        );
+        for i in 0..3 {
+            let _ = writeln!(
+                h,
+                "<tr><td>{:.6e}</td><td>{:.6e}</td><td>{:.6e}</td></tr>",
+                m[(i, 0)],
+                m[(i, 1)],
+                m[(i, 2)]
+            );
+        }
+        let _ = writeln!(h, "</table>");
+    }
+    let g = fit.g;
+    let _ = writeln!(h, "<table>");
+    let q = |h: &mut String, k: &str, v: String| {
+        let _ = writeln!(h, "<tr><th class=\"l\">{}</th><td>{}</td></tr>", esc(k), v);
+    };
+    q(
+        h,
+        "RMS |a| − g (nine parameters)",
+        format!(
+            "{:.3e} m/s² ({} of g)",
+            fit.rms_residual,
+            pct(fit.rms_residual / g)
+        ),
+    );
+    q(
+        h,
+        "RMS |a| − g (six parameters, axes at 90°)",
+        format!(
+            "{:.3e} m/s² ({} of g)",
+            fit.six_param_rms_residual,
+            pct(fit.six_param_rms_residual / g)
+        ),
+    );
+    q(
+        h,
+        "largest |a| − g in sample",
+        format!("{} of g", pct(fit.max_relative_error)),
+    );
+    q(
+        h,
+        "held-out error, RMS / max",
+        format!("{} / {} of g", pct(fit.holdout.rms), pct(fit.holdout.max)),
+    );
+    q(h, "reduced χ²", format!("{:.3}", fit.reduced_chi2));
+    q(
+        h,
+        "skew significant (some |angle − 90°| > 3σ)",
+        if fit.skew_significant {
+            "yes: the nine-parameter model is needed".into()
+        } else {
+            "no: six parameters would do".into()
+        },
+    );
+    let _ = writeln!(h, "</table>");
+}
+
+fn poses_html(h: &mut String, data: &ReportData, dirs: &[[f64; 3]]) {
+    let fitted = match data.outcome {
+        Outcome::Fitted { fit, .. } => Some(fit),
+        Outcome::Refused { .. } => None,
+    };
+    let g = fitted.map_or(STANDARD_GRAVITY, |f| f.g);
+    let before = magnitude::before(data.poses, g);
+    let after = fitted.map(|f| magnitude::after(&f.params, data.poses, g));
+    let _ = writeln!(h, "<h2 id=\"poses\">Poses</h2>");
+    let _ = writeln!(
+        h,
+        "<p>Every pose of the set: its span of stream time, samples, the direction that pointed \
+         up ({}), and |a| − g before and after calibration.</p>",
+        if fitted.is_some() {
+            "under the calibration"
+        } else {
+            "nominal: no calibration"
+        }
+    );
+    let _ = writeln!(
+        h,
+        "<table id=\"pose-table\">\n<tr><th>#</th><th>time (s)</th><th>samples</th>\
+         <th class=\"l\">up</th><th>before (m/s²)</th><th>after (m/s²)</th><th>after (% of g)</th>\
+         <th class=\"l\">used</th></tr>"
+    );
+    for (i, p) in data.poses.iter().enumerate() {
+        let used = match fitted {
+            None => "—".to_string(),
+            Some(f) => match f.rejected.iter().find(|r| r.pose == i) {
+                Some(r) => format!("<span class=\"bad\">rejected: {}</span>", esc(&r.reason)),
+                None => "yes".into(),
+            },
+        };
+        let (a, ap) = match &after {
+            Some(v) => (format!("{:+.3e}", v[i]), pct(v[i] / g)),
+            None => ("—".into(), "—".into()),
+        };
+        let _ = writeln!(
+            h,
+            "<tr><td>{i}</td><td>{:.2}–{:.2}</td><td>{}</td><td class=\"l\">{}</td><td>{:+.3e}</td>\
+             <td>{a}</td><td>{ap}</td><td class=\"l\">{used}</td></tr>",
+            p.t_start_s,
+            p.t_end_s,
+            p.n,
+            esc(&describe_direction(dirs[i])),
+            before[i]
+        );
+    }
+    let _ = writeln!(h, "</table>");
+}
+
+fn holds_html(h: &mut String, data: &ReportData) -> io::Result<()> {
+    let count = |o| data.holds.iter().filter(|x| x.outcome == o).count();
+    let _ = writeln!(h, "<h2 id=\"timeline\">The stream and its holds</h2>");
+    let _ = writeln!(
+        h,
+        "<p>{} holds: {} kept as new poses (green), {} merged into a pose (blue), {} discarded \
+         (red). The line is the range of |raw| over the stream.</p>",
+        data.holds.len(),
+        count(HoldOutcome::Added),
+        count(HoldOutcome::Merged),
+        count(HoldOutcome::Discarded)
+    );
+    let svg = timeline_svg(data.trace, data.holds)?;
+    let _ = writeln!(h, "<div class=\"plot\" id=\"timeline-plot\">{svg}</div>");
+    let notable: Vec<&Hold> = data
+        .holds
+        .iter()
+        .filter(|x| x.outcome != HoldOutcome::Added)
+        .collect();
+    if !notable.is_empty() {
+        let _ = writeln!(
+            h,
+            "<table id=\"hold-table\"><tr><th>time (s)</th><th class=\"l\">outcome</th>\
+             <th class=\"l\">why</th></tr>"
+        );
+        for x in notable {
+            let _ = writeln!(
+                h,
+                "<tr><td>{:.2}–{:.2}</td><td class=\"l\">{}</td><td class=\"l\">{}</td></tr>",
+                x.start_s,
+                x.end_s,
+                x.outcome.as_str(),
+                esc(x.reason.as_deref().unwrap_or(""))
+            );
+        }
+        let _ = writeln!(h, "</table>");
+    }
+    Ok(())
 }
 
 /// The page as a string (what [`write_report`] writes).
-pub fn render_report(fit: &FitResult, poses: &[Pose], info: &ReportInfo) -> io::Result<String> {
-    let g = fit.g;
-    let dirs = pose_directions(&fit.params, poses);
-    let cov = coverage(&dirs);
-    let covered = cov.iter().filter(|c| c.2).count();
-    let before = before_residuals(poses, g);
-    let after = after_residuals(&fit.params, poses, g);
-    let rejected: Vec<usize> = fit.rejected.iter().map(|r| r.pose).collect();
-    let in_sample_rel: Vec<f64> = after.iter().map(|r| r.abs() / g).collect();
-
-    let sphere = sphere_svg(&dirs, &cov)?;
-    let resid = residual_panels_svg(
-        &[
-            (
-                "before: nominal offset, common scale (median pose = g)",
-                &before,
-                RGBColor(230, 120, 20),
-            ),
-            ("after: the nine-parameter calibration", &after, BLUE),
-        ],
-        &rejected,
-        &[],
-        "|a| − g  (m/s²)",
-    )?;
-    let held = residual_panels_svg(
-        &[(
-            "in-sample |(|a| − g)| / g per pose, with the k-fold held-out error",
-            &in_sample_rel,
-            BLUE,
-        )],
-        &rejected,
-        &[
-            (fit.holdout.rms, "held-out RMS", RGBColor(0, 150, 0)),
-            (fit.holdout.max, "held-out max", RGBColor(200, 0, 160)),
-        ],
-        "relative error",
-    )?;
+pub fn render_report(data: &ReportData, info: &ReportInfo) -> io::Result<String> {
+    let (fit, event) = match data.outcome {
+        Outcome::Fitted { fit, event } => (Some(fit), Some(event)),
+        Outcome::Refused { .. } => (None, None),
+    };
+    let g = fit.map_or(STANDARD_GRAVITY, |f| f.g);
+    let dir_of = crate::fit::direction_with(fit.map(|f| &f.params));
+    let dirs: Vec<[f64; 3]> = data.poses.iter().map(|p| dir_of(p.mean)).collect();
+    let cov =
+        PoseSet::from_poses_with(data.pose_cfg.clone(), data.poses.to_vec()).coverage(&dir_of);
 
     let title = if info.title.is_empty() {
         "accelcal calibration report".to_string()
@@ -391,13 +680,34 @@ pub fn render_report(fit: &FitResult, poses: &[Pose], info: &ReportInfo) -> io::
     let _ = write!(
         h,
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>{}</title>\n\
-         <style>body{{font-family:sans-serif;max-width:800px;margin:2em auto;color:#222}}\
+         <style>body{{font-family:sans-serif;font-size:16px;max-width:920px;margin:2em auto;color:#222}}\
          table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}}\
-         th{{background:#eee}}td.l,th.l{{text-align:left}}.bad{{color:#b00}}.ok{{color:#070}}</style>\n</head>\n<body>\n",
+         th{{background:#eee}}td.l,th.l{{text-align:left}}.bad{{color:#b00}}.ok{{color:#070}}\
+         .verdict{{font-size:1.25em;font-weight:bold;padding:.6em 1em;border-radius:6px;margin:1em 0}}\
+         .verdict.ok{{background:#e3f6e3;color:#075e07}}.verdict.warn{{background:#fff4d6;color:#7a5200}}\
+         .verdict.bad{{background:#fde2e2;color:#9b0000}}.note{{color:#7a5200}}</style>\n</head>\n<body>\n",
         esc(&title)
     );
     let _ = writeln!(h, "<h1>{}</h1>", esc(&title));
-    let _ = writeln!(h, "<table>");
+    let (class, text) = verdict(data);
+    let _ = writeln!(
+        h,
+        "<p class=\"verdict {class}\" id=\"verdict\">{}</p>",
+        esc(&text)
+    );
+    if let Some(f) = fit {
+        if f.used.len() < 15 {
+            let _ = writeln!(
+                h,
+                "<p class=\"note\" id=\"barely\">only {} poses for 9 parameters ({} degree(s) of freedom): \
+                 barely enough; the skew angles are weakly constrained</p>",
+                f.used.len(),
+                f.used.len().saturating_sub(9)
+            );
+        }
+    }
+
+    let _ = writeln!(h, "<table id=\"summary\">");
     let row = |h: &mut String, k: &str, v: &str| {
         let _ = writeln!(
             h,
@@ -413,16 +723,16 @@ pub fn render_report(fit: &FitResult, poses: &[Pose], info: &ReportInfo) -> io::
         row(&mut h, "format", &info.format);
     }
     row(&mut h, "g", &format!("{g} m/s² ({})", info.g_source));
-    row(
-        &mut h,
-        "poses",
-        &format!(
-            "{} used, {} rejected, {} offered",
-            fit.used.len(),
-            fit.rejected.len(),
-            poses.len()
+    let poses = match fit {
+        Some(f) => format!(
+            "{} used, {} rejected, {} in the set",
+            f.used.len(),
+            f.rejected.len(),
+            data.poses.len()
         ),
-    );
+        None => format!("{} in the set", data.poses.len()),
+    };
+    row(&mut h, "poses", &poses);
     if let Some(s) = &info.stats {
         row(
             &mut h,
@@ -439,123 +749,110 @@ pub fn render_report(fit: &FitResult, poses: &[Pose], info: &ReportInfo) -> io::
     }
     let _ = writeln!(h, "</table>");
 
-    // (d) parameters.
-    let _ = writeln!(h, "<h2>Parameters</h2>");
-    let _ = writeln!(h, "<p>a = M·(raw − s), M = E<sup>−T</sup>·diag(1/b). Offsets in raw units, scales in raw units per m/s², angles between the sensing axes.</p>");
-    let _ = writeln!(h, "<table>\n<tr><th class=\"l\">parameter</th><th>value</th><th>1σ</th><th>|angle − 90°| / σ</th></tr>");
-    let p = fit.params.to_array();
-    for (k, name) in Params::NAMES.iter().enumerate() {
-        let (v, s, z) = if k >= 6 {
-            (
-                format!("{:.4}°", p[k].to_degrees()),
-                format!("{:.4}°", fit.sigma[k].to_degrees()),
-                format!("{:.1}", fit.skew_z[k - 6]),
-            )
-        } else {
-            (
-                format!("{:.6e}", p[k]),
-                format!("{:.2e}", fit.sigma[k]),
-                String::new(),
-            )
-        };
-        let _ = writeln!(
-            h,
-            "<tr><td class=\"l\">{name}</td><td>{v}</td><td>{s}</td><td>{z}</td></tr>"
-        );
+    if let Some(f) = fit {
+        parameters_html(&mut h, f);
     }
-    let _ = writeln!(h, "</table>");
-    let m = fit.params.matrix().ok();
-    if let Some(m) = m {
-        let _ = writeln!(
-            h,
-            "<table><tr><th class=\"l\" colspan=\"3\">M (m/s² per raw unit)</th></tr>"
-        );
-        for i in 0..3 {
+    poses_html(&mut h, data, &dirs);
+    holds_html(&mut h, data)?;
+
+    // Coverage.
+    let covered = cov.covered.len();
+    let total = covered + cov.missing.len();
+    let _ = writeln!(h, "<h2 id=\"coverage\">Pose directions</h2>");
+    let _ = writeln!(
+        h,
+        "<p>Lambert equal-area projection of the up-direction of each pose (blue ×). Circles: the \
+         {total} reference directions (faces, labelled; edges and corners between them); filled \
+         green = a pose within {}°, red ring = none. {covered} of {total} covered.</p>",
+        data.pose_cfg.cover_deg
+    );
+    if !cov.missing.is_empty() {
+        let names: Vec<&str> = cov.missing.iter().map(|m| m.name.as_str()).collect();
+        if event.is_some_and(|e| e.state == CalState::Converged) {
             let _ = writeln!(
                 h,
-                "<tr><td>{:.6e}</td><td>{:.6e}</td><td>{:.6e}</td></tr>",
-                m[(i, 0)],
-                m[(i, 1)],
-                m[(i, 2)]
+                "<p class=\"ok\" id=\"missing\">The other {} are not needed: every target is met.</p>",
+                names.len()
+            );
+        } else {
+            let _ = writeln!(
+                h,
+                "<p class=\"bad\" id=\"missing\">A pose would help at: {}.</p>",
+                esc(&names.join("; "))
             );
         }
-        let _ = writeln!(h, "</table>");
     }
-    let _ = writeln!(h, "<table>");
-    let q = |h: &mut String, k: &str, v: String| {
-        let _ = writeln!(h, "<tr><th class=\"l\">{}</th><td>{}</td></tr>", esc(k), v);
-    };
-    q(
-        &mut h,
-        "RMS |a| − g (nine parameters)",
-        format!("{:.3e} m/s²", fit.rms_residual),
-    );
-    q(
-        &mut h,
-        "RMS |a| − g (six parameters, axes at 90°)",
-        format!("{:.3e} m/s²", fit.six_param_rms_residual),
-    );
-    q(
-        &mut h,
-        "max relative error (in sample)",
-        format!("{:.3e}", fit.max_relative_error),
-    );
-    q(
-        &mut h,
-        "held-out relative error, RMS / max",
-        format!("{:.3e} / {:.3e}", fit.holdout.rms, fit.holdout.max),
-    );
-    q(&mut h, "reduced χ²", format!("{:.3}", fit.reduced_chi2));
-    q(
-        &mut h,
-        "skew significant (some |angle − 90°| > 3σ)",
-        if fit.skew_significant {
-            "<span class=\"bad\">yes: the nine-parameter model is needed</span>".into()
-        } else {
-            "<span class=\"ok\">no: six parameters would do</span>".into()
-        },
-    );
-    let _ = writeln!(h, "</table>");
-    if !fit.rejected.is_empty() {
-        let _ = writeln!(h, "<h3>Rejected poses</h3><ul>");
-        for r in &fit.rejected {
-            let _ = writeln!(h, "<li>pose {}: {}</li>", r.pose, esc(&r.reason));
-        }
-        let _ = writeln!(h, "</ul>");
-    }
-
-    // (a) coverage.
-    let _ = writeln!(h, "<h2>Pose directions</h2>");
-    let _ = writeln!(
-        h,
-        "<p>Lambert azimuthal equal-area projection of the up-direction of each pose (blue ×) under the calibration. \
-         Circles: the 26 directions of a cube (faces, edges, corners); filled green = a pose within {COVER_DEG}°, \
-         red ring = missing. {covered} of 26 covered.</p>"
-    );
-    let missing: Vec<&str> = cov.iter().filter(|c| !c.2).map(|c| c.1.as_str()).collect();
-    if !missing.is_empty() {
-        let _ = writeln!(h, "<p>Missing: {}</p>", esc(&missing.join(", ")));
-    }
+    let sphere = sphere_svg(&dirs, &cov)?;
     let _ = writeln!(h, "<div class=\"plot\" id=\"sphere\">{sphere}</div>");
 
-    // (b) before/after.
-    let _ = writeln!(h, "<h2>|a| − g per pose, before and after</h2>");
-    let _ = writeln!(
-        h,
-        "<p>“Before” removes only a nominal offset (mid-scale for unsigned counts, else zero) and scales all poses \
-         by one factor so that the median pose reads g: the datasheet view. Red × = rejected pose.</p>"
-    );
-    let _ = writeln!(h, "<div class=\"plot\" id=\"residuals\">{resid}</div>");
+    if let Some(f) = fit {
+        let rejected: Vec<usize> = f.rejected.iter().map(|r| r.pose).collect();
+        let before = magnitude::before(data.poses, g);
+        let after = magnitude::after(&f.params, data.poses, g);
+        let (b, a) = (ErrorStats::of(&before), ErrorStats::of(&after));
+        let _ = writeln!(
+            h,
+            "<h2 id=\"before-after\">|a| − g per pose, before and after</h2>"
+        );
+        if let (Some(b), Some(a)) = (b, a) {
+            let _ = writeln!(
+                h,
+                "<p>RMS before {:.3e} m/s² ({} of g), after {:.3e} m/s² ({} of g). “Before” \
+                 removes only the nominal zero (mid-scale for unsigned counts, else zero) and \
+                 scales all poses by one factor so that their mean reads g: the datasheet view. \
+                 Red × = rejected pose.</p>",
+                b.rms,
+                pct(b.rms / g),
+                a.rms,
+                pct(a.rms / g)
+            );
+        }
+        let resid = residual_panels_svg(
+            &[
+                (
+                    "before: nominal zero, one common scale",
+                    &before,
+                    RGBColor(230, 120, 20),
+                ),
+                ("after: the nine-parameter calibration", &after, BLUE),
+            ],
+            &rejected,
+            &[],
+            "|a| − g (m/s²)",
+        )?;
+        let _ = writeln!(h, "<div class=\"plot\" id=\"residuals\">{resid}</div>");
 
-    // (c) held-out.
-    let _ = writeln!(h, "<h2>Held-out error</h2>");
-    let _ = writeln!(
-        h,
-        "<p>Each fold is fitted without some poses and checked on them; the lines are the RMS and maximum of \
-         those checks, the points the in-sample error of each pose. Held-out far above in-sample means the \
-         fit is following noise.</p>"
-    );
-    let _ = writeln!(h, "<div class=\"plot\" id=\"holdout\">{held}</div>");
+        let in_sample_pct: Vec<f64> = after.iter().map(|r| 100.0 * r.abs() / g).collect();
+        let held = residual_panels_svg(
+            &[(
+                "in sample, per pose, with the k-fold held-out error",
+                &in_sample_pct,
+                BLUE,
+            )],
+            &rejected,
+            &[
+                (100.0 * f.holdout.rms, "held-out RMS", RGBColor(0, 150, 0)),
+                (100.0 * f.holdout.max, "held-out max", RGBColor(200, 0, 160)),
+            ],
+            "| |a| − g | (% of g)",
+        )?;
+        let _ = writeln!(h, "<h2 id=\"held-out\">Held-out error</h2>");
+        let _ = writeln!(
+            h,
+            "<p>Each fold is fitted without some poses and checked on them: RMS {} and max {} of \
+             g. Held-out far above in-sample means the fit is following noise.</p>",
+            pct(f.holdout.rms),
+            pct(f.holdout.max)
+        );
+        let _ = writeln!(h, "<div class=\"plot\" id=\"holdout\">{held}</div>");
+        if !f.rejected.is_empty() {
+            let _ = writeln!(h, "<h3>Rejected poses</h3><ul>");
+            for r in &f.rejected {
+                let _ = writeln!(h, "<li>pose {}: {}</li>", r.pose, esc(&r.reason));
+            }
+            let _ = writeln!(h, "</ul>");
+        }
+    }
     let _ = writeln!(h, "</body>\n</html>");
     Ok(h)
 }
@@ -564,35 +861,60 @@ pub fn render_report(fit: &FitResult, poses: &[Pose], info: &ReportInfo) -> io::
 mod tests {
     use super::*;
     use crate::export::tests::synthetic;
+    use crate::pipeline::FitEvent;
 
-    #[test]
-    fn report_cube_has_26_distinct_directions() {
-        let r = reference_directions();
-        assert_eq!(r.len(), 26);
-        let names: std::collections::BTreeSet<&str> = r.iter().map(|x| x.1.as_str()).collect();
-        assert_eq!(names.len(), 26);
-        // The synthetic set holds exactly these directions.
-        let (f, poses, _) = synthetic();
-        let cov = coverage(&pose_directions(&f.params, &poses));
-        assert!(cov.iter().all(|c| c.2));
-        let cov = coverage(&pose_directions(&f.params, &poses[..9]));
-        assert!(cov.iter().any(|c| !c.2));
+    fn event_for(f: &FitResult, state: CalState, unmet: Vec<String>) -> FitEvent {
+        FitEvent {
+            t_s: 0.0,
+            state,
+            params: f.to_doc("standard gravity"),
+            reduced_chi2: f.reduced_chi2,
+            unmet,
+            worst_sigma_ratio: 0.5,
+            iterations: f.iterations,
+        }
+    }
+
+    fn holds(poses: &[Pose]) -> Vec<Hold> {
+        let mut v: Vec<Hold> = poses
+            .iter()
+            .enumerate()
+            .map(|(i, p)| Hold {
+                start_s: p.t_start_s,
+                end_s: p.t_end_s,
+                outcome: HoldOutcome::Added,
+                index: Some(i),
+                samples: Some(p.n),
+                reason: None,
+            })
+            .collect();
+        v.push(Hold {
+            start_s: 200.0,
+            end_s: 200.4,
+            outcome: HoldOutcome::Discarded,
+            index: None,
+            samples: None,
+            reason: Some("hold too short: 0.40 s of 1.0 s".into()),
+        });
+        v
     }
 
     #[test]
-    fn report_before_is_worse_than_after() {
+    fn report_page_is_self_contained_with_every_section() {
         let (f, poses, _) = synthetic();
-        let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
-        let b = before_residuals(&poses, f.g);
-        let a = after_residuals(&f.params, &poses, f.g);
-        assert!(rms(&b) > 10.0 * rms(&a), "{} {}", rms(&b), rms(&a));
-        assert!(before_residuals(&[], 9.8).is_empty());
-    }
-
-    #[test]
-    fn report_page_is_self_contained() {
-        let (f, poses, _) = synthetic();
-        let dir = tempfile::tempdir().expect("tmp");
+        let ev = event_for(&f, CalState::Converged, vec![]);
+        let hs = holds(&poses);
+        let cfg = PoseSetConfig::default();
+        let data = ReportData {
+            outcome: Outcome::Fitted {
+                fit: &f,
+                event: &ev,
+            },
+            poses: &poses,
+            pose_cfg: &cfg,
+            holds: &hs,
+            trace: &[],
+        };
         let info = ReportInfo {
             source: "<session>.csv".into(),
             format: "text x,y,z,_,_,_".into(),
@@ -600,40 +922,91 @@ mod tests {
             generated_by: "accelcal test".into(),
             ..ReportInfo::default()
         };
-        let path = write_report(&dir.path().join("rep"), &f, &poses, &info).expect("write");
-        let html = std::fs::read_to_string(&path).expect("read");
+        let html = render_report(&data, &info).expect("render");
         assert!(html.starts_with("<!DOCTYPE html>"));
         assert!(html.trim_end().ends_with("</html>"));
-        assert_eq!(html.matches("<svg").count(), 3);
-        assert_eq!(html.matches("</svg>").count(), 3);
+        assert_eq!(html.matches("<svg").count(), 4);
+        for id in [
+            "verdict",
+            "parameters",
+            "poses",
+            "timeline",
+            "coverage",
+            "before-after",
+            "held-out",
+        ] {
+            assert!(html.contains(&format!("id=\"{id}\"")), "{id}");
+        }
+        assert!(html.contains("Converged"), "verdict");
         for name in Params::NAMES {
             assert!(html.contains(&format!(">{name}<")), "{name}");
         }
-        assert!(html.contains("reduced χ²") && html.contains("standard gravity"));
+        // Physical units and the CLI's percent style.
+        assert!(html.contains(" mg)") && html.contains("m/s²"));
+        assert!(html.contains(&format!("{:.4} %", 100.0 * f.holdout.rms)));
         assert!(html.contains("&lt;session&gt;.csv"), "escaped");
         assert!(html.contains("26 of 26 covered"));
+        // Direction names are the core's.
+        assert!(html.contains("halfway between +X up and +Y up"));
+        assert!(html.contains("hold too short"));
         let lower = html.to_ascii_lowercase();
         for bad in ["src=", "href=", "<script", "<link", "@import", "url("] {
             assert!(!lower.contains(bad), "external reference {bad}");
         }
-        chromium_loads(&path);
     }
 
-    /// Loads the page in headless Chromium (a skip note without it; a failure under CI).
-    fn chromium_loads(path: &Path) {
-        let Some(bin) = crate::testdata::tool("Chromium", &["chromium", "chromium-browser"]) else {
-            return;
+    #[test]
+    fn report_missing_directions_read_as_not_needed_once_converged() {
+        let (f, poses, _) = synthetic();
+        let cfg = PoseSetConfig::default();
+        // Only the first 20 poses in the set: some directions uncovered.
+        let some = &poses[..20];
+        let mut f = f.clone();
+        f.used.retain(|&i| i < 20);
+        for (state, unmet, expect) in [
+            (CalState::Converged, vec![], "not needed"),
+            (
+                CalState::Calibrating,
+                vec!["σ(theta) 1.20× target".to_string()],
+                "A pose would help at",
+            ),
+        ] {
+            let ev = event_for(&f, state, unmet);
+            let data = ReportData {
+                outcome: Outcome::Fitted {
+                    fit: &f,
+                    event: &ev,
+                },
+                poses: some,
+                pose_cfg: &cfg,
+                holds: &[],
+                trace: &[],
+            };
+            let html = render_report(&data, &ReportInfo::default()).unwrap();
+            assert!(html.contains(expect), "{expect}");
+            if state == CalState::Calibrating {
+                assert!(html.contains("Not converged: 1 target(s) not met"));
+            }
+        }
+    }
+
+    #[test]
+    fn report_of_a_refused_log_has_the_coverage_plot() {
+        let (_, poses, _) = synthetic();
+        let cfg = PoseSetConfig::default();
+        let data = ReportData {
+            outcome: Outcome::Refused {
+                reason: "3 usable poses, need at least 10 for 9 parameters",
+            },
+            poses: &poses[..3],
+            pose_cfg: &cfg,
+            holds: &[],
+            trace: &[],
         };
-        let out = std::process::Command::new(bin)
-            .args(["--headless", "--no-sandbox", "--disable-gpu", "--dump-dom"])
-            .arg(format!("file://{}", path.display()))
-            .output()
-            .expect("run chromium");
-        let dom = String::from_utf8_lossy(&out.stdout);
-        assert!(
-            dom.contains("id=\"sphere\"") && dom.contains("<svg"),
-            "{dom}"
-        );
-        assert_eq!(dom.matches("<svg").count(), 3);
+        let html = render_report(&data, &ReportInfo::default()).unwrap();
+        assert!(html.contains("Refused: no calibration. 3 usable poses"));
+        assert!(html.contains("id=\"sphere\"") && html.contains("id=\"pose-table\""));
+        assert!(!html.contains("id=\"parameters\""));
+        assert!(html.contains("A pose would help at"));
     }
 }

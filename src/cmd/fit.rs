@@ -52,6 +52,11 @@ pub struct Args {
     /// as FMT or FMT=PATH (repeatable; default path: the format's usual name in the current directory).
     #[arg(long = "export", value_name = "FMT[=PATH]")]
     pub exports: Vec<String>,
+    /// For ardupilot and kalibr: the raw units per g of the driver in front of the tool (it
+    /// hands on m/s²), e.g. 16384 for an MPU-6050 at ±2 g. Required by ardupilot unless the
+    /// raw readings are m/s².
+    #[arg(long, value_name = "RAW_PER_G")]
+    pub nominal_scale: Option<f64>,
     /// Write an HTML report with plots (self-contained, opens offline) into this directory.
     #[arg(long, value_name = "DIR")]
     pub report: Option<PathBuf>,
@@ -266,6 +271,49 @@ impl Drop for Spool {
     }
 }
 
+/// The report's context: what was read, how, and by which program.
+fn report_info(
+    name: &str,
+    format_words: &str,
+    a: &Args,
+    g_source: &str,
+    st: &crate::decode::DecodeStats,
+) -> crate::report::ReportInfo {
+    crate::report::ReportInfo {
+        title: format!("accelcal calibration of {name}"),
+        source: name.to_string(),
+        format: if format_words.is_empty() {
+            format!("text, columns {}", a.columns.as_deref().unwrap_or("?"))
+        } else {
+            format_words.to_string()
+        },
+        g_source: g_source.to_string(),
+        stats: Some(st.clone()),
+        generated_by: format!("accelcal {}", env!("CARGO_PKG_VERSION")),
+    }
+}
+
+/// `--report DIR`: the page, with `|raw|` read again from the files for its time line.
+fn write_report(
+    dir: &std::path::Path,
+    a: &Args,
+    data: &crate::report::ReportData,
+    spec: &FormatSpec,
+    window: crate::pipeline::TimeWindow,
+    info: &crate::report::ReportInfo,
+) -> anyhow::Result<()> {
+    let trace = crate::report::trace_files(&a.files, spec, window)
+        .context("report: reading the log again")?;
+    let data = crate::report::ReportData {
+        trace: trace.points(),
+        ..*data
+    };
+    let page =
+        crate::report::write_report(dir, &data, info).with_context(|| dir.display().to_string())?;
+    eprintln!("accelcal: report {}", page.display());
+    Ok(())
+}
+
 pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
     let _spool = if a.files.len() == 1 && a.files[0].as_os_str() == "-" {
         let s = Spool::stdin()?;
@@ -336,7 +384,10 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         cfg.poses.same_deg = cfg.poses.same_deg.min(m);
     }
     let show = a.events;
+    let window = cfg.window;
+    let mut timeline = crate::timeline::Timeline::new();
     let run = run_files(&a.files, cfg, |e| {
+        timeline.push(e);
         if show {
             eprintln!("{}", e.to_json_line());
         }
@@ -378,6 +429,23 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
     let Some(fit_ev) = core.fit_event() else {
         let r = refusal_of(core, min_hold_s, assumed_rate(&spec, a.rate, core));
         eprintln!("accelcal: {name}: cannot calibrate: {}", r.reason);
+        if let Some(dir) = &a.report {
+            let data = crate::report::ReportData {
+                outcome: crate::report::Outcome::Refused { reason: &r.reason },
+                poses: core.poses(),
+                pose_cfg: &core.config().poses,
+                holds: timeline.holds(),
+                trace: &[],
+            };
+            write_report(
+                dir,
+                &a,
+                &data,
+                &spec,
+                window,
+                &report_info(&name, &format_words, &a, &gravity.describe(), &st),
+            )?;
+        }
         if a.json {
             println!(
                 "{}",
@@ -407,26 +475,38 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
             .parse()
             .map_err(|e| anyhow::anyhow!("--export {spec:?}: {e}"))?;
         let path = path.unwrap_or_else(|| PathBuf::from(fmt.default_file_name()));
-        std::fs::write(&path, crate::export::export(fmt, fit, &doc.g_source))
-            .with_context(|| path.display().to_string())?;
-        eprintln!("accelcal: wrote {}", path.display());
+        let input = crate::export::ExportInput {
+            fit,
+            poses: core.poses(),
+            g_source: &doc.g_source,
+            nominal_raw_per_g: a.nominal_scale,
+        };
+        let out = crate::export::export(fmt, &input).map_err(|e| anyhow::anyhow!("{e}"))?;
+        for f in &out.files {
+            let p = crate::export::companion_path(&path, f.tag);
+            std::fs::write(&p, &f.text).with_context(|| p.display().to_string())?;
+            eprintln!("accelcal: wrote {}", p.display());
+        }
+        for w in &out.warnings {
+            eprintln!("accelcal: warning: {}: {w}", path.display());
+        }
     }
     if let Some(dir) = &a.report {
-        let info = crate::report::ReportInfo {
-            title: format!("accelcal calibration of {name}"),
-            source: name.clone(),
-            format: if format_words.is_empty() {
-                format!("text, columns {}", a.columns.as_deref().unwrap_or("?"))
-            } else {
-                format_words.clone()
-            },
-            g_source: doc.g_source.clone(),
-            stats: Some(st.clone()),
-            generated_by: format!("accelcal {}", env!("CARGO_PKG_VERSION")),
+        let data = crate::report::ReportData {
+            outcome: crate::report::Outcome::Fitted { fit, event: fit_ev },
+            poses: core.poses(),
+            pose_cfg: &core.config().poses,
+            holds: timeline.holds(),
+            trace: &[],
         };
-        let page = crate::report::write_report(dir, fit, core.poses(), &info)
-            .with_context(|| dir.display().to_string())?;
-        eprintln!("accelcal: report {}", page.display());
+        write_report(
+            dir,
+            &a,
+            &data,
+            &spec,
+            window,
+            &report_info(&name, &format_words, &a, &doc.g_source, &st),
+        )?;
     }
     if a.json {
         println!("{}", doc.to_json());

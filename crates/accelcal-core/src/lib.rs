@@ -7,7 +7,10 @@
 //! In dependency order: [`decode`] (bytes → [`frame::Frame`]s), [`still`] (frames → still
 //! intervals → [`pose::Pose`]s), [`poses`] (the well-spread set), [`fit`] (poses →
 //! [`model::Params`] with σ), [`params_doc`] (the published parameters document) and
-//! [`pipeline`] (all of it as one state machine, [`pipeline::Core`]).
+//! [`pipeline`] (all of it as one state machine, [`pipeline::Core`]). Facts the shells show
+//! beside the calibration are computed here too: [`magnitude`] (`|a| − g` before and after),
+//! [`noise`] (noise density and random walk from the holds), [`timeline`] (what became of each
+//! hold, and a bounded `|raw|` trace).
 //!
 //! The crate depends on nalgebra, serde, serde_json and thiserror only; the workspace test
 //! `tests/core_boundary.rs` fails if anything that does I/O, time or threads enters its
@@ -24,9 +27,12 @@ pub mod accept;
 pub mod decode;
 pub mod fit;
 pub mod frame;
+pub mod magnitude;
 pub mod model;
+pub mod noise;
 pub mod params_doc;
 pub mod pipeline;
 pub mod pose;
 pub mod poses;
 pub mod still;
+pub mod timeline;

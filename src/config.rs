@@ -148,7 +148,7 @@ fn default_stop_bits() -> u8 {
 }
 /// Half a second: a replugged device is back in use within ~0.5 s (a person replugging
 /// expects it within a second), and two opens a second on a missing path cost nothing.
-fn default_reconnect_max_s() -> f64 {
+pub fn default_reconnect_max_s() -> f64 {
     0.5
 }
 
@@ -197,7 +197,8 @@ pub struct Output {
     pub dir: Option<PathBuf>,
 }
 
-fn default_client_queue() -> usize {
+/// Lines queued per socket client (`[output] client_queue`).
+pub fn default_client_queue() -> usize {
     1024
 }
 

@@ -162,40 +162,31 @@ fn fixed_sweep_with(seed: u64, cfg: CoreConfig) -> Sweep {
     Sweep { fits }
 }
 
-#[test]
-fn closed_loop_session_converges_with_fewer_poses_than_a_fixed_sweep() {
-    let t0 = Instant::now();
-    let dir = tempfile::tempdir().unwrap();
-    let seed = 11;
-    let (_sim, link, sock, truth) = simulator(dir.path(), seed, "10");
-    let out = dir.path().join("cal.json");
-    let mut session = Kill(
+/// `session --json` on the simulator's link, serving `sock` (bound when this returns).
+fn json_session(link: &Path, sock: &Path, out: &Path, extra: &[&str]) -> Kill {
+    let session = Kill(
         Command::new(BIN)
             .args(["session", "--json", "--socket"])
-            .arg(&sock)
+            .arg(sock)
             .arg("--port")
-            .arg(&link)
+            .arg(link)
             .arg("--output")
-            .arg(&out)
+            .arg(out)
+            .args(extra)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
             .expect("start the session"),
     );
-    // A second client (a GUI, say) gets the current request first, then every line.
     wait_for("the session's socket", Duration::from_secs(10), || {
         sock.exists()
     });
-    let observer = {
-        let s = std::os::unix::net::UnixStream::connect(&sock).expect("connect to the session");
-        std::thread::spawn(move || {
-            std::io::BufReader::new(s)
-                .lines()
-                .map_while(Result::ok)
-                .collect::<Vec<String>>()
-        })
-    };
+    session
+}
+
+/// Reads the session's stdout to its `end` line (45 s at most).
+fn session_lines(session: &mut Kill) -> Vec<String> {
     let stdout = session.0.stdout.take().unwrap();
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
@@ -206,7 +197,7 @@ fn closed_loop_session_converges_with_fewer_poses_than_a_fixed_sweep() {
             }
         }
     });
-    let mut lines: Vec<serde_json::Value> = Vec::new();
+    let mut lines = Vec::new();
     let until = Instant::now() + Duration::from_secs(45);
     loop {
         let left = until
@@ -214,17 +205,46 @@ fn closed_loop_session_converges_with_fewer_poses_than_a_fixed_sweep() {
             .expect("the session did not end within 45 s");
         match rx.recv_timeout(left) {
             Ok(l) => {
-                let v: serde_json::Value =
-                    serde_json::from_str(&l).unwrap_or_else(|e| panic!("not JSON: {l}: {e}"));
-                let end = v["event"] == "end";
-                lines.push(v);
+                let end = l.starts_with(r#"{"event":"end""#);
+                lines.push(l);
                 if end {
-                    break;
+                    return lines;
                 }
             }
             Err(_) => panic!("the session's stdout ended without an end line"),
         }
     }
+}
+
+fn parse_all(lines: &[String]) -> Vec<serde_json::Value> {
+    lines
+        .iter()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON: {l}: {e}")))
+        .collect()
+}
+
+/// A socket client that reads every byte on a thread of its own; the lines when it ends.
+fn reader(sock: &Path) -> std::thread::JoinHandle<Vec<String>> {
+    let s = std::os::unix::net::UnixStream::connect(sock).expect("connect to the session");
+    std::thread::spawn(move || {
+        std::io::BufReader::new(s)
+            .lines()
+            .map_while(Result::ok)
+            .collect::<Vec<String>>()
+    })
+}
+
+#[test]
+fn closed_loop_session_converges_with_fewer_poses_than_a_fixed_sweep() {
+    let t0 = Instant::now();
+    let dir = tempfile::tempdir().unwrap();
+    let seed = 11;
+    let (_sim, link, sock, truth) = simulator(dir.path(), seed, "10");
+    let out = dir.path().join("cal.json");
+    let mut session = json_session(&link, &sock, &out, &[]);
+    // A second client (a GUI, say) gets where things stand first, then every line.
+    let observer = reader(&sock);
+    let lines = parse_all(&session_lines(&mut session));
     let status = session.0.wait().unwrap();
     assert!(status.success(), "session exit {status:?}");
     let end = lines.last().unwrap();
@@ -245,11 +265,19 @@ fn closed_loop_session_converges_with_fewer_poses_than_a_fixed_sweep() {
     );
 
     let seen = observer.join().unwrap();
+    // What a newcomer gets first: the latest status and fit (the daemon's rule), and the
+    // request it is to act on.
+    let catch_up: Vec<&String> = seen
+        .iter()
+        .take_while(|l| !l.contains(r#""event":"next""#))
+        .collect();
     assert!(
-        seen.first()
-            .is_some_and(|l| l.contains(r#""event":"next""#)),
+        catch_up.len() <= 2
+            && catch_up
+                .iter()
+                .all(|l| l.contains(r#""event":"status""#) || l.contains(r#""event":"fit""#)),
         "{:?}",
-        seen.first()
+        &seen[..seen.len().min(4)]
     );
     assert!(seen.last().is_some_and(|l| l.contains(r#""event":"end""#)));
     assert!(seen.iter().any(|l| l.contains(r#""event":"fit""#)));
@@ -284,6 +312,209 @@ fn closed_loop_session_converges_with_fewer_poses_than_a_fixed_sweep() {
     );
     assert!(guided_poses < full_poses);
     assert!(t0.elapsed() < Duration::from_secs(60));
+}
+
+/// Where a closed-loop session ended: poses, and the stream time of its last fit (the
+/// position in the simulator's stream at which the targets were met).
+fn ended_at(lines: &[serde_json::Value]) -> (u64, f64) {
+    let end = lines.last().unwrap();
+    assert_eq!(end["ok"], true, "{end}");
+    let fit = lines.iter().rev().find(|v| v["event"] == "fit").unwrap();
+    (end["poses"].as_u64().unwrap(), fit["t_s"].as_f64().unwrap())
+}
+
+/// What a closed loop with observers saw.
+struct StallRun {
+    /// [`ended_at`].
+    ended: (u64, f64),
+    /// The session's stdout.
+    lines: Vec<String>,
+    /// What the reading client got.
+    seen: Vec<String>,
+    /// The bytes the client that never reads was given.
+    given: Option<Vec<u8>>,
+}
+
+/// One closed loop on seed 31 with a reading observer, and with or without a client that
+/// connects at once and never reads.
+fn stall_run(stalled: bool) -> StallRun {
+    let dir = tempfile::tempdir().unwrap();
+    let (_sim, link, sock, _truth) = simulator(dir.path(), 31, "10");
+    let out = dir.path().join("cal.json");
+    let mut session = json_session(&link, &sock, &out, &["--client-queue", "16"]);
+    let stall = stalled.then(|| std::os::unix::net::UnixStream::connect(&sock).unwrap());
+    let observer = reader(&sock);
+    let lines = session_lines(&mut session);
+    assert!(session.0.wait().unwrap().success());
+    let seen = observer.join().unwrap();
+    let given = stall.map(|mut s| {
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        let mut b = Vec::new();
+        std::io::Read::read_to_end(&mut s, &mut b).expect("the stalled client is hung up on");
+        b
+    });
+    StallRun {
+        ended: ended_at(&parse_all(&lines)),
+        lines,
+        seen,
+        given,
+    }
+}
+
+/// A client that connects and never reads changes nothing: the session converges at the same
+/// pose count and the same stream position as without it (the simulator, following the
+/// requests, gets each one in time), a client that reads gets every line whole and in order,
+/// and the stalled one, once its queue (16 lines here) and its socket buffer are full, is
+/// hung up on.
+#[test]
+fn a_client_that_never_reads_does_not_slow_the_session() {
+    let plain = stall_run(false).ended;
+    let StallRun {
+        ended: with_stall,
+        lines,
+        seen,
+        given,
+    } = stall_run(true);
+    println!(
+        "without a stalled client: {} poses, converged at t = {:.2} s; with one: {} poses at {:.2} s",
+        plain.0, plain.1, with_stall.0, with_stall.1
+    );
+    assert_eq!(plain, with_stall);
+    // The observer joined after the first lines: after what a newcomer gets first, it has
+    // every later line of stdout, whole and in order, up to the end.
+    assert!(seen
+        .last()
+        .is_some_and(|l| l.starts_with(r#"{"event":"end""#)));
+    let tail_ok = (0..=3).any(|skip| {
+        skip <= seen.len()
+            && seen.len() - skip <= lines.len()
+            && seen[skip..] == lines[lines.len() - (seen.len() - skip)..]
+    });
+    assert!(
+        tail_ok,
+        "the observer's lines are not stdout's: {} vs {}",
+        seen.len(),
+        lines.len()
+    );
+    parse_all(&seen);
+    // A dozen poses are ~60 kB of lines: the stalled client's socket buffer takes them all, so
+    // it is never dropped here (the next test makes it be).
+    assert!(given.is_some_and(|g| !g.is_empty()));
+}
+
+/// The lines without the decoder's counters, which are a snapshot that depends on where the
+/// reads cut the stream (`Status::decode`).
+fn without_decode(lines: &[String]) -> Vec<serde_json::Value> {
+    let mut v = parse_all(lines);
+    for l in &mut v {
+        if let Some(o) = l.as_object_mut() {
+            o.remove("decode");
+        }
+    }
+    v
+}
+
+/// Fed from a FIFO (a 300-hold log, written once both clients are in) with targets it cannot
+/// meet, the session sends 1.5 MB of lines as fast as it reads. A client that never reads is
+/// dropped once its queue (512 lines here) and its socket buffer are full, having been given a
+/// prefix of the stream; a client that reads gets every line of stdout, whole and in order;
+/// and the session says the same as in a run without the stalled client.
+#[test]
+fn a_stalled_client_is_dropped_and_a_reading_one_gets_every_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("long.log");
+    let st = Command::new(BIN)
+        .args([
+            "simulate", "--fast", "--poses", "300", "--seed", "7", "--output",
+        ])
+        .arg(&log)
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let bytes = std::fs::read(&log).unwrap();
+    let cfg = dir.path().join("unreachable.toml");
+    std::fs::write(
+        &cfg,
+        "[targets]\nsigma_offset_ms2 = 1e-9\nsigma_scale_rel = 1e-12\nsigma_angle_deg = 1e-9\n",
+    )
+    .unwrap();
+    let run = |stalled: bool| {
+        let fifo = dir.path().join(format!("in-{stalled}"));
+        assert!(Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success());
+        let sock = dir.path().join(format!("s-{stalled}.sock"));
+        let out = dir.path().join("cal.json");
+        let cfg = cfg.to_str().unwrap();
+        let args = [
+            "--config",
+            cfg,
+            "--columns",
+            "t,x,y,z",
+            "--client-queue",
+            "512",
+        ];
+        let mut session = json_session(&fifo, &sock, &out, &args);
+        let stall = stalled.then(|| std::os::unix::net::UnixStream::connect(&sock).unwrap());
+        let s = std::os::unix::net::UnixStream::connect(&sock).unwrap();
+        let (tx, rx) = mpsc::channel();
+        let observer = std::thread::spawn(move || {
+            for l in std::io::BufReader::new(s).lines().map_while(Result::ok) {
+                let _ = tx.send(l);
+            }
+        });
+        // Its first line (the request, what a newcomer gets) says both clients are in: the
+        // session takes them in the order they connected.
+        let first = rx
+            .recv_timeout(Duration::from_secs(10))
+            .expect("a first line");
+        let bytes = bytes.clone();
+        let writer = std::thread::spawn(move || {
+            let mut f = std::fs::OpenOptions::new().write(true).open(&fifo).unwrap();
+            std::io::Write::write_all(&mut f, &bytes).unwrap();
+        });
+        let lines = session_lines(&mut session);
+        assert_eq!(session.0.wait().unwrap().code(), Some(1));
+        writer.join().unwrap();
+        observer.join().unwrap();
+        let seen: Vec<String> = std::iter::once(first).chain(rx.try_iter()).collect();
+        let given = stall.map(|mut s| {
+            s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+            let mut b = Vec::new();
+            std::io::Read::read_to_end(&mut s, &mut b).expect("the stalled client is hung up on");
+            b
+        });
+        (lines, seen, given)
+    };
+    let (alone, seen_alone, _) = run(false);
+    let (lines, seen, given) = run(true);
+    assert_eq!(without_decode(&alone), without_decode(&lines));
+    assert_eq!(seen_alone, alone);
+    assert_eq!(seen, lines, "the reading client missed or tore lines");
+    let stream: Vec<u8> = lines
+        .iter()
+        .flat_map(|l| format!("{l}\n").into_bytes())
+        .collect();
+    let given = given.unwrap();
+    println!(
+        "{} lines, {} bytes; the stalled client was given {} bytes before it was dropped",
+        lines.len(),
+        stream.len(),
+        given.len()
+    );
+    assert!(
+        !given.is_empty() && given.len() < stream.len() / 2,
+        "{}",
+        given.len()
+    );
+    assert_eq!(
+        given[..],
+        stream[..given.len()],
+        "not a prefix of the stream"
+    );
 }
 
 /// Unplugged twice mid-session: the session says so, waits, reopens the port and still
@@ -385,7 +616,12 @@ impl Tmux {
             .unwrap_or_default()
     }
 
-    fn wait_screen(&self, what: &str, timeout: Duration, ok: impl Fn(&str) -> bool) -> String {
+    fn wait_screen(
+        &self,
+        what: &str,
+        timeout: Duration,
+        mut ok: impl FnMut(&str) -> bool,
+    ) -> String {
         let until = Instant::now() + timeout;
         loop {
             let s = self.capture();
@@ -460,6 +696,75 @@ fn covered(screen: &str) -> usize {
         .unwrap_or(0)
 }
 
+/// What a screen says about itself, for the consistency checks.
+#[derive(Debug)]
+struct ScreenFacts {
+    /// Lines starting `coverage `.
+    coverage_blocks: usize,
+    /// `n` of `coverage n/26`.
+    covered: usize,
+    /// `✓` marks in the map.
+    ticks: usize,
+    /// `▶` marks in the map.
+    next_marks: usize,
+    /// Poses the coverage line counts.
+    poses: Option<usize>,
+    next_blocks: usize,
+    fit_lines: usize,
+}
+
+fn facts(screen: &str) -> ScreenFacts {
+    let cov: Vec<&str> = screen
+        .lines()
+        .filter(|l| l.starts_with("coverage "))
+        .collect();
+    let map: Vec<&str> = screen
+        .lines()
+        .skip_while(|l| !l.starts_with("coverage "))
+        .skip(1)
+        .take(5)
+        .collect();
+    let head = cov.first().copied().unwrap_or("");
+    let number = |s: &str| -> Option<usize> {
+        s.trim_start_matches(|c: char| !c.is_ascii_digit())
+            .split(|c: char| !c.is_ascii_digit())
+            .next()?
+            .parse()
+            .ok()
+    };
+    ScreenFacts {
+        coverage_blocks: cov.len(),
+        covered: head
+            .strip_prefix("coverage ")
+            .and_then(|r| r.split('/').next()?.parse().ok())
+            .unwrap_or(0),
+        ticks: map.iter().map(|l| l.matches('✓').count()).sum(),
+        next_marks: map.iter().map(|l| l.matches('▶').count()).sum(),
+        poses: head.split_once('(').and_then(|(_, r)| number(r)),
+        next_blocks: screen.lines().filter(|l| l.starts_with("NEXT ▶")).count(),
+        fit_lines: screen.lines().filter(|l| l.starts_with("fit: ")).count(),
+    }
+}
+
+/// One state block, and a map that agrees with its own count.
+fn assert_consistent(screen: &str) -> ScreenFacts {
+    let f = facts(screen);
+    assert_eq!(f.coverage_blocks, 1, "{f:?}\n{screen}");
+    assert_eq!(f.fit_lines, 1, "{f:?}\n{screen}");
+    assert!(f.next_blocks <= 1, "{f:?}\n{screen}");
+    assert!(f.next_marks <= 1, "{f:?}\n{screen}");
+    // The ▶ cell is a direction asked for again once all are covered.
+    assert!(
+        f.ticks == f.covered || f.ticks + f.next_marks == f.covered,
+        "{f:?}\n{screen}"
+    );
+    assert!(
+        f.poses.is_some_and(|p| p >= f.covered.min(1)),
+        "{f:?}\n{screen}"
+    );
+    f
+}
+
 #[test]
 fn terminal_session_shows_instruction_progress_and_summary() {
     let dir = tempfile::tempdir().unwrap();
@@ -477,7 +782,27 @@ fn terminal_session_shows_instruction_progress_and_summary() {
         s.contains("NEXT ▶ turn the device so that") && s.contains("coverage 0/26")
     });
     assert!(first.contains("~~  table"), "{first}");
+    let mut frames = 0;
+    let mut at_capture = 0;
     let mid = t.wait_screen("a progress bar mid-hold", Duration::from_secs(30), |s| {
+        // Every frame caught on the way is consistent, and a pose is counted from its capture.
+        if s.contains("coverage ") && !s.contains("session exited") {
+            let f = assert_consistent(s);
+            frames += 1;
+            // Right after "✓ pose captured: … (pose k of this session)" the map counts k.
+            let last = s.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
+            if let Some(k) = last.strip_prefix("✓ pose captured").and_then(|r| {
+                r.split("(pose ")
+                    .nth(1)?
+                    .split(' ')
+                    .next()?
+                    .parse::<usize>()
+                    .ok()
+            }) {
+                assert_eq!(f.poses, Some(k), "captured but not counted:\n{s}");
+                at_capture += 1;
+            }
+        }
         has_bar(s) && covered(s) >= 4
     });
     let end = t.wait_screen("the final summary", Duration::from_secs(45), |s| {
@@ -491,6 +816,22 @@ fn terminal_session_shows_instruction_progress_and_summary() {
     );
     assert!(end.contains("before") && end.contains("after"), "{end}");
     assert!(dir.path().join("cal.json").exists());
+    // The final screen: one state block, nothing left over from the run.
+    let f = assert_consistent(&end);
+    assert_eq!(end.matches("DONE ✓").count(), 1, "{end}");
+    assert_eq!(f.next_blocks, 0, "a request after the end:\n{end}");
+    assert_eq!(f.next_marks, 0, "{end}");
+    assert!(!end.contains("waiting for poses"), "{end}");
+    assert!(!end.contains("hold still  "), "{end}");
+    let done_poses: usize = end
+        .split("converged with ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next()?.parse().ok())
+        .expect("DONE names its pose count");
+    assert_eq!(f.poses, Some(done_poses), "{end}");
+    assert!(end.contains("raw units per m/s²"), "{end}");
+    assert!(end.contains("raw units (reading at zero force)"), "{end}");
+    println!("{frames} frames checked mid-session ({at_capture} right after a capture); {done_poses} poses at the end");
     for l in mid.lines().chain(end.lines()) {
         assert!(l.chars().count() <= 80, "{l}");
     }

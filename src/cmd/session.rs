@@ -48,6 +48,10 @@ pub struct Args {
     /// socket: for a rig, a GUI, or `accelcal simulate --follow`.
     #[arg(long, value_name = "PATH")]
     pub socket: Option<PathBuf>,
+    /// Lines queued per socket client before a client that does not read is dropped (the
+    /// daemon's `[output] client_queue`).
+    #[arg(long, value_name = "N", default_value_t = crate::config::default_client_queue())]
+    pub client_queue: usize,
     /// JSON lines on stdout instead of the text screen.
     #[arg(long)]
     pub json: bool,
@@ -110,6 +114,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     if let Err(e) = cfg.still.validate() {
         anyhow::bail!("still settings: {e}");
     }
+    if a.client_queue == 0 {
+        anyhow::bail!("--client-queue 0: expected at least 1 line");
+    }
     let display = if a.json {
         Display::Json
     } else if std::io::stdout().is_terminal() {
@@ -131,7 +138,6 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             let mut spec = crate::io::phyphox::PhoneSpec::new(url);
             spec.poll_interval = std::time::Duration::from_secs_f64(p);
             spec.autostart = a.autostart;
-            spec.reconnect_max = std::time::Duration::from_secs(1);
             Some(spec)
         }
         None => None,
@@ -144,6 +150,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             baud: a.baud,
             output: a.output,
             socket: a.socket,
+            client_queue: a.client_queue,
             display,
         },
     )

@@ -37,12 +37,15 @@ pub struct Client {
     pub id: u64,
     pub peer: String,
     tx: mpsc::Sender<Arc<str>>,
-    writer: AbortHandle,
+    /// `None` once [`Hub::close`] has let the writer finish on its own.
+    writer: Option<AbortHandle>,
 }
 
 impl Drop for Client {
     fn drop(&mut self) {
-        self.writer.abort();
+        if let Some(w) = self.writer.take() {
+            w.abort();
+        }
     }
 }
 
@@ -181,7 +184,7 @@ where
         id,
         peer,
         tx,
-        writer,
+        writer: Some(writer),
     }))
     .is_ok()
 }
@@ -192,6 +195,7 @@ pub struct Hub {
     clients: Vec<Client>,
     latest_status: Option<Arc<str>>,
     latest_fit: Option<Arc<str>>,
+    latest_next: Option<Arc<str>>,
 }
 
 impl Hub {
@@ -208,7 +212,7 @@ impl Hub {
             return;
         }
         tracing::info!(peer = %c.peer, clients = self.clients.len() + 1, "client connected");
-        for l in [&self.latest_status, &self.latest_fit]
+        for l in [&self.latest_status, &self.latest_fit, &self.latest_next]
             .into_iter()
             .flatten()
         {
@@ -232,6 +236,35 @@ impl Hub {
 
     pub fn set_latest_fit(&mut self, line: Arc<str>) {
         self.latest_fit = Some(line);
+    }
+
+    /// The guided session's current request: a newcomer (a rig, `simulate --follow`) learns
+    /// where to turn without waiting for the next change.
+    pub fn set_latest_next(&mut self, line: Arc<str>) {
+        self.latest_next = Some(line);
+    }
+
+    /// Hang up on every client once its queue is written, so the last line (a session's
+    /// `end`) reaches every client that reads; one still writing after `within` (it does not
+    /// read) is cut off. `rx` is the channel the listeners report to; clients joining now are
+    /// turned away.
+    pub async fn close(&mut self, rx: &mut mpsc::UnboundedReceiver<HubMsg>, within: Duration) {
+        let mut open: Vec<(u64, AbortHandle)> = self
+            .clients
+            .drain(..)
+            .filter_map(|mut c| Some((c.id, c.writer.take()?)))
+            .collect();
+        let until = tokio::time::Instant::now() + within;
+        while !open.is_empty() {
+            match tokio::time::timeout_at(until, rx.recv()).await {
+                Ok(Some(HubMsg::Gone(id))) => open.retain(|(i, _)| *i != id),
+                Ok(Some(HubMsg::Join(late))) => drop(late),
+                Ok(None) | Err(_) => break,
+            }
+        }
+        for (_, w) in open {
+            w.abort();
+        }
     }
 
     /// Queue a line (with its newline) for every client; drop those that cannot take it.

@@ -1,9 +1,14 @@
 //! `accelcal session`: a person (or a rig) is walked through a calibration.
 //!
 //! A thin shell over [`Core`]: the core decides what a pose is, when the fit is good enough and
-//! which orientation would help most; the session only moves bytes in (a reader thread that
-//! survives unplugs), keys in (`q`), and words, pictures and JSON lines out. Everything said is
-//! rendered by the pure functions of [`view`]; this module only decides when.
+//! which orientation would help most; the session only moves bytes in, keys in (`q`), and
+//! words, pictures and JSON lines out. Its I/O is the daemon's: the input task of
+//! [`crate::io::serial`] (a port reopened after an unplug with the daemon's capped backoff, a
+//! log file, a phone) and the socket hub of [`crate::io::socket`] (a bounded queue and a writer
+//! task per client, so a client that does not read is dropped and never slows the session or
+//! the other clients, which get every line whole). Everything said is rendered by the pure
+//! functions of [`view`]; on a terminal [`screen`] redraws one frame in place, elsewhere the
+//! lines are printed as they come.
 //!
 //! The fixed-prompt calibrations of flight stacks are criticised for looking stuck while they
 //! wait for stillness, failing a whole run on one bad pose without saying why, a fixed order,
@@ -14,27 +19,31 @@
 
 pub mod drawing;
 pub mod phone;
+pub mod screen;
 pub mod view;
 
+use crate::config::{Format as WireFormat, Pace, Parity, Source};
+use crate::decode::FormatSpec;
+use crate::io::serial::{self, InputMsg, InputSpec};
+use crate::io::socket::{self, Admission, Hub, HubMsg, Listener};
 use crate::params_doc::ParamsDoc;
 use crate::params_file::ParamsDocFile;
 use crate::pipeline::{CalState, Core, CoreConfig, Event, PoseAction, Suggestion};
+use crate::pose::Pose;
+use crate::poses::Coverage;
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use std::io::{BufRead, Read, Write};
 use std::os::unix::fs::FileTypeExt;
-use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::mpsc::{self, RecvTimeoutError, Sender};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
 use view::Live;
 
 /// How the person sees the session.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Display {
-    /// A terminal: progress bar and live state.
+    /// A terminal: one frame redrawn in place, with a progress bar.
     Tty,
     /// A pipe or a log: one plain line per state change, no escape codes.
     Plain,
@@ -48,281 +57,48 @@ pub struct SessionOptions {
     pub baud: u32,
     pub output: PathBuf,
     pub socket: Option<PathBuf>,
+    /// Lines queued per socket client before one that does not read is dropped.
+    pub client_queue: usize,
     pub display: Display,
     /// A phone running phyphox instead of `port`.
     pub phyphox: Option<crate::io::phyphox::PhoneSpec>,
 }
 
-/// What the reader and keyboard threads tell the loop.
-#[derive(Debug)]
-pub enum Input {
-    Data(Vec<u8>),
-    /// Samples with their own time (a phone).
-    Frames(Vec<crate::frame::Frame>),
-    /// The port (re)opened.
-    Connected,
-    /// The port broke or cannot be opened; `was_connected` tells an unplug from a device that
-    /// is not there yet.
-    Disconnected {
-        reason: String,
-        was_connected: bool,
-    },
-    /// End of a file input: the session cannot get more poses.
-    Eof,
-    Quit(String),
-}
+/// How long the last lines may take to reach the socket clients at the end; a client that
+/// has not read them by then does not read.
+const CLOSE_WITHIN: Duration = Duration::from_secs(1);
 
-/// Longest wait between attempts to reopen a port: a replugged device is back within 1 s.
-const MAX_BACKOFF: Duration = Duration::from_secs(1);
+/// How often the terminal frame may be redrawn (and `q`, signals, resizes are looked at).
+const TICK: Duration = Duration::from_millis(50);
 
-enum Source {
-    Tty(serialport::TTYPort),
-    File(std::fs::File),
-}
+/// Recent event lines kept for the terminal frame.
+const LOG_LINES: usize = 40;
 
-fn open_source(path: &Path, baud: u32) -> std::io::Result<Source> {
-    let meta = std::fs::metadata(path)?;
-    if meta.file_type().is_char_device() {
-        serialport::new(path.to_string_lossy(), baud)
-            .timeout(Duration::from_millis(100))
-            .open_native()
-            .map(Source::Tty)
-            .map_err(|e| std::io::Error::other(e.to_string()))
-    } else {
-        std::fs::File::open(path).map(Source::File)
-    }
-}
-
-/// Read the port forever: a tty that breaks (EOF, EIO — an unplug) is reopened with a backoff
-/// of at most [`MAX_BACKOFF`]; a regular file or FIFO ends with [`Input::Eof`].
-fn spawn_reader(path: PathBuf, baud: u32, tx: Sender<Input>) -> std::io::Result<()> {
-    std::thread::Builder::new()
-        .name("accelcal-session-port".into())
-        .spawn(move || {
-            let mut backoff = Duration::from_millis(50);
-            let mut was_connected = false;
-            let mut told = false;
-            let mut buf = vec![0u8; 16 * 1024];
-            loop {
-                match open_source(&path, baud) {
-                    Ok(Source::File(mut f)) => {
-                        loop {
-                            match f.read(&mut buf) {
-                                Ok(0) => break,
-                                Ok(n) => {
-                                    if tx.send(Input::Data(buf[..n].to_vec())).is_err() {
-                                        return;
-                                    }
-                                }
-                                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                                Err(e) => {
-                                    let _ = tx.send(Input::Quit(format!(
-                                        "reading {}: {e}",
-                                        path.display()
-                                    )));
-                                    return;
-                                }
-                            }
-                        }
-                        let _ = tx.send(Input::Eof);
-                        return;
-                    }
-                    Ok(Source::Tty(mut p)) => {
-                        if tx.send(Input::Connected).is_err() {
-                            return;
-                        }
-                        was_connected = true;
-                        backoff = Duration::from_millis(50);
-                        let reason = loop {
-                            match p.read(&mut buf) {
-                                Ok(0) => break "end of file on the port".to_string(),
-                                Ok(n) => {
-                                    if tx.send(Input::Data(buf[..n].to_vec())).is_err() {
-                                        return;
-                                    }
-                                }
-                                Err(e)
-                                    if matches!(
-                                        e.kind(),
-                                        std::io::ErrorKind::TimedOut
-                                            | std::io::ErrorKind::WouldBlock
-                                            | std::io::ErrorKind::Interrupted
-                                    ) => {}
-                                Err(e) => break e.to_string(),
-                            }
-                        };
-                        if tx
-                            .send(Input::Disconnected {
-                                reason,
-                                was_connected: true,
-                            })
-                            .is_err()
-                        {
-                            return;
-                        }
-                        told = true;
-                    }
-                    Err(e) => {
-                        if !told {
-                            told = true;
-                            let msg = Input::Disconnected {
-                                reason: format!("cannot open {}: {e}", path.display()),
-                                was_connected,
-                            };
-                            if tx.send(msg).is_err() {
-                                return;
-                            }
-                        }
-                    }
-                }
-                std::thread::sleep(backoff);
-                backoff = (backoff * 2).min(MAX_BACKOFF);
-            }
-        })
-        .map(|_| ())
-}
-
-/// Puts a terminal stdin in non-canonical, no-echo mode so a single `q` ends the session, and
-/// restores it on drop (also on the error paths, which all unwind through `run`).
-struct RawStdin {
-    saved: Option<libc::termios>,
-}
-
-impl RawStdin {
-    fn new() -> Self {
-        use std::io::IsTerminal;
-        if !std::io::stdin().is_terminal() {
-            return RawStdin { saved: None };
-        }
-        // SAFETY: tcgetattr/tcsetattr on fd 0 with a valid termios buffer.
-        unsafe {
-            let mut t: libc::termios = std::mem::zeroed();
-            if libc::tcgetattr(0, &mut t) != 0 {
-                return RawStdin { saved: None };
-            }
-            let saved = t;
-            t.c_lflag &= !(libc::ICANON | libc::ECHO);
-            t.c_cc[libc::VMIN] = 1;
-            t.c_cc[libc::VTIME] = 0;
-            if libc::tcsetattr(0, libc::TCSANOW, &t) != 0 {
-                return RawStdin { saved: None };
-            }
-            RawStdin { saved: Some(saved) }
-        }
-    }
-}
-
-impl Drop for RawStdin {
-    fn drop(&mut self) {
-        if let Some(t) = self.saved {
-            // SAFETY: restores the attributes read in `new`.
-            unsafe {
-                libc::tcsetattr(0, libc::TCSANOW, &t);
-            }
-        }
-    }
-}
-
-/// `q` (a key on a terminal, or a line `q` on a pipe) ends the session. EOF on stdin does not:
-/// a session started with `< /dev/null` runs until done.
-fn spawn_keys(tx: Sender<Input>, raw: bool) {
-    let _ = std::thread::Builder::new()
-        .name("accelcal-session-keys".into())
-        .spawn(move || {
-            let stdin = std::io::stdin();
-            let mut lock = stdin.lock();
-            let mut buf = Vec::new();
-            loop {
-                buf.clear();
-                // Non-canonical mode hands over single bytes; a pipe hands over lines.
-                let mut b = [0u8; 1];
-                match lock.read(&mut b) {
-                    Ok(0) | Err(_) => return,
-                    Ok(_) => {}
-                }
-                if b[0] == b'q' || b[0] == b'Q' {
-                    let _ = tx.send(Input::Quit("you pressed q".into()));
-                    return;
-                }
-                // On a pipe the rest of a line that is not `q` is skipped; in raw mode every
-                // key is read on its own, so a stray key before `q` cannot swallow it.
-                if !raw && b[0] != b'\n' {
-                    let _ = lock.read_until(b'\n', &mut buf);
-                }
-            }
-        });
-}
-
-/// The `--socket` server: every client gets every line, and the current `next` right after
-/// connecting. A client that does not keep up (1 s write timeout) is dropped, never waited for.
-#[derive(Clone)]
-pub struct Broadcast {
-    inner: Arc<Mutex<Clients>>,
-}
-
-#[derive(Default)]
-struct Clients {
-    streams: Vec<UnixStream>,
-    last_next: Option<String>,
-}
-
-impl Broadcast {
-    pub fn serve(path: &Path) -> anyhow::Result<Broadcast> {
-        if let Ok(meta) = std::fs::symlink_metadata(path) {
-            if !meta.file_type().is_socket() {
-                anyhow::bail!("{} exists and is not a socket", path.display());
-            }
-            if UnixStream::connect(path).is_ok() {
-                anyhow::bail!("{}: another session is serving there", path.display());
-            }
-            std::fs::remove_file(path)
-                .with_context(|| format!("removing the stale socket {}", path.display()))?;
-        }
-        let listener =
-            UnixListener::bind(path).with_context(|| format!("binding {}", path.display()))?;
-        let b = Broadcast {
-            inner: Arc::new(Mutex::new(Clients::default())),
-        };
-        let inner = b.inner.clone();
-        std::thread::Builder::new()
-            .name("accelcal-session-socket".into())
-            .spawn(move || {
-                for mut s in listener.incoming().flatten() {
-                    let _ = s.set_write_timeout(Some(Duration::from_secs(1)));
-                    let Ok(mut c) = inner.lock() else { return };
-                    let ok = match &c.last_next {
-                        Some(l) => writeln!(s, "{l}").is_ok(),
-                        None => true,
-                    };
-                    if ok {
-                        c.streams.push(s);
-                    }
-                }
-            })
-            .context("starting the socket thread")?;
-        Ok(b)
-    }
-
-    pub fn send(&self, line: &str) {
-        if let Ok(mut c) = self.inner.lock() {
-            c.streams.retain_mut(|s| writeln!(s, "{line}").is_ok());
-        }
-    }
-
-    pub fn send_next(&self, line: &str) {
-        if let Ok(mut c) = self.inner.lock() {
-            c.last_next = Some(line.to_string());
-            c.streams.retain_mut(|s| writeln!(s, "{line}").is_ok());
-        }
-    }
-
-    /// Hang up on every client: a follower (rig, simulator) sees the end of the session.
-    pub fn close(&self) {
-        if let Ok(mut c) = self.inner.lock() {
-            for s in c.streams.drain(..) {
-                let _ = s.shutdown(std::net::Shutdown::Both);
-            }
-        }
+/// What the session reads, as the daemon's input task takes it: a phone, a log file (a
+/// regular file or a FIFO: read once, the session ends at its end), or a port (a character
+/// device, or a path that does not exist yet — it is waited for and reopened after unplugs).
+fn input_spec(opts: &SessionOptions, format: &FormatSpec) -> InputSpec {
+    let is_log = std::fs::metadata(&opts.port).is_ok_and(|m| !m.file_type().is_char_device());
+    let source = match &opts.phyphox {
+        Some(p) => Source::Phyphox(p.url.clone()),
+        None if is_log => Source::File(opts.port.clone()),
+        None => Source::Port(opts.port.clone()),
+    };
+    InputSpec {
+        source,
+        baud: opts.baud,
+        data_bits: 8,
+        parity: Parity::None,
+        stop_bits: 1,
+        exclusive: true,
+        reconnect_max: Duration::from_secs_f64(crate::config::default_reconnect_max_s()),
+        pace: Pace::Fast,
+        rate_hz: None,
+        format: match format {
+            FormatSpec::WitMotion { .. } => WireFormat::Witmotion,
+            _ => WireFormat::Text,
+        },
+        phone: opts.phyphox.clone(),
     }
 }
 
@@ -353,45 +129,70 @@ pub enum End {
     Early(String),
 }
 
+/// Which protocol line it is: a newcomer on the socket gets the latest status, fit and
+/// request first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Line {
+    Status,
+    Fit,
+    Next,
+    Other,
+}
+
 /// Where the lines go.
 struct Out {
     display: Display,
-    bar: Option<ProgressBar>,
-    socket: Option<Broadcast>,
+    screen: Option<screen::Screen>,
+    /// Recent event lines for the terminal frame.
+    log: Vec<String>,
+    /// The frame must be redrawn.
+    dirty: bool,
+    hub: Hub,
 }
 
 impl Out {
-    /// A line for the person (not in `--json`): above the progress bar on a terminal.
-    fn say(&self, line: &str) {
-        if self.display == Display::Json {
-            return;
-        }
-        for l in view::wrap(line) {
-            match &self.bar {
-                Some(b) => b.println(l),
-                None => println!("{l}"),
+    /// A line for the person (not in `--json`): printed, or kept for the frame's event list.
+    fn say(&mut self, line: &str) {
+        match self.display {
+            Display::Json => {}
+            Display::Plain => {
+                for l in view::wrap(line) {
+                    println!("{l}");
+                }
+            }
+            Display::Tty => {
+                self.log.extend(view::wrap(line));
+                let over = self.log.len().saturating_sub(LOG_LINES);
+                self.log.drain(..over);
+                self.dirty = true;
             }
         }
     }
 
-    fn say_all(&self, lines: &[String]) {
-        for l in lines {
-            self.say(l);
+    /// A block for the person that the terminal frame shows in its own place: printed only
+    /// off a terminal.
+    fn say_block(&mut self, lines: &[String]) {
+        if self.display == Display::Plain {
+            for l in lines {
+                self.say(l);
+            }
         }
+        self.dirty = true;
     }
 
     /// A protocol line: stdout in `--json`, and every socket client.
-    fn proto(&self, line: &str, is_next: bool) {
+    fn proto(&mut self, line: &str, kind: Line) {
         if self.display == Display::Json {
             println!("{line}");
         }
-        if let Some(s) = &self.socket {
-            if is_next {
-                s.send_next(line);
-            } else {
-                s.send(line);
-            }
+        let l: Arc<str> = format!("{line}\n").into();
+        match kind {
+            Line::Status => self.hub.set_latest_status(l.clone()),
+            Line::Fit => self.hub.set_latest_fit(l.clone()),
+            Line::Next => self.hub.set_latest_next(l.clone()),
+            Line::Other => {}
         }
+        self.hub.broadcast(&l);
     }
 }
 
@@ -403,6 +204,8 @@ pub struct Guide {
     request: Option<Suggestion>,
     /// Direction of a pose captured but not final yet (the person is still on it).
     holding: Option<[f64; 3]>,
+    /// That pose.
+    held: Option<Pose>,
 }
 
 /// What one batch of the core's events did to the session's plan.
@@ -420,7 +223,19 @@ impl Guide {
             core: Core::new(cfg),
             request: None,
             holding: None,
+            held: None,
         }
+    }
+
+    /// The coverage a person sees: the pose set and the pose being held.
+    pub fn coverage(&self) -> Coverage {
+        self.core.coverage_with(self.held.as_ref())
+    }
+
+    /// Poses in the set plus the one being held, and whether there is one being held.
+    pub fn poses_now(&self) -> (usize, bool) {
+        let held = self.held.is_some();
+        (self.core.poses().len() + usize::from(held), held)
     }
 
     pub fn core(&self) -> &Core {
@@ -457,6 +272,7 @@ impl Guide {
     pub fn disconnected(&mut self) -> Vec<Event> {
         let ev = self.core.disconnected();
         self.holding = None;
+        self.held = None;
         ev
     }
 
@@ -472,8 +288,14 @@ impl Guide {
             match ev {
                 Event::Pose(p) => {
                     match p.action {
-                        PoseAction::Captured => self.holding = p.dir,
-                        _ => self.holding = None,
+                        PoseAction::Captured => {
+                            self.holding = p.dir;
+                            self.held = p.pose;
+                        }
+                        _ => {
+                            self.holding = None;
+                            self.held = None;
+                        }
                     }
                     replan = true;
                 }
@@ -491,90 +313,151 @@ impl Guide {
 struct Session {
     guide: Guide,
     out: Out,
+    /// Off a terminal: the live state last printed.
     live: Option<Live>,
     started: Instant,
     output: PathBuf,
+    /// What the session runs on and how to stop it: the frame's first lines.
+    header: Vec<String>,
     /// The port is open (a file input counts as open from the start).
     connected: bool,
+    /// Why the device is not there, while it is not.
+    waiting: Option<String>,
+    /// The device has been seen moving since it connected.
+    moved: bool,
+    /// The hold in progress began after the device had been seen moving.
+    hold_after_motion: bool,
     /// The device is a phone: orientations are said the way a person holding one says them.
     phone: bool,
 }
 
 impl Session {
-    /// Recompute the request; on a change, send the `next` line and return true (the caller
-    /// shows the block once the event lines are printed, so the screen reads in order).
-    fn replan(&mut self) -> bool {
-        let changed = self.guide.replan();
-        if changed {
+    /// Recompute the request; on a change, send the `next` line and show the block.
+    fn replan(&mut self) {
+        if self.guide.replan() {
             self.send_next();
+            self.show_request();
         }
-        changed
     }
 
-    fn send_next(&self) {
+    fn send_next(&mut self) {
         if let Some(r) = self.guide.request() {
-            self.out.proto(&view::next_json(r), true);
+            let line = view::next_json(r);
+            self.out.proto(&line, Line::Next);
         }
     }
 
-    /// Coverage, quality and the instruction: the screen a person acts on.
-    fn show_request(&self) {
-        let st = self.guide.core.status();
-        self.out.say("");
-        self.out
-            .say_all(&view::coverage_lines(&st, self.guide.request()));
-        self.out
-            .say(&view::quality_line(self.guide.core.fit_event(), &st));
+    fn coverage_lines(&self) -> Vec<String> {
+        let (poses, held) = self.guide.poses_now();
+        let cov: Coverage = self.guide.coverage();
+        view::coverage_lines(&cov, poses, held, self.guide.request())
+    }
+
+    fn quality_line(&self) -> String {
+        view::quality_line(self.guide.core.fit_event(), &self.guide.core.status())
+    }
+
+    fn instruction_lines(&self) -> Vec<String> {
         match self.guide.request() {
-            Some(r) if self.phone => self.out.say_all(&phone::instruction_lines(r)),
-            Some(r) => self.out.say_all(&view::instruction_lines(r)),
-            None => self
-                .out
-                .say("every reference direction is covered: hold any new orientation"),
+            Some(r) if self.phone => phone::instruction_lines(r),
+            Some(r) => view::instruction_lines(r),
+            None => vec!["every reference direction is covered: hold any new orientation".into()],
+        }
+    }
+
+    /// Coverage, quality and the instruction: the block a person acts on (off a terminal it
+    /// is printed at each change; on one it is always in the frame).
+    fn show_request(&mut self) {
+        let mut block = vec![String::new()];
+        block.extend(self.coverage_lines());
+        block.push(self.quality_line());
+        block.extend(self.instruction_lines());
+        self.out.say_block(&block);
+    }
+
+    /// The live line: what the detector sees now, with the hold's progress.
+    fn live_bar(&self) -> String {
+        if !self.connected {
+            let why = self.waiting.as_deref().unwrap_or("waiting");
+            return format!("device not connected — {why}");
+        }
+        let state = self.guide.core.still_state();
+        let progress = self.guide.core.hold_progress();
+        let msg = view::live_message(state, progress, self.guide.holding.is_some());
+        view::live_bar(&msg, progress.unwrap_or(0.0))
+    }
+
+    /// The terminal frame while the session runs.
+    fn frame(&self, rows: usize) -> Vec<String> {
+        let mut state = vec![self.quality_line(), self.live_bar(), String::new()];
+        state.extend(self.instruction_lines());
+        view::frame_lines(
+            &view::Frame {
+                header: &self.header,
+                coverage: self.coverage_lines(),
+                state,
+                log: &self.out.log,
+            },
+            rows,
+        )
+    }
+
+    /// Redraws the terminal frame if anything changed since the last time.
+    fn draw(&mut self) {
+        if !self.out.dirty || self.out.screen.is_none() {
+            return;
+        }
+        self.out.dirty = false;
+        let (rows, _) = screen::Screen::size();
+        let lines = self.frame(rows);
+        if let Some(s) = self.out.screen.as_mut() {
+            if let Err(e) = s.draw(&lines) {
+                tracing::warn!(error = %e, "terminal: frame not drawn");
+            }
         }
     }
 
     fn refresh_live(&mut self) {
-        let state = self.guide.core.still_state();
-        let progress = self.guide.core.hold_progress();
-        if let Some(b) = &self.out.bar {
-            if self.connected {
-                b.set_message(view::live_message(
-                    state,
-                    progress,
-                    self.guide.holding.is_some(),
-                ));
-                b.set_position((100.0 * progress.unwrap_or(0.0)).round() as u64);
-            } else {
-                b.set_message("device disconnected — waiting");
-                b.set_position(0);
-            }
+        self.out.dirty = true;
+        if self.out.display != Display::Plain {
+            return;
         }
-        let live = view::live_of(state);
+        let live = view::live_of(self.guide.core.still_state());
         if self.live != Some(live) {
             self.live = Some(live);
-            if self.out.bar.is_none() {
-                self.out.say(view::live_line(live));
-            }
+            self.out.say(view::live_line(live));
         }
     }
 
     fn events(&mut self, events: Vec<Event>) -> Option<End> {
         for ev in &events {
-            self.out.proto(&ev.to_json_line(), false);
+            let kind = match ev {
+                Event::Status(_) => Line::Status,
+                Event::Fit(_) => Line::Fit,
+                _ => Line::Other,
+            };
+            self.out.proto(&ev.to_json_line(), kind);
         }
         let Step { changed, done } = self.guide.take(&events);
         if changed {
             self.send_next();
         }
         for ev in &events {
-            if let Some(l) = view::event_line(ev, self.guide.request()) {
+            match ev {
+                Event::Still { .. } => self.hold_after_motion = self.moved,
+                Event::Moving { .. } => self.moved = true,
+                _ => {}
+            }
+            if let Some(l) = view::event_line(ev, self.guide.request(), self.hold_after_motion) {
                 self.out.say(&l);
             }
-            // The request block carries the quality line; the summary does at the end.
-            if let (Event::Fit(f), false, false) = (ev, changed, done) {
-                self.out
-                    .say(&view::quality_line(Some(f), &self.guide.core().status()));
+            // Off a terminal the request block carries the quality line; the summary does at
+            // the end.
+            if let (Event::Fit(f), false, false, Display::Plain) =
+                (ev, changed, done, self.out.display)
+            {
+                let q = view::quality_line(Some(f), &self.guide.core().status());
+                self.out.say(&q);
             }
         }
         if changed {
@@ -584,97 +467,118 @@ impl Session {
         done.then_some(End::Converged)
     }
 
-    fn handle(&mut self, input: Input) -> Option<End> {
+    fn handle(&mut self, input: InputMsg) -> Option<End> {
         match input {
-            Input::Data(b) => {
+            InputMsg::Data(b) => {
                 let ev = self.guide.feed(&b);
                 self.events(ev)
             }
-            // An empty batch is the reader checking that the session is still there.
-            Input::Frames(f) if f.is_empty() => None,
-            Input::Frames(f) => {
+            InputMsg::Frames(f) => {
                 let ev = self.guide.feed_frames(&f);
                 self.events(ev)
             }
-            Input::Connected => {
+            InputMsg::Connected(_) => {
                 self.connected = true;
+                self.waiting = None;
+                self.moved = false;
+                self.hold_after_motion = false;
                 self.out.say("device connected");
                 self.refresh_live();
                 None
             }
-            Input::Disconnected {
-                reason,
-                was_connected,
-            } => {
+            // One device per session: the header names it.
+            InputMsg::Identified(_) => None,
+            InputMsg::Disconnected(reason) => {
                 self.connected = false;
-                if was_connected {
-                    self.out
-                        .say(&format!("device disconnected — waiting ({reason})"));
-                    let ev = self.guide.disconnected();
-                    return self.events(ev);
-                }
+                self.out
+                    .say(&format!("device disconnected — waiting ({reason})"));
+                self.waiting = Some(reason);
+                let ev = self.guide.disconnected();
+                self.events(ev)
+            }
+            InputMsg::Retrying(reason) => {
+                self.connected = false;
                 self.out.say(&format!("waiting for the device ({reason})"));
+                self.waiting = Some(reason);
                 self.refresh_live();
                 None
             }
-            Input::Eof => {
+            InputMsg::End => {
                 let ev = self.guide.finish();
                 self.events(ev).or(Some(End::Early(
                     "the input ended before the targets were met".into(),
                 )))
             }
-            Input::Quit(why) => Some(End::Early(why)),
         }
     }
 
     /// Save (only when converged), say how it went, tell the clients, and pick the exit code.
-    fn finish(self, end: End) -> ExitCode {
-        if let Some(b) = &self.out.bar {
-            b.finish_and_clear();
-        }
-        let out = Out {
-            bar: None,
-            ..self.out
-        };
+    fn finish(&mut self, end: End) -> ExitCode {
         let status = self.guide.core.status();
-        let fit = self.guide.core.fit_event();
-        let (ok, saved, reason) = match (&end, fit, self.guide.core.fit()) {
+        let fit = self.guide.core.fit_event().cloned();
+        let mut outcome: Vec<String> = Vec::new();
+        let (ok, saved, reason) = match (&end, &fit, self.guide.core.fit()) {
             (End::Converged, Some(fe), Some(fr)) => match save_verified(&self.output, &fe.params) {
                 Ok(()) => {
                     let path = self.output.display().to_string();
                     let ba = view::before_after(self.guide.core.poses(), &fr.params, fr.g);
-                    out.say("");
-                    out.say_all(&view::done_lines(
+                    outcome = view::done_lines(
                         fe,
                         &status,
                         &path,
                         ba,
                         self.started.elapsed().as_secs_f64(),
-                    ));
+                    );
                     (true, Some(path), "converged".to_string())
                 }
                 Err(e) => {
                     let why = format!("converged, but the parameters were NOT saved: {e:#}");
-                    out.say(&why);
-                    out.say(&fe.params.to_json());
-                    if out.display == Display::Json {
+                    outcome.push(why.clone());
+                    outcome.push(fe.params.to_json());
+                    if self.out.display == Display::Json {
                         eprintln!("accelcal: {why}");
                     }
                     (false, None, why)
                 }
             },
             (End::Early(why), _, _) => {
-                let lines = view::early_lines(why, fit, &status);
-                out.say("");
-                out.say_all(&lines);
-                if out.display == Display::Json {
+                outcome.push(self.quality_line());
+                outcome.extend(view::early_lines(why, fit.as_ref(), &status));
+                if self.out.display == Display::Json {
                     eprintln!("accelcal: session ended early: {why}");
                 }
                 (false, None, why.clone())
             }
             (End::Converged, _, _) => (false, None, "internal: converged without a fit".into()),
         };
-        let missing: Vec<String> = match fit {
+        match self.out.screen.take() {
+            Some(screen) => {
+                // The last frame: coverage as it ends, the outcome in place of the request.
+                let (rows, _) = screen::Screen::size();
+                let lines = view::frame_lines(
+                    &view::Frame {
+                        header: &self.header,
+                        coverage: view::coverage_lines(
+                            &self.guide.coverage(),
+                            self.guide.poses_now().0,
+                            self.guide.poses_now().1,
+                            None,
+                        ),
+                        state: outcome.iter().flat_map(|l| view::wrap(l)).collect(),
+                        log: &self.out.log,
+                    },
+                    rows.saturating_sub(2),
+                );
+                screen.finish(&lines);
+            }
+            None => {
+                self.out.say("");
+                for l in &outcome {
+                    self.out.say(l);
+                }
+            }
+        }
+        let missing: Vec<String> = match &fit {
             Some(f) if !ok => f.unmet.clone(),
             _ => Vec::new(),
         };
@@ -682,10 +586,7 @@ impl Session {
             "event": "end", "ok": ok, "reason": reason, "saved": saved,
             "poses": status.poses, "unmet": missing, "missing_directions": status.missing,
         });
-        out.proto(&end_line.to_string(), false);
-        if let Some(s) = &out.socket {
-            s.close();
-        }
+        self.out.proto(&end_line.to_string(), Line::Other);
         if ok {
             ExitCode::SUCCESS
         } else {
@@ -694,82 +595,114 @@ impl Session {
     }
 }
 
-fn progress_bar() -> ProgressBar {
-    let b = ProgressBar::with_draw_target(Some(100), ProgressDrawTarget::stdout());
-    let style = ProgressStyle::with_template("{msg:40!} [{bar:30}] {pos:>3}%")
-        .unwrap_or_else(|_| ProgressStyle::default_bar())
-        .progress_chars("#>-");
-    b.set_style(style);
-    b.enable_steady_tick(Duration::from_millis(200));
-    b
-}
-
 /// Run a session until the targets are met (exit 0, file saved and verified), `q`, a signal
 /// or the end of a file input (exit 1, with what is missing).
 pub fn run(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<ExitCode> {
-    let socket = match &opts.socket {
-        Some(p) => Some(Broadcast::serve(p)?),
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
+    let code = rt.block_on(run_async(cfg, opts));
+    // A phone poller or a file read may be blocked in a read; the session is over.
+    rt.shutdown_timeout(Duration::from_millis(200));
+    code
+}
+
+async fn run_async(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<ExitCode> {
+    let (hub_tx, mut hub_rx) = mpsc::unbounded_channel::<HubMsg>();
+    let admission = Admission::new(opts.client_queue, None);
+    let listener: Option<Listener> = match &opts.socket {
+        Some(p) => Some(
+            socket::listen_unix(p, admission, hub_tx.clone())
+                .map_err(|e| anyhow::anyhow!("--socket {}: {e}", p.display()))?,
+        ),
         None => None,
     };
-    let (tx, rx) = mpsc::channel();
-    match &opts.phyphox {
-        Some(spec) => phone::spawn_reader(spec.clone(), tx.clone()),
-        None => spawn_reader(opts.port.clone(), opts.baud, tx.clone()),
-    }
-    .context("starting the port reader")?;
-    let raw = RawStdin::new();
-    spawn_keys(tx, raw.saved.is_some());
+    let (in_tx, mut in_rx) = mpsc::channel(256);
+    let input = serial::spawn(input_spec(&opts, &cfg.format), in_tx);
+    let keys = screen::RawKeys::new();
+    let (key_tx, mut key_rx) = mpsc::unbounded_channel::<String>();
+    screen::spawn_keys(key_tx, keys.is_raw());
     crate::cmd::install_interrupt_handlers();
-    let bar = (opts.display == Display::Tty).then(progress_bar);
+    let screen = match opts.display {
+        Display::Tty => Some(screen::Screen::start().context("taking over the terminal")?),
+        _ => None,
+    };
+    let phone = opts.phyphox.is_some();
+    let header = vec![
+        format!(
+            "accelcal session on {} — results go to {}",
+            opts.phyphox
+                .as_ref()
+                .map_or(opts.port.display().to_string(), |p| p.url.clone()),
+            opts.output.display()
+        ),
+        if phone {
+            "\"screen up\" means the phone lies on its back, screen to the sky. Press q to stop."
+        } else {
+            "\"+Z up\" means the sensor's +Z axis points to the sky. Press q to stop."
+        }
+        .to_string(),
+    ];
     let mut s = Session {
         guide: Guide::new(cfg),
         out: Out {
             display: opts.display,
-            bar,
-            socket,
+            screen,
+            log: Vec::new(),
+            dirty: true,
+            hub: Hub::default(),
         },
         live: None,
         started: Instant::now(),
         output: opts.output.clone(),
+        header,
         connected: true,
-        phone: opts.phyphox.is_some(),
+        waiting: None,
+        moved: false,
+        hold_after_motion: false,
+        phone,
     };
-    s.out.say(&format!(
-        "accelcal session on {} — results go to {}",
-        opts.phyphox
-            .as_ref()
-            .map_or(opts.port.display().to_string(), |p| p.url.clone()),
-        opts.output.display()
-    ));
-    s.out.say(if s.phone {
-        "\"screen up\" means the phone lies on its back, screen to the sky. Press q to stop."
-    } else {
-        "\"+Z up\" means the sensor's +Z axis points to the sky. Press q to stop."
-    });
-    s.replan();
-    s.show_request();
-    s.refresh_live();
-    let end = loop {
-        if crate::cmd::interrupted() {
-            break End::Early("interrupted".into());
+    if s.out.display == Display::Plain {
+        for l in s.header.clone() {
+            s.out.say(&l);
         }
-        match rx.recv_timeout(Duration::from_millis(100)) {
-            Ok(input) => {
-                if let Some(end) = s.handle(input) {
-                    break end;
-                }
-            }
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => {
-                break End::Early("internal: every input thread ended".into())
-            }
-        }
-    };
-    drop(raw);
-    let code = s.finish(end);
-    if let Some(p) = &opts.socket {
-        let _ = std::fs::remove_file(p);
     }
+    s.replan();
+    s.refresh_live();
+    s.draw();
+    let mut tick = tokio::time::interval(TICK);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let end = loop {
+        tokio::select! {
+            m = in_rx.recv() => match m {
+                Some(m) => {
+                    if let Some(end) = s.handle(m) {
+                        break end;
+                    }
+                    // A log file comes in as fast as it is read: let the client writers run
+                    // between chunks, or clients that do read would fall behind and be dropped.
+                    if !s.out.hub.is_empty() {
+                        tokio::task::yield_now().await;
+                    }
+                }
+                None => break End::Early("internal: the input task ended".into()),
+            },
+            Some(m) = hub_rx.recv() => s.out.hub.handle(m),
+            Some(why) = key_rx.recv() => break End::Early(why),
+            _ = tick.tick() => {
+                if crate::cmd::interrupted() {
+                    break End::Early("interrupted".into());
+                }
+                s.draw();
+            }
+        }
+    };
+    input.abort();
+    drop(keys);
+    let code = s.finish(end);
+    s.out.hub.close(&mut hub_rx, CLOSE_WITHIN).await;
+    drop(listener);
     Ok(code)
 }
 
@@ -803,27 +736,27 @@ mod tests {
     }
 
     #[test]
-    fn socket_clients_get_the_current_request_then_every_line() {
-        use std::io::BufRead;
+    fn session_reads_files_once_and_waits_for_ports() {
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("s.sock");
-        let b = Broadcast::serve(&path).unwrap();
-        b.send_next(r#"{"event":"next","n":1}"#);
-        // A second server on the same path is refused while the first is alive.
-        assert!(Broadcast::serve(&path).is_err());
-        let c = UnixStream::connect(&path).unwrap();
-        c.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-        let mut r = std::io::BufReader::new(c);
-        let mut line = String::new();
-        r.read_line(&mut line).unwrap();
-        assert_eq!(line.trim(), r#"{"event":"next","n":1}"#);
-        // The accept thread has registered the client once its first line arrived.
-        b.send(r#"{"event":"still"}"#);
-        line.clear();
-        r.read_line(&mut line).unwrap();
-        assert_eq!(line.trim(), r#"{"event":"still"}"#);
-        b.close();
-        line.clear();
-        assert_eq!(r.read_line(&mut line).unwrap(), 0);
+        let log = dir.path().join("a.log");
+        std::fs::write(&log, "0,0,0,1\n").unwrap();
+        let opts = |port: PathBuf| SessionOptions {
+            port,
+            baud: 115_200,
+            output: dir.path().join("cal.json"),
+            socket: None,
+            client_queue: 8,
+            display: Display::Plain,
+            phyphox: None,
+        };
+        let text = FormatSpec::witmotion();
+        let spec = input_spec(&opts(log.clone()), &text);
+        assert_eq!(spec.source, Source::File(log));
+        assert_eq!(spec.format, WireFormat::Witmotion);
+        let missing = dir.path().join("ttyACM0");
+        let spec = input_spec(&opts(missing.clone()), &text);
+        assert_eq!(spec.source, Source::Port(missing));
+        assert_eq!(spec.pace, Pace::Fast);
+        assert!(spec.reconnect_max <= Duration::from_secs(1));
     }
 }

@@ -1,47 +1,12 @@
-//! The session with a phone: its reader (the phyphox poller on a thread) and orientations in
-//! the words of a person holding a phone.
+//! The session with a phone: orientations in the words of a person holding one. (The phone
+//! is read by the daemon's input task, [`crate::io::serial`], like any other input.)
 //!
 //! A phone's accelerometer axes are fixed by the operating system (Android and iOS agree):
 //! +X points out of the right edge, +Y out of the top edge, +Z out of the screen. So "+Z up"
 //! is "screen up", "+Y up" is "standing on its bottom edge", "+X up" is "lying on its left
 //! side" — words a person can follow without knowing what an axis is.
 
-use super::Input;
-use crate::io::phyphox::{self, PhoneMsg, PhoneSpec};
 use crate::pipeline::Suggestion;
-use std::sync::mpsc::Sender;
-
-/// Polls the phone until the session ends (the receiver is dropped). Waiting (not reachable,
-/// paused, the wrong experiment) is shown as waiting for the device without ending a hold:
-/// the phone keeps its samples and the poller fetches them once it is back. A restarted
-/// experiment is a break in the stream, like an unplug.
-pub fn spawn_reader(spec: PhoneSpec, tx: Sender<Input>) -> std::io::Result<()> {
-    let alive = tx.clone();
-    phyphox::spawn_thread(
-        spec,
-        // An mpsc sender cannot tell whether its receiver is gone without sending; every
-        // report below is a send, and a waiting poller sends at least on each change.
-        move || alive.send(Input::Frames(Vec::new())).is_ok(),
-        move |m| {
-            let msg = match m {
-                // One device per session: the Connected line names it.
-                PhoneMsg::Identified(_) => return true,
-                PhoneMsg::Connected(_) => Input::Connected,
-                PhoneMsg::Frames(f) => Input::Frames(f),
-                PhoneMsg::Waiting(reason) => Input::Disconnected {
-                    reason,
-                    was_connected: false,
-                },
-                PhoneMsg::Restarted(reason) => Input::Disconnected {
-                    reason,
-                    was_connected: true,
-                },
-            };
-            tx.send(msg).is_ok()
-        },
-    )
-    .map(|_| ())
-}
 
 /// The side of the phone that +X, +Y or +Z (or their negatives) points out of.
 fn side(i: usize, positive: bool) -> &'static str {

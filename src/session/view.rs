@@ -2,22 +2,16 @@
 //! [`super`] only decides *when* to print, so every message can be tested without a terminal,
 //! a device or a clock.
 
-use super::drawing::{axis_label, drawing, nearest_reference};
+use super::drawing::{axis_label, drawing, nearest_reference, up_faces};
+use crate::magnitude::{self, ErrorStats};
 use crate::model::Params;
 use crate::pipeline::{CalState, Event, FitEvent, PoseAction, PoseEvent, Status, Suggestion};
 use crate::pose::Pose;
-use crate::poses::{describe_direction, nominal_offset, reference_directions};
+use crate::poses::{angle_deg, reference_directions, Coverage};
 use crate::still::StillState;
 
 /// Screen width everything is laid out for (a default terminal, and most SSH clients).
 pub const WIDTH: usize = 80;
-
-fn angle_deg(a: [f64; 3], b: [f64; 3]) -> f64 {
-    let na = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
-    let nb = (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt();
-    let c = (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) / (na * nb);
-    c.clamp(-1.0, 1.0).acos().to_degrees()
-}
 
 /// The orientation to ask for. The core's best suggestion, except while a pose is captured
 /// but not yet final: the core only re-plans once the hold ends, and the person (or rig)
@@ -54,9 +48,27 @@ pub fn next_json(s: &Suggestion) -> String {
     serde_json::json!({"event": "next", "dir": s.dir, "name": s.name, "gain": s.gain}).to_string()
 }
 
+/// What must point up for a request, as the end of "turn the device so that …": "+X points
+/// up", "+Y and +Z point up equally (an edge up)", "+X, −Y and +Z point up equally (a
+/// corner up)". A repeated direction says so.
+pub fn up_clause(s: &Suggestion) -> String {
+    let faces = up_faces(nearest_reference(s.dir));
+    let clause = match faces.as_slice() {
+        [a] => format!("{a} points up"),
+        [a, b] => format!("{a} and {b} point up equally (an edge up)"),
+        [a, b, c] => format!("{a}, {b} and {c} point up equally (a corner up)"),
+        _ => "any side points up".to_string(),
+    };
+    if s.name.ends_with("(again)") {
+        format!("{clause}, again")
+    } else {
+        clause
+    }
+}
+
 /// The instruction block: what to do, in words and as a picture.
 pub fn instruction_lines(s: &Suggestion) -> Vec<String> {
-    let mut out = vec![format!("NEXT ▶ turn the device so that {}", s.name)];
+    let mut out = vec![format!("NEXT ▶ turn the device so that {}", up_clause(s))];
     out.extend(drawing(s.dir));
     out
 }
@@ -69,40 +81,51 @@ pub fn compact_label(r: [f64; 3]) -> String {
         .collect()
 }
 
-/// The 26 reference directions as a map: `✓` captured, `·` missing, `▶` asked for next.
-/// Faces on one line, edges and corners on two each, within [`WIDTH`].
-pub fn coverage_lines(status: &Status, next: Option<&Suggestion>) -> Vec<String> {
+/// The 26 reference directions as a map: `✓` covered, `·` missing, `▶` asked for next.
+/// Faces on one line, edges and corners on two each, within [`WIDTH`]. `cov` is the core's
+/// coverage including a pose captured and still held ([`crate::pipeline::Core::coverage_with`]),
+/// and `poses` counts that pose too, so the map and the count change at the moment of capture.
+pub fn coverage_lines(
+    cov: &Coverage,
+    poses: usize,
+    held: bool,
+    next: Option<&Suggestion>,
+) -> Vec<String> {
     let next_ref = next.map(|s| nearest_reference(s.dir));
-    let cell = |r: [f64; 3]| {
+    let refs = reference_directions();
+    let covered: Vec<usize> = cov.covered.iter().map(|c| c.index).collect();
+    let cell = |i: usize| {
+        let r = refs[i];
         let mark = if next_ref == Some(r) {
             '▶'
-        } else if status.covered.contains(&describe_direction(r)) {
+        } else if covered.contains(&i) {
             '✓'
         } else {
             '·'
         };
         format!("{mark}{:<7}", compact_label(r))
     };
-    let refs = reference_directions();
-    let row = |title: &str, rs: &[[f64; 3]]| {
-        format!(
-            "  {title:<8}{}",
-            rs.iter().map(|r| cell(*r)).collect::<String>()
-        )
-        .trim_end()
-        .to_string()
+    let row = |title: &str, from: usize, to: usize| {
+        format!("  {title:<8}{}", (from..to).map(&cell).collect::<String>())
+            .trim_end()
+            .to_string()
+    };
+    let count = match (poses, held) {
+        (1, true) => "1 pose, held now".to_string(),
+        (n, true) => format!("{n} poses, the last held now"),
+        (1, false) => "1 pose".to_string(),
+        (n, false) => format!("{n} poses"),
     };
     vec![
         format!(
-            "coverage {}/26 directions ({} poses; ✓ done · missing ▶ next)",
-            status.covered.len(),
-            status.poses
+            "coverage {}/26 directions ({count}; ✓ done · missing ▶ next)",
+            cov.covered.len()
         ),
-        row("faces", &refs[0..6]),
-        row("edges", &refs[6..12]),
-        row("", &refs[12..18]),
-        row("corners", &refs[18..22]),
-        row("", &refs[22..26]),
+        row("faces", 0, 6),
+        row("edges", 6, 12),
+        row("", 12, 18),
+        row("corners", 18, 22),
+        row("", 22, 26),
     ]
 }
 
@@ -171,8 +194,11 @@ pub fn live_line(l: Live) -> &'static str {
 }
 
 /// The line an event deserves, if any (hold progress and status have their own displays).
-/// `request` is what will be asked for next, for "try …".
-pub fn event_line(ev: &Event, request: Option<&Suggestion>) -> Option<String> {
+/// `request` is what will be asked for next, for "try …". `after_motion`: the hold an event
+/// ends began after the device had been seen moving; a short still before that (the device
+/// lying where it was when the session started) is not the person's doing and is not
+/// reported as "you moved".
+pub fn event_line(ev: &Event, request: Option<&Suggestion>, after_motion: bool) -> Option<String> {
     let try_next = || request.map_or(String::new(), |r| format!(" — try {}", r.name));
     match ev {
         Event::Pose(PoseEvent {
@@ -189,7 +215,10 @@ pub fn event_line(ev: &Event, request: Option<&Suggestion>) -> Option<String> {
             action: PoseAction::Added,
             poses,
             ..
-        }) => Some(format!("  kept: {poses} poses in the set")),
+        }) => Some(match poses {
+            1 => "  kept: 1 pose in the set".to_string(),
+            n => format!("  kept: {n} poses in the set"),
+        }),
         Event::Pose(PoseEvent {
             action: PoseAction::Merged,
             reason,
@@ -203,60 +232,33 @@ pub fn event_line(ev: &Event, request: Option<&Suggestion>) -> Option<String> {
             action: PoseAction::Discarded,
             reason,
             ..
-        }) => Some(format!(
-            "you moved — hold still again ({})",
-            reason
+        }) => {
+            let why = reason
                 .as_deref()
-                .unwrap_or("the hold did not become a pose")
-        )),
+                .unwrap_or("the hold did not become a pose");
+            if why.starts_with("hold too short") {
+                after_motion.then(|| format!("you moved too soon ({why}) — hold still again"))
+            } else {
+                Some(format!("that hold was not used ({why}) — hold still again"))
+            }
+        }
         Event::Refused { reason, .. } => Some(format!("cannot fit yet: {reason}")),
         _ => None,
     }
 }
 
-/// `|a|` error before and after calibration over the poses: (RMS, max) of `| |a| − g |`, m/s².
+/// `| |a| − g |` over the poses before and after calibration (m/s²), as the core defines them
+/// ([`crate::magnitude`]): "before" is the sensor with its nominal zero and one common scale.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BeforeAfter {
-    pub before_rms: f64,
-    pub before_max: f64,
-    pub after_rms: f64,
-    pub after_max: f64,
+    pub before: ErrorStats,
+    pub after: ErrorStats,
 }
 
-/// "Before" is the uncalibrated sensor as one would use it from the datasheet: the nominal
-/// zero (0, or mid-scale for unsigned counts — the core's pre-fit rule) and one common scale
-/// factor that makes the mean `|raw|` equal `g` (so the units do not matter). "After" applies
-/// the fitted parameters. Both over the same poses.
 pub fn before_after(poses: &[Pose], params: &Params, g: f64) -> Option<BeforeAfter> {
-    if poses.is_empty() {
-        return None;
-    }
-    let cal = params.calibration().ok()?;
-    let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    let centred: Vec<f64> = poses
-        .iter()
-        .map(|p| {
-            let o = nominal_offset(p.mean);
-            norm(p.mean.map(|c| c - o))
-        })
-        .collect();
-    let mean = centred.iter().sum::<f64>() / centred.len() as f64;
-    if !(mean > 0.0 && mean.is_finite()) {
-        return None;
-    }
-    let k = g / mean;
-    let stats = |errs: Vec<f64>| {
-        let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
-        let max = errs.iter().fold(0.0f64, |m, e| m.max(e.abs()));
-        (rms, max)
-    };
-    let (before_rms, before_max) = stats(centred.iter().map(|n| k * n - g).collect());
-    let (after_rms, after_max) = stats(poses.iter().map(|p| cal.magnitude(p.mean) - g).collect());
     Some(BeforeAfter {
-        before_rms,
-        before_max,
-        after_rms,
-        after_max,
+        before: ErrorStats::of(&magnitude::before(poses, g))?,
+        after: ErrorStats::of(&magnitude::after(params, poses, g))?,
     })
 }
 
@@ -278,18 +280,17 @@ pub fn done_lines(
     ];
     if let Some(b) = ba {
         out.push(format!(
-            "|a|-g over the {} poses: before {:.2e} m/s² RMS ({:.3} % of g), max {:.2e}",
-            status.poses,
-            b.before_rms,
-            100.0 * b.before_rms / g,
-            b.before_max
+            "|a|-g over the {} poses, RMS and largest, in m/s²:",
+            status.poses
         ));
-        out.push(format!(
-            "                        after  {:.2e} m/s² RMS ({:.3} % of g), max {:.2e}",
-            b.after_rms,
-            100.0 * b.after_rms / g,
-            b.after_max
-        ));
+        for (name, e) in [("before", b.before), ("after ", b.after)] {
+            out.push(format!(
+                "  {name} {:.2e} ({:.3} % of g), max {:.2e}",
+                e.rms,
+                100.0 * e.rms / g,
+                e.max
+            ));
+        }
         out.push(
             "  (before: nominal zero and one common scale factor, no per-axis calibration)".into(),
         );
@@ -298,8 +299,12 @@ pub fn done_lines(
     let o = fit.params.offset;
     let s = fit.params.scale;
     out.push(format!(
-        "offset {:.5} {:.5} {:.5}   scale {:.5} {:.5} {:.5}",
-        o[0], o[1], o[2], s[0], s[1], s[2]
+        "offset {:>12.5} {:>12.5} {:>12.5}  raw units (reading at zero force)",
+        o[0], o[1], o[2]
+    ));
+    out.push(format!(
+        "scale  {:>12.5} {:>12.5} {:>12.5}  raw units per m/s²",
+        s[0], s[1], s[2]
     ));
     out
 }
@@ -336,6 +341,53 @@ pub fn early_lines(reason: &str, fit: Option<&FitEvent>, status: &Status) -> Vec
     out
 }
 
+/// One frame of the terminal screen: everything the person acts on, redrawn whole on every
+/// change so that no part of it can lag behind another.
+pub struct Frame<'a> {
+    /// What the session runs on and how to stop it.
+    pub header: &'a [String],
+    /// [`coverage_lines`].
+    pub coverage: Vec<String>,
+    /// The state block: the quality line, the live line and the instruction while running;
+    /// the outcome at the end.
+    pub state: Vec<String>,
+    /// Recent event lines, oldest first.
+    pub log: &'a [String],
+}
+
+/// The frame's lines, top to bottom, at most `rows`: recent events fill what the rest leaves
+/// (newest kept), and on a screen too small for everything the bottom is cut.
+pub fn frame_lines(f: &Frame, rows: usize) -> Vec<String> {
+    let mut out: Vec<String> = f.header.to_vec();
+    out.push(String::new());
+    out.extend(f.coverage.iter().cloned());
+    out.push(String::new());
+    out.extend(f.state.iter().cloned());
+    let room = rows.saturating_sub(out.len() + 1);
+    if room > 0 && !f.log.is_empty() {
+        out.push(String::new());
+        let skip = f.log.len().saturating_sub(room);
+        out.extend(f.log[skip..].iter().cloned());
+    }
+    out.truncate(rows);
+    out
+}
+
+/// The progress bar line: `hold still   [#########>--------------------]  30%`.
+pub fn live_bar(message: &str, fraction: f64) -> String {
+    let f = fraction.clamp(0.0, 1.0);
+    let filled = (30.0 * f).round() as usize;
+    let bar: String = (0..30)
+        .map(|i| match i.cmp(&filled) {
+            std::cmp::Ordering::Less => '#',
+            std::cmp::Ordering::Equal => '>',
+            std::cmp::Ordering::Greater => '-',
+        })
+        .collect();
+    let msg: String = message.chars().take(40).collect();
+    format!("{msg:<40} [{bar}] {:>3}%", (100.0 * f).round() as u32)
+}
+
 /// Wrap to [`WIDTH`] at spaces (long unmet-target lists, refusal reasons).
 pub fn wrap(line: &str) -> Vec<String> {
     if line.chars().count() <= WIDTH {
@@ -361,6 +413,7 @@ mod tests {
     use super::*;
     use crate::decode::DecodeStats;
     use crate::params_doc::{Holdout, ParamsDoc};
+    use crate::poses::describe_direction;
 
     fn sugg(dir: [f64; 3]) -> Suggestion {
         Suggestion {
@@ -450,12 +503,25 @@ mod tests {
         );
     }
 
+    fn coverage_of(dirs: &[[f64; 3]]) -> Coverage {
+        let set = crate::poses::PoseSet::from_poses(
+            dirs.iter()
+                .map(|d| Pose::from_mean(d.map(|c| c * 9.8), [1e-6; 3], 100))
+                .collect(),
+        );
+        set.coverage(&|raw| raw)
+    }
+
     #[test]
     fn coverage_marks_done_missing_and_next_within_80_columns() {
-        let st = status(&[[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]], 2);
-        let lines = coverage_lines(&st, Some(&sugg([1.0, 0.0, 0.0])));
+        let cov = coverage_of(&[[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]);
+        let lines = coverage_lines(&cov, 2, false, Some(&sugg([1.0, 0.0, 0.0])));
         assert_eq!(lines.len(), 6);
-        assert!(lines[0].starts_with("coverage 2/26"));
+        assert!(
+            lines[0].starts_with("coverage 2/26 directions (2 poses;"),
+            "{}",
+            lines[0]
+        );
         assert!(lines[1].contains("✓+Z") && lines[1].contains("✓-Z"));
         assert!(lines[1].contains("▶+X") && lines[1].contains("·-X"));
         assert_eq!(
@@ -466,6 +532,58 @@ mod tests {
             assert!(l.chars().count() <= WIDTH, "{l}");
         }
         assert!(lines[4].contains("+X+Y+Z") || lines[5].contains("+X+Y+Z"));
+        // A pose being held counts, in the map and in the count.
+        let held = coverage_lines(&coverage_of(&[[0.0, 0.0, 1.0]]), 1, true, None);
+        assert!(held[0].starts_with("coverage 1/26 directions (1 pose, held now;"));
+        assert_eq!(
+            held.iter().map(|l| l.matches('✓').count()).sum::<usize>(),
+            1 + 1
+        );
+    }
+
+    #[test]
+    fn instructions_are_sentences() {
+        let l = instruction_lines(&sugg([1.0, 0.0, 0.0]));
+        assert_eq!(l[0], "NEXT ▶ turn the device so that +X points up");
+        let r = std::f64::consts::FRAC_1_SQRT_2;
+        let l = instruction_lines(&sugg([0.0, r, -r]));
+        assert_eq!(
+            l[0],
+            "NEXT ▶ turn the device so that +Y and -Z point up equally (an edge up)"
+        );
+        let mut again = sugg([0.0, 0.0, -1.0]);
+        again.name.push_str(" (again)");
+        assert_eq!(up_clause(&again), "-Z points up, again");
+        let c = 1.0 / 3f64.sqrt();
+        assert_eq!(
+            up_clause(&sugg([c, -c, c])),
+            "+X, -Y and +Z point up equally (a corner up)"
+        );
+    }
+
+    #[test]
+    fn frames_keep_the_state_and_cut_the_log_first() {
+        let header = vec!["h1".to_string(), "h2".to_string()];
+        let log: Vec<String> = (0..20).map(|i| format!("event {i}")).collect();
+        let f = Frame {
+            header: &header,
+            coverage: vec!["coverage 0/26".into(); 6],
+            state: vec!["fit: …".into(), "NEXT ▶ …".into()],
+            log: &log,
+        };
+        let l = frame_lines(&f, 16);
+        assert_eq!(l.len(), 16);
+        assert_eq!(l[0], "h1");
+        assert!(l.contains(&"NEXT ▶ …".to_string()));
+        assert_eq!(l.last().unwrap(), "event 19");
+        assert!(!l.contains(&"event 15".to_string()));
+        assert_eq!(frame_lines(&f, 5).len(), 5);
+        let b = live_bar("hold still", 0.4);
+        assert!(
+            b.starts_with("hold still") && b.ends_with(" 40%") && b.contains("[############>"),
+            "{b}"
+        );
+        assert!(b.chars().count() <= WIDTH);
     }
 
     #[test]
@@ -494,23 +612,30 @@ mod tests {
             &st,
             "/tmp/cal.json",
             Some(BeforeAfter {
-                before_rms: 0.1,
-                before_max: 0.2,
-                after_rms: 0.001,
-                after_max: 0.002,
+                before: ErrorStats { rms: 0.1, max: 0.2 },
+                after: ErrorStats {
+                    rms: 0.001,
+                    max: 0.002,
+                },
             }),
             42.0,
         );
         assert!(done[0].starts_with("DONE ✓"));
         assert!(done[1].contains("/tmp/cal.json"));
         assert!(
-            done.iter().any(|l| l.contains("before 1.00e-1")),
+            done.iter().any(|l| l.contains("before 1.00e-1 (")),
             "{done:?}"
         );
         for l in &done {
             assert!(l.chars().count() <= WIDTH, "{l}");
         }
         assert!(done.iter().any(|l| l.contains("targets met")));
+        assert!(done
+            .iter()
+            .any(|l| l.starts_with("offset") && l.ends_with("raw units (reading at zero force)")));
+        assert!(done
+            .iter()
+            .any(|l| l.starts_with("scale") && l.ends_with("raw units per m/s²")));
     }
 
     #[test]
@@ -530,20 +655,33 @@ mod tests {
         };
         let r = sugg([1.0, 0.0, 0.0]);
         assert_eq!(
-            event_line(&pe(PoseAction::Captured, None), Some(&r)).unwrap(),
+            event_line(&pe(PoseAction::Captured, None), Some(&r), true).unwrap(),
             "✓ pose captured: +Z up (pose 4 of this session)"
         );
         let m = event_line(
             &pe(PoseAction::Merged, Some("same position: averaged")),
             Some(&r),
+            true,
         );
         assert_eq!(
             m.unwrap(),
             "that pose is already covered (same position: averaged) — try +X up"
         );
-        let d = event_line(&pe(PoseAction::Discarded, Some("too short")), None).unwrap();
-        assert!(d.starts_with("you moved — hold still again"));
-        assert!(event_line(&Event::Moving { t_s: 0.0 }, None).is_none());
+        let short = "hold too short: 0.400 s of 1.000 s of stillness";
+        let d = event_line(&pe(PoseAction::Discarded, Some(short)), None, true).unwrap();
+        assert!(d.starts_with("you moved too soon (hold too short"), "{d}");
+        // Before any motion the device was just lying there: nothing to blame the person for.
+        assert!(event_line(&pe(PoseAction::Discarded, Some(short)), None, false).is_none());
+        let n = event_line(
+            &pe(PoseAction::Discarded, Some("noise floor not known")),
+            None,
+            false,
+        );
+        assert_eq!(
+            n.unwrap(),
+            "that hold was not used (noise floor not known) — hold still again"
+        );
+        assert!(event_line(&Event::Moving { t_s: 0.0 }, None, true).is_none());
         assert_eq!(
             live_message(
                 StillState::Holding {
@@ -575,8 +713,8 @@ mod tests {
             })
             .collect();
         let ba = before_after(&poses, &p, g).unwrap();
-        assert!(ba.after_rms < 1e-9 && ba.after_max < 1e-9);
-        assert!(ba.before_rms > 0.05, "{ba:?}");
+        assert!(ba.after.rms < 1e-9 && ba.after.max < 1e-9);
+        assert!(ba.before.rms > 0.05, "{ba:?}");
         assert!(before_after(&[], &p, g).is_none());
         for l in wrap(&"word ".repeat(40)) {
             assert!(l.chars().count() <= WIDTH);

@@ -24,6 +24,7 @@ pub mod accept;
 pub mod decode;
 pub mod fit;
 pub mod frame;
+pub mod magnitude;
 pub mod model;
 pub mod params_doc;
 pub mod pipeline;

@@ -293,9 +293,9 @@ fn norm(v: [f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
-/// Angle between two unit vectors, accurate at small angles (atan2 of |u×v| and u·v, where
-/// acos of the dot product loses half its digits).
-fn angle_deg(u: [f64; 3], v: [f64; 3]) -> f64 {
+/// Angle between two vectors (of any length), accurate at small angles (atan2 of |u×v| and
+/// u·v, where acos of the dot product loses half its digits).
+pub fn angle_deg(u: [f64; 3], v: [f64; 3]) -> f64 {
     let c = [
         u[1] * v[2] - u[2] * v[1],
         u[2] * v[0] - u[0] * v[2],

@@ -16,7 +16,7 @@ use crate::fit::{self, FitError, FitOptions, FitResult};
 use crate::frame::Frame;
 use crate::model::Params;
 use crate::pose::Pose;
-use crate::poses::{describe_direction, Offer, PoseSet, PoseSetConfig};
+use crate::poses::{describe_direction, Coverage, Offer, PoseSet, PoseSetConfig};
 use crate::still::{
     DiscardCounts, FrameRejects, StillConfig, StillDetector, StillEvent, StillState,
 };
@@ -638,6 +638,22 @@ impl Core {
         match &self.fit_event {
             Some(e) if self.refused.is_none() => e.state,
             _ => CalState::Waiting,
+        }
+    }
+
+    /// The coverage of the 26 reference directions as a person holding the device sees it:
+    /// the pose set plus `held`, a pose captured (a [`PoseAction::Captured`] event) whose hold
+    /// has not ended yet — it is final in all but its last samples, and a screen that waited
+    /// for the hold to end would show it one pose late.
+    pub fn coverage_with(&self, held: Option<&Pose>) -> Coverage {
+        let dir = self.directions();
+        match held {
+            None => self.set.coverage(&dir),
+            Some(h) => {
+                let mut poses = self.set.poses().to_vec();
+                poses.push(*h);
+                PoseSet::from_poses_with(self.cfg.poses.clone(), poses).coverage(&dir)
+            }
         }
     }
 

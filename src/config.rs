@@ -37,6 +37,12 @@ pub struct Config {
     pub accept: Option<crate::accept::AcceptLimits>,
     #[serde(default)]
     pub archive: Option<crate::archive::ArchiveConfig>,
+    /// Publish to an MQTT broker (`accelcal collect`, `accelcal fleet` read it).
+    #[serde(default)]
+    pub mqtt: Option<crate::mqtt::MqttConfig>,
+    /// Prometheus metrics: an HTTP listener and/or a textfile.
+    #[serde(default)]
+    pub metrics: Option<crate::metrics::MetricsConfig>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -573,7 +579,29 @@ impl Config {
                 "must be error, warn, info, debug or trace".into(),
             ));
         }
-        crate::rig::validate_config(self)
+        crate::rig::validate_config(self)?;
+        if let Some(m) = &self.mqtt {
+            m.check()?;
+            int("mqtt.queue", m.queue as u64, 16, 1_000_000, " events")?;
+            real(
+                "mqtt.keep_alive_s",
+                m.keep_alive_s,
+                Closed(5.0),
+                3600.0,
+                " s",
+            )?;
+            real(
+                "mqtt.reconnect_max_s",
+                m.reconnect_max_s,
+                Closed(0.1),
+                600.0,
+                " s",
+            )?;
+        }
+        if let Some(m) = &self.metrics {
+            m.check()?;
+        }
+        Ok(())
     }
 
     /// The range of every numeric key (the README's configuration table lists them). A value
@@ -688,6 +716,9 @@ impl Config {
         if let Some(r) = &self.record {
             files.push(("record.path", &r.path));
         }
+        if let Some(t) = self.metrics.as_ref().and_then(|m| m.textfile.as_ref()) {
+            files.push(("metrics.textfile", t));
+        }
         for (k, (key, path)) in files.iter().enumerate() {
             if let Some((first, _)) = files[..k].iter().find(|(_, p)| same_file(p, path)) {
                 return Err((
@@ -724,6 +755,12 @@ impl Config {
             fix(&mut r.path);
         }
         crate::rig::resolve_paths(self, base);
+        if let Some(m) = self.mqtt.as_mut() {
+            m.resolve_paths(base);
+        }
+        if let Some(m) = self.metrics.as_mut() {
+            m.resolve_paths(base);
+        }
     }
 
     pub fn source(&self) -> Source {
@@ -1023,6 +1060,19 @@ mod example {
             "max_bytes",
             "keep",
             "level",
+            "url",
+            "client_id",
+            "site",
+            "rig",
+            "topic_prefix",
+            "username",
+            "password_file",
+            "events",
+            "queue",
+            "keep_alive_s",
+            "listen",
+            "textfile",
+            "textfile_interval_s",
         ];
         for k in keys {
             let shown = EXAMPLE.lines().any(|l| {

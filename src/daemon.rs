@@ -34,6 +34,8 @@ use tokio::sync::{mpsc, watch};
 pub const INPUT_RESTART_FIRST: Duration = Duration::from_millis(100);
 pub const INPUT_RESTART_MAX: Duration = Duration::from_secs(30);
 pub const INPUT_RESTART_RESET: Duration = Duration::from_secs(60);
+/// How often the core's counters are copied into the metrics.
+pub const METRICS_SAMPLE: Duration = Duration::from_secs(1);
 
 /// The run ended but its last state or parameters are not on disk: exit non-zero so that
 /// whoever ran it (systemd, a script) knows.
@@ -67,6 +69,11 @@ pub async fn run(cfg: Config, opts: Options) -> anyhow::Result<()> {
     let mut sigint = opt_signal(opts.signals, SignalKind::interrupt())?;
     let mut d = Daemon::start(cfg, opts.fresh).await?;
     let mut shutdown = opts.shutdown;
+    let mut metrics_tick = d.metrics_on.then(|| {
+        let mut i = tokio::time::interval(METRICS_SAMPLE);
+        i.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        i
+    });
     let mut watchdog = sd_notify::watchdog_enabled().map(|t| {
         let mut i = tokio::time::interval((t / 2).max(Duration::from_millis(100)));
         i.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -103,6 +110,7 @@ pub async fn run(cfg: Config, opts: Options) -> anyhow::Result<()> {
             _ = recv(&mut sigterm) => { tracing::info!("SIGTERM"); break; }
             _ = recv(&mut sigint) => { tracing::info!("SIGINT"); break; }
             _ = stopped(&mut shutdown) => break,
+            _ = tick(&mut metrics_tick) => d.sample_metrics(),
             _ = tick(&mut watchdog) => {
                 let _ = sd_notify::notify(&[sd_notify::NotifyState::Watchdog]);
             }
@@ -216,6 +224,18 @@ struct Daemon {
     events: Vec<Event>,
     input_ended: bool,
     rig: crate::rig::Rig,
+    /// The broker, when `[mqtt]` is configured.
+    mqtt: Option<crate::mqtt::Publisher>,
+    /// The calibration of each fit on its way to being announced (a unit change right after
+    /// a fit must not relabel it).
+    fit_cals: VecDeque<crate::rig::Calibration>,
+    metrics: crate::metrics::Shared,
+    metrics_on: bool,
+    core_sample: crate::metrics::CoreSample,
+    hub_drops_seen: u64,
+    input_was_connected: bool,
+    _metrics_server: Option<crate::metrics::serve::Server>,
+    textfile: Option<crate::metrics::serve::Textfile>,
     _lock: LockFile,
 }
 
@@ -332,6 +352,40 @@ impl Daemon {
         };
         let core = Core::with_poses(core_cfg, poses);
         let rig = crate::rig::Rig::open(&cfg, fresh)?;
+        let metrics = std::sync::Arc::new(crate::metrics::Metrics::new());
+        let mut metrics_server = None;
+        let mut textfile = None;
+        if let Some(m) = &cfg.metrics {
+            if let Some(a) = &m.listen {
+                let s = crate::metrics::serve::listen(a, metrics.clone())
+                    .await
+                    .map_err(|e| anyhow::anyhow!("metrics.listen: {a}: {e}"))?;
+                tracing::info!(metrics = %format!("http://{}/metrics", s.addr), "listening");
+                metrics_server = Some(s);
+            }
+            if let Some(t) = &m.textfile {
+                check_writable_dir(t, "metrics textfile")?;
+                textfile = Some(crate::metrics::serve::Textfile::start(
+                    t.clone(),
+                    Duration::from_secs_f64(m.textfile_interval_s),
+                    metrics.clone(),
+                ));
+            }
+        }
+        let mqtt = match &cfg.mqtt {
+            Some(m) => {
+                let s = crate::mqtt::Settings::from_config(
+                    m,
+                    &crate::rig::rig_name(cfg.archive.as_ref()),
+                )?;
+                Some(crate::mqtt::Publisher::start(
+                    s,
+                    rig.device(),
+                    metrics.mqtt.clone(),
+                ))
+            }
+            None => None,
+        };
         let (hub_tx, hub_rx) = mpsc::unbounded_channel();
         let admission = Admission::new(cfg.output.client_queue, None);
         let unix = match &cfg.output.socket {
@@ -380,6 +434,15 @@ impl Daemon {
             events: Vec::new(),
             input_ended: false,
             rig,
+            mqtt,
+            fit_cals: VecDeque::new(),
+            metrics_on: metrics_server.is_some() || textfile.is_some(),
+            metrics,
+            core_sample: Default::default(),
+            hub_drops_seen: 0,
+            input_was_connected: false,
+            _metrics_server: metrics_server,
+            textfile,
             _lock: lock,
         };
         // Saving at once makes `--fresh` stick, records the device identity, and proves the
@@ -450,9 +513,12 @@ impl Daemon {
                 if let Some(r) = self.recorder.as_mut() {
                     r.write(&b);
                 }
+                self.metrics.bytes.inc_by(b.len() as u64);
                 let mut ev = std::mem::take(&mut self.events);
                 ev.clear();
+                let t0 = std::time::Instant::now();
                 self.rig.feed(&mut self.core, &b, &mut ev);
+                self.observe_fit_time(&ev, t0);
                 if !ev.is_empty() {
                     self.publish_drain(&mut ev);
                 }
@@ -465,7 +531,9 @@ impl Daemon {
                 }
                 let mut ev = std::mem::take(&mut self.events);
                 ev.clear();
+                let t0 = std::time::Instant::now();
                 self.core.frames_into(&frames, &mut ev);
+                self.observe_fit_time(&ev, t0);
                 if !ev.is_empty() {
                     self.publish_drain(&mut ev);
                 }
@@ -473,6 +541,11 @@ impl Daemon {
             }
             InputMsg::Connected(dev) => {
                 tracing::info!(device = %dev, "connected");
+                self.metrics.input_connected.set(1);
+                if self.input_was_connected {
+                    self.metrics.input_reconnects.inc();
+                }
+                self.input_was_connected = true;
                 let mut ev = self.rig.connected(&mut self.core, &dev);
                 self.connection = Connection::Connected {
                     device: dev,
@@ -496,6 +569,7 @@ impl Daemon {
             }
             InputMsg::Disconnected(why) => {
                 tracing::warn!(reason = %why, "disconnected");
+                self.metrics.input_connected.set(0);
                 if let Some(r) = self.recorder.as_mut() {
                     r.mark_gap(matches!(self.cfg.input.format, crate::config::Format::Text));
                 }
@@ -509,6 +583,7 @@ impl Daemon {
             }
             InputMsg::End => {
                 tracing::info!("input ended");
+                self.metrics.input_connected.set(0);
                 self.connection = Connection::Ended {
                     since: SystemTime::now(),
                 };
@@ -523,6 +598,30 @@ impl Daemon {
             }
         }
         false
+    }
+
+    /// A fit among `ev`: the step that made it took this long (the fit dominates it).
+    fn observe_fit_time(&self, ev: &[Event], t0: std::time::Instant) {
+        if ev.iter().any(|e| matches!(e, Event::Fit(_))) {
+            self.metrics
+                .fit_duration_s
+                .observe(t0.elapsed().as_secs_f64());
+        }
+    }
+
+    /// The core's counters and the socket's clients into the metrics.
+    fn sample_metrics(&mut self) {
+        self.core_sample.sample(&self.core, &self.metrics);
+        self.metrics.socket_clients.set(self.hub.len() as i64);
+        self.count_hub_drops();
+    }
+
+    fn count_hub_drops(&mut self) {
+        let d = self.hub.drops();
+        self.metrics
+            .client_drops
+            .inc_by(d.saturating_sub(self.hub_drops_seen));
+        self.hub_drops_seen = d;
     }
 
     fn notify_ready(&mut self) {
@@ -542,6 +641,9 @@ impl Daemon {
         let mut poses_changed = false;
         for e in ev.iter_mut() {
             self.rig.on_event(e);
+            if self.mqtt.is_some() && matches!(e, Event::Fit(_)) {
+                self.fit_cals.push_back(self.rig.calibration().clone());
+            }
             match e {
                 Event::DeviceChanged { .. } => poses_changed = true,
                 // The connection as it is now, not when a held status is released.
@@ -620,8 +722,19 @@ impl Daemon {
                 extra.push_str(",\"problems\":");
                 extra.push_str(&serde_json::to_string(&self.problems).unwrap_or_default());
             }
+            if let Some(m) = &self.mqtt {
+                extra.push_str(&format!(
+                    ",\"mqtt\":{{\"connected\":{},\"dropped_events\":{}}}",
+                    m.connected(),
+                    m.dropped()
+                ));
+            }
         }
-        if self.hub.is_empty() && !matches!(e, Event::Status(_) | Event::Fit(_)) {
+        self.metrics.on_event(&e);
+        if self.hub.is_empty()
+            && self.mqtt.is_none()
+            && !matches!(e, Event::Status(_) | Event::Fit(_))
+        {
             return;
         }
         let mut line = self.rig.tag(e.to_json_line());
@@ -631,6 +744,14 @@ impl Daemon {
             line.push_str(&extra);
             line.push('}');
         }
+        if let Some(m) = self.mqtt.as_mut() {
+            let cal = match e {
+                Event::Fit(_) => self.fit_cals.pop_front(),
+                _ => None,
+            };
+            let cal = cal.as_ref().unwrap_or_else(|| self.rig.calibration());
+            m.on_event(&e, &line, self.rig.device(), cal);
+        }
         line.push('\n');
         let line: Arc<str> = line.into();
         match e {
@@ -639,6 +760,9 @@ impl Daemon {
             _ => {}
         }
         self.hub.broadcast(&line);
+        if self.hub.drops() != self.hub_drops_seen {
+            self.count_hub_drops();
+        }
     }
 
     /// Hands the pose set to the state writer if it changed; returns the write's number.
@@ -803,6 +927,11 @@ impl Daemon {
         if new.log != self.cfg.log {
             tracing::warn!("SIGHUP: [log] changes take effect at the next start");
         }
+        if new.mqtt != self.cfg.mqtt || new.metrics != self.cfg.metrics {
+            tracing::warn!("SIGHUP: [mqtt] and [metrics] changes take effect at the next start");
+            new.mqtt = self.cfg.mqtt.clone();
+            new.metrics = self.cfg.metrics.clone();
+        }
         self.cfg = new;
         if input_changed {
             tracing::info!("SIGHUP: input settings changed; reopening");
@@ -912,6 +1041,15 @@ impl Daemon {
             }
         }
         self.rig.flush().await;
+        if let Some(m) = self.mqtt.take() {
+            m.shutdown().await;
+        }
+        self.sample_metrics();
+        if let Some(t) = &self.textfile {
+            if let Err(e) = t.flush().await {
+                tracing::error!(path = %t.path().display(), error = %e, "metrics not written");
+            }
+        }
         if let Some(r) = self.recorder.take() {
             let _ = tokio::task::spawn_blocking(move || r.finish()).await;
         }

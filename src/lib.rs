@@ -33,6 +33,8 @@ pub mod detect;
 pub mod export;
 pub mod identity;
 pub mod io;
+pub mod metrics;
+pub mod mqtt;
 pub mod params_file;
 pub mod report;
 pub mod rig;

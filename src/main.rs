@@ -36,6 +36,10 @@ enum Command {
     Compare(accelcal::cmd::compare::Args),
     /// The calibrations in the archive (SQLite): list them, or `show ROW` for one in full.
     Results(accelcal::cmd::results::Args),
+    /// Every rig's calibrations from an MQTT broker into one archive (persistent session).
+    Collect(accelcal::cmd::collect::Args),
+    /// The rigs on an MQTT broker: a live table, or `--json` for one snapshot.
+    Fleet(accelcal::cmd::fleet::Args),
 }
 
 fn main() -> ExitCode {
@@ -52,6 +56,8 @@ fn main() -> ExitCode {
         Command::Compare(a) => accelcal::cmd::compare::run(a),
         Command::Session(a) => accelcal::cmd::session::run(a),
         Command::Results(a) => accelcal::cmd::results::run(a),
+        Command::Collect(a) => accelcal::cmd::collect::run(a),
+        Command::Fleet(a) => accelcal::cmd::fleet::run(a),
     };
     accelcal::cmd::finish(result)
 }

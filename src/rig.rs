@@ -100,7 +100,8 @@ pub fn resolve_paths(cfg: &mut Config, base: &Path) {
     }
 }
 
-fn rig_name(a: Option<&ArchiveConfig>) -> String {
+/// `[archive] rig`, else the host name, else `rig`.
+pub fn rig_name(a: Option<&ArchiveConfig>) -> String {
     a.and_then(|a| a.rig.clone())
         .or_else(|| {
             std::fs::read_to_string("/proc/sys/kernel/hostname")

@@ -6,9 +6,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 pub mod bound;
 pub mod check_config;
+pub mod collect;
 pub mod compare;
 pub mod demo;
 pub mod fit;
+pub mod fleet;
 pub mod replay;
 pub mod results;
 pub mod run;

@@ -192,6 +192,8 @@ pub struct Hub {
     clients: Vec<Client>,
     latest_status: Option<Arc<str>>,
     latest_fit: Option<Arc<str>>,
+    /// Clients dropped for not reading, since start.
+    drops: u64,
 }
 
 impl Hub {
@@ -240,6 +242,7 @@ impl Hub {
             Ok(()) => true,
             Err(mpsc::error::TrySendError::Full(_)) => {
                 tracing::warn!(peer = %c.peer, "client is not reading: dropped");
+                self.drops += 1;
                 false
             }
             Err(mpsc::error::TrySendError::Closed(_)) => {
@@ -247,6 +250,11 @@ impl Hub {
                 false
             }
         });
+    }
+
+    /// Clients dropped for not reading, since start.
+    pub fn drops(&self) -> u64 {
+        self.drops
     }
 
     pub fn len(&self) -> usize {

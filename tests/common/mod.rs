@@ -2,6 +2,7 @@
 //! the real binary as a child process, and socket clients that wait on events.
 #![allow(dead_code)]
 
+pub mod broker;
 pub mod figures;
 
 use accelcal::model::{Params, STANDARD_GRAVITY};

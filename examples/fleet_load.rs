@@ -1,0 +1,391 @@
+//! A lab of rigs on one broker, bounded in time, loopback only. Not part of `cargo test`:
+//!
+//! ```text
+//! cargo run --release --example fleet_load -- --rigs 100
+//! ```
+//!
+//! Starts a private mosquitto on a free loopback port and one `accelcal collect` process, then
+//! `--rigs` simulated rigs in this process, each with its own real MQTT client (`rumqttc`, its
+//! own connection, Last Will and all): each publishes its retained status, `--events` events
+//! and one retained parameters envelope (a real `accelcal fit` document, renamed per rig) at a
+//! random moment within `--spread-s`. A poller reads the collector's SQLite archive every
+//! millisecond and notes when each calibration's row appears. Then every rig publishes its
+//! envelope once more (a duplicate). Reports: rows (must be exactly one per rig), publish →
+//! archive latency p50/p99/max, the collector's messages per second over the burst, its CPU
+//! time and peak RSS. Exits 1 if a calibration is missing or duplicated.
+
+use accelcal::mqtt::message::{utc_ms, ParamsEnvelope, StatusMsg, PARAMS_SCHEMA};
+use accelcal::params_doc::ParamsDoc;
+use clap::Parser;
+use rand::{Rng, SeedableRng};
+use rumqttc::{AsyncClient, LastWill, MqttOptions, QoS};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant, SystemTime};
+
+#[derive(Parser, Debug)]
+struct Args {
+    #[arg(long, default_value_t = 100)]
+    rigs: usize,
+    /// Events each rig publishes before its parameters.
+    #[arg(long, default_value_t = 10)]
+    events: usize,
+    /// The rigs' parameters are published at random moments within this window (s).
+    #[arg(long, default_value_t = 2.0)]
+    spread_s: f64,
+    /// Give up after this long (s).
+    #[arg(long, default_value_t = 60.0)]
+    max_s: f64,
+    /// The accelcal binary; default: build and use target/release/accelcal.
+    #[arg(long)]
+    bin: Option<PathBuf>,
+}
+
+fn build(a: &Args) -> PathBuf {
+    if let Some(b) = &a.bin {
+        return b.clone();
+    }
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let st = Command::new(cargo)
+        .args(["build", "--release", "--bin", "accelcal"])
+        .current_dir(dir)
+        .status()
+        .expect("run cargo build");
+    assert!(st.success(), "cargo build --release failed");
+    dir.join("target/release/accelcal")
+}
+
+fn free_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
+    l.local_addr().expect("addr").port()
+}
+
+/// A real calibration document: the simulator's 26 poses through `accelcal fit`.
+fn real_doc(bin: &Path, dir: &Path) -> ParamsDoc {
+    let log = dir.join("unit.csv");
+    let st = Command::new(bin)
+        .args([
+            "simulate", "--poses", "26", "--seed", "3", "--fast", "--output",
+        ])
+        .arg(&log)
+        .stdout(Stdio::null())
+        .status()
+        .expect("simulate");
+    assert!(st.success(), "simulate failed");
+    let o = Command::new(bin)
+        .arg("fit")
+        .arg(&log)
+        .args(["--columns", "t,x,y,z", "--json"])
+        .output()
+        .expect("fit");
+    assert!(
+        o.status.success(),
+        "fit: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    ParamsDoc::from_json(&String::from_utf8_lossy(&o.stdout), "fit").expect("document")
+}
+
+/// utime + stime (s) and peak RSS (kB) of a process.
+fn usage(pid: u32) -> (f64, u64) {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    let after = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<&str> = after.split_whitespace().collect();
+    // Fields 14 and 15 of stat(5); `after` starts at field 3.
+    let ticks: u64 = f.get(11).and_then(|s| s.parse().ok()).unwrap_or(0)
+        + f.get(12).and_then(|s| s.parse().ok()).unwrap_or(0);
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    let hwm = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+        .unwrap_or(0);
+    (ticks as f64 / hz, hwm)
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+fn main() {
+    let a = Args::parse();
+    let bin = build(&a);
+    let tmp = tempfile::Builder::new()
+        .prefix("accelcal-fleet-load")
+        .tempdir()
+        .expect("temp dir");
+    let d = tmp.path().to_path_buf();
+    let doc = real_doc(&bin, &d);
+    let port = free_port();
+    let conf = d.join("mosquitto.conf");
+    std::fs::write(
+        &conf,
+        format!("listener {port} 127.0.0.1\nallow_anonymous true\nmax_queued_messages 100000\n"),
+    )
+    .expect("conf");
+    let mosq = if Path::new("/usr/sbin/mosquitto").exists() {
+        PathBuf::from("/usr/sbin/mosquitto")
+    } else {
+        PathBuf::from("mosquitto")
+    };
+    let mut broker = Command::new(mosq)
+        .arg("-c")
+        .arg(&conf)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start mosquitto (apt-get install mosquitto)");
+    let end = Instant::now() + Duration::from_secs(10);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(Instant::now() < end, "mosquitto did not listen");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let db = d.join("lab.sqlite");
+    let clog = d.join("collect.log");
+    let mut collector = Command::new(&bin)
+        .args([
+            "collect",
+            "--broker",
+            &format!("mqtt://127.0.0.1:{port}"),
+            "--archive",
+        ])
+        .arg(&db)
+        .stderr(std::fs::File::create(&clog).expect("log"))
+        .spawn()
+        .expect("start the collector");
+    let end = Instant::now() + Duration::from_secs(10);
+    while !std::fs::read_to_string(&clog)
+        .unwrap_or_default()
+        .contains("connected")
+    {
+        assert!(Instant::now() < end, "the collector did not connect");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    let (cpu0, _) = usage(collector.id());
+
+    let published: Arc<Mutex<HashMap<String, Instant>>> = Arc::default();
+    let seen: Arc<Mutex<HashMap<String, Instant>>> = Arc::default();
+    let n = a.rigs;
+    // The poller: when each row first appears.
+    let poll = {
+        let (db, seen) = (db.clone(), seen.clone());
+        let deadline = Instant::now() + Duration::from_secs_f64(a.max_s);
+        std::thread::spawn(move || {
+            let c = loop {
+                if let Ok(c) = rusqlite::Connection::open_with_flags(
+                    &db,
+                    rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY,
+                ) {
+                    break c;
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            };
+            while Instant::now() < deadline {
+                let keys: Vec<String> = c
+                    .prepare_cached("SELECT key FROM calibrations")
+                    .and_then(|mut s| {
+                        s.query_map([], |r| r.get(0))?
+                            .collect::<Result<Vec<String>, _>>()
+                    })
+                    .unwrap_or_default();
+                let now = Instant::now();
+                let mut s = seen.lock().unwrap_or_else(|e| e.into_inner());
+                for k in keys {
+                    s.entry(k).or_insert(now);
+                }
+                if s.len() >= n {
+                    return;
+                }
+                drop(s);
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        })
+    };
+
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("runtime");
+    let t0 = Instant::now();
+    let events_total = rt.block_on(async {
+        let mut tasks = Vec::new();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for i in 0..n {
+            let delay = Duration::from_secs_f64(rng.random_range(0.0..a.spread_s));
+            let (doc, published, events) = (doc.clone(), published.clone(), a.events);
+            tasks.push(tokio::spawn(async move {
+                rig(i, port, delay, doc, events, published).await
+            }));
+        }
+        let mut total = 0;
+        for t in tasks {
+            total += t.await.expect("rig task");
+        }
+        total
+    });
+    let _ = poll.join();
+    let t_burst = t0.elapsed();
+    let (cpu1, rss_kb) = usage(collector.id());
+    let pubs = published.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let seen = seen.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let mut lat_ms: Vec<f64> = pubs
+        .iter()
+        .filter_map(|(k, t)| Some(seen.get(k)?.saturating_duration_since(*t).as_secs_f64() * 1e3))
+        .collect();
+    lat_ms.sort_by(f64::total_cmp);
+
+    // Every envelope once more: duplicates must not add rows.
+    rt.block_on(async {
+        let mut tasks = Vec::new();
+        for i in 0..n {
+            let doc = doc.clone();
+            tasks.push(tokio::spawn(async move {
+                rig(i, port, Duration::ZERO, doc, 0, Arc::default()).await
+            }));
+        }
+        for t in tasks {
+            let _ = t.await;
+        }
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: kill(2) on our own child.
+    unsafe {
+        libc::kill(collector.id() as i32, libc::SIGTERM);
+    }
+    let _ = collector.wait();
+    let _ = broker.kill();
+    let _ = broker.wait();
+    let c = rusqlite::Connection::open(&db).expect("archive");
+    let (rows, keys): (i64, i64) = c
+        .query_row(
+            "SELECT count(*), count(DISTINCT key) FROM calibrations",
+            [],
+            |r| Ok((r.get(0)?, r.get(1)?)),
+        )
+        .expect("count");
+    let log = std::fs::read_to_string(&clog).unwrap_or_default();
+    let messages: u64 = log
+        .lines()
+        .rev()
+        .find_map(|l| {
+            let i = l.find("messages=")?;
+            l[i + 9..].split_whitespace().next()?.parse().ok()
+        })
+        .unwrap_or(0);
+    let burst_msgs = (n * (a.events + 1 + 1)) as f64; // events, status, params
+    println!(
+        "rigs: {n}, events per rig: {}, spread: {} s",
+        a.events, a.spread_s
+    );
+    println!(
+        "archived: {} of {n} within the burst; rows after a duplicate of every envelope: {rows} ({keys} distinct keys)",
+        seen.len()
+    );
+    println!(
+        "publish → archive latency: p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms",
+        percentile(&lat_ms, 0.5),
+        percentile(&lat_ms, 0.99),
+        lat_ms.last().copied().unwrap_or(f64::NAN)
+    );
+    println!(
+        "collector: {:.0} messages/s over the burst ({burst_msgs} messages in {:.2} s; {messages} received in all), \
+         CPU {:.2} s during the burst, peak RSS {:.1} MiB",
+        burst_msgs / t_burst.as_secs_f64(),
+        t_burst.as_secs_f64(),
+        cpu1 - cpu0,
+        rss_kb as f64 / 1024.0
+    );
+    let _ = events_total;
+    let ok = seen.len() == n && rows == n as i64 && keys == n as i64;
+    if !ok {
+        eprintln!("FAILED: every calibration must be archived exactly once");
+        std::process::exit(1);
+    }
+}
+
+/// One rig: connect, status, `events` events, then its envelope after `delay`; returns the
+/// messages published.
+async fn rig(
+    i: usize,
+    port: u16,
+    delay: Duration,
+    mut doc: ParamsDoc,
+    events: usize,
+    published: Arc<Mutex<HashMap<String, Instant>>>,
+) -> usize {
+    let rig = format!("rig-{i:03}");
+    let prefix = format!("accelcal/v1/load/{rig}");
+    let mut o = MqttOptions::new(format!("load-{rig}"), "127.0.0.1", port);
+    o.set_max_packet_size(256 * 1024, 256 * 1024);
+    o.set_last_will(LastWill::new(
+        format!("{prefix}/status"),
+        StatusMsg::offline("load", &rig, "connection lost", false).to_json(),
+        QoS::AtLeastOnce,
+        true,
+    ));
+    let (client, mut el) = AsyncClient::new(o, 64);
+    let pump = tokio::spawn(async move {
+        while let Ok(ev) = el.poll().await {
+            if matches!(ev, rumqttc::Event::Outgoing(rumqttc::Outgoing::Disconnect)) {
+                break;
+            }
+        }
+    });
+    let device = format!("U-{i:03}");
+    let q = QoS::AtLeastOnce;
+    let st = StatusMsg::online("load", &rig, &device).to_json();
+    let _ = client
+        .publish(format!("{prefix}/status"), q, true, st)
+        .await;
+    for k in 0..events {
+        let e = format!(
+            "{{\"event\":\"pose\",\"action\":\"added\",\"t_s\":{k}.0,\"poses\":{},\"device\":\"{device}\",\"rig\":\"{rig}\",\"seq\":{k},\"ts\":\"{}\"}}",
+            k + 1,
+            utc_ms(SystemTime::now())
+        );
+        let _ = client
+            .publish(format!("{prefix}/events"), q, false, e)
+            .await;
+    }
+    tokio::time::sleep(delay).await;
+    doc.device = Some(device.clone());
+    let key = format!("{device}@2026-12-15T09:00:00Z#{i:08x}");
+    let env = ParamsEnvelope {
+        schema: PARAMS_SCHEMA.into(),
+        site: "load".into(),
+        rig: rig.clone(),
+        device,
+        key: key.clone(),
+        started_utc: "2026-12-15T09:00:00Z".into(),
+        seq: events as u64 + 1,
+        ts: utc_ms(SystemTime::now()),
+        state: "converged".into(),
+        reduced_chi2: Some(1.0),
+        worst_sigma_ratio: Some(0.4),
+        params: doc,
+    };
+    let body = serde_json::to_string(&env).expect("envelope");
+    published
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .insert(key, Instant::now());
+    let _ = client
+        .publish(format!("{prefix}/params"), q, true, body)
+        .await;
+    // Leave only once the broker has everything (the disconnect goes after the publishes).
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let _ = client.disconnect().await;
+    let _ = tokio::time::timeout(Duration::from_secs(5), pump).await;
+    events + 2
+}

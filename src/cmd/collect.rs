@@ -1,0 +1,96 @@
+//! `accelcal collect --broker URL --archive PATH`: the lab's calibrations into one archive
+//! (see [`crate::mqtt::collect`]).
+
+use crate::mqtt::config::BrokerUrl;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The broker, `mqtt://host:port`.
+    #[arg(long)]
+    pub broker: String,
+    /// The SQLite archive (created if missing; the same schema as a rig's `[archive]`).
+    #[arg(long)]
+    pub archive: PathBuf,
+    /// The session's name at the broker: keep it fixed, or the broker keeps nothing for it.
+    #[arg(long, default_value = "accelcal-collector")]
+    pub client_id: String,
+    #[command(flatten)]
+    pub auth: Auth,
+}
+
+/// `--username` and `--password-file`, shared with `fleet`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Auth {
+    #[arg(long)]
+    pub username: Option<String>,
+    /// A file whose first line is the password.
+    #[arg(long, requires = "username")]
+    pub password_file: Option<PathBuf>,
+}
+
+impl Auth {
+    pub fn credentials(&self) -> anyhow::Result<Option<(String, String)>> {
+        let Some(u) = &self.username else {
+            return Ok(None);
+        };
+        let pw = match &self.password_file {
+            Some(p) => std::fs::read_to_string(p)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+                .lines()
+                .next()
+                .unwrap_or("")
+                .to_string(),
+            None => String::new(),
+        };
+        Ok(Some((u.clone(), pw)))
+    }
+}
+
+pub fn broker(url: &str) -> anyhow::Result<BrokerUrl> {
+    BrokerUrl::parse(url).map_err(|e| anyhow::anyhow!("--broker: {e}"))
+}
+
+pub fn init_log() {
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_max_level(tracing::Level::INFO)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_target(false)
+        .try_init();
+}
+
+/// SIGTERM or SIGINT.
+pub async fn terminated() {
+    use tokio::signal::unix::{signal, SignalKind};
+    match (
+        signal(SignalKind::terminate()),
+        signal(SignalKind::interrupt()),
+    ) {
+        (Ok(mut t), Ok(mut i)) => {
+            tokio::select! {
+                _ = t.recv() => {}
+                _ = i.recv() => {}
+            }
+        }
+        _ => std::future::pending().await,
+    }
+}
+
+pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    init_log();
+    let o = crate::mqtt::collect::Options {
+        broker: broker(&a.broker)?,
+        archive: a.archive,
+        client_id: a.client_id,
+        credentials: a.auth.credentials()?,
+        reconnect_max: std::time::Duration::from_secs(10),
+    };
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    rt.block_on(crate::mqtt::collect::run(o, Box::pin(terminated())))?;
+    Ok(ExitCode::SUCCESS)
+}

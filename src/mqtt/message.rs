@@ -1,0 +1,167 @@
+//! The payloads on the broker: the rig's status (with its Last Will), the parameters
+//! envelope, and the stamp on the state and event lines. JSON, like the socket's lines;
+//! readers ignore keys they do not know.
+
+use crate::params_doc::ParamsDoc;
+use serde::{Deserialize, Serialize};
+use std::time::SystemTime;
+
+pub const STATUS_SCHEMA: &str = "accelcal.fleet.status/1";
+pub const PARAMS_SCHEMA: &str = "accelcal.fleet.params/1";
+
+/// `<prefix>/status`, retained: is the rig's daemon there, and with which unit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatusMsg {
+    #[serde(default)]
+    pub schema: Option<String>,
+    pub online: bool,
+    /// Why it is offline: `shutdown`, or the will's `connection lost`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub site: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rig: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub device: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub version: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ts: Option<String>,
+}
+
+impl StatusMsg {
+    pub fn online(site: &str, rig: &str, device: &str) -> StatusMsg {
+        StatusMsg {
+            schema: Some(STATUS_SCHEMA.into()),
+            online: true,
+            reason: None,
+            site: Some(site.into()),
+            rig: Some(rig.into()),
+            device: Some(device.into()),
+            version: Some(env!("CARGO_PKG_VERSION").into()),
+            ts: Some(utc_ms(SystemTime::now())),
+        }
+    }
+
+    /// Offline with a reason. The will is fixed at connect time, so it has no time stamp.
+    pub fn offline(site: &str, rig: &str, reason: &str, ts: bool) -> StatusMsg {
+        StatusMsg {
+            schema: Some(STATUS_SCHEMA.into()),
+            online: false,
+            reason: Some(reason.into()),
+            site: Some(site.into()),
+            rig: Some(rig.into()),
+            device: None,
+            version: None,
+            ts: ts.then(|| utc_ms(SystemTime::now())),
+        }
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).unwrap_or_default()
+    }
+}
+
+/// `<prefix>/params`, retained: one calibration's latest document and which calibration it
+/// is. `key` is the archive's key, so a collector writing it twice updates one row.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ParamsEnvelope {
+    pub schema: String,
+    pub site: String,
+    pub rig: String,
+    pub device: String,
+    /// `<device>@<started_utc>#<nonce>`: unique per calibration.
+    pub key: String,
+    pub started_utc: String,
+    /// The publisher's message number (per run).
+    pub seq: u64,
+    /// When it was published (UTC, milliseconds).
+    pub ts: String,
+    /// `calibrating` or `converged`.
+    pub state: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reduced_chi2: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub worst_sigma_ratio: Option<f64>,
+    pub params: ParamsDoc,
+}
+
+impl ParamsEnvelope {
+    /// Parse and check (`schema`, the document's model); the error is one line.
+    pub fn from_slice(b: &[u8]) -> Result<ParamsEnvelope, String> {
+        let e: ParamsEnvelope = serde_json::from_slice(b).map_err(|e| e.to_string())?;
+        if e.schema != PARAMS_SCHEMA {
+            return Err(format!("schema `{}`, expected {PARAMS_SCHEMA}", e.schema));
+        }
+        if e.key.is_empty() || e.device.is_empty() {
+            return Err("empty key or device".into());
+        }
+        let params = e.params.checked("params").map_err(|e| e.to_string())?;
+        Ok(ParamsEnvelope { params, ..e })
+    }
+}
+
+/// A socket line (`{"event":…}`) with `rig`, `seq` and `ts` added, for `<prefix>/state` and
+/// `<prefix>/events`.
+pub fn stamp(line: &str, rig: &str, seq: u64) -> String {
+    let body = line.trim_end();
+    let Some(open) = body.strip_suffix('}') else {
+        return body.to_string();
+    };
+    format!(
+        "{open},\"rig\":{},\"seq\":{seq},\"ts\":\"{}\"}}",
+        serde_json::to_string(rig).unwrap_or_else(|_| "\"\"".into()),
+        utc_ms(SystemTime::now())
+    )
+}
+
+/// `2026-12-15T09:30:00.123Z`.
+pub fn utc_ms(t: SystemTime) -> String {
+    let ms = t
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .map(|d| d.subsec_millis())
+        .unwrap_or(0);
+    let s = crate::daemon::utc(t);
+    format!("{}.{ms:03}Z", s.trim_end_matches('Z'))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mqtt_stamp_and_envelope() {
+        let l = stamp("{\"event\":\"pose\",\"poses\":3}\n", "rig \"1\"", 7);
+        let v: serde_json::Value = serde_json::from_str(&l).expect("json");
+        assert_eq!(v["rig"], "rig \"1\"");
+        assert_eq!(v["seq"], 7);
+        assert_eq!(v["poses"], 3);
+        assert!(v["ts"]
+            .as_str()
+            .is_some_and(|t| t.len() == 24 && t.ends_with('Z')));
+        let e = ParamsEnvelope {
+            schema: PARAMS_SCHEMA.into(),
+            site: "lab".into(),
+            rig: "r1".into(),
+            device: "U-1".into(),
+            key: "U-1@t#1".into(),
+            started_utc: "2026-12-15T09:00:00Z".into(),
+            seq: 1,
+            ts: utc_ms(SystemTime::now()),
+            state: "converged".into(),
+            reduced_chi2: Some(1.1),
+            worst_sigma_ratio: None,
+            params: ParamsDoc::default(),
+        };
+        let j = serde_json::to_vec(&e).expect("ser");
+        assert_eq!(ParamsEnvelope::from_slice(&j).expect("parse"), e);
+        assert!(ParamsEnvelope::from_slice(b"{}").is_err());
+        let mut bad = e.clone();
+        bad.schema = "x".into();
+        let j = serde_json::to_vec(&bad).expect("ser");
+        assert!(ParamsEnvelope::from_slice(&j)
+            .unwrap_err()
+            .contains("schema"));
+    }
+}

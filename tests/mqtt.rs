@@ -365,6 +365,8 @@ fn mqtt_stalled_broker_leaves_frame_rate_and_params_alone() {
         (Instant::now(), metric(&b, "accelcal_frames_total"))
     };
     let rate = |a: (Instant, f64), b: (Instant, f64)| (b.1 - a.1) / (b.0 - a.0).as_secs_f64();
+    // The burst above is counted within a sampling period (1 s); measure after it.
+    std::thread::sleep(Duration::from_secs(2));
     let a = frames_at(mport);
     std::thread::sleep(Duration::from_secs(4));
     let b = frames_at(mport);

@@ -19,7 +19,6 @@ use prometheus_client::metrics::counter::Counter;
 use prometheus_client::metrics::family::Family;
 use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::metrics::histogram::Histogram;
-use prometheus_client::metrics::info::Info;
 use prometheus_client::registry::Registry;
 use std::sync::atomic::AtomicU64;
 use std::sync::Arc;
@@ -41,6 +40,7 @@ pub struct MqttMetrics {
 
 pub struct Metrics {
     registry: Registry,
+    build_info: Family<Label, Gauge>,
     pub frames: Counter,
     pub bytes: Counter,
     decode_errors: Family<Label, Counter>,
@@ -75,6 +75,7 @@ impl Metrics {
         let mut r = Registry::with_prefix("accelcal");
         let m = Metrics {
             registry: Registry::default(),
+            build_info: Family::default(),
             frames: Counter::default(),
             bytes: Counter::default(),
             decode_errors: Family::default(),
@@ -100,11 +101,11 @@ impl Metrics {
             client_drops: Counter::default(),
             mqtt: MqttMetrics::default(),
         };
-        r.register(
-            "build",
-            "accelcal's version",
-            Info::new(vec![("version", env!("CARGO_PKG_VERSION"))]),
-        );
+        // A gauge, not OpenMetrics' `info`: the classic text format has no such type.
+        r.register("build_info", "accelcal's version", m.build_info.clone());
+        m.build_info
+            .get_or_create(&[("version", env!("CARGO_PKG_VERSION"))])
+            .set(1);
         r.register("frames", "Frames decoded", m.frames.clone());
         r.register("input_bytes", "Bytes read from the input", m.bytes.clone());
         r.register(
@@ -227,11 +228,12 @@ impl Metrics {
         Metrics { registry: r, ..m }
     }
 
-    /// The text exposition (OpenMetrics text, which Prometheus and node_exporter read).
+    /// The classic Prometheus text format (0.0.4), which both a Prometheus scrape and
+    /// node_exporter's textfile collector parse (the latter reads nothing else).
     pub fn render(&self) -> String {
         let mut s = String::new();
         let _ = encode(&mut s, &self.registry);
-        s
+        classic_text(&s)
     }
 
     /// An event on its way to the clients.
@@ -286,6 +288,41 @@ impl Metrics {
                 .set(i64::from(s == st));
         }
     }
+}
+
+/// OpenMetrics text → the classic format: a counter family is named with its `_total`
+/// samples' name (OpenMetrics names it without), and no `# EOF` / `# UNIT` lines.
+pub fn classic_text(om: &str) -> String {
+    let counters: std::collections::HashSet<&str> = om
+        .lines()
+        .filter_map(|l| l.strip_prefix("# TYPE ")?.strip_suffix(" counter"))
+        .collect();
+    let mut out = String::with_capacity(om.len() + 64);
+    for l in om.lines() {
+        if l == "# EOF" || l.starts_with("# UNIT ") {
+            continue;
+        }
+        let meta = l
+            .strip_prefix("# HELP ")
+            .map(|r| ("# HELP ", r))
+            .or_else(|| l.strip_prefix("# TYPE ").map(|r| ("# TYPE ", r)));
+        match meta {
+            Some((tag, rest)) => {
+                let (name, tail) = rest.split_once(' ').unwrap_or((rest, ""));
+                if counters.contains(name) {
+                    out.push_str(&format!("{tag}{name}_total {tail}\n"));
+                } else {
+                    out.push_str(l);
+                    out.push('\n');
+                }
+            }
+            None => {
+                out.push_str(l);
+                out.push('\n');
+            }
+        }
+    }
+    out
 }
 
 fn unix_s() -> f64 {
@@ -368,3 +405,22 @@ impl CoreSample {
 
 /// Shared between the pipeline and the serving tasks.
 pub type Shared = Arc<Metrics>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metrics_render_in_the_classic_text_format() {
+        let m = Metrics::new();
+        m.frames.inc_by(5);
+        let t = m.render();
+        assert!(
+            t.contains("# TYPE accelcal_frames_total counter\naccelcal_frames_total 5\n"),
+            "{t}"
+        );
+        assert!(t.contains("accelcal_build_info{version=\""), "{t}");
+        assert!(t.contains("accelcal_state{state=\"waiting\"} 0"), "{t}");
+        assert!(!t.contains("# EOF"), "{t}");
+    }
+}

@@ -10,7 +10,7 @@ use tokio::net::{TcpListener, TcpStream};
 
 pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(5);
 const MAX_REQUEST_BYTES: usize = 8192;
-const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
+const CONTENT_TYPE: &str = "text/plain; version=0.0.4; charset=utf-8";
 
 /// The listener's task; ends when the handle is dropped (aborted).
 pub struct Server {

@@ -38,6 +38,10 @@ enum Command {
     Results(accelcal::cmd::results::Args),
     /// What arrives on a port (or in a file, on stdin) and how it decodes: before configuring it.
     Probe(accelcal::cmd::probe::Args),
+    /// Every rig's calibrations from an MQTT broker into one archive (persistent session).
+    Collect(accelcal::cmd::collect::Args),
+    /// The rigs on an MQTT broker: a live table, or `--json` for one snapshot.
+    Fleet(accelcal::cmd::fleet::Args),
 }
 
 fn main() -> ExitCode {
@@ -55,6 +59,8 @@ fn main() -> ExitCode {
         Command::Session(a) => accelcal::cmd::session::run(a),
         Command::Results(a) => accelcal::cmd::results::run(a),
         Command::Probe(a) => accelcal::cmd::probe::run(a),
+        Command::Collect(a) => accelcal::cmd::collect::run(a),
+        Command::Fleet(a) => accelcal::cmd::fleet::run(a),
     };
     accelcal::cmd::finish(result)
 }

@@ -238,6 +238,7 @@ fn hold_colour(o: HoldOutcome) -> RGBColor {
         HoldOutcome::Added => RGBColor(40, 160, 60),
         HoldOutcome::Merged => RGBColor(40, 110, 220),
         HoldOutcome::Discarded => RGBColor(220, 40, 40),
+        HoldOutcome::Held => RGBColor(230, 150, 20),
     }
 }
 
@@ -285,6 +286,7 @@ fn timeline_svg(trace: &[TracePoint], holds: &[Hold]) -> io::Result<String> {
             HoldOutcome::Added,
             HoldOutcome::Merged,
             HoldOutcome::Discarded,
+            HoldOutcome::Held,
         ] {
             let c = hold_colour(o);
             chart
@@ -625,11 +627,13 @@ fn holds_html(h: &mut String, data: &ReportData) -> io::Result<()> {
     let _ = writeln!(
         h,
         "<p>{} holds: {} kept as new poses (green), {} merged into a pose (blue), {} discarded \
-         (red). The line is the range of |raw| over the stream.</p>",
+         (red), {} held as not fitting the calibration so far (orange). The line is the range \
+         of |raw| over the stream.</p>",
         data.holds.len(),
         count(HoldOutcome::Added),
         count(HoldOutcome::Merged),
-        count(HoldOutcome::Discarded)
+        count(HoldOutcome::Discarded),
+        count(HoldOutcome::Held)
     );
     let svg = timeline_svg(data.trace, data.holds)?;
     let _ = writeln!(h, "<div class=\"plot\" id=\"timeline-plot\">{svg}</div>");

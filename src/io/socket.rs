@@ -196,6 +196,8 @@ pub struct Hub {
     latest_status: Option<Arc<str>>,
     latest_fit: Option<Arc<str>>,
     latest_next: Option<Arc<str>>,
+    /// Clients dropped for not reading, since start.
+    drops: u64,
 }
 
 impl Hub {
@@ -273,6 +275,7 @@ impl Hub {
             Ok(()) => true,
             Err(mpsc::error::TrySendError::Full(_)) => {
                 tracing::warn!(peer = %c.peer, "client is not reading: dropped");
+                self.drops += 1;
                 false
             }
             Err(mpsc::error::TrySendError::Closed(_)) => {
@@ -280,6 +283,11 @@ impl Hub {
                 false
             }
         });
+    }
+
+    /// Clients dropped for not reading, since start.
+    pub fn drops(&self) -> u64 {
+        self.drops
     }
 
     pub fn len(&self) -> usize {

@@ -17,6 +17,9 @@ pub enum HoldOutcome {
     Merged,
     /// Did not become a pose (too short, noisy, creeping, not finite, …).
     Discarded,
+    /// Disagreed with the calibration so far: kept out of the set until the next poses tell a
+    /// knock from another sensor.
+    Held,
 }
 
 impl HoldOutcome {
@@ -26,6 +29,7 @@ impl HoldOutcome {
             HoldOutcome::Added => "kept",
             HoldOutcome::Merged => "merged",
             HoldOutcome::Discarded => "discarded",
+            HoldOutcome::Held => "held",
         }
     }
 }
@@ -71,6 +75,7 @@ impl Timeline {
                     PoseAction::Added => HoldOutcome::Added,
                     PoseAction::Merged => HoldOutcome::Merged,
                     PoseAction::Discarded => HoldOutcome::Discarded,
+                    PoseAction::Held => HoldOutcome::Held,
                 };
                 let (start_s, end_s) = match &p.pose {
                     Some(q) => (q.t_start_s, q.t_end_s),

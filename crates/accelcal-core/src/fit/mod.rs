@@ -440,7 +440,7 @@ impl Consistency {
 pub fn consistency(fit: &FitResult, pose: &Pose) -> Option<Consistency> {
     let lin = Linearisation::new(&fit.params)?;
     let (n, grad) = lin.magnitude_and_grad(&pose.mean);
-    let noise = variance_from_grad(&grad, &pose.var_of_mean());
+    let noise = weighted::variance_from_grad(&grad, &pose.var_of_mean());
     let j = lm::V9::from(grad);
     let cov = M9::from_fn(|i, k| fit.covariance[i][k]);
     let pred = (j.transpose() * cov * j)[(0, 0)];

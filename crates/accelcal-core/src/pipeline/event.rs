@@ -233,6 +233,21 @@ pub enum Event {
 }
 
 impl Event {
+    /// The `event` key of its JSON line: what subscribers filter on.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Event::Still { .. } => "still",
+            Event::Moving { .. } => "moving",
+            Event::Hold { .. } => "hold",
+            Event::Pose(_) => "pose",
+            Event::Fit(_) => "fit",
+            Event::Refused { .. } => "refused",
+            Event::Status(_) => "status",
+            Event::Warning { .. } => "warning",
+            Event::DeviceChanged { .. } => "device_changed",
+        }
+    }
+
     /// One line of JSON, without the newline.
     pub fn to_json_line(&self) -> String {
         serde_json::to_string(self)

@@ -279,11 +279,25 @@ fn ardupilot_needs_the_driver_scale_for_counts_and_flags_its_ranges() {
     let log = simulated_log(dir.path(), "counts");
     let param = dir.path().join("accel.param");
     let export = format!("ardupilot={}", s(&param));
-    // Raw counts: refused, saying what to pass; nothing written.
-    let o = run(&["fit", s(&log), "--export", &export]);
+    // Raw counts: refused, saying what to pass; nothing written for ArduPilot, while the
+    // other exports, the report and the parameters are.
+    let header = dir.path().join("accel.h");
+    let rep = dir.path().join("rep");
+    let o = run(&[
+        "fit",
+        s(&log),
+        "--export",
+        &export,
+        "--export",
+        &format!("c-header={}", s(&header)),
+        "--report",
+        s(&rep),
+    ]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(text(&o).contains("--nominal-scale"), "{}", text(&o));
     assert!(!param.exists());
+    assert!(header.exists() && rep.join("index.html").exists());
+    assert!(!o.stdout.is_empty(), "the parameters are printed");
     // A wrong driver scale: written, but every value outside ArduPilot's ranges is flagged.
     let o = run(&[
         "fit",

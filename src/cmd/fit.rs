@@ -323,6 +323,11 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         None
     };
     let gravity = gravity_from(a.g, a.latitude_deg, a.height_m)?;
+    for spec in &a.exports {
+        let fmt = spec.split_once('=').map_or(spec.as_str(), |(f, _)| f);
+        fmt.parse::<crate::export::ExportFormat>()
+            .map_err(|e| anyhow::anyhow!("--export {spec:?}: {e}"))?;
+    }
     let first = &a.files[0];
     let head = crate::detect::read_head(first)?;
     if head.is_empty() {
@@ -466,31 +471,6 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         };
         std::fs::write(out, text).with_context(|| out.display().to_string())?;
     }
-    for spec in &a.exports {
-        let (fmt, path) = match spec.split_once('=') {
-            Some((f, p)) => (f, Some(PathBuf::from(p))),
-            None => (spec.as_str(), None),
-        };
-        let fmt: crate::export::ExportFormat = fmt
-            .parse()
-            .map_err(|e| anyhow::anyhow!("--export {spec:?}: {e}"))?;
-        let path = path.unwrap_or_else(|| PathBuf::from(fmt.default_file_name()));
-        let input = crate::export::ExportInput {
-            fit,
-            poses: core.poses(),
-            g_source: &doc.g_source,
-            nominal_raw_per_g: a.nominal_scale,
-        };
-        let out = crate::export::export(fmt, &input).map_err(|e| anyhow::anyhow!("{e}"))?;
-        for f in &out.files {
-            let p = crate::export::companion_path(&path, f.tag);
-            std::fs::write(&p, &f.text).with_context(|| p.display().to_string())?;
-            eprintln!("accelcal: wrote {}", p.display());
-        }
-        for w in &out.warnings {
-            eprintln!("accelcal: warning: {}: {w}", path.display());
-        }
-    }
     if let Some(dir) = &a.report {
         let data = crate::report::ReportData {
             outcome: crate::report::Outcome::Fitted { fit, event: fit_ev },
@@ -507,6 +487,41 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
             window,
             &report_info(&name, &format_words, &a, &doc.g_source, &st),
         )?;
+    }
+    let mut export_failed = false;
+    for spec in &a.exports {
+        let (fmt, path) = match spec.split_once('=') {
+            Some((f, p)) => (f, Some(PathBuf::from(p))),
+            None => (spec.as_str(), None),
+        };
+        let fmt: crate::export::ExportFormat = fmt
+            .parse()
+            .map_err(|e| anyhow::anyhow!("--export {spec:?}: {e}"))?;
+        let path = path.unwrap_or_else(|| PathBuf::from(fmt.default_file_name()));
+        let input = crate::export::ExportInput {
+            fit,
+            poses: core.poses(),
+            g_source: &doc.g_source,
+            nominal_raw_per_g: a.nominal_scale,
+        };
+        // One export that cannot be written honestly does not cost the others, the report or
+        // the parameters: it is reported, and the exit code says so.
+        let out = match crate::export::export(fmt, &input) {
+            Ok(out) => out,
+            Err(e) => {
+                eprintln!("accelcal: {e}");
+                export_failed = true;
+                continue;
+            }
+        };
+        for f in &out.files {
+            let p = crate::export::companion_path(&path, f.tag);
+            std::fs::write(&p, &f.text).with_context(|| p.display().to_string())?;
+            eprintln!("accelcal: wrote {}", p.display());
+        }
+        for w in &out.warnings {
+            eprintln!("accelcal: warning: {}: {w}", path.display());
+        }
     }
     if a.json {
         println!("{}", doc.to_json());
@@ -547,6 +562,9 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
     if let Some(v) = doc.verdict.as_ref().filter(|v| !v.passed()) {
         eprintln!("accelcal: {name}: {}", v.describe());
         return Ok(ExitCode::from(3));
+    }
+    if export_failed {
+        return Ok(ExitCode::from(2));
     }
     Ok(ExitCode::SUCCESS)
 }

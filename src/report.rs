@@ -984,10 +984,37 @@ mod tests {
             };
             let html = render_report(&data, &ReportInfo::default()).unwrap();
             assert!(html.contains(expect), "{expect}");
+            assert!(!html.contains("barely enough"), "20 poses are enough");
             if state == CalState::Calibrating {
                 assert!(html.contains("Not converged: 1 target(s) not met"));
             }
         }
+    }
+
+    #[test]
+    fn report_warns_when_the_poses_are_barely_enough() {
+        let (mut f, poses, _) = synthetic();
+        f.used.truncate(12);
+        let ev = event_for(
+            &f,
+            CalState::Calibrating,
+            vec!["σ(psi) 2.00× target".into()],
+        );
+        let cfg = PoseSetConfig::default();
+        let data = ReportData {
+            outcome: Outcome::Fitted {
+                fit: &f,
+                event: &ev,
+            },
+            poses: &poses,
+            pose_cfg: &cfg,
+            holds: &[],
+            trace: &[],
+        };
+        let html = render_report(&data, &ReportInfo::default()).unwrap();
+        assert!(
+            html.contains("only 12 poses for 9 parameters (3 degree(s) of freedom): barely enough")
+        );
     }
 
     #[test]

@@ -43,7 +43,7 @@ pub struct ReportInfo {
 
 /// How the run ended.
 #[derive(Debug, Clone, Copy)]
-pub enum Outcome<'a> {
+pub enum FitOutcome<'a> {
     /// A calibration was published.
     Fitted {
         /// The fit.
@@ -62,7 +62,7 @@ pub enum Outcome<'a> {
 #[derive(Debug, Clone, Copy)]
 pub struct ReportData<'a> {
     /// Fitted or refused.
-    pub outcome: Outcome<'a>,
+    pub outcome: FitOutcome<'a>,
     /// The pose set (`fit.used` and `fit.rejected` index into it).
     pub poses: &'a [Pose],
     /// The pose set's angles (coverage).
@@ -421,8 +421,8 @@ fn residual_panels_svg(
 /// The verdict line: its CSS class and text.
 fn verdict(data: &ReportData) -> (&'static str, String) {
     match data.outcome {
-        Outcome::Refused { reason } => ("bad", format!("Refused: no calibration. {reason}")),
-        Outcome::Fitted { fit, event } => {
+        FitOutcome::Refused { reason } => ("bad", format!("Refused: no calibration. {reason}")),
+        FitOutcome::Fitted { fit, event } => {
             let mut parts = Vec::new();
             let mut class = match event.state {
                 CalState::Converged => {
@@ -570,8 +570,8 @@ fn parameters_html(h: &mut String, fit: &FitResult) {
 
 fn poses_html(h: &mut String, data: &ReportData, dirs: &[[f64; 3]]) {
     let fitted = match data.outcome {
-        Outcome::Fitted { fit, .. } => Some(fit),
-        Outcome::Refused { .. } => None,
+        FitOutcome::Fitted { fit, .. } => Some(fit),
+        FitOutcome::Refused { .. } => None,
     };
     let g = fitted.map_or(STANDARD_GRAVITY, |f| f.g);
     let before = magnitude::before(data.poses, g);
@@ -662,8 +662,8 @@ fn holds_html(h: &mut String, data: &ReportData) -> io::Result<()> {
 /// The page as a string (what [`write_report`] writes).
 pub fn render_report(data: &ReportData, info: &ReportInfo) -> io::Result<String> {
     let (fit, event) = match data.outcome {
-        Outcome::Fitted { fit, event } => (Some(fit), Some(event)),
-        Outcome::Refused { .. } => (None, None),
+        FitOutcome::Fitted { fit, event } => (Some(fit), Some(event)),
+        FitOutcome::Refused { .. } => (None, None),
     };
     let g = fit.map_or(STANDARD_GRAVITY, |f| f.g);
     let dir_of = crate::fit::direction_with(fit.map(|f| &f.params));
@@ -906,7 +906,7 @@ mod tests {
         let hs = holds(&poses);
         let cfg = PoseSetConfig::default();
         let data = ReportData {
-            outcome: Outcome::Fitted {
+            outcome: FitOutcome::Fitted {
                 fit: &f,
                 event: &ev,
             },
@@ -973,7 +973,7 @@ mod tests {
         ] {
             let ev = event_for(&f, state, unmet);
             let data = ReportData {
-                outcome: Outcome::Fitted {
+                outcome: FitOutcome::Fitted {
                     fit: &f,
                     event: &ev,
                 },
@@ -1002,7 +1002,7 @@ mod tests {
         );
         let cfg = PoseSetConfig::default();
         let data = ReportData {
-            outcome: Outcome::Fitted {
+            outcome: FitOutcome::Fitted {
                 fit: &f,
                 event: &ev,
             },
@@ -1022,7 +1022,7 @@ mod tests {
         let (_, poses, _) = synthetic();
         let cfg = PoseSetConfig::default();
         let data = ReportData {
-            outcome: Outcome::Refused {
+            outcome: FitOutcome::Refused {
                 reason: "3 usable poses, need at least 10 for 9 parameters",
             },
             poses: &poses[..3],

@@ -436,7 +436,7 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         eprintln!("accelcal: {name}: cannot calibrate: {}", r.reason);
         if let Some(dir) = &a.report {
             let data = crate::report::ReportData {
-                outcome: crate::report::Outcome::Refused { reason: &r.reason },
+                outcome: crate::report::FitOutcome::Refused { reason: &r.reason },
                 poses: core.poses(),
                 pose_cfg: &core.config().poses,
                 holds: timeline.holds(),
@@ -473,7 +473,7 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
     }
     if let Some(dir) = &a.report {
         let data = crate::report::ReportData {
-            outcome: crate::report::Outcome::Fitted { fit, event: fit_ev },
+            outcome: crate::report::FitOutcome::Fitted { fit, event: fit_ev },
             poses: core.poses(),
             pose_cfg: &core.config().poses,
             holds: timeline.holds(),

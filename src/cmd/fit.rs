@@ -323,6 +323,11 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         None
     };
     let gravity = gravity_from(a.g, a.latitude_deg, a.height_m)?;
+    for spec in &a.exports {
+        let fmt = spec.split_once('=').map_or(spec.as_str(), |(f, _)| f);
+        fmt.parse::<crate::export::ExportFormat>()
+            .map_err(|e| anyhow::anyhow!("--export {spec:?}: {e}"))?;
+    }
     let first = &a.files[0];
     let head = crate::detect::read_head(first)?;
     if head.is_empty() {
@@ -440,7 +445,7 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         eprintln!("accelcal: {name}: cannot calibrate: {}", r.reason);
         if let Some(dir) = &a.report {
             let data = crate::report::ReportData {
-                outcome: crate::report::Outcome::Refused { reason: &r.reason },
+                outcome: crate::report::FitOutcome::Refused { reason: &r.reason },
                 poses: core.poses(),
                 pose_cfg: &core.config().poses,
                 holds: timeline.holds(),
@@ -475,6 +480,24 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         };
         std::fs::write(out, text).with_context(|| out.display().to_string())?;
     }
+    if let Some(dir) = &a.report {
+        let data = crate::report::ReportData {
+            outcome: crate::report::FitOutcome::Fitted { fit, event: fit_ev },
+            poses: core.poses(),
+            pose_cfg: &core.config().poses,
+            holds: timeline.holds(),
+            trace: &[],
+        };
+        write_report(
+            dir,
+            &a,
+            &data,
+            &spec,
+            window,
+            &report_info(&name, &format_words, &a, &doc.g_source, &st),
+        )?;
+    }
+    let mut export_failed = false;
     for spec in &a.exports {
         let (fmt, path) = match spec.split_once('=') {
             Some((f, p)) => (f, Some(PathBuf::from(p))),
@@ -490,7 +513,16 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
             g_source: &doc.g_source,
             nominal_raw_per_g: a.nominal_scale,
         };
-        let out = crate::export::export(fmt, &input).map_err(|e| anyhow::anyhow!("{e}"))?;
+        // One export that cannot be written honestly does not cost the others, the report or
+        // the parameters: it is reported, and the exit code says so.
+        let out = match crate::export::export(fmt, &input) {
+            Ok(out) => out,
+            Err(e) => {
+                eprintln!("accelcal: {e}");
+                export_failed = true;
+                continue;
+            }
+        };
         for f in &out.files {
             let p = crate::export::companion_path(&path, f.tag);
             std::fs::write(&p, &f.text).with_context(|| p.display().to_string())?;
@@ -499,23 +531,6 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         for w in &out.warnings {
             eprintln!("accelcal: warning: {}: {w}", path.display());
         }
-    }
-    if let Some(dir) = &a.report {
-        let data = crate::report::ReportData {
-            outcome: crate::report::Outcome::Fitted { fit, event: fit_ev },
-            poses: core.poses(),
-            pose_cfg: &core.config().poses,
-            holds: timeline.holds(),
-            trace: &[],
-        };
-        write_report(
-            dir,
-            &a,
-            &data,
-            &spec,
-            window,
-            &report_info(&name, &format_words, &a, &doc.g_source, &st),
-        )?;
     }
     if a.json {
         println!("{}", doc.to_json());
@@ -556,6 +571,9 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
     if let Some(v) = doc.verdict.as_ref().filter(|v| !v.passed()) {
         eprintln!("accelcal: {name}: {}", v.describe());
         return Ok(ExitCode::from(3));
+    }
+    if export_failed {
+        return Ok(ExitCode::from(2));
     }
     Ok(ExitCode::SUCCESS)
 }

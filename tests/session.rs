@@ -402,6 +402,20 @@ fn a_client_that_never_reads_does_not_slow_the_session() {
     assert!(given.is_some_and(|g| !g.is_empty()));
 }
 
+/// A log of `poses` simulated holds (`simulate --fast`), in `dir`.
+fn simulated_log(dir: &Path, poses: u32, seed: u64) -> PathBuf {
+    let log = dir.join(format!("sim-{poses}-{seed}.log"));
+    let st = Command::new(BIN)
+        .args(["simulate", "--fast", "--poses", &poses.to_string()])
+        .args(["--seed", &seed.to_string(), "--output"])
+        .arg(&log)
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    log
+}
+
 /// The lines without the decoder's counters, which are a snapshot that depends on where the
 /// reads cut the stream (`Status::decode`).
 fn without_decode(lines: &[String]) -> Vec<serde_json::Value> {
@@ -422,16 +436,7 @@ fn without_decode(lines: &[String]) -> Vec<serde_json::Value> {
 #[test]
 fn a_stalled_client_is_dropped_and_a_reading_one_gets_every_line() {
     let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("long.log");
-    let st = Command::new(BIN)
-        .args([
-            "simulate", "--fast", "--poses", "300", "--seed", "7", "--output",
-        ])
-        .arg(&log)
-        .stderr(Stdio::null())
-        .status()
-        .unwrap();
-    assert!(st.success());
+    let log = simulated_log(dir.path(), 300, 7);
     let bytes = std::fs::read(&log).unwrap();
     let cfg = dir.path().join("unreachable.toml");
     std::fs::write(
@@ -565,16 +570,7 @@ fn unplugged_device_is_waited_for_and_the_session_still_converges() {
 #[test]
 fn file_input_that_ends_early_saves_nothing_and_says_why() {
     let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("short.log");
-    let st = Command::new(BIN)
-        .args([
-            "simulate", "--fast", "--poses", "4", "--seed", "3", "--output",
-        ])
-        .arg(&log)
-        .stderr(Stdio::null())
-        .status()
-        .unwrap();
-    assert!(st.success());
+    let log = simulated_log(dir.path(), 4, 3);
     let out = dir.path().join("cal.json");
     let o = Command::new(BIN)
         .args(["session", "--port"])

@@ -37,6 +37,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use tokio::signal::unix::{signal, SignalKind};
 use tokio::sync::mpsc;
 use view::Live;
 
@@ -68,7 +69,7 @@ pub struct SessionOptions {
 /// has not read them by then does not read.
 const CLOSE_WITHIN: Duration = Duration::from_secs(1);
 
-/// How often the terminal frame may be redrawn (and `q`, signals, resizes are looked at).
+/// How often the terminal frame may be redrawn (a resize is seen at the next change).
 const TICK: Duration = Duration::from_millis(50);
 
 /// Recent event lines kept for the terminal frame.
@@ -623,7 +624,8 @@ async fn run_async(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<Exit
     let keys = screen::RawKeys::new();
     let (key_tx, mut key_rx) = mpsc::unbounded_channel::<String>();
     screen::spawn_keys(key_tx, keys.is_raw());
-    crate::cmd::install_interrupt_handlers();
+    let mut sigint = signal(SignalKind::interrupt()).context("handling SIGINT")?;
+    let mut sigterm = signal(SignalKind::terminate()).context("handling SIGTERM")?;
     let screen = match opts.display {
         Display::Tty => Some(screen::Screen::start().context("taking over the terminal")?),
         _ => None,
@@ -690,12 +692,9 @@ async fn run_async(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<Exit
             },
             Some(m) = hub_rx.recv() => s.out.hub.handle(m),
             Some(why) = key_rx.recv() => break End::Early(why),
-            _ = tick.tick() => {
-                if crate::cmd::interrupted() {
-                    break End::Early("interrupted".into());
-                }
-                s.draw();
-            }
+            _ = sigint.recv() => break End::Early("interrupted".into()),
+            _ = sigterm.recv() => break End::Early("interrupted".into()),
+            _ = tick.tick() => s.draw(),
         }
     };
     input.abort();

@@ -503,6 +503,7 @@ fn a_stalled_client_is_dropped_and_a_reading_one_gets_every_line() {
         .iter()
         .flat_map(|l| format!("{l}\n").into_bytes())
         .collect();
+    check("stall.file.lines", lines.len() as f64);
     let given = given.unwrap();
     println!(
         "{} lines, {} bytes; the stalled client was given {} bytes before it was dropped",

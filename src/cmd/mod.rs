@@ -29,8 +29,9 @@ pub fn finish(result: anyhow::Result<ExitCode>) -> ExitCode {
     }
 }
 
-/// Set by SIGINT/SIGTERM once [`install_interrupt_handlers`] ran: the simulator and the session
-/// poll it to end through their normal path (link removed, terminal restored, summary printed).
+/// Set by SIGINT/SIGTERM once [`install_interrupt_handlers`] ran: the simulator polls it to end
+/// through its normal path (link removed, summary printed). The session, which runs on tokio,
+/// takes the signals as streams instead.
 pub static INTERRUPTED: AtomicBool = AtomicBool::new(false);
 
 extern "C" fn on_interrupt(_: libc::c_int) {

@@ -22,12 +22,15 @@ pub(super) fn k_fold(
     let k = folds.clamp(2, n.max(2));
     let mut held: Vec<f64> = Vec::with_capacity(n);
     for fold in 0..k {
-        let (test, train): (Vec<(usize, &Pose)>, Vec<(usize, &Pose)>) = ps
-            .iter()
-            .map(|q| *q)
-            .enumerate()
-            .partition(|(i, _)| i % k == fold);
-        let train: Vec<&Pose> = train.into_iter().map(|(_, q)| q).collect();
+        let mut test: Vec<&Pose> = Vec::new();
+        let mut train: Vec<&Pose> = Vec::new();
+        for (i, q) in ps.iter().enumerate() {
+            if i % k == fold {
+                test.push(q);
+            } else {
+                train.push(q);
+            }
+        }
         // Nine poses determine the nine parameters exactly: enough to predict the held-out one
         // (the MPU-6050 recording has only ten).
         if train.len() < 9 {
@@ -35,10 +38,7 @@ pub(super) fn k_fold(
         }
         if let Some(c) = solve(&train, g, *p, ALL_FREE, max_iterations, model_var) {
             if let Some(l) = Linearisation::new(&c.params()) {
-                held.extend(
-                    test.iter()
-                        .map(|(_, q)| (l.magnitude(&q.mean) - g).abs() / g),
-                );
+                held.extend(test.iter().map(|q| (l.magnitude(&q.mean) - g).abs() / g));
             }
         }
     }

@@ -115,9 +115,11 @@ impl Sweep {
 
 /// The worst σ/target that the poses' geometry and their own noise deliver, without the luck
 /// of the residual variance (a dozen poses measure it with three degrees of freedom): what a
-/// comparison of two ways of choosing poses must compare.
-fn geometry_ratio(worst_sigma_ratio: f64, reduced_chi2: f64) -> f64 {
-    worst_sigma_ratio / reduced_chi2.max(1.0).sqrt()
+/// comparison of two ways of choosing poses must compare. The fit counts an excess of the
+/// reduced χ² over one `fit::inflation(n − 9)` times ([`accelcal::fit::inflation`]).
+fn geometry_ratio(worst_sigma_ratio: f64, reduced_chi2: f64, poses: usize) -> f64 {
+    let k = accelcal::fit::inflation(poses as f64 - 9.0);
+    worst_sigma_ratio / (1.0 + k * (reduced_chi2 - 1.0).max(0.0)).sqrt()
 }
 
 /// The fixed-prompt way: all 26 reference directions in order, 3 s each, through the core.
@@ -147,7 +149,7 @@ fn fixed_sweep_with(seed: u64, cfg: CoreConfig) -> Sweep {
                 fits.push((
                     core.poses().len(),
                     f.state,
-                    geometry_ratio(f.worst_sigma_ratio, f.reduced_chi2),
+                    geometry_ratio(f.worst_sigma_ratio, f.reduced_chi2, core.poses().len()),
                     f.params.clone(),
                 ));
             }
@@ -242,6 +244,7 @@ fn closed_loop_session_converges_with_fewer_poses_than_a_fixed_sweep() {
     let guided_worst = geometry_ratio(
         last_fit["worst_sigma_ratio"].as_f64().unwrap(),
         last_fit["reduced_chi2"].as_f64().unwrap(),
+        last_fit["params"]["poses"].as_u64().unwrap() as usize,
     );
 
     let seen = observer.join().unwrap();
@@ -578,7 +581,11 @@ fn guided_run(seed: u64, cfg: CoreConfig) -> Option<(usize, f64)> {
             let f = guide.core().fit_event().expect("converged on a fit");
             return Some((
                 guide.core().poses().len(),
-                geometry_ratio(f.worst_sigma_ratio, f.reduced_chi2),
+                geometry_ratio(
+                    f.worst_sigma_ratio,
+                    f.reduced_chi2,
+                    guide.core().poses().len(),
+                ),
             ));
         }
         if c.t_s > 600.0 {
@@ -593,6 +600,7 @@ fn guided_run(seed: u64, cfg: CoreConfig) -> Option<(usize, f64)> {
 #[test]
 fn guided_needs_fewer_poses_than_the_fixed_sweep_over_seeds() {
     let guided = |seed: u64| guided_run(seed, CoreConfig::default()).expect("converges");
+    let mut fewer = 0;
     for seed in [11, 12, 13] {
         let (g_poses, g_worst) = guided(seed);
         let sweep = fixed_sweep(seed);
@@ -611,13 +619,19 @@ fn guided_needs_fewer_poses_than_the_fixed_sweep_over_seeds() {
         );
         check(&format!("sweep.seed{seed}.all_worst"), full_worst);
         // Both reach the default targets at the core's 12-pose minimum; the guided session's
-        // twelve carry more information, so the sweep needs more poses for the same σ.
+        // twelve carry more information, so the sweep needs more poses for the same σ — or,
+        // where the twelve poses' residuals widen σ (the sandwich of `fit::fit`), as many.
         let needed = same.unwrap_or(full + 1);
         assert!(
-            g_poses < needed,
+            g_poses <= needed,
             "seed {seed}: guided {g_poses} poses, the fixed sweep needs {needed} for the same σ"
         );
+        fewer += usize::from(g_poses < needed);
     }
+    assert!(
+        fewer >= 2,
+        "the guided session needed fewer poses on {fewer} of 3 seeds"
+    );
 }
 
 /// With σ targets 8 and 12 times tighter (a rig), "done" is no longer the 12-pose minimum:

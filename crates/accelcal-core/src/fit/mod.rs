@@ -17,7 +17,7 @@ mod sigma;
 mod weighted;
 
 pub use init::InitError;
-pub use sigma::t_widening;
+pub use sigma::{inflation, t_widening};
 
 use crate::model::Params;
 use crate::params_doc::{Angles, Holdout, ParamsDoc, Rejected, Sigma, SixParam};

@@ -26,16 +26,18 @@ pub(crate) fn sigma_scale(chi2: f64, dof: f64) -> f64 {
 
 /// Largest [`inflation`]: where `ν/(ν − 2)` exceeds it (`ν` below 2.22) or does not exist
 /// (`ν ≤ 2`: `E[1/χ²_ν]` is infinite), the excess variance is inflated by this much. Measured on
-/// the simulator (10–12 poses, misfit 2.5× the pose noise): a cap of 3 leaves RMS error/σ
-/// 1.85 / 1.59 / 1.49 at 10 / 11 / 12 poses, 10 gives 1.75 / 1.46 / 1.29 and 30 gives
-/// 1.75 / 1.36 / 1.28, while pure noise drops from 0.84 to 0.81 to 0.80: beyond 10 it buys
-/// nothing but conservatism.
+/// the simulator (10–12 poses, misfit 2.5× the pose noise, without the `τ² > 0` condition on
+/// the sandwich): a cap of 3 left RMS error/σ 1.85 / 1.59 / 1.49 at 10 / 11 / 12 poses, 10 gave
+/// 1.75 / 1.46 / 1.29 and 30 gave 1.75 / 1.36 / 1.28, while pure noise dropped from 0.84 to 0.81
+/// to 0.80: beyond 10 it buys nothing but conservatism.
 const INFLATION_CAP: f64 = 10.0;
 
 /// `ν/(ν − 2)`: the mean of `ν/χ²_ν`, i.e. how much a variance estimated with `ν` degrees of
 /// freedom must be inflated for its inverse (the precision the σ stands on) to be unbiased;
-/// capped at [`INFLATION_CAP`].
-pub(crate) fn inflation(nu: f64) -> f64 {
+/// capped at 10 (below `ν` = 2.22, where it is larger or infinite). The fit's σ counts the
+/// model-error part of each pose's variance this many times: with equal pose noise, σ² is the
+/// noise's times `1 + inflation(n − 9)·(χ²/(n − 9) − 1)` when the reduced χ² exceeds one.
+pub fn inflation(nu: f64) -> f64 {
     if nu > 2.0 {
         (nu / (nu - 2.0)).min(INFLATION_CAP)
     } else {
@@ -121,7 +123,12 @@ pub(super) fn parameter_covariance(
         tr2 += (as_ * as_).trace();
         let nu_k = if tr2 > 0.0 { tr * tr / tr2 } else { 0.0 };
         let nk = noise_cov[(k, k)];
-        let robust = nk + inflation(nu_k) * (hc - nk).max(0.0);
+        // The sandwich's excess is inflated for its own uncertainty only when the pooled
+        // residuals show a model error at all (`τ² > 0`): with pure noise the sandwich
+        // scatters about the noise variance, and inflating its upward half makes σ at a dozen
+        // poses as noisy as that scatter.
+        let k_robust = if tau2 > 0.0 { inflation(nu_k) } else { 1.0 };
+        let robust = nk + k_robust * (hc - nk).max(0.0);
         let r = robust / base[(k, k)];
         if r.is_finite() {
             r.max(1.0).sqrt()

@@ -687,7 +687,7 @@ fn sigma_is_honest_in_every_pose_count_band() {
 /// With a misfit 2.5× the pose noise, σ stays honest from 13 poses on: RMS of error/σ within
 /// 0.8–1.25 in the bands 13–17 and 18–40 over 620 fits. (At 10–12 poses, 1–3 degrees of
 /// freedom, the misfit hides in the noise too often for any σ from the residuals to be honest:
-/// the README's table, [`print_sigma_honesty_table`], gives 1.46 over 300 fits, and a band of
+/// the README's table, [`print_sigma_honesty_table`], gives 1.50 over 300 fits, and a band of
 /// 60 fits swings between 1.4 and 1.9 with the heavy tail, so it is not asserted.)
 #[test]
 fn sigma_is_honest_with_misfit_from_thirteen_poses() {

@@ -1,0 +1,120 @@
+//! How much of a log's held-out error the pose geometry alone explains. Not part of
+//! `cargo test` (a figure, not a check):
+//!
+//! ```text
+//! cargo run --release --example holdout_noise -- ../shared/data/mpu6050-tomisuarez/example_data_calibration.csv
+//! ```
+//!
+//! The log is calibrated as `accelcal fit` does it. Then its own poses are simulated many
+//! times: the fitted parameters as the truth, each pose at its own direction with its own
+//! sample count and variance, plus a per-pose error of a given RMS along `|a|` (what a hold's
+//! mean misses by: creep, misfit, a segmentation that lands a little off). Each simulated set is
+//! fitted like the log and its held-out RMS recorded. If the log's held-out figure sits inside
+//! the simulated spread at the per-pose error the fit itself measures, that figure says what
+//! ten poses in that geometry give, not how well the holds were cut; and the rows with smaller
+//! per-pose errors say how good every pose mean would have to be to reach a target.
+
+use accelcal::cmd::fit::run_files;
+use accelcal::fit::{direction_with, fit};
+use accelcal::pipeline::CoreConfig;
+use accelcal::pose::Pose;
+use clap::Parser;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use std::path::PathBuf;
+
+#[derive(Parser, Debug)]
+struct Args {
+    /// The log (any format `accelcal fit` detects).
+    log: PathBuf,
+    /// Simulated pose sets per row.
+    #[arg(long, default_value_t = 2000)]
+    trials: usize,
+    /// Per-pose errors to simulate, m/s² RMS along |a| (comma-separated); the fit's own
+    /// model-error estimate is always added as the first row.
+    #[arg(long, value_delimiter = ',', default_value = "0,1e-4,3e-4")]
+    errors: Vec<f64>,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+fn main() -> anyhow::Result<()> {
+    let a = Args::parse();
+    let head = accelcal::detect::read_head(&a.log)?;
+    let d = accelcal::detect::resolve(&a.log, &head, accelcal::detect::FormatArg::Auto)?;
+    let cfg = CoreConfig {
+        format: d.spec,
+        ..CoreConfig::default()
+    };
+    let opts = cfg.fit.clone();
+    let run = run_files(std::slice::from_ref(&a.log), cfg, |_| {})?;
+    let poses: Vec<Pose> = run.core.poses().to_vec();
+    let f = fit(&poses, &opts, None)?;
+    let g = f.g;
+    let truth = f.params;
+    let dir = direction_with(Some(&truth));
+    let used: Vec<Pose> = f.used.iter().map(|&i| poses[i]).collect();
+    println!(
+        "{}: {} poses, RMS |a|−g {:.2e} m/s², model error {:.2e} m/s², held-out RMS {:.4} % of g",
+        a.log.display(),
+        used.len(),
+        f.rms_residual,
+        f.model_error,
+        100.0 * f.holdout.rms
+    );
+    println!();
+    println!("| per-pose error (m/s²) | sets | held-out RMS: median | 10 % | 90 % | sets ≥ the log's | sets ≤ 0.02 % |");
+    println!("|---|---|---|---|---|---|---|");
+    let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
+    let unit = Normal::new(0.0, 1.0)?;
+    let mut rows = vec![f.model_error];
+    rows.extend(&a.errors);
+    for err in rows {
+        let mut held = Vec::with_capacity(a.trials);
+        for _ in 0..a.trials {
+            let sim: Vec<Pose> = used
+                .iter()
+                .map(|p| {
+                    let u = dir(p.mean);
+                    let e = err * unit.sample(&mut rng);
+                    let m = g + e;
+                    let raw = truth
+                        .invert([u[0] * m, u[1] * m, u[2] * m])
+                        .expect("the fitted calibration inverts");
+                    let vm = p.var_of_mean();
+                    let mean: [f64; 3] =
+                        std::array::from_fn(|k| raw[k] + vm[k].sqrt() * unit.sample(&mut rng));
+                    Pose::from_mean(mean, p.var, p.n)
+                })
+                .collect();
+            if let Ok(s) = fit(&sim, &opts, Some(&truth)) {
+                if s.holdout.rms.is_finite() {
+                    held.push(100.0 * s.holdout.rms);
+                }
+            }
+        }
+        held.sort_by(f64::total_cmp);
+        if held.is_empty() {
+            println!("| {err:.1e} | 0 | — | — | — | — | — |");
+            continue;
+        }
+        let n = held.len() as f64;
+        let above = held.iter().filter(|h| **h >= 100.0 * f.holdout.rms).count() as f64;
+        let target = held.iter().filter(|h| **h <= 0.02).count() as f64;
+        println!(
+            "| {err:.1e} | {} | {:.4} % | {:.4} % | {:.4} % | {:.0} % | {:.0} % |",
+            held.len(),
+            quantile(&held, 0.5),
+            quantile(&held, 0.1),
+            quantile(&held, 0.9),
+            100.0 * above / n,
+            100.0 * target / n
+        );
+    }
+    Ok(())
+}

@@ -75,7 +75,10 @@ fn main() {
     let mut core = Core::new(cfg);
     let dt = 1.0 / a.rate_hz;
     let (mut t, mut day, mut holds, mut poses_in) = (0.0f64, 0u64, 0u64, 0u64);
-    let mut per_pose_us: Vec<f64> = Vec::new();
+    // Per-pose times are summed per day, not kept: the example's own memory must not grow
+    // with the month it measures.
+    let (mut day_us, mut day_n) = (0.0f64, 0u64);
+    let (mut first_us, mut first_n) = (0.0f64, 0u64);
     let mut day_rows: Vec<Day> = Vec::new();
     let mut ev = Vec::new();
     let mut line = String::new();
@@ -136,7 +139,12 @@ fn main() {
             .count();
         if final_poses > 0 {
             poses_in += final_poses as u64;
-            per_pose_us.push(us / final_poses as f64);
+            day_us += us;
+            day_n += final_poses as u64;
+            if first_n < 1000 {
+                first_us += us;
+                first_n += final_poses as u64;
+            }
         }
         if t >= (day + 1) as f64 * 86_400.0 {
             day += 1;
@@ -146,15 +154,14 @@ fn main() {
                 core.poses().to_vec(),
             );
             let size = state.to_json().len();
-            let from = day_rows.iter().map(|r| r.0).sum::<u64>() as usize;
-            let today = &per_pose_us[from.min(per_pose_us.len())..];
-            let mean = today.iter().sum::<f64>() / today.len().max(1) as f64;
+            let mean = day_us / day_n.max(1) as f64;
             let rss = rss_kib();
             println!(
                 "{day:>3}  {:>5}  {size:>11}  {rss:>7}  {mean:>8.0}",
                 core.poses().len()
             );
-            day_rows.push((today.len() as u64, core.poses().len(), size, rss, mean));
+            day_rows.push((day_n, core.poses().len(), size, rss, mean));
+            (day_us, day_n) = (0.0, 0);
         }
     }
     let wall = started.elapsed().as_secs_f64();
@@ -170,7 +177,7 @@ fn main() {
     let (s0, s1, sm) = pick(&|r| r.2 as f64);
     let (r0, r1, rm) = pick(&|r| r.3 as f64);
     let (u0, u1, um) = pick(&|r| r.4);
-    let first_k: Vec<f64> = per_pose_us.iter().take(1000).copied().collect();
+    let first_k = first_us / first_n.max(1) as f64;
     println!();
     println!(
         "{:.0} simulated days, {holds} holds, {poses_in} final poses offered, {changes} device changes, wall {wall:.0} s",
@@ -181,7 +188,7 @@ fn main() {
     println!("RSS KiB: {r0:.0} / {r1:.0} / {rm:.0}");
     println!(
         "core µs per pose, daily mean: {u0:.0} / {u1:.0} / {um:.0} (first 1000 poses: {:.0})",
-        first_k.iter().sum::<f64>() / first_k.len().max(1) as f64
+        first_k
     );
 }
 

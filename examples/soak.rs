@@ -662,6 +662,7 @@ fn main() {
 
     let (mut unplugs, mut kills, mut reloads, mut reloads_seen) = (0u64, 0u64, 0u64, 0u64);
     let mut storm_clients = 0u64;
+    let mut storm_settle_max = Duration::ZERO;
     let mut kill_checks: Vec<String> = Vec::new();
     // Kills after which the state had fewer poses than the very last status seen: a save
     // still in flight (the state is written by a background task after the announcement).
@@ -702,12 +703,29 @@ fn main() {
                 failures.push(format!("unplug at {t:.0} s: no disconnected status"));
             }
             // A storm of clients that connect and drop while nothing flows: each must be
-            // freed (the fd and RSS checks of the lifetime cover it).
+            // freed promptly, with no event to write to them (the daemon's fds return to
+            // where they were within 5 s; the lifetime's RSS and fd checks cover the rest).
+            let fd_count = |pid: u32| {
+                std::fs::read_dir(format!("/proc/{pid}/fd"))
+                    .map(|d| d.count())
+                    .unwrap_or(0)
+            };
+            let pid = child.id();
+            let fds_before = fd_count(pid);
+            let t_storm = Instant::now();
             for _ in 0..a.storm {
                 if let Ok(s) = UnixStream::connect(&sock) {
                     drop(s);
                     storm_clients += 1;
                 }
+            }
+            if wait_for(Duration::from_secs(5), || fd_count(pid) <= fds_before + 2) {
+                storm_settle_max = storm_settle_max.max(t_storm.elapsed());
+            } else {
+                failures.push(format!(
+                    "storm at {t:.0} s: fds {fds_before} → {} after 5 s",
+                    fd_count(pid)
+                ));
             }
             let before = lock(&seen).connected_statuses;
             dev = Device::plug(&link);
@@ -886,7 +904,8 @@ fn main() {
         wall0.elapsed().as_secs_f64()
     );
     println!(
-        "unplugs {unplugs} (with {storm_clients} clients connecting and dropping while unplugged), kill -9 + restart {kills}, SIGHUP reloads {reloads} ({reloads_seen} confirmed by status)"
+        "unplugs {unplugs} (with {storm_clients} clients connecting and dropping while unplugged; fds back within {:.0} ms of each storm at worst), kill -9 + restart {kills}, SIGHUP reloads {reloads} ({reloads_seen} confirmed by status)",
+        storm_settle_max.as_secs_f64() * 1e3
     );
     println!(
         "observer: {} connects (ends of stream: {} {:?}), {} events ({} status, {} pose set changes, {} fits), {} unparsable lines",

@@ -217,6 +217,10 @@ struct Daemon {
     input_ended: bool,
     /// The core's input hints last logged (`Core::hints`).
     hints: Vec<String>,
+    /// Frames decoded since this instant, for the rate check (`check_rate`).
+    rate_window: Option<(std::time::Instant, u64)>,
+    /// The daemon's own hint: frames arrive far from `rate_hz` where it gives them their time.
+    rate_hint: Option<String>,
     rig: crate::rig::Rig,
     _lock: LockFile,
 }
@@ -387,6 +391,8 @@ impl Daemon {
             events: Vec::new(),
             input_ended: false,
             hints: Vec::new(),
+            rate_window: None,
+            rate_hint: None,
             rig,
             _lock: lock,
         };
@@ -461,7 +467,9 @@ impl Daemon {
                 let mut ev = std::mem::take(&mut self.events);
                 ev.clear();
                 self.rig.feed(&mut self.core, &b, &mut ev);
-                let hints = self.core.hints();
+                let mut hints = self.core.hints();
+                self.check_rate();
+                hints.extend(self.rate_hint.clone());
                 if hints != self.hints {
                     // The input went wrong, or right again: say so once, in the log and in a
                     // status (no other event may come while nothing decodes).
@@ -491,6 +499,7 @@ impl Daemon {
             }
             InputMsg::Connected(dev) => {
                 tracing::info!(device = %dev, "connected");
+                self.rate_window = None;
                 let mut ev = self.rig.connected(&mut self.core, &dev);
                 self.connection = Connection::Connected {
                     device: dev,
@@ -541,6 +550,50 @@ impl Daemon {
             }
         }
         false
+    }
+
+    /// The nominal rate that gives frames their time: WitMotion's, or a text stream's without
+    /// a `t` column. `None` when the stream carries its own time.
+    fn nominal_rate_hz(&self) -> Option<f64> {
+        match &self.core.config().format {
+            crate::decode::FormatSpec::WitMotion { rate_hz } => Some(*rate_hz),
+            crate::decode::FormatSpec::Text(t) if !t.columns.has_time() => t.rate_hz,
+            _ => None,
+        }
+    }
+
+    /// Frames per wall second over windows of [`RATE_WINDOW`], against the nominal rate: a
+    /// stream at 100× `rate_hz` makes holds look 100× longer in stream time (and one at a
+    /// hundredth, too short), so nothing it gives is right. This needs a clock, so it is the
+    /// shell's check; the figure and the verdict go into the status's hints.
+    fn check_rate(&mut self) {
+        let Some(nominal) = self.nominal_rate_hz() else {
+            return;
+        };
+        let now = std::time::Instant::now();
+        let frames = self.core.decode_stats().frames;
+        let Some((t0, f0)) = self.rate_window else {
+            self.rate_window = Some((now, frames));
+            return;
+        };
+        let dt = now.duration_since(t0);
+        if dt < RATE_WINDOW {
+            return;
+        }
+        self.rate_window = Some((now, frames));
+        let n = frames.saturating_sub(f0);
+        if n < 10 {
+            // Too few to say (an idle or unplugged device is not a wrong rate).
+            return;
+        }
+        let hz = n as f64 / dt.as_secs_f64();
+        self.rate_hint = (hz > 2.0 * nominal || hz < 0.5 * nominal).then(|| {
+            format!(
+                "frames arrive at {hz:.0} Hz but rate_hz = {nominal} gives them their time (no \
+                 time column): stream time runs {:.2}× wall time; set rate_hz to the device's rate",
+                hz / nominal
+            )
+        });
     }
 
     fn notify_ready(&mut self) {
@@ -631,6 +684,11 @@ impl Daemon {
     fn announce_for(&mut self, mut e: Event, device: &str) {
         let mut extra = String::new();
         if let Event::Status(s) = &mut e {
+            if let Some(h) = &self.rate_hint {
+                if !s.hints.contains(h) {
+                    s.hints.push(h.clone());
+                }
+            }
             if s.connection.is_none() {
                 s.connection = Some(self.connection.describe());
             }
@@ -957,6 +1015,9 @@ impl Daemon {
         }
     }
 }
+
+/// The wall time over which the frame rate is compared with the nominal rate.
+const RATE_WINDOW: Duration = Duration::from_secs(3);
 
 /// `2026-12-13T12:43:56Z`. Civil-from-days (H. Hinnant) instead of a date crate: this is the
 /// only date the daemon prints.

@@ -691,3 +691,48 @@ fn reliab_wrong_format_and_frozen_clock_are_named_in_status_and_log() {
     });
     assert!(daemon.stop().success());
 }
+
+/// Without a time column the rate gives frames their time: a device sending far faster than
+/// `rate_hz` is named in the status and the log with the measured rate.
+#[test]
+fn reliab_frames_far_from_rate_hz_are_named() {
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    let mut dev = Device::plug(&link);
+    let cfg = config(d.path(), &link, "exclusive = false", "");
+    let text = std::fs::read_to_string(&cfg)
+        .expect("config")
+        .replace("columns = \"t,x,y,z\"", "columns = \"x,y,z\"");
+    std::fs::write(&cfg, text).expect("config");
+    let daemon = Daemon::start(&cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    wait_connected(&mut c);
+    // About 10 000 lines a second for 5 s of wall time, against rate_hz = 200.
+    use serialport::SerialPort;
+    dev.master
+        .set_timeout(Duration::from_secs(10))
+        .expect("timeout");
+    let end = std::time::Instant::now() + Duration::from_secs(5);
+    let mut k = 0u64;
+    while std::time::Instant::now() < end {
+        std::thread::sleep(Duration::from_millis(10));
+        let mut b = Vec::new();
+        for _ in 0..100 {
+            k += 1;
+            b.extend(format!("0.{},0.2,9.8\n", k % 9).into_bytes());
+        }
+        dev.write(&b);
+    }
+    c.wait("a status with the rate hint", T, |v| {
+        is_event(v, "status")
+            && v["hints"].as_array().is_some_and(|h| {
+                h.iter().any(|x| {
+                    x.as_str()
+                        .unwrap_or("")
+                        .contains("but rate_hz = 200 gives them their time")
+                })
+            })
+    });
+    assert!(daemon.log_text().contains("frames arrive at"));
+    assert!(daemon.stop().success());
+}

@@ -946,6 +946,7 @@ fn main() {
     }
     let mut stalled_total = 0;
     let mut stalled_dropped = 0;
+    let storm_fds = a.storm as u64;
     for (i, l) in lifetimes.iter().enumerate() {
         let s: Vec<&Sample> = smp.iter().filter(|s| s.life == i).collect();
         let log = std::fs::read_to_string(&l.log).unwrap_or_default();
@@ -995,7 +996,8 @@ fn main() {
         // Flat: after a warm-up quarter (the first sample may be taken before the daemon has
         // opened its port and socket), RSS grows by at most 20 % + 4 MB, and the fd count
         // ends within 4 of its median and never exceeds it by more than 16 (clients come
-        // and go).
+        // and go) plus the storm's clients (a sample may land inside a storm; that the storm
+        // is freed is checked after each one).
         if rss.len() >= 5 {
             let base = rss[rss.len() / 4];
             let last = rss[rss.len() - 1];
@@ -1008,7 +1010,7 @@ fn main() {
             v.sort_unstable();
             v[v.len() / 2]
         };
-        if fds[fds.len() - 1] > median + 4 || peak(&fds) > median + 16 {
+        if fds[fds.len() - 1] > median + 4 || peak(&fds) > median + 16 + storm_fds {
             failures.push(format!("life {i}: fds {fds:?}"));
         }
     }

@@ -662,6 +662,7 @@ fn main() {
 
     let (mut unplugs, mut kills, mut reloads, mut reloads_seen) = (0u64, 0u64, 0u64, 0u64);
     let mut storm_clients = 0u64;
+    let mut storm_settle_max = Duration::ZERO;
     let mut kill_checks: Vec<String> = Vec::new();
     // Kills after which the state had fewer poses than the very last status seen: a save
     // still in flight (the state is written by a background task after the announcement).
@@ -702,12 +703,29 @@ fn main() {
                 failures.push(format!("unplug at {t:.0} s: no disconnected status"));
             }
             // A storm of clients that connect and drop while nothing flows: each must be
-            // freed (the fd and RSS checks of the lifetime cover it).
+            // freed promptly, with no event to write to them (the daemon's fds return to
+            // where they were within 5 s; the lifetime's RSS and fd checks cover the rest).
+            let fd_count = |pid: u32| {
+                std::fs::read_dir(format!("/proc/{pid}/fd"))
+                    .map(|d| d.count())
+                    .unwrap_or(0)
+            };
+            let pid = child.id();
+            let fds_before = fd_count(pid);
+            let t_storm = Instant::now();
             for _ in 0..a.storm {
                 if let Ok(s) = UnixStream::connect(&sock) {
                     drop(s);
                     storm_clients += 1;
                 }
+            }
+            if wait_for(Duration::from_secs(5), || fd_count(pid) <= fds_before + 2) {
+                storm_settle_max = storm_settle_max.max(t_storm.elapsed());
+            } else {
+                failures.push(format!(
+                    "storm at {t:.0} s: fds {fds_before} → {} after 5 s",
+                    fd_count(pid)
+                ));
             }
             let before = lock(&seen).connected_statuses;
             dev = Device::plug(&link);
@@ -886,7 +904,8 @@ fn main() {
         wall0.elapsed().as_secs_f64()
     );
     println!(
-        "unplugs {unplugs} (with {storm_clients} clients connecting and dropping while unplugged), kill -9 + restart {kills}, SIGHUP reloads {reloads} ({reloads_seen} confirmed by status)"
+        "unplugs {unplugs} (with {storm_clients} clients connecting and dropping while unplugged; fds back within {:.0} ms of each storm at worst), kill -9 + restart {kills}, SIGHUP reloads {reloads} ({reloads_seen} confirmed by status)",
+        storm_settle_max.as_secs_f64() * 1e3
     );
     println!(
         "observer: {} connects (ends of stream: {} {:?}), {} events ({} status, {} pose set changes, {} fits), {} unparsable lines",
@@ -927,6 +946,7 @@ fn main() {
     }
     let mut stalled_total = 0;
     let mut stalled_dropped = 0;
+    let storm_fds = a.storm as u64;
     for (i, l) in lifetimes.iter().enumerate() {
         let s: Vec<&Sample> = smp.iter().filter(|s| s.life == i).collect();
         let log = std::fs::read_to_string(&l.log).unwrap_or_default();
@@ -976,7 +996,8 @@ fn main() {
         // Flat: after a warm-up quarter (the first sample may be taken before the daemon has
         // opened its port and socket), RSS grows by at most 20 % + 4 MB, and the fd count
         // ends within 4 of its median and never exceeds it by more than 16 (clients come
-        // and go).
+        // and go) plus the storm's clients (a sample may land inside a storm; that the storm
+        // is freed is checked after each one).
         if rss.len() >= 5 {
             let base = rss[rss.len() / 4];
             let last = rss[rss.len() - 1];
@@ -989,7 +1010,7 @@ fn main() {
             v.sort_unstable();
             v[v.len() / 2]
         };
-        if fds[fds.len() - 1] > median + 4 || peak(&fds) > median + 16 {
+        if fds[fds.len() - 1] > median + 4 || peak(&fds) > median + 16 + storm_fds {
             failures.push(format!("life {i}: fds {fds:?}"));
         }
     }

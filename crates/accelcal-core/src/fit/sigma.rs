@@ -8,8 +8,8 @@
 //! then underestimates on average: `E[ν/χ²_ν] = ν/(ν − 2)`. So the estimated *excess* over the
 //! noise — never the noise itself — is inflated by that factor ([`inflation`]), once for the
 //! pooled `τ²` with `ν`, and once per parameter for the residual-based (sandwich) variance with
-//! its own, smaller Satterthwaite degrees of freedom. The README's σ-honesty table measures
-//! it (`fit::tests::print_sigma_honesty_table`).
+//! its own, smaller Satterthwaite degrees of freedom (the latter only when the pooled `τ²` is
+//! positive). The README's σ-honesty table measures it (`fit::tests::print_sigma_honesty_table`).
 
 use super::lm::{M9, V9};
 use super::residual::Linearisation;

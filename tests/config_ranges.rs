@@ -35,6 +35,18 @@ path = "state.json"
 
 [record]
 path = "raw.log"
+
+[mqtt]
+url = "mqtt://127.0.0.1:1883"
+site = "lab"
+topic_prefix = "accelcal/v1/lab/bench-1"
+events = ["pose", "fit"]
+queue = 256
+keep_alive_s = 30
+
+[metrics]
+listen = "127.0.0.1:9948"
+textfile = "accelcal.prom"
 "#;
 
 /// Runs check-config on `text` in a fresh directory: (exit code, stdout, stderr, file path).
@@ -183,5 +195,80 @@ fn recording_into_the_replayed_file() {
     assert!(
         err.contains(&format!("{file}:{line}:1: `record.path`: ")) && err.contains("input.file"),
         "{err}"
+    );
+}
+
+#[test]
+fn mqtt_queue_of_one() {
+    refused("queue = 256", "queue = 1", "mqtt.queue");
+}
+
+#[test]
+fn mqtt_keep_alive_of_a_second() {
+    refused("keep_alive_s = 30", "keep_alive_s = 1", "mqtt.keep_alive_s");
+}
+
+#[test]
+fn mqtt_url_not_mqtt() {
+    refused(
+        "url = \"mqtt://127.0.0.1:1883\"",
+        "url = \"http://127.0.0.1:1883\"",
+        "mqtt.url",
+    );
+}
+
+#[test]
+fn mqtt_wildcard_in_the_prefix() {
+    refused(
+        "topic_prefix = \"accelcal/v1/lab/bench-1\"",
+        "topic_prefix = \"accelcal/v1/+/bench-1\"",
+        "mqtt.topic_prefix",
+    );
+}
+
+#[test]
+fn mqtt_unknown_event_kind() {
+    refused(
+        "events = [\"pose\", \"fit\"]",
+        "events = [\"pose\", \"fits\"]",
+        "mqtt.events",
+    );
+}
+
+#[test]
+fn mqtt_misspelt_key_names_its_place() {
+    let text = GOOD.replace("queue = 256", "queue = 256\nkeepalive_s = 30");
+    let (code, _, err, file) = check(&text);
+    assert_eq!(code, Some(2), "{err}");
+    let line = 1 + text
+        .lines()
+        .position(|l| l.starts_with("keepalive_s"))
+        .unwrap();
+    assert!(
+        err.contains(&format!("{file}:{line}:1: `mqtt.keepalive_s`")),
+        "{err}"
+    );
+}
+
+#[test]
+fn metrics_on_every_interface_needs_allow_remote() {
+    refused(
+        "listen = \"127.0.0.1:9948\"",
+        "listen = \"0.0.0.0:9948\"",
+        "metrics.listen",
+    );
+    let (code, _, err, _) = check(&GOOD.replace(
+        "listen = \"127.0.0.1:9948\"",
+        "listen = \"0.0.0.0:9948\"\nallow_remote = true",
+    ));
+    assert_eq!(code, Some(0), "{err}");
+}
+
+#[test]
+fn metrics_textfile_node_exporter_would_not_read() {
+    refused(
+        "textfile = \"accelcal.prom\"",
+        "textfile = \"accelcal.txt\"",
+        "metrics.textfile",
     );
 }

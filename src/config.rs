@@ -188,6 +188,10 @@ pub struct Output {
     /// Lines queued per client before a client that does not read is dropped.
     #[serde(default = "default_client_queue")]
     pub client_queue: usize,
+    /// How many suggestions a `status` line carries in `next`, best first (26: every one).
+    /// The full list is 1.8–4 KB per status; a rig or a dashboard acts on the first.
+    #[serde(default = "default_status_next")]
+    pub status_next: usize,
     /// Serve `tcp` on an address other than loopback. The event stream has no authentication,
     /// so exposing it takes this explicit `true`; the daemon warns at start when it is used.
     #[serde(default)]
@@ -199,6 +203,10 @@ pub struct Output {
 
 fn default_client_queue() -> usize {
     1024
+}
+
+fn default_status_next() -> usize {
+    3
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -365,6 +373,29 @@ fn toml_key_path(e: &toml::de::Error) -> Option<String> {
 fn quoted_field(msg: &str, prefix: &str) -> Option<String> {
     let rest = msg.strip_prefix(prefix)?.strip_prefix('`')?;
     Some(rest.split('`').next()?.to_string())
+}
+
+impl ConfigError {
+    /// An error about `key` found only when the configuration is used (a port already taken),
+    /// placed at the key's line in `file` as a parse error would be (line 0 when the file
+    /// cannot be read again or does not show the key).
+    pub fn at_key(file: &Path, key: &str, message: String) -> ConfigError {
+        let text = std::fs::read_to_string(file).unwrap_or_default();
+        let (line, column) = find_key(&text, key)
+            .map(|o| line_col(&text, o))
+            .unwrap_or((0, 0));
+        ConfigError {
+            file: file.to_path_buf(),
+            line,
+            column,
+            key: key.to_string(),
+            message: if line == 0 {
+                format!("{key}: {message}")
+            } else {
+                message
+            },
+        }
+    }
 }
 
 impl Config {
@@ -650,6 +681,13 @@ impl Config {
             16,
             1_000_000,
             " lines",
+        )?;
+        int(
+            "output.status_next",
+            o.status_next as u64,
+            0,
+            26,
+            " suggestions (26: all)",
         )?;
         if let Some(a) = o
             .tcp
@@ -1018,6 +1056,7 @@ mod example {
             "socket",
             "tcp",
             "client_queue",
+            "status_next",
             "allow_remote",
             "path",
             "max_bytes",

@@ -53,20 +53,63 @@ pub struct Options {
     pub signals: bool,
     /// Stop when this becomes `true` (or its sender is dropped).
     pub shutdown: Option<watch::Receiver<bool>>,
+    /// Read no input until the first client connects, or this long has passed (`replay`: a
+    /// fast replay would otherwise be over before a consumer could connect).
+    pub wait_for_client: Option<Duration>,
+}
+
+/// Where a run ended: what `replay --json` prints.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RunSummary {
+    /// Frames decoded.
+    pub frames: u64,
+    pub poses: usize,
+    /// `waiting`, `calibrating` or `converged`.
+    pub state: String,
+    /// The last published parameters document, if any.
+    pub params: Option<crate::params_doc::ParamsDoc>,
+    /// Why the last refit was refused, or how far there was to go.
+    pub refused: Option<String>,
 }
 
 /// Runs until SIGTERM/SIGINT, `shutdown`, or the end of a file/stdin input with
 /// `exit_on_eof`. Errors are start-up errors (bad state file, socket cannot be bound, an output
 /// directory that cannot be written) or [`NotSaved`] at the end; once running, I/O trouble is
 /// logged and retried, never fatal.
-pub async fn run(cfg: Config, opts: Options) -> anyhow::Result<()> {
+pub async fn run(cfg: Config, opts: Options) -> anyhow::Result<RunSummary> {
     // Handlers first: a SIGTERM during start-up (which waits for the first state write) is
     // then a clean stop once started, not the default action's abrupt exit.
     let mut sighup = opt_signal(opts.signals, SignalKind::hangup())?;
     let mut sigterm = opt_signal(opts.signals, SignalKind::terminate())?;
     let mut sigint = opt_signal(opts.signals, SignalKind::interrupt())?;
-    let mut d = Daemon::start(cfg, opts.fresh).await?;
+    let mut d = Daemon::start(
+        cfg,
+        opts.fresh,
+        opts.config_path.as_deref(),
+        opts.wait_for_client.is_some(),
+    )
+    .await?;
     let mut shutdown = opts.shutdown;
+    if let Some(wait) = opts.wait_for_client {
+        tracing::info!(
+            timeout_s = wait.as_secs_f64(),
+            "waiting for the first client before reading the input"
+        );
+        let deadline = tokio::time::Instant::now() + wait;
+        while d.hub.is_empty() {
+            tokio::select! {
+                Some(m) = d.hub_rx.recv() => d.hub.handle(m),
+                _ = tokio::time::sleep_until(deadline) => {
+                    tracing::warn!("no client within {:.1} s: reading the input anyway", wait.as_secs_f64());
+                    break;
+                }
+                _ = recv(&mut sigterm) => { tracing::info!("SIGTERM"); return d.stop().await; }
+                _ = recv(&mut sigint) => { tracing::info!("SIGINT"); return d.stop().await; }
+                _ = stopped(&mut shutdown) => return d.stop().await,
+            }
+        }
+        d.restart_input();
+    }
     let mut watchdog = sd_notify::watchdog_enabled().map(|t| {
         let mut i = tokio::time::interval((t / 2).max(Duration::from_millis(100)));
         i.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -282,7 +325,12 @@ async fn bind_tcp(
 }
 
 impl Daemon {
-    async fn start(cfg: Config, fresh: bool) -> anyhow::Result<Daemon> {
+    async fn start(
+        cfg: Config,
+        fresh: bool,
+        file: Option<&Path>,
+        defer_input: bool,
+    ) -> anyhow::Result<Daemon> {
         let device = cfg.source().identity();
         let core_cfg = cfg.core_config();
         if cfg.input.format == crate::config::Format::Witmotion && cfg.input.columns.is_some() {
@@ -334,8 +382,28 @@ impl Daemon {
         let rig = crate::rig::Rig::open(&cfg, fresh)?;
         let (hub_tx, hub_rx) = mpsc::unbounded_channel();
         let admission = Admission::new(cfg.output.client_queue, None);
+        // A listener that cannot be bound (another rig's instance on the same port, a daemon
+        // already serving the socket) is named by its key and the file that set it.
+        let at_key = |key: &str, e: anyhow::Error| -> anyhow::Error {
+            let mut why = format!("cannot listen on {e:#}");
+            if key == "output.tcp" {
+                why.push_str(
+                    "; another program (another accelcal instance?) has that port: give each \
+                     instance its own, or remove the key",
+                );
+            }
+            match file {
+                Some(f) => crate::config::ConfigError::at_key(f, key, why).into(),
+                None => anyhow::anyhow!("{key}: {why}"),
+            }
+        };
         let unix = match &cfg.output.socket {
-            Some(p) => Some((p.clone(), bind_unix(p, &admission, &hub_tx).await?)),
+            Some(p) => Some((
+                p.clone(),
+                bind_unix(p, &admission, &hub_tx)
+                    .await
+                    .map_err(|e| at_key("output.socket", e))?,
+            )),
             None => None,
         };
         let tcp = match &cfg.output.tcp {
@@ -343,12 +411,25 @@ impl Daemon {
                 if cfg.output.allow_remote {
                     tracing::warn!(tcp = %a, "allow_remote: the event stream is served without authentication beyond this host");
                 }
-                Some((a.clone(), bind_tcp(a, &admission, &hub_tx).await?))
+                Some((
+                    a.clone(),
+                    bind_tcp(a, &admission, &hub_tx)
+                        .await
+                        .map_err(|e| at_key("output.tcp", e))?,
+                ))
             }
             None => None,
         };
         let (tx, input_rx) = mpsc::channel(256);
-        let input = serial::spawn(InputSpec::from_config(&cfg), tx);
+        let input = if defer_input {
+            // Started by `restart_input` once a client is there; until then nothing arrives.
+            tokio::spawn(async move {
+                let _tx = tx;
+                std::future::pending::<()>().await
+            })
+        } else {
+            serial::spawn(InputSpec::from_config(&cfg), tx)
+        };
         let state = Persisted::new(cfg.state.path.clone(), 0o644);
         let state_outcome = state.outcome();
         let mut d = Daemon {
@@ -389,6 +470,8 @@ impl Daemon {
             anyhow::bail!("{}: cannot save the state: {e}", d.state.path().display());
         }
         d.on_saved();
+        let hello = d.hello_info();
+        d.hub.set_hello(hello);
         let mut first = Vec::new();
         if let Some(f) = d.core.fit_event() {
             first.push(Event::Fit(Box::new(f.clone())));
@@ -598,7 +681,14 @@ impl Daemon {
     /// To clients (and, for a status, systemd).
     fn announce(&mut self, mut e: Event) {
         let mut extra = String::new();
+        if let Event::DeviceChanged { .. } = &e {
+            let hello = self.hello_info();
+            self.hub.set_hello(hello);
+        }
         if let Event::Status(s) = &mut e {
+            // The core ranks every direction (the guided session walks down the list); on the
+            // wire the best few are enough unless the configuration asks for all.
+            s.next.truncate(self.cfg.output.status_next);
             if s.connection.is_none() {
                 s.connection = Some(self.connection.describe());
             }
@@ -631,6 +721,7 @@ impl Daemon {
             line.push_str(&extra);
             line.push('}');
         }
+        let mut line = self.hub.stamp(line);
         line.push('\n');
         let line: Arc<str> = line.into();
         match e {
@@ -639,6 +730,14 @@ impl Daemon {
             _ => {}
         }
         self.hub.broadcast(&line);
+    }
+
+    /// What a new connection's `hello` says: the unit on the link and the rig.
+    fn hello_info(&self) -> crate::io::protocol::HelloInfo {
+        crate::io::protocol::HelloInfo {
+            device: self.rig.device().to_string(),
+            rig: self.rig.rig_name().to_string(),
+        }
     }
 
     /// Hands the pose set to the state writer if it changed; returns the write's number.
@@ -886,7 +985,7 @@ impl Daemon {
 
     /// Finalise a hold in progress, write everything, close the listeners. An error if the
     /// last state or parameters could not be written.
-    async fn stop(mut self) -> anyhow::Result<()> {
+    async fn stop(mut self) -> anyhow::Result<RunSummary> {
         let _ = sd_notify::notify(&[sd_notify::NotifyState::Stopping]);
         self.input.abort();
         if !matches!(self.connection, Connection::Ended { .. }) {
@@ -917,9 +1016,17 @@ impl Daemon {
         }
         self.unix = None;
         self.tcp = None;
+        self.hub.close(Duration::from_secs(2)).await;
         tracing::info!(poses = self.core.poses().len(), "stopped");
+        let status = self.core.status();
         if unsaved.is_empty() {
-            Ok(())
+            Ok(RunSummary {
+                frames: status.decode.frames,
+                poses: status.poses,
+                state: status.state.as_str().to_string(),
+                params: self.core.fit_event().map(|f| f.params.clone()),
+                refused: status.refused,
+            })
         } else {
             Err(NotSaved(unsaved.join("; ")).into())
         }

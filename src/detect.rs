@@ -32,6 +32,8 @@ pub enum LogError {
     Unrecognised { file: String, why: String },
     #[error("{file}: {error}")]
     Io { file: String, error: std::io::Error },
+    #[error("{file}: not an accelerometer log: {what}")]
+    NotAccelerometer { file: String, what: String },
     #[error("unknown format `{0}`; expected auto, text, witmotion, phyphox, sensor-logger, physics-toolbox or imu-tk")]
     BadFormatArg(String),
 }
@@ -230,6 +232,12 @@ pub fn detect(path: &Path, head: &[u8]) -> Result<Detected, LogError> {
     }
     let lines = text_lines(head);
     for line in lines.iter().take_while(|l| !is_data_line(l)) {
+        if let Some(what) = other_sensor_header(line) {
+            return Err(LogError::NotAccelerometer {
+                file: file.clone(),
+                what: what.to_string(),
+            });
+        }
         let phones: [(Profile, FormatSpec); 3] = [
             (Profile::Phyphox, FormatSpec::Phyphox),
             (Profile::SensorLogger, FormatSpec::SensorLogger),
@@ -250,6 +258,29 @@ pub fn detect(path: &Path, head: &[u8]) -> Result<Detected, LogError> {
     }
     guess_text(&lines)
         .ok_or_else(|| unrecognised("no header of a known app and no lines of 3 or more numbers"))
+}
+
+/// A header naming another sensor's columns and no acceleration column: a phone app's GPS,
+/// gyroscope or magnetometer export (phyphox writes each sensor's `Raw Data.csv` alike), which
+/// field counting would otherwise take for `t,x,y,z`.
+fn other_sensor_header(line: &str) -> Option<&'static str> {
+    let l = line.to_lowercase();
+    let has_accel_column = split_fields(line)
+        .iter()
+        .any(|f| matches!(role_of(f.trim_matches('"')), Some('x' | 'y' | 'z')))
+        || l.contains("accel");
+    if has_accel_column {
+        return None;
+    }
+    if l.contains("latitude") && l.contains("longitude") {
+        Some("a GPS (location) export: its columns are latitude, longitude and altitude; record \"Acceleration with g\" instead")
+    } else if l.contains("gyro") || l.contains("rad/s") {
+        Some("a gyroscope export (rad/s): record \"Acceleration with g\" instead")
+    } else if l.contains("magnetic") || l.contains("µt") {
+        Some("a magnetometer export (µT): record \"Acceleration with g\" instead")
+    } else {
+        None
+    }
 }
 
 /// Only called with literals, never with input.
@@ -842,6 +873,31 @@ mod tests {
             g_units.as_bytes()
         )
         .is_ok());
+    }
+
+    #[test]
+    fn detect_refuses_other_sensors_exports() {
+        // phyphox "Location (GPS)", "Gyroscope", "Magnetometer": the same Raw Data.csv name.
+        let gps = "\"Time (s)\",\"Latitude (°)\",\"Longitude (°)\",\"Altitude (m)\",\"Altitude WGS84 (m)\",\"Speed (m/s)\",\"Direction (°)\",\"Distance (km)\",\"Horizontal Accuracy (m)\",\"Vertical Accuracy (m)\",\"Satellites\"\n\
+                   1.0E0,5.07786E1,6.06122E0,2.1E2,2.6E2,0.0E0,0.0E0,0.0E0,4.0E0,3.0E0,1.2E1\n\
+                   2.0E0,5.07786E1,6.06122E0,2.1E2,2.6E2,0.0E0,0.0E0,0.0E0,4.0E0,3.0E0,1.2E1\n";
+        let e = detect(Path::new("Raw Data.csv"), gps.as_bytes()).expect_err("GPS");
+        let msg = e.to_string();
+        assert!(
+            msg.starts_with("Raw Data.csv: not an accelerometer log: a GPS (location) export"),
+            "{msg}"
+        );
+        let gyro = "\"Time (s)\",\"Gyroscope x (rad/s)\",\"Gyroscope y (rad/s)\",\"Gyroscope z (rad/s)\",\"Absolute (rad/s)\"\n1.0E-2,1.0E-3,2.0E-3,3.0E-3,4.0E-3\n";
+        let e = detect(Path::new("Raw Data.csv"), gyro.as_bytes()).expect_err("gyro");
+        assert!(e.to_string().contains("a gyroscope export"), "{e}");
+        let mag = "\"Time (s)\",\"Magnetic field x (µT)\",\"Magnetic field y (µT)\",\"Magnetic field z (µT)\",\"Absolute field (µT)\"\n1.0E-2,1.0E1,2.0E1,3.0E1,4.0E1\n";
+        let e = detect(Path::new("Raw Data.csv"), mag.as_bytes()).expect_err("mag");
+        assert!(e.to_string().contains("a magnetometer export"), "{e}");
+        // A logger with gyro and accelerometer columns is an accelerometer log.
+        let both =
+            b"time_ms,gyro_x,gyro_y,gyro_z,ax,ay,az\n0,1,2,3,0.1,0.2,9.8\n10,1,2,3,0.1,0.2,9.8\n";
+        let d = detect(Path::new("a.csv"), both).expect("accelerometer columns");
+        assert_eq!(text_spec(&d).columns.to_string(), "t,_,_,_,x,y,z");
     }
 
     #[test]

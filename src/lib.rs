@@ -34,6 +34,7 @@ pub mod export;
 pub mod identity;
 pub mod io;
 pub mod params_file;
+pub mod ports;
 pub mod report;
 pub mod rig;
 pub mod session;

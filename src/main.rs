@@ -34,6 +34,8 @@ enum Command {
     Session(accelcal::cmd::session::Args),
     /// Compare an estimate with the true parameters: errors, σ, worst-case |a| error.
     Compare(accelcal::cmd::compare::Args),
+    /// The serial ports of this machine (by-id path, USB vid:pid, serial) and an `[input]` table for each.
+    Ports(accelcal::cmd::ports::Args),
     /// The calibrations in the archive (SQLite): list them, or `show ROW` for one in full.
     Results(accelcal::cmd::results::Args),
 }
@@ -52,6 +54,7 @@ fn main() -> ExitCode {
         Command::Compare(a) => accelcal::cmd::compare::run(a),
         Command::Session(a) => accelcal::cmd::session::run(a),
         Command::Results(a) => accelcal::cmd::results::run(a),
+        Command::Ports(a) => accelcal::cmd::ports::run(a),
     };
     accelcal::cmd::finish(result)
 }

@@ -50,8 +50,51 @@ impl ParamsDocFile for ParamsDoc {
     }
 
     fn to_toml(&self) -> String {
-        toml::to_string_pretty(self).unwrap_or_else(|e| format!("# cannot render: {e}\n"))
+        match toml::to_string(self) {
+            Ok(t) => readable_toml(&t),
+            Err(e) => format!("# cannot render: {e}\n"),
+        }
     }
+}
+
+/// toml's compact output, made for reading: the matrix one row per line, and each angle (in
+/// radians, as the document holds them) with its degrees in a comment. Comments and line
+/// breaks inside an array do not change the document: it reads back to the same values.
+fn readable_toml(compact: &str) -> String {
+    let mut out = String::with_capacity(compact.len() + 256);
+    let mut table = String::new();
+    for line in compact.lines() {
+        if let Some(t) = line.strip_prefix('[').and_then(|l| l.strip_suffix(']')) {
+            table = t.to_string();
+        }
+        let Some((key, value)) = line.split_once(" = ") else {
+            out.push_str(line);
+            out.push('\n');
+            continue;
+        };
+        if table.is_empty() && key == "matrix" {
+            if let Ok(rows) = serde_json::from_str::<Vec<Vec<f64>>>(value) {
+                out.push_str("matrix = [\n");
+                for r in &rows {
+                    let cells: Vec<String> = r.iter().map(|v| format!("{v:?}")).collect();
+                    out.push_str(&format!("    [{}],\n", cells.join(", ")));
+                }
+                out.push_str("]\n");
+                continue;
+            }
+        }
+        let angle_table = table == "angles" || table == "sigma.angles";
+        match value.parse::<f64>() {
+            Ok(rad) if angle_table && matches!(key, "phi" | "psi" | "theta") => {
+                out.push_str(&format!("{line}  # {:.6}°\n", rad.to_degrees()));
+            }
+            _ => {
+                out.push_str(line);
+                out.push('\n');
+            }
+        }
+    }
+    out
 }
 
 fn parse_named(text: &str, is_toml: bool, source: &str) -> Result<ParamsDoc, DocError> {
@@ -79,6 +122,30 @@ mod tests {
             ParamsDoc::parse(&wrong, true),
             Err(DocError::WrongModel { .. })
         ));
+    }
+
+    #[test]
+    fn params_doc_toml_is_readable_and_reads_back() {
+        let p = crate::model::Params {
+            phi_rad: 91f64.to_radians(),
+            ..crate::model::Params::identity()
+        };
+        let mut doc = ParamsDoc::from_params(&p, 9.80665, "standard gravity");
+        doc.sigma = Some(crate::params_doc::Sigma::from_array(&[1e-3; 9]));
+        let t = doc.to_toml();
+        let rows: Vec<&str> = t.lines().filter(|l| l.starts_with("    [")).collect();
+        assert_eq!(rows.len(), 3, "{t}");
+        assert!(t.contains("matrix = [\n    ["), "{t}");
+        assert!(
+            t.lines()
+                .any(|l| l.starts_with("phi = ") && l.ends_with("# 91.000000°")),
+            "{t}"
+        );
+        assert!(
+            t.contains("# 0.057296°"),
+            "σ of the angles in degrees too: {t}"
+        );
+        assert_eq!(ParamsDoc::parse(&t, true).expect("toml"), doc);
     }
 
     #[test]

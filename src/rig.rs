@@ -199,6 +199,11 @@ impl Rig {
         &self.cal.device
     }
 
+    /// `[archive] rig`, else the host name.
+    pub fn rig_name(&self) -> &str {
+        &self.rig_name
+    }
+
     pub fn calibration(&self) -> &Calibration {
         &self.cal
     }

@@ -65,9 +65,9 @@ fn short_holds_are_refused_with_the_reason_and_the_assumed_rate() {
     assert_eq!(
         line,
         format!(
-            "accelcal: {path}: cannot calibrate: 1 usable poses, need at least 10 for 9 parameters; \
-             no pose with +X near up, no pose with −X near up, no pose with +Y near up, \
-             no pose with −Y near up, no pose with −Z near up: add one; \
+            "accelcal: {path}: cannot calibrate: 1 usable pose of the 10 needed for a first fit: \
+             add 9 more in new orientations, first with +X, −X, +Y, −Y and −Z up \
+             (no pose within 60° of them yet); \
              11 holds were shorter than 1.0 s of stillness; \
              hold each orientation longer, or pass --min-hold-s below 1.0; assumed 100 Hz; pass --rate"
         )

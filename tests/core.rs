@@ -281,6 +281,6 @@ fn clustered_session_is_refused_with_the_missing_orientations() {
     }) = refused.last()
     {
         assert!(missing.iter().any(|m| m.contains("−Z")), "{reason}");
-        assert!(reason.contains("add one"), "{reason}");
+        assert!(reason.contains("add poses with "), "{reason}");
     }
 }

@@ -461,8 +461,14 @@ fn daemon_notifies_systemd_and_reloads_on_sighup() {
     });
     let tcp = std::net::TcpStream::connect(&addr).expect("tcp connect");
     tcp.set_read_timeout(Some(T)).expect("timeout");
+    let mut r = std::io::BufReader::new(tcp);
     let mut line = String::new();
-    std::io::BufRead::read_line(&mut std::io::BufReader::new(tcp), &mut line).expect("a line");
+    std::io::BufRead::read_line(&mut r, &mut line).expect("a line");
+    let v: serde_json::Value = serde_json::from_str(&line).expect("json");
+    assert_eq!(v["event"], "hello", "the protocol's hello first");
+    assert_eq!(v["schema"], "accelcal.events/1");
+    line.clear();
+    std::io::BufRead::read_line(&mut r, &mut line).expect("a line");
     let v: serde_json::Value = serde_json::from_str(&line).expect("json");
     assert_eq!(v["event"], "status");
 

@@ -218,6 +218,15 @@ fn xsens_gyro_recording_is_refused() {
         "parameters published: {}",
         r.stdout
     );
+    // The reason is the sensor, not the orientations: no advice to turn the device more.
+    assert!(
+        doc["not_accelerometer"]
+            .as_str()
+            .is_some_and(|w| w.starts_with("looks like a gyroscope")),
+        "{}",
+        r.stdout
+    );
+    assert!(!r.stderr.contains("new orientations"), "{}", r.stderr);
 }
 
 #[test]

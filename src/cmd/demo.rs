@@ -258,7 +258,7 @@ fn demo(a: &Args, dir: &Path, witmotion: bool) -> anyhow::Result<ExitCode> {
     let outcome: anyhow::Result<()> = rt.block_on(async {
         let daemon = tokio::spawn(crate::daemon::run(
             cfg,
-            crate::daemon::Options { config_path: Some(cfg_path.clone()), fresh: true, signals: false, shutdown: Some(stop_rx) },
+            crate::daemon::Options { config_path: Some(cfg_path.clone()), fresh: true, signals: false, shutdown: Some(stop_rx), wait_for_client: None },
         ));
         let start = Instant::now();
         let stream = connect(&sock, start + Duration::from_secs(10)).await?;
@@ -292,7 +292,7 @@ fn demo(a: &Args, dir: &Path, witmotion: bool) -> anyhow::Result<ExitCode> {
         }
         let _ = stop_tx.send(true);
         match tokio::time::timeout(Duration::from_secs(5), daemon).await {
-            Ok(Ok(r)) => r,
+            Ok(Ok(r)) => r.map(|_| ()),
             Ok(Err(e)) => Err(anyhow::anyhow!("daemon task: {e}")),
             Err(_) => Err(anyhow::anyhow!("the daemon did not stop within 5 s")),
         }

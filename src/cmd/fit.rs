@@ -91,6 +91,10 @@ pub struct FitRefusal {
     /// The sample rate assumed for a log without a time column, if one was.
     pub assumed_rate_hz: Option<f64>,
     pub frames: u64,
+    /// Why the samples are not an accelerometer's, when they show it (the reason then says
+    /// only this: more orientations would not help).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub not_accelerometer: Option<String>,
 }
 
 /// The refusal for a log run that published no fit: how far the poses got, what was
@@ -99,6 +103,20 @@ pub fn refusal_of(core: &Core, min_hold_s: f64, assumed_rate_hz: Option<f64>) ->
     let status = core.status();
     let poses: Vec<&crate::pose::Pose> = core.poses().iter().collect();
     let missing = crate::fit::missing_faces(&poses, &crate::fit::direction_with(None));
+    let discarded = core.discarded_holds();
+    if let Some(e) = core.rate_sensor() {
+        return FitRefusal {
+            refused: true,
+            reason: e.to_string(),
+            poses: status.poses,
+            min_poses: status.min_poses,
+            discarded_holds: discarded,
+            missing,
+            assumed_rate_hz,
+            frames: status.decode.frames,
+            not_accelerometer: Some(e.to_string()),
+        };
+    }
     let mut parts = vec![status.refused.clone().unwrap_or_else(|| {
         crate::fit::FitError::TooFewPoses {
             have: status.poses,
@@ -107,7 +125,6 @@ pub fn refusal_of(core: &Core, min_hold_s: f64, assumed_rate_hz: Option<f64>) ->
         }
         .to_string()
     })];
-    let discarded = core.discarded_holds();
     parts.extend(discarded.phrases(min_hold_s));
     if discarded.too_short > 0 {
         parts.push(format!(
@@ -126,6 +143,7 @@ pub fn refusal_of(core: &Core, min_hold_s: f64, assumed_rate_hz: Option<f64>) ->
         missing,
         assumed_rate_hz,
         frames: status.decode.frames,
+        not_accelerometer: None,
     }
 }
 
@@ -142,6 +160,59 @@ fn assumed_rate(spec: &FormatSpec, given: Option<f64>, core: &Core) -> Option<f6
         FormatSpec::WitMotion { rate_hz } => Some(*rate_hz),
         _ => None,
     }
+}
+
+/// The human summary under the TOML (each line printed as a `# ` comment, so the output stays
+/// a TOML document): what was used, how good it is, and what to be careful about.
+pub fn summary_lines(fit: &crate::fit::FitResult, frames: u64, g_source: &str) -> Vec<String> {
+    use crate::fit::plural;
+    let g = fit.g;
+    let n = fit.used.len();
+    let p = &fit.params;
+    let mut out = vec![format!(
+        "{} frames, {} used, {} rejected, {g_source}",
+        frames,
+        plural(n, "pose"),
+        fit.rejected.len()
+    )];
+    if n < 15 {
+        let dof = n.saturating_sub(9);
+        out.push(format!(
+            "only {} for 9 parameters ({} of freedom): barely enough; the skew angles are weakly constrained",
+            plural(n, "pose"),
+            plural(dof, "degree")
+        ));
+    }
+    out.push(format!(
+        "RMS |a|−g {:.3e} m/s² ({:.4} % of g), held-out RMS {:.4} % / max {:.4} %, reduced χ² {:.2}",
+        fit.rms_residual,
+        100.0 * fit.rms_residual / g,
+        100.0 * fit.holdout.rms,
+        100.0 * fit.holdout.max,
+        fit.reduced_chi2
+    ));
+    let s = &fit.sigma;
+    out.push(format!(
+        "angles between the axes: φ(x,y) {:.4}° ± {:.4}°, ψ(x,z) {:.4}° ± {:.4}°, θ(y,z) {:.4}° ± {:.4}°",
+        p.phi_rad.to_degrees(),
+        s[6].to_degrees(),
+        p.psi_rad.to_degrees(),
+        s[7].to_degrees(),
+        p.theta_rad.to_degrees(),
+        s[8].to_degrees()
+    ));
+    out.push(format!(
+        "six-parameter model (orthogonal axes): RMS {:.3e} m/s²; skew {} (|angle−90°|/σ = {:.1}, {:.1}, {:.1})",
+        fit.six_param_rms_residual,
+        if fit.skew_significant { "significant" } else { "not significant" },
+        fit.skew_z[0],
+        fit.skew_z[1],
+        fit.skew_z[2]
+    ));
+    for r in &fit.rejected {
+        out.push(format!("rejected pose {}: {}", r.pose, r.reason));
+    }
+    out
 }
 
 pub fn gravity_from(g: Option<f64>, lat: Option<f64>, h: Option<f64>) -> anyhow::Result<Gravity> {
@@ -293,7 +364,7 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
             let d = crate::detect::resolve(first, &head, a.format)?.with_rate(a.rate);
             format_words = d.description.clone();
             if !a.json {
-                eprintln!("accelcal: {}: {}", first.display(), d.description);
+                eprintln!("note: {}: read as {}", first.display(), d.description);
             }
             d.spec
         }
@@ -361,16 +432,13 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
     }
     if st.errors() > 0 {
         eprintln!(
-            "accelcal: {name}: skipped {} bad input(s){}",
-            st.errors(),
+            "warning: {name}: skipped {}{}",
+            crate::fit::plural(st.errors() as usize, "bad input"),
             st.first_error
                 .as_ref()
                 .map(|e| format!(", first at {e}"))
                 .unwrap_or_default()
         );
-    }
-    if let Some(r) = core.refusal() {
-        bail!("{name}: {r}");
     }
     if let Some(r) = core.refusal() {
         bail!("{name}: {r}");
@@ -409,7 +477,7 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         let path = path.unwrap_or_else(|| PathBuf::from(fmt.default_file_name()));
         std::fs::write(&path, crate::export::export(fmt, fit, &doc.g_source))
             .with_context(|| path.display().to_string())?;
-        eprintln!("accelcal: wrote {}", path.display());
+        eprintln!("note: wrote {}", path.display());
     }
     if let Some(dir) = &a.report {
         let info = crate::report::ReportInfo {
@@ -426,42 +494,15 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         };
         let page = crate::report::write_report(dir, fit, core.poses(), &info)
             .with_context(|| dir.display().to_string())?;
-        eprintln!("accelcal: report {}", page.display());
+        eprintln!("note: report {}", page.display());
     }
     if a.json {
         println!("{}", doc.to_json());
     } else {
         print!("{}", doc.to_toml());
-        let g = fit.g;
         println!();
-        println!(
-            "# {} frames, {} poses used, {} rejected, {}",
-            st.frames,
-            fit.used.len(),
-            fit.rejected.len(),
-            gravity.describe()
-        );
-        if fit.used.len() < 15 {
-            println!("# only {} poses for 9 parameters ({} degree(s) of freedom): barely enough; the skew angles are weakly constrained", fit.used.len(), fit.used.len() - 9);
-        }
-        println!(
-            "# RMS |a|−g {:.3e} m/s² ({:.4} % of g), held-out RMS {:.4} % / max {:.4} %, reduced χ² {:.2}",
-            fit.rms_residual,
-            100.0 * fit.rms_residual / g,
-            100.0 * fit.holdout.rms,
-            100.0 * fit.holdout.max,
-            fit.reduced_chi2
-        );
-        println!(
-            "# six-parameter model (orthogonal axes): RMS {:.3e} m/s²; skew {} (|angle−90°|/σ = {:.1}, {:.1}, {:.1})",
-            fit.six_param_rms_residual,
-            if fit.skew_significant { "significant" } else { "not significant" },
-            fit.skew_z[0],
-            fit.skew_z[1],
-            fit.skew_z[2]
-        );
-        for r in &fit.rejected {
-            println!("# rejected pose {}: {}", r.pose, r.reason);
+        for l in summary_lines(fit, st.frames, &gravity.describe()) {
+            println!("# {l}");
         }
     }
     if let Some(v) = doc.verdict.as_ref().filter(|v| !v.passed()) {

@@ -9,6 +9,7 @@ pub mod check_config;
 pub mod compare;
 pub mod demo;
 pub mod fit;
+pub mod ports;
 pub mod replay;
 pub mod results;
 pub mod run;

@@ -33,6 +33,15 @@ pub struct Args {
     /// Refit once this many poses are in the set (as `fit`, at least 10).
     #[arg(long, default_value_t = 10)]
     pub min_poses: usize,
+    /// Start reading the recording at once instead of waiting for the first socket client.
+    #[arg(long)]
+    pub no_wait: bool,
+    /// How long to wait for the first client before reading anyway (s).
+    #[arg(long, default_value_t = 30.0, value_name = "S")]
+    pub wait_timeout_s: f64,
+    /// Print what was replayed as JSON at the end (frames, poses, the published state).
+    #[arg(long)]
+    pub json: bool,
 }
 
 fn toml_str(s: &str) -> String {
@@ -47,6 +56,15 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         "rate" | "fast" => a.pace.clone(),
         other => bail!("--pace {other:?}: expected rate or fast"),
     };
+    if !(a.wait_timeout_s.is_finite() && a.wait_timeout_s >= 0.0) {
+        bail!(
+            "--wait-timeout-s {}: expected seconds ≥ 0",
+            a.wait_timeout_s
+        );
+    }
+    // With only --output there is no client to wait for.
+    let wait = (!a.no_wait && a.socket.is_some())
+        .then(|| std::time::Duration::from_secs_f64(a.wait_timeout_s));
     let head = crate::detect::read_head(&a.file)?;
     let (format, columns, rate) = match &a.columns {
         Some(c) => ("text", Some(c.clone()), a.rate),
@@ -111,10 +129,30 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             fresh: true,
             signals: true,
             shutdown: None,
+            wait_for_client: wait,
         },
     ));
     let _ = std::fs::remove_file(&state);
     let _ = std::fs::remove_file(state.with_extension("json.lock"));
-    result?;
+    let summary = result?;
+    if a.json {
+        let mut v = serde_json::to_value(&summary)?;
+        v["file"] = serde_json::Value::String(a.file.display().to_string());
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!(
+            "{}: {} frames, {}, {}{}",
+            a.file.display(),
+            summary.frames,
+            crate::fit::plural(summary.poses, "pose"),
+            summary.state,
+            summary
+                .refused
+                .as_deref()
+                .filter(|_| summary.params.is_none())
+                .map(|r| format!(" ({r})"))
+                .unwrap_or_default()
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }

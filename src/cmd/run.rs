@@ -44,12 +44,13 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             fresh: a.fresh,
             signals: true,
             shutdown: None,
+            wait_for_client: None,
         },
     ));
     // A stdin reader blocked in read(2) cannot be cancelled; do not wait for it.
     rt.shutdown_timeout(std::time::Duration::from_millis(200));
     match result {
-        Ok(()) => Ok(ExitCode::SUCCESS),
+        Ok(_) => Ok(ExitCode::SUCCESS),
         // It ran, but what it captured is not all on disk: exit 1, not the 2 of a start-up
         // refusal (the unit does not restart on 2).
         Err(e) if e.is::<crate::daemon::NotSaved>() => {

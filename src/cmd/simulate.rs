@@ -112,6 +112,9 @@ pub struct Args {
     /// daemon with `[input] id_line`.
     #[arg(long, value_name = "ID")]
     pub id: Option<String>,
+    /// Print the closing summary as JSON (on stdout; on stderr when stdout carries the stream).
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// The library configuration for the command-line options.
@@ -304,6 +307,25 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         }
         dev.wait()?
     };
+    if a.json {
+        let v = serde_json::json!({
+            "samples": report.samples,
+            "simulated_s": report.end_s,
+            "bytes": report.stats.bytes_out,
+            "corrupted_records": report.stats.corrupted_records,
+            "garbage_bytes": report.stats.garbage_bytes,
+            "dropped_bytes": report.stats.dropped_bytes,
+            "knocks": report.stats.knocks,
+            "unplugs": report.stats.unplugs,
+            "interrupted": report.stopped,
+        });
+        if a.output.as_deref().is_some_and(|o| o.as_os_str() == "-") {
+            eprintln!("{v}");
+        } else {
+            println!("{}", serde_json::to_string_pretty(&v)?);
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
     eprintln!(
         "accelcal-simulate: done: {} samples, {:.1} s simulated, {} bytes, {} corrupted records, {} garbage and {} dropped bytes, {} knocks, {} unplugs{}",
         report.samples,

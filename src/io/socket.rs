@@ -3,7 +3,8 @@
 //! Each client has its own bounded queue and writer task. The pipeline only ever `try_send`s:
 //! a client whose queue is full is not reading, and is dropped — waiting for it would stall the
 //! calibration and every other client (gpsd does the same). A new client first gets the latest
-//! `status` and `fit`, so it does not have to wait for the next pose to know where things stand.
+//! `status` and `fit` (after a `hello` naming the protocol), so it does not have to wait for the
+//! next pose to know where things stand.
 //!
 //! The writer task also watches the read half: a client that closes (EOF, reset) is freed at
 //! once, not at the next event — with the device unplugged or held still there may be none for
@@ -12,11 +13,12 @@
 //! to reopen its port or write its state.
 
 use crate::io::limit::LogLimit;
+use crate::io::protocol::{hello_line, HelloInfo, Stamper};
 use std::os::unix::fs::{FileTypeExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::mpsc;
 use tokio::task::AbortHandle;
@@ -37,12 +39,15 @@ pub struct Client {
     pub id: u64,
     pub peer: String,
     tx: mpsc::Sender<Arc<str>>,
-    writer: AbortHandle,
+    /// Aborted when the client is dropped, unless [`Hub::close`] took it to let the queue drain.
+    writer: Option<AbortHandle>,
 }
 
 impl Drop for Client {
     fn drop(&mut self) {
-        self.writer.abort();
+        if let Some(w) = &self.writer {
+            w.abort();
+        }
     }
 }
 
@@ -181,17 +186,20 @@ where
         id,
         peer,
         tx,
-        writer,
+        writer: Some(writer),
     }))
     .is_ok()
 }
 
-/// All clients and the lines a newcomer gets first.
+/// All clients and the lines a newcomer gets first: a `hello`, then the latest `status` and
+/// `fit`. The hub numbers the lines it sends (`seq`) and stamps them with the time (`ts`).
 #[derive(Default)]
 pub struct Hub {
     clients: Vec<Client>,
     latest_status: Option<Arc<str>>,
     latest_fit: Option<Arc<str>>,
+    stamper: Stamper,
+    hello: HelloInfo,
 }
 
 impl Hub {
@@ -207,7 +215,18 @@ impl Hub {
             // Gone before it was handed over.
             return;
         }
-        tracing::info!(peer = %c.peer, clients = self.clients.len() + 1, "client connected");
+        let clients = self.clients.len() + 1;
+        tracing::info!(peer = %c.peer, clients, "client connected");
+        let mut hello = hello_line(
+            &self.hello,
+            clients,
+            self.stamper.next_seq(),
+            SystemTime::now(),
+        );
+        hello.push('\n');
+        if c.tx.try_send(hello.into()).is_err() {
+            return;
+        }
         for l in [&self.latest_status, &self.latest_fit]
             .into_iter()
             .flatten()
@@ -217,6 +236,16 @@ impl Hub {
             }
         }
         self.clients.push(c);
+    }
+
+    /// What the `hello` of the next connections says (the unit changes on a rig).
+    pub fn set_hello(&mut self, info: HelloInfo) {
+        self.hello = info;
+    }
+
+    /// An event line with its `seq` and `ts`.
+    pub fn stamp(&mut self, line: String) -> String {
+        self.stamper.stamp(line, SystemTime::now())
     }
 
     fn remove(&mut self, id: u64) {
@@ -251,6 +280,26 @@ impl Hub {
 
     pub fn len(&self) -> usize {
         self.clients.len()
+    }
+
+    /// At shutdown: every client gets what is queued for it, then its connection is closed (a
+    /// fast replay ends a few milliseconds after its last event; dropping the queues would
+    /// lose the whole tail). A client that has not taken it `within` is cut off.
+    pub async fn close(&mut self, within: Duration) {
+        let writers: Vec<AbortHandle> = self
+            .clients
+            .iter_mut()
+            .filter_map(|c| c.writer.take())
+            .collect();
+        // Dropping the senders ends each writer once its queue is written.
+        self.clients.clear();
+        let end = tokio::time::Instant::now() + within;
+        while writers.iter().any(|w| !w.is_finished()) && tokio::time::Instant::now() < end {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        for w in writers {
+            w.abort();
+        }
     }
 
     pub fn is_empty(&self) -> bool {

@@ -29,4 +29,5 @@ pub mod params_doc;
 pub mod pipeline;
 pub mod pose;
 pub mod poses;
+pub mod sensor;
 pub mod still;

@@ -66,7 +66,7 @@ pub const MIN_POSES: usize = 10;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FitError {
     /// Fewer poses than the nine parameters need.
-    #[error("{have} usable poses, need at least {need} for 9 parameters{}", missing_suffix(.missing))]
+    #[error("{} of the {need} needed for a first fit: add {} in new orientations{}", plural(*.have, "usable pose"), plural(.need.saturating_sub(*.have), "more"), faces_suffix(.missing, ", first"))]
     TooFewPoses {
         /// Usable poses offered.
         have: usize,
@@ -76,7 +76,7 @@ pub enum FitError {
         missing: Vec<String>,
     },
     /// The poses do not determine every parameter (all in a plane, a cone…).
-    #[error("the poses do not pin down the calibration ({detail}){}", missing_suffix(.missing))]
+    #[error("the poses do not pin down the calibration ({detail}){}", faces_suffix(.missing, "; add poses"))]
     Degenerate {
         /// Which combination is undetermined, in words.
         detail: String,
@@ -98,16 +98,34 @@ impl FitError {
     }
 }
 
-fn missing_suffix(missing: &[String]) -> String {
-    if missing.is_empty() {
-        String::new()
+/// `1 usable pose`, `9 usable poses`; `1 more`, `9 more` (a count word never takes a plural).
+pub fn plural(n: usize, what: &str) -> String {
+    if n == 1 || what.ends_with("more") {
+        format!("{n} {what}")
     } else {
-        let list: Vec<String> = missing
-            .iter()
-            .map(|m| format!("no pose with {m}"))
-            .collect();
-        format!("; {}: add one", list.join(", "))
+        format!("{n} {what}s")
     }
+}
+
+/// `, first with +X, −X and −Z up (no pose within 60° of them yet)`: the faces a pose set
+/// lacks, said once (the faces come from [`missing_faces`], "… near up"; other hints as given).
+fn faces_suffix(missing: &[String], lead: &str) -> String {
+    if missing.is_empty() {
+        return String::new();
+    }
+    let faces: Vec<&str> = missing
+        .iter()
+        .filter_map(|m| m.strip_suffix(" near up"))
+        .collect();
+    if faces.len() != missing.len() {
+        return format!("{lead}: {}", missing.join(", "));
+    }
+    let list = match faces.as_slice() {
+        [one] => one.to_string(),
+        [rest @ .., last] => format!("{} and {last}", rest.join(", ")),
+        [] => String::new(),
+    };
+    format!("{lead} with {list} up (no pose within 60° of them yet)")
 }
 
 /// A calibration and its quality.

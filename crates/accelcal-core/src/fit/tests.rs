@@ -202,8 +202,19 @@ fn refuses_too_few_poses_and_names_what_is_missing() {
     let one = vec![Pose::from_mean([0.0, 0.0, 9.8], [1e-4; 3], 100); 12];
     let e = fit(&one, &FitOptions::default(), None).unwrap_err();
     let msg = e.to_string();
-    assert!(msg.contains("no pose with −Y near up"), "{msg}");
-    assert!(!msg.contains("+Z near up"), "{msg}");
+    assert!(msg.contains("with +X, −X, +Y, −Y and −Z up"), "{msg}");
+    assert!(!msg.contains("+Z up"), "{msg}");
+    // One pose short: singular words, and how many more.
+    let e = FitError::TooFewPoses {
+        have: 1,
+        need: 10,
+        missing: vec!["+X near up".into()],
+    };
+    assert_eq!(
+        e.to_string(),
+        "1 usable pose of the 10 needed for a first fit: add 9 more in new orientations, \
+         first with +X up (no pose within 60° of them yet)"
+    );
 }
 
 #[test]
@@ -240,8 +251,8 @@ fn refuses_a_cone_of_poses() {
     )
     .unwrap_err();
     let msg = e.to_string();
-    assert!(msg.contains("−Z near up"), "{msg}");
-    assert!(msg.contains("+X near up"), "{msg}");
+    assert!(msg.contains("; add poses with "), "{msg}");
+    assert!(msg.contains("−Z up") && msg.contains("+X"), "{msg}");
 }
 
 #[test]

@@ -187,6 +187,8 @@ pub struct Core {
     /// Per reference direction, its place in the order of requests before the first fit
     /// ([`fit::design_order`] for these targets).
     design_rank: Vec<usize>,
+    /// What the readings and holds say about the kind of sensor (see [`crate::sensor`]).
+    signs: crate::sensor::SensorSigns,
 }
 
 impl Core {
@@ -228,6 +230,7 @@ impl Core {
                 }
                 rank
             },
+            signs: crate::sensor::SensorSigns::default(),
             cfg,
         };
         if !core.set.is_empty() {
@@ -349,6 +352,7 @@ impl Core {
         let mut se = std::mem::take(&mut self.still_events);
         se.clear();
         self.detector.push(f, &mut se);
+        self.signs.frame(f.raw);
         self.prev = Some(*f);
         self.last_t_s = f.t_s;
         for e in se.drain(..) {
@@ -367,6 +371,13 @@ impl Core {
                 });
             }
         }
+    }
+
+    /// Evidence that the stream is a gyroscope's (or another rate sensor's), not an
+    /// accelerometer's: its still holds all read the same while the readings swing between
+    /// them. A shell refusing a log says this first.
+    pub fn rate_sensor(&self) -> Option<crate::sensor::RateSensorEvidence> {
+        self.signs.rate_sensor()
     }
 
     /// Frames dropped as single-sample spikes.
@@ -445,6 +456,7 @@ impl Core {
     /// Start over with no poses (`--fresh`, or a `reset` command).
     pub fn reset(&mut self) -> Vec<Event> {
         self.set = PoseSet::new(self.cfg.poses.clone());
+        self.signs = crate::sensor::SensorSigns::default();
         self.fit = None;
         self.fit_event = None;
         self.refused = None;
@@ -502,26 +514,32 @@ impl Core {
         let d = dir_fn(pose.mean);
         let offer = self.set.offer(pose, &dir_fn);
         let (action, index, angle_deg, reason) = match offer {
-            Offer::Added { index } => (PoseAction::Added, Some(index), None, None),
+            Offer::Added { index } => {
+                self.signs.hold(pose.mean);
+                (PoseAction::Added, Some(index), None, None)
+            }
             Offer::Merged {
                 index,
                 angle_deg,
                 how,
-            } => (
-                PoseAction::Merged,
-                Some(index),
-                Some(angle_deg),
-                Some(match how {
-                    crate::poses::MergeHow::Averaged => "same position: averaged".to_string(),
-                    crate::poses::MergeHow::KeptBetter => {
-                        "near an existing pose: kept the better-measured one".to_string()
-                    }
-                    crate::poses::MergeHow::ReplacedByNew => {
-                        "near an existing pose: the new one is better measured and replaced it"
-                            .to_string()
-                    }
-                }),
-            ),
+            } => {
+                self.signs.hold(pose.mean);
+                (
+                    PoseAction::Merged,
+                    Some(index),
+                    Some(angle_deg),
+                    Some(match how {
+                        crate::poses::MergeHow::Averaged => "same position: averaged".to_string(),
+                        crate::poses::MergeHow::KeptBetter => {
+                            "near an existing pose: kept the better-measured one".to_string()
+                        }
+                        crate::poses::MergeHow::ReplacedByNew => {
+                            "near an existing pose: the new one is better measured and replaced it"
+                                .to_string()
+                        }
+                    }),
+                )
+            }
             Offer::Rejected { reason } => (PoseAction::Discarded, None, None, Some(reason)),
         };
         out.push(Event::Pose(PoseEvent {

@@ -265,9 +265,15 @@ pub fn detect(path: &Path, head: &[u8]) -> Result<Detected, LogError> {
 /// field counting would otherwise take for `t,x,y,z`.
 fn other_sensor_header(line: &str) -> Option<&'static str> {
     let l = line.to_lowercase();
-    let has_accel_column = split_fields(line)
+    // Names are quoted and may hold spaces ("Gyroscope x (rad/s)"): split on the separator only.
+    let names: Vec<&str> = if line.contains([',', ';', '\t']) {
+        line.split([',', ';', '\t']).collect()
+    } else {
+        line.split_whitespace().collect()
+    };
+    let has_accel_column = names
         .iter()
-        .any(|f| matches!(role_of(f.trim_matches('"')), Some('x' | 'y' | 'z')))
+        .any(|f| matches!(role_of(f.trim().trim_matches('"')), Some('x' | 'y' | 'z')))
         || l.contains("accel");
     if has_accel_column {
         return None;

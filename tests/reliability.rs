@@ -87,8 +87,11 @@ fn reliab_clients_that_hang_up_are_freed_while_no_events_flow() {
     let mut c = Client::connect(&sock);
     wait_connected(&mut c);
     let pid = daemon.pid();
-    // Warm-up: the first few hundred connections grow the runtime's and allocator's pools.
-    for _ in 0..300 {
+    // Warm-up: the first connections grow the runtime's and allocator's pools. Each now gets a
+    // `hello` line written before its EOF is seen, so a writer lives a little longer and the
+    // pools' high-water mark comes later (measured by hand: +224 KiB over the first 3000 after
+    // 300, then about +20 KiB per further 3000).
+    for _ in 0..1500 {
         drop(UnixStream::connect(&sock).expect("connect"));
     }
     let settled = |base: usize| {

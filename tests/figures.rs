@@ -210,6 +210,7 @@ fn xsens_gyro_recording_is_refused() {
     let r = accelcal(&["fit", p.to_str().unwrap(), "--json"]);
     check("xsens_gyro.exit_code", r.code as f64);
     check_text("xsens_gyro.refusal", &r.stderr);
+    check_text("xsens_gyro.holds", &r.stderr);
     // `--json` prints the refusal document on stdout, never a parameters document.
     let doc: Value = serde_json::from_str(&r.stdout).expect("a JSON refusal on stdout");
     assert_eq!(doc["refused"], Value::Bool(true), "{}", r.stdout);

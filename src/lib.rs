@@ -37,6 +37,7 @@ pub mod io;
 pub mod metrics;
 pub mod mqtt;
 pub mod params_file;
+pub mod ports;
 pub mod report;
 pub mod rig;
 pub mod session;

@@ -34,6 +34,8 @@ enum Command {
     Session(accelcal::cmd::session::Args),
     /// Compare an estimate with the true parameters: errors, σ, worst-case |a| error.
     Compare(accelcal::cmd::compare::Args),
+    /// The serial ports of this machine (by-id path, USB vid:pid, serial) and an `[input]` table for each.
+    Ports(accelcal::cmd::ports::Args),
     /// The calibrations in the archive (SQLite): list them, or `show ROW` for one in full.
     Results(accelcal::cmd::results::Args),
     /// What arrives on a port (or in a file, on stdin) and how it decodes: before configuring it.
@@ -61,6 +63,7 @@ fn main() -> ExitCode {
         Command::Probe(a) => accelcal::cmd::probe::run(a),
         Command::Collect(a) => accelcal::cmd::collect::run(a),
         Command::Fleet(a) => accelcal::cmd::fleet::run(a),
+        Command::Ports(a) => accelcal::cmd::ports::run(a),
     };
     accelcal::cmd::finish(result)
 }

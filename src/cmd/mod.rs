@@ -12,6 +12,7 @@ pub mod demo;
 pub mod fit;
 pub mod probe;
 pub mod fleet;
+pub mod ports;
 pub mod replay;
 pub mod results;
 pub mod run;

@@ -3,7 +3,8 @@
 //! Each client has its own bounded queue and writer task. The pipeline only ever `try_send`s:
 //! a client whose queue is full is not reading, and is dropped — waiting for it would stall the
 //! calibration and every other client (gpsd does the same). A new client first gets the latest
-//! `status` and `fit`, so it does not have to wait for the next pose to know where things stand.
+//! `status` and `fit` (after a `hello` naming the protocol), so it does not have to wait for the
+//! next pose to know where things stand.
 //!
 //! The writer task also watches the read half: a client that closes (EOF, reset) is freed at
 //! once, not at the next event — with the device unplugged or held still there may be none for
@@ -12,11 +13,12 @@
 //! to reopen its port or write its state.
 
 use crate::io::limit::LogLimit;
+use crate::io::protocol::{hello_line, HelloInfo, Stamper};
 use std::os::unix::fs::{FileTypeExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::mpsc;
 use tokio::task::AbortHandle;
@@ -37,7 +39,7 @@ pub struct Client {
     pub id: u64,
     pub peer: String,
     tx: mpsc::Sender<Arc<str>>,
-    /// `None` once [`Hub::close`] has let the writer finish on its own.
+    /// Aborted when the client is dropped, unless [`Hub::close`] took it to let the queue drain.
     writer: Option<AbortHandle>,
 }
 
@@ -189,7 +191,8 @@ where
     .is_ok()
 }
 
-/// All clients and the lines a newcomer gets first.
+/// All clients and the lines a newcomer gets first: a `hello`, then the latest `status` and
+/// `fit`. The hub numbers the lines it sends (`seq`) and stamps them with the time (`ts`).
 #[derive(Default)]
 pub struct Hub {
     clients: Vec<Client>,
@@ -198,6 +201,8 @@ pub struct Hub {
     latest_next: Option<Arc<str>>,
     /// Clients dropped for not reading, since start.
     drops: u64,
+    stamper: Stamper,
+    hello: HelloInfo,
 }
 
 impl Hub {
@@ -213,7 +218,18 @@ impl Hub {
             // Gone before it was handed over.
             return;
         }
-        tracing::info!(peer = %c.peer, clients = self.clients.len() + 1, "client connected");
+        let clients = self.clients.len() + 1;
+        tracing::info!(peer = %c.peer, clients, "client connected");
+        let mut hello = hello_line(
+            &self.hello,
+            clients,
+            self.stamper.next_seq(),
+            SystemTime::now(),
+        );
+        hello.push('\n');
+        if c.tx.try_send(hello.into()).is_err() {
+            return;
+        }
         for l in [&self.latest_status, &self.latest_fit, &self.latest_next]
             .into_iter()
             .flatten()
@@ -223,6 +239,16 @@ impl Hub {
             }
         }
         self.clients.push(c);
+    }
+
+    /// What the `hello` of the next connections says (the unit changes on a rig).
+    pub fn set_hello(&mut self, info: HelloInfo) {
+        self.hello = info;
+    }
+
+    /// An event line with its `seq` and `ts`.
+    pub fn stamp(&mut self, line: String) -> String {
+        self.stamper.stamp(line, SystemTime::now())
     }
 
     fn remove(&mut self, id: u64) {
@@ -244,29 +270,6 @@ impl Hub {
     /// where to turn without waiting for the next change.
     pub fn set_latest_next(&mut self, line: Arc<str>) {
         self.latest_next = Some(line);
-    }
-
-    /// Hang up on every client once its queue is written, so the last line (a session's
-    /// `end`) reaches every client that reads; one still writing after `within` (it does not
-    /// read) is cut off. `rx` is the channel the listeners report to; clients joining now are
-    /// turned away.
-    pub async fn close(&mut self, rx: &mut mpsc::UnboundedReceiver<HubMsg>, within: Duration) {
-        let mut open: Vec<(u64, AbortHandle)> = self
-            .clients
-            .drain(..)
-            .filter_map(|mut c| Some((c.id, c.writer.take()?)))
-            .collect();
-        let until = tokio::time::Instant::now() + within;
-        while !open.is_empty() {
-            match tokio::time::timeout_at(until, rx.recv()).await {
-                Ok(Some(HubMsg::Gone(id))) => open.retain(|(i, _)| *i != id),
-                Ok(Some(HubMsg::Join(late))) => drop(late),
-                Ok(None) | Err(_) => break,
-            }
-        }
-        for (_, w) in open {
-            w.abort();
-        }
     }
 
     /// Queue a line (with its newline) for every client; drop those that cannot take it.
@@ -292,6 +295,26 @@ impl Hub {
 
     pub fn len(&self) -> usize {
         self.clients.len()
+    }
+
+    /// At shutdown: every client gets what is queued for it, then its connection is closed (a
+    /// fast replay ends a few milliseconds after its last event; dropping the queues would
+    /// lose the whole tail). A client that has not taken it `within` is cut off.
+    pub async fn close(&mut self, within: Duration) {
+        let writers: Vec<AbortHandle> = self
+            .clients
+            .iter_mut()
+            .filter_map(|c| c.writer.take())
+            .collect();
+        // Dropping the senders ends each writer once its queue is written.
+        self.clients.clear();
+        let end = tokio::time::Instant::now() + within;
+        while writers.iter().any(|w| !w.is_finished()) && tokio::time::Instant::now() < end {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        for w in writers {
+            w.abort();
+        }
     }
 
     pub fn is_empty(&self) -> bool {

@@ -700,7 +700,8 @@ async fn run_async(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<Exit
     input.abort();
     drop(keys);
     let code = s.finish(end);
-    s.out.hub.close(&mut hub_rx, CLOSE_WITHIN).await;
+    drop(hub_rx);
+    s.out.hub.close(CLOSE_WITHIN).await;
     drop(listener);
     Ok(code)
 }

@@ -34,5 +34,6 @@ pub mod params_doc;
 pub mod pipeline;
 pub mod pose;
 pub mod poses;
+pub mod sensor;
 pub mod still;
 pub mod timeline;

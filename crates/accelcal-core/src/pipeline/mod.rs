@@ -248,6 +248,8 @@ pub struct Core {
     /// Bytes fed since the last decoded frame, and the last of them (for [`Status::hints`]).
     bytes_since_frame: u64,
     tail: Vec<u8>,
+    /// What the readings and holds say about the kind of sensor (see [`crate::sensor`]).
+    signs: crate::sensor::SensorSigns,
 }
 
 /// Bytes without a single decoded frame after which the status says what they look like.
@@ -299,6 +301,7 @@ impl Core {
             temp_warned: false,
             bytes_since_frame: 0,
             tail: Vec::new(),
+            signs: crate::sensor::SensorSigns::default(),
             cfg,
         };
         if !core.set.is_empty() {
@@ -468,6 +471,7 @@ impl Core {
         let mut se = std::mem::take(&mut self.still_events);
         se.clear();
         self.detector.push(f, &mut se);
+        self.signs.frame(f.raw);
         self.prev = Some(*f);
         self.last_t_s = f.t_s;
         for e in se.drain(..) {
@@ -486,6 +490,13 @@ impl Core {
                 });
             }
         }
+    }
+
+    /// Evidence that the stream is a gyroscope's (or another rate sensor's), not an
+    /// accelerometer's: its still holds all read the same while the readings swing between
+    /// them. A shell refusing a log says this first.
+    pub fn rate_sensor(&self) -> Option<crate::sensor::RateSensorEvidence> {
+        self.signs.rate_sensor()
     }
 
     /// Frames dropped as single-sample spikes.
@@ -565,6 +576,7 @@ impl Core {
     /// Start over with no poses (`--fresh`, or a `reset` command).
     pub fn reset(&mut self) -> Vec<Event> {
         self.set = PoseSet::new(self.cfg.poses.clone());
+        self.signs = crate::sensor::SensorSigns::default();
         self.fit = None;
         self.fit_event = None;
         self.refused = None;
@@ -758,40 +770,46 @@ impl Core {
         let d = dir_fn(pose.mean);
         let offer = self.set.offer(pose, &dir_fn);
         let (action, index, angle_deg, reason) = match offer {
-            Offer::Added { index, evicted } => (
-                PoseAction::Added,
-                Some(index),
-                None,
-                evicted.map(|e| {
-                    format!(
-                        "the set holds max_poses = {}: pose {} made room ({:.2}° from pose {}; \
-                         the less well measured, or the older)",
-                        self.cfg.poses.max_poses,
-                        e.index + 1,
-                        e.angle_deg,
-                        e.near + 1
-                    )
-                }),
-            ),
+            Offer::Added { index, evicted } => {
+                self.signs.hold(pose.mean);
+                (
+                    PoseAction::Added,
+                    Some(index),
+                    None,
+                    evicted.map(|e| {
+                        format!(
+                            "the set holds max_poses = {}: pose {} made room ({:.2}° from pose {}; \
+                             the less well measured, or the older)",
+                            self.cfg.poses.max_poses,
+                            e.index + 1,
+                            e.angle_deg,
+                            e.near + 1
+                        )
+                    }),
+                )
+            }
             Offer::Merged {
                 index,
                 angle_deg,
                 how,
-            } => (
-                PoseAction::Merged,
-                Some(index),
-                Some(angle_deg),
-                Some(match how {
-                    crate::poses::MergeHow::Averaged => "same position: averaged".to_string(),
-                    crate::poses::MergeHow::KeptBetter => {
-                        "near an existing pose: kept the better-measured one".to_string()
-                    }
-                    crate::poses::MergeHow::ReplacedByNew => {
-                        "near an existing pose: the new one is better measured and replaced it"
-                            .to_string()
-                    }
-                }),
-            ),
+            } => {
+                self.signs.hold(pose.mean);
+                (
+                    PoseAction::Merged,
+                    Some(index),
+                    Some(angle_deg),
+                    Some(match how {
+                        crate::poses::MergeHow::Averaged => "same position: averaged".to_string(),
+                        crate::poses::MergeHow::KeptBetter => {
+                            "near an existing pose: kept the better-measured one".to_string()
+                        }
+                        crate::poses::MergeHow::ReplacedByNew => {
+                            "near an existing pose: the new one is better measured and replaced it"
+                                .to_string()
+                        }
+                    }),
+                )
+            }
             Offer::Rejected { reason } => (PoseAction::Discarded, None, None, Some(reason)),
         };
         out.push(Event::Pose(PoseEvent {

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Reproduces the README's speed figures in one run:
-#   1. cargo bench --bench fit       accelcal vs imu-calib on the same 30 poses
+#   1. cargo bench --bench fit       the full fit report on 30 poses, cold and after one more
 #   2. cargo bench --bench pipeline  core throughput (decoder + stillness + poses [+ refits])
 #   3. cargo bench --bench decode    decoders alone
 #   4. cargo bench --bench still     stillness detector alone
@@ -29,12 +29,8 @@ CRIT=$(cargo metadata --format-version 1 --no-deps \
 
 # bench target | criterion id (group/name) | label in the summary
 BENCHES=(
-  "fit|fit_30_poses/accelcal_cold|fit: accelcal cold, 30 poses"
-  "fit|fit_30_poses/imu_calib_cold|fit: imu-calib estimate_accel_intrinsics"
-  "fit|fit_30_poses/accelcal_refit_one_more_pose|fit: accelcal refit (+1 pose, 30 → 31)"
-  "fit|fit_30_poses/accelcal_refit_20_poses_from_10|fit: accelcal refit, 10 → 30 poses (20 pushes)"
-  "fit|fit_30_poses/accelcal_warm_restart_31_poses|fit: accelcal warm restart, 31 poses"
-  "fit|fit_30_poses/accelcal_full_report|fit: accelcal full report"
+  "fit|fit_30_poses/accelcal_full_report|fit: full report, 30 poses, cold"
+  "fit|fit_30_poses/accelcal_full_report_one_more_pose|fit: full report after one more pose (warm)"
   "pipeline|core/text_no_fit|core: text_no_fit"
   "pipeline|core/text_with_refits|core: text_with_refits"
   "pipeline|core/witmotion_no_fit|core: witmotion_no_fit"

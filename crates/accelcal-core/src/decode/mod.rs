@@ -391,6 +391,8 @@ mod tests {
         assert_eq!(c.field_count(), 4);
         assert!(c.has_time());
         assert!(!Columns::parse("x,y,z,_").expect("valid").has_time());
+        let t = Columns::parse("t,x,y,z,temp").expect("valid");
+        assert!(t.has_temp() && t.to_string() == "t,x,y,z,temp");
     }
 
     #[test]
@@ -398,13 +400,20 @@ mod tests {
         let e = |s: &str| Columns::parse(s).expect_err("invalid").to_string();
         assert_eq!(e("x,x,y,z"), "`x` appears twice");
         assert_eq!(e("t,t,x,y,z"), "`t` appears twice");
-        assert_eq!(e("x,y,q"), "unknown field `q`, expected t, x, y, z or _");
+        assert_eq!(
+            e("x,y,q"),
+            "unknown field `q`, expected t, x, y, z, temp or _"
+        );
+        assert_eq!(e("t,x,y,z,temp,temp"), "`temp` appears twice");
         assert_eq!(
             e("x,y"),
             "`z` is missing; x, y and z are each required once"
         );
         assert_eq!(e(""), "no columns given, expected e.g. `t,x,y,z`");
-        assert_eq!(e("x,,y,z"), "field 2 is empty, expected t, x, y, z or _");
+        assert_eq!(
+            e("x,,y,z"),
+            "field 2 is empty, expected t, x, y, z, temp or _"
+        );
     }
 
     #[test]

@@ -226,13 +226,14 @@ fn parse_all(lines: &[String]) -> Vec<serde_json::Value> {
 }
 
 /// A socket client that reads every byte on a thread of its own; the lines when it ends.
+/// A client's lines after the protocol's `hello`, which every connection gets first.
 fn reader(sock: &Path) -> std::thread::JoinHandle<Vec<String>> {
     let s = std::os::unix::net::UnixStream::connect(sock).expect("connect to the session");
     std::thread::spawn(move || {
-        std::io::BufReader::new(s)
-            .lines()
-            .map_while(Result::ok)
-            .collect::<Vec<String>>()
+        let mut lines = std::io::BufReader::new(s).lines().map_while(Result::ok);
+        let hello = lines.next().unwrap_or_default();
+        assert!(hello.contains(r#""event":"hello""#), "first line: {hello}");
+        lines.collect::<Vec<String>>()
     })
 }
 
@@ -470,7 +471,10 @@ fn a_stalled_client_is_dropped_and_a_reading_one_gets_every_line() {
         let s = std::os::unix::net::UnixStream::connect(&sock).unwrap();
         let (tx, rx) = mpsc::channel();
         let observer = std::thread::spawn(move || {
-            for l in std::io::BufReader::new(s).lines().map_while(Result::ok) {
+            let mut lines = std::io::BufReader::new(s).lines().map_while(Result::ok);
+            let hello = lines.next().unwrap_or_default();
+            assert!(hello.contains(r#""event":"hello""#), "first line: {hello}");
+            for l in lines {
                 let _ = tx.send(l);
             }
         });

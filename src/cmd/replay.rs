@@ -44,10 +44,6 @@ pub struct Args {
     pub json: bool,
 }
 
-fn toml_str(s: &str) -> String {
-    serde_json::to_string(s).unwrap_or_else(|_| "\"\"".into())
-}
-
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     if a.socket.is_none() && a.output.is_none() {
         bail!("give --socket PATH (or --output FILE): a replay with no consumer does nothing");
@@ -78,41 +74,33 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         },
     };
     let file = std::fs::canonicalize(&a.file).with_context(|| a.file.display().to_string())?;
-    let mut text = format!(
-        "[input]\nfile = {}\npace = {}\nformat = {}\n",
-        toml_str(&file.display().to_string()),
-        toml_str(&pace),
-        toml_str(format)
-    );
-    if let Some(c) = columns {
-        text.push_str(&format!("columns = {}\n", toml_str(&c)));
-    }
-    text.push_str(&format!(
-        "rate_hz = {}\n",
-        rate.unwrap_or(crate::decode::DEFAULT_RATE_HZ)
-    ));
-    text.push_str(&format!("\n[fit]\nmin_poses = {}\n", a.min_poses));
-    if let Some(g) = a.g {
-        text.push_str(&format!("g = {g}\n"));
-    }
-    text.push_str("\n[output]\n");
-    if let Some(s) = &a.socket {
-        text.push_str(&format!(
-            "socket = {}\n",
-            toml_str(&s.display().to_string())
-        ));
-    }
-    if let Some(o) = &a.output {
-        text.push_str(&format!("file = {}\n", toml_str(&o.display().to_string())));
-    }
     // A replay starts fresh and keeps nothing: its state lives only as long as the run.
     let state = std::env::temp_dir().join(format!("accelcal-replay-{}.json", std::process::id()));
-    text.push_str(&format!(
-        "\n[state]\npath = {}\n",
-        toml_str(&state.display().to_string())
-    ));
+    let mut cfg = Config::built(state.clone())?;
+    cfg.input.file = Some(file);
+    cfg.input.pace = if pace == "fast" {
+        crate::config::Pace::Fast
+    } else {
+        crate::config::Pace::Rate
+    };
+    if format == "witmotion" {
+        cfg.input.format = crate::config::Format::Witmotion;
+    } else {
+        cfg.input.format = crate::config::Format::Text;
+        if let Some(c) = columns {
+            cfg.input.columns = Some(
+                crate::decode::Columns::parse(&c)
+                    .map_err(|e| anyhow::anyhow!("--columns {c:?}: {e}"))?,
+            );
+        }
+    }
+    cfg.input.rate_hz = Some(rate.unwrap_or(crate::decode::DEFAULT_RATE_HZ));
+    cfg.fit.min_poses = Some(a.min_poses);
+    cfg.fit.g = a.g;
+    cfg.output.socket = a.socket.clone();
+    cfg.output.file = a.output.clone();
     let here = std::env::current_dir()?;
-    let cfg = Config::parse(&text, &here.join("(replay)"), &here)?;
+    let cfg = cfg.checked("replay arguments", &here)?;
     let _ = tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_max_level(tracing::Level::INFO)

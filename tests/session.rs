@@ -512,6 +512,13 @@ fn a_stalled_client_is_dropped_and_a_reading_one_gets_every_line() {
         .collect();
     check("stall.file.lines", lines.len() as f64);
     let given = given.unwrap();
+    // Its own `hello` first (every connection gets one), then a prefix of the stream.
+    let hello_end = given.iter().position(|&b| b == b'\n').map_or(0, |i| i + 1);
+    assert!(
+        String::from_utf8_lossy(&given[..hello_end]).contains(r#""event":"hello""#),
+        "the stalled client's first line is its hello"
+    );
+    let given = given[hello_end..].to_vec();
     println!(
         "{} lines, {} bytes; the stalled client was given {} bytes before it was dropped",
         lines.len(),

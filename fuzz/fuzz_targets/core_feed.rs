@@ -13,11 +13,13 @@ fn run(cfg: &CoreConfig, data: &[u8], chunk: usize) -> (String, String) {
     }
     events.extend(core.finish());
     let _ = core.status();
-    // A status's decoder counters are a snapshot that may include the rest of the chunk being
-    // processed (documented on `Status::decode`); everything else must match.
+    // A status's decoder counters and input hints are snapshots that may include the rest of
+    // the chunk being processed (documented on `Status::decode` and `Status::hints`);
+    // everything else must match.
     for e in &mut events {
         if let Event::Status(s) = e {
             s.decode = DecodeStats::default();
+            s.hints.clear();
         }
     }
     // Debug strings compare NaN equal to NaN, which is what "same output" means here.

@@ -139,7 +139,7 @@ pub struct Status {
     pub next: Vec<Suggestion>,
     /// Decoder counters when the status was made. The decoder runs over a whole fed chunk
     /// before its frames reach the detector, so these may already count input after `t_s`:
-    /// the one part of the event stream that depends on how the bytes were chunked.
+    /// with `hints`, the part of the event stream that depends on how the bytes were chunked.
     pub decode: DecodeStats,
     /// Frames dropped as single-sample spikes (garbage that parsed as numbers, bit flips).
     #[serde(default)]
@@ -158,7 +158,10 @@ pub struct Status {
     #[serde(default)]
     pub held_poses: usize,
     /// What is probably wrong with the input (`Core::hints`): bytes that decode to no frame
-    /// and what they look like, a clock that does not advance. Empty when all is well.
+    /// and what they look like, a clock that does not advance. Empty when all is well. Like
+    /// `decode`, a snapshot of the input fed so far: the bytes after the last frame of a fed
+    /// chunk count only once that chunk is in, so the moment a hint appears depends on the
+    /// chunking (never a pose or a fit).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub hints: Vec<String>,
     /// Filled by the daemon: "connected", "disconnected since …".

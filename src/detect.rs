@@ -687,58 +687,25 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    /// A phyphox "Acceleration with g" export in one of the five CSV variants (the same sample
-    /// the core's CSV decoder tests use).
+    /// A phyphox "Acceleration with g" export in one of the five CSV variants (the same
+    /// sample file the core's CSV decoder tests use).
     fn phyphox_sample(sep: char, comma_decimal: bool) -> String {
-        let q = |s: &str| format!("\"{s}\"");
-        let head = [
-            "Time (s)",
-            "Acceleration x (m/s^2)",
-            "Acceleration y (m/s^2)",
-            "Acceleration z (m/s^2)",
-            "Absolute acceleration (m/s^2)",
-        ]
-        .map(q)
-        .join(&sep.to_string());
-        let rows = [
-            [
-                "1.000000000E-2",
-                "1.234567890E-2",
-                "-2.000000000E-1",
-                "9.806650000E0",
-                "9.808E0",
-            ],
-            [
-                "2.000000000E-2",
-                "NaN",
-                "0.000000000E0",
-                "9.806650000E0",
-                "NaN",
-            ],
-            [
-                "3.000000000E-2",
-                "-1.500000000E0",
-                "2.500000000E-1",
-                "9.700000000E0",
-                "9.8E0",
-            ],
-        ];
-        let mut s = head + "\n";
-        for r in rows {
-            let cells: Vec<String> = r
-                .iter()
-                .map(|c| {
-                    if comma_decimal {
-                        c.replace('.', ",")
-                    } else {
-                        c.to_string()
-                    }
-                })
-                .collect();
-            s += &cells.join(&sep.to_string());
-            s.push('\n');
-        }
-        s
+        include_str!("../crates/accelcal-core/src/decode/phyphox_sample.csv")
+            .lines()
+            .map(|line| {
+                let cells: Vec<String> = line
+                    .split(',')
+                    .map(|c| {
+                        if comma_decimal {
+                            c.replace('.', ",")
+                        } else {
+                            c.to_string()
+                        }
+                    })
+                    .collect();
+                cells.join(&sep.to_string()) + "\n"
+            })
+            .collect()
     }
 
     /// A recording and its head (the bytes `detect` looks at); see [`crate::testdata`] for

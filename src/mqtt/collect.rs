@@ -51,6 +51,20 @@ pub async fn run(
         mo.set_transport(rumqttc::Transport::tls_with_default_config());
     }
     let (client, mut el) = AsyncClient::new(mo, 256);
+    // Acknowledgements go through the client's request channel, which only the event loop
+    // drains: awaited in the loop below, a burst that fills the channel would deadlock it. A
+    // task of their own sends them in order while the loop keeps polling.
+    let (ack_tx, mut ack_rx) = tokio::sync::mpsc::unbounded_channel::<rumqttc::Publish>();
+    let acker = {
+        let client = client.clone();
+        tokio::spawn(async move {
+            while let Some(p) = ack_rx.recv().await {
+                if client.ack(&p).await.is_err() {
+                    return;
+                }
+            }
+        })
+    };
     tracing::info!(
         broker = %format!("{}:{}", o.broker.host, o.broker.port),
         client_id = %o.client_id,
@@ -81,7 +95,7 @@ pub async fn run(
                 counts.messages += 1;
                 handle(&p, &mut archive, &mut counts, &mut online);
                 // Only now: the row is committed.
-                client.ack(&p).await?;
+                let _ = ack_tx.send(p);
             }
             Ok(_) => {}
             Err(e) => {
@@ -97,6 +111,8 @@ pub async fn run(
             }
         }
     }
+    drop(ack_tx);
+    let _ = tokio::time::timeout(Duration::from_secs(1), acker).await;
     // A clean disconnect keeps the session (clean_session = false): the broker queues for us.
     let _ = client.disconnect().await;
     let _ = tokio::time::timeout(Duration::from_secs(2), async {

@@ -18,6 +18,8 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
+    /// Required by the daemon ([`Use::Daemon`]); a session may take its source from a flag.
+    #[serde(default)]
     pub input: Input,
     #[serde(default)]
     pub still: StillConfig,
@@ -27,7 +29,10 @@ pub struct Config {
     pub fit: Fit,
     #[serde(default)]
     pub targets: Targets,
+    #[serde(default)]
     pub output: Output,
+    /// Required by the daemon ([`Use::Daemon`]); a session keeps no state.
+    #[serde(default)]
     pub state: State,
     #[serde(default)]
     pub record: Option<Record>,
@@ -142,6 +147,20 @@ pub struct Input {
     pub id_line: Option<String>,
 }
 
+/// Every key at its serde default, as an `[input]` table with no keys gives.
+impl Default for Input {
+    fn default() -> Self {
+        toml::from_str("").unwrap_or_else(|_| unreachable!("every key of [input] has a default"))
+    }
+}
+
+/// Every key at its serde default, as an `[output]` table with no keys gives.
+impl Default for Output {
+    fn default() -> Self {
+        toml::from_str("").unwrap_or_else(|_| unreachable!("every key of [output] has a default"))
+    }
+}
+
 fn yes() -> bool {
     true
 }
@@ -224,10 +243,22 @@ fn default_status_next() -> usize {
     3
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// Where the daemon keeps its poses; empty (no `[state]` table) only for a session.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct State {
     pub path: PathBuf,
+}
+
+/// Who reads the file: the daemon needs all of it, a guided session only what describes the
+/// device and the calibration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Use {
+    /// `run`, `check-config`: `[input]` with a source and `[state]` are required.
+    Daemon,
+    /// `session --config`: `[input]`'s source may come from `--port`/`--phyphox` (applied
+    /// before the checks), and `[state]`, which a session does not keep, may be left out.
+    Session,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -416,6 +447,17 @@ impl ConfigError {
 impl Config {
     /// Read, parse and validate; relative paths become relative to the file's directory.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        Self::load_as(path, Use::Daemon, |_| {})
+    }
+
+    /// [`Config::load`] for `user`, with `adjust` (the command line's overrides) applied to
+    /// the parsed values before the checks, so that a bad value from either is refused the
+    /// same way (a key the file does not hold is named without a line).
+    pub fn load_as(
+        path: &Path,
+        user: Use,
+        adjust: impl FnOnce(&mut Config),
+    ) -> Result<Config, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
             file: path.to_path_buf(),
             line: 0,
@@ -427,11 +469,23 @@ impl Config {
             .parent()
             .filter(|p| !p.as_os_str().is_empty())
             .unwrap_or(Path::new("."));
-        Self::parse(&text, path, base)
+        Self::parse_as(&text, path, base, user, adjust)
     }
 
     /// Parse `text` as if read from `file`; relative paths are joined to `base`.
     pub fn parse(text: &str, file: &Path, base: &Path) -> Result<Config, ConfigError> {
+        Self::parse_as(text, file, base, Use::Daemon, |_| {})
+    }
+
+    /// [`Config::parse`] for `user`, `adjust` applied before the checks (see
+    /// [`Config::load_as`]).
+    pub fn parse_as(
+        text: &str,
+        file: &Path,
+        base: &Path,
+        user: Use,
+        adjust: impl FnOnce(&mut Config),
+    ) -> Result<Config, ConfigError> {
         let err_at = |offset: usize, key: String, message: String| {
             let (line, column) = line_col(text, offset);
             ConfigError {
@@ -464,6 +518,19 @@ impl Config {
             let offset = e.span().map(|s| s.start).unwrap_or(0);
             err_at(offset, key, msg)
         })?;
+        adjust(&mut cfg);
+        if user == Use::Daemon && cfg.state.path.as_os_str().is_empty() {
+            let (line, column) = line_col(text, table_offset(text, "state").unwrap_or(0));
+            return Err(ConfigError {
+                file: file.to_path_buf(),
+                line,
+                column,
+                key: "state".into(),
+                message: "missing: a [state] table with `path`, the file where the daemon keeps \
+                          its poses across restarts"
+                    .into(),
+            });
+        }
         cfg.instance = instance_of(file);
         cfg.expand_instance().map_err(|(key, message)| {
             let offset = find_key(text, &key).unwrap_or(0);
@@ -808,7 +875,9 @@ impl Config {
         if let Some(f) = &self.output.file {
             files.push(("output.file", f));
         }
-        files.push(("state.path", &self.state.path));
+        if !self.state.path.as_os_str().is_empty() {
+            files.push(("state.path", &self.state.path));
+        }
         if let Some(r) = &self.record {
             files.push(("record.path", &r.path));
         }
@@ -912,7 +981,9 @@ impl Config {
         if let Some(p) = self.output.socket.as_mut() {
             fix(p);
         }
-        fix(&mut self.state.path);
+        if !self.state.path.as_os_str().is_empty() {
+            fix(&mut self.state.path);
+        }
         if let Some(r) = self.record.as_mut() {
             fix(&mut r.path);
         }

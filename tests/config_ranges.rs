@@ -272,3 +272,28 @@ fn metrics_textfile_node_exporter_would_not_read() {
         "metrics.textfile",
     );
 }
+
+/// `session --config` reads the daemon's file with the daemon's checks: a bad value is the same
+/// one line with its place, exit 2; `[state]`, which a session does not keep, may be absent.
+#[test]
+fn session_config_is_checked_like_the_daemons() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("session.toml");
+    std::fs::write(
+        &file,
+        "[input]\nport = \"/dev/nonexistent-accelcal\"\n\n[poses]\nmerge_deg = -5.0\n",
+    )
+    .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_accelcal"))
+        .arg("session")
+        .arg("--config")
+        .arg(&file)
+        .arg("--json")
+        .output()
+        .expect("run accelcal");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    let want = format!("{}:5:1: `poses.merge_deg`: ", file.display());
+    assert!(err.contains(&want), "want {want:?} in {err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+}

@@ -3,6 +3,7 @@
 
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, LazyLock};
 
 pub mod bound;
 pub mod check_config;
@@ -36,18 +37,15 @@ pub fn finish(result: anyhow::Result<ExitCode>) -> ExitCode {
 /// Set by SIGINT/SIGTERM once [`install_interrupt_handlers`] ran: the simulator polls it to end
 /// through its normal path (link removed, summary printed). The session, which runs on tokio,
 /// takes the signals as streams instead.
-pub static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+pub static INTERRUPTED: LazyLock<Arc<AtomicBool>> =
+    LazyLock::new(|| Arc::new(AtomicBool::new(false)));
 
-extern "C" fn on_interrupt(_: libc::c_int) {
-    INTERRUPTED.store(true, Ordering::Relaxed);
-}
-
+/// SIGINT and SIGTERM set [`INTERRUPTED`] (signal-hook's flag: an async-signal-safe store).
 pub fn install_interrupt_handlers() {
-    let handler = on_interrupt as extern "C" fn(libc::c_int) as libc::sighandler_t;
-    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
-    unsafe {
-        libc::signal(libc::SIGINT, handler);
-        libc::signal(libc::SIGTERM, handler);
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&INTERRUPTED)) {
+            tracing::warn!("cannot handle signal {sig}: {e}");
+        }
     }
 }
 

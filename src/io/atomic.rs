@@ -192,7 +192,6 @@ pub struct LockFile {
 
 impl LockFile {
     pub fn acquire(path: &Path) -> std::io::Result<LockFile> {
-        use std::os::fd::AsRawFd;
         let f = OpenOptions::new()
             .create(true)
             .truncate(false)
@@ -200,18 +199,16 @@ impl LockFile {
             .mode(0o644)
             .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
             .open(path)?;
-        // SAFETY: flock on an fd we own.
-        let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
-        if r != 0 {
-            let e = std::io::Error::last_os_error();
-            return Err(if e.kind() == std::io::ErrorKind::WouldBlock {
-                std::io::Error::new(
+        // std's lock is flock(2) on Linux: held until the last fd closes, dropped by a kill -9.
+        match f.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                return Err(std::io::Error::new(
                     std::io::ErrorKind::WouldBlock,
                     "another accelcal daemon is using this state file",
-                )
-            } else {
-                e
-            });
+                ))
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(e),
         }
         Ok(LockFile { _file: f })
     }

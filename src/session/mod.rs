@@ -22,8 +22,7 @@ pub mod phone;
 pub mod screen;
 pub mod view;
 
-use crate::config::{Format as WireFormat, Pace, Parity, Source};
-use crate::decode::FormatSpec;
+use crate::config::Source;
 use crate::io::serial::{self, InputMsg, InputSpec};
 use crate::io::socket::{self, Admission, Hub, HubMsg, Listener};
 use crate::params_doc::ParamsDoc;
@@ -32,7 +31,6 @@ use crate::pipeline::{CalState, Core, CoreConfig, Event, PoseAction, Suggestion}
 use crate::pose::Pose;
 use crate::poses::Coverage;
 use anyhow::Context;
-use std::os::unix::fs::FileTypeExt;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -54,15 +52,13 @@ pub enum Display {
 
 #[derive(Debug, Clone)]
 pub struct SessionOptions {
-    pub port: PathBuf,
-    pub baud: u32,
+    /// What the daemon's input task reads (from `[input]` and the flags).
+    pub input: InputSpec,
     pub output: PathBuf,
     pub socket: Option<PathBuf>,
     /// Lines queued per socket client before one that does not read is dropped.
     pub client_queue: usize,
     pub display: Display,
-    /// A phone running phyphox instead of `port`.
-    pub phyphox: Option<crate::io::phyphox::PhoneSpec>,
 }
 
 /// How long the last lines may take to reach the socket clients at the end; a client that
@@ -74,34 +70,6 @@ const TICK: Duration = Duration::from_millis(50);
 
 /// Recent event lines kept for the terminal frame.
 const LOG_LINES: usize = 40;
-
-/// What the session reads, as the daemon's input task takes it: a phone, a log file (a
-/// regular file or a FIFO: read once, the session ends at its end), or a port (a character
-/// device, or a path that does not exist yet — it is waited for and reopened after unplugs).
-fn input_spec(opts: &SessionOptions, format: &FormatSpec) -> InputSpec {
-    let is_log = std::fs::metadata(&opts.port).is_ok_and(|m| !m.file_type().is_char_device());
-    let source = match &opts.phyphox {
-        Some(p) => Source::Phyphox(p.url.clone()),
-        None if is_log => Source::File(opts.port.clone()),
-        None => Source::Port(opts.port.clone()),
-    };
-    InputSpec {
-        source,
-        baud: opts.baud,
-        data_bits: 8,
-        parity: Parity::None,
-        stop_bits: 1,
-        exclusive: true,
-        reconnect_max: Duration::from_secs_f64(crate::config::default_reconnect_max_s()),
-        pace: Pace::Fast,
-        rate_hz: None,
-        format: match format {
-            FormatSpec::WitMotion { .. } => WireFormat::Witmotion,
-            _ => WireFormat::Text,
-        },
-        phone: opts.phyphox.clone(),
-    }
-}
 
 /// Write atomically (temp file in the same directory, fsync, rename, fsync the directory),
 /// then read the file back and parse it: only a document that comes back equal was saved.
@@ -620,7 +588,7 @@ async fn run_async(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<Exit
         None => None,
     };
     let (in_tx, mut in_rx) = mpsc::channel(256);
-    let input = serial::spawn(input_spec(&opts, &cfg.format), in_tx);
+    let input = serial::spawn(opts.input.clone(), in_tx);
     let keys = screen::RawKeys::new();
     let (key_tx, mut key_rx) = mpsc::unbounded_channel::<String>();
     screen::spawn_keys(key_tx, keys.is_raw());
@@ -630,13 +598,15 @@ async fn run_async(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<Exit
         Display::Tty => Some(screen::Screen::start().context("taking over the terminal")?),
         _ => None,
     };
-    let phone = opts.phyphox.is_some();
+    let phone = opts.input.phone.is_some();
+    let device = match &opts.input.source {
+        Source::Port(p) | Source::File(p) => p.display().to_string(),
+        Source::Phyphox(url) => url.clone(),
+        other => other.identity(),
+    };
     let header = vec![
         format!(
-            "accelcal session on {} — results go to {}",
-            opts.phyphox
-                .as_ref()
-                .map_or(opts.port.display().to_string(), |p| p.url.clone()),
+            "accelcal session on {device} — results go to {}",
             opts.output.display()
         ),
         if phone {
@@ -733,30 +703,5 @@ mod tests {
         let missing = dir.path().join("no/such/dir/cal.json");
         let e = save_verified(&missing, &doc()).unwrap_err().to_string();
         assert!(e.contains("writing"), "{e}");
-    }
-
-    #[test]
-    fn session_reads_files_once_and_waits_for_ports() {
-        let dir = tempfile::tempdir().unwrap();
-        let log = dir.path().join("a.log");
-        std::fs::write(&log, "0,0,0,1\n").unwrap();
-        let opts = |port: PathBuf| SessionOptions {
-            port,
-            baud: 115_200,
-            output: dir.path().join("cal.json"),
-            socket: None,
-            client_queue: 8,
-            display: Display::Plain,
-            phyphox: None,
-        };
-        let text = FormatSpec::witmotion();
-        let spec = input_spec(&opts(log.clone()), &text);
-        assert_eq!(spec.source, Source::File(log));
-        assert_eq!(spec.format, WireFormat::Witmotion);
-        let missing = dir.path().join("ttyACM0");
-        let spec = input_spec(&opts(missing.clone()), &text);
-        assert_eq!(spec.source, Source::Port(missing));
-        assert_eq!(spec.pace, Pace::Fast);
-        assert!(spec.reconnect_max <= Duration::from_secs(1));
     }
 }

@@ -14,8 +14,9 @@
 //! archive latency p50/p99/max, the collector's messages per second over the burst, its CPU
 //! time and peak RSS. Exits 1 if a calibration is missing or duplicated.
 
-use accelcal::mqtt::message::{utc_ms, ParamsEnvelope, StatusMsg, PARAMS_SCHEMA};
+use accelcal::mqtt::message::{ParamsEnvelope, StatusMsg, PARAMS_SCHEMA};
 use accelcal::params_doc::ParamsDoc;
+use accelcal::timestamp::utc_ms;
 use clap::Parser;
 use rand::{Rng, SeedableRng};
 use rumqttc::{AsyncClient, LastWill, MqttOptions, QoS};

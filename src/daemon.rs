@@ -22,6 +22,7 @@ use crate::io::state::{Loaded, StateFile};
 use crate::params_file::ParamsDocFile;
 use crate::pipeline::{Core, Event, PoseAction};
 use crate::pose::Pose;
+use crate::timestamp::utc;
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -1263,27 +1264,3 @@ impl Daemon {
 
 /// The wall time over which the frame rate is compared with the nominal rate.
 const RATE_WINDOW: Duration = Duration::from_secs(3);
-
-/// `2026-12-13T12:43:56Z`: whole seconds in UTC, the form every timestamp accelcal writes
-/// (status, archive, MQTT, parameters documents) takes.
-pub fn utc(t: SystemTime) -> String {
-    let secs = t
-        .duration_since(SystemTime::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs() as i64);
-    jiff::Timestamp::from_second(secs)
-        .unwrap_or(jiff::Timestamp::UNIX_EPOCH)
-        .strftime("%Y-%m-%dT%H:%M:%SZ")
-        .to_string()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn daemon_utc_format() {
-        let t = SystemTime::UNIX_EPOCH + Duration::from_secs(1_797_165_836);
-        assert_eq!(utc(t), "2026-12-13T12:43:56Z");
-        assert_eq!(utc(SystemTime::UNIX_EPOCH), "1970-01-01T00:00:00Z");
-    }
-}

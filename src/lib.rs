@@ -43,3 +43,4 @@ pub mod rig;
 pub mod session;
 #[doc(hidden)]
 pub mod testdata;
+pub mod timestamp;

@@ -39,7 +39,7 @@ pub struct Calibration {
 impl Calibration {
     fn new(device: &str, context: &str) -> Calibration {
         let now = SystemTime::now();
-        let started_utc = crate::daemon::utc(now);
+        let started_utc = crate::timestamp::utc(now);
         let nonce = now
             .duration_since(SystemTime::UNIX_EPOCH)
             .map(|d| d.subsec_nanos())
@@ -306,7 +306,7 @@ impl Rig {
                     *to = format!(
                         "{}#{}.{unnamed}",
                         self.state_device,
-                        crate::daemon::utc(SystemTime::now())
+                        crate::timestamp::utc(SystemTime::now())
                     );
                     self.feeding = to.clone();
                 }
@@ -324,7 +324,7 @@ impl Rig {
     }
 
     fn on_fit(&mut self, f: &mut FitEvent) {
-        let now = crate::daemon::utc(SystemTime::now());
+        let now = crate::timestamp::utc(SystemTime::now());
         f.params.device = Some(self.cal.device.clone());
         f.params.calibrated_at = Some(now.clone());
         if let Some(w) = &self.dir_writer {
@@ -352,7 +352,7 @@ impl Rig {
     /// and start the next unit's, durably and in that order: archive row, empty pose set,
     /// calibration record.
     fn close_and_start(&mut self, device: &str, previous_poses: usize, why: &str) {
-        let now = crate::daemon::utc(SystemTime::now());
+        let now = crate::timestamp::utc(SystemTime::now());
         let reason = format!("device changed to {device} ({why})");
         tracing::info!(previous = %self.cal.device, device = %device, reason = %reason, "device changed");
         if let (Some(d), Some(doc)) = (&self.dir, &self.last_doc) {

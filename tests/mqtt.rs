@@ -6,9 +6,10 @@
 mod common;
 
 use accelcal::archive::{Archive, Filter};
-use accelcal::mqtt::message::{utc_ms, ParamsEnvelope, PARAMS_SCHEMA};
+use accelcal::mqtt::message::{ParamsEnvelope, PARAMS_SCHEMA};
 use accelcal::params_doc::ParamsDoc;
 use accelcal::params_file::ParamsDocFile;
+use accelcal::timestamp::utc_ms;
 use common::broker::{free_port, Broker};
 use common::*;
 use serde_json::Value;

@@ -538,7 +538,7 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
     };
     let fit = core.fit().context("internal: fit event without fit")?;
     let mut doc = fit_ev.params.clone();
-    doc.calibrated_at = Some(crate::daemon::utc(std::time::SystemTime::now()));
+    doc.calibrated_at = Some(crate::timestamp::utc(std::time::SystemTime::now()));
     let doc = &doc;
     if let Some(out) = &a.output {
         let text = if out.extension().is_some_and(|e| e == "toml") {

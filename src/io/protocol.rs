@@ -15,15 +15,7 @@ use std::time::SystemTime;
 /// keys it does not know; a change that breaks consumers becomes `/2`.
 pub const SCHEMA: &str = "accelcal.events/1";
 
-/// `2026-12-15T09:12:03.042Z`.
-pub fn utc_ms(t: SystemTime) -> String {
-    let ms = t
-        .duration_since(SystemTime::UNIX_EPOCH)
-        .map(|d| d.subsec_millis())
-        .unwrap_or(0);
-    let s = crate::daemon::utc(t);
-    format!("{}.{ms:03}Z", s.trim_end_matches('Z'))
-}
+use crate::timestamp::utc_ms;
 
 /// Adds `seq` and `ts` to event lines, one counter per daemon.
 #[derive(Debug)]

@@ -116,15 +116,7 @@ pub fn stamp(line: &str, rig: &str, seq: u64) -> String {
     )
 }
 
-/// `2026-12-15T09:30:00.123Z`.
-pub fn utc_ms(t: SystemTime) -> String {
-    let ms = t
-        .duration_since(SystemTime::UNIX_EPOCH)
-        .map(|d| d.subsec_millis())
-        .unwrap_or(0);
-    let s = crate::daemon::utc(t);
-    format!("{}.{ms:03}Z", s.trim_end_matches('Z'))
-}
+use crate::timestamp::utc_ms;
 
 #[cfg(test)]
 mod tests {

@@ -13,10 +13,11 @@
 //!   discards the will).
 
 use super::config::{BrokerUrl, MqttConfig};
-use super::message::{stamp, utc_ms, ParamsEnvelope, StatusMsg, PARAMS_SCHEMA};
+use super::message::{stamp, ParamsEnvelope, StatusMsg, PARAMS_SCHEMA};
 use super::topic::Topics;
 use crate::metrics::MqttMetrics;
 use crate::pipeline::{Event, FitEvent};
+use crate::timestamp::utc_ms;
 use rumqttc::{AsyncClient, EventLoop, LastWill, MqttOptions, Outgoing, Packet, QoS};
 use std::collections::HashSet;
 use std::time::{Duration, Instant, SystemTime};

@@ -96,6 +96,8 @@ struct Seen {
     eofs: u64,
     /// Why each connection ended ("eof" or the error kind), counted.
     ends: std::collections::BTreeMap<String, u64>,
+    /// When each connection ended, why, and how many lines it had carried.
+    end_log: Vec<(Instant, String, u64)>,
     bad_lines: u64,
 }
 
@@ -107,6 +109,8 @@ fn observer(sock: PathBuf, seen: Arc<Mutex<Seen>>, stop: Arc<AtomicBool>) {
         };
         let _ = s.set_read_timeout(Some(Duration::from_millis(200)));
         lock(&seen).connects += 1;
+        let mut lines = 0u64;
+        let why: String;
         let mut r = BufReader::new(s);
         // Bytes, not a String: a read timeout may split a multi-byte character (σ, ×).
         let mut line = Vec::new();
@@ -116,12 +120,13 @@ fn observer(sock: PathBuf, seen: Arc<Mutex<Seen>>, stop: Arc<AtomicBool>) {
             }
             match r.read_until(b'\n', &mut line) {
                 Ok(0) => {
-                    *lock(&seen).ends.entry("eof".into()).or_default() += 1;
+                    why = "eof".into();
                     break;
                 }
                 Ok(_) if line.ends_with(b"\n") => {
                     let v: Option<Value> = serde_json::from_slice(&line).ok();
                     line.clear();
+                    lines += 1;
                     let mut g = lock(&seen);
                     let Some(v) = v else {
                         g.bad_lines += 1;
@@ -159,15 +164,15 @@ fn observer(sock: PathBuf, seen: Arc<Mutex<Seen>>, stop: Arc<AtomicBool>) {
                         std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
                     ) => {}
                 Err(e) => {
-                    *lock(&seen)
-                        .ends
-                        .entry(format!("{:?}", e.kind()))
-                        .or_default() += 1;
+                    why = format!("{:?}", e.kind());
                     break;
                 }
             }
         }
-        lock(&seen).eofs += 1;
+        let mut g = lock(&seen);
+        g.eofs += 1;
+        *g.ends.entry(why.clone()).or_default() += 1;
+        g.end_log.push((Instant::now(), why, lines));
     }
 }
 
@@ -175,7 +180,7 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// Clients that connect, read a little (the first line must be a status) and go away.
+/// Clients that connect, read a little (a `hello`, then a status or fit) and go away.
 #[derive(Default, Debug)]
 struct Churn {
     connects: u64,
@@ -199,10 +204,19 @@ fn churn(sock: PathBuf, st: Arc<Mutex<Churn>>, stop: Arc<AtomicBool>, seed: u64)
         let _ = s.set_read_timeout(Some(Duration::from_secs(3)));
         let mut r = BufReader::new(s);
         let mut line = String::new();
-        let ok = r.read_line(&mut line).is_ok()
-            && serde_json::from_str::<Value>(&line)
-                .map(|v| v["event"] == "status" || v["event"] == "fit")
-                .unwrap_or(false);
+        let event = |l: &str| {
+            serde_json::from_str::<Value>(l)
+                .ok()
+                .and_then(|v| v["event"].as_str().map(str::to_string))
+        };
+        // Every connection starts with a `hello`, then the latest status (or fit).
+        let hello = r.read_line(&mut line).is_ok() && event(&line).as_deref() == Some("hello");
+        if hello {
+            line.clear();
+        }
+        let ok = hello
+            && r.read_line(&mut line).is_ok()
+            && matches!(event(&line).as_deref(), Some("status" | "fit"));
         // A daemon killed right then closes the socket: not a failure of the daemon.
         if ok {
             lock(&st).first_line_ok += 1;
@@ -263,17 +277,21 @@ fn proc_sample(pid: i32) -> Option<(u64, u64)> {
     Some((rss, fds))
 }
 
+/// Samples RSS and fds every `period`, except while a storm is on (`storm`): its own clients
+/// are not the daemon's level, and that a storm is freed is checked after each one.
 fn monitor(
     pid: Arc<AtomicI32>,
     life: Arc<AtomicUsize>,
     out: Arc<Mutex<Vec<Sample>>>,
     stop: Arc<AtomicBool>,
+    storm: Arc<AtomicBool>,
     period: Duration,
 ) {
     while !stop.load(Ordering::Relaxed) {
         let p = pid.load(Ordering::Relaxed);
-        if p > 0 {
-            if let Some((rss_kb, fds)) = proc_sample(p) {
+        if p > 0 && !storm.load(Ordering::SeqCst) {
+            let s = proc_sample(p);
+            if let Some((rss_kb, fds)) = s.filter(|_| !storm.load(Ordering::SeqCst)) {
                 lock(&out).push(Sample {
                     life: life.load(Ordering::Relaxed),
                     rss_kb,
@@ -623,6 +641,7 @@ fn main() {
     let samples = Arc::new(Mutex::new(Vec::new()));
     let pid = Arc::new(AtomicI32::new(0));
     let life = Arc::new(AtomicUsize::new(0));
+    let storm_on = Arc::new(AtomicBool::new(false));
     let (btx, brx) = mpsc::sync_channel::<Block>(32);
     let gen_stop = stop.clone();
     let seed = a.seed;
@@ -642,8 +661,9 @@ fn main() {
         let (p, st, sp) = (params.clone(), pp.clone(), stop.clone());
         threads.push(std::thread::spawn(move || poll_params(p, st, sp)));
         let (p, l, o, sp) = (pid.clone(), life.clone(), samples.clone(), stop.clone());
+        let st = storm_on.clone();
         let period = Duration::from_secs_f64(a.sample_s.max(0.05));
-        threads.push(std::thread::spawn(move || monitor(p, l, o, sp, period)));
+        threads.push(std::thread::spawn(move || monitor(p, l, o, sp, st, period)));
     }
     let connect_stalled = || {
         let mut s = None;
@@ -664,6 +684,7 @@ fn main() {
     let mut storm_clients = 0u64;
     let mut storm_settle_max = Duration::ZERO;
     let mut kill_checks: Vec<String> = Vec::new();
+    let mut kill_at: Vec<Instant> = Vec::new();
     // Kills after which the state had fewer poses than the very last status seen: a save
     // still in flight (the state is written by a background task after the announcement).
     let mut strict_behind = 0u64;
@@ -711,6 +732,7 @@ fn main() {
                     .unwrap_or(0)
             };
             let pid = child.id();
+            storm_on.store(true, Ordering::SeqCst);
             let fds_before = fd_count(pid);
             let t_storm = Instant::now();
             for _ in 0..a.storm {
@@ -727,6 +749,7 @@ fn main() {
                     fd_count(pid)
                 ));
             }
+            storm_on.store(false, Ordering::SeqCst);
             let before = lock(&seen).connected_statuses;
             dev = Device::plug(&link);
             if !wait_for(WAIT, || lock(&seen).connected_statuses > before) {
@@ -771,6 +794,8 @@ fn main() {
                 lifetimes.last_mut().expect("a lifetime").stalled_dropped =
                     Some(stalled_was_dropped(s));
             }
+            // Before the signal: the observer may see the EOF before this thread runs again.
+            kill_at.push(Instant::now());
             // SAFETY: kill(2) on our own child.
             unsafe {
                 libc::kill(child.id() as i32, libc::SIGKILL);
@@ -908,11 +933,20 @@ fn main() {
         storm_settle_max.as_secs_f64() * 1e3
     );
     println!(
-        "observer: {} connects (ends of stream: {} {:?}), {} events ({} status, {} pose set changes, {} fits), {} unparsable lines",
-        g.connects, g.eofs, g.ends, g.events, g.statuses, g.set_changes, g.fits, g.bad_lines
+        "observer: {} connects (ends of stream: {} {:?}), {} events ({} status: {} disconnected, {} connected; {} pose set changes, {} fits), {} unparsable lines",
+        g.connects,
+        g.eofs,
+        g.ends,
+        g.events,
+        g.statuses,
+        g.disconnected_statuses,
+        g.connected_statuses,
+        g.set_changes,
+        g.fits,
+        g.bad_lines
     );
     println!(
-        "churn clients: {} connected ({} refused while restarting), first line status/fit {}, bad {}",
+        "churn clients: {} connected ({} refused while restarting), hello then status/fit {}, bad {}",
         c.connects, c.refused, c.first_line_ok, c.first_line_bad
     );
     if c.first_line_bad > 0 {
@@ -923,6 +957,29 @@ fn main() {
     }
     if g.bad_lines > 0 {
         failures.push(format!("{} unparsable event lines", g.bad_lines));
+    }
+    // The observer reads promptly: only a kill may end its connection (within a second; a
+    // reconnect that lands in the dying daemon's backlog is reset, a second end).
+    let unexplained: Vec<String> = g
+        .end_log
+        .iter()
+        .filter(|(at, _, _)| {
+            !kill_at
+                .iter()
+                .any(|k| *at >= *k && at.duration_since(*k) < Duration::from_secs(1))
+        })
+        .map(|(at, why, lines)| {
+            format!(
+                "{why} after {lines} lines at {:.3} s",
+                at.duration_since(wall0).as_secs_f64()
+            )
+        })
+        .collect();
+    if !unexplained.is_empty() {
+        failures.push(format!(
+            "the observer's connection ended {} times ({:?}), {kills} kills; not at a kill: {unexplained:?}",
+            g.eofs, g.ends
+        ));
     }
     println!(
         "parameters file polls: {} parsed, {} absent (before the first fit), {} failed{}",
@@ -946,7 +1003,6 @@ fn main() {
     }
     let mut stalled_total = 0;
     let mut stalled_dropped = 0;
-    let storm_fds = a.storm as u64;
     for (i, l) in lifetimes.iter().enumerate() {
         let s: Vec<&Sample> = smp.iter().filter(|s| s.life == i).collect();
         let log = std::fs::read_to_string(&l.log).unwrap_or_default();
@@ -993,11 +1049,17 @@ fn main() {
                 errors.len()
             ));
         }
+        // The stalled client is the only one that does not read.
+        if drops > 1 {
+            failures.push(format!(
+                "life {i}: {drops} clients dropped for not reading (only the stalled one may be)"
+            ));
+        }
         // Flat: after a warm-up quarter (the first sample may be taken before the daemon has
         // opened its port and socket), RSS grows by at most 20 % + 4 MB, and the fd count
         // ends within 4 of its median and never exceeds it by more than 16 (clients come
-        // and go) plus the storm's clients (a sample may land inside a storm; that the storm
-        // is freed is checked after each one).
+        // and go). No sample is taken during a storm; that a storm is freed is checked after
+        // each one.
         if rss.len() >= 5 {
             let base = rss[rss.len() / 4];
             let last = rss[rss.len() - 1];
@@ -1010,7 +1072,7 @@ fn main() {
             v.sort_unstable();
             v[v.len() / 2]
         };
-        if fds[fds.len() - 1] > median + 4 || peak(&fds) > median + 16 + storm_fds {
+        if fds[fds.len() - 1] > median + 4 || peak(&fds) > median + 16 {
             failures.push(format!("life {i}: fds {fds:?}"));
         }
     }

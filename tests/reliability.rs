@@ -117,6 +117,54 @@ fn reliab_clients_that_hang_up_are_freed_while_no_events_flow() {
     assert!(daemon.stop().success());
 }
 
+/// A client that reads promptly is never dropped, however the pipeline batches its events. A
+/// stream pushed as fast as the daemon reads makes bursts far longer than a 16-line queue (the
+/// events held while a state write is in flight are released at once); the client must get
+/// every pose, and the log must drop nobody. `daemon_slow_client_does_not_stall_others` holds
+/// the other side: a client that does not read is still dropped.
+#[test]
+fn reliab_a_reading_client_is_never_dropped_by_a_burst() {
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    let mut dev = Device::plug(&link);
+    let cfg = config(d.path(), &link, "", "client_queue = 16");
+    let daemon = Daemon::start(&cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    wait_connected(&mut c);
+    let mut gen = Gen::new(23, 100.0);
+    let mut bytes = Vec::new();
+    for _ in 0..2 {
+        gen.session(&directions(), &mut bytes);
+    }
+    dev.write(&bytes);
+    eventually("the pty drained", T, || dev.drained().then_some(()));
+    drop(dev);
+    c.wait("the disconnected status", T, |v| {
+        is_event(v, "status") && connection(v).starts_with("disconnected")
+    });
+    let log = daemon.log_text();
+    let logged = log
+        .lines()
+        .filter(|l| l.contains(" pose action=Added") || l.contains(" pose action=Merged"))
+        .count();
+    let seen = c.seen.iter().filter(|v| is_set_change(v)).count();
+    eprintln!(
+        "{} bytes pushed; {logged} pose set changes logged, {seen} seen by the client",
+        bytes.len()
+    );
+    assert!(
+        !log.contains("client is not reading"),
+        "a reading client was dropped: {}",
+        log.lines()
+            .filter(|l| l.contains("not reading"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    assert!(logged >= directions().len(), "{logged} pose set changes");
+    assert_eq!(seen, logged, "the client missed pose events");
+    assert!(daemon.stop().success());
+}
+
 #[test]
 fn reliab_low_fd_limit_keeps_capturing_and_recovers() {
     let d = tempdir();

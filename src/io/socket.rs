@@ -1,8 +1,13 @@
 //! The event stream to clients (Unix socket, TCP), as JSON lines.
 //!
-//! Each client has its own bounded queue and writer task. The pipeline only ever `try_send`s:
-//! a client whose queue is full is not reading, and is dropped — waiting for it would stall the
-//! calibration and every other client (gpsd does the same). A new client first gets the latest
+//! Each client has its own queue and writer task. The pipeline never waits for a client: one
+//! that is not reading is dropped — waiting for it would stall the calibration and every other
+//! client (gpsd does the same). "Not reading" is judged by the socket, not by the queue alone:
+//! a client is dropped when `client_queue` lines wait for it *and* its writer has been blocked
+//! on a full socket buffer for [`STALL`]. A full queue by itself only means the pipeline
+//! produced a burst faster than the writers were scheduled (a fast replay, or the events held
+//! until the pose set is saved and then released at once); a client that reads promptly has
+//! room in its socket buffer and is never dropped for that. A new client first gets the latest
 //! `status` and `fit` (after a `hello` naming the protocol), so it does not have to wait for the
 //! next pose to know where things stand.
 //!
@@ -17,6 +22,7 @@ use crate::io::protocol::{hello_line, HelloInfo, Stamper};
 use std::os::unix::fs::{FileTypeExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::OnceLock;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
@@ -26,6 +32,33 @@ use tokio::task::AbortHandle;
 /// File descriptors kept for the daemon itself (port, state and parameter writes, recording,
 /// listeners, the runtime) when the client cap is derived from `RLIMIT_NOFILE`.
 pub const RESERVED_FDS: usize = 32;
+
+/// How long a client's writer must have been blocked on a full socket buffer (with its queue
+/// full too) before the client counts as not reading. A reader descheduled for a moment on a
+/// loaded machine is not dropped; one that stopped reading is, a quarter second after its
+/// ~200 kB socket buffer and its queue filled.
+pub const STALL: Duration = Duration::from_millis(250);
+
+/// Queued lines past which a client is dropped even if its writer is not blocked: a bound on
+/// memory, as a multiple of `client_queue` (the writer runs as soon as the pipeline yields,
+/// so a reading client's queue never comes near it).
+pub const BURST_FACTOR: usize = 64;
+
+/// Milliseconds since a fixed instant, + 1 (0 means "not blocked").
+fn now_ms() -> u64 {
+    static EPOCH: OnceLock<Instant> = OnceLock::new();
+    EPOCH.get_or_init(Instant::now).elapsed().as_millis() as u64 + 1
+}
+
+/// What a client's writer tells the hub: how many lines wait for it, and since when it has
+/// been blocked in a write (the socket buffer is full), 0 when it is not. A write that does
+/// not block completes within one poll of the writer, so the hub, on the same runtime, only
+/// ever sees a nonzero `blocked_since_ms` for a write the kernel could not take.
+#[derive(Default)]
+struct Link {
+    queued: AtomicUsize,
+    blocked_since_ms: AtomicU64,
+}
 
 /// What the accept tasks tell the pipeline.
 pub enum HubMsg {
@@ -38,7 +71,10 @@ pub enum HubMsg {
 pub struct Client {
     pub id: u64,
     pub peer: String,
-    tx: mpsc::Sender<Arc<str>>,
+    tx: mpsc::UnboundedSender<Arc<str>>,
+    link: Arc<Link>,
+    /// `client_queue` when it connected.
+    queue: usize,
     /// Aborted when the client is dropped, unless [`Hub::close`] took it to let the queue drain.
     writer: Option<AbortHandle>,
 }
@@ -160,7 +196,10 @@ where
         admission: admission.clone(),
         hub: hub.clone(),
     };
-    let (tx, mut rx) = mpsc::channel::<Arc<str>>(admission.queue.load(Ordering::Relaxed));
+    let queue = admission.queue.load(Ordering::Relaxed);
+    let (tx, mut rx) = mpsc::unbounded_channel::<Arc<str>>();
+    let link = Arc::new(Link::default());
+    let wlink = link.clone();
     let writer = tokio::spawn(async move {
         let _guard = guard;
         let mut sink = [0u8; 256];
@@ -168,7 +207,11 @@ where
             tokio::select! {
                 line = rx.recv() => match line {
                     Some(line) => {
-                        if w.write_all(line.as_bytes()).await.is_err() {
+                        wlink.queued.fetch_sub(1, Ordering::Relaxed);
+                        wlink.blocked_since_ms.store(now_ms(), Ordering::Relaxed);
+                        let ok = w.write_all(line.as_bytes()).await.is_ok();
+                        wlink.blocked_since_ms.store(0, Ordering::Relaxed);
+                        if !ok {
                             return;
                         }
                     }
@@ -186,9 +229,37 @@ where
         id,
         peer,
         tx,
+        link,
+        queue,
         writer: Some(writer),
     }))
     .is_ok()
+}
+
+/// Why a line could not be queued for a client.
+enum Refusal {
+    /// Its queue is full and its socket has taken nothing for [`STALL`].
+    NotReading,
+    Closed,
+}
+
+impl Client {
+    /// Queue a line unless the client is not reading (see [`STALL`]) or gone.
+    fn offer(&self, line: Arc<str>) -> Result<(), Refusal> {
+        let queued = self.link.queued.load(Ordering::Relaxed);
+        if queued >= self.queue {
+            let since = self.link.blocked_since_ms.load(Ordering::Relaxed);
+            let stalled = since != 0 && now_ms().saturating_sub(since) >= STALL.as_millis() as u64;
+            if stalled || queued >= self.queue.saturating_mul(BURST_FACTOR) {
+                return Err(Refusal::NotReading);
+            }
+        }
+        self.link.queued.fetch_add(1, Ordering::Relaxed);
+        self.tx.send(line).map_err(|_| {
+            self.link.queued.fetch_sub(1, Ordering::Relaxed);
+            Refusal::Closed
+        })
+    }
 }
 
 /// All clients and the lines a newcomer gets first: a `hello`, then the latest `status` and
@@ -227,14 +298,14 @@ impl Hub {
             SystemTime::now(),
         );
         hello.push('\n');
-        if c.tx.try_send(hello.into()).is_err() {
+        if c.offer(hello.into()).is_err() {
             return;
         }
         for l in [&self.latest_status, &self.latest_fit, &self.latest_next]
             .into_iter()
             .flatten()
         {
-            if c.tx.try_send(l.clone()).is_err() {
+            if c.offer(l.clone()).is_err() {
                 return;
             }
         }
@@ -272,16 +343,20 @@ impl Hub {
         self.latest_next = Some(line);
     }
 
-    /// Queue a line (with its newline) for every client; drop those that cannot take it.
+    /// Queue a line (with its newline) for every client; drop those that are not reading.
     pub fn broadcast(&mut self, line: &Arc<str>) {
-        self.clients.retain(|c| match c.tx.try_send(line.clone()) {
+        self.clients.retain(|c| match c.offer(line.clone()) {
             Ok(()) => true,
-            Err(mpsc::error::TrySendError::Full(_)) => {
-                tracing::warn!(peer = %c.peer, "client is not reading: dropped");
+            Err(Refusal::NotReading) => {
+                tracing::warn!(
+                    peer = %c.peer,
+                    queued = c.link.queued.load(Ordering::Relaxed),
+                    "client is not reading: dropped"
+                );
                 self.drops += 1;
                 false
             }
-            Err(mpsc::error::TrySendError::Closed(_)) => {
+            Err(Refusal::Closed) => {
                 tracing::info!(peer = %c.peer, "client disconnected");
                 false
             }

@@ -11,6 +11,9 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(20);
+/// For events that wait for the state write (a pose is announced once it is saved): an fsync
+/// on a loaded machine can take seconds.
+const T_SAVED: Duration = Duration::from_secs(60);
 
 /// Each of the 9 parameters within `k` of its σ from the truth.
 fn assert_within(doc: &ParamsDoc, k: f64) {
@@ -101,7 +104,7 @@ fn daemon_survives_unplug_replug_without_losing_poses() {
             dv.write(&bytes);
         }
         expected += g.len();
-        c.wait("the group's poses", T, |v| {
+        c.wait("the group's poses", T_SAVED, |v| {
             is_set_change(v) && v["poses"].as_u64() == Some(expected as u64)
         });
         if gi + 1 == groups.len() {
@@ -113,9 +116,21 @@ fn daemon_survives_unplug_replug_without_losing_poses() {
         }
         drop(dev.take());
         recorded.extend_from_slice(b"\n# accelcal: disconnected\n");
-        c.wait("disconnected status", T, |v| {
+        // The state is written by a background task and events wait for it; the status says
+        // what is on disk (`saved_poses`): wait for that event, then the file must hold it.
+        let st = c.wait("disconnected status", T_SAVED, |v| {
             is_event(v, "status") && connection(v).starts_with("disconnected since")
         });
+        assert_eq!(
+            st["saved_poses"].as_u64(),
+            Some(expected as u64),
+            "saved_poses of the status after the unplug: {st}"
+        );
+        assert_eq!(
+            state_poses(&d.path().join("state.json")),
+            Some(expected),
+            "the state file after a status saying {expected} poses are saved"
+        );
         // Away for a while (the daemon backs off to its cap meanwhile).
         std::thread::sleep(Duration::from_millis(700));
         dev = Some(Device::plug(&link));
@@ -124,10 +139,6 @@ fn daemon_survives_unplug_replug_without_losing_poses() {
         let took = back.elapsed();
         assert!(took < Duration::from_secs(1), "reconnect took {took:?}");
         worst_reconnect = worst_reconnect.max(took);
-        // Saved by a background writer: wait for it (it is not on the pipeline's path).
-        eventually("the saved poses", T, || {
-            (state_poses(&d.path().join("state.json")) == Some(expected)).then_some(())
-        });
     }
     eprintln!(
         "{} unplugs, slowest reconnect {worst_reconnect:?}",

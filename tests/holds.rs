@@ -8,10 +8,10 @@ use accelcal::model::Params;
 use accelcal::pipeline::{Core, CoreConfig};
 use accelcal::pose::Pose;
 use accelcal::simulate::device::Units;
-use accelcal::simulate::faults::FaultConfig;
+use accelcal::simulate::faults::{FaultConfig, Settle};
 use accelcal::simulate::script::{HoldSpec, ScriptSpec, SETTLE_S};
 use accelcal::simulate::{SimConfig, SimEvent, Simulator};
-use accelcal::still::{StillConfig, StillDetector, StillEvent};
+use accelcal::still::{DiscardKind, StillConfig, StillDetector, StillEvent};
 use rand::{Rng, SeedableRng};
 
 /// A true hold: from its start (settling wobble included) to its end, and the noise-free reading.
@@ -26,6 +26,8 @@ struct Run {
     holds: Vec<TrueHold>,
     poses: Vec<Pose>,
     knocks: Vec<(f64, f64)>,
+    /// Holds the detector threw away: when, and why.
+    discarded: Vec<(f64, DiscardKind)>,
 }
 
 /// Directions from a spread script of `seed`; the first hold 6 s (the floor is learned
@@ -62,6 +64,7 @@ fn detect(sim: SimConfig) -> Run {
         holds: Vec::new(),
         poses: Vec::new(),
         knocks: Vec::new(),
+        discarded: Vec::new(),
     };
     while let Some(c) = s.next_chunk() {
         for e in &c.events {
@@ -95,6 +98,13 @@ fn detect(sim: SimConfig) -> Run {
             _ => None,
         })
         .collect();
+    run.discarded = out
+        .iter()
+        .filter_map(|e| match e {
+            StillEvent::Discarded { t_s, kind, .. } => Some((*t_s, *kind)),
+            _ => None,
+        })
+        .collect();
     run
 }
 
@@ -116,6 +126,20 @@ impl Run {
             }
         }
         kept.split_off(1)
+    }
+
+    /// The largest distance of a pose mean from its hold's truth, over poses and axes, in
+    /// standard errors of the mean (σ² = var/n, its own).
+    fn worst_z(&self) -> f64 {
+        self.poses
+            .iter()
+            .filter_map(|p| {
+                let h = &self.holds[self.hold_of(p)?];
+                (0..3)
+                    .map(|i| (p.mean[i] - h.raw[i]).abs() / (p.var[i] / p.n as f64).sqrt())
+                    .reduce(f64::max)
+            })
+            .fold(0.0, f64::max)
     }
 
     /// Poses whose mean is within 3σ (σ² = var/n, its own) of the truth on every axis.
@@ -209,6 +233,86 @@ fn a_knock_ends_the_hold_and_no_pose_spans_it() {
         let (ok, all) = r.unbiased();
         assert!(ok + 1 >= all, "{rate} Hz: {ok} of {all} unbiased");
     }
+}
+
+/// Holds that arrive tilted by 1.1° (the MPU-6050 recording's creep) and ease back to rest
+/// with a time constant of 0.2–0.6 s, each long enough to settle (8 time constants plus 2 s).
+/// Every hold is kept, and the pose means sit at the resting orientation: within 3σ (their
+/// own n and var) of it for ≥ 90 % of poses (pure noise gives 99 %: what remains is a tail of
+/// the settling smaller than the creep tests can tell from noise), none beyond 6σ. Without the
+/// change-point scan 65 % were within 3σ and the worst 6.9σ off.
+/// Holds that creep throughout (0.3°/s) have no resting orientation: each is discarded as
+/// `creeping` and none becomes a pose.
+#[test]
+fn settling_holds_give_their_resting_pose_and_creeping_holds_are_discarded() {
+    let (mut ok, mut all, mut captured, mut holds) = (0, 0, 0, 0);
+    let mut worst: f64 = 0.0;
+    for (i, rate) in [50.0, 100.0, 200.0, 400.0, 1000.0].into_iter().enumerate() {
+        for (j, tau_s) in [0.2, 0.4, 0.6].into_iter().enumerate() {
+            let seed = 40 + 3 * i as u64 + j as u64;
+            let cfg = SimConfig {
+                faults: FaultConfig {
+                    settle: Some(Settle {
+                        tilt_rad: 0.02,
+                        tau_s,
+                        creep_rad_per_s: 0.0,
+                    }),
+                    ..FaultConfig::default()
+                },
+                ..sim(seed, rate, listed(seed, 16, |_| 2.0 + 8.0 * tau_s))
+            };
+            let r = detect(cfg);
+            let kept = r.kept_s(rate);
+            captured += kept.iter().filter(|&&k| k > 0.0).count();
+            holds += kept.len();
+            let (o, a) = r.unbiased();
+            ok += o;
+            all += a;
+            worst = worst.max(r.worst_z());
+        }
+
+        let seed = 60 + i as u64;
+        let cfg = SimConfig {
+            faults: FaultConfig {
+                settle: Some(Settle {
+                    tilt_rad: 0.0,
+                    tau_s: 1.0,
+                    creep_rad_per_s: 0.005,
+                }),
+                ..FaultConfig::default()
+            },
+            ..sim(seed, rate, listed(seed, 12, |_| 3.0))
+        };
+        let r = detect(cfg);
+        let kept = r.kept_s(rate);
+        let creeping = r
+            .discarded
+            .iter()
+            .filter(|(_, k)| *k == DiscardKind::Creeping)
+            .count();
+        assert!(
+            kept.iter().all(|&k| k == 0.0),
+            "{rate} Hz: creeping holds became poses: {kept:?}"
+        );
+        assert!(
+            creeping >= kept.len(),
+            "{rate} Hz: {creeping} of {} creeping holds discarded as creeping ({:?})",
+            kept.len(),
+            r.discarded
+        );
+    }
+    eprintln!(
+        "settling holds: {captured} of {holds} kept; {ok} of {all} poses within 3σ of the resting truth, worst {worst:.1}σ"
+    );
+    assert_eq!(captured, holds, "{captured} of {holds} settling holds kept");
+    assert!(
+        ok * 100 >= 90 * all,
+        "{ok} of {all} poses of settling holds within 3σ of the resting truth"
+    );
+    assert!(
+        worst <= 6.0,
+        "a pose of a settling hold {worst:.1}σ off its resting truth"
+    );
 }
 
 /// The bytes of a clean simulated session (text, t,x,y,z in m/s²).

@@ -207,6 +207,7 @@ pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
             knocks: a.knocks,
             unplug_every_s: a.unplug_every_s,
             unplug_s: a.unplug_s,
+            settle: None,
         },
         format: a.format,
         id: a.id.clone(),

@@ -32,7 +32,8 @@
 //! 4. **Hold.** Once the pose spans `min_hold_s` of samples, [`StillEvent::Captured`] reports a
 //!    provisional pose; the pose keeps improving until motion resumes (or
 //!    [`StillDetector::finish`]), when it is validated — the whole-hold variance against the
-//!    threshold, and a trend test that keeps only the settled part of a creeping hold — and
+//!    threshold, and creep tests (trend, scatter, a change-point scan) that keep only the
+//!    settled part of a settling or creeping hold — and
 //!    reported as [`StillEvent::Final`] or [`StillEvent::Discarded`] (with a [`DiscardKind`]).
 //!
 //! A knock during a hold makes the window busy at once: the hold ends just before the knock
@@ -97,9 +98,9 @@ pub const MAX_ABS_READING: f64 = 1e12;
 /// A reading more than this times the largest seen so far is not an acceleration (a sensor's
 /// full scale is at most some tens of g, and a stream at rest reads about 1 g).
 pub const ABSURD_FACTOR: f64 = 1e3;
-/// Creep: a run of block means whose linear trend, or whose scatter about that trend (a
-/// step, a wander), is more than this many standard errors out is not settled; a hold keeps
-/// its longest settled run.
+/// Creep: a run of block means whose linear trend, whose scatter about that trend (a step, a
+/// wander), or whose first blocks against the rest (a device easing to rest) are more than
+/// this many standard errors out is not settled; a hold keeps its longest settled run.
 pub const CREEP_Z: f64 = 4.0;
 /// Block summaries kept per pose for the creep test (pairs are merged beyond this).
 const CREEP_BLOCKS: usize = 64;
@@ -1371,10 +1372,13 @@ impl StillDetector {
     }
 
     /// The settled part of a hold: the longest run of consecutive blocks (the latest among
-    /// equals) whose block means show neither a linear trend ([`trend_z`]) nor a wander or
-    /// step about that line ([`scatter_z`]) beyond [`CREEP_Z`]. A device that creeps at the
-    /// start, throughout, or steps in the middle keeps the part that held still; a hold with
-    /// no such part of `min_hold_s` is discarded.
+    /// equals) whose block means show no linear trend ([`trend_z`]), no wander or step about
+    /// that line ([`scatter_z`]) and no head that sits off the rest ([`change_z`]) beyond
+    /// [`CREEP_Z`]. A device that eases to rest, creeps throughout, or steps in the middle
+    /// keeps the part that held still; a hold with no such part of `min_hold_s` is discarded.
+    /// The change scan is what catches a device easing to rest: its head moves each block by
+    /// less than a block's noise and bends away from any straight line, so the other two
+    /// tests pass a pose whose mean is many standard errors off the resting reading.
     fn settled(&self, acc: &PoseAcc) -> Result<Pose, String> {
         let lv = PoseAcc::diff_level(&acc.total);
         let blocks = &acc.blocks;
@@ -1394,7 +1398,8 @@ impl StillDetector {
                 }
                 let trend_ok = trend_z(rest, &lv).is_none_or(|z| z <= CREEP_Z);
                 let scatter_ok = scatter_z(rest).is_none_or(|z| z <= CREEP_Z);
-                if trend_ok && scatter_ok {
+                let change_ok = change_z(rest, &lv).is_none_or(|z| z <= CREEP_Z);
+                if trend_ok && scatter_ok && change_ok {
                     best = Some(pose);
                     break;
                 }
@@ -1467,6 +1472,48 @@ fn trend_z(blocks: &[Block], lv: &[f64; 3]) -> Option<f64> {
     }
     Some(worst)
 }
+/// The largest, over axes and split points, difference between the mean of a run's first
+/// blocks and the mean of the rest, in standard errors: a change-point scan. A device easing
+/// to rest moves each block by less than a block's noise, so no single block and no straight
+/// line stands out, while the head of the run as a whole sits off the rest by many standard
+/// errors of the mean; this is the bias the pose mean would carry. The per-sample variance is
+/// the larger of the hold's own noise level and the pooled variance inside the run's blocks
+/// (which a slow creep does not inflate). `None` with fewer than two blocks.
+fn change_z(blocks: &[Block], lv: &[f64; 3]) -> Option<f64> {
+    if blocks.len() < 2 {
+        return None;
+    }
+    let n: f64 = blocks.iter().map(|b| b.n as f64).sum();
+    let within_dof: f64 = blocks.iter().map(|b| b.n as f64 - 1.0).sum();
+    let mut worst: f64 = 0.0;
+    for i in 0..3 {
+        let total: f64 = blocks.iter().map(|b| b.s1[i]).sum();
+        let within = if within_dof > 0.0 {
+            blocks
+                .iter()
+                .map(|b| (b.s2[i] - b.s1[i] * b.s1[i] / (b.n as f64).max(1.0)).max(0.0))
+                .sum::<f64>()
+                / within_dof
+        } else {
+            0.0
+        };
+        let var = lv[i].max(within).max(1e-300);
+        let (mut nh, mut sh) = (0.0, 0.0);
+        for b in &blocks[..blocks.len() - 1] {
+            nh += b.n as f64;
+            sh += b.s1[i];
+            let nt = n - nh;
+            if nh < 1.0 || nt < 1.0 {
+                continue;
+            }
+            let d = sh / nh - (total - sh) / nt;
+            let z = d.abs() / (var * (1.0 / nh + 1.0 / nt)).sqrt();
+            worst = worst.max(z);
+        }
+    }
+    Some(worst)
+}
+
 /// The largest, over axes, excess scatter of the block means about their fitted line, in
 /// normal-equivalent standard deviations of its χ². Each block mean is judged
 /// against the standard error from the pooled variance *inside* the blocks, which a slow

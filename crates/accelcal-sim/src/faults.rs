@@ -22,6 +22,37 @@ pub struct FaultConfig {
     pub unplug_every_s: Option<f64>,
     /// How long each unplug lasts.
     pub unplug_s: f64,
+    /// Holds that settle or creep (a soft mount, a cable pulling, a hand easing off): every
+    /// hold but the first.
+    pub settle: Option<Settle>,
+}
+
+/// A hold that does not come to rest at once. The device arrives tilted by `tilt_rad` about the
+/// hold's settling axis (⊥ up) and eases back to its resting orientation with time constant
+/// `tau_s`; on top of that it turns at `creep_rad_per_s` about the same axis for the whole
+/// hold, measured from the hold's middle. The hold's `up` (and so the simulator's truth) is the
+/// resting orientation, which a settling hold reaches and a creeping one only passes through.
+/// The tilt fades in and out over [`SETTLE_EDGE_S`] at the hold's ends, so the motion stays
+/// continuous.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settle {
+    pub tilt_rad: f64,
+    pub tau_s: f64,
+    pub creep_rad_per_s: f64,
+}
+
+/// How long a settling tilt takes to fade in at the start of a hold and out at its end.
+pub const SETTLE_EDGE_S: f64 = 0.05;
+
+impl Settle {
+    /// The tilt (rad) `since_s` into a hold of `hold_s`.
+    pub fn tilt_at(&self, since_s: f64, hold_s: f64) -> f64 {
+        let edge = (since_s / SETTLE_EDGE_S)
+            .min((hold_s - since_s) / SETTLE_EDGE_S)
+            .clamp(0.0, 1.0);
+        edge * (self.tilt_rad * (-since_s / self.tau_s).exp()
+            + self.creep_rad_per_s * (since_s - 0.5 * hold_s))
+    }
 }
 
 impl Default for FaultConfig {
@@ -33,6 +64,7 @@ impl Default for FaultConfig {
             knocks: 0,
             unplug_every_s: None,
             unplug_s: 2.0,
+            settle: None,
         }
     }
 }
@@ -61,6 +93,20 @@ impl FaultConfig {
                 return Err(format!(
                     "unplug duration must be in [0, {e}) s (the interval), got {}",
                     self.unplug_s
+                ));
+            }
+        }
+        if let Some(st) = self.settle {
+            if !(st.tilt_rad.is_finite() && st.tau_s.is_finite() && st.tau_s > 0.0) {
+                return Err(format!(
+                    "settling: tilt must be finite and its time constant > 0 s, got {} rad and {} s",
+                    st.tilt_rad, st.tau_s
+                ));
+            }
+            if !st.creep_rad_per_s.is_finite() {
+                return Err(format!(
+                    "settling: creep must be finite, got {} rad/s",
+                    st.creep_rad_per_s
                 ));
             }
         }

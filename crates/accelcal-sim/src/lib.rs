@@ -190,6 +190,8 @@ pub struct Simulator {
     k: u64,
     n_total: u64,
     last_hold: Option<usize>,
+    /// The segment of the hold in progress (for settling holds).
+    cur_hold: Option<Segment>,
     next_unplug: usize,
     down_until_s: Option<f64>,
     prev_up: Option<[f64; 3]>,
@@ -284,6 +286,7 @@ impl Simulator {
             k: 0,
             n_total,
             last_hold: None,
+            cur_hold: None,
             next_unplug: 0,
             down_until_s: None,
             prev_up: None,
@@ -444,8 +447,29 @@ impl Simulator {
                 }
             }
             self.last_hold = st.hold;
+            self.cur_hold = st.hold.and_then(|j| self.hold_segment(j));
         }
         let mut force = st.force_ms2;
+        if let (
+            Some(settle),
+            Some(Segment::Hold {
+                start_s,
+                end_s,
+                wobble_axis: Some(axis),
+                ..
+            }),
+        ) = (
+            self.cfg.faults.settle,
+            // A followed script extends its last hold while it waits: look its end up again.
+            if self.follow.is_some() {
+                st.hold.and_then(|j| self.hold_segment(j))
+            } else {
+                self.cur_hold
+            },
+        ) {
+            let a = settle.tilt_at(t - start_s, end_s - start_s);
+            force = script::rotate(force, axis, a);
+        }
         for kn in &self.knocks {
             let dtk = t - kn.t_s;
             if (0.0..faults::KNOCK_S).contains(&dtk) {

@@ -252,7 +252,7 @@ fn perpendicular(u: [f64; 3]) -> [f64; 3] {
 }
 
 /// Rotate `v` about the unit `axis` by `angle_rad` (Rodrigues).
-fn rotate(v: [f64; 3], axis: [f64; 3], angle_rad: f64) -> [f64; 3] {
+pub(crate) fn rotate(v: [f64; 3], axis: [f64; 3], angle_rad: f64) -> [f64; 3] {
     let (s, c) = angle_rad.sin_cos();
     let kxv = cross(axis, v);
     let kdv = dot(axis, v);

@@ -13,6 +13,12 @@
 //! the simulated spread at the per-pose error the fit itself measures, that figure says what
 //! ten poses in that geometry give, not how well the holds were cut; and the rows with smaller
 //! per-pose errors say how good every pose mean would have to be to reach a target.
+//!
+//! With `--recut N`, a second table: how much the figure depends on where the poses are cut.
+//! N times, each of the log's poses is replaced by a random stretch of its own samples (at
+//! least `min_hold_s` long, anywhere inside the pose: every one a segmentation the data does
+//! not rule out), and the set is fitted like the log. A figure that moves over that spread
+//! cannot rank one segmentation method above another.
 
 use accelcal::cmd::fit::run_files;
 use accelcal::fit::{direction_with, fit};
@@ -37,6 +43,95 @@ struct Args {
     errors: Vec<f64>,
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Re-cut trials: each pose replaced by a random stretch of its own samples (0: none).
+    #[arg(long, default_value_t = 0)]
+    recut: usize,
+}
+
+/// The pose of `frames` (consecutive samples), as the detector would report it.
+fn pose_of(frames: &[accelcal::frame::Frame]) -> Pose {
+    let n = frames.len() as f64;
+    let mean: [f64; 3] = std::array::from_fn(|i| frames.iter().map(|f| f.raw[i]).sum::<f64>() / n);
+    let var: [f64; 3] = std::array::from_fn(|i| {
+        frames.iter().map(|f| (f.raw[i] - mean[i]).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)
+    });
+    let mut p = Pose::from_mean(mean, var, frames.len() as u64);
+    p.t_start_s = frames[0].t_s;
+    p.t_end_s = frames[frames.len() - 1].t_s;
+    p
+}
+
+/// The held-out RMS (% of g) of the log's poses re-cut `trials` times; prints the table.
+fn recut(
+    log: &std::path::Path,
+    spec: &accelcal::decode::FormatSpec,
+    poses: &[Pose],
+    opts: &accelcal::fit::FitOptions,
+    min_hold_s: f64,
+    trials: usize,
+    rng: &mut ChaCha8Rng,
+) -> anyhow::Result<()> {
+    use rand::Rng;
+    let bytes = std::fs::read(log)?;
+    let mut dec = accelcal::decode::decoder_for(spec);
+    let mut frames = Vec::new();
+    dec.feed(&bytes, &mut frames);
+    dec.finish(&mut frames);
+    let spans: Vec<&[accelcal::frame::Frame]> = poses
+        .iter()
+        .map(|p| {
+            let a = frames.partition_point(|f| f.t_s < p.t_start_s);
+            let b = frames.partition_point(|f| f.t_s <= p.t_end_s);
+            &frames[a..b]
+        })
+        .collect();
+    for (p, s) in poses.iter().zip(&spans) {
+        anyhow::ensure!(
+            s.len() as u64 == p.n,
+            "pose at {:.2} s: {} samples in the log, {} in the pose",
+            p.t_start_s,
+            s.len(),
+            p.n
+        );
+    }
+    let mut held = Vec::with_capacity(trials);
+    let mut refused = 0usize;
+    for _ in 0..trials {
+        let set: Vec<Pose> = spans
+            .iter()
+            .map(|s| {
+                let t0 = s[0].t_s;
+                let min_n = s.partition_point(|f| f.t_s < t0 + min_hold_s).clamp(2, s.len());
+                let len = rng.random_range(min_n..=s.len());
+                let start = rng.random_range(0..=s.len() - len);
+                pose_of(&s[start..start + len])
+            })
+            .collect();
+        match fit(&set, opts, None) {
+            Ok(r) if r.holdout.rms.is_finite() => held.push(100.0 * r.holdout.rms),
+            _ => refused += 1,
+        }
+    }
+    held.sort_by(f64::total_cmp);
+    println!();
+    println!("| re-cut sets | refused | held-out RMS: median | 10 % | 90 % | min | max | sets ≤ 0.02 % |");
+    println!("|---|---|---|---|---|---|---|---|");
+    if held.is_empty() {
+        println!("| 0 | {refused} | — | — | — | — | — | — |");
+        return Ok(());
+    }
+    let below = held.iter().filter(|h| **h <= 0.02).count() as f64;
+    println!(
+        "| {} | {refused} | {:.4} % | {:.4} % | {:.4} % | {:.4} % | {:.4} % | {:.0} % |",
+        held.len(),
+        quantile(&held, 0.5),
+        quantile(&held, 0.1),
+        quantile(&held, 0.9),
+        held[0],
+        held[held.len() - 1],
+        100.0 * below / held.len() as f64
+    );
+    Ok(())
 }
 
 fn quantile(sorted: &[f64], q: f64) -> f64 {
@@ -47,10 +142,12 @@ fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     let head = accelcal::detect::read_head(&a.log)?;
     let d = accelcal::detect::resolve(&a.log, &head, accelcal::detect::FormatArg::Auto)?;
+    let spec = d.spec.clone();
     let cfg = CoreConfig {
         format: d.spec,
         ..CoreConfig::default()
     };
+    let min_hold_s = cfg.still.min_hold_s;
     let opts = cfg.fit.clone();
     let run = run_files(std::slice::from_ref(&a.log), cfg, |_| {})?;
     let poses: Vec<Pose> = run.core.poses().to_vec();
@@ -115,6 +212,9 @@ fn main() -> anyhow::Result<()> {
             100.0 * above / n,
             100.0 * target / n
         );
+    }
+    if a.recut > 0 {
+        recut(&a.log, &spec, &used, &opts, min_hold_s, a.recut, &mut rng)?;
     }
     Ok(())
 }

@@ -389,6 +389,12 @@ fn starting_point(all: &[Pose], g: f64, warm: Option<&Params>) -> Result<Params,
 /// The covariance of the screened fit ([`sigma::parameter_covariance`]), or the refusal of a
 /// set that leaves some parameter barely constrained: which one, and which orientations would
 /// constrain it.
+///
+/// The refusal judges the covariance the weights and the residual level imply (`(JᵀWJ)⁻¹`
+/// scaled by the reduced χ² floored at one), not σ as widened for the uncertainty of the
+/// model-error estimate: that widening says how little a few residuals tell about the misfit,
+/// not that the poses fail to pin a parameter down. Refusing on it would also withdraw exactly
+/// the fits whose σ was widened most, leaving the over-confident ones published.
 fn parameter_covariance(
     ps: &[&Pose],
     g: f64,
@@ -403,7 +409,8 @@ fn parameter_covariance(
     })?;
     let dof = (ps.len() - 9) as f64;
     let cov = sigma::parameter_covariance(ps, g, core, &unscaled, dof);
-    let sigma: [f64; 9] = std::array::from_fn(|k| cov[(k, k)].max(0.0).sqrt());
+    let judged = unscaled * sigma::sigma_scale(core.chi2, dof);
+    let sigma: [f64; 9] = std::array::from_fn(|k| judged[(k, k)].max(0.0).sqrt());
     let mut loose: Vec<String> = Vec::new();
     for i in 0..3 {
         if sigma[i] / p.scale[i] / g > opts.max_sigma_offset_rel {
@@ -416,7 +423,7 @@ fn parameter_covariance(
             loose.push(Params::NAMES[6 + i].to_string());
         }
     }
-    if sigma.iter().any(|s| !s.is_finite()) {
+    if sigma.iter().any(|s| !s.is_finite()) || (0..9).any(|k| !cov[(k, k)].is_finite()) {
         loose.push("all parameters (σ not finite)".into());
     }
     if loose.is_empty() {

@@ -9,7 +9,10 @@
 //! noise — never the noise itself — is inflated by that factor ([`inflation`]), once for the
 //! pooled `τ²` with `ν`, and once per parameter for the residual-based (sandwich) variance with
 //! its own, smaller Satterthwaite degrees of freedom (the latter only when the pooled `τ²` is
-//! positive). The README's σ-honesty table measures it (`fit::tests::print_sigma_honesty_table`).
+//! positive). A misfit that grows where a parameter's leverage is high hides in the residuals
+//! of exactly the poses that pin that parameter; the jackknife form of the sandwich (HC3)
+//! undoes that for the model-error share of each residual. The README's σ-honesty table
+//! measures it (`fit::tests::print_sigma_honesty_table`).
 
 use super::lm::{M9, V9};
 use super::residual::Linearisation;
@@ -60,8 +63,17 @@ pub fn inflation(nu: f64) -> f64 {
 ///    residuals (Bell and McCaffrey's small-sample correction). Its excess over the noise-only
 ///    variance counts `inflation(ν_k)` times.
 ///
-/// Each parameter's σ is the larger of the two (the off-diagonal terms follow, correlations
-/// kept). With pure noise both excesses are zero or small and σ is the noise's.
+/// 3. Leverage-corrected, per parameter: a pose of leverage `h` shows only `1 − h` of its own
+///    error in its residual, so a misfit that is largest at the high-leverage poses (the
+///    corners, for the angles) is what HC2 — unbiased only for an error the same everywhere —
+///    underestimates. HC3 divides by `(1 − h)²` instead, the delete-one jackknife, which is
+///    biased upwards for independently drawn poses whatever the pattern (Efron–Stein), so it is not inflated further. The
+///    noise share of each residual (`v/(v + τ²)`) is the same everywhere in the weighted
+///    residuals, where HC2 is exact: the exponent of `1/(1 − h)` is `1 + τ²/(v + τ²)`, HC2 for
+///    pure noise and HC3 for a misfit that dominates.
+///
+/// Each parameter's σ is the largest of the three (the off-diagonal terms follow, correlations
+/// kept). With pure noise the excesses are zero or small and σ is the noise's.
 pub(super) fn parameter_covariance(
     ps: &[&Pose],
     g: f64,
@@ -79,6 +91,7 @@ pub(super) fn parameter_covariance(
     let mut js: Vec<V9> = Vec::with_capacity(n);
     let mut rho2 = Vec::with_capacity(n);
     let mut one_minus_h = Vec::with_capacity(n);
+    let mut model_share = Vec::with_capacity(n);
     let mut noise = M9::zeros();
     let mut model = M9::zeros();
     for (k, p) in ps.iter().enumerate() {
@@ -91,6 +104,7 @@ pub(super) fn parameter_covariance(
         model.ger((v + kappa * tau2) / total, &j, &j, 1.0);
         let h = (j.transpose() * a_inv * j)[0].clamp(0.0, 0.999_999);
         one_minus_h.push(1.0 - h);
+        model_share.push(tau2 / total);
         rho2.push(((m - g) * w).powi(2));
         js.push(j);
     }
@@ -108,6 +122,7 @@ pub(super) fn parameter_covariance(
         // tr G² = Σ D_i²(1 − 2h_i) + Σ_ij D_i D_j h_ij², the last term tr((A⁻¹S)²) with
         // S = Σ D_i j_i j_iᵀ, linear in n.
         let mut hc = 0.0;
+        let mut jackknife = 0.0;
         let mut tr = 0.0;
         let mut tr2 = 0.0;
         let mut s = M9::zeros();
@@ -115,6 +130,7 @@ pub(super) fn parameter_covariance(
             let a = c.dot(&js[i]).powi(2);
             let di = a / one_minus_h[i];
             hc += di * rho2[i];
+            jackknife += a / one_minus_h[i].powf(1.0 + model_share[i]) * rho2[i];
             tr += a;
             tr2 += di * di * (1.0 - 2.0 * (1.0 - one_minus_h[i]));
             s.ger(di, &js[i], &js[i], 1.0);
@@ -128,7 +144,7 @@ pub(super) fn parameter_covariance(
         // scatters about the noise variance, and inflating its upward half makes σ at a dozen
         // poses as noisy as that scatter.
         let k_robust = if tau2 > 0.0 { inflation(nu_k) } else { 1.0 };
-        let robust = nk + k_robust * (hc - nk).max(0.0);
+        let robust = (nk + k_robust * (hc - nk).max(0.0)).max(jackknife);
         let r = robust / base[(k, k)];
         if r.is_finite() {
             r.max(1.0).sqrt()

@@ -567,18 +567,51 @@ pub(crate) fn misfit_poses(
     misfit_ms2: f64,
     rng: &mut ChaCha8Rng,
 ) -> Vec<Pose> {
+    misfit_poses_of(Misfit::CrossAxis, truth, g, count, noise, misfit_ms2, rng)
+}
+
+/// The shape of a simulated misfit.
+#[derive(Clone, Copy)]
+enum Misfit {
+    /// The cross-axis nonlinearity of [`misfit_poses`]: a function of direction, largest at
+    /// the corners.
+    CrossAxis,
+    /// An independent normal error of `|a|` per pose, the same spread in every direction,
+    /// and holds of one length (200 samples): every pose's variance alike, the case the
+    /// bound of [`sigma_at_ten_poses_obeys_the_bound`] is derived for.
+    Independent,
+}
+
+/// [`misfit_poses`] with a misfit of the given shape.
+fn misfit_poses_of(
+    shape: Misfit,
+    truth: &Params,
+    g: f64,
+    count: usize,
+    noise: f64,
+    misfit_ms2: f64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Pose> {
     // RMS of u_x u_y u_z over the sphere is 1/√105.
     let c = misfit_ms2 / (3.0 * g / 105f64.sqrt());
     let unit_normal = Normal::new(0.0, 1.0).unwrap();
     (0..count)
         .map(|_| {
             let u = unit(rng);
-            let n: u64 = rng.random_range(40..=400);
-            let a = [
-                g * (u[0] + c * u[1] * u[2]),
-                g * (u[1] + c * u[0] * u[2]),
-                g * (u[2] + c * u[0] * u[1]),
-            ];
+            let (n, a) = match shape {
+                Misfit::CrossAxis => (
+                    rng.random_range(40..=400),
+                    [
+                        g * (u[0] + c * u[1] * u[2]),
+                        g * (u[1] + c * u[0] * u[2]),
+                        g * (u[2] + c * u[0] * u[1]),
+                    ],
+                ),
+                Misfit::Independent => {
+                    let m = g + misfit_ms2 * unit_normal.sample(rng);
+                    (200u64, [m * u[0], m * u[1], m * u[2]])
+                }
+            };
             let raw = truth.invert(a).unwrap();
             let sd = noise / (n as f64).sqrt();
             let mean = raw.map(|x| x + sd * unit_normal.sample(rng));
@@ -602,6 +635,8 @@ struct Band {
     z2: f64,
     count: usize,
     beyond4: usize,
+    /// Pose sets refused as ill-conditioned (no σ to check).
+    refused: usize,
 }
 
 /// `fits` simulated fits with pose counts spread evenly over 10–40 (random sensor, random
@@ -629,9 +664,9 @@ fn sigma_honesty_in(
             z2: 0.0,
             count: 0,
             beyond4: 0,
+            refused: 0,
         })
         .collect();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let g = 9.80665;
     let opts = FitOptions {
         g,
@@ -639,24 +674,29 @@ fn sigma_honesty_in(
         ..Default::default()
     };
     let mut done = 0;
-    let mut tries = 0;
+    let mut tries = 0u64;
     while done < fits {
         tries += 1;
-        assert!(tries < 2 * fits, "too many refused fits");
+        assert!(tries < 2 * fits as u64, "too many refused fits");
+        // Every attempt draws from a stream of its own: two versions of the σ see the same
+        // sensors and pose sets (a paired comparison) even where one refuses a set the other
+        // keeps.
+        let rng = &mut ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(tries));
         let count = first + done % span;
-        let truth = random_truth(&mut rng, done % 2 == 1);
-        let noise = 0.01 * truth.scale[0];
-        let ps = misfit_poses(&truth, g, count, noise, misfit_ms2, &mut rng);
-        // A random set of ten can be ill-conditioned, and is then refused (not a σ to check).
-        let Ok(f) = fit(&ps, &opts, None) else {
-            continue;
-        };
-        done += 1;
-        let z = z_of(&truth, &f);
         let b = bands
             .iter_mut()
             .find(|b| (b.lo..=b.hi).contains(&count))
             .unwrap();
+        let truth = random_truth(rng, done % 2 == 1);
+        let noise = 0.01 * truth.scale[0];
+        let ps = misfit_poses(&truth, g, count, noise, misfit_ms2, rng);
+        // A random set of ten can be ill-conditioned, and is then refused (not a σ to check).
+        let Ok(f) = fit(&ps, &opts, None) else {
+            b.refused += 1;
+            continue;
+        };
+        done += 1;
+        let z = z_of(&truth, &f);
         b.fits += 1;
         b.z2 += z.iter().map(|v| v * v).sum::<f64>();
         b.count += 9;
@@ -695,45 +735,66 @@ fn sigma_is_honest_in_every_pose_count_band() {
     }
 }
 
-/// With a misfit 2.5× the pose noise, σ stays honest from 13 poses on: RMS of error/σ within
-/// 0.8–1.25 in the bands 13–17 and 18–40 over 620 fits. (At 10–12 poses, 1–3 degrees of
-/// freedom, the misfit hides in the noise too often for any σ from the residuals to be honest:
-/// the README's table, [`print_sigma_honesty_table`], gives 1.50 over 300 fits, and a band of
-/// 60 fits swings between 1.4 and 1.9 with the heavy tail, so it is not asserted.)
+/// With a misfit 2.5× and 6× the pose noise, σ stays honest from 13 poses on: RMS of error/σ
+/// within 0.8–1.25 in the bands 13–17 and 18–40 (1000 fits each misfit), and at 18–40 at most
+/// 2.5 % of the fits have an error beyond 4 σ (the README's table: 1.1–1.5 % over 2300 fits;
+/// without the jackknife term 1.7–2.3 %, the angles' errors at the corners). At 10–12 poses
+/// no σ from the residuals can be honest with and without a misfit
+/// ([`sigma_at_ten_poses_obeys_the_bound`]), and 13–17 keeps 4–5 % beyond 4 σ: neither is
+/// asserted.
 #[test]
 fn sigma_is_honest_with_misfit_from_thirteen_poses() {
-    let bands = sigma_honesty(504, 620, 0.002);
-    for b in bands.iter().filter(|b| b.lo >= 13) {
-        let r = rms_z(b);
+    for (seed, misfit) in [(504, 0.002), (507, 0.005)] {
+        let bands = sigma_honesty_in(seed, 1000, misfit, &[(13, 17), (18, 40)]);
+        for b in &bands {
+            let r = rms_z(b);
+            assert!(
+                (0.8..=1.25).contains(&r),
+                "misfit {misfit}: {}–{} poses: RMS error/σ {r:.3} over {} fits",
+                b.lo,
+                b.hi,
+                b.fits
+            );
+        }
+        let many = &bands[1];
         assert!(
-            (0.8..=1.25).contains(&r),
-            "misfit 0.002: {}–{} poses: RMS error/σ {r:.3} over {} fits",
-            b.lo,
-            b.hi,
-            b.fits
+            many.beyond4 * 1000 <= 25 * many.fits,
+            "misfit {misfit}: 18–40 poses: {} of {} fits beyond 4 σ",
+            many.beyond4,
+            many.fits
         );
     }
 }
 
-/// Prints the σ-honesty table of the README:
+/// Prints the σ-honesty table of the README (misfits 0.003 and 0.01 are checks the method was
+/// not developed on):
 /// `cargo test --release -p accelcal-core --lib print_sigma_honesty_table -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn print_sigma_honesty_table() {
-    println!("| misfit (m/s²) | poses | fits | RMS error/σ | fits with some \\|error/σ\\| > 4 |");
+    println!("| misfit (m/s²) | poses | fits (refused) | RMS error/σ | fits with some \\|error/σ\\| > 4 |");
     println!("|---|---|---|---|---|");
-    for (seed, misfit) in [(500, 0.0), (501, 0.002), (502, 0.005)] {
+    for (seed, misfit) in [
+        (500, 0.0),
+        (501, 0.002),
+        (505, 0.003),
+        (502, 0.005),
+        (506, 0.01),
+    ] {
         for b in sigma_honesty(seed, 3100, misfit) {
-            println!(
-                "| {misfit} | {}–{} | {} | {:.3} | {:.1} % |",
-                b.lo,
-                b.hi,
-                b.fits,
-                rms_z(&b),
-                100.0 * b.beyond4 as f64 / b.fits as f64
-            );
+            print_band(misfit, &format!("{}–{}", b.lo, b.hi), &b);
         }
     }
+}
+
+fn print_band(misfit: f64, poses: &str, b: &Band) {
+    println!(
+        "| {misfit} | {poses} | {} ({}) | {:.3} | {:.1} % |",
+        b.fits,
+        b.refused,
+        rms_z(b),
+        100.0 * b.beyond4 as f64 / b.fits as f64
+    );
 }
 
 /// The few-pose band of the σ-honesty table split by pose count (1000 fits each):
@@ -741,19 +802,86 @@ fn print_sigma_honesty_table() {
 #[test]
 #[ignore]
 fn print_sigma_honesty_at_few_poses() {
-    println!("| misfit (m/s²) | poses | fits | RMS error/σ | fits with some \\|error/σ\\| > 4 |");
+    println!("| misfit (m/s²) | poses | fits (refused) | RMS error/σ | fits with some \\|error/σ\\| > 4 |");
     println!("|---|---|---|---|---|");
-    for (seed, misfit) in [(510, 0.0), (511, 0.002), (512, 0.005)] {
+    for (seed, misfit) in [
+        (510, 0.0),
+        (511, 0.002),
+        (513, 0.003),
+        (512, 0.005),
+        (514, 0.01),
+    ] {
         for b in sigma_honesty_in(seed, 3000, misfit, &[(10, 10), (11, 11), (12, 12)]) {
-            println!(
-                "| {misfit} | {} | {} | {:.3} | {:.1} % |",
-                b.lo,
-                b.fits,
-                rms_z(&b),
-                100.0 * b.beyond4 as f64 / b.fits as f64
-            );
+            print_band(misfit, &b.lo.to_string(), &b);
         }
     }
+}
+
+/// Mean of `(error/σ)²` over the nine parameters of `fits` fits of ten poses whose residual
+/// `|a| − g` has noise `σ_r` from the holds and an independent misfit of `ratio·σ_r`
+/// ([`Misfit::Independent`]).
+fn ten_pose_mean_z2(seed: u64, fits: usize, ratio: f64) -> f64 {
+    let g = 9.80665;
+    let opts = FitOptions {
+        g,
+        outlier_sigma: f64::INFINITY,
+        ..Default::default()
+    };
+    let (mut z2, mut done, mut tries) = (0.0, 0, 0u64);
+    while done < fits {
+        tries += 1;
+        assert!(tries < 2 * fits as u64, "too many refused fits");
+        let rng = &mut ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(tries));
+        let truth = random_truth(rng, false);
+        // 0.01 m/s² per sample, 200 samples per hold: σ_r = 7.1e-4 m/s².
+        let noise = 0.01 * truth.scale[0];
+        let sigma_r = 0.01 / 200f64.sqrt();
+        let ps = misfit_poses_of(
+            Misfit::Independent,
+            &truth,
+            g,
+            10,
+            noise,
+            ratio * sigma_r,
+            rng,
+        );
+        let Ok(f) = fit(&ps, &opts, None) else {
+            continue;
+        };
+        done += 1;
+        z2 += z_of(&truth, &f).iter().map(|z| z * z).sum::<f64>() / 9.0;
+    }
+    z2 / fits as f64
+}
+
+/// The bound that makes ten poses hopeless, checked against the simulator. With one degree of
+/// freedom every σ computed from the poses is some function `σ_noise·f(χ²)` of the one
+/// residual (given the design); with equal pose variances and a misfit of variance
+/// `r·σ_noise²`, `χ² ~ (1 + r)·χ²₁`, independent of the parameters' errors, whose variance is
+/// `(1 + r)` times the noise's. With `u = 1/f²` and `p₁` the χ²₁ density, mean `(error/σ)²` is
+/// `∫u(c)p₁(c)dc` with pure noise and `∫u(c)p₁(c/(1 + r))dc` with the misfit; the density
+/// ratio `p₁(c/(1 + r))/p₁(c) = √(1 + r)·exp(c·r/(2(1 + r)))` is at least `√(1 + r)`, so the
+/// second is at least `√(1 + r)` times the first — whatever `f` is. At a misfit 2.5× the noise
+/// (r = 6.25, ×2.69) a σ with RMS error/σ ≥ 0.8 on pure noise has ≥ 1.31 with the misfit.
+#[test]
+fn sigma_at_ten_poses_obeys_the_bound() {
+    let fits = 400;
+    let pure = ten_pose_mean_z2(530, fits, 0.0);
+    let ratio: f64 = 2.5;
+    let misfit = ten_pose_mean_z2(531, fits, ratio);
+    let bound = (1.0 + ratio * ratio).sqrt();
+    // 10 % for the sampling of 400 fits and for the pose variances being alike, not equal.
+    assert!(
+        misfit >= 0.9 * bound * pure,
+        "mean (error/σ)²: {misfit:.3} with the misfit, {pure:.3} without: ratio {:.2} < {bound:.2}",
+        misfit / pure
+    );
+    assert!(pure >= 0.64, "pure noise: RMS error/σ {:.3}", pure.sqrt());
+    assert!(
+        misfit > 1.25 * 1.25,
+        "misfit: RMS error/σ {:.3}",
+        misfit.sqrt()
+    );
 }
 
 /// The nine parameters fitted with the noise weights alone (no model-error term), from the
@@ -824,9 +952,11 @@ fn model_error_costs_no_precision_on_pure_noise() {
 
 /// With a misfit (random directions every trial, so it is a random error per pose) the
 /// reported σ still describes the spread of the errors over 300 fits of 30 poses: RMS of
-/// error/σ within 0.8–1.35 for every parameter (measured: 1.28 at worst, the angle φ — the
-/// misfit is largest where the poses that pin the angles are, and the sandwich that sees it is
-/// noisy with 21 degrees of freedom). The model-error σ is found, too.
+/// error/σ within 0.75–1.15 for every parameter (measured: 0.79–1.07, offsets 0.93, scales
+/// 0.79–0.83, angles 0.99–1.07; without the jackknife term the angles reached 1.18 — the
+/// misfit is largest at the corners, where the poses that pin the angles are — and the scales
+/// stay conservative because it vanishes along the axes, where the scales are pinned, while
+/// the pooled model error spreads it everywhere). The model-error σ is found, too.
 #[test]
 fn sigma_matches_monte_carlo_with_misfit() {
     let mut rng = ChaCha8Rng::seed_from_u64(610);
@@ -854,7 +984,7 @@ fn sigma_matches_monte_carlo_with_misfit() {
     for k in 0..9 {
         let r = z2[k].sqrt();
         assert!(
-            (0.8..=1.35).contains(&r),
+            (0.75..=1.15).contains(&r),
             "{}: RMS error/σ {r:.3}",
             Params::NAMES[k]
         );

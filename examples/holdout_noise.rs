@@ -53,7 +53,11 @@ fn pose_of(frames: &[accelcal::frame::Frame]) -> Pose {
     let n = frames.len() as f64;
     let mean: [f64; 3] = std::array::from_fn(|i| frames.iter().map(|f| f.raw[i]).sum::<f64>() / n);
     let var: [f64; 3] = std::array::from_fn(|i| {
-        frames.iter().map(|f| (f.raw[i] - mean[i]).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)
+        frames
+            .iter()
+            .map(|f| (f.raw[i] - mean[i]).powi(2))
+            .sum::<f64>()
+            / (n - 1.0).max(1.0)
     });
     let mut p = Pose::from_mean(mean, var, frames.len() as u64);
     p.t_start_s = frames[0].t_s;
@@ -101,7 +105,9 @@ fn recut(
             .iter()
             .map(|s| {
                 let t0 = s[0].t_s;
-                let min_n = s.partition_point(|f| f.t_s < t0 + min_hold_s).clamp(2, s.len());
+                let min_n = s
+                    .partition_point(|f| f.t_s < t0 + min_hold_s)
+                    .clamp(2, s.len());
                 let len = rng.random_range(min_n..=s.len());
                 let start = rng.random_range(0..=s.len() - len);
                 pose_of(&s[start..start + len])

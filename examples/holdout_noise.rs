@@ -146,8 +146,8 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
-    let head = accelcal::detect::read_head(&a.log)?;
-    let d = accelcal::detect::resolve(&a.log, &head, accelcal::detect::FormatArg::Auto)?;
+    let head = accelcal::log_format::read_head(&a.log)?;
+    let d = accelcal::log_format::resolve(&a.log, &head, accelcal::log_format::FormatArg::Auto)?;
     let spec = d.spec.clone();
     let cfg = CoreConfig {
         format: d.spec,

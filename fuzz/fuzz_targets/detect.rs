@@ -2,7 +2,7 @@
 //! whatever is detected must then decode the same head without panicking.
 #![no_main]
 use accelcal::decode::{decoder_for, FormatSpec};
-use accelcal::detect::{detect, parse_format_arg, resolve, FormatArg, HEAD_BYTES};
+use accelcal::log_format::{detect, parse_format_arg, resolve, FormatArg, HEAD_BYTES};
 use libfuzzer_sys::fuzz_target;
 use std::path::Path;
 

@@ -15,8 +15,8 @@ pub struct Args {
     #[arg(required = true)]
     pub files: Vec<PathBuf>,
     /// auto (by name and content) | text | witmotion | phyphox | sensor-logger | physics-toolbox | imu-tk.
-    #[arg(long, default_value = "auto", value_parser = crate::detect::parse_format_arg)]
-    pub format: crate::detect::FormatArg,
+    #[arg(long, default_value = "auto", value_parser = crate::log_format::parse_format_arg)]
+    pub format: crate::log_format::FormatArg,
     /// Field map for text logs, e.g. `t,x,y,z` or `x,y,z,_,_,_` (`_` skips a field).
     #[arg(long)]
     pub columns: Option<String>,
@@ -400,7 +400,7 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
             .map_err(|e| anyhow::anyhow!("--export {spec:?}: {e}"))?;
     }
     let first = &a.files[0];
-    let head = crate::detect::read_head(first)?;
+    let head = crate::log_format::read_head(first)?;
     if head.is_empty() {
         bail!("{}: the file is empty", first.display());
     }
@@ -414,7 +414,7 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
             })
         }
         None => {
-            let d = crate::detect::resolve(first, &head, a.format)?.with_rate(a.rate);
+            let d = crate::log_format::resolve(first, &head, a.format)?.with_rate(a.rate);
             format_words = d.description.clone();
             if !a.json {
                 eprintln!("note: {}: read as {}", first.display(), d.description);

@@ -3,7 +3,7 @@
 //! format detection as `fit` and the core's decoder over the bytes, and prints the counts, the
 //! rate, the magnitude at rest and a ready `[input]` table.
 
-use crate::detect::{self, FormatArg, Units};
+use crate::log_format::{self, FormatArg, Units};
 use accelcal_core::decode::{decoder_for, DecodeStats, FormatSpec};
 use accelcal_core::frame::Frame;
 use anyhow::Context;
@@ -24,7 +24,7 @@ pub struct Args {
     #[arg(long, default_value_t = 3.0)]
     pub seconds: f64,
     /// auto (as `fit` detects it) | text | witmotion | phyphox | sensor-logger | physics-toolbox | imu-tk.
-    #[arg(long, default_value = "auto", value_parser = detect::parse_format_arg)]
+    #[arg(long, default_value = "auto", value_parser = log_format::parse_format_arg)]
     pub format: FormatArg,
     /// Print one JSON object instead of the summary.
     #[arg(long)]
@@ -88,7 +88,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             a.baud
         ));
     } else {
-        match detect::resolve(Path::new(&label), &bytes, a.format) {
+        match log_format::resolve(Path::new(&label), &bytes, a.format) {
             Err(e) => {
                 p.refused = Some(e.to_string());
                 p.advice.push(
@@ -189,7 +189,7 @@ fn first_lines(bytes: &[u8]) -> Vec<String> {
         .collect()
 }
 
-fn decode(p: &mut Probe, d: &detect::Detected, bytes: &[u8], baud: u32, live: bool) {
+fn decode(p: &mut Probe, d: &log_format::Detected, bytes: &[u8], baud: u32, live: bool) {
     let mut decoder = decoder_for(&d.spec);
     let mut frames: Vec<Frame> = Vec::new();
     decoder.feed(bytes, &mut frames);

@@ -61,10 +61,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     // With only --output there is no client to wait for.
     let wait = (!a.no_wait && a.socket.is_some())
         .then(|| std::time::Duration::from_secs_f64(a.wait_timeout_s));
-    let head = crate::detect::read_head(&a.file)?;
+    let head = crate::log_format::read_head(&a.file)?;
     let (format, columns, rate) = match &a.columns {
         Some(c) => ("text", Some(c.clone()), a.rate),
-        None => match crate::detect::detect(&a.file, &head)?.with_rate(a.rate).spec {
+        None => match crate::log_format::detect(&a.file, &head)?.with_rate(a.rate).spec {
             FormatSpec::Text(t) => ("text", Some(t.columns.to_string()), t.rate_hz.or(a.rate)),
             FormatSpec::WitMotion { rate_hz } => ("witmotion", None, Some(rate_hz)),
             other => bail!(

@@ -478,7 +478,7 @@ pub(crate) mod tests {
     }
 
     /// A phyphox "Acceleration with g" export in one of the five CSV variants (the file is
-    /// the comma-separated, dot-decimal one; `src/detect.rs`'s tests read it too).
+    /// the comma-separated, dot-decimal one; `src/log_format.rs`'s tests read it too).
     pub(crate) fn phyphox_sample(sep: char, comma_decimal: bool) -> String {
         include_str!("phyphox_sample.csv")
             .lines()

@@ -86,7 +86,11 @@ pub(super) fn parameter_covariance(
         return a_inv * scale;
     };
     let tau2 = core.model_var;
-    let kappa = inflation(dof);
+    let variant = variant();
+    let kappa = match variant {
+        Variant::TPosterior => inflation(dof).powi(2),
+        _ => inflation(dof),
+    };
     let n = ps.len();
     let mut js: Vec<V9> = Vec::with_capacity(n);
     let mut rho2 = Vec::with_capacity(n);
@@ -144,7 +148,13 @@ pub(super) fn parameter_covariance(
         // scatters about the noise variance, and inflating its upward half makes σ at a dozen
         // poses as noisy as that scatter.
         let k_robust = if tau2 > 0.0 { inflation(nu_k) } else { 1.0 };
-        let robust = (nk + k_robust * (hc - nk).max(0.0)).max(jackknife);
+        let robust = match variant {
+            Variant::Adopted => (nk + k_robust * (hc - nk).max(0.0)).max(jackknife),
+            Variant::TPosterior => (nk + k_robust.powi(2) * (hc - nk).max(0.0)).max(jackknife),
+            Variant::JackknifeT => nk + k_robust * (jackknife - nk).max(hc - nk).max(0.0),
+            Variant::LeverageT => (nk + k_robust * (hc - nk).max(0.0))
+                .max(nk + (hc - nk).max(0.0) + k_robust * (jackknife - hc).max(0.0)),
+        };
         let r = robust / base[(k, k)];
         if r.is_finite() {
             r.max(1.0).sqrt()
@@ -166,6 +176,42 @@ pub fn t_widening(dof: usize) -> f64 {
     }
     let p = 0.841_344_746_068_542_9; // Φ(1)
     StudentsT::new(0.0, 1.0, dof as f64).map_or(f64::INFINITY, |t| t.inverse_cdf(p))
+}
+
+/// The widenings measured against the adopted σ on the simulator (the README's σ-honesty
+/// section, `fit::tests::print_sigma_variants`); only [`Variant::Adopted`] is ever built
+/// outside the tests.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) enum Variant {
+    /// As documented on [`parameter_covariance`].
+    Adopted,
+    /// σ as the standard deviation of the t posterior of every estimated excess: the excess of
+    /// the pooled `τ²` counts `inflation(ν)²` times, that of HC2 `inflation(ν_k)²` times.
+    #[cfg_attr(not(test), allow(dead_code))]
+    TPosterior,
+    /// The jackknife's excess over the noise counts `inflation(ν_k)` times, like HC2's.
+    #[cfg_attr(not(test), allow(dead_code))]
+    JackknifeT,
+    /// Only what the jackknife adds to HC2 (the leverage correction) counts `inflation(ν_k)`
+    /// times.
+    #[cfg_attr(not(test), allow(dead_code))]
+    LeverageT,
+}
+
+#[cfg(not(test))]
+fn variant() -> Variant {
+    Variant::Adopted
+}
+
+#[cfg(test)]
+fn variant() -> Variant {
+    VARIANT.with(|v| v.get())
+}
+
+#[cfg(test)]
+thread_local! {
+    /// The variant this thread's fits use (tests only).
+    pub(super) static VARIANT: std::cell::Cell<Variant> = const { std::cell::Cell::new(Variant::Adopted) };
 }
 
 #[cfg(test)]

@@ -1058,3 +1058,72 @@ fn model_variance_solves_reduced_chi2_one() {
     assert!((chi2 - 2.0).abs() < 1e-9, "χ² {chi2} at τ² {t}");
     assert_eq!(model_variance(&[0.01, -0.02], &[1.0, 1.0], 1.0), 0.0);
 }
+
+/// The widenings of σ measured against the adopted one, on seeds other than the table's
+/// (700–704), 4000 fits per misfit over 10–40 poses; RMS error/σ and fits beyond 4 σ per
+/// band: `cargo test --release -p accelcal-core --lib print_sigma_variants -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn print_sigma_variants() {
+    use sigma::{Variant, VARIANT};
+    let bands = [(10, 10), (11, 11), (12, 12), (13, 17), (18, 40)];
+    for variant in [
+        Variant::Adopted,
+        Variant::TPosterior,
+        Variant::JackknifeT,
+        Variant::LeverageT,
+    ] {
+        VARIANT.with(|v| v.set(variant));
+        println!("{variant:?}: 10 | 11 | 12 | 13–17 | 18–40 poses");
+        for (i, misfit) in [0.0, 0.002, 0.003, 0.005, 0.01].into_iter().enumerate() {
+            let row: Vec<String> = sigma_honesty_in(700 + i as u64, 4000, misfit, &bands)
+                .iter()
+                .map(|b| {
+                    let beyond = 100.0 * b.beyond4 as f64 / b.fits as f64;
+                    format!("{:.3} {beyond:.1} %", rms_z(b))
+                })
+                .collect();
+            println!("| {misfit} | {} |", row.join(" | "));
+        }
+    }
+    VARIANT.with(|v| v.set(Variant::Adopted));
+}
+
+/// The tail a σ read off `ν` residual degrees of freedom keeps when a misfit dominates the
+/// noise, in the ideal case: the parameters' errors normal and independent of the residuals,
+/// and σ = `f·s` with `s²` the residual variance (`χ²_ν/ν` about the truth, inflated by
+/// `ν/(ν − 2)`, so that `f` = 1 is RMS-honest): error/σ is then a Student t over `f`. With nine
+/// parameters sharing that `s`, RMS error/σ ≥ 0.8 (`f ≤ 1.25`) still leaves more than 1 % of
+/// the fits with some |error/σ| > 4 at `ν` = 4 (13 poses); the RMS-honest `f` = 1 leaves more
+/// than 1 % at `ν` = 8 (17 poses) and well under 1 % at `ν` = 31 (40 poses).
+#[test]
+fn t_law_tail_of_nine_parameters() {
+    let tail = |nu: f64, f: f64, draws: usize, seed: u64| -> (f64, f64) {
+        let rng = &mut ChaCha8Rng::seed_from_u64(seed);
+        let chi2 = rand_distr::ChiSquared::new(nu).unwrap();
+        let normal = Normal::new(0.0, 1.0).unwrap();
+        let (mut z2, mut beyond) = (0.0, 0usize);
+        for _ in 0..draws {
+            let s = f * (chi2.sample(rng) / nu * inflation(nu)).sqrt();
+            let z: [f64; 9] = std::array::from_fn(|_| normal.sample(rng) / s);
+            z2 += z.iter().map(|z| z * z).sum::<f64>();
+            beyond += usize::from(z.iter().any(|z| z.abs() > 4.0));
+        }
+        (
+            (z2 / (9 * draws) as f64).sqrt(),
+            beyond as f64 / draws as f64,
+        )
+    };
+    let (rms, at13) = tail(4.0, 1.25, 40_000, 640);
+    assert!((0.78..=0.82).contains(&rms), "RMS {rms:.3}");
+    assert!(
+        at13 > 0.01,
+        "ν = 4, f = 1.25: {:.2} % beyond 4 σ",
+        100.0 * at13
+    );
+    let (rms, at17) = tail(8.0, 1.0, 40_000, 641);
+    assert!((0.97..=1.03).contains(&rms), "RMS {rms:.3}");
+    assert!(at17 > 0.01, "ν = 8: {:.2} % beyond 4 σ", 100.0 * at17);
+    let (_, at40) = tail(31.0, 1.0, 40_000, 642);
+    assert!(at40 < 0.005, "ν = 31: {:.2} % beyond 4 σ", 100.0 * at40);
+}

@@ -1098,32 +1098,52 @@ fn print_sigma_variants() {
 /// than 1 % at `ν` = 8 (17 poses) and well under 1 % at `ν` = 31 (40 poses).
 #[test]
 fn t_law_tail_of_nine_parameters() {
-    let tail = |nu: f64, f: f64, draws: usize, seed: u64| -> (f64, f64) {
-        let rng = &mut ChaCha8Rng::seed_from_u64(seed);
-        let chi2 = rand_distr::ChiSquared::new(nu).unwrap();
-        let normal = Normal::new(0.0, 1.0).unwrap();
-        let (mut z2, mut beyond) = (0.0, 0usize);
-        for _ in 0..draws {
-            let s = f * (chi2.sample(rng) / nu * inflation(nu)).sqrt();
-            let z: [f64; 9] = std::array::from_fn(|_| normal.sample(rng) / s);
-            z2 += z.iter().map(|z| z * z).sum::<f64>();
-            beyond += usize::from(z.iter().any(|z| z.abs() > 4.0));
-        }
-        (
-            (z2 / (9 * draws) as f64).sqrt(),
-            beyond as f64 / draws as f64,
-        )
-    };
-    let (rms, at13) = tail(4.0, 1.25, 40_000, 640);
+    let (rms, at13) = t_law_tail(4.0, 1.25, 40_000, 640);
     assert!((0.78..=0.82).contains(&rms), "RMS {rms:.3}");
     assert!(
         at13 > 0.01,
         "ν = 4, f = 1.25: {:.2} % beyond 4 σ",
         100.0 * at13
     );
-    let (rms, at17) = tail(8.0, 1.0, 40_000, 641);
+    let (rms, at17) = t_law_tail(8.0, 1.0, 40_000, 641);
     assert!((0.97..=1.03).contains(&rms), "RMS {rms:.3}");
     assert!(at17 > 0.01, "ν = 8: {:.2} % beyond 4 σ", 100.0 * at17);
-    let (_, at40) = tail(31.0, 1.0, 40_000, 642);
+    let (_, at40) = t_law_tail(31.0, 1.0, 40_000, 642);
     assert!(at40 < 0.005, "ν = 31: {:.2} % beyond 4 σ", 100.0 * at40);
+}
+
+/// RMS of error/σ and the fraction of `draws` fits with some |error/σ| > 4 of
+/// [`t_law_tail_of_nine_parameters`]'s ideal case.
+fn t_law_tail(nu: f64, f: f64, draws: usize, seed: u64) -> (f64, f64) {
+    let rng = &mut ChaCha8Rng::seed_from_u64(seed);
+    let chi2 = rand_distr::ChiSquared::new(nu).unwrap();
+    let normal = Normal::new(0.0, 1.0).unwrap();
+    let (mut z2, mut beyond) = (0.0, 0usize);
+    for _ in 0..draws {
+        let s = f * (chi2.sample(rng) / nu * inflation(nu)).sqrt();
+        let z: [f64; 9] = std::array::from_fn(|_| normal.sample(rng) / s);
+        z2 += z.iter().map(|z| z * z).sum::<f64>();
+        beyond += usize::from(z.iter().any(|z| z.abs() > 4.0));
+    }
+    (
+        (z2 / (9 * draws) as f64).sqrt(),
+        beyond as f64 / draws as f64,
+    )
+}
+
+/// The README's table of [`t_law_tail_of_nine_parameters`]:
+/// `cargo test --release -p accelcal-core --lib print_t_law_tail -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn print_t_law_tail() {
+    for nu in [4, 5, 6, 7, 8, 10, 15, 20, 31] {
+        let row: Vec<String> = [1.0, 1.1, 1.2, 1.25]
+            .iter()
+            .map(|&f| {
+                let (_, b) = t_law_tail(nu as f64, f, 40_000, 650 + nu);
+                format!("{:.2} %", 100.0 * b)
+            })
+            .collect();
+        println!("| {nu} | {} |", row.join(" | "));
+    }
 }

@@ -34,7 +34,7 @@ use std::os::fd::AsRawFd;
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicBool, AtomicI32, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -277,21 +277,25 @@ fn proc_sample(pid: i32) -> Option<(u64, u64)> {
     Some((rss, fds))
 }
 
-/// Samples RSS and fds every `period`, except while a storm is on (`storm`): its own clients
-/// are not the daemon's level, and that a storm is freed is checked after each one.
+/// Samples RSS and fds every `period`, except while a storm is on: its own clients are not the
+/// daemon's level, and that a storm is freed is checked after each one. `storm` counts storm
+/// starts and ends (odd while one is on); a sample is kept only if the count was even and
+/// unchanged across it, since a whole storm can start and end within one reading of
+/// `/proc/PID/fd`.
 fn monitor(
     pid: Arc<AtomicI32>,
     life: Arc<AtomicUsize>,
     out: Arc<Mutex<Vec<Sample>>>,
     stop: Arc<AtomicBool>,
-    storm: Arc<AtomicBool>,
+    storm: Arc<AtomicU64>,
     period: Duration,
 ) {
     while !stop.load(Ordering::Relaxed) {
         let p = pid.load(Ordering::Relaxed);
-        if p > 0 && !storm.load(Ordering::SeqCst) {
+        let storms = storm.load(Ordering::SeqCst);
+        if p > 0 && storms.is_multiple_of(2) {
             let s = proc_sample(p);
-            if let Some((rss_kb, fds)) = s.filter(|_| !storm.load(Ordering::SeqCst)) {
+            if let Some((rss_kb, fds)) = s.filter(|_| storm.load(Ordering::SeqCst) == storms) {
                 lock(&out).push(Sample {
                     life: life.load(Ordering::Relaxed),
                     rss_kb,
@@ -641,7 +645,7 @@ fn main() {
     let samples = Arc::new(Mutex::new(Vec::new()));
     let pid = Arc::new(AtomicI32::new(0));
     let life = Arc::new(AtomicUsize::new(0));
-    let storm_on = Arc::new(AtomicBool::new(false));
+    let storm_on = Arc::new(AtomicU64::new(0));
     let (btx, brx) = mpsc::sync_channel::<Block>(32);
     let gen_stop = stop.clone();
     let seed = a.seed;
@@ -732,7 +736,7 @@ fn main() {
                     .unwrap_or(0)
             };
             let pid = child.id();
-            storm_on.store(true, Ordering::SeqCst);
+            storm_on.fetch_add(1, Ordering::SeqCst);
             let fds_before = fd_count(pid);
             let t_storm = Instant::now();
             for _ in 0..a.storm {
@@ -749,7 +753,7 @@ fn main() {
                     fd_count(pid)
                 ));
             }
-            storm_on.store(false, Ordering::SeqCst);
+            storm_on.fetch_add(1, Ordering::SeqCst);
             let before = lock(&seen).connected_statuses;
             dev = Device::plug(&link);
             if !wait_for(WAIT, || lock(&seen).connected_statuses > before) {

@@ -349,7 +349,7 @@ impl PoseSet {
             let rd = RefDir {
                 index,
                 dir: r,
-                name: describe_direction(r),
+                name: reference_name(r).unwrap_or_default(),
                 nearest_deg,
             };
             if nearest_deg.is_some_and(|a| a <= self.cfg.cover_deg) {
@@ -476,6 +476,23 @@ pub fn reference_directions() -> [[f64; 3]; 26] {
     out
 }
 
+/// The name of one of the [`reference_directions`] (or of any vector with one, two or three
+/// components of equal size): "+X up", "halfway between +Y up and +Z up", "a corner up: +X,
+/// −Y and +Z equally up". The coverage names all 26 on every status, so this skips the
+/// nearest-reference search that [`describe_direction`] needs for an arbitrary direction.
+fn reference_name(r: [f64; 3]) -> Option<String> {
+    let axes: Vec<String> = (0..3)
+        .filter(|i| r[*i] != 0.0)
+        .map(|i| axis_name(i, r[i] > 0.0))
+        .collect();
+    match axes.as_slice() {
+        [a] => Some(format!("{a} up")),
+        [a, b] => Some(format!("halfway between {a} up and {b} up")),
+        [a, b, c] => Some(format!("a corner up: {a}, {b} and {c} equally up")),
+        _ => None,
+    }
+}
+
 fn axis_name(i: usize, positive: bool) -> String {
     format!("{}{}", if positive { '+' } else { '−' }, ["X", "Y", "Z"][i])
 }
@@ -498,15 +515,8 @@ pub fn describe_direction(up: [f64; 3]) -> String {
     else {
         return "an undefined direction".into();
     };
-    let axes: Vec<String> = (0..3)
-        .filter(|i| r[*i] != 0.0)
-        .map(|i| axis_name(i, r[i] > 0.0))
-        .collect();
-    let name = match axes.as_slice() {
-        [a] => format!("{a} up"),
-        [a, b] => format!("halfway between {a} up and {b} up"),
-        [a, b, c] => format!("a corner up: {a}, {b} and {c} equally up"),
-        _ => return "an undefined direction".into(),
+    let Some(name) = reference_name(r) else {
+        return "an undefined direction".into();
     };
     if angle <= 5.0 {
         name
@@ -811,6 +821,13 @@ mod tests {
         assert_eq!(empty.missing.len(), 26);
         assert!(empty.missing.iter().all(|r| r.nearest_deg.is_none()));
         assert_eq!(empty.spread, 0.0);
+    }
+
+    #[test]
+    fn poses_reference_names_are_what_describe_direction_says() {
+        for r in reference_directions() {
+            assert_eq!(reference_name(r), Some(describe_direction(r)), "{r:?}");
+        }
     }
 
     #[test]

@@ -14,11 +14,14 @@
 //! archive latency p50/p99/max, the collector's messages per second over the burst, its CPU
 //! time and peak RSS. Exits 1 if a calibration is missing or duplicated.
 
+#[path = "common/release_bin.rs"]
+mod release_bin;
 use accelcal::mqtt::message::{ParamsEnvelope, StatusMsg, PARAMS_SCHEMA};
 use accelcal::params_doc::ParamsDoc;
 use accelcal::timestamp::utc_ms;
 use clap::Parser;
 use rand::{Rng, SeedableRng};
+use release_bin::release_bin;
 use rumqttc::{AsyncClient, LastWill, MqttOptions, QoS};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -45,18 +48,7 @@ struct Args {
 }
 
 fn build(a: &Args) -> PathBuf {
-    if let Some(b) = &a.bin {
-        return b.clone();
-    }
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let st = Command::new(cargo)
-        .args(["build", "--release", "--bin", "accelcal"])
-        .current_dir(dir)
-        .status()
-        .expect("run cargo build");
-    assert!(st.success(), "cargo build --release failed");
-    dir.join("target/release/accelcal")
+    release_bin(a.bin.as_deref())
 }
 
 fn free_port() -> u16 {

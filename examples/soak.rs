@@ -20,6 +20,8 @@
 //! TIOCEXCL would otherwise lock its successor out), `reconnect_max_s = 0.1` and
 //! `client_queue = 64` (so the stalled client is dropped early).
 
+#[path = "common/release_bin.rs"]
+mod release_bin;
 use accelcal::params_doc::ParamsDoc;
 use accelcal::params_file::ParamsDocFile;
 use accelcal::simulate::encode::text_line;
@@ -27,6 +29,7 @@ use accelcal::simulate::script::ScriptSpec;
 use accelcal::simulate::sink::replace_symlink;
 use accelcal::simulate::{SimConfig, Simulator};
 use clap::Parser;
+use release_bin::release_bin;
 use serde_json::Value;
 use serialport::SerialPort;
 use std::io::{BufRead, BufReader, Read, Write};
@@ -594,20 +597,8 @@ struct Lifetime {
 
 fn main() {
     let a = Args::parse();
-    let bin = match &a.bin {
-        Some(b) => b.clone(),
-        None => {
-            let dir = Path::new(env!("CARGO_MANIFEST_DIR"));
-            let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-            let st = Command::new(cargo)
-                .args(["build", "--release", "--bin", "accelcal"])
-                .current_dir(dir)
-                .status()
-                .expect("run cargo build");
-            assert!(st.success(), "cargo build --release failed");
-            dir.join("target/release/accelcal")
-        }
-    };
+    let bin = release_bin(a.bin.as_deref());
+
     assert!(bin.exists(), "no daemon binary at {}", bin.display());
     // From here: the build is not part of the soak's wall time.
     let wall0 = Instant::now();

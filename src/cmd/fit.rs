@@ -508,26 +508,28 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
     if let Some(r) = core.refusal() {
         bail!("{name}: {r}");
     }
+    // `--report DIR`, for a fit or a refusal alike.
+    let report = |outcome: crate::report::FitOutcome<'_>, g_source: &str| {
+        let Some(dir) = &a.report else {
+            return Ok(());
+        };
+        let data = crate::report::ReportData {
+            outcome,
+            poses: core.poses(),
+            pose_cfg: &core.config().poses,
+            holds: timeline.holds(),
+            trace: &[],
+        };
+        let info = report_info(&name, &format_words, &a, g_source, &st);
+        write_report(dir, &a, &data, &spec, window, &info)
+    };
     let Some(fit_ev) = core.fit_event() else {
         let r = refusal_of(core, min_hold_s, assumed_rate(&spec, a.rate, core));
         eprintln!("accelcal: {name}: cannot calibrate: {}", r.reason);
-        if let Some(dir) = &a.report {
-            let data = crate::report::ReportData {
-                outcome: crate::report::FitOutcome::Refused { reason: &r.reason },
-                poses: core.poses(),
-                pose_cfg: &core.config().poses,
-                holds: timeline.holds(),
-                trace: &[],
-            };
-            write_report(
-                dir,
-                &a,
-                &data,
-                &spec,
-                window,
-                &report_info(&name, &format_words, &a, &gravity.describe(), &st),
-            )?;
-        }
+        report(
+            crate::report::FitOutcome::Refused { reason: &r.reason },
+            &gravity.describe(),
+        )?;
         if a.json {
             println!(
                 "{}",
@@ -548,23 +550,10 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         };
         std::fs::write(out, text).with_context(|| out.display().to_string())?;
     }
-    if let Some(dir) = &a.report {
-        let data = crate::report::ReportData {
-            outcome: crate::report::FitOutcome::Fitted { fit, event: fit_ev },
-            poses: core.poses(),
-            pose_cfg: &core.config().poses,
-            holds: timeline.holds(),
-            trace: &[],
-        };
-        write_report(
-            dir,
-            &a,
-            &data,
-            &spec,
-            window,
-            &report_info(&name, &format_words, &a, &doc.g_source, &st),
-        )?;
-    }
+    report(
+        crate::report::FitOutcome::Fitted { fit, event: fit_ev },
+        &doc.g_source,
+    )?;
     let mut export_failed = false;
     for spec in &a.exports {
         let (fmt, path) = match spec.split_once('=') {

@@ -595,23 +595,36 @@ impl Core {
         fit::direction_with(self.current_params())
     }
 
+    /// The event for what happened to `pose`, with its direction under the current parameters
+    /// (in words too) and the size of the set after it.
+    fn pose_event(
+        &self,
+        action: PoseAction,
+        pose: Pose,
+        index: Option<usize>,
+        angle_deg: Option<f64>,
+        reason: Option<String>,
+    ) -> Event {
+        let d = self.directions()(pose.mean);
+        Event::Pose(PoseEvent {
+            action,
+            t_s: pose.t_end_s,
+            index,
+            pose: Some(pose),
+            dir: Some(d),
+            dir_name: Some(describe_direction(d)),
+            angle_deg,
+            reason,
+            poses: self.set.len(),
+        })
+    }
+
     fn on_still(&mut self, e: StillEvent, out: &mut Vec<Event>) {
         match e {
             StillEvent::Still { t_s } => out.push(Event::Still { t_s }),
             StillEvent::Moving { t_s } => out.push(Event::Moving { t_s }),
             StillEvent::Captured { pose } => {
-                let d = self.directions()(pose.mean);
-                out.push(Event::Pose(PoseEvent {
-                    action: PoseAction::Captured,
-                    t_s: pose.t_end_s,
-                    index: None,
-                    pose: Some(pose),
-                    dir: Some(d),
-                    dir_name: Some(describe_direction(d)),
-                    angle_deg: None,
-                    reason: None,
-                    poses: self.set.len(),
-                }))
+                out.push(self.pose_event(PoseAction::Captured, pose, None, None, None))
             }
             StillEvent::Discarded { t_s, reason, kind } => {
                 self.discarded.add(kind);
@@ -708,18 +721,7 @@ impl Core {
                 }
             }
         } else {
-            let d = self.directions()(pose.mean);
-            out.push(Event::Pose(PoseEvent {
-                action: PoseAction::Held,
-                t_s: pose.t_end_s,
-                index: None,
-                pose: Some(pose),
-                dir: Some(d),
-                dir_name: Some(describe_direction(d)),
-                angle_deg: None,
-                reason: Some(reason),
-                poses: self.set.len(),
-            }));
+            out.push(self.pose_event(PoseAction::Held, pose, None, None, Some(reason)));
         }
     }
 
@@ -767,7 +769,6 @@ impl Core {
     fn accept_pose(&mut self, pose: Pose, out: &mut Vec<Event>) {
         let params = self.current_params().copied();
         let dir_fn = fit::direction_with(params.as_ref());
-        let d = dir_fn(pose.mean);
         let offer = self.set.offer(pose, &dir_fn);
         let (action, index, angle_deg, reason) = match offer {
             Offer::Added { index, evicted } => {
@@ -812,17 +813,7 @@ impl Core {
             }
             Offer::Rejected { reason } => (PoseAction::Discarded, None, None, Some(reason)),
         };
-        out.push(Event::Pose(PoseEvent {
-            action,
-            t_s: pose.t_end_s,
-            index,
-            pose: Some(pose),
-            dir: Some(d),
-            dir_name: Some(describe_direction(d)),
-            angle_deg,
-            reason,
-            poses: self.set.len(),
-        }));
+        out.push(self.pose_event(action, pose, index, angle_deg, reason));
         if action != PoseAction::Discarded {
             self.check_temperature(out);
             self.refit(out);

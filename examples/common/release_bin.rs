@@ -1,0 +1,21 @@
+//! The accelcal binary a load example drives: `--bin PATH` as given, else this checkout's
+//! release build, built first (the examples measure the binary as shipped, not a dev build).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// `bin`, or `target/release/accelcal` after `cargo build --release --bin accelcal`.
+pub fn release_bin(bin: Option<&Path>) -> PathBuf {
+    if let Some(b) = bin {
+        return b.to_path_buf();
+    }
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let st = Command::new(cargo)
+        .args(["build", "--release", "--bin", "accelcal"])
+        .current_dir(dir)
+        .status()
+        .expect("run cargo build");
+    assert!(st.success(), "cargo build --release failed");
+    dir.join("target/release/accelcal")
+}

@@ -18,7 +18,10 @@
 //! N times, each of the log's poses is replaced by a random stretch of its own samples (at
 //! least `min_hold_s` long, anywhere inside the pose: every one a segmentation the data does
 //! not rule out), and the set is fitted like the log. A figure that moves over that spread
-//! cannot rank one segmentation method above another.
+//! cannot rank one segmentation method above another. With `--trim-samples K` as well, each
+//! pose instead loses 0 to K samples at each end: how much a few samples at the hold edges move
+//! the figure. Re-cut poses are plain means (the detector's tilt correction is at most one
+//! standard error of a pose's magnitude, and is left out).
 
 use accelcal::cmd::fit::run_files;
 use accelcal::fit::{direction_with, fit};
@@ -46,6 +49,10 @@ struct Args {
     /// Re-cut trials: each pose replaced by a random stretch of its own samples (0: none).
     #[arg(long, default_value_t = 0)]
     recut: usize,
+    /// With `--recut`: instead of any stretch, move each pose's two ends inward by 0 to this
+    /// many samples each (the spread a few samples at the hold edges make).
+    #[arg(long, default_value_t = 0)]
+    trim_samples: usize,
 }
 
 /// The pose of `frames` (consecutive samples), as the detector would report it.
@@ -65,6 +72,42 @@ fn pose_of(frames: &[accelcal::frame::Frame]) -> Pose {
     p
 }
 
+/// `frames` without the `drop` single-sample spikes the core removed before its detector:
+/// the frames that stand furthest from both neighbours (in noise σ per axis, from the median
+/// absolute successive difference of the stretch).
+fn without_spikes(frames: &[accelcal::frame::Frame], drop: usize) -> Vec<accelcal::frame::Frame> {
+    if drop == 0 || frames.len() < 3 {
+        return frames.to_vec();
+    }
+    let sigma: [f64; 3] = std::array::from_fn(|i| {
+        let mut d: Vec<f64> = frames
+            .windows(2)
+            .map(|w| (w[1].raw[i] - w[0].raw[i]).abs())
+            .collect();
+        d.sort_by(f64::total_cmp);
+        (d[d.len() / 2] * 1.4826 / std::f64::consts::SQRT_2).max(1e-300)
+    });
+    let score = |j: usize| {
+        if j == 0 || j + 1 == frames.len() {
+            return 0.0;
+        }
+        (0..3)
+            .map(|i| {
+                let a = (frames[j].raw[i] - frames[j - 1].raw[i]).abs();
+                let b = (frames[j].raw[i] - frames[j + 1].raw[i]).abs();
+                a.min(b) / sigma[i]
+            })
+            .fold(0.0, f64::max)
+    };
+    let mut order: Vec<usize> = (0..frames.len()).collect();
+    order.sort_by(|&x, &y| score(y).total_cmp(&score(x)));
+    let gone: std::collections::HashSet<usize> = order.into_iter().take(drop).collect();
+    (0..frames.len())
+        .filter(|j| !gone.contains(j))
+        .map(|j| frames[j])
+        .collect()
+}
+
 /// The held-out RMS (% of g) of the log's poses re-cut `trials` times; prints the table.
 fn recut(
     log: &std::path::Path,
@@ -72,7 +115,7 @@ fn recut(
     poses: &[Pose],
     opts: &accelcal::fit::FitOptions,
     min_hold_s: f64,
-    trials: usize,
+    (trials, trim_samples): (usize, usize),
     rng: &mut ChaCha8Rng,
 ) -> anyhow::Result<()> {
     use rand::Rng;
@@ -81,12 +124,12 @@ fn recut(
     let mut frames = Vec::new();
     dec.feed(&bytes, &mut frames);
     dec.finish(&mut frames);
-    let spans: Vec<&[accelcal::frame::Frame]> = poses
+    let spans: Vec<Vec<accelcal::frame::Frame>> = poses
         .iter()
         .map(|p| {
             let a = frames.partition_point(|f| f.t_s < p.t_start_s);
             let b = frames.partition_point(|f| f.t_s <= p.t_end_s);
-            &frames[a..b]
+            without_spikes(&frames[a..b], (b - a).saturating_sub(p.n as usize))
         })
         .collect();
     for (p, s) in poses.iter().zip(&spans) {
@@ -104,6 +147,12 @@ fn recut(
         let set: Vec<Pose> = spans
             .iter()
             .map(|s| {
+                if trim_samples > 0 {
+                    let k = trim_samples.min(s.len().saturating_sub(2) / 2);
+                    let head = rng.random_range(0..=k);
+                    let tail = rng.random_range(0..=k);
+                    return pose_of(&s[head..s.len() - tail]);
+                }
                 let t0 = s[0].t_s;
                 let min_n = s
                     .partition_point(|f| f.t_s < t0 + min_hold_s)
@@ -220,7 +269,15 @@ fn main() -> anyhow::Result<()> {
         );
     }
     if a.recut > 0 {
-        recut(&a.log, &spec, &used, &opts, min_hold_s, a.recut, &mut rng)?;
+        recut(
+            &a.log,
+            &spec,
+            &used,
+            &opts,
+            min_hold_s,
+            (a.recut, a.trim_samples),
+            &mut rng,
+        )?;
     }
     Ok(())
 }

@@ -128,20 +128,6 @@ impl Run {
         kept.split_off(1)
     }
 
-    /// The largest distance of a pose mean from its hold's truth, over poses and axes, in
-    /// standard errors of the mean (σ² = var/n, its own).
-    fn worst_z(&self) -> f64 {
-        self.poses
-            .iter()
-            .filter_map(|p| {
-                let h = &self.holds[self.hold_of(p)?];
-                (0..3)
-                    .map(|i| (p.mean[i] - h.raw[i]).abs() / (p.var[i] / p.n as f64).sqrt())
-                    .reduce(f64::max)
-            })
-            .fold(0.0, f64::max)
-    }
-
     /// Poses whose mean is within 3σ (σ² = var/n, its own) of the truth on every axis.
     fn unbiased(&self) -> (usize, usize) {
         let ok = self
@@ -236,83 +222,112 @@ fn a_knock_ends_the_hold_and_no_pose_spans_it() {
 }
 
 /// Holds that arrive tilted by 1.1° (the MPU-6050 recording's creep) and ease back to rest
-/// with a time constant of 0.2–0.6 s, each long enough to settle (8 time constants plus 2 s).
-/// Every hold is kept, and the pose means sit at the resting orientation: within 3σ (their
-/// own n and var) of it for ≥ 90 % of poses (pure noise gives 99 %: what remains is a tail of
-/// the settling smaller than the creep tests can tell from noise), none beyond 6σ. Without the
-/// change-point scan 65 % were within 3σ and the worst 6.9σ off.
-/// Holds that creep throughout (0.3°/s) have no resting orientation: each is discarded as
-/// `creeping` and none becomes a pose.
+/// with a time constant of 0.2–0.6 s, and holds that turn throughout at 0.3–1.7 °/s. The fit
+/// uses only `|a|`, so a pose must be right in magnitude, not in direction: every hold that
+/// turns slowly is kept whole, and the magnitude of each pose mean (through the simulator's
+/// true calibration) is within 3σ of g (σ from its own n and var) for ≥ 97 % of poses, none
+/// beyond 5σ. At 3.4 °/s the window mostly sees motion and few poses are made. The old rule
+/// (cut to a run with no trend in any axis) kept about 1 s of each creeping hold, or none.
 #[test]
-fn settling_holds_give_their_resting_pose_and_creeping_holds_are_discarded() {
-    let (mut ok, mut all, mut captured, mut holds) = (0, 0, 0, 0);
+fn settling_and_creeping_holds_give_poses_right_in_magnitude() {
+    let (mut ok, mut all) = (0, 0);
     let mut worst: f64 = 0.0;
-    for (i, rate) in [50.0, 100.0, 200.0, 400.0, 1000.0].into_iter().enumerate() {
-        for (j, tau_s) in [0.2, 0.4, 0.6].into_iter().enumerate() {
-            let seed = 40 + 3 * i as u64 + j as u64;
-            let cfg = SimConfig {
-                faults: FaultConfig {
-                    settle: Some(Settle {
-                        tilt_rad: 0.02,
-                        tau_s,
-                        creep_rad_per_s: 0.0,
-                    }),
-                    ..FaultConfig::default()
-                },
-                ..sim(seed, rate, listed(seed, 16, |_| 2.0 + 8.0 * tau_s))
-            };
-            let r = detect(cfg);
-            let kept = r.kept_s(rate);
-            captured += kept.iter().filter(|&&k| k > 0.0).count();
-            holds += kept.len();
-            let (o, a) = r.unbiased();
-            ok += o;
-            all += a;
-            worst = worst.max(r.worst_z());
+    let mut creeping = 0;
+    let mut judge = |r: &Run, truth: &Params, g: f64| {
+        for p in &r.poses {
+            let z = magnitude_z(p, truth, g);
+            worst = worst.max(z);
+            ok += usize::from(z <= 3.0);
+            all += 1;
         }
-
-        let seed = 60 + i as u64;
-        let cfg = SimConfig {
-            faults: FaultConfig {
-                settle: Some(Settle {
-                    tilt_rad: 0.0,
-                    tau_s: 1.0,
-                    creep_rad_per_s: 0.005,
-                }),
-                ..FaultConfig::default()
-            },
-            ..sim(seed, rate, listed(seed, 12, |_| 3.0))
-        };
-        let r = detect(cfg);
-        let kept = r.kept_s(rate);
-        let creeping = r
+        creeping += r
             .discarded
             .iter()
             .filter(|(_, k)| *k == DiscardKind::Creeping)
             .count();
-        assert!(
-            kept.iter().all(|&k| k == 0.0),
-            "{rate} Hz: creeping holds became poses: {kept:?}"
-        );
-        assert!(
-            creeping >= kept.len(),
-            "{rate} Hz: {creeping} of {} creeping holds discarded as creeping ({:?})",
-            kept.len(),
-            r.discarded
-        );
+    };
+    for (i, rate) in [50.0, 100.0, 200.0, 400.0, 1000.0].into_iter().enumerate() {
+        for (j, tau_s) in [0.2, 0.4, 0.6].into_iter().enumerate() {
+            let seed = 40 + 3 * i as u64 + j as u64;
+            let cfg = settling(seed, rate, 0.02, tau_s, 0.0, 2.0 + 8.0 * tau_s);
+            let (r, truth, g) = detect_with_truth(cfg);
+            let kept = r.kept_s(rate);
+            assert!(
+                kept.iter().all(|&k| k > 0.0),
+                "{rate} Hz, τ {tau_s} s: settling holds not kept: {kept:?} ({:?})",
+                r.discarded
+            );
+            judge(&r, &truth, g);
+        }
+        for (j, (creep, hold_s)) in [(0.005, 3.0), (0.03, 6.0), (0.06, 8.0)]
+            .into_iter()
+            .enumerate()
+        {
+            let seed = 60 + 2 * i as u64 + j as u64;
+            let (r, truth, g) = detect_with_truth(settling(seed, rate, 0.0, 1.0, creep, hold_s));
+            if creep < 0.01 {
+                let kept = r.kept_s(rate);
+                assert!(
+                    kept.iter().all(|&k| k >= 2.0),
+                    "{rate} Hz: holds creeping at {creep} rad/s not kept whole: {kept:?} ({:?})",
+                    r.discarded
+                );
+            }
+            judge(&r, &truth, g);
+        }
     }
     eprintln!(
-        "settling holds: {captured} of {holds} kept; {ok} of {all} poses within 3σ of the resting truth, worst {worst:.1}σ"
+        "settling and creeping holds: {ok} of {all} pose magnitudes within 3σ of g, worst {worst:.1}σ; {creeping} holds discarded as creeping"
     );
-    assert_eq!(captured, holds, "{captured} of {holds} settling holds kept");
+    assert!(all >= 200, "only {all} poses");
     assert!(
-        ok * 100 >= 90 * all,
-        "{ok} of {all} poses of settling holds within 3σ of the resting truth"
+        ok * 100 >= 97 * all,
+        "{ok} of {all} pose magnitudes within 3σ of g"
     );
-    assert!(
-        worst <= 6.0,
-        "a pose of a settling hold {worst:.1}σ off its resting truth"
-    );
+    assert!(worst <= 5.0, "a pose magnitude {worst:.1}σ off g");
+}
+
+/// A simulated session in raw counts whose holds (all but the first) arrive tilted by
+/// `tilt_rad`, ease back with `tau_s`, and turn at `creep_rad_per_s` throughout.
+fn settling(
+    seed: u64,
+    rate_hz: f64,
+    tilt_rad: f64,
+    tau_s: f64,
+    creep_rad_per_s: f64,
+    hold_s: f64,
+) -> SimConfig {
+    SimConfig {
+        faults: FaultConfig {
+            settle: Some(Settle {
+                tilt_rad,
+                tau_s,
+                creep_rad_per_s,
+            }),
+            ..FaultConfig::default()
+        },
+        ..sim(seed, rate_hz, listed(seed, 16, |_| hold_s))
+    }
+}
+
+fn detect_with_truth(cfg: SimConfig) -> (Run, Params, f64) {
+    let truth = *Simulator::new(cfg.clone()).unwrap().truth();
+    (detect(cfg), truth.params, truth.g)
+}
+
+/// `| |a| − g |` of a pose mean through the true calibration, in standard errors of that
+/// magnitude (its own var/n carried through the calibration).
+fn magnitude_z(p: &Pose, truth: &Params, g: f64) -> f64 {
+    let a = truth.apply(p.mean).unwrap();
+    let m = truth.matrix().unwrap();
+    let norm = a.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let var: f64 = (0..3)
+        .map(|j| {
+            let d: f64 = (0..3).map(|i| a[i] / norm * m[(i, j)]).sum();
+            d * d * p.var[j] / p.n as f64
+        })
+        .sum();
+    (norm - g).abs() / var.sqrt()
 }
 
 /// The bytes of a clean simulated session (text, t,x,y,z in m/s²).

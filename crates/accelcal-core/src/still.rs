@@ -32,8 +32,9 @@
 //! 4. **Hold.** Once the pose spans `min_hold_s` of samples, [`StillEvent::Captured`] reports a
 //!    provisional pose; the pose keeps improving until motion resumes (or
 //!    [`StillDetector::finish`]), when it is validated — the whole-hold variance against the
-//!    threshold, and creep tests (trend, scatter, a change-point scan) that keep only the
-//!    settled part of a settling or creeping hold — and
+//!    threshold, and the tilt inside it (a device easing to rest, creeping or slipping turns a
+//!    little): the mean's magnitude is corrected for it, and a hold that turns further than its
+//!    noise allows keeps only a part that does not (see [`StillDetector::settled`]) — and
 //!    reported as [`StillEvent::Final`] or [`StillEvent::Discarded`] (with a [`DiscardKind`]).
 //!
 //! A knock during a hold makes the window busy at once: the hold ends just before the knock
@@ -98,11 +99,11 @@ pub const MAX_ABS_READING: f64 = 1e12;
 /// A reading more than this times the largest seen so far is not an acceleration (a sensor's
 /// full scale is at most some tens of g, and a stream at rest reads about 1 g).
 pub const ABSURD_FACTOR: f64 = 1e3;
-/// Creep: a run of block means whose linear trend, whose scatter about that trend (a step, a
-/// wander), or whose first blocks against the rest (a device easing to rest) are more than
-/// this many standard errors out is not settled; a hold keeps its longest settled run.
-pub const CREEP_Z: f64 = 4.0;
-/// Block summaries kept per pose for the creep test (pairs are merged beyond this).
+/// A tilt inside a hold is corrected for as long as the shortfall of the mean's magnitude it
+/// causes is at most this many of the magnitude's standard errors (see [`Tilt::acceptable`]);
+/// beyond, a hold keeps its longest run that stays within it.
+pub const TILT_SEM: f64 = 1.0;
+/// Block summaries kept per pose for the tilt measurement (pairs are merged beyond this).
 const CREEP_BLOCKS: usize = 64;
 
 /// Settings of the stillness detector. All durations in seconds of stream time.
@@ -203,9 +204,11 @@ pub enum DiscardKind {
     NotFinite,
     /// Still before any noise floor was learned (the first seconds of a stream).
     NoNoiseFloor,
-    /// Its variance over the whole hold exceeds the threshold (vibration, a slow drift).
+    /// Its variance over the whole hold, once its slow tilt is taken out, exceeds the
+    /// threshold (vibration).
     Noisy,
-    /// A trend inside the hold that did not settle into `min_hold_s` of samples.
+    /// It turned so far inside the hold that no part of `min_hold_s` keeps its orientation
+    /// within what its noise allows (see [`TILT_SEM`]).
     Creeping,
 }
 
@@ -291,10 +294,10 @@ impl DiscardCounts {
                         format!("{were} before the sensor's noise was learned")
                     }
                     DiscardKind::Noisy => {
-                        format!("{were} too noisy over the whole hold (vibration or drift)")
+                        format!("{were} too noisy over the whole hold (vibration)")
                     }
                     DiscardKind::Creeping => {
-                        format!("kept creeping (no settled part of {min_hold_s:.1} s)")
+                        format!("kept turning (no steady part of {min_hold_s:.1} s)")
                     }
                 };
                 (n, format!("{n} {holds} {what}"))
@@ -383,7 +386,7 @@ struct Sample {
     temp_c: f64,
 }
 
-/// A run of consecutive pose samples, for the creep test.
+/// A run of consecutive pose samples, for measuring the turn inside a hold.
 #[derive(Debug, Clone, Copy, Default)]
 struct Block {
     t_first_s: f64,
@@ -452,8 +455,8 @@ impl Block {
     }
 }
 
-/// Running sums of one pose, centred on its first sample, with block summaries for the creep
-/// test (bounded: adjacent blocks merge pairwise when there are too many).
+/// Running sums of one pose, centred on its first sample, with block summaries for the tilt
+/// measurement (bounded: adjacent blocks merge pairwise when there are too many).
 #[derive(Debug, Clone, Default)]
 struct PoseAcc {
     centre: [f64; 3],
@@ -1313,8 +1316,8 @@ impl StillDetector {
 
     /// A finished hold becomes a pose if it is long enough, consistent with the threshold
     /// known *now* (its variance over the whole hold at most `k ×` its own noise level, which
-    /// also sees a drift the window cannot), and has no trend: a creeping hold keeps only its
-    /// settled end (see [`StillDetector::settled`]).
+    /// also sees vibration the window cannot), with its tilt corrected for (a hold that turns
+    /// too far keeps only a steady part, see [`StillDetector::settled`]).
     fn validate(&self, acc: &PoseAcc) -> Result<Pose, (DiscardKind, String)> {
         let pose = acc.pose();
         if self.too_short(&pose) {
@@ -1346,7 +1349,7 @@ impl StillDetector {
                 return Err((
                     DiscardKind::Noisy,
                     format!(
-                        "axis {} variance {:.3e} over the hold exceeds the threshold {:.3e} (drift or vibration)",
+                        "axis {} variance {:.3e} over the hold exceeds the threshold {:.3e} (vibration)",
                         ["x", "y", "z"][i],
                         pose.var[i],
                         thr[i]
@@ -1371,43 +1374,41 @@ impl StillDetector {
         }))
     }
 
-    /// The settled part of a hold: the longest run of consecutive blocks (the latest among
-    /// equals) whose block means show no linear trend ([`trend_z`]), no wander or step about
-    /// that line ([`scatter_z`]) and no head that sits off the rest ([`change_z`]) beyond
-    /// [`CREEP_Z`]. A device that eases to rest, creeps throughout, or steps in the middle
-    /// keeps the part that held still; a hold with no such part of `min_hold_s` is discarded.
-    /// The change scan is what catches a device easing to rest: its head moves each block by
-    /// less than a block's noise and bends away from any straight line, so the other two
-    /// tests pass a pose whose mean is many standard errors off the resting reading.
+    /// The part of a hold the fit can use: the longest run of consecutive blocks (the latest
+    /// among equals) whose tilt costs the pose's magnitude at most [`TILT_SEM`] of its own
+    /// standard error ([`Tilt::acceptable`]), with the mean corrected for that tilt. A device
+    /// that eases to rest, creeps, or slips a little inside a hold changes its orientation,
+    /// which the `|a| = g` fit does not care about; what it does care about is that the mean
+    /// of readings spread over an arc sits inside the sensor's ellipsoid, by half their spread
+    /// (`|x̄|² = mean |x|² − tr Cov`). That shortfall is measured from the scatter of the block
+    /// means beyond their noise and put back along the mean; a hold that tilts so far that the
+    /// correction would exceed the noise keeps only a part that does not, or is discarded.
     fn settled(&self, acc: &PoseAcc) -> Result<Pose, String> {
-        let lv = PoseAcc::diff_level(&acc.total);
         let blocks = &acc.blocks;
         let nb = blocks.len();
         let mut best: Option<Pose> = None;
         for first in 0..nb {
             for last in (first..nb).rev() {
-                let rest = &blocks[first..=last];
-                let n: u64 = rest.iter().map(|b| b.n).sum();
+                let run = &blocks[first..=last];
+                let n: u64 = run.iter().map(|b| b.n).sum();
                 if best.as_ref().is_some_and(|p| n < p.n) {
                     break;
                 }
-                let total = rest.iter().fold(Block::default(), |a, b| a.merged(b));
+                let total = run.iter().fold(Block::default(), |a, b| a.merged(b));
                 let pose = acc.pose_of(&total);
                 if self.too_short(&pose) {
                     break;
                 }
-                let trend_ok = trend_z(rest, &lv).is_none_or(|z| z <= CREEP_Z);
-                let scatter_ok = scatter_z(rest).is_none_or(|z| z <= CREEP_Z);
-                let change_ok = change_z(rest, &lv).is_none_or(|z| z <= CREEP_Z);
-                if trend_ok && scatter_ok && change_ok {
-                    best = Some(pose);
+                let tilt = Tilt::of(run, &pose);
+                if tilt.acceptable() {
+                    best = Some(tilt.corrected(pose));
                     break;
                 }
             }
         }
         best.ok_or_else(|| {
             format!(
-                "creeping: no part of the {:.3} s hold of at least {:.3} s is free of a trend or step",
+                "tilting: no part of the {:.3} s hold of at least {:.3} s keeps its orientation within the noise",
                 acc.held_s(),
                 self.cfg.min_hold_s
             )
@@ -1432,132 +1433,86 @@ impl StillDetector {
     }
 }
 
-/// The largest, over axes, significance of a linear trend in a run of blocks: the fitted
-/// slope of the block means against time over its standard error. The standard error is the
-/// larger of the white-noise one (the hold's own noise level per sample) and the one from the
-/// scatter of the block means about the line, so noise that is correlated over a block (a
-/// low-pass filtered sensor, 1/f noise) does not pass for a trend. `None` with fewer than
-/// three blocks.
-fn trend_z(blocks: &[Block], lv: &[f64; 3]) -> Option<f64> {
-    if blocks.len() < 3 {
-        return None;
-    }
-    let mid = |b: &Block| 0.5 * (b.t_first_s + b.t_last_s);
-    let w = |b: &Block| b.n as f64;
-    let n: f64 = blocks.iter().map(w).sum();
-    let tm = blocks.iter().map(|b| w(b) * mid(b)).sum::<f64>() / n;
-    let stt: f64 = blocks.iter().map(|b| w(b) * (mid(b) - tm).powi(2)).sum();
-    if !(stt > 0.0) {
-        return None;
-    }
-    let dof = (blocks.len() - 2) as f64;
-    let mut worst: f64 = 0.0;
-    for i in 0..3 {
-        let bm = |b: &Block| b.s1[i] / b.n.max(1) as f64;
-        let mean_i = blocks.iter().map(|b| b.s1[i]).sum::<f64>() / n;
-        let sty: f64 = blocks
-            .iter()
-            .map(|b| w(b) * (mid(b) - tm) * (bm(b) - mean_i))
-            .sum();
-        let slope = sty / stt;
-        // Weighted residual variance of the block means, per sample (weights n_b).
-        let resid: f64 = blocks
-            .iter()
-            .map(|b| w(b) * (bm(b) - mean_i - slope * (mid(b) - tm)).powi(2))
-            .sum::<f64>()
-            / dof;
-        let var_per_sample = lv[i].max(resid).max(1e-300);
-        let z = slope.abs() / (var_per_sample / stt).sqrt();
-        worst = worst.max(z);
-    }
-    Some(worst)
+/// How a run of blocks moved inside a hold: the variance of its slow part (the scatter of the
+/// block means beyond what the noise inside the blocks explains), and what that does to the
+/// magnitude of its mean.
+#[derive(Debug, Clone, Copy)]
+struct Tilt {
+    /// Per axis, the variance of the block means about the run's mean beyond their noise
+    /// (raw units², per sample): the spread of the orientation over the run.
+    slow_var: [f64; 3],
+    /// How far the run's mean sits inside the ellipsoid its readings lie on (raw units):
+    /// `Σ slow_var / 2|x̄|`.
+    shortfall: f64,
+    /// Standard error of the mean's magnitude from the noise inside the blocks (raw units).
+    magnitude_sem: f64,
 }
-/// The largest, over axes and split points, difference between the mean of a run's first
-/// blocks and the mean of the rest, in standard errors: a change-point scan. A device easing
-/// to rest moves each block by less than a block's noise, so no single block and no straight
-/// line stands out, while the head of the run as a whole sits off the rest by many standard
-/// errors of the mean; this is the bias the pose mean would carry. The per-sample variance is
-/// the larger of the hold's own noise level and the pooled variance inside the run's blocks
-/// (which a slow creep does not inflate). `None` with fewer than two blocks.
-fn change_z(blocks: &[Block], lv: &[f64; 3]) -> Option<f64> {
-    if blocks.len() < 2 {
-        return None;
-    }
-    let n: f64 = blocks.iter().map(|b| b.n as f64).sum();
-    let within_dof: f64 = blocks.iter().map(|b| b.n as f64 - 1.0).sum();
-    let mut worst: f64 = 0.0;
-    for i in 0..3 {
-        let total: f64 = blocks.iter().map(|b| b.s1[i]).sum();
-        let within = if within_dof > 0.0 {
-            blocks
+
+impl Tilt {
+    fn of(run: &[Block], pose: &Pose) -> Tilt {
+        let n: f64 = run.iter().map(|b| b.n as f64).sum();
+        let within_dof: f64 = run.iter().map(|b| b.n as f64 - 1.0).sum();
+        let norm = pose.mean.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let mut slow_var = [0.0; 3];
+        let mut sem2 = 0.0;
+        for i in 0..3 {
+            let mean_i = run.iter().map(|b| b.s1[i]).sum::<f64>() / n;
+            let within = if within_dof > 0.0 {
+                run.iter()
+                    .map(|b| (b.s2[i] - b.s1[i] * b.s1[i] / (b.n as f64).max(1.0)).max(0.0))
+                    .sum::<f64>()
+                    / within_dof
+            } else {
+                pose.var[i]
+            };
+            // Σ n_b (m_b − m)² has expectation (blocks − 1) × the noise variance.
+            let between: f64 = run
                 .iter()
-                .map(|b| (b.s2[i] - b.s1[i] * b.s1[i] / (b.n as f64).max(1.0)).max(0.0))
-                .sum::<f64>()
-                / within_dof
+                .map(|b| {
+                    let d = b.s1[i] / (b.n as f64).max(1.0) - mean_i;
+                    b.n as f64 * d * d
+                })
+                .sum();
+            slow_var[i] = ((between - (run.len() as f64 - 1.0) * within) / n).max(0.0);
+            let u = if norm > 0.0 { pose.mean[i] / norm } else { 0.0 };
+            sem2 += u * u * within / n;
+        }
+        let shortfall = if norm > 0.0 {
+            slow_var.iter().sum::<f64>() / (2.0 * norm)
         } else {
             0.0
         };
-        let var = lv[i].max(within).max(1e-300);
-        let (mut nh, mut sh) = (0.0, 0.0);
-        for b in &blocks[..blocks.len() - 1] {
-            nh += b.n as f64;
-            sh += b.s1[i];
-            let nt = n - nh;
-            if nh < 1.0 || nt < 1.0 {
-                continue;
-            }
-            let d = sh / nh - (total - sh) / nt;
-            let z = d.abs() / (var * (1.0 / nh + 1.0 / nt)).sqrt();
-            worst = worst.max(z);
+        Tilt {
+            slow_var,
+            shortfall,
+            magnitude_sem: sem2.sqrt(),
         }
     }
-    Some(worst)
+
+    /// The correction is exact for a sensor whose ellipsoid is a sphere about zero; a real
+    /// one's offsets and scale errors (up to a few tenths of g and percent) make it wrong by
+    /// that fraction, so it is trusted only while it stays within [`TILT_SEM`] standard errors.
+    fn acceptable(&self) -> bool {
+        self.shortfall.is_finite() && self.shortfall <= TILT_SEM * self.magnitude_sem
+    }
+
+    /// `pose` with its mean moved out along itself by the shortfall and the slow part taken out
+    /// of its variance (what is left is the noise its weight should reflect).
+    fn corrected(&self, mut pose: Pose) -> Pose {
+        let norm = pose.mean.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if norm > 0.0 && self.shortfall > 0.0 {
+            let f = 1.0 + self.shortfall / norm;
+            for v in &mut pose.mean {
+                *v *= f;
+            }
+        }
+        for i in 0..3 {
+            pose.var[i] = (pose.var[i] - self.slow_var[i]).max(0.0);
+        }
+        pose
+    }
 }
 
-/// The largest, over axes, excess scatter of the block means about their fitted line, in
-/// normal-equivalent standard deviations of its χ². Each block mean is judged
-/// against the standard error from the pooled variance *inside* the blocks, which a slow
-/// creep or a step between blocks does not inflate; χ² is mapped to a normal z by the
-/// Wilson–Hilferty transform, so few blocks do not raise false alarms. `None` with fewer than four blocks.
-fn scatter_z(blocks: &[Block]) -> Option<f64> {
-    if blocks.len() < 4 {
-        return None;
-    }
-    let mid = |b: &Block| 0.5 * (b.t_first_s + b.t_last_s);
-    let w = |b: &Block| b.n as f64;
-    let n: f64 = blocks.iter().map(w).sum();
-    let tm = blocks.iter().map(|b| w(b) * mid(b)).sum::<f64>() / n;
-    let stt: f64 = blocks.iter().map(|b| w(b) * (mid(b) - tm).powi(2)).sum();
-    let within_dof: f64 = blocks.iter().map(|b| w(b) - 1.0).sum();
-    if !(stt > 0.0) || !(within_dof > 0.0) {
-        return None;
-    }
-    let dof = (blocks.len() - 2) as f64;
-    let mut worst = f64::NEG_INFINITY;
-    for i in 0..3 {
-        let bm = |b: &Block| b.s1[i] / b.n.max(1) as f64;
-        let within: f64 = blocks
-            .iter()
-            .map(|b| (b.s2[i] - b.s1[i] * b.s1[i] / w(b).max(1.0)).max(0.0))
-            .sum::<f64>()
-            / within_dof;
-        let mean_i = blocks.iter().map(|b| b.s1[i]).sum::<f64>() / n;
-        let sty: f64 = blocks
-            .iter()
-            .map(|b| w(b) * (mid(b) - tm) * (bm(b) - mean_i))
-            .sum();
-        let slope = sty / stt;
-        let chi2: f64 = blocks
-            .iter()
-            .map(|b| w(b) * (bm(b) - mean_i - slope * (mid(b) - tm)).powi(2))
-            .sum::<f64>()
-            / within.max(1e-300);
-        // Wilson–Hilferty: the cube root of χ²/dof is close to normal even at a few dof.
-        let v = 2.0 / (9.0 * dof);
-        worst = worst.max(((chi2 / dof).cbrt() - (1.0 - v)) / v.sqrt());
-    }
-    Some(worst)
-}
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1747,6 +1702,37 @@ mod tests {
             segs.push(Seg::Hold { dur_s: 3.0 });
         }
         (segs, 7)
+    }
+
+    /// Readings on an arc of a sphere (a device turning at a steady rate inside a hold): the
+    /// mean sits inside by `R(1 − sinc(Δ/2))`, and the tilt correction puts it back on the
+    /// sphere to within a few percent of that shortfall.
+    #[test]
+    fn still_tilt_correction_puts_an_arc_mean_back_on_the_sphere() {
+        let (r, span_rad, rate_hz, hold_s) = (16384.0, 0.05, 100.0, 4.0);
+        let mut acc = PoseAcc::new(0.25);
+        let n = (hold_s * rate_hz) as usize;
+        for k in 0..n {
+            let a = span_rad * (k as f64 / (n - 1) as f64 - 0.5);
+            acc.add(&Sample {
+                t_s: k as f64 / rate_hz,
+                raw: [r * a.sin(), 0.0, r * a.cos()],
+                temp_c: f64::NAN,
+            });
+        }
+        let pose = acc.pose();
+        let norm = |m: &[f64; 3]| m.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let shortfall = r - norm(&pose.mean);
+        let expected = r * (1.0 - (span_rad / 2.0).sin() / (span_rad / 2.0));
+        assert!(
+            (shortfall - expected).abs() < 0.01 * expected,
+            "{shortfall} vs {expected}"
+        );
+        let tilt = Tilt::of(&acc.blocks, &pose);
+        let fixed = tilt.corrected(pose);
+        let left = r - norm(&fixed.mean);
+        assert!(left.abs() < 0.05 * expected, "{left} of {expected} left");
+        assert!(fixed.var.iter().all(|v| *v < pose.var[0] * 0.05));
     }
 
     #[test]

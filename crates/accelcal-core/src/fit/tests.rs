@@ -735,6 +735,36 @@ fn sigma_is_honest_in_every_pose_count_band() {
     }
 }
 
+/// A misfit below the pose noise (0.0005 m/s², about 0.6× it) keeps both targets in every
+/// band, as pure noise does: RMS of error/σ within 0.8–1.25 at 10–12, 13–17 and 18–40 poses,
+/// and at most 1 % of the fits with an error beyond 4 σ (1000 fits; the README's table, on
+/// another seed: 0.925 / 0.999 / 0.993 and 0.3–0.6 %).
+#[test]
+fn sigma_is_honest_in_every_band_with_a_misfit_below_the_noise() {
+    let misfit = 0.0005;
+    let bands = sigma_honesty(520, 1000, misfit);
+    for b in &bands {
+        let r = rms_z(b);
+        eprintln!(
+            "misfit {misfit}: {}–{} poses: {} fits, RMS error/σ {r:.3}, {} beyond 4 σ",
+            b.lo, b.hi, b.fits, b.beyond4
+        );
+        assert!(
+            (0.8..=1.25).contains(&r),
+            "misfit {misfit}: {}–{} poses: RMS error/σ {r:.3} over {} fits",
+            b.lo,
+            b.hi,
+            b.fits
+        );
+    }
+    let fits: usize = bands.iter().map(|b| b.fits).sum();
+    let beyond: usize = bands.iter().map(|b| b.beyond4).sum();
+    assert!(
+        beyond * 100 <= fits,
+        "misfit {misfit}: {beyond} of {fits} fits have an error beyond 4 σ"
+    );
+}
+
 /// With a misfit 2.5× and 6× the pose noise, σ stays honest from 13 poses on: RMS of error/σ
 /// within 0.8–1.25 in the bands 13–17 and 18–40 (1000 fits each misfit), and at 18–40 at most
 /// 2.5 % of the fits have an error beyond 4 σ (the README's table: 1.1–1.5 % over 2300 fits;
@@ -776,6 +806,8 @@ fn print_sigma_honesty_table() {
     println!("|---|---|---|---|---|");
     for (seed, misfit) in [
         (500, 0.0),
+        (507, 0.0005),
+        (508, 0.001),
         (501, 0.002),
         (505, 0.003),
         (502, 0.005),
@@ -806,6 +838,8 @@ fn print_sigma_honesty_at_few_poses() {
     println!("|---|---|---|---|---|");
     for (seed, misfit) in [
         (510, 0.0),
+        (517, 0.0005),
+        (518, 0.001),
         (511, 0.002),
         (513, 0.003),
         (512, 0.005),

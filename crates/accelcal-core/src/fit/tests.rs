@@ -1181,3 +1181,55 @@ fn print_t_law_tail() {
         println!("| {nu} | {} |", row.join(" | "));
     }
 }
+
+/// Where the tail of error/σ comes from with a misfit (README "Why the tails stay"): per
+/// pose-count band, the fits with some |error/σ| > 4 and how many of them, against all fits,
+/// had a reduced χ² at or below one (the model error estimated as zero: the pose set took the
+/// misfit into its parameters and left its residuals as small as noise). 2000 fits per row:
+/// `cargo test --release -p accelcal-core --lib print_sigma_tail_fits -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn print_sigma_tail_fits() {
+    let g = 9.80665;
+    let opts = FitOptions {
+        g,
+        outlier_sigma: f64::INFINITY,
+        ..Default::default()
+    };
+    println!(
+        "| misfit (m/s²) | poses | fits beyond 4 σ | of them with τ = 0 | all fits with τ = 0 |"
+    );
+    println!("|---|---|---|---|---|");
+    for misfit in [0.001, 0.002, 0.005] {
+        for (lo, hi) in [(13usize, 17usize), (18, 40)] {
+            let (mut fits, mut tries) = (0usize, 0u64);
+            let (mut tail, mut tail_zero, mut zero) = (0usize, 0usize, 0usize);
+            while fits < 2000 {
+                tries += 1;
+                let rng = &mut ChaCha8Rng::seed_from_u64(9_000_000 + tries);
+                let count = lo + fits % (hi - lo + 1);
+                let truth = random_truth(rng, fits % 2 == 1);
+                let noise = 0.01 * truth.scale[0];
+                let ps = misfit_poses(&truth, g, count, noise, misfit, rng);
+                let Ok(f) = fit(&ps, &opts, None) else {
+                    continue;
+                };
+                fits += 1;
+                let z = z_of(&truth, &f);
+                let none = f.model_error == 0.0;
+                zero += usize::from(none);
+                if z.iter().any(|v| v.abs() > 4.0) {
+                    tail += 1;
+                    tail_zero += usize::from(none);
+                }
+            }
+            let pct = |a: usize, b: usize| 100.0 * a as f64 / b.max(1) as f64;
+            println!(
+                "| {misfit} | {lo}–{hi} | {:.1} % | {:.0} % | {:.1} % |",
+                pct(tail, fits),
+                pct(tail_zero, tail),
+                pct(zero, fits)
+            );
+        }
+    }
+}

@@ -104,7 +104,7 @@ pub const ABSURD_FACTOR: f64 = 1e3;
 /// beyond, a hold keeps its longest run that stays within it.
 pub const TILT_SEM: f64 = 1.0;
 /// Block summaries kept per pose for the tilt measurement (pairs are merged beyond this).
-const CREEP_BLOCKS: usize = 64;
+const TILT_BLOCKS: usize = 64;
 
 /// Settings of the stillness detector. All durations in seconds of stream time.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -469,7 +469,7 @@ impl PoseAcc {
     fn new(block_s: f64) -> Self {
         PoseAcc {
             block_s,
-            blocks: Vec::with_capacity(CREEP_BLOCKS + 1),
+            blocks: Vec::with_capacity(TILT_BLOCKS + 1),
             ..PoseAcc::default()
         }
     }
@@ -490,7 +490,7 @@ impl PoseAcc {
             Some(b) => s.t_s - b.t_first_s >= self.block_s,
         };
         if new_block {
-            if self.blocks.len() >= CREEP_BLOCKS {
+            if self.blocks.len() >= TILT_BLOCKS {
                 // Merge pairs and double the block length: the memory stays bounded.
                 let merged: Vec<Block> = self
                     .blocks

@@ -20,8 +20,9 @@
 //! not rule out), and the set is fitted like the log. A figure that moves over that spread
 //! cannot rank one segmentation method above another. With `--trim-samples K` as well, each
 //! pose instead loses 0 to K samples at each end: how much a few samples at the hold edges move
-//! the figure. Re-cut poses are plain means (the detector's tilt correction is at most one
-//! standard error of a pose's magnitude, and is left out).
+//! the figure. Re-cut poses are plain means: the turn the detector measures inside a hold,
+//! which the fit puts back, is left out (on the MPU-6050 recording it moves a pose's magnitude
+//! by at most 4e-5 of g).
 
 use accelcal::cmd::fit::run_files;
 use accelcal::fit::{direction_with, fit};

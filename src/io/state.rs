@@ -54,6 +54,12 @@ pub fn pose_problem(p: &Pose) -> Option<String> {
     if !p.var.iter().all(|v| v.is_finite() && *v >= 0.0) {
         return Some(format!("variance {:?} is negative or not finite", p.var));
     }
+    if !p.tilt_cov.iter().all(|v| v.is_finite()) || p.tilt_cov[..3].iter().any(|v| *v < 0.0) {
+        return Some(format!(
+            "turn covariance {:?} is not finite or has a negative variance",
+            p.tilt_cov
+        ));
+    }
     if p.n == 0 {
         return Some("n = 0 samples".into());
     }

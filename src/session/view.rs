@@ -723,6 +723,7 @@ mod tests {
                     t_start_s: 0.0,
                     t_end_s: 1.0,
                     temp_c: None,
+                    tilt_cov: [0.0; 6],
                 }
             })
             .collect();

@@ -63,7 +63,7 @@ pub fn before(poses: &[Pose], g: f64) -> Vec<f64> {
 /// geometry.
 pub fn after(p: &Params, poses: &[Pose], g: f64) -> Vec<f64> {
     match p.calibration() {
-        Ok(c) => poses.iter().map(|q| c.magnitude(q.mean) - g).collect(),
+        Ok(c) => poses.iter().map(|q| c.pose_magnitude(q) - g).collect(),
         Err(_) => vec![f64::NAN; poses.len()],
     }
 }

@@ -254,6 +254,19 @@ impl Calibration {
     pub fn magnitude(&self, raw: [f64; 3]) -> f64 {
         (self.matrix * (Vector3::from(raw) - self.offset)).norm()
     }
+
+    /// `|a|` (m/s²) of a pose: its mean's magnitude with the turn inside the hold put back
+    /// (`√(|M(x̄ − s)|² + tr(M C Mᵀ))`, see [`crate::pose::Pose::tilt_cov`]), as the fit
+    /// measures it.
+    pub fn pose_magnitude(&self, p: &crate::pose::Pose) -> f64 {
+        let m = self.magnitude(p.mean);
+        if !p.turned() {
+            return m;
+        }
+        let c = Matrix3::from(p.tilt_matrix());
+        let t = (self.matrix * c * self.matrix.transpose()).trace().max(0.0);
+        (m * m + t).sqrt()
+    }
 }
 
 /// Which `g` a fit used and where it came from: local gravity differs from the standard value by

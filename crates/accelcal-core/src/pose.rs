@@ -21,9 +21,32 @@ pub struct Pose {
     /// Mean sensor temperature over the interval (°C), where the stream carries one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub temp_c: Option<f64>,
+    /// Covariance of the slow part of the readings, raw units², in the order xx, yy, zz, xy,
+    /// xz, yz: the spread of a device that turned a little inside the hold (easing to rest,
+    /// creeping), beyond its noise; zero for a hold that did not turn. Readings spread over an
+    /// arc of the sensor's ellipsoid average to a point inside it, by exactly this much
+    /// (`|M(x̄ − o)|² = g² − tr(M C Mᵀ)`), so the fit adds it back ([`Pose::tilt_matrix`]). It is
+    /// not in [`Pose::var`], which holds the noise the pose's weight reflects.
+    #[serde(default, skip_serializing_if = "is_zero6")]
+    pub tilt_cov: [f64; 6],
+}
+
+fn is_zero6(c: &[f64; 6]) -> bool {
+    c.iter().all(|v| *v == 0.0)
 }
 
 impl Pose {
+    /// [`Pose::tilt_cov`] as a symmetric 3×3 matrix.
+    pub fn tilt_matrix(&self) -> [[f64; 3]; 3] {
+        let c = &self.tilt_cov;
+        [[c[0], c[3], c[4]], [c[3], c[1], c[5]], [c[4], c[5], c[2]]]
+    }
+
+    /// Whether the pose carries a turn (a non-zero [`Pose::tilt_cov`]).
+    pub fn turned(&self) -> bool {
+        !is_zero6(&self.tilt_cov)
+    }
+
     /// Variance of the mean per axis. A floor keeps a perfectly quiet (quantised) axis from
     /// claiming infinite precision.
     pub fn var_of_mean(&self) -> [f64; 3] {
@@ -41,6 +64,7 @@ impl Pose {
             t_start_s: 0.0,
             t_end_s: 0.0,
             temp_c: None,
+            tilt_cov: [0.0; 6],
         }
     }
 }

@@ -454,6 +454,17 @@ fn average(a: &Pose, b: &Pose) -> Pose {
             (Some(ta), Some(tb)) => Some((na * ta + nb * tb) / n),
             (t, None) | (None, t) => t,
         },
+        // The two means are two points of the ellipsoid: their spread is a turn too, and the
+        // union's slow part is the pooled one plus it.
+        tilt_cov: {
+            let d: [f64; 3] = std::array::from_fn(|i| a.mean[i] - b.mean[i]);
+            let w = na * nb / (n * n);
+            let pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)];
+            std::array::from_fn(|k| {
+                let (i, j) = pairs[k];
+                (na * a.tilt_cov[k] + nb * b.tilt_cov[k]) / n + w * d[i] * d[j]
+            })
+        },
     }
 }
 

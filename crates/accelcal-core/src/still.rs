@@ -32,9 +32,9 @@
 //! 4. **Hold.** Once the pose spans `min_hold_s` of samples, [`StillEvent::Captured`] reports a
 //!    provisional pose; the pose keeps improving until motion resumes (or
 //!    [`StillDetector::finish`]), when it is validated — the whole-hold variance against the
-//!    threshold, and the tilt inside it (a device easing to rest, creeping or slipping turns a
-//!    little): the mean's magnitude is corrected for it, and a hold that turns further than its
-//!    noise allows keeps only a part that does not (see [`StillDetector::settled`]) — and
+//!    threshold — with the turn inside it measured (a device easing to rest, creeping or
+//!    slipping turns a little; the fit corrects the pose's magnitude for it, see
+//!    [`StillDetector::settled`]) — and
 //!    reported as [`StillEvent::Final`] or [`StillEvent::Discarded`] (with a [`DiscardKind`]).
 //!
 //! A knock during a hold makes the window busy at once: the hold ends just before the knock
@@ -99,10 +99,6 @@ pub const MAX_ABS_READING: f64 = 1e12;
 /// A reading more than this times the largest seen so far is not an acceleration (a sensor's
 /// full scale is at most some tens of g, and a stream at rest reads about 1 g).
 pub const ABSURD_FACTOR: f64 = 1e3;
-/// A tilt inside a hold is corrected for as long as the shortfall of the mean's magnitude it
-/// causes is at most this many of the magnitude's standard errors (see [`Tilt::acceptable`]);
-/// beyond, a hold keeps its longest run that stays within it.
-pub const TILT_SEM: f64 = 1.0;
 /// Block summaries kept per pose for the tilt measurement (pairs are merged beyond this).
 const TILT_BLOCKS: usize = 64;
 
@@ -207,8 +203,9 @@ pub enum DiscardKind {
     /// Its variance over the whole hold, once its slow tilt is taken out, exceeds the
     /// threshold (vibration).
     Noisy,
-    /// It turned so far inside the hold that no part of `min_hold_s` keeps its orientation
-    /// within what its noise allows (see [`TILT_SEM`]).
+    /// A trend inside the hold. Not produced any more: a turn inside a hold goes with the
+    /// pose and the fit corrects for it ([`Pose::tilt_cov`]); the kind stays so that status
+    /// documents, metrics and refusals keep their keys.
     Creeping,
 }
 
@@ -540,6 +537,7 @@ impl PoseAcc {
             t_start_s: b.t_first_s,
             t_end_s: b.t_last_s,
             temp_c: (b.nt > 0).then(|| b.st / b.nt as f64),
+            tilt_cov: [0.0; 6],
         }
     }
 
@@ -1316,8 +1314,8 @@ impl StillDetector {
 
     /// A finished hold becomes a pose if it is long enough, consistent with the threshold
     /// known *now* (its variance over the whole hold at most `k ×` its own noise level, which
-    /// also sees vibration the window cannot), with its tilt corrected for (a hold that turns
-    /// too far keeps only a steady part, see [`StillDetector::settled`]).
+    /// also sees vibration the window cannot), with the turn inside it measured (see
+    /// [`StillDetector::settled`]).
     fn validate(&self, acc: &PoseAcc) -> Result<Pose, (DiscardKind, String)> {
         let pose = acc.pose();
         if self.too_short(&pose) {
@@ -1339,10 +1337,7 @@ impl StillDetector {
         if pose.mean.iter().chain(&pose.var).any(|v| !v.is_finite()) {
             return Err((DiscardKind::NotFinite, "non-finite mean or variance".into()));
         }
-        let pose = match self.settled(acc) {
-            Ok(p) => p,
-            Err(reason) => return Err((DiscardKind::Creeping, reason)),
-        };
+        let pose = self.settled(acc);
         let thr = self.hold_threshold(acc)?;
         for i in 0..3 {
             if !(pose.var[i] <= thr[i]) {
@@ -1374,45 +1369,18 @@ impl StillDetector {
         }))
     }
 
-    /// The part of a hold the fit can use: the longest run of consecutive blocks (the latest
-    /// among equals) whose tilt costs the pose's magnitude at most [`TILT_SEM`] of its own
-    /// standard error ([`Tilt::acceptable`]), with the mean corrected for that tilt. A device
-    /// that eases to rest, creeps, or slips a little inside a hold changes its orientation,
-    /// which the `|a| = g` fit does not care about; what it does care about is that the mean
-    /// of readings spread over an arc sits inside the sensor's ellipsoid, by half their spread
-    /// (`|x̄|² = mean |x|² − tr Cov`). That shortfall is measured from the scatter of the block
-    /// means beyond their noise and put back along the mean; a hold that tilts so far that the
-    /// correction would exceed the noise keeps only a part that does not, or is discarded.
-    fn settled(&self, acc: &PoseAcc) -> Result<Pose, String> {
-        let blocks = &acc.blocks;
-        let nb = blocks.len();
-        let mut best: Option<Pose> = None;
-        for first in 0..nb {
-            for last in (first..nb).rev() {
-                let run = &blocks[first..=last];
-                let n: u64 = run.iter().map(|b| b.n).sum();
-                if best.as_ref().is_some_and(|p| n < p.n) {
-                    break;
-                }
-                let total = run.iter().fold(Block::default(), |a, b| a.merged(b));
-                let pose = acc.pose_of(&total);
-                if self.too_short(&pose) {
-                    break;
-                }
-                let tilt = Tilt::of(run, &pose);
-                if tilt.acceptable() {
-                    best = Some(tilt.corrected(pose));
-                    break;
-                }
-            }
-        }
-        best.ok_or_else(|| {
-            format!(
-                "tilting: no part of the {:.3} s hold of at least {:.3} s keeps its orientation within the noise",
-                acc.held_s(),
-                self.cfg.min_hold_s
-            )
-        })
+    /// The hold as a pose, with the turn inside it measured. A device that eases to rest,
+    /// creeps, or slips a little inside a hold changes its orientation, which the `|a| = g`
+    /// fit does not care about; what it does care about is that the mean of readings spread
+    /// over an arc sits inside the sensor's ellipsoid, by half their spread
+    /// (`|x̄|² = mean |x|² − tr Cov`, an identity for any spread). The spread of the slow part
+    /// is measured from the scatter of the block means beyond their noise ([`Tilt`]) and goes
+    /// with the pose ([`Pose::tilt_cov`]); the fit, which knows the ellipsoid, adds it back.
+    /// Cutting the hold to a part that does not turn would throw samples away to avoid an
+    /// error that the correction removes.
+    fn settled(&self, acc: &PoseAcc) -> Pose {
+        let pose = acc.pose();
+        Tilt::of(&acc.blocks, &pose).applied(pose)
     }
 
     fn reset_window(&mut self) {
@@ -1433,81 +1401,63 @@ impl StillDetector {
     }
 }
 
-/// How a run of blocks moved inside a hold: the variance of its slow part (the scatter of the
-/// block means beyond what the noise inside the blocks explains), and what that does to the
-/// magnitude of its mean.
+/// How a hold moved inside it: the covariance of its slow part (the scatter of the block
+/// means beyond what the noise inside the blocks explains).
 #[derive(Debug, Clone, Copy)]
 struct Tilt {
-    /// Per axis, the variance of the block means about the run's mean beyond their noise
-    /// (raw units², per sample): the spread of the orientation over the run.
-    slow_var: [f64; 3],
-    /// How far the run's mean sits inside the ellipsoid its readings lie on (raw units):
-    /// `Σ slow_var / 2|x̄|`.
-    shortfall: f64,
-    /// Standard error of the mean's magnitude from the noise inside the blocks (raw units).
-    magnitude_sem: f64,
+    /// xx, yy, zz, xy, xz, yz (raw units², per sample), as [`Pose::tilt_cov`].
+    cov: [f64; 6],
 }
 
 impl Tilt {
-    fn of(run: &[Block], pose: &Pose) -> Tilt {
-        let n: f64 = run.iter().map(|b| b.n as f64).sum();
-        let within_dof: f64 = run.iter().map(|b| b.n as f64 - 1.0).sum();
-        let norm = pose.mean.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let mut slow_var = [0.0; 3];
-        let mut sem2 = 0.0;
-        for i in 0..3 {
-            let mean_i = run.iter().map(|b| b.s1[i]).sum::<f64>() / n;
+    fn of(blocks: &[Block], pose: &Pose) -> Tilt {
+        let n: f64 = blocks.iter().map(|b| b.n as f64).sum();
+        let within_dof: f64 = blocks.iter().map(|b| b.n as f64 - 1.0).sum();
+        if blocks.len() < 2 || !(n > 0.0) {
+            return Tilt { cov: [0.0; 6] };
+        }
+        let mean: [f64; 3] =
+            std::array::from_fn(|i| blocks.iter().map(|b| b.s1[i]).sum::<f64>() / n);
+        let dev = |b: &Block, i: usize| b.s1[i] / (b.n as f64).max(1.0) - mean[i];
+        let between = |i: usize, j: usize| {
+            blocks
+                .iter()
+                .map(|b| b.n as f64 * dev(b, i) * dev(b, j))
+                .sum::<f64>()
+                / n
+        };
+        // Σ n_b (m_b − m)² has expectation (blocks − 1) × the noise variance; the axes' noises
+        // are independent, so the cross terms need no such correction.
+        let diag: [f64; 3] = std::array::from_fn(|i| {
             let within = if within_dof > 0.0 {
-                run.iter()
+                blocks
+                    .iter()
                     .map(|b| (b.s2[i] - b.s1[i] * b.s1[i] / (b.n as f64).max(1.0)).max(0.0))
                     .sum::<f64>()
                     / within_dof
             } else {
                 pose.var[i]
             };
-            // Σ n_b (m_b − m)² has expectation (blocks − 1) × the noise variance.
-            let between: f64 = run
-                .iter()
-                .map(|b| {
-                    let d = b.s1[i] / (b.n as f64).max(1.0) - mean_i;
-                    b.n as f64 * d * d
-                })
-                .sum();
-            slow_var[i] = ((between - (run.len() as f64 - 1.0) * within) / n).max(0.0);
-            let u = if norm > 0.0 { pose.mean[i] / norm } else { 0.0 };
-            sem2 += u * u * within / n;
-        }
-        let shortfall = if norm > 0.0 {
-            slow_var.iter().sum::<f64>() / (2.0 * norm)
-        } else {
-            0.0
+            (between(i, i) - (blocks.len() as f64 - 1.0) * within / n).max(0.0)
+        });
+        let off = |i: usize, j: usize| {
+            let bound = (diag[i] * diag[j]).sqrt();
+            between(i, j).clamp(-bound, bound)
         };
-        Tilt {
-            slow_var,
-            shortfall,
-            magnitude_sem: sem2.sqrt(),
+        let cov = [diag[0], diag[1], diag[2], off(0, 1), off(0, 2), off(1, 2)];
+        if cov.iter().all(|v| v.is_finite()) {
+            Tilt { cov }
+        } else {
+            Tilt { cov: [0.0; 6] }
         }
     }
 
-    /// The correction is exact for a sensor whose ellipsoid is a sphere about zero; a real
-    /// one's offsets and scale errors (up to a few tenths of g and percent) make it wrong by
-    /// that fraction, so it is trusted only while it stays within [`TILT_SEM`] standard errors.
-    fn acceptable(&self) -> bool {
-        self.shortfall.is_finite() && self.shortfall <= TILT_SEM * self.magnitude_sem
-    }
-
-    /// `pose` with its mean moved out along itself by the shortfall and the slow part taken out
-    /// of its variance (what is left is the noise its weight should reflect).
-    fn corrected(&self, mut pose: Pose) -> Pose {
-        let norm = pose.mean.iter().map(|v| v * v).sum::<f64>().sqrt();
-        if norm > 0.0 && self.shortfall > 0.0 {
-            let f = 1.0 + self.shortfall / norm;
-            for v in &mut pose.mean {
-                *v *= f;
-            }
-        }
+    /// `pose` carrying the turn, with the slow part taken out of its variance (what is left
+    /// is the noise its weight should reflect).
+    fn applied(&self, mut pose: Pose) -> Pose {
+        pose.tilt_cov = self.cov;
         for i in 0..3 {
-            pose.var[i] = (pose.var[i] - self.slow_var[i]).max(0.0);
+            pose.var[i] = (pose.var[i] - self.cov[i]).max(0.0);
         }
         pose
     }
@@ -1705,10 +1655,10 @@ mod tests {
     }
 
     /// Readings on an arc of a sphere (a device turning at a steady rate inside a hold): the
-    /// mean sits inside by `R(1 − sinc(Δ/2))`, and the tilt correction puts it back on the
-    /// sphere to within a few percent of that shortfall.
+    /// mean sits inside by `R(1 − sinc(Δ/2))`, and the turn the pose carries puts it back on
+    /// the sphere (`|x̄|² + tr C = R²`) to within a few percent of that shortfall.
     #[test]
-    fn still_tilt_correction_puts_an_arc_mean_back_on_the_sphere() {
+    fn still_tilt_of_an_arc_puts_its_mean_back_on_the_sphere() {
         let (r, span_rad, rate_hz, hold_s) = (16384.0, 0.05, 100.0, 4.0);
         let mut acc = PoseAcc::new(0.25);
         let n = (hold_s * rate_hz) as usize;
@@ -1721,17 +1671,19 @@ mod tests {
             });
         }
         let pose = acc.pose();
-        let norm = |m: &[f64; 3]| m.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let shortfall = r - norm(&pose.mean);
+        let norm2 = |m: &[f64; 3]| m.iter().map(|v| v * v).sum::<f64>();
+        let shortfall = r - norm2(&pose.mean).sqrt();
         let expected = r * (1.0 - (span_rad / 2.0).sin() / (span_rad / 2.0));
         assert!(
             (shortfall - expected).abs() < 0.01 * expected,
             "{shortfall} vs {expected}"
         );
-        let tilt = Tilt::of(&acc.blocks, &pose);
-        let fixed = tilt.corrected(pose);
-        let left = r - norm(&fixed.mean);
+        let fixed = Tilt::of(&acc.blocks, &pose).applied(pose);
+        let c = fixed.tilt_cov;
+        let left = r - (norm2(&fixed.mean) + c[0] + c[1] + c[2]).sqrt();
         assert!(left.abs() < 0.05 * expected, "{left} of {expected} left");
+        // The turn is about y: all of it in x and z, none in y.
+        assert!(c[1] == 0.0 && c[3] == 0.0 && c[5] == 0.0, "{c:?}");
         assert!(fixed.var.iter().all(|v| *v < pose.var[0] * 0.05));
     }
 

@@ -38,7 +38,7 @@ pub(super) fn k_fold(
         }
         if let Some(c) = solve(&train, g, *p, ALL_FREE, max_iterations, model_var) {
             if let Some(l) = Linearisation::new(&c.params()) {
-                held.extend(test.iter().map(|q| (l.magnitude(&q.mean) - g).abs() / g));
+                held.extend(test.iter().map(|q| (l.pose_magnitude(q) - g).abs() / g));
             }
         }
     }
@@ -73,7 +73,7 @@ pub(super) fn six_param(
         Some((sp, l)) => {
             let ss = ps
                 .iter()
-                .map(|q| (l.magnitude(&q.mean) - g).powi(2))
+                .map(|q| (l.pose_magnitude(q) - g).powi(2))
                 .sum::<f64>();
             (sp, (ss / ps.len() as f64).sqrt())
         }

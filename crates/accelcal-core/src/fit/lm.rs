@@ -49,7 +49,7 @@ impl<P: Borrow<Pose>> Problem<'_, P> {
         let mut cols = vec![0.0; 10 * n];
         let mask: [f64; 9] = std::array::from_fn(|k| if self.free[k] { 1.0 } else { 0.0 });
         for (i, (pose, w)) in self.poses.iter().zip(self.weights).enumerate() {
-            let (m, grad) = lin.magnitude_and_grad(&pose.borrow().mean);
+            let (m, grad) = lin.pose_magnitude_and_grad(pose.borrow());
             for k in 0..9 {
                 cols[k * n + i] = grad[k] * w * mask[k];
             }

@@ -335,7 +335,7 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
         detail: "invalid geometry".into(),
         missing: vec![],
     })?;
-    let residuals: Vec<f64> = ps.iter().map(|q| lin.magnitude(&q.mean) - g).collect();
+    let residuals: Vec<f64> = ps.iter().map(|q| lin.pose_magnitude(q) - g).collect();
     let rms_residual = (residuals.iter().map(|r| r * r).sum::<f64>() / n as f64).sqrt();
     let noise_chi2: f64 = residuals
         .iter()
@@ -464,7 +464,7 @@ impl Consistency {
 /// `|a|` (then nothing can be said).
 pub fn consistency(fit: &FitResult, pose: &Pose) -> Option<Consistency> {
     let lin = Linearisation::new(&fit.params)?;
-    let (n, grad) = lin.magnitude_and_grad(&pose.mean);
+    let (n, grad) = lin.pose_magnitude_and_grad(pose);
     let noise = weighted::variance_from_grad(&grad, &pose.var_of_mean());
     let j = lm::V9::from(grad);
     let cov = M9::from_fn(|i, k| fit.covariance[i][k]);

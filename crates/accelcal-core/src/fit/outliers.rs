@@ -90,7 +90,7 @@ pub(super) fn screened_fit(
             return Ok((core, used, rejected));
         }
         let idx = used.remove(k);
-        let resid = lin.magnitude(&all[idx].mean) - g;
+        let resid = lin.pose_magnitude(&all[idx]) - g;
         rejected.push(Rejected {
             pose: idx,
             reason: format!(
@@ -120,7 +120,7 @@ fn worst_residual(
     let mut r = Vec::with_capacity(ps.len());
     let mut one_minus_h = Vec::with_capacity(ps.len());
     for (k, p) in ps.iter().enumerate() {
-        let (n, grad) = lin.magnitude_and_grad(&p.mean);
+        let (n, grad) = lin.pose_magnitude_and_grad(p);
         let j = nalgebra::SVector::<f64, 9>::from(grad) * core.weights[k];
         let h = (j.transpose() * cov * j)[0].clamp(0.0, 0.999_999);
         r.push(n - g);

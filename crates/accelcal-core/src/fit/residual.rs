@@ -10,6 +10,7 @@
 //! `z3 = √(1 − z1² − z2²)`, so `∂z3 = −(z1 ∂z1 + z2 ∂z2)/z3`.
 
 use crate::model::Params;
+use crate::pose::Pose;
 use nalgebra::{Matrix3, Vector3};
 
 /// Everything about the current parameters that every pose's residual needs, computed once.
@@ -75,6 +76,37 @@ impl Linearisation {
 
     pub(crate) fn magnitude(&self, x: &[f64; 3]) -> f64 {
         (self.m * (Vector3::from(*x) - self.offset)).norm()
+    }
+
+    /// `tr(M C Mᵀ)` of a pose's turn `C` ([`Pose::tilt_cov`]): how far below `|a|²` the
+    /// square of its mean's magnitude sits.
+    fn tilt_term(&self, p: &Pose) -> f64 {
+        let c = Matrix3::from(p.tilt_matrix());
+        (self.m * c * self.m.transpose()).trace().max(0.0)
+    }
+
+    /// `|a|` of a pose: its mean's magnitude with the turn inside the hold put back,
+    /// `√(|M(x̄ − s)|² + tr(M C Mᵀ))`; the mean's magnitude for a pose that did not turn.
+    pub(crate) fn pose_magnitude(&self, p: &Pose) -> f64 {
+        let m = self.magnitude(&p.mean);
+        if p.turned() {
+            (m * m + self.tilt_term(p)).sqrt()
+        } else {
+            m
+        }
+    }
+
+    /// [`Linearisation::pose_magnitude`] and its gradient. The turn's own term is some 1e-5
+    /// of `|a|²` and its derivative is left out: the gradient of the mean's magnitude, scaled
+    /// by `|M(x̄ − s)| / |a|`.
+    pub(crate) fn pose_magnitude_and_grad(&self, p: &Pose) -> (f64, [f64; 9]) {
+        let (m, g) = self.magnitude_and_grad(&p.mean);
+        if !p.turned() {
+            return (m, g);
+        }
+        let n = (m * m + self.tilt_term(p)).sqrt();
+        let f = if n > 0.0 { m / n } else { 1.0 };
+        (n, g.map(|v| v * f))
     }
 
     /// `|a|` and `∂|a|/∂p` for one pose (the residual's gradient; `g` is a constant).

@@ -99,7 +99,7 @@ pub(super) fn parameter_covariance(
     let mut noise = M9::zeros();
     let mut model = M9::zeros();
     for (k, p) in ps.iter().enumerate() {
-        let (m, grad) = lin.magnitude_and_grad(&p.mean);
+        let (m, grad) = lin.pose_magnitude_and_grad(p);
         let w = core.weights[k];
         let j = V9::from(grad) * w;
         let v = core.noise_var[k];

@@ -29,7 +29,7 @@ pub(super) fn variance_floor(raw: &[f64]) -> f64 {
 
 /// Variance of one pose's residual `|a| − g` from the variance of its mean.
 pub(super) fn residual_variance(lin: &Linearisation, p: &Pose) -> f64 {
-    variance_from_grad(&lin.magnitude_and_grad(&p.mean).1, &p.var_of_mean())
+    variance_from_grad(&lin.pose_magnitude_and_grad(p).1, &p.var_of_mean())
 }
 
 /// The residual's variance from the variance of the mean (per axis) and the residual's
@@ -177,7 +177,7 @@ pub(super) fn solve(
         let (r, raw): (Vec<f64>, Vec<f64>) = poses
             .iter()
             .map(|p| {
-                let (m, grad) = lin.magnitude_and_grad(&p.mean);
+                let (m, grad) = lin.pose_magnitude_and_grad(p);
                 (m - g, variance_from_grad(&grad, &p.var_of_mean()))
             })
             .unzip();

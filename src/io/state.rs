@@ -387,6 +387,10 @@ mod tests {
             Pose::from_mean([0.0, 0.0, 0.0], [0.1; 3], 10),
             Pose::from_mean([1.0, 2.0, 3.0], [0.1, -0.1, 0.1], 10),
             Pose::from_mean([1.0, 2.0, 3.0], [0.1; 3], 0),
+            Pose {
+                tilt_cov: [0.1, -0.1, 0.0, 0.0, 0.0, 0.0],
+                ..ok
+            },
         ];
         for b in bad {
             let s = StateFile::new("stdin".into(), f.clone(), vec![ok, b]);

@@ -68,3 +68,26 @@ impl Pose {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A pose that turned keeps its turn through the state file and the events (JSON); one
+    /// written before poses carried a turn reads back as one that did not turn.
+    #[test]
+    fn pose_turn_round_trips_and_defaults_to_none() {
+        let mut p = Pose::from_mean([1.0, 2.0, 9.8], [1e-4; 3], 300);
+        assert!(!p.turned());
+        let plain = serde_json::to_string(&p).unwrap();
+        assert!(!plain.contains("tilt_cov"), "{plain}");
+        p.tilt_cov = [4e-4, 0.0, 1e-4, 0.0, -2e-4, 0.0];
+        let back: Pose = serde_json::from_str(&serde_json::to_string(&p).unwrap()).unwrap();
+        assert_eq!(back, p);
+        assert!(back.turned());
+        assert_eq!(back.tilt_matrix()[0][2], -2e-4);
+        assert_eq!(back.tilt_matrix()[2][0], -2e-4);
+        let old: Pose = serde_json::from_str(&plain).unwrap();
+        assert_eq!(old.tilt_cov, [0.0; 6]);
+    }
+}

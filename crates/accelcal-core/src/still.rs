@@ -34,7 +34,7 @@
 //!    [`StillDetector::finish`]), when it is validated — the whole-hold variance against the
 //!    threshold — with the turn inside it measured (a device easing to rest, creeping or
 //!    slipping turns a little; the fit corrects the pose's magnitude for it, see
-//!    [`StillDetector::settled`]) — and
+//!    [`StillDetector::hold_pose`]) — and
 //!    reported as [`StillEvent::Final`] or [`StillEvent::Discarded`] (with a [`DiscardKind`]).
 //!
 //! A knock during a hold makes the window busy at once: the hold ends just before the knock
@@ -1315,7 +1315,7 @@ impl StillDetector {
     /// A finished hold becomes a pose if it is long enough, consistent with the threshold
     /// known *now* (its variance over the whole hold at most `k ×` its own noise level, which
     /// also sees vibration the window cannot), with the turn inside it measured (see
-    /// [`StillDetector::settled`]).
+    /// [`StillDetector::hold_pose`]).
     fn validate(&self, acc: &PoseAcc) -> Result<Pose, (DiscardKind, String)> {
         let pose = acc.pose();
         if self.too_short(&pose) {
@@ -1337,7 +1337,7 @@ impl StillDetector {
         if pose.mean.iter().chain(&pose.var).any(|v| !v.is_finite()) {
             return Err((DiscardKind::NotFinite, "non-finite mean or variance".into()));
         }
-        let pose = self.settled(acc);
+        let pose = self.hold_pose(acc);
         let thr = self.hold_threshold(acc)?;
         for i in 0..3 {
             if !(pose.var[i] <= thr[i]) {
@@ -1378,7 +1378,7 @@ impl StillDetector {
     /// with the pose ([`Pose::tilt_cov`]); the fit, which knows the ellipsoid, adds it back.
     /// Cutting the hold to a part that does not turn would throw samples away to avoid an
     /// error that the correction removes.
-    fn settled(&self, acc: &PoseAcc) -> Pose {
+    fn hold_pose(&self, acc: &PoseAcc) -> Pose {
         let pose = acc.pose();
         Tilt::of(&acc.blocks, &pose).applied(pose)
     }

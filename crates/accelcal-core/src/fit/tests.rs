@@ -709,46 +709,10 @@ fn rms_z(b: &Band) -> f64 {
     (b.z2 / b.count as f64).sqrt()
 }
 
-/// σ is honest at every pose count: over 248 simulated fits spread over 10–40 poses (pure
-/// noise, hold lengths varying tenfold), the RMS of error/σ is within 0.8–1.25 in every band
-/// and at most 1 % of the fits have an error beyond 4 σ.
-#[test]
-fn sigma_is_honest_in_every_pose_count_band() {
-    for (seed, misfit) in [(500, 0.0), (503, 0.0)] {
-        let bands = sigma_honesty(seed, 248, misfit);
-        let fits: usize = bands.iter().map(|b| b.fits).sum();
-        let beyond: usize = bands.iter().map(|b| b.beyond4).sum();
-        for b in &bands {
-            let r = rms_z(b);
-            assert!(
-                (0.8..=1.25).contains(&r),
-                "misfit {misfit}: {}–{} poses: RMS error/σ {r:.3} over {} fits",
-                b.lo,
-                b.hi,
-                b.fits
-            );
-        }
-        assert!(
-            beyond * 100 <= fits,
-            "misfit {misfit}: {beyond} of {fits} fits have an error beyond 4 σ"
-        );
-    }
-}
-
-/// A misfit below the pose noise (0.0005 m/s², about 0.6× it) keeps both targets in every
-/// band, as pure noise does: RMS of error/σ within 0.8–1.25 at 10–12, 13–17 and 18–40 poses,
-/// and at most 1 % of the fits with an error beyond 4 σ (1000 fits; the README's table, on
-/// another seed: 0.925 / 0.999 / 0.993 and 0.3–0.6 %).
-#[test]
-fn sigma_is_honest_in_every_band_with_a_misfit_below_the_noise() {
-    let misfit = 0.0005;
-    let bands = sigma_honesty(520, 1000, misfit);
-    for b in &bands {
+/// RMS of error/σ within 0.8–1.25 in every one of `bands`.
+fn assert_rms_within_band(bands: &[Band], misfit: f64) {
+    for b in bands {
         let r = rms_z(b);
-        eprintln!(
-            "misfit {misfit}: {}–{} poses: {} fits, RMS error/σ {r:.3}, {} beyond 4 σ",
-            b.lo, b.hi, b.fits, b.beyond4
-        );
         assert!(
             (0.8..=1.25).contains(&r),
             "misfit {misfit}: {}–{} poses: RMS error/σ {r:.3} over {} fits",
@@ -757,12 +721,37 @@ fn sigma_is_honest_in_every_band_with_a_misfit_below_the_noise() {
             b.fits
         );
     }
+}
+
+/// Both targets over `fits` fits spread over 10–40 poses: RMS of error/σ within 0.8–1.25 in
+/// every band, and at most 1 % of the fits with an error beyond 4 σ.
+fn assert_honest_in_every_band(seed: u64, fits: usize, misfit: f64) {
+    let bands = sigma_honesty(seed, fits, misfit);
+    assert_rms_within_band(&bands, misfit);
     let fits: usize = bands.iter().map(|b| b.fits).sum();
     let beyond: usize = bands.iter().map(|b| b.beyond4).sum();
     assert!(
         beyond * 100 <= fits,
         "misfit {misfit}: {beyond} of {fits} fits have an error beyond 4 σ"
     );
+}
+
+/// σ is honest at every pose count: over 248 simulated fits spread over 10–40 poses (pure
+/// noise, hold lengths varying tenfold), the RMS of error/σ is within 0.8–1.25 in every band
+/// and at most 1 % of the fits have an error beyond 4 σ.
+#[test]
+fn sigma_is_honest_in_every_pose_count_band() {
+    for seed in [500, 503] {
+        assert_honest_in_every_band(seed, 248, 0.0);
+    }
+}
+
+/// A misfit below the pose noise (0.0005 m/s², about 0.6× it) keeps both targets in every
+/// band, as pure noise does (1000 fits; the README's table, on another seed: RMS error/σ
+/// 0.925 / 0.999 / 0.993 and 0.3–0.6 % beyond 4 σ).
+#[test]
+fn sigma_is_honest_in_every_band_with_a_misfit_below_the_noise() {
+    assert_honest_in_every_band(520, 1000, 0.0005);
 }
 
 /// With a misfit 2.5× and 6× the pose noise, σ stays honest from 13 poses on: RMS of error/σ
@@ -776,16 +765,7 @@ fn sigma_is_honest_in_every_band_with_a_misfit_below_the_noise() {
 fn sigma_is_honest_with_misfit_from_thirteen_poses() {
     for (seed, misfit) in [(504, 0.002), (507, 0.005)] {
         let bands = sigma_honesty_in(seed, 1000, misfit, &[(13, 17), (18, 40)]);
-        for b in &bands {
-            let r = rms_z(b);
-            assert!(
-                (0.8..=1.25).contains(&r),
-                "misfit {misfit}: {}–{} poses: RMS error/σ {r:.3} over {} fits",
-                b.lo,
-                b.hi,
-                b.fits
-            );
-        }
+        assert_rms_within_band(&bands, misfit);
         let many = &bands[1];
         assert!(
             many.beyond4 * 1000 <= 25 * many.fits,

@@ -181,6 +181,8 @@ fn mpu6050_session_figures_match_the_readme() {
     let r = accelcal(&["fit", file]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     check_text("mpu6050.barely_enough", &r.stdout);
+    // … and how much its holds turned.
+    check_text("mpu6050.turned", &r.stdout);
     assert!(
         r.stderr.contains("rate 100 Hz from metadata"),
         "{}",

@@ -214,6 +214,14 @@ pub fn summary_lines(fit: &crate::fit::FitResult, frames: u64, g_source: &str) -
         fit.skew_z[1],
         fit.skew_z[2]
     ));
+    if fit.turns.poses > 0 {
+        out.push(format!(
+            "{} of {n} turned inside their hold; putting the turn back raised |a| by up to {:.2e} m/s² ({:.4} % of g)",
+            plural(fit.turns.poses, "pose"),
+            fit.turns.max_correction_ms2,
+            100.0 * fit.turns.max_correction_ms2 / g
+        ));
+    }
     for r in &fit.rejected {
         out.push(format!("rejected pose {}: {}", r.pose, r.reason));
     }

@@ -99,6 +99,9 @@ pub const MAX_ABS_READING: f64 = 1e12;
 /// A reading more than this times the largest seen so far is not an acceleration (a sensor's
 /// full scale is at most some tens of g, and a stream at rest reads about 1 g).
 pub const ABSURD_FACTOR: f64 = 1e3;
+/// A hold turned when its block means scatter this many normal-equivalent standard deviations
+/// beyond its noise on some axis (see [`Tilt`]).
+pub const TURN_Z: f64 = 3.0;
 /// Block summaries kept per pose for the tilt measurement (pairs are merged beyond this).
 const TILT_BLOCKS: usize = 64;
 
@@ -1428,8 +1431,8 @@ impl Tilt {
         };
         // Σ n_b (m_b − m)² has expectation (blocks − 1) × the noise variance; the axes' noises
         // are independent, so the cross terms need no such correction.
-        let diag: [f64; 3] = std::array::from_fn(|i| {
-            let within = if within_dof > 0.0 {
+        let within: [f64; 3] = std::array::from_fn(|i| {
+            if within_dof > 0.0 {
                 blocks
                     .iter()
                     .map(|b| (b.s2[i] - b.s1[i] * b.s1[i] / (b.n as f64).max(1.0)).max(0.0))
@@ -1437,9 +1440,22 @@ impl Tilt {
                     / within_dof
             } else {
                 pose.var[i]
-            };
-            (between(i, i) - (blocks.len() as f64 - 1.0) * within / n).max(0.0)
+            }
         });
+        let dof = blocks.len() as f64 - 1.0;
+        // A hold turned only if its block means scatter beyond the noise on some axis (their
+        // χ² by Wilson–Hilferty): otherwise the positive part of the noise would make every
+        // hold a turning one, with a correction of a few 1e-8 of g.
+        let wh = 2.0 / (9.0 * dof);
+        let turned = (0..3).any(|i| {
+            let chi2 = between(i, i) * n / within[i].max(1e-300);
+            ((chi2 / dof).cbrt() - (1.0 - wh)) / wh.sqrt() > TURN_Z
+        });
+        if !turned {
+            return Tilt { cov: [0.0; 6] };
+        }
+        let diag: [f64; 3] =
+            std::array::from_fn(|i| (between(i, i) - dof * within[i] / n).max(0.0));
         let off = |i: usize, j: usize| {
             let bound = (diag[i] * diag[j]).sqrt();
             between(i, j).clamp(-bound, bound)

@@ -138,6 +138,15 @@ fn faces_suffix(missing: &[String], lead: &str) -> String {
     format!("{lead} with {list} up (no pose within 60° of them yet)")
 }
 
+/// The turns inside holds that a fit corrected for.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Turns {
+    /// Used poses that turned.
+    pub poses: usize,
+    /// Largest correction of a pose's `|a|` (m/s²).
+    pub max_correction_ms2: f64,
+}
+
 /// A calibration and its quality.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FitResult {
@@ -179,6 +188,9 @@ pub struct FitResult {
     pub model_error: f64,
     /// Degrees of freedom of the residual variance, `n − 9`.
     pub dof: usize,
+    /// Used poses whose device turned inside the hold ([`Pose::tilt_cov`]), and the largest
+    /// amount (m/s²) by which putting that turn back raised a pose's `|a|`.
+    pub turns: Turns,
     /// Solver iterations of the main fit.
     pub iterations: u32,
     /// The solver met its convergence test (not merely ran out of iterations).
@@ -343,6 +355,15 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
         .map(|(r, v)| r * r / v)
         .sum();
     let max_relative_error = residuals.iter().fold(0.0f64, |m, r| m.max(r.abs() / g));
+    let turns = ps
+        .iter()
+        .filter(|q| q.turned())
+        .fold(Turns::default(), |t, q| Turns {
+            poses: t.poses + 1,
+            max_correction_ms2: t
+                .max_correction_ms2
+                .max(lin.pose_magnitude(q) - lin.magnitude(&q.mean)),
+        });
     let holdout = holdout::k_fold(&ps, g, &p, opts.folds, opts.max_iterations, core.model_var);
     let (six_param, six_rms) = holdout::six_param(&ps, g, &p, opts.max_iterations, core.model_var);
     let right = std::f64::consts::FRAC_PI_2;
@@ -369,6 +390,7 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
         reduced_chi2: noise_chi2 / (n - 9) as f64,
         model_error: core.model_var.sqrt(),
         dof: n - 9,
+        turns,
         iterations: core.iterations,
         converged: core.converged,
     })

@@ -263,9 +263,7 @@ impl Calibration {
         if !p.turned() {
             return m;
         }
-        let c = Matrix3::from(p.tilt_matrix());
-        let t = (self.matrix * c * self.matrix.transpose()).trace().max(0.0);
-        (m * m + t).sqrt()
+        (m * m + p.turn_term(&self.matrix)).sqrt()
     }
 }
 

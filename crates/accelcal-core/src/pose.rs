@@ -42,6 +42,16 @@ impl Pose {
         [[c[0], c[3], c[4]], [c[3], c[1], c[5]], [c[4], c[5], c[2]]]
     }
 
+    /// `tr(M C Mᵀ)` of the pose's turn `C` under the calibration matrix `m`: how far below
+    /// `|a|²` the square of its mean's magnitude sits (0 for a pose that did not turn).
+    pub fn turn_term(&self, m: &nalgebra::Matrix3<f64>) -> f64 {
+        if !self.turned() {
+            return 0.0;
+        }
+        let c = nalgebra::Matrix3::from(self.tilt_matrix());
+        (m * c * m.transpose()).trace().max(0.0)
+    }
+
     /// Whether the pose carries a turn (a non-zero [`Pose::tilt_cov`]).
     pub fn turned(&self) -> bool {
         !is_zero6(&self.tilt_cov)

@@ -78,19 +78,12 @@ impl Linearisation {
         (self.m * (Vector3::from(*x) - self.offset)).norm()
     }
 
-    /// `tr(M C Mᵀ)` of a pose's turn `C` ([`Pose::tilt_cov`]): how far below `|a|²` the
-    /// square of its mean's magnitude sits.
-    fn tilt_term(&self, p: &Pose) -> f64 {
-        let c = Matrix3::from(p.tilt_matrix());
-        (self.m * c * self.m.transpose()).trace().max(0.0)
-    }
-
     /// `|a|` of a pose: its mean's magnitude with the turn inside the hold put back,
     /// `√(|M(x̄ − s)|² + tr(M C Mᵀ))`; the mean's magnitude for a pose that did not turn.
     pub(crate) fn pose_magnitude(&self, p: &Pose) -> f64 {
         let m = self.magnitude(&p.mean);
         if p.turned() {
-            (m * m + self.tilt_term(p)).sqrt()
+            (m * m + p.turn_term(&self.m)).sqrt()
         } else {
             m
         }
@@ -104,7 +97,7 @@ impl Linearisation {
         if !p.turned() {
             return (m, g);
         }
-        let n = (m * m + self.tilt_term(p)).sqrt();
+        let n = (m * m + p.turn_term(&self.m)).sqrt();
         let f = if n > 0.0 { m / n } else { 1.0 };
         (n, g.map(|v| v * f))
     }

@@ -51,6 +51,20 @@ const MIGRATIONS: &[&str] = &[
         document TEXT NOT NULL
     );
     CREATE INDEX calibrations_device ON calibrations (device, started_utc);",
+    // 2: every calibration's poses, and the refusal of one that ended without a document.
+    "CREATE TABLE poses (
+        calibration_key TEXT NOT NULL,
+        idx INTEGER NOT NULL,
+        status TEXT NOT NULL,
+        t_start_s REAL NOT NULL,
+        t_end_s REAL NOT NULL,
+        mean_x REAL NOT NULL, mean_y REAL NOT NULL, mean_z REAL NOT NULL,
+        var_x REAL NOT NULL, var_y REAL NOT NULL, var_z REAL NOT NULL,
+        n INTEGER NOT NULL,
+        temp_c REAL,
+        PRIMARY KEY (calibration_key, idx)
+    );
+    ALTER TABLE calibrations ADD COLUMN refusal TEXT;",
 ];
 
 /// The row's state: the document's, plus `abandoned` for a calibration closed before it
@@ -255,19 +269,7 @@ impl Archive {
     pub fn upsert(&mut self, r: &Record) -> Result<i64, ArchiveError> {
         self.conn
             .execute(
-                "INSERT INTO calibrations (key, device, rig, started_utc, finished_utc, \
-                 updated_utc, state, reason, verdict, failed, poses, rms_ms2, holdout_rel, \
-                 temp_mean_c, temp_min_c, temp_max_c, version, document) \
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18) \
-                 ON CONFLICT (key) DO UPDATE SET \
-                   finished_utc = excluded.finished_utc, updated_utc = excluded.updated_utc, \
-                   state = excluded.state, reason = excluded.reason, verdict = excluded.verdict, \
-                   failed = excluded.failed, poses = excluded.poses, rms_ms2 = excluded.rms_ms2, \
-                   holdout_rel = excluded.holdout_rel, temp_mean_c = excluded.temp_mean_c, \
-                   temp_min_c = excluded.temp_min_c, temp_max_c = excluded.temp_max_c, \
-                   version = excluded.version, document = excluded.document \
-                 WHERE calibrations.finished_utc IS NULL \
-                   AND NOT (calibrations.state = 'converged' AND excluded.state != 'converged')",
+                UPSERT,
                 params![
                     r.key,
                     r.device,
@@ -304,13 +306,69 @@ impl Archive {
     pub fn close(&mut self, key: &str, now_utc: &str, reason: &str) -> Result<(), ArchiveError> {
         self.conn
             .execute(
-                "UPDATE calibrations SET finished_utc = ?2, updated_utc = ?2, reason = ?3, \
-                 state = CASE WHEN state = 'converged' THEN state ELSE 'abandoned' END \
-                 WHERE key = ?1 AND finished_utc IS NULL",
+                CLOSE,
                 params![key, now_utc, reason],
             )
             .map_err(|e| self.err(e))?;
         Ok(())
+    }
+
+    /// Store an outbox entry in one transaction: its row (inserted or updated), its poses
+    /// (replaced: the entry holds the whole set) and, when closed, the close. Idempotent: the
+    /// same entry stored twice leaves the same rows.
+    pub fn store(&mut self, e: &crate::publish::outbox::Entry) -> Result<i64, ArchiveError> {
+        let tx = self.conn.transaction().map_err(|e| ArchiveError::Sql {
+            path: self.path.clone(),
+            source: e,
+        })?;
+        let done = store_in(&tx, e).and_then(|id| tx.commit().map(|_| id));
+        done.map_err(|err| self.err(err))
+    }
+
+    /// The poses stored for a calibration: (index, status, mean, n).
+    pub fn poses_of(&self, key: &str) -> Result<Vec<(i64, String, [f64; 3], i64)>, ArchiveError> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT idx, status, mean_x, mean_y, mean_z, n FROM poses \
+                 WHERE calibration_key = ?1 ORDER BY idx",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([key], |r| {
+                Ok((r.get(0)?, r.get(1)?, [r.get(2)?, r.get(3)?, r.get(4)?], r.get(5)?))
+            })
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<Vec<_>, _>>().map_err(|e| self.err(e))
+    }
+
+    /// [`Archive::open`], and a file that is not an archive (corrupt, or something else) is
+    /// moved aside — kept, named in the note — and a fresh archive started in its place, so
+    /// that a damaged file never stops a rig calibrating. A newer schema is not set aside: it
+    /// is a newer accelcal's archive, and the error says so.
+    pub fn open_or_set_aside(path: &Path) -> Result<(Archive, Option<String>), ArchiveError> {
+        match Archive::open(path) {
+            Ok(a) => Ok((a, None)),
+            Err(ArchiveError::Sql { source, .. }) if is_not_an_archive(&source) => {
+                let aside = aside_name(path);
+                std::fs::rename(path, &aside).map_err(|e| ArchiveError::Sql {
+                    path: path.display().to_string(),
+                    source: rusqlite::Error::ToSqlConversionFailure(Box::new(e)),
+                })?;
+                for ext in ["-wal", "-shm"] {
+                    let mut side = path.as_os_str().to_owned();
+                    side.push(ext);
+                    let _ = std::fs::remove_file(PathBuf::from(side));
+                }
+                let note = format!(
+                    "archive {} was not a database ({source}); set aside as {}, started a fresh one",
+                    path.display(),
+                    aside.display()
+                );
+                Ok((Archive::open(path)?, Some(note)))
+            }
+            Err(e) => Err(e),
+        }
     }
 
     pub fn list(&self, f: &Filter) -> Result<Vec<Row>, ArchiveError> {
@@ -343,6 +401,83 @@ impl Archive {
             })
     }
 }
+
+fn store_in(tx: &rusqlite::Transaction<'_>, e: &crate::publish::outbox::Entry) -> rusqlite::Result<i64> {
+    let doc = e.document.clone().unwrap_or_default();
+    let mut r = Record::from_doc(&e.key, &e.device, &e.rig, &e.started_utc, &e.updated_utc, &doc);
+    if e.document.is_none() {
+        r.poses = e.pose_count as i64;
+        r.rms_ms2 = None;
+        r.document = "{}".into();
+    }
+    let refusal = e
+        .refusal
+        .as_ref()
+        .and_then(|r| serde_json::to_string(r).ok());
+    tx.execute(UPSERT, params![
+        r.key, r.device, r.rig, r.started_utc, r.finished_utc, r.updated_utc, r.state, r.reason,
+        r.verdict, r.failed, r.poses, r.rms_ms2, r.holdout_rel, r.temp_mean_c, r.temp_min_c,
+        r.temp_max_c, r.version, r.document,
+    ])?;
+    tx.execute(
+        "UPDATE calibrations SET refusal = ?2 WHERE key = ?1 AND finished_utc IS NULL",
+        params![e.key, refusal],
+    )?;
+    if !e.poses.is_empty() {
+        tx.execute("DELETE FROM poses WHERE calibration_key = ?1", [&e.key])?;
+        let rejected: std::collections::BTreeSet<usize> =
+            doc.rejected.iter().map(|r| r.pose).collect();
+        for (i, p) in e.poses.iter().enumerate() {
+            let status = if rejected.contains(&i) { "rejected" } else { "kept" };
+            tx.execute(
+                "INSERT INTO poses (calibration_key, idx, status, t_start_s, t_end_s, mean_x, \
+                 mean_y, mean_z, var_x, var_y, var_z, n, temp_c) \
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)",
+                params![
+                    e.key, i as i64, status, p.t_start_s, p.t_end_s, p.mean[0], p.mean[1],
+                    p.mean[2], p.var[0], p.var[1], p.var[2], p.n as i64, p.temp_c,
+                ],
+            )?;
+        }
+    }
+    if let (Some(fin), Some(reason)) = (&e.finished_utc, &e.reason) {
+        tx.execute(CLOSE, params![e.key, fin, reason])?;
+    }
+    tx.query_row("SELECT id FROM calibrations WHERE key = ?1", [&e.key], |row| row.get(0))
+}
+
+/// SQLite's word for a file that is not a database (or a damaged one).
+fn is_not_an_archive(e: &rusqlite::Error) -> bool {
+    matches!(
+        e.sqlite_error_code(),
+        Some(rusqlite::ErrorCode::NotADatabase) | Some(rusqlite::ErrorCode::DatabaseCorrupt)
+    )
+}
+
+fn aside_name(path: &Path) -> PathBuf {
+    let stamp = crate::timestamp::utc(std::time::SystemTime::now()).replace(':', "");
+    let mut s = path.as_os_str().to_owned();
+    s.push(format!(".corrupt-{stamp}"));
+    PathBuf::from(s)
+}
+
+const UPSERT: &str = "INSERT INTO calibrations (key, device, rig, started_utc, finished_utc, \
+    updated_utc, state, reason, verdict, failed, poses, rms_ms2, holdout_rel, \
+    temp_mean_c, temp_min_c, temp_max_c, version, document) \
+    VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18) \
+    ON CONFLICT (key) DO UPDATE SET \
+      finished_utc = excluded.finished_utc, updated_utc = excluded.updated_utc, \
+      state = excluded.state, reason = excluded.reason, verdict = excluded.verdict, \
+      failed = excluded.failed, poses = excluded.poses, rms_ms2 = excluded.rms_ms2, \
+      holdout_rel = excluded.holdout_rel, temp_mean_c = excluded.temp_mean_c, \
+      temp_min_c = excluded.temp_min_c, temp_max_c = excluded.temp_max_c, \
+      version = excluded.version, document = excluded.document \
+    WHERE calibrations.finished_utc IS NULL \
+      AND NOT (calibrations.state = 'converged' AND excluded.state != 'converged')";
+
+const CLOSE: &str = "UPDATE calibrations SET finished_utc = ?2, updated_utc = ?2, reason = ?3, \
+    state = CASE WHEN state = 'converged' THEN state ELSE 'abandoned' END \
+    WHERE key = ?1 AND finished_utc IS NULL";
 
 fn row_of(r: &rusqlite::Row<'_>) -> rusqlite::Result<Row> {
     Ok(Row {

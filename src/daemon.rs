@@ -19,8 +19,8 @@ use crate::io::record::RecorderTask;
 use crate::io::serial::{self, InputMsg, InputSpec};
 use crate::io::socket::{self, Admission, Hub, HubMsg, Listener};
 use crate::io::state::{Loaded, StateFile};
-use crate::params_file::ParamsDocFile;
 use crate::pipeline::{Core, Event, PoseAction};
+use crate::publish::envelope::{About, MqttLink, Stamper, StatusExtras};
 use crate::pose::Pose;
 use crate::timestamp::utc;
 use std::collections::VecDeque;
@@ -256,8 +256,11 @@ struct Daemon {
     saved_count: usize,
     /// The pose set last handed to the state writer.
     queued_poses: Option<Vec<Pose>>,
-    /// Events waiting for the state write with that sequence number.
-    held: VecDeque<(u64, Event, String)>,
+    /// Events waiting for the state write with that sequence number, with the unit each is
+    /// about.
+    held: VecDeque<(u64, Event, Unit)>,
+    /// Numbers and wraps every line the socket and the broker carry.
+    stamper: Stamper,
     params: Option<Persisted>,
     recorder: Option<RecorderTask>,
     connection: Connection,
@@ -276,9 +279,9 @@ struct Daemon {
     rig: crate::rig::Rig,
     /// The broker, when `[mqtt]` is configured.
     mqtt: Option<crate::mqtt::Publisher>,
-    /// The calibration of each fit on its way to being announced (a unit change right after
-    /// a fit must not relabel it).
-    fit_cals: VecDeque<crate::rig::Calibration>,
+    /// The calibration of each fit on its way to being announced, with its document's
+    /// version (a unit change right after a fit must not relabel it).
+    fit_cals: VecDeque<(crate::rig::Calibration, u64)>,
     metrics: crate::metrics::Shared,
     metrics_on: bool,
     core_sample: crate::metrics::CoreSample,
@@ -287,6 +290,13 @@ struct Daemon {
     _metrics_server: Option<crate::metrics::serve::Server>,
     textfile: Option<crate::metrics::serve::Textfile>,
     _lock: LockFile,
+}
+
+/// The unit an event is about, fixed when the core emitted it.
+#[derive(Debug, Clone)]
+struct Unit {
+    device: String,
+    key: String,
 }
 
 fn params_writer(cfg: &Config) -> Option<Persisted> {
@@ -412,6 +422,7 @@ impl Daemon {
         };
         let core = Core::with_poses(core_cfg, poses);
         let rig = crate::rig::Rig::open(&cfg, fresh)?;
+        let rig_name = rig.rig_name().to_string();
         let metrics = std::sync::Arc::new(crate::metrics::Metrics::new());
         let mut metrics_server = None;
         let mut textfile = None;
@@ -442,6 +453,7 @@ impl Daemon {
                     s,
                     rig.device(),
                     metrics.mqtt.clone(),
+                    rig.outbox().clone(),
                 ))
             }
             None => None,
@@ -521,6 +533,7 @@ impl Daemon {
             saved_count: 0,
             queued_poses: None,
             held: VecDeque::new(),
+            stamper: Stamper::new(&rig_name),
             connection: Connection::Starting,
             problems,
             ready: false,
@@ -725,6 +738,8 @@ impl Daemon {
         self.core_sample.sample(&self.core, &self.metrics);
         self.metrics.socket_clients.set(self.hub.len() as i64);
         self.count_hub_drops();
+        let outbox = crate::publish::outbox::lock(self.rig.outbox()).status();
+        self.metrics.observe_outbox(&outbox);
     }
 
     fn count_hub_drops(&mut self) {
@@ -799,9 +814,10 @@ impl Daemon {
         let mut devices = Vec::with_capacity(ev.len());
         for e in ev.iter_mut() {
             self.rig.on_event(e);
-            devices.push(self.rig.device().to_string());
+            devices.push(self.unit());
             if self.mqtt.is_some() && matches!(e, Event::Fit(_)) {
-                self.fit_cals.push_back(self.rig.calibration().clone());
+                self.fit_cals
+                    .push_back((self.rig.calibration().clone(), self.rig.doc_version()));
             }
             match e {
                 Event::DeviceChanged { .. } => poses_changed = true,
@@ -821,15 +837,7 @@ impl Daemon {
                 }
                 Event::Fit(f) => {
                     if let Some(w) = &self.params {
-                        let toml = w.path().extension().is_some_and(|x| x == "toml");
-                        let body = if toml {
-                            f.params.to_toml()
-                        } else {
-                            let mut j = f.params.to_json();
-                            j.push('\n');
-                            j
-                        };
-                        w.set(body.into_bytes());
+                        w.set(crate::publish::document::render(w.path(), &f.params));
                     }
                     tracing::info!(
                         state = f.state.as_str(),
@@ -860,57 +868,76 @@ impl Daemon {
         }
     }
 
-    /// To clients (and, for a status, systemd), about the unit on the link now.
-    fn announce(&mut self, e: Event) {
-        let d = self.rig.device().to_string();
-        self.announce_for(e, &d);
+    /// The unit on the link now.
+    fn unit(&self) -> Unit {
+        Unit {
+            device: self.rig.device().to_string(),
+            key: self.rig.calibration().key.clone(),
+        }
     }
 
-    /// To clients (and, for a status, systemd), about `device`.
-    fn announce_for(&mut self, mut e: Event, device: &str) {
-        let mut extra = String::new();
+    /// To clients (and, for a status, systemd), about the unit on the link now.
+    fn announce(&mut self, e: Event) {
+        let u = self.unit();
+        self.announce_for(e, &u);
+    }
+
+    /// The daemon's own status fields, beside the core's (the core knows nothing of disks);
+    /// also tells systemd.
+    fn status_extras(&mut self, s: &mut crate::pipeline::Status) -> StatusExtras {
+        if let Some(h) = &self.rate_hint {
+            if !s.hints.contains(h) {
+                s.hints.push(h.clone());
+            }
+        }
+        // The core ranks every direction (the guided session walks down the list); on the
+        // wire the best few are enough unless the configuration asks for all.
+        s.next.truncate(self.cfg.output.status_next);
+        if s.connection.is_none() {
+            s.connection = Some(self.connection.describe());
+        }
+        let outbox = crate::publish::outbox::lock(self.rig.outbox()).status();
+        let msg = format!(
+            "{}: {} poses (min {}); {}; {} saved{}{}",
+            s.state.as_str(),
+            s.poses,
+            s.min_poses,
+            s.connection.as_deref().unwrap_or(""),
+            self.saved_count,
+            self.problems
+                .iter()
+                .map(|p| format!("; {p}"))
+                .collect::<String>(),
+            outbox
+                .sinks
+                .iter()
+                .filter(|(_, st)| st.pending > 0)
+                .map(|(k, st)| format!("; {k}: {} pending", st.pending))
+                .collect::<String>()
+        );
+        let _ = sd_notify::notify(&[sd_notify::NotifyState::Status(&msg)]);
+        self.metrics.observe_outbox(&outbox);
+        StatusExtras {
+            saved_poses: self.saved_count,
+            problems: self.problems.clone(),
+            mqtt: self.mqtt.as_ref().map(|m| MqttLink {
+                connected: m.connected(),
+                dropped_events: m.dropped(),
+            }),
+            outbox: (!outbox.sinks.is_empty()).then_some(outbox),
+        }
+    }
+
+    /// To clients, the broker and (for a status) systemd, about `unit`.
+    fn announce_for(&mut self, mut e: Event, unit: &Unit) {
         if let Event::DeviceChanged { .. } = &e {
             let hello = self.hello_info();
             self.hub.set_hello(hello);
         }
-        if let Event::Status(s) = &mut e {
-            if let Some(h) = &self.rate_hint {
-                if !s.hints.contains(h) {
-                    s.hints.push(h.clone());
-                }
-            }
-            // The core ranks every direction (the guided session walks down the list); on the
-            // wire the best few are enough unless the configuration asks for all.
-            s.next.truncate(self.cfg.output.status_next);
-            if s.connection.is_none() {
-                s.connection = Some(self.connection.describe());
-            }
-            let msg = format!(
-                "{}: {} poses (min {}); {}; {} saved{}",
-                s.state.as_str(),
-                s.poses,
-                s.min_poses,
-                s.connection.as_deref().unwrap_or(""),
-                self.saved_count,
-                self.problems
-                    .iter()
-                    .map(|p| format!("; {p}"))
-                    .collect::<String>()
-            );
-            let _ = sd_notify::notify(&[sd_notify::NotifyState::Status(&msg)]);
-            extra = format!(",\"saved_poses\":{}", self.saved_count);
-            if !self.problems.is_empty() {
-                extra.push_str(",\"problems\":");
-                extra.push_str(&serde_json::to_string(&self.problems).unwrap_or_default());
-            }
-            if let Some(m) = &self.mqtt {
-                extra.push_str(&format!(
-                    ",\"mqtt\":{{\"connected\":{},\"dropped_events\":{}}}",
-                    m.connected(),
-                    m.dropped()
-                ));
-            }
-        }
+        let extras = match &mut e {
+            Event::Status(s) => Some(self.status_extras(s)),
+            _ => None,
+        };
         self.metrics.on_event(&e);
         if self.hub.is_empty()
             && self.mqtt.is_none()
@@ -918,24 +945,23 @@ impl Daemon {
         {
             return;
         }
-        let mut line = crate::rig::tag(e.to_json_line(), device);
-        // The daemon's own status fields, beside the core's (the core knows nothing of disks).
-        if !extra.is_empty() && line.ends_with('}') {
-            line.pop();
-            line.push_str(&extra);
-            line.push('}');
-        }
+        let about = About {
+            device: &unit.device,
+            unit_key: Some(&unit.key),
+        };
+        let line = self.stamper.event(&e, extras.as_ref(), about);
+        self.hub.set_next_seq(self.stamper.next_seq());
         if let Some(m) = self.mqtt.as_mut() {
             let cal = match e {
                 Event::Fit(_) => self.fit_cals.pop_front(),
                 _ => None,
             };
-            let cal = cal.as_ref().unwrap_or_else(|| self.rig.calibration());
-            m.on_event(&e, &line, self.rig.device(), cal);
+            let cal = cal.unwrap_or_else(|| (self.rig.calibration().clone(), self.rig.doc_version()));
+            m.on_event(&e, &line, &unit.device, &cal.0, cal.1);
         }
-        let mut line = self.hub.stamp(line);
-        line.push('\n');
-        let line: Arc<str> = line.into();
+        let mut text = line.text;
+        text.push('\n');
+        let line: Arc<str> = text.into();
         match e {
             Event::Status(_) => self.hub.set_latest_status(line.clone()),
             Event::Fit(_) => self.hub.set_latest_fit(line.clone()),
@@ -948,8 +974,8 @@ impl Daemon {
     }
 
     /// What a new connection's `hello` says: the unit on the link and the rig.
-    fn hello_info(&self) -> crate::io::protocol::HelloInfo {
-        crate::io::protocol::HelloInfo {
+    fn hello_info(&self) -> crate::publish::envelope::HelloInfo {
+        crate::publish::envelope::HelloInfo {
             device: self.rig.device().to_string(),
             rig: self.rig.rig_name().to_string(),
         }
@@ -1234,6 +1260,7 @@ impl Daemon {
         if let Some(m) = self.mqtt.take() {
             m.shutdown().await;
         }
+        self.rig.stop_outbox(OUTBOX_STOP_WAIT).await;
         self.sample_metrics();
         if let Some(t) = &self.textfile {
             if let Err(e) = t.flush().await {
@@ -1261,6 +1288,10 @@ impl Daemon {
         }
     }
 }
+
+/// How long a stop waits for the archive to take what the outbox holds (the rest is
+/// delivered at the next start).
+const OUTBOX_STOP_WAIT: Duration = Duration::from_secs(3);
 
 /// The wall time over which the frame rate is compared with the nominal rate.
 const RATE_WINDOW: Duration = Duration::from_secs(3);

@@ -160,22 +160,45 @@ pub fn usb_identity(port: &Path, sys: &Path, dev: &Path) -> Option<UsbIdentity> 
     })
 }
 
-/// A file name for a device identity: `usb:0403:6001:A1/x` → `usb_0403_6001_A1_x`.
+/// The per-unit file name for an identity, reversibly: ASCII letters, digits, `-` and `.` stay,
+/// every other byte (`_` included) becomes `_XX` in hex, and a leading `.` too. So `U/1`,
+/// `U:1` and `U_1` name three files (`U_2F1`, `U_3A1`, `U_5F1`), never one, and
+/// [`unit_of_file_stem`] gives the identity back.
 pub fn file_stem(device: &str) -> String {
-    let s: String = device
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
-    match s.trim_start_matches('.') {
-        "" => "device".into(),
-        t => t.to_string(),
+    let mut out = String::with_capacity(device.len());
+    for (i, b) in device.bytes().enumerate() {
+        let keep = b.is_ascii_alphanumeric() || b == b'-' || (b == b'.' && i > 0);
+        if keep {
+            out.push(b as char);
+        } else {
+            out.push_str(&format!("_{b:02X}"));
+        }
     }
+    if out.is_empty() {
+        out.push_str("_");
+    }
+    out
+}
+
+/// The identity a [`file_stem`] was made from (`None` for a name it cannot have made).
+pub fn unit_of_file_stem(stem: &str) -> Option<String> {
+    if stem == "_" {
+        return Some(String::new());
+    }
+    let b = stem.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'_' {
+            let hex = stem.get(i + 1..i + 3)?;
+            out.push(u8::from_str_radix(hex, 16).ok()?);
+            i += 3;
+        } else {
+            out.push(b[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8(out).ok()
 }
 
 #[cfg(test)]
@@ -258,7 +281,15 @@ mod tests {
         // A pty has no USB device behind it.
         std::fs::write(dev.join("pts0"), b"").expect("pty");
         assert_eq!(usb_identity(&dev.join("pts0"), &sys, &dev), None);
-        assert_eq!(file_stem("usb:0403:6001:A1/x"), "usb_0403_6001_A1_x");
-        assert_eq!(file_stem("../.."), "_..");
+        assert_eq!(file_stem("usb:0403:6001:A1/x"), "usb_3A0403_3A6001_3AA1_2Fx");
+        assert_eq!(file_stem("../.."), "_2E._2F..");
+        let names = ["U/1", "U:1", "U_1", "", ".hidden", "ü", "a b"];
+        let stems: std::collections::BTreeSet<String> = names.iter().map(|n| file_stem(n)).collect();
+        assert_eq!(stems.len(), names.len(), "{stems:?}");
+        for n in names {
+            let st = file_stem(n);
+            assert!(!st.contains('/') && !st.starts_with('.'), "{st}");
+            assert_eq!(unit_of_file_stem(&st).as_deref(), Some(n));
+        }
     }
 }

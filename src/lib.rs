@@ -38,6 +38,7 @@ pub mod metrics;
 pub mod mqtt;
 pub mod params_file;
 pub mod ports;
+pub mod publish;
 pub mod report;
 pub mod rig;
 pub mod session;

@@ -1,15 +1,24 @@
 //! The daemon on a test rig: one unit after another on the same link. This shell-side part
 //! knows which unit is on the link, stamps every published document with it and the time,
-//! keeps the unit's own document (`[output] dir` → `<device>.json`), writes the archive row
-//! of each calibration, and starts a fresh calibration — never a pooled one — when another
-//! unit appears (a new identity line, or a different USB serial after a replug).
+//! keeps the unit's own document (`[output] dir` → `<device>.json`), hands every version of
+//! each calibration to the outbox (whose own thread stores it in the archive), and starts a
+//! fresh calibration — never a pooled one — when another unit appears (a new identity line,
+//! or a different USB serial after a replug).
+//!
+//! At a unit change the closed calibration (its last document, its poses, why it ended) is
+//! written to the outbox *on this task*, before the state file forgets its poses: a small
+//! fsynced file, once per unit, so that no crash can leave a finished unit neither in the
+//! state nor in the outbox. Everything slow after that — SQLite, the broker — reads the
+//! outbox from its own task.
 //!
 //! The calibration in progress (its unit, key and start) is kept next to the state file, in
 //! `<state>.rig.json`, so a restart — a `kill -9` included — continues the same calibration
 //! and archive row instead of starting a duplicate.
 
-use crate::archive::{Archive, ArchiveConfig, Record};
+use crate::archive::ArchiveConfig;
 use crate::config::{Config, Source};
+use crate::publish::archive_task::OutboxTask;
+use crate::publish::outbox::{self, Entry, Outbox, Refusal};
 use crate::identity::{file_stem, usb_identity, IdScanner, Segment};
 use crate::io::atomic::{write_atomic, Persisted};
 use crate::io::state::StateFile;
@@ -62,7 +71,17 @@ pub struct Rig {
     feeding: String,
     cal: Calibration,
     cal_path: PathBuf,
-    archive: Option<Archive>,
+    outbox: outbox::Shared,
+    outbox_task: Option<OutboxTask>,
+    /// +1 per change of the current calibration (a document, the close): the version sinks
+    /// confirm.
+    version: u64,
+    /// The `version` of the last document.
+    doc_version: u64,
+    /// The last refit's refusal, since the last document.
+    refusal: Option<Refusal>,
+    /// The pose set of the unit being closed, taken from the core when it was reset.
+    closing_poses: Vec<crate::pose::Pose>,
     rig_name: String,
     dir: Option<PathBuf>,
     dir_writer: Option<Persisted>,
@@ -153,12 +172,27 @@ impl Rig {
             Some(p) => Some(IdScanner::new(p).map_err(|e| anyhow::anyhow!("input.id_line: {e}"))?),
             None => None,
         };
-        let archive = match &cfg.archive {
-            Some(a) => {
-                Some(Archive::open(&a.path).with_context(|| "opening the archive".to_string())?)
-            }
-            None => None,
-        };
+        let mut sinks = Vec::new();
+        if cfg.archive.is_some() {
+            sinks.push(outbox::ARCHIVE);
+        }
+        if cfg.mqtt.is_some() {
+            sinks.push(outbox::MQTT);
+        }
+        let outbox_dir = outbox::dir_for_state(&cfg.state.path);
+        let (ob, notes) = Outbox::open(&outbox_dir, &sinks)
+            .with_context(|| format!("{}: cannot open the outbox", outbox_dir.display()))?;
+        for n in notes {
+            tracing::error!("{n}");
+        }
+        if !ob.is_empty() {
+            tracing::info!(entries = ob.len(), outbox = %outbox_dir.display(), "outbox: delivering what a previous run left");
+        }
+        let outbox = std::sync::Arc::new(std::sync::Mutex::new(ob));
+        let outbox_task = Some(OutboxTask::spawn(
+            outbox.clone(),
+            cfg.archive.as_ref().map(|a| a.path.clone()),
+        ));
         let cal_path = {
             let mut s = cfg.state.path.clone().into_os_string();
             s.push(".rig.json");
@@ -186,7 +220,12 @@ impl Rig {
             feeding: cal.device.clone(),
             cal,
             cal_path,
-            archive,
+            outbox,
+            outbox_task,
+            version: 0,
+            doc_version: 0,
+            refusal: None,
+            closing_poses: Vec::new(),
             rig_name: rig_name(cfg.archive.as_ref()),
             dir: cfg.output.dir.clone(),
             dir_writer: None,
@@ -195,6 +234,11 @@ impl Rig {
             state_device: cfg.source().identity(),
             core_format: cfg.core_config().format,
         };
+        if let Some(e) = outbox::lock(&rig.outbox).get(&rig.cal.key) {
+            rig.version = e.version;
+            rig.doc_version = e.doc_version;
+            rig.last_doc = e.document.clone();
+        }
         rig.save_calibration()?;
         rig.dir_writer = rig.writer_for(&rig.cal.device.clone());
         tracing::info!(device = %rig.cal.device, key = %rig.cal.key, "calibration");
@@ -212,6 +256,43 @@ impl Rig {
 
     pub fn calibration(&self) -> &Calibration {
         &self.cal
+    }
+
+    /// The outbox, for the broker task (which confirms documents) and the status.
+    pub fn outbox(&self) -> &outbox::Shared {
+        &self.outbox
+    }
+
+    /// The version of the current calibration's last document (what the broker confirms).
+    pub fn doc_version(&self) -> u64 {
+        self.doc_version
+    }
+
+    /// Deliver what can be delivered within `wait`; the rest stays in the outbox.
+    pub async fn stop_outbox(&mut self, wait: std::time::Duration) {
+        if let Some(t) = self.outbox_task.take() {
+            t.stop(wait).await;
+        }
+    }
+
+    fn entry(&self, now: &str) -> Entry {
+        Entry {
+            key: self.cal.key.clone(),
+            device: self.cal.device.clone(),
+            rig: self.rig_name.clone(),
+            started_utc: self.cal.started_utc.clone(),
+            updated_utc: now.to_string(),
+            order: 0,
+            version: self.version,
+            doc_version: self.doc_version,
+            document: self.last_doc.clone(),
+            finished_utc: None,
+            reason: None,
+            refusal: self.refusal.clone(),
+            poses: Vec::new(),
+            pose_count: 0,
+            delivered: Default::default(),
+        }
     }
 
     fn save_calibration(&self) -> anyhow::Result<()> {
@@ -275,6 +356,7 @@ impl Rig {
     fn switch(&mut self, core: &mut Core, id: String, reason: String, out: &mut Vec<Event>) {
         out.extend(core.disconnected());
         let previous_poses = core.poses().len();
+        self.closing_poses = core.poses().to_vec();
         let t_s = core.status().t_s;
         *core = Core::new(core.config().clone());
         out.push(Event::DeviceChanged {
@@ -319,33 +401,32 @@ impl Rig {
                     }
                 }
             }
+            Event::Refused {
+                reason, missing, ..
+            } => {
+                self.refusal = Some(Refusal {
+                    reason: reason.clone(),
+                    missing: missing.clone(),
+                });
+            }
             _ => {}
         }
     }
 
     fn on_fit(&mut self, f: &mut FitEvent) {
-        let now = crate::timestamp::utc(SystemTime::now());
-        f.params.device = Some(self.cal.device.clone());
-        f.params.calibrated_at = Some(now.clone());
+        let now = SystemTime::now();
+        f.params =
+            crate::publish::document::stamp(&f.params, &self.cal.device, now, f.state.doc_state());
         if let Some(w) = &self.dir_writer {
-            let mut j = f.params.to_json();
-            j.push('\n');
-            w.set(j.into_bytes());
-        }
-        if let Some(a) = self.archive.as_mut() {
-            let r = Record::from_doc(
-                &self.cal.key,
-                &self.cal.device,
-                &self.rig_name,
-                &self.cal.started_utc,
-                &now,
-                &f.params,
-            );
-            if let Err(e) = a.upsert(&r) {
-                tracing::error!(error = %e, "archive: calibration not recorded");
-            }
+            w.set(crate::publish::document::render(w.path(), &f.params));
         }
         self.last_doc = Some(f.params.clone());
+        self.refusal = None;
+        self.version += 1;
+        self.doc_version = self.version;
+        if let Some(t) = &self.outbox_task {
+            t.put(self.entry(&crate::timestamp::utc(now)));
+        }
     }
 
     /// Close the current calibration (archived as converged, or abandoned with the reason)
@@ -357,31 +438,24 @@ impl Rig {
         tracing::info!(previous = %self.cal.device, device = %device, reason = %reason, "device changed");
         if let (Some(d), Some(doc)) = (&self.dir, &self.last_doc) {
             let path = d.join(format!("{}.json", file_stem(&self.cal.device)));
-            let mut j = doc.to_json();
-            j.push('\n');
-            if let Err(e) = write_atomic(&path, j.as_bytes(), 0o644) {
+            if let Err(e) = write_atomic(&path, &crate::publish::document::render(&path, doc), 0o644) {
                 tracing::error!(path = %path.display(), error = %e, "cannot write");
             }
         }
-        if let Some(a) = self.archive.as_mut() {
-            let mut done = Ok(());
-            if self.last_doc.is_none() && previous_poses > 0 {
-                // Poses but never a fit: still a calibration that happened, with no document.
-                let mut r = Record::from_doc(
-                    &self.cal.key,
-                    &self.cal.device,
-                    &self.rig_name,
-                    &self.cal.started_utc,
-                    &now,
-                    &ParamsDoc::default(),
-                );
-                r.poses = previous_poses as i64;
-                r.rms_ms2 = None;
-                r.document = "{}".into();
-                done = a.upsert(&r).map(|_| ());
+        let poses = std::mem::take(&mut self.closing_poses);
+        if self.last_doc.is_some() || previous_poses > 0 {
+            self.version += 1;
+            let mut e = self.entry(&now);
+            e.finished_utc = Some(now.clone());
+            e.reason = Some(reason.clone());
+            e.pose_count = previous_poses;
+            e.poses = poses;
+            // Durable before the state file forgets the poses (below).
+            if let Err(err) = outbox::lock(&self.outbox).put(e) {
+                tracing::error!(error = %err, key = %self.cal.key, "outbox: finished calibration not written; kept in memory and retried");
             }
-            if let Err(e) = done.and_then(|_| a.close(&self.cal.key, &now, &reason)) {
-                tracing::error!(error = %e, "archive: calibration not closed");
+            if let Some(t) = &self.outbox_task {
+                t.wake();
             }
         }
         let empty = StateFile::new(
@@ -394,6 +468,9 @@ impl Rig {
         }
         self.cal = Calibration::new(device, why);
         self.last_doc = None;
+        self.refusal = None;
+        self.version = 0;
+        self.doc_version = 0;
         if let Err(e) = self.save_calibration() {
             tracing::error!(error = %e, "calibration record not saved");
         }
@@ -408,15 +485,4 @@ impl Rig {
             }
         }
     }
-}
-
-/// An event line with the unit it is about: `{…,"device":"U-1"}`.
-pub fn tag(mut line: String, device: &str) -> String {
-    if line.ends_with('}') {
-        line.pop();
-        line.push_str(",\"device\":");
-        line.push_str(&serde_json::to_string(device).unwrap_or_else(|_| "\"\"".into()));
-        line.push('}');
-    }
-    line
 }

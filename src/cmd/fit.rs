@@ -547,16 +547,22 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::from(1));
     };
     let fit = core.fit().context("internal: fit event without fit")?;
-    let mut doc = fit_ev.params.clone();
-    doc.calibrated_at = Some(crate::timestamp::utc(std::time::SystemTime::now()));
+    // The unit is the log it was recorded in, named as the daemon names a file input.
+    let device = a
+        .files
+        .iter()
+        .map(|p| crate::config::Source::File(p.clone()).identity())
+        .collect::<Vec<_>>()
+        .join(",");
+    let doc = crate::publish::document::stamp(
+        &fit_ev.params,
+        &device,
+        std::time::SystemTime::now(),
+        fit_ev.state.doc_state(),
+    );
     let doc = &doc;
     if let Some(out) = &a.output {
-        let text = if out.extension().is_some_and(|e| e == "toml") {
-            doc.to_toml()
-        } else {
-            doc.to_json()
-        };
-        std::fs::write(out, text).with_context(|| out.display().to_string())?;
+        crate::publish::document::save(out, doc)?;
     }
     report(
         crate::report::FitOutcome::Fitted { fit, event: fit_ev },

@@ -224,14 +224,16 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     };
     let mut sim = Simulator::new(cfg)?;
     if let Some(path) = &a.truth {
-        let doc = sim.truth().doc();
-        let text = if path.extension().is_some_and(|e| e == "toml") {
-            doc.to_toml()
-        } else {
-            doc.to_json() + "\n"
-        };
-        // A reader (a test, `compare`) never sees half a truth file.
-        crate::io::atomic::write_atomic(path, text.as_bytes(), 0o644)
+        // The truth is exact: its state is `converged` by construction. A reader (a test,
+        // `compare`) never sees half a truth file.
+        let device = a.id.clone().unwrap_or_else(|| "simulated".into());
+        let doc = crate::publish::document::stamp(
+            &sim.truth().doc(),
+            &device,
+            std::time::SystemTime::now(),
+            crate::params_doc::DocState::Converged,
+        );
+        crate::publish::document::save(path, &doc)
             .with_context(|| format!("writing the truth file {}", path.display()))?;
     }
     crate::cmd::install_interrupt_handlers();

@@ -7,13 +7,13 @@
 //! - [`socket`]: the event stream to Unix-socket and TCP clients, never blocked by a slow one;
 //! - [`state`]: the persisted pose set;
 //! - [`record`]: raw byte recording, rotated by size, on its own thread;
-//! - [`limit`]: rate limits for log lines a failure would repeat;
-//! - [`protocol`]: the envelope of the event stream (`hello`, `seq`, `ts`).
+//! - [`limit`]: rate limits for log lines a failure would repeat.
+//!
+//! The lines the socket carries are built in [`crate::publish::envelope`].
 
 pub mod atomic;
 pub mod limit;
 pub mod phyphox;
-pub mod protocol;
 pub mod record;
 pub mod serial;
 pub mod socket;

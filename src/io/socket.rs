@@ -18,7 +18,7 @@
 //! to reopen its port or write its state.
 
 use crate::io::limit::LogLimit;
-use crate::io::protocol::{hello_line, HelloInfo, Stamper};
+use crate::publish::envelope::{hello_line, HelloInfo};
 use std::os::unix::fs::{FileTypeExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -263,7 +263,8 @@ impl Client {
 }
 
 /// All clients and the lines a newcomer gets first: a `hello`, then the latest `status` and
-/// `fit`. The hub numbers the lines it sends (`seq`) and stamps them with the time (`ts`).
+/// `fit`. The lines arrive built and numbered ([`crate::publish::envelope::Stamper`]); the hub
+/// only knows the next number, for the `hello`.
 #[derive(Default)]
 pub struct Hub {
     clients: Vec<Client>,
@@ -272,7 +273,8 @@ pub struct Hub {
     latest_next: Option<Arc<str>>,
     /// Clients dropped for not reading, since start.
     drops: u64,
-    stamper: Stamper,
+    /// The `seq` of the next line (for the `hello`).
+    next_seq: u64,
     hello: HelloInfo,
 }
 
@@ -294,7 +296,7 @@ impl Hub {
         let mut hello = hello_line(
             &self.hello,
             clients,
-            self.stamper.next_seq(),
+            self.next_seq.max(1),
             SystemTime::now(),
         );
         hello.push('\n');
@@ -317,9 +319,9 @@ impl Hub {
         self.hello = info;
     }
 
-    /// An event line with its `seq` and `ts`.
-    pub fn stamp(&mut self, line: String) -> String {
-        self.stamper.stamp(line, SystemTime::now())
+    /// The `seq` the next line will carry, for the `hello` of the next connections.
+    pub fn set_next_seq(&mut self, next: u64) {
+        self.next_seq = next;
     }
 
     fn remove(&mut self, id: u64) {

@@ -62,6 +62,9 @@ pub struct Metrics {
     pub socket_clients: Gauge,
     pub client_drops: Counter,
     pub mqtt: MqttMetrics,
+    outbox_pending: Family<Label, Gauge>,
+    outbox_delivered: Family<Label, Gauge>,
+    outbox_failing: Family<Label, Gauge>,
 }
 
 impl Default for Metrics {
@@ -100,7 +103,25 @@ impl Metrics {
             socket_clients: Gauge::default(),
             client_drops: Counter::default(),
             mqtt: MqttMetrics::default(),
+            outbox_pending: Family::default(),
+            outbox_delivered: Family::default(),
+            outbox_failing: Family::default(),
         };
+        r.register(
+            "outbox_pending",
+            "Calibration versions a durable sink (archive, mqtt) has not confirmed",
+            m.outbox_pending.clone(),
+        );
+        r.register(
+            "outbox_delivered",
+            "Calibration versions a durable sink confirmed since start",
+            m.outbox_delivered.clone(),
+        );
+        r.register(
+            "outbox_failing",
+            "1 while a durable sink's last delivery failed",
+            m.outbox_failing.clone(),
+        );
         // A gauge, not OpenMetrics' `info`: the classic text format has no such type.
         r.register("build_info", "accelcal's version", m.build_info.clone());
         m.build_info
@@ -237,6 +258,23 @@ impl Metrics {
     }
 
     /// An event on its way to the clients.
+    /// The outbox's account per sink.
+    pub fn observe_outbox(&self, o: &crate::publish::outbox::OutboxStatus) {
+        for (name, st) in &o.sinks {
+            let sink: &'static str = match name.as_str() {
+                crate::publish::outbox::ARCHIVE => crate::publish::outbox::ARCHIVE,
+                crate::publish::outbox::MQTT => crate::publish::outbox::MQTT,
+                _ => "other",
+            };
+            let l = [("sink", sink)];
+            self.outbox_pending.get_or_create(&l).set(st.pending as i64);
+            self.outbox_delivered.get_or_create(&l).set(st.delivered as i64);
+            self.outbox_failing
+                .get_or_create(&l)
+                .set(i64::from(st.last_error.is_some()));
+        }
+    }
+
     pub fn on_event(&self, e: &Event) {
         match e {
             Event::Pose(p) => {

@@ -1,5 +1,5 @@
-//! The payloads on the broker: the rig's status (with its Last Will), the parameters
-//! envelope, and the stamp on the state and event lines. JSON, like the socket's lines;
+//! The payloads on the broker: the rig's status (with its Last Will) and the parameters
+//! envelope. The state and event lines are the socket's own ([`crate::publish::envelope`]). JSON, like the socket's lines;
 //! readers ignore keys they do not know.
 
 use crate::params_doc::ParamsDoc;
@@ -102,20 +102,6 @@ impl ParamsEnvelope {
     }
 }
 
-/// A socket line (`{"event":…}`) with `rig`, `seq` and `ts` added, for `<prefix>/state` and
-/// `<prefix>/events`.
-pub fn stamp(line: &str, rig: &str, seq: u64) -> String {
-    let body = line.trim_end();
-    let Some(open) = body.strip_suffix('}') else {
-        return body.to_string();
-    };
-    format!(
-        "{open},\"rig\":{},\"seq\":{seq},\"ts\":\"{}\"}}",
-        serde_json::to_string(rig).unwrap_or_else(|_| "\"\"".into()),
-        utc_ms(SystemTime::now())
-    )
-}
-
 use crate::timestamp::utc_ms;
 
 #[cfg(test)]
@@ -123,15 +109,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn mqtt_stamp_and_envelope() {
-        let l = stamp("{\"event\":\"pose\",\"poses\":3}\n", "rig \"1\"", 7);
-        let v: serde_json::Value = serde_json::from_str(&l).expect("json");
-        assert_eq!(v["rig"], "rig \"1\"");
-        assert_eq!(v["seq"], 7);
-        assert_eq!(v["poses"], 3);
-        assert!(v["ts"]
-            .as_str()
-            .is_some_and(|t| t.len() == 24 && t.ends_with('Z')));
+    fn mqtt_params_envelope_round_trips() {
         let e = ParamsEnvelope {
             schema: PARAMS_SCHEMA.into(),
             site: "lab".into(),

@@ -13,10 +13,12 @@
 //!   discards the will).
 
 use super::config::{BrokerUrl, MqttConfig};
-use super::message::{stamp, ParamsEnvelope, StatusMsg, PARAMS_SCHEMA};
+use super::message::{ParamsEnvelope, StatusMsg, PARAMS_SCHEMA};
 use super::topic::Topics;
 use crate::metrics::MqttMetrics;
 use crate::pipeline::{Event, FitEvent};
+use crate::publish::envelope::Stamped;
+use crate::publish::outbox::{self, Entry, MQTT};
 use crate::timestamp::utc_ms;
 use rumqttc::{AsyncClient, EventLoop, LastWill, MqttOptions, Outgoing, Packet, QoS};
 use std::collections::HashSet;
@@ -109,17 +111,27 @@ impl Settings {
     }
 }
 
+/// A parameters envelope and the outbox version it confirms.
+#[derive(Debug, Clone)]
+struct ParamsOut {
+    key: String,
+    doc_version: u64,
+    text: String,
+}
+
+/// How long a confirmed publish waits for its PUBACK before the link is taken as bad.
+const ACK_WAIT: Duration = Duration::from_secs(5);
+
 /// The pipeline's handle. Every method returns at once.
 pub struct Publisher {
     settings: Settings,
     status: watch::Sender<StatusMsg>,
-    params: watch::Sender<Option<String>>,
+    params: watch::Sender<Option<ParamsOut>>,
     state: watch::Sender<Option<String>>,
     events: mpsc::Sender<String>,
     stop: Option<oneshot::Sender<()>>,
     task: tokio::task::JoinHandle<()>,
     metrics: MqttMetrics,
-    seq: u64,
     device: String,
     dropped_since_log: u64,
     last_drop_log: Option<Instant>,
@@ -128,7 +140,12 @@ pub struct Publisher {
 impl Publisher {
     /// Starts the connection task on the current runtime; it connects in the background (a
     /// broker that is down at start is retried, never waited for).
-    pub fn start(settings: Settings, device: &str, metrics: MqttMetrics) -> Publisher {
+    pub fn start(
+        settings: Settings,
+        device: &str,
+        metrics: MqttMetrics,
+        outbox: outbox::Shared,
+    ) -> Publisher {
         let (client, eventloop) = AsyncClient::new(settings.options(), 64);
         let (status, status_rx) =
             watch::channel(StatusMsg::online(&settings.site, &settings.rig, device));
@@ -154,6 +171,7 @@ impl Publisher {
                 stop: stop_rx,
             },
             metrics.clone(),
+            outbox,
         ));
         Publisher {
             settings,
@@ -164,16 +182,10 @@ impl Publisher {
             stop: Some(stop),
             task,
             metrics,
-            seq: 0,
             device: device.to_string(),
             dropped_since_log: 0,
             last_drop_log: None,
         }
-    }
-
-    fn next_seq(&mut self) -> u64 {
-        self.seq += 1;
-        self.seq
     }
 
     /// Events dropped because the queue was full, since start.
@@ -185,9 +197,16 @@ impl Publisher {
         self.metrics.connected.get() == 1
     }
 
-    /// An event as the clients got it (`line`: the socket's line, device-tagged), and for a
-    /// fit, the calibration it belongs to.
-    pub fn on_event(&mut self, e: &Event, line: &str, device: &str, cal: &crate::rig::Calibration) {
+    /// An event as the clients got it (`line`: the socket's line, with its `seq`), and for a
+    /// fit, the calibration it belongs to and its document's outbox version.
+    pub fn on_event(
+        &mut self,
+        e: &Event,
+        line: &Stamped,
+        device: &str,
+        cal: &crate::rig::Calibration,
+        doc_version: u64,
+    ) {
         if device != self.device {
             self.device = device.to_string();
             self.status.send_replace(StatusMsg::online(
@@ -198,50 +217,25 @@ impl Publisher {
         }
         match e {
             Event::Status(_) => {
-                let seq = self.next_seq();
-                let l = stamp(line, &self.settings.rig, seq);
-                self.state.send_replace(Some(l));
+                self.state.send_replace(Some(line.text.clone()));
             }
             Event::Fit(f) => {
-                let seq = self.next_seq();
-                self.params
-                    .send_replace(Some(self.envelope(f, device, cal, seq)));
+                let text = envelope_json(&self.settings, f, device, cal, line.seq);
+                self.params.send_replace(Some(ParamsOut {
+                    key: cal.key.clone(),
+                    doc_version,
+                    text,
+                }));
             }
             _ => {}
         }
         let kind = e.kind();
         if self.settings.events.contains(kind) {
-            let seq = self.next_seq();
-            let l = stamp(line, &self.settings.rig, seq);
-            match self.events.try_send(l) {
+            match self.events.try_send(line.text.clone()) {
                 Ok(()) => {}
                 Err(_) => self.drop_one(),
             }
         }
-    }
-
-    fn envelope(
-        &self,
-        f: &FitEvent,
-        device: &str,
-        cal: &crate::rig::Calibration,
-        seq: u64,
-    ) -> String {
-        let e = ParamsEnvelope {
-            schema: PARAMS_SCHEMA.into(),
-            site: self.settings.site.clone(),
-            rig: self.settings.rig.clone(),
-            device: device.to_string(),
-            key: cal.key.clone(),
-            started_utc: cal.started_utc.clone(),
-            seq,
-            ts: utc_ms(SystemTime::now()),
-            state: f.state.as_str().to_string(),
-            reduced_chi2: Some(f.reduced_chi2).filter(|x| x.is_finite()),
-            worst_sigma_ratio: Some(f.worst_sigma_ratio).filter(|x| x.is_finite()),
-            params: f.params.clone(),
-        };
-        serde_json::to_string(&e).unwrap_or_default()
     }
 
     fn drop_one(&mut self) {
@@ -282,12 +276,139 @@ impl Drop for Publisher {
     }
 }
 
+/// A fit's envelope.
+fn envelope_json(
+    s: &Settings,
+    f: &FitEvent,
+    device: &str,
+    cal: &crate::rig::Calibration,
+    seq: u64,
+) -> String {
+    let e = ParamsEnvelope {
+        schema: PARAMS_SCHEMA.into(),
+        site: s.site.clone(),
+        rig: s.rig.clone(),
+        device: device.to_string(),
+        key: cal.key.clone(),
+        started_utc: cal.started_utc.clone(),
+        seq,
+        ts: utc_ms(SystemTime::now()),
+        state: f.state.as_str().to_string(),
+        reduced_chi2: Some(f.reduced_chi2).filter(|x| x.is_finite()),
+        worst_sigma_ratio: Some(f.worst_sigma_ratio).filter(|x| x.is_finite()),
+        params: f.params.clone(),
+    };
+    serde_json::to_string(&e).unwrap_or_default()
+}
+
+/// An outbox entry's envelope, for a redelivery (`seq` 0: not a line of this run's stream).
+fn entry_envelope(s: &Settings, e: &Entry) -> Option<ParamsOut> {
+    let doc = e.document.clone()?;
+    let env = ParamsEnvelope {
+        schema: PARAMS_SCHEMA.into(),
+        site: s.site.clone(),
+        rig: e.rig.clone(),
+        device: e.device.clone(),
+        key: e.key.clone(),
+        started_utc: e.started_utc.clone(),
+        seq: 0,
+        ts: utc_ms(SystemTime::now()),
+        state: doc
+            .state
+            .map_or("calibrating", |st| st.as_str())
+            .to_string(),
+        reduced_chi2: None,
+        worst_sigma_ratio: None,
+        params: doc,
+    };
+    Some(ParamsOut {
+        key: e.key.clone(),
+        doc_version: e.doc_version,
+        text: serde_json::to_string(&env).ok()?,
+    })
+}
+
 struct Inputs {
     status: watch::Receiver<StatusMsg>,
-    params: watch::Receiver<Option<String>>,
+    params: watch::Receiver<Option<ParamsOut>>,
     state: watch::Receiver<Option<String>>,
     events: mpsc::Receiver<String>,
     stop: oneshot::Receiver<()>,
+}
+
+/// What the connection reports about publishes: written (with its packet id) or
+/// acknowledged.
+#[derive(Debug, Clone, Copy)]
+enum Wire {
+    Sent(u16),
+    Acked(u16),
+}
+
+/// The feeder's side of the connection: the client, and the packet reports.
+struct Link {
+    client: AsyncClient,
+    wire: mpsc::UnboundedReceiver<Wire>,
+    metrics: MqttMetrics,
+}
+
+impl Link {
+    /// Publish and wait for the broker's PUBACK. Every publish goes through here, one at a
+    /// time, so the first packet written after the request is this one. `false`: not
+    /// confirmed (the link dropped, or no PUBACK within [`ACK_WAIT`]).
+    async fn send(&mut self, topic: &str, retain: bool, payload: String) -> bool {
+        while self.wire.try_recv().is_ok() {}
+        if self
+            .client
+            .publish(topic, QoS::AtLeastOnce, retain, payload.into_bytes())
+            .await
+            .is_err()
+        {
+            return false;
+        }
+        let confirmed = tokio::time::timeout(ACK_WAIT, async {
+            let mut pkid = None;
+            while let Some(w) = self.wire.recv().await {
+                match (w, pkid) {
+                    (Wire::Sent(p), None) => pkid = Some(p),
+                    (Wire::Acked(p), Some(mine)) if p == mine => return true,
+                    _ => {}
+                }
+            }
+            false
+        })
+        .await
+        .unwrap_or(false);
+        if confirmed {
+            self.metrics.published.inc();
+            self.metrics.last_publish_s.set(
+                SystemTime::now()
+                    .duration_since(SystemTime::UNIX_EPOCH)
+                    .map(|d| d.as_secs_f64())
+                    .unwrap_or(0.0),
+            );
+        }
+        confirmed
+    }
+
+    /// A parameters envelope, counted delivered in the outbox on its PUBACK.
+    async fn send_params(
+        &mut self,
+        topic: &str,
+        retain: bool,
+        p: &ParamsOut,
+        ob: &outbox::Shared,
+    ) -> bool {
+        let ok = self.send(topic, retain, p.text.clone()).await;
+        let mut o = outbox::lock(ob);
+        if ok {
+            if let Err(e) = o.delivered(&p.key, MQTT, p.doc_version) {
+                tracing::warn!(error = %e, "outbox: confirmation not written (delivered again later; harmless)");
+            }
+        } else {
+            o.failed(MQTT, "no PUBACK from the broker".into());
+        }
+        ok
+    }
 }
 
 async fn run(
@@ -296,10 +417,23 @@ async fn run(
     eventloop: EventLoop,
     mut inp: Inputs,
     metrics: MqttMetrics,
+    ob: outbox::Shared,
 ) {
     // The session number, bumped on every CONNACK; `None` while disconnected.
     let (link_tx, mut link) = watch::channel(None);
-    let pump = tokio::spawn(pump(eventloop, link_tx, metrics.clone(), s.reconnect_max));
+    let (wire_tx, wire) = mpsc::unbounded_channel();
+    let pump = tokio::spawn(pump(
+        eventloop,
+        link_tx,
+        wire_tx,
+        metrics.clone(),
+        s.reconnect_max,
+    ));
+    let mut l = Link {
+        client,
+        wire,
+        metrics: metrics.clone(),
+    };
     let mut served: Option<u64> = None;
     loop {
         let now = *link.borrow_and_update();
@@ -313,16 +447,17 @@ async fn run(
             }
             Some(generation) if served != Some(generation) => {
                 served = Some(generation);
-                // A new session: everything retained, again.
+                // A new session: what the broker has not confirmed, then everything retained.
                 let status = fresh(&inp.status.borrow_and_update());
-                let params = inp.params.borrow_and_update().clone();
-                let state = inp.state.borrow_and_update().clone();
-                publish(&client, &s.topics.status, true, status, &metrics).await;
-                if let Some(p) = params {
-                    publish(&client, &s.topics.params, true, p, &metrics).await;
+                l.send(&s.topics.status, true, status).await;
+                let latest = inp.params.borrow_and_update().clone();
+                redeliver(&mut l, &s, &ob, latest.as_ref().map(|p| p.key.as_str())).await;
+                if let Some(p) = latest {
+                    l.send_params(&s.topics.params, true, &p, &ob).await;
                 }
+                let state = inp.state.borrow_and_update().clone();
                 if let Some(st) = state {
-                    publish(&client, &s.topics.state, true, st, &metrics).await;
+                    l.send(&s.topics.state, true, st).await;
                 }
                 continue;
             }
@@ -334,35 +469,52 @@ async fn run(
             r = link.changed() => if r.is_err() { break },
             Ok(()) = inp.status.changed() => {
                 let p = fresh(&inp.status.borrow_and_update());
-                publish(&client, &s.topics.status, true, p, &metrics).await;
+                l.send(&s.topics.status, true, p).await;
             }
             Ok(()) = inp.params.changed() => {
                 let latest = inp.params.borrow_and_update().clone();
                 if let Some(p) = latest {
-                    publish(&client, &s.topics.params, true, p, &metrics).await;
+                    // A unit finished since: its last document first, then this one.
+                    redeliver(&mut l, &s, &ob, Some(&p.key)).await;
+                    l.send_params(&s.topics.params, true, &p, &ob).await;
                 }
             }
             Ok(()) = inp.state.changed() => {
                 let latest = inp.state.borrow_and_update().clone();
                 if let Some(p) = latest {
-                    publish(&client, &s.topics.state, true, p, &metrics).await;
+                    l.send(&s.topics.state, true, p).await;
                 }
             }
             Some(e) = inp.events.recv() => {
-                publish(&client, &s.topics.events, false, e, &metrics).await;
+                l.send(&s.topics.events, false, e).await;
             }
         }
     }
     // Shutdown (or the pump ended).
     if link.borrow().is_some() {
         let off = StatusMsg::offline(&s.site, &s.rig, "shutdown", true).to_json();
-        publish(&client, &s.topics.status, true, off, &metrics).await;
-        let _ = client.disconnect().await;
+        l.send(&s.topics.status, true, off).await;
+        let _ = l.client.disconnect().await;
         let _ = pump.await;
     } else {
         pump.abort();
     }
     metrics.connected.set(0);
+}
+
+/// The documents of calibrations the broker has not confirmed, oldest first, except the
+/// current one (`current`), which the caller publishes retained last. Not retained: the
+/// retained `params` is the newest.
+async fn redeliver(l: &mut Link, s: &Settings, ob: &outbox::Shared, current: Option<&str>) {
+    let pending = outbox::lock(ob).pending(MQTT);
+    for e in pending.iter().filter(|e| Some(e.key.as_str()) != current) {
+        if let Some(p) = entry_envelope(s, e) {
+            if !l.send_params(&s.topics.params, false, &p, ob).await {
+                return;
+            }
+            tracing::info!(key = %e.key, "mqtt: delivered a calibration the broker had not confirmed");
+        }
+    }
 }
 
 /// The status as of now: its `ts` says when this session (re)published it.
@@ -372,26 +524,12 @@ fn fresh(s: &StatusMsg) -> String {
     s.to_json()
 }
 
-async fn publish(c: &AsyncClient, topic: &str, retain: bool, payload: String, m: &MqttMetrics) {
-    if c.publish(topic, QoS::AtLeastOnce, retain, payload.into_bytes())
-        .await
-        .is_ok()
-    {
-        m.published.inc();
-        m.last_publish_s.set(
-            SystemTime::now()
-                .duration_since(SystemTime::UNIX_EPOCH)
-                .map(|d| d.as_secs_f64())
-                .unwrap_or(0.0),
-        );
-    }
-}
-
 /// Drives the connection: reconnects with backoff, tells the feeder when a session starts or
 /// ends, and ends after the shutdown's DISCONNECT is written.
 async fn pump(
     mut el: EventLoop,
     link: watch::Sender<Option<u64>>,
+    wire: mpsc::UnboundedSender<Wire>,
     m: MqttMetrics,
     reconnect_max: Duration,
 ) {
@@ -410,6 +548,12 @@ async fn pump(
                 backoff = RECONNECT_FIRST;
                 failing_since = None;
                 let _ = link.send(Some(generation));
+            }
+            Ok(rumqttc::Event::Outgoing(Outgoing::Publish(p))) => {
+                let _ = wire.send(Wire::Sent(p));
+            }
+            Ok(rumqttc::Event::Incoming(Packet::PubAck(a))) => {
+                let _ = wire.send(Wire::Acked(a.pkid));
             }
             Ok(rumqttc::Event::Outgoing(Outgoing::Disconnect)) => {
                 m.connected.set(0);

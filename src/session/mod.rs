@@ -26,8 +26,8 @@ use crate::config::Source;
 use crate::io::serial::{self, InputMsg, InputSpec};
 use crate::io::socket::{self, Admission, Hub, HubMsg, Listener};
 use crate::params_doc::ParamsDoc;
-use crate::params_file::ParamsDocFile;
 use crate::pipeline::{CalState, Core, CoreConfig, Event, PoseAction, Suggestion};
+use crate::publish::envelope::{self, About, ShellEvent, Stamper};
 use crate::pose::Pose;
 use crate::poses::Coverage;
 use anyhow::Context;
@@ -71,24 +71,14 @@ const TICK: Duration = Duration::from_millis(50);
 /// Recent event lines kept for the terminal frame.
 const LOG_LINES: usize = 40;
 
-/// Write atomically (temp file in the same directory, fsync, rename, fsync the directory),
-/// then read the file back and parse it: only a document that comes back equal was saved.
-pub fn save_verified(path: &Path, doc: &ParamsDoc) -> anyhow::Result<()> {
-    let text = if path.extension().is_some_and(|e| e == "toml") {
-        doc.to_toml()
-    } else {
-        doc.to_json() + "\n"
-    };
-    crate::io::atomic::write_atomic(path, text.as_bytes(), 0o644)
-        .map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
-    let back = ParamsDoc::load(path).map_err(|e| anyhow::anyhow!("reading it back: {e}"))?;
-    if &back != doc {
-        anyhow::bail!(
-            "{}: the file read back differs from what was written",
-            path.display()
-        );
-    }
-    Ok(())
+/// The parameters document stamped with the unit and the time, written atomically and read
+/// back: only a document that comes back equal was saved ([`crate::publish::document`], the
+/// same save as the daemon's, `fit`'s and `simulate`'s).
+pub fn save_verified(path: &Path, doc: &ParamsDoc, device: &str) -> anyhow::Result<ParamsDoc> {
+    let state = doc.state.unwrap_or(crate::params_doc::DocState::Converged);
+    let d = crate::publish::document::stamp(doc, device, std::time::SystemTime::now(), state);
+    crate::publish::document::save(path, &d)?;
+    Ok(d)
 }
 
 /// How a session ended.
@@ -117,6 +107,10 @@ struct Out {
     /// The frame must be redrawn.
     dirty: bool,
     hub: Hub,
+    /// Numbers and wraps every protocol line (stdout and the socket alike).
+    stamper: Stamper,
+    /// The unit the lines are about.
+    device: String,
 }
 
 impl Out {
@@ -150,7 +144,16 @@ impl Out {
     }
 
     /// A protocol line: stdout in `--json`, and every socket client.
-    fn proto(&mut self, line: &str, kind: Line) {
+    fn proto(&mut self, l: envelope::Line<'_>, kind: Line) {
+        let about = About {
+            device: &self.device,
+            unit_key: None,
+        };
+        let line = self
+            .stamper
+            .stamp(l, None, about, std::time::SystemTime::now())
+            .text;
+        self.hub.set_next_seq(self.stamper.next_seq());
         if self.display == Display::Json {
             println!("{line}");
         }
@@ -311,8 +314,8 @@ impl Session {
 
     fn send_next(&mut self) {
         if let Some(r) = self.guide.request() {
-            let line = view::next_json(r);
-            self.out.proto(&line, Line::Next);
+            let next = ShellEvent::next(r);
+            self.out.proto(envelope::Line::Shell(&next), Line::Next);
         }
     }
 
@@ -405,7 +408,7 @@ impl Session {
                 Event::Fit(_) => Line::Fit,
                 _ => Line::Other,
             };
-            self.out.proto(&ev.to_json_line(), kind);
+            self.out.proto(envelope::Line::Core(ev), kind);
         }
         let Step { changed, done } = self.guide.take(&events);
         if changed {
@@ -487,8 +490,12 @@ impl Session {
         let fit = self.guide.core.fit_event().cloned();
         let mut outcome: Vec<String> = Vec::new();
         let (ok, saved, reason) = match (&end, &fit, self.guide.core.fit()) {
-            (End::Converged, Some(fe), Some(fr)) => match save_verified(&self.output, &fe.params) {
-                Ok(()) => {
+            (End::Converged, Some(fe), Some(fr)) => match save_verified(
+                &self.output,
+                &fe.params,
+                &self.out.device,
+            ) {
+                Ok(_) => {
                     let path = self.output.display().to_string();
                     let ba = view::before_after(self.guide.core.poses(), &fr.params, fr.g);
                     outcome = view::done_lines(
@@ -551,11 +558,15 @@ impl Session {
             Some(f) if !ok => f.unmet.clone(),
             _ => Vec::new(),
         };
-        let end_line = serde_json::json!({
-            "event": "end", "ok": ok, "reason": reason, "saved": saved,
-            "poses": status.poses, "unmet": missing, "missing_directions": status.missing,
-        });
-        self.out.proto(&end_line.to_string(), Line::Other);
+        let end = ShellEvent::End {
+            ok,
+            reason,
+            saved,
+            poses: status.poses,
+            unmet: missing,
+            missing_directions: status.missing.clone(),
+        };
+        self.out.proto(envelope::Line::Shell(&end), Line::Other);
         if ok {
             ExitCode::SUCCESS
         } else {
@@ -604,6 +615,13 @@ async fn run_async(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<Exit
         Source::Phyphox(url) => url.clone(),
         other => other.identity(),
     };
+    let identity = opts.input.source.identity();
+    let rig = crate::rig::rig_name(None);
+    let mut hub = Hub::default();
+    hub.set_hello(envelope::HelloInfo {
+        device: identity.clone(),
+        rig: rig.clone(),
+    });
     let header = vec![
         format!(
             "accelcal session on {device} — results go to {}",
@@ -623,7 +641,9 @@ async fn run_async(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<Exit
             screen,
             log: Vec::new(),
             dirty: true,
-            hub: Hub::default(),
+            hub,
+            stamper: Stamper::new(&rig),
+            device: identity.clone(),
         },
         live: None,
         started: Instant::now(),
@@ -680,6 +700,7 @@ async fn run_async(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<Exit
 mod tests {
     use super::*;
     use crate::params_doc::Sigma;
+    use crate::params_file::ParamsDocFile;
 
     fn doc() -> ParamsDoc {
         let mut p = crate::model::Params::orthogonal([0.1, -0.2, 0.3], [1.01, 0.99, 1.0]);
@@ -695,13 +716,15 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         for name in ["cal.json", "cal.toml"] {
             let p = dir.path().join(name);
-            save_verified(&p, &doc()).unwrap();
-            assert_eq!(ParamsDoc::load(&p).unwrap(), doc());
+            let saved = save_verified(&p, &doc(), "U-1").unwrap();
+            assert_eq!(ParamsDoc::load(&p).unwrap(), saved);
+            assert_eq!(saved.device.as_deref(), Some("U-1"));
+            assert!(saved.calibrated_at.is_some());
         }
         // No temporary left behind.
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
         let missing = dir.path().join("no/such/dir/cal.json");
-        let e = save_verified(&missing, &doc()).unwrap_err().to_string();
+        let e = save_verified(&missing, &doc(), "U-1").unwrap_err().to_string();
         assert!(e.contains("writing"), "{e}");
     }
 }

@@ -45,7 +45,7 @@ pub fn same_request(a: Option<&Suggestion>, b: Option<&Suggestion>) -> bool {
 /// `{"event":"next","dir":[..],"name":"..","gain":..}`: the protocol line a person's screen, a
 /// rig or `simulate --follow` acts on.
 pub fn next_json(s: &Suggestion) -> String {
-    serde_json::json!({"event": "next", "dir": s.dir, "name": s.name, "gain": s.gain}).to_string()
+    serde_json::to_string(&crate::publish::envelope::ShellEvent::next(s)).unwrap_or_default()
 }
 
 /// What must point up for a request, as the end of "turn the device so that …": "+X points

@@ -1,0 +1,193 @@
+//! The outbox's own thread: it writes each new version of a calibration to the outbox (an
+//! fsync, never on the core's task) and delivers what the archive has not confirmed, oldest
+//! first, retrying with one bounded backoff while the archive is locked, full or missing. A
+//! file that is not an archive is set aside and a fresh one started
+//! ([`Archive::open_or_set_aside`]). The SQLite calls (with their 5 s busy timeout) run here
+//! only, so a locked archive costs the pipeline nothing.
+
+use super::outbox::{lock, Entry, Shared, ARCHIVE};
+use crate::archive::Archive;
+use std::path::PathBuf;
+use std::sync::mpsc;
+use std::time::Duration;
+
+/// First wait after a failed delivery; doubled per failure up to [`RETRY_MAX`].
+pub const RETRY_FIRST: Duration = Duration::from_millis(100);
+pub const RETRY_MAX: Duration = Duration::from_secs(10);
+
+enum Msg {
+    /// A new version to store in the outbox (then deliver).
+    Put(Box<Entry>),
+    /// Something new is in the outbox.
+    Wake,
+    /// Deliver what can be delivered, then end.
+    Stop,
+}
+
+/// The daemon's handle: every method returns at once.
+pub struct OutboxTask {
+    tx: mpsc::Sender<Msg>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl OutboxTask {
+    /// `archive`: the SQLite file, when `[archive]` is configured.
+    pub fn spawn(outbox: Shared, archive: Option<PathBuf>) -> OutboxTask {
+        let (tx, rx) = mpsc::channel();
+        let thread = std::thread::Builder::new()
+            .name("accelcal-outbox".into())
+            .spawn(move || run(outbox, archive, rx))
+            .ok();
+        OutboxTask { tx, thread }
+    }
+
+    /// Store `e` (a new document of the open calibration) and deliver it, off this thread.
+    pub fn put(&self, e: Entry) {
+        let _ = self.tx.send(Msg::Put(Box::new(e)));
+    }
+
+    /// The outbox changed (an entry written by the caller).
+    pub fn wake(&self) {
+        let _ = self.tx.send(Msg::Wake);
+    }
+
+    /// Deliver what can be delivered within `wait`, then stop; what is not delivered stays in
+    /// the outbox for the next start.
+    pub async fn stop(mut self, wait: Duration) {
+        let _ = self.tx.send(Msg::Stop);
+        let Some(t) = self.thread.take() else { return };
+        let joined = tokio::task::spawn_blocking(move || t.join());
+        if tokio::time::timeout(wait, joined).await.is_err() {
+            tracing::warn!(
+                wait_s = wait.as_secs_f64(),
+                "outbox: the archive did not take everything in time; the rest is kept for the next start"
+            );
+        }
+    }
+}
+
+struct Delivery {
+    outbox: Shared,
+    path: Option<PathBuf>,
+    archive: Option<Archive>,
+    backoff: Duration,
+    /// The last attempt failed: retry after `backoff`.
+    failing: bool,
+    /// An outbox write failed (a full disk): rewrite before anything else.
+    unwritten: bool,
+}
+
+fn run(outbox: Shared, path: Option<PathBuf>, rx: mpsc::Receiver<Msg>) {
+    let mut d = Delivery {
+        outbox,
+        path,
+        archive: None,
+        backoff: RETRY_FIRST,
+        failing: false,
+        unwritten: false,
+    };
+    let mut stopping = false;
+    while !stopping {
+        d.attempt();
+        let msg = if d.failing || d.unwritten {
+            match rx.recv_timeout(d.backoff) {
+                Ok(m) => Some(m),
+                Err(mpsc::RecvTimeoutError::Timeout) => None,
+                Err(mpsc::RecvTimeoutError::Disconnected) => Some(Msg::Stop),
+            }
+        } else {
+            Some(rx.recv().unwrap_or(Msg::Stop))
+        };
+        // Take everything queued: one delivery round for a burst.
+        let mut next = msg;
+        while let Some(m) = next {
+            match m {
+                Msg::Put(e) => d.store(*e),
+                Msg::Wake => {}
+                Msg::Stop => stopping = true,
+            }
+            next = rx.try_recv().ok();
+        }
+    }
+    d.attempt();
+}
+
+impl Delivery {
+    fn store(&mut self, e: Entry) {
+        let key = e.key.clone();
+        if let Err(err) = lock(&self.outbox).put(e) {
+            tracing::error!(key = %key, error = %err, "outbox: not written; kept in memory and retried");
+            self.unwritten = true;
+        }
+    }
+
+    fn attempt(&mut self) {
+        if self.unwritten {
+            match lock(&self.outbox).retry_writes() {
+                Ok(()) => {
+                    tracing::info!("outbox: written again");
+                    self.unwritten = false;
+                }
+                Err(e) => tracing::debug!(error = %e, "outbox: still not written"),
+            }
+        }
+        let Some(path) = self.path.clone() else {
+            return;
+        };
+        let pending = lock(&self.outbox).pending(ARCHIVE);
+        if pending.is_empty() {
+            self.succeeded();
+            return;
+        }
+        if self.archive.is_none() {
+            match Archive::open_or_set_aside(&path) {
+                Ok((a, note)) => {
+                    if let Some(n) = note {
+                        tracing::error!("{n}");
+                        lock(&self.outbox).note(ARCHIVE, n);
+                    }
+                    self.archive = Some(a);
+                }
+                Err(e) => return self.fail(e.to_string()),
+            }
+        }
+        for e in pending {
+            let Some(a) = self.archive.as_mut() else {
+                return;
+            };
+            match a.store(&e) {
+                Ok(id) => {
+                    tracing::info!(id, key = %e.key, version = e.version, closed = e.finished_utc.is_some(), "archive: stored");
+                    if let Err(err) = lock(&self.outbox).delivered(&e.key, ARCHIVE, e.version) {
+                        tracing::warn!(error = %err, "outbox: confirmation not written (delivered again later; harmless)");
+                    }
+                }
+                Err(err) => {
+                    // Reopened on the next attempt: the file may have been replaced or damaged.
+                    self.archive = None;
+                    return self.fail(err.to_string());
+                }
+            }
+        }
+        self.succeeded();
+    }
+
+    fn succeeded(&mut self) {
+        if self.failing {
+            tracing::info!("archive: delivering again");
+        }
+        self.failing = false;
+        self.backoff = RETRY_FIRST;
+    }
+
+    fn fail(&mut self, why: String) {
+        if !self.failing {
+            tracing::error!(error = %why, "archive: calibrations not stored yet; kept in the outbox and retried");
+        }
+        lock(&self.outbox).failed(ARCHIVE, why);
+        if self.failing {
+            self.backoff = (self.backoff * 2).min(RETRY_MAX);
+        }
+        self.failing = true;
+    }
+}

@@ -305,10 +305,7 @@ impl Archive {
     /// `abandoned` with `reason`. A calibration that never had a fit (no row) stays without one.
     pub fn close(&mut self, key: &str, now_utc: &str, reason: &str) -> Result<(), ArchiveError> {
         self.conn
-            .execute(
-                CLOSE,
-                params![key, now_utc, reason],
-            )
+            .execute(CLOSE, params![key, now_utc, reason])
             .map_err(|e| self.err(e))?;
         Ok(())
     }
@@ -336,7 +333,12 @@ impl Archive {
             .map_err(|e| self.err(e))?;
         let rows = stmt
             .query_map([key], |r| {
-                Ok((r.get(0)?, r.get(1)?, [r.get(2)?, r.get(3)?, r.get(4)?], r.get(5)?))
+                Ok((
+                    r.get(0)?,
+                    r.get(1)?,
+                    [r.get(2)?, r.get(3)?, r.get(4)?],
+                    r.get(5)?,
+                ))
             })
             .map_err(|e| self.err(e))?;
         rows.collect::<Result<Vec<_>, _>>().map_err(|e| self.err(e))
@@ -402,9 +404,19 @@ impl Archive {
     }
 }
 
-fn store_in(tx: &rusqlite::Transaction<'_>, e: &crate::publish::outbox::Entry) -> rusqlite::Result<i64> {
+fn store_in(
+    tx: &rusqlite::Transaction<'_>,
+    e: &crate::publish::outbox::Entry,
+) -> rusqlite::Result<i64> {
     let doc = e.document.clone().unwrap_or_default();
-    let mut r = Record::from_doc(&e.key, &e.device, &e.rig, &e.started_utc, &e.updated_utc, &doc);
+    let mut r = Record::from_doc(
+        &e.key,
+        &e.device,
+        &e.rig,
+        &e.started_utc,
+        &e.updated_utc,
+        &doc,
+    );
     if e.document.is_none() {
         r.poses = e.pose_count as i64;
         r.rms_ms2 = None;
@@ -414,11 +426,29 @@ fn store_in(tx: &rusqlite::Transaction<'_>, e: &crate::publish::outbox::Entry) -
         .refusal
         .as_ref()
         .and_then(|r| serde_json::to_string(r).ok());
-    tx.execute(UPSERT, params![
-        r.key, r.device, r.rig, r.started_utc, r.finished_utc, r.updated_utc, r.state, r.reason,
-        r.verdict, r.failed, r.poses, r.rms_ms2, r.holdout_rel, r.temp_mean_c, r.temp_min_c,
-        r.temp_max_c, r.version, r.document,
-    ])?;
+    tx.execute(
+        UPSERT,
+        params![
+            r.key,
+            r.device,
+            r.rig,
+            r.started_utc,
+            r.finished_utc,
+            r.updated_utc,
+            r.state,
+            r.reason,
+            r.verdict,
+            r.failed,
+            r.poses,
+            r.rms_ms2,
+            r.holdout_rel,
+            r.temp_mean_c,
+            r.temp_min_c,
+            r.temp_max_c,
+            r.version,
+            r.document,
+        ],
+    )?;
     tx.execute(
         "UPDATE calibrations SET refusal = ?2 WHERE key = ?1 AND finished_utc IS NULL",
         params![e.key, refusal],
@@ -428,14 +458,29 @@ fn store_in(tx: &rusqlite::Transaction<'_>, e: &crate::publish::outbox::Entry) -
         let rejected: std::collections::BTreeSet<usize> =
             doc.rejected.iter().map(|r| r.pose).collect();
         for (i, p) in e.poses.iter().enumerate() {
-            let status = if rejected.contains(&i) { "rejected" } else { "kept" };
+            let status = if rejected.contains(&i) {
+                "rejected"
+            } else {
+                "kept"
+            };
             tx.execute(
                 "INSERT INTO poses (calibration_key, idx, status, t_start_s, t_end_s, mean_x, \
                  mean_y, mean_z, var_x, var_y, var_z, n, temp_c) \
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)",
                 params![
-                    e.key, i as i64, status, p.t_start_s, p.t_end_s, p.mean[0], p.mean[1],
-                    p.mean[2], p.var[0], p.var[1], p.var[2], p.n as i64, p.temp_c,
+                    e.key,
+                    i as i64,
+                    status,
+                    p.t_start_s,
+                    p.t_end_s,
+                    p.mean[0],
+                    p.mean[1],
+                    p.mean[2],
+                    p.var[0],
+                    p.var[1],
+                    p.var[2],
+                    p.n as i64,
+                    p.temp_c,
                 ],
             )?;
         }
@@ -443,7 +488,11 @@ fn store_in(tx: &rusqlite::Transaction<'_>, e: &crate::publish::outbox::Entry) -
     if let (Some(fin), Some(reason)) = (&e.finished_utc, &e.reason) {
         tx.execute(CLOSE, params![e.key, fin, reason])?;
     }
-    tx.query_row("SELECT id FROM calibrations WHERE key = ?1", [&e.key], |row| row.get(0))
+    tx.query_row(
+        "SELECT id FROM calibrations WHERE key = ?1",
+        [&e.key],
+        |row| row.get(0),
+    )
 }
 
 /// SQLite's word for a file that is not a database (or a damaged one).

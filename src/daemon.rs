@@ -20,8 +20,8 @@ use crate::io::serial::{self, InputMsg, InputSpec};
 use crate::io::socket::{self, Admission, Hub, HubMsg, Listener};
 use crate::io::state::{Loaded, StateFile};
 use crate::pipeline::{Core, Event, PoseAction};
-use crate::publish::envelope::{About, MqttLink, Stamper, StatusExtras};
 use crate::pose::Pose;
+use crate::publish::envelope::{About, MqttLink, Stamper, StatusExtras};
 use crate::timestamp::utc;
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -145,6 +145,11 @@ pub async fn run(cfg: Config, opts: Options) -> anyhow::Result<RunSummary> {
             }
             Some(m) = d.hub_rx.recv() => d.hub.handle(m),
             Ok(()) = d.state_outcome.changed() => d.on_saved(),
+            Ok(()) = d.outbox_changes.changed() => {
+                // A sink delivered or failed: the status says so (and the metrics).
+                d.outbox_changes.borrow_and_update();
+                d.announce(Event::Status(Box::new(d.core.status())));
+            }
             _ = recv(&mut sighup) => {
                 match &opts.config_path {
                     Some(p) => d.reload(p).await,
@@ -261,6 +266,8 @@ struct Daemon {
     held: VecDeque<(u64, Event, Unit)>,
     /// Numbers and wraps every line the socket and the broker carry.
     stamper: Stamper,
+    /// Bumped when a durable sink delivers or fails.
+    outbox_changes: watch::Receiver<u64>,
     params: Option<Persisted>,
     recorder: Option<RecorderTask>,
     connection: Connection,
@@ -423,6 +430,7 @@ impl Daemon {
         let core = Core::with_poses(core_cfg, poses);
         let rig = crate::rig::Rig::open(&cfg, fresh)?;
         let rig_name = rig.rig_name().to_string();
+        let outbox_changes = crate::publish::outbox::lock(rig.outbox()).changes();
         let metrics = std::sync::Arc::new(crate::metrics::Metrics::new());
         let mut metrics_server = None;
         let mut textfile = None;
@@ -534,6 +542,7 @@ impl Daemon {
             queued_poses: None,
             held: VecDeque::new(),
             stamper: Stamper::new(&rig_name),
+            outbox_changes,
             connection: Connection::Starting,
             problems,
             ready: false,
@@ -956,7 +965,8 @@ impl Daemon {
                 Event::Fit(_) => self.fit_cals.pop_front(),
                 _ => None,
             };
-            let cal = cal.unwrap_or_else(|| (self.rig.calibration().clone(), self.rig.doc_version()));
+            let cal =
+                cal.unwrap_or_else(|| (self.rig.calibration().clone(), self.rig.doc_version()));
             m.on_event(&e, &line, &unit.device, &cal.0, cal.1);
         }
         let mut text = line.text;

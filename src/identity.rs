@@ -281,10 +281,14 @@ mod tests {
         // A pty has no USB device behind it.
         std::fs::write(dev.join("pts0"), b"").expect("pty");
         assert_eq!(usb_identity(&dev.join("pts0"), &sys, &dev), None);
-        assert_eq!(file_stem("usb:0403:6001:A1/x"), "usb_3A0403_3A6001_3AA1_2Fx");
+        assert_eq!(
+            file_stem("usb:0403:6001:A1/x"),
+            "usb_3A0403_3A6001_3AA1_2Fx"
+        );
         assert_eq!(file_stem("../.."), "_2E._2F..");
         let names = ["U/1", "U:1", "U_1", "", ".hidden", "ü", "a b"];
-        let stems: std::collections::BTreeSet<String> = names.iter().map(|n| file_stem(n)).collect();
+        let stems: std::collections::BTreeSet<String> =
+            names.iter().map(|n| file_stem(n)).collect();
         assert_eq!(stems.len(), names.len(), "{stems:?}");
         for n in names {
             let st = file_stem(n);

@@ -17,13 +17,13 @@
 
 use crate::archive::ArchiveConfig;
 use crate::config::{Config, Source};
-use crate::publish::archive_task::OutboxTask;
-use crate::publish::outbox::{self, Entry, Outbox, Refusal};
 use crate::identity::{file_stem, usb_identity, IdScanner, Segment};
 use crate::io::atomic::{write_atomic, Persisted};
 use crate::io::state::StateFile;
 use crate::params_doc::ParamsDoc;
 use crate::pipeline::{Core, Event, FitEvent};
+use crate::publish::archive_task::OutboxTask;
+use crate::publish::outbox::{self, Entry, Outbox, Refusal};
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -438,7 +438,9 @@ impl Rig {
         tracing::info!(previous = %self.cal.device, device = %device, reason = %reason, "device changed");
         if let (Some(d), Some(doc)) = (&self.dir, &self.last_doc) {
             let path = d.join(format!("{}.json", file_stem(&self.cal.device)));
-            if let Err(e) = write_atomic(&path, &crate::publish::document::render(&path, doc), 0o644) {
+            if let Err(e) =
+                write_atomic(&path, &crate::publish::document::render(&path, doc), 0o644)
+            {
                 tracing::error!(path = %path.display(), error = %e, "cannot write");
             }
         }

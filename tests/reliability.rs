@@ -491,11 +491,12 @@ fn reliab_fit_reads_stdin_like_a_file() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    // Everything but the publication stamp, which is the shell's clock.
+    // Everything but the publication stamps: the shell's clock, and the unit (named after
+    // the input: `file:-` for stdin).
     let unstamped = |b: &[u8]| -> String {
         String::from_utf8_lossy(b)
             .lines()
-            .filter(|l| !l.starts_with("calibrated_at"))
+            .filter(|l| !l.starts_with("calibrated_at") && !l.starts_with("device"))
             .collect::<Vec<_>>()
             .join("\n")
     };

@@ -268,7 +268,9 @@ impl Metrics {
             };
             let l = [("sink", sink)];
             self.outbox_pending.get_or_create(&l).set(st.pending as i64);
-            self.outbox_delivered.get_or_create(&l).set(st.delivered as i64);
+            self.outbox_delivered
+                .get_or_create(&l)
+                .set(st.delivered as i64);
             self.outbox_failing
                 .get_or_create(&l)
                 .set(i64::from(st.last_error.is_some()));

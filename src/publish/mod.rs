@@ -9,7 +9,7 @@
 //!            └─► outbox (fsynced, survives kill -9) ─► archive thread (SQLite), MQTT (PUBACK)
 //! ```
 
+pub mod archive_task;
 pub mod document;
 pub mod envelope;
-pub mod archive_task;
 pub mod outbox;

@@ -121,6 +121,8 @@ pub struct Outbox {
     entries: BTreeMap<u64, Entry>,
     status: OutboxStatus,
     next_order: u64,
+    /// Bumped whenever [`Outbox::status`] changes, so the daemon can say so at once.
+    changed: tokio::sync::watch::Sender<u64>,
 }
 
 /// The outbox as the tasks hold it.
@@ -185,6 +187,7 @@ impl Outbox {
             entries,
             status: OutboxStatus::default(),
             next_order,
+            changed: tokio::sync::watch::Sender::new(0),
         };
         for s in sinks {
             o.status.sinks.insert(s.to_string(), SinkStatus::default());
@@ -201,7 +204,24 @@ impl Outbox {
         self.dir.join(format!("{order:010}.json"))
     }
 
+    /// Follows changes of [`Outbox::status`].
+    pub fn changes(&self) -> tokio::sync::watch::Receiver<u64> {
+        self.changed.subscribe()
+    }
+
+    fn bump(&self) {
+        self.changed.send_modify(|n| *n += 1);
+    }
+
     fn recount(&mut self) {
+        let before = self.status.clone();
+        self.recount_quietly();
+        if self.status != before {
+            self.bump();
+        }
+    }
+
+    fn recount_quietly(&mut self) {
         for s in &self.sinks {
             let n = self.entries.values().filter(|e| e.pending_for(s)).count();
             if let Some(st) = self.status.sinks.get_mut(*s) {
@@ -290,11 +310,12 @@ impl Outbox {
             return Ok(());
         }
         e.delivered.insert(sink.to_string(), version);
+        let done = e.finished_utc.is_some() && self.sinks.iter().all(|s| !e.pending_for(s));
         if let Some(st) = self.status.sinks.get_mut(sink) {
             st.delivered += 1;
             st.last_error = None;
         }
-        let done = e.finished_utc.is_some() && self.sinks.iter().all(|s| !e.pending_for(s));
+        self.bump();
         let res = if done {
             self.entries.remove(&order);
             match std::fs::remove_file(self.path_of(order)) {
@@ -311,7 +332,10 @@ impl Outbox {
     /// A sink failed: say why in its account.
     pub fn failed(&mut self, sink: &str, why: String) {
         if let Some(st) = self.status.sinks.get_mut(sink) {
-            st.last_error = Some(why);
+            if st.last_error.as_ref() != Some(&why) {
+                st.last_error = Some(why);
+                self.changed.send_modify(|n| *n += 1);
+            }
         }
     }
 
@@ -320,6 +344,7 @@ impl Outbox {
         if let Some(st) = self.status.sinks.get_mut(sink) {
             st.note = Some(note);
         }
+        self.bump();
     }
 
     pub fn status(&self) -> OutboxStatus {
@@ -387,7 +412,11 @@ mod tests {
         closed.finished_utc = Some("t2".into());
         o.put(closed).expect("put");
         assert_eq!(o.pending(ARCHIVE).len(), 2);
-        assert_eq!(o.pending(MQTT).len(), 0, "the document was already delivered");
+        assert_eq!(
+            o.pending(MQTT).len(),
+            0,
+            "the document was already delivered"
+        );
         drop(o);
         // A restart reads the same, and a torn file is set aside, not lost.
         std::fs::write(dir.join("0000000009.json"), b"{torn").expect("write");

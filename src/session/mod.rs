@@ -27,9 +27,9 @@ use crate::io::serial::{self, InputMsg, InputSpec};
 use crate::io::socket::{self, Admission, Hub, HubMsg, Listener};
 use crate::params_doc::ParamsDoc;
 use crate::pipeline::{CalState, Core, CoreConfig, Event, PoseAction, Suggestion};
-use crate::publish::envelope::{self, About, ShellEvent, Stamper};
 use crate::pose::Pose;
 use crate::poses::Coverage;
+use crate::publish::envelope::{self, About, ShellEvent, Stamper};
 use anyhow::Context;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -490,33 +490,31 @@ impl Session {
         let fit = self.guide.core.fit_event().cloned();
         let mut outcome: Vec<String> = Vec::new();
         let (ok, saved, reason) = match (&end, &fit, self.guide.core.fit()) {
-            (End::Converged, Some(fe), Some(fr)) => match save_verified(
-                &self.output,
-                &fe.params,
-                &self.out.device,
-            ) {
-                Ok(_) => {
-                    let path = self.output.display().to_string();
-                    let ba = view::before_after(self.guide.core.poses(), &fr.params, fr.g);
-                    outcome = view::done_lines(
-                        fe,
-                        &status,
-                        &path,
-                        ba,
-                        self.started.elapsed().as_secs_f64(),
-                    );
-                    (true, Some(path), "converged".to_string())
-                }
-                Err(e) => {
-                    let why = format!("converged, but the parameters were NOT saved: {e:#}");
-                    outcome.push(why.clone());
-                    outcome.push(fe.params.to_json());
-                    if self.out.display == Display::Json {
-                        eprintln!("accelcal: {why}");
+            (End::Converged, Some(fe), Some(fr)) => {
+                match save_verified(&self.output, &fe.params, &self.out.device) {
+                    Ok(_) => {
+                        let path = self.output.display().to_string();
+                        let ba = view::before_after(self.guide.core.poses(), &fr.params, fr.g);
+                        outcome = view::done_lines(
+                            fe,
+                            &status,
+                            &path,
+                            ba,
+                            self.started.elapsed().as_secs_f64(),
+                        );
+                        (true, Some(path), "converged".to_string())
                     }
-                    (false, None, why)
+                    Err(e) => {
+                        let why = format!("converged, but the parameters were NOT saved: {e:#}");
+                        outcome.push(why.clone());
+                        outcome.push(fe.params.to_json());
+                        if self.out.display == Display::Json {
+                            eprintln!("accelcal: {why}");
+                        }
+                        (false, None, why)
+                    }
                 }
-            },
+            }
             (End::Early(why), _, _) => {
                 outcome.push(self.quality_line());
                 outcome.extend(view::early_lines(why, fit.as_ref(), &status));
@@ -724,7 +722,9 @@ mod tests {
         // No temporary left behind.
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
         let missing = dir.path().join("no/such/dir/cal.json");
-        let e = save_verified(&missing, &doc(), "U-1").unwrap_err().to_string();
+        let e = save_verified(&missing, &doc(), "U-1")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("writing"), "{e}");
     }
 }

@@ -173,6 +173,18 @@ pub enum ArchiveError {
     NoRow { path: String, id: i64 },
 }
 
+/// One pose of a calibration, as the `poses` table holds it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredPose {
+    pub index: i64,
+    /// `kept`, or `rejected` (an outlier the fit left out).
+    pub status: String,
+    /// Mean reading per axis (sensor units).
+    pub mean: [f64; 3],
+    /// Samples.
+    pub n: i64,
+}
+
 /// Which rows `results` lists.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Filter {
@@ -322,8 +334,8 @@ impl Archive {
         done.map_err(|err| self.err(err))
     }
 
-    /// The poses stored for a calibration: (index, status, mean, n).
-    pub fn poses_of(&self, key: &str) -> Result<Vec<(i64, String, [f64; 3], i64)>, ArchiveError> {
+    /// The poses stored for a calibration.
+    pub fn poses_of(&self, key: &str) -> Result<Vec<StoredPose>, ArchiveError> {
         let mut stmt = self
             .conn
             .prepare(
@@ -333,12 +345,12 @@ impl Archive {
             .map_err(|e| self.err(e))?;
         let rows = stmt
             .query_map([key], |r| {
-                Ok((
-                    r.get(0)?,
-                    r.get(1)?,
-                    [r.get(2)?, r.get(3)?, r.get(4)?],
-                    r.get(5)?,
-                ))
+                Ok(StoredPose {
+                    index: r.get(0)?,
+                    status: r.get(1)?,
+                    mean: [r.get(2)?, r.get(3)?, r.get(4)?],
+                    n: r.get(5)?,
+                })
             })
             .map_err(|e| self.err(e))?;
         rows.collect::<Result<Vec<_>, _>>().map_err(|e| self.err(e))

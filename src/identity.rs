@@ -175,7 +175,7 @@ pub fn file_stem(device: &str) -> String {
         }
     }
     if out.is_empty() {
-        out.push_str("_");
+        out.push('_');
     }
     out
 }

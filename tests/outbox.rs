@@ -72,9 +72,7 @@ struct Lock {
 impl Lock {
     /// `None` (with the skip note) where the `sqlite3` tool is missing.
     fn take(db: &Path) -> Option<Lock> {
-        if !testdata::tool("sqlite3", &["sqlite3"]).is_some() {
-            return None;
-        }
+        testdata::tool("sqlite3", &["sqlite3"])?;
         let mut child = Command::new("sqlite3")
             .arg(db)
             .stdin(Stdio::piped())
@@ -155,7 +153,7 @@ fn paced_unit(d: &Path, locked: bool) -> (f64, Option<Lock>, Daemon, Client) {
 
 #[test]
 fn outbox_a_locked_archive_costs_the_pipeline_nothing_and_every_unit_arrives_after() {
-    if !testdata::tool("sqlite3", &["sqlite3"]).is_some() {
+    if testdata::tool("sqlite3", &["sqlite3"]).is_none() {
         return;
     }
     // The same unit, the same seed, side by side: the archive free, then held by another
@@ -248,7 +246,7 @@ fn outbox_a_corrupt_archive_is_set_aside_and_the_rig_keeps_calibrating() {
 
 #[test]
 fn outbox_units_finished_while_the_archive_is_away_survive_kill_9() {
-    if !testdata::tool("sqlite3", &["sqlite3"]).is_some() {
+    if testdata::tool("sqlite3", &["sqlite3"]).is_none() {
         return;
     }
     let d = tempdir();

@@ -421,12 +421,15 @@ fn simulated_log(dir: &Path, poses: u32, seed: u64) -> PathBuf {
 }
 
 /// The lines without the decoder's counters, which are a snapshot that depends on where the
-/// reads cut the stream (`Status::decode`).
+/// reads cut the stream (`Status::decode`), and without the envelope's wall clock (`ts`) and
+/// input name (`device`: each run reads its own FIFO).
 fn without_decode(lines: &[String]) -> Vec<serde_json::Value> {
     let mut v = parse_all(lines);
     for l in &mut v {
         if let Some(o) = l.as_object_mut() {
             o.remove("decode");
+            o.remove("ts");
+            o.remove("device");
         }
     }
     v

@@ -279,31 +279,7 @@ impl Archive {
     /// left alone; a converged row is not replaced by a non-converged state unless the
     /// calibration is being closed. Returns the row's id.
     pub fn upsert(&mut self, r: &Record) -> Result<i64, ArchiveError> {
-        self.conn
-            .execute(
-                UPSERT,
-                params![
-                    r.key,
-                    r.device,
-                    r.rig,
-                    r.started_utc,
-                    r.finished_utc,
-                    r.updated_utc,
-                    r.state,
-                    r.reason,
-                    r.verdict,
-                    r.failed,
-                    r.poses,
-                    r.rms_ms2,
-                    r.holdout_rel,
-                    r.temp_mean_c,
-                    r.temp_min_c,
-                    r.temp_max_c,
-                    r.version,
-                    r.document,
-                ],
-            )
-            .map_err(|e| self.err(e))?;
+        upsert_in(&self.conn, r).map_err(|e| self.err(e))?;
         self.conn
             .query_row(
                 "SELECT id FROM calibrations WHERE key = ?1",
@@ -438,29 +414,7 @@ fn store_in(
         .refusal
         .as_ref()
         .and_then(|r| serde_json::to_string(r).ok());
-    tx.execute(
-        UPSERT,
-        params![
-            r.key,
-            r.device,
-            r.rig,
-            r.started_utc,
-            r.finished_utc,
-            r.updated_utc,
-            r.state,
-            r.reason,
-            r.verdict,
-            r.failed,
-            r.poses,
-            r.rms_ms2,
-            r.holdout_rel,
-            r.temp_mean_c,
-            r.temp_min_c,
-            r.temp_max_c,
-            r.version,
-            r.document,
-        ],
-    )?;
+    upsert_in(tx, &r)?;
     tx.execute(
         "UPDATE calibrations SET refusal = ?2 WHERE key = ?1 AND finished_utc IS NULL",
         params![e.key, refusal],
@@ -504,6 +458,34 @@ fn store_in(
         "SELECT id FROM calibrations WHERE key = ?1",
         [&e.key],
         |row| row.get(0),
+    )
+}
+
+/// The row of `r.key` inserted or updated ([`UPSERT`]): one statement for the daemon's
+/// archive, the collector's and the outbox's.
+fn upsert_in(c: &Connection, r: &Record) -> rusqlite::Result<usize> {
+    c.execute(
+        UPSERT,
+        params![
+            r.key,
+            r.device,
+            r.rig,
+            r.started_utc,
+            r.finished_utc,
+            r.updated_utc,
+            r.state,
+            r.reason,
+            r.verdict,
+            r.failed,
+            r.poses,
+            r.rms_ms2,
+            r.holdout_rel,
+            r.temp_mean_c,
+            r.temp_min_c,
+            r.temp_max_c,
+            r.version,
+            r.document,
+        ],
     )
 }
 

@@ -304,7 +304,9 @@ impl Outbox {
         else {
             return Ok(());
         };
-        let e = self.entries.get_mut(&order).expect("present");
+        let Some(e) = self.entries.get_mut(&order) else {
+            return Ok(());
+        };
         let had = e.delivered.get(sink).copied().unwrap_or(0);
         if version <= had {
             return Ok(());

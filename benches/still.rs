@@ -36,6 +36,7 @@ fn stream(n: usize) -> Vec<Frame> {
                 t_s: t,
                 raw,
                 temp_c: None,
+                gyro_rad_s: None,
             }
         })
         .collect()

@@ -123,6 +123,7 @@ fn trial(rate_hz: f64, still_s: f64, seed: u64, cfg: &StillConfig, cell: &mut Ce
                     t_s: s.t_s,
                     raw: s.raw,
                     temp_c: None,
+                    gyro_rad_s: None,
                 },
                 &mut out,
             );

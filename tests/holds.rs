@@ -86,6 +86,7 @@ fn detect(sim: SimConfig) -> Run {
                 t_s: smp.t_s,
                 raw: smp.raw,
                 temp_c: None,
+                gyro_rad_s: None,
             };
             det.push(&f, &mut out);
         }

@@ -474,6 +474,7 @@ impl PollState {
                     t_s: t,
                     raw: [x, y, z],
                     temp_c: None,
+                    gyro_rad_s: None,
                 }),
                 _ => p.nulls += 1,
             }
@@ -904,6 +905,7 @@ mod tests {
             t_s: 12.510000001,
             raw: [0.1 + 0.2, -9.80665, 1e-7],
             temp_c: None,
+            gyro_rad_s: None,
         };
         let line = frame_line(&f);
         let back: Vec<f64> = line.trim().split(',').map(|s| s.parse().unwrap()).collect();

@@ -16,4 +16,9 @@ pub struct Frame {
     pub raw: [f64; 3],
     /// Sensor temperature where the wire format carries one (WitMotion does).
     pub temp_c: Option<f64>,
+    /// Angular rate (rad/s) where the stream carries a gyroscope (IMU protocols, text logs with
+    /// `gx,gy,gz` columns): at rest it is the gyro's bias, which every still hold measures for
+    /// free.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gyro_rad_s: Option<[f64; 3]>,
 }

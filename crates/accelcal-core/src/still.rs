@@ -1596,6 +1596,7 @@ mod tests {
                     t_s: t,
                     raw,
                     temp_c: None,
+                    gyro_rad_s: None,
                 });
                 i += 1;
             }
@@ -2042,6 +2043,7 @@ mod tests {
                     t_s: t,
                     raw,
                     temp_c: None,
+                    gyro_rad_s: None,
                 },
                 &mut out,
             );
@@ -2109,7 +2111,7 @@ mod tests {
                     _ => [32768.0, 32768.0, 32768.0 + (kind as f64)],
                 };
                 let ts = if kind == 255 { f64::NAN } else { t };
-                det.push(&Frame { t_s: ts, raw, temp_c: None }, &mut out);
+                det.push(&Frame { t_s: ts, raw, temp_c: None, gyro_rad_s: None }, &mut out);
                 let _ = det.state();
                 let _ = det.hold_progress();
                 if kind == 254 {

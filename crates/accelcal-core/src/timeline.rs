@@ -194,6 +194,7 @@ mod tests {
             t_s,
             raw: [0.0, 0.0, m],
             temp_c: None,
+            gyro_rad_s: None,
         }
     }
 

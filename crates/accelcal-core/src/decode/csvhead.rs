@@ -202,6 +202,7 @@ impl CsvHeaderDecoder {
                     t_s,
                     raw,
                     temp_c: None,
+                    gyro_rad_s: None,
                 });
                 self.stats.frames += 1;
             }

@@ -130,6 +130,7 @@ impl TextDecoder {
                     t_s,
                     raw: [v[1], v[2], v[3]],
                     temp_c: self.has_temp.then_some(v[4]),
+                    gyro_rad_s: None,
                 });
                 self.stats.frames += 1;
             }

@@ -74,6 +74,7 @@ impl WitMotionDecoder {
                 d(2) / 32768.0 * 16.0,
             ],
             temp_c: Some(d(3) / 100.0),
+            gyro_rad_s: None,
         });
         self.stats.frames += 1;
     }

@@ -289,6 +289,21 @@ impl Archive {
             .map_err(|e| self.err(e))
     }
 
+    /// Insert or update the rows of `records` in one transaction, in order: one fsync for a
+    /// batch, so a lab's collector is not serialised on the disk's flush time. All or none:
+    /// a failure rolls the whole batch back, and the caller retries (or redelivers) it whole.
+    pub fn upsert_batch(&mut self, records: &[Record]) -> Result<(), ArchiveError> {
+        let tx = self.conn.transaction().map_err(|e| ArchiveError::Sql {
+            path: self.path.clone(),
+            source: e,
+        })?;
+        let done = records
+            .iter()
+            .try_for_each(|r| upsert_in(&tx, r).map(drop))
+            .and_then(|()| tx.commit());
+        done.map_err(|e| self.err(e))
+    }
+
     /// Close the calibration `key`: its row gets `finished_utc`, and an unconverged one becomes
     /// `abandoned` with `reason`. A calibration that never had a fit (no row) stays without one.
     pub fn close(&mut self, key: &str, now_utc: &str, reason: &str) -> Result<(), ArchiveError> {

@@ -245,7 +245,7 @@ struct Daemon {
     input: tokio::task::JoinHandle<()>,
     input_rx: mpsc::Receiver<InputMsg>,
     input_started: tokio::time::Instant,
-    input_backoff: Duration,
+    input_backoff: crate::backoff::Backoff,
     input_restart_at: Option<tokio::time::Instant>,
     hub_tx: mpsc::UnboundedSender<HubMsg>,
     hub_rx: mpsc::UnboundedReceiver<HubMsg>,
@@ -527,7 +527,7 @@ impl Daemon {
             input,
             input_rx,
             input_started: tokio::time::Instant::now(),
-            input_backoff: INPUT_RESTART_FIRST,
+            input_backoff: crate::backoff::Backoff::new(INPUT_RESTART_FIRST, INPUT_RESTART_MAX),
             input_restart_at: None,
             hub_tx,
             hub_rx,
@@ -602,10 +602,9 @@ impl Daemon {
             Ok(()) => "ended".into(),
         };
         if self.input_started.elapsed() >= INPUT_RESTART_RESET {
-            self.input_backoff = INPUT_RESTART_FIRST;
+            self.input_backoff.reset();
         }
-        let wait = self.input_backoff;
-        self.input_backoff = (self.input_backoff * 2).min(INPUT_RESTART_MAX);
+        let wait = self.input_backoff.next_wait();
         tracing::error!(
             reason = %why,
             retry_in_ms = wait.as_millis() as u64,

@@ -26,6 +26,7 @@ pub use accelcal_sim as simulate;
 
 pub mod accept_file;
 pub mod archive;
+pub mod backoff;
 pub mod cmd;
 pub mod compare;
 pub mod config;

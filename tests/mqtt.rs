@@ -493,3 +493,193 @@ fn mqtt_collector_restart_loses_nothing_and_duplicates_are_one_row() {
     assert_eq!(rows(&db).len(), 2);
     c.signal(libc::SIGTERM);
 }
+
+/// The lines of `log` that say the collector (re)connected.
+fn connections(c: &Collector) -> usize {
+    c.log_text().matches("INFO connected").count()
+}
+
+#[test]
+fn mqtt_oversized_messages_are_dropped_by_the_broker_and_the_lab_goes_on() {
+    let d = tempdir();
+    let Some(broker) = Broker::start(d.path()) else {
+        return;
+    };
+    let db = d.path().join("lab.sqlite");
+    let c = Collector::start(d.path(), &broker.url(), &db, 0);
+    // What a real document needs, against the limit.
+    let good = envelope("r1", "U-r1@2026-12-15T09:00:00Z#1", 40);
+    assert!(
+        good.len() * 30 < accelcal::mqtt::MAX_MESSAGE_BYTES,
+        "a 40-pose envelope is {} bytes",
+        good.len()
+    );
+    // 10 MB on a rig's topic, as QoS 1 retained and QoS 0: anyone who can publish can do it.
+    let big = d.path().join("big.json");
+    let mut payload = String::from("{\"pad\":\"");
+    payload.push_str(&"x".repeat(10 << 20));
+    payload.push_str("\"}");
+    std::fs::write(&big, &payload).expect("big payload");
+    broker.publish_file("accelcal/v1/lab/evil/params", &big, 1, true);
+    broker.publish_file("accelcal/v1/lab/evil/params", &big, 0, false);
+    // A bad retained document beside it.
+    broker.publish("accelcal/v1/lab/r3/params", "{not json", true);
+    broker.publish("accelcal/v1/lab/r1/params", &good, true);
+    eventually("the good calibration archived", T, || {
+        (rows(&db).len() == 1).then_some(())
+    });
+    // A restart gets the retained topics again: still no loop.
+    c.signal(libc::SIGTERM);
+    drop(c);
+    let c = Collector::start(d.path(), &broker.url(), &db, 1);
+    let e2 = envelope("r2", "U-r2@2026-12-15T09:05:00Z#2", 22);
+    broker.publish("accelcal/v1/lab/r2/params", &e2, false);
+    eventually("the next calibration archived", T, || {
+        (rows(&db).len() == 2).then_some(())
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(connections(&c), 1, "{}", c.log_text());
+    assert!(!c.log_text().contains("not reachable"), "{}", c.log_text());
+
+    // `fleet --json` sees every rig, shows the bad document, and is not stopped by the big one.
+    let o = Command::new(BIN)
+        .args(["fleet", "--broker", &broker.url(), "--json"])
+        .output()
+        .expect("fleet");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let snap: Value = serde_json::from_slice(&o.stdout).expect("fleet json");
+    let rigs: Vec<&str> = snap
+        .as_array()
+        .expect("array")
+        .iter()
+        .filter_map(|r| r["rig"].as_str())
+        .collect();
+    assert!(rigs.contains(&"r1") && rigs.contains(&"r3"), "{snap}");
+    let r3 = snap
+        .as_array()
+        .expect("array")
+        .iter()
+        .find(|r| r["rig"] == "r3")
+        .expect("r3");
+    assert!(
+        r3["problem"]
+            .as_str()
+            .is_some_and(|p| p.starts_with("params:")),
+        "{r3}"
+    );
+    c.signal(libc::SIGTERM);
+}
+
+#[test]
+fn mqtt_the_collector_acknowledges_only_what_it_stored() {
+    let d = tempdir();
+    let Some(broker) = Broker::start(d.path()) else {
+        return;
+    };
+    let db = d.path().join("lab.sqlite");
+    Archive::open(&db).expect("archive");
+    let Some(lock) = common::sqlite_lock::Lock::take(&db) else {
+        return;
+    };
+    let c = Collector::start(d.path(), &broker.url(), &db, 0);
+    // Non-retained: only a redelivery of an unacknowledged message can bring them back.
+    let e1 = envelope("r1", "U-r1@2026-12-15T09:00:00Z#1", 20);
+    broker.publish("accelcal/v1/lab/r1/params", &e1, false);
+    eventually("the failed commit said", T, || {
+        c.log_text().contains("not stored; retrying").then_some(())
+    });
+    let e2 = envelope("r2", "U-r2@2026-12-15T09:01:00Z#2", 21);
+    broker.publish("accelcal/v1/lab/r2/params", &e2, false);
+    // Killed while the archive is locked: neither message was acknowledged.
+    c.signal(libc::SIGKILL);
+    drop(c);
+    lock.release();
+    let c = Collector::start(d.path(), &broker.url(), &db, 1);
+    let e3 = envelope("r3", "U-r3@2026-12-15T09:02:00Z#3", 22);
+    broker.publish("accelcal/v1/lab/r3/params", &e3, false);
+    let r = eventually("all three calibrations", T, || {
+        let r = rows(&db);
+        (r.len() >= 3).then_some(r)
+    });
+    let mut keys: Vec<_> = r.iter().map(|r| r.record.key.clone()).collect();
+    keys.sort();
+    assert_eq!(
+        keys,
+        [
+            "U-r1@2026-12-15T09:00:00Z#1",
+            "U-r2@2026-12-15T09:01:00Z#2",
+            "U-r3@2026-12-15T09:02:00Z#3"
+        ]
+    );
+    c.signal(libc::SIGTERM);
+}
+
+/// A rig config with units (an id line per unit), its own archive and the broker.
+fn rig_units_config(dir: &Path, link: &Path, url: &str) -> PathBuf {
+    let cfg = config(
+        dir,
+        link,
+        "id_line = \"^# id: (\\\\S+)\"",
+        "dir = \"units\"",
+    );
+    append(
+        &cfg,
+        &format!(
+            "\n[archive]\npath = \"archive.sqlite\"\nrig = \"bench-1\"\n{}",
+            mqtt_table(url, "")
+        ),
+    );
+    cfg
+}
+
+#[test]
+fn mqtt_units_finished_while_the_broker_is_down_all_reach_the_collector() {
+    let d = tempdir();
+    let Some(mut broker) = Broker::start(d.path()) else {
+        return;
+    };
+    let lab = d.path().join("lab.sqlite");
+    let collector = Collector::start(d.path(), &broker.url(), &lab, 0);
+    let link = d.path().join("ttyACM0");
+    let cfg = rig_units_config(d.path(), &link, &broker.url());
+    let daemon = Daemon::start(&cfg, &[]);
+    broker.retained_until(&topic("status"), T, |v| v["online"] == true);
+    broker.down();
+    // Two units while the broker is away; the second stays open (no unit follows it).
+    sim_unit(&link, "U-A", 41);
+    sim_unit(&link, "U-B", 42);
+    eventually("both units in the rig's archive", T, || {
+        (rows(&d.path().join("archive.sqlite")).len() >= 2).then_some(())
+    });
+    broker.up();
+    // Every calibration of the rig's own archive reaches the lab's, at its latest version.
+    let got = eventually(
+        "both units in the lab's archive, as the rig has them",
+        T,
+        || {
+            let own = rows(&d.path().join("archive.sqlite"));
+            let lab = rows(&lab);
+            let same = own.len() == 2
+                && own.iter().all(|r| {
+                    lab.iter()
+                        .any(|g| g.record.key == r.record.key && g.record.poses == r.record.poses)
+                });
+            same.then_some(lab)
+        },
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(rows(&lab).len(), got.len(), "no late duplicates");
+    let devices: Vec<&str> = got.iter().map(|r| r.record.device.as_str()).collect();
+    assert!(
+        devices.contains(&"U-A") && devices.contains(&"U-B"),
+        "{devices:?}"
+    );
+    let mut keys: Vec<_> = got.iter().map(|r| r.record.key.clone()).collect();
+    keys.dedup();
+    assert_eq!(keys.len(), got.len(), "each calibration once");
+    // The retained document is the newest unit's.
+    let env = broker.retained_until(&topic("params"), T, |v| v["device"].is_string());
+    assert_eq!(env["device"], "U-B", "{env}");
+    drop(daemon);
+    collector.signal(libc::SIGTERM);
+}

@@ -6,18 +6,13 @@
 mod common;
 
 use accelcal::testdata;
+use common::sqlite_lock::Lock;
 use common::*;
 use serde_json::Value;
-use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdin, Command, Stdio};
 use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(90);
-
-fn path_str(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
-}
 
 fn rig_config(dir: &Path, link: &Path) -> PathBuf {
     let text = format!(
@@ -47,71 +42,6 @@ rig = "bench-1"
     let p = dir.join("accelcal.toml");
     std::fs::write(&p, text).expect("config");
     p
-}
-
-/// One simulated unit through the link, to its end.
-fn unit(link: &Path, id: &str, seed: u64) {
-    let mut sim = Command::new(BIN)
-        .args(["simulate", "--seed", &seed.to_string(), "--poses", "20"])
-        .args(["--fast", "--id", id, "--link", path_str(link)])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("simulate");
-    let st = wait_timeout(&mut sim, T).expect("simulator ends");
-    assert!(st.success());
-}
-
-/// A `sqlite3` process holding the archive with `BEGIN EXCLUSIVE` until dropped.
-struct Lock {
-    child: Child,
-    stdin: Option<ChildStdin>,
-}
-
-impl Lock {
-    /// `None` (with the skip note) where the `sqlite3` tool is missing.
-    fn take(db: &Path) -> Option<Lock> {
-        testdata::tool("sqlite3", &["sqlite3"])?;
-        let mut child = Command::new("sqlite3")
-            .arg(db)
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("sqlite3");
-        let mut stdin = child.stdin.take().expect("stdin");
-        writeln!(
-            stdin,
-            "CREATE TABLE IF NOT EXISTS hold (x); BEGIN EXCLUSIVE; INSERT INTO hold VALUES (1); SELECT 'locked';"
-        )
-        .expect("write");
-        stdin.flush().expect("flush");
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().expect("stdout"))
-            .read_line(&mut line)
-            .expect("read");
-        assert_eq!(line.trim(), "locked");
-        Some(Lock {
-            child,
-            stdin: Some(stdin),
-        })
-    }
-
-    fn release(mut self) {
-        if let Some(mut s) = self.stdin.take() {
-            let _ = writeln!(s, "ROLLBACK;");
-            let _ = s.flush();
-        }
-        let _ = wait_timeout(&mut self.child, Duration::from_secs(10));
-    }
-}
-
-impl Drop for Lock {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
 }
 
 fn rows(db: &Path) -> Vec<accelcal::archive::Row> {
@@ -144,7 +74,7 @@ fn paced_unit(d: &Path, locked: bool) -> (f64, Option<Lock>, Daemon, Client) {
     let daemon = Daemon::start(&cfg, &[]);
     let mut c = Client::connect(&d.join("events.sock"));
     let l = link.clone();
-    let sim = std::thread::spawn(move || unit(&l, "U-A", 21));
+    let sim = std::thread::spawn(move || sim_unit(&l, "U-A", 21));
     let gaps = fit_gaps(&mut c, "U-A", 8);
     sim.join().expect("simulator");
     let worst = gaps.iter().cloned().fold(0.0, f64::max);
@@ -173,7 +103,7 @@ fn outbox_a_locked_archive_costs_the_pipeline_nothing_and_every_unit_arrives_aft
     );
     // A second unit closes the first while the archive is still held.
     let link = held.path().join("ttyACM0");
-    unit(&link, "U-B", 22);
+    sim_unit(&link, "U-B", 22);
     let st = c.wait("the outbox shows both units pending", T, |v| {
         is_event(v, "status") && v["device"] == "U-B" && archive_pending(v) >= Some(2)
     });
@@ -218,7 +148,7 @@ fn outbox_a_corrupt_archive_is_set_aside_and_the_rig_keeps_calibrating() {
     std::fs::write(&db, &garbage).expect("garbage");
     let daemon = Daemon::start(&cfg, &[]);
     let mut c = Client::connect(&d.path().join("events.sock"));
-    unit(&link, "U-C", 23);
+    sim_unit(&link, "U-C", 23);
     c.wait("a fit", T, |v| is_event(v, "fit") && v["device"] == "U-C");
     let got = eventually("the unit archived in a fresh archive", T, || {
         let r = rows(&db);
@@ -258,7 +188,7 @@ fn outbox_units_finished_while_the_archive_is_away_survive_kill_9() {
     let daemon = Daemon::start(&cfg, &[]);
     let mut c = Client::connect(&d.path().join("events.sock"));
     for (k, id) in ["U-1", "U-2", "U-3"].iter().enumerate() {
-        unit(&link, id, 30 + k as u64);
+        sim_unit(&link, id, 30 + k as u64);
         c.wait("the unit's fit", T, |v| {
             is_event(v, "fit") && v["device"] == *id
         });

@@ -621,7 +621,7 @@ pub fn run(
 ) -> PollStats {
     let mut stats = PollStats::default();
     let mut state = PollState::default();
-    let mut backoff = FIRST_RETRY;
+    let mut backoff = crate::backoff::Backoff::new(FIRST_RETRY, spec.reconnect_max);
     // The last `Waiting` said: each reason is reported once, not on every retry.
     let mut told: Option<String> = None;
     while keep_going() {
@@ -632,8 +632,7 @@ pub fn run(
                 if !say_once(&mut told, e.to_string(), &mut sink) {
                     return stats;
                 }
-                std::thread::sleep(backoff);
-                backoff = (backoff * 2).min(spec.reconnect_max);
+                std::thread::sleep(backoff.next_wait());
                 continue;
             }
         };
@@ -655,7 +654,7 @@ pub fn run(
             stats.samples += polled.frames.len() as u64;
             stats.nulls += polled.nulls;
             stats.repeated += polled.repeated;
-            backoff = FIRST_RETRY;
+            backoff.reset();
             if polled.restarted {
                 let msg = "the experiment was restarted on the phone: its time starts over".into();
                 if !sink(PhoneMsg::Restarted(msg)) {
@@ -721,8 +720,7 @@ pub fn run(
         if !say_once(&mut told, why.to_string(), &mut sink) {
             return stats;
         }
-        std::thread::sleep(backoff);
-        backoff = (backoff * 2).min(spec.reconnect_max);
+        std::thread::sleep(backoff.next_wait());
     }
     stats
 }

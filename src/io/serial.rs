@@ -194,7 +194,7 @@ fn open_port(spec: &InputSpec) -> Result<(tokio_serial::SerialStream, PathBuf), 
 }
 
 async fn port_loop(spec: InputSpec, tx: mpsc::Sender<InputMsg>) {
-    let mut backoff = FIRST_RETRY;
+    let mut backoff = crate::backoff::Backoff::new(FIRST_RETRY, spec.reconnect_max);
     // The last open error reported: a new one is reported when the reason changes (the
     // device node came back as a regular file, permissions changed), so the status shows the
     // current cause rather than the first of the outage.
@@ -202,7 +202,7 @@ async fn port_loop(spec: InputSpec, tx: mpsc::Sender<InputMsg>) {
     loop {
         match open_port(&spec) {
             Ok((s, path)) => {
-                backoff = FIRST_RETRY;
+                backoff.reset();
                 reported = None;
                 if tx
                     .send(InputMsg::Connected(path.display().to_string()))
@@ -225,8 +225,7 @@ async fn port_loop(spec: InputSpec, tx: mpsc::Sender<InputMsg>) {
                 }
             }
         }
-        tokio::time::sleep(backoff).await;
-        backoff = (backoff * 2).min(spec.reconnect_max);
+        tokio::time::sleep(backoff.next_wait()).await;
     }
 }
 

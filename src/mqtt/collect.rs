@@ -1,19 +1,47 @@
 //! `accelcal collect`: every rig's calibrations from the broker into one archive.
 //!
-//! A persistent session (`clean_session = false`, a fixed client id) with QoS 1: while the
-//! collector is down — a restart, an upgrade — the broker keeps what the rigs publish for it,
-//! and delivers it when it is back. Each message is acknowledged only after its row is
-//! committed, so a crash in between means a redelivery, never a loss. A redelivery (or the
-//! retained copy every new subscription gets) is harmless: rows are keyed by the
-//! calibration's key, and writing one again updates that row.
+//! A persistent MQTT 5 session (`clean_start = false`, a session that outlives the
+//! connection, a fixed client id) with QoS 1: while the collector is down — a restart, an
+//! upgrade — the broker keeps what the rigs publish for it, and delivers it when it is back.
+//!
+//! Nothing is acknowledged before it is stored. The messages go, in the order they arrived,
+//! to a thread of their own that owns the archive: it commits what has queued up in one
+//! transaction (one fsync for a burst, so a slow disk does not serialise the lab), and only
+//! then are those messages acknowledged, in order. A failed commit (a full disk, a locked file)
+//! is retried with [`Backoff`] and acknowledged when it lands; a crash in between means a
+//! redelivery, never a loss. A redelivery (or the retained copy every new subscription gets)
+//! is harmless: rows are keyed by the calibration's key, and writing one again updates it.
+//!
+//! The size limit is the broker's to enforce: the CONNECT carries a Maximum Packet Size of
+//! [`MAX_MESSAGE_BYTES`], and an MQTT 5 broker must not send this client anything larger —
+//! it drops such a message for us instead (QoS 0, 1 and retained alike). Under MQTT 3.1.1 the
+//! client could only refuse it after the broker sent it, which closes the connection, and the
+//! broker redelivers it at the next one: a loop that stopped the lab's archive.
 
 use super::message::{ParamsEnvelope, StatusMsg};
 use super::topic::{fleet_filter, split};
+use super::MAX_MESSAGE_BYTES;
 use crate::archive::{Archive, Record};
-use rumqttc::{AsyncClient, Event, MqttOptions, Packet, QoS};
+use crate::backoff::Backoff;
+use rumqttc::v5::mqttbytes::v5::{Packet, Publish};
+use rumqttc::v5::mqttbytes::QoS;
+use rumqttc::v5::{AsyncClient, Event, MqttOptions};
 use std::collections::HashMap;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
+use tokio::sync::mpsc;
+
+/// At most this many messages are committed in one transaction.
+const BATCH_MAX: usize = 64;
+/// QoS 1 messages the broker may have in flight towards us before our acknowledgements: with
+/// the store thread's queue, what bounds the collector's memory whatever the lab sends.
+const RECEIVE_MAXIMUM: u16 = 256;
+/// How long the broker keeps the session (and queues for it) while the collector is away.
+const SESSION_EXPIRY_S: u32 = 7 * 24 * 3600;
+/// The first wait after a failed commit; doubled up to the connection's `reconnect_max`.
+const STORE_RETRY_FIRST: Duration = Duration::from_millis(100);
 
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -31,18 +59,25 @@ pub struct Counts {
     pub messages: u64,
     pub archived: u64,
     pub rejected: u64,
+    /// Transactions committed (each one or more messages).
+    pub commits: u64,
 }
 
 pub async fn run(
     o: Options,
     mut stop: impl std::future::Future<Output = ()> + Unpin,
 ) -> anyhow::Result<Counts> {
-    let mut archive = Archive::open(&o.archive)?;
+    let (archive, set_aside) = Archive::open_or_set_aside(&o.archive)?;
+    if let Some(note) = set_aside {
+        tracing::warn!("{note}");
+    }
     let mut mo = MqttOptions::new(&o.client_id, &o.broker.host, o.broker.port);
-    mo.set_clean_session(false);
+    mo.set_clean_start(false);
+    mo.set_session_expiry_interval(Some(SESSION_EXPIRY_S));
     mo.set_manual_acks(true);
     mo.set_keep_alive(Duration::from_secs(30));
-    mo.set_max_packet_size(256 * 1024, 256 * 1024);
+    mo.set_max_packet_size(Some(MAX_MESSAGE_BYTES as u32));
+    mo.set_receive_maximum(Some(RECEIVE_MAXIMUM));
     if let Some((u, p)) = &o.credentials {
         mo.set_credentials(u, p);
     }
@@ -54,7 +89,7 @@ pub async fn run(
     // Acknowledgements go through the client's request channel, which only the event loop
     // drains: awaited in the loop below, a burst that fills the channel would deadlock it. A
     // task of their own sends them in order while the loop keeps polling.
-    let (ack_tx, mut ack_rx) = tokio::sync::mpsc::unbounded_channel::<rumqttc::Publish>();
+    let (ack_tx, mut ack_rx) = mpsc::unbounded_channel::<Publish>();
     let acker = {
         let client = client.clone();
         tokio::spawn(async move {
@@ -65,15 +100,24 @@ pub async fn run(
             }
         })
     };
+    let stopping = Arc::new(AtomicBool::new(false));
+    let (store_tx, store_rx) = mpsc::channel::<Publish>(RECEIVE_MAXIMUM as usize);
+    let store = {
+        let stopping = stopping.clone();
+        let retry_max = o.reconnect_max;
+        std::thread::Builder::new()
+            .name("accelcal-collect-store".into())
+            .spawn(move || store_loop(archive, store_rx, ack_tx, stopping, retry_max))?
+    };
     tracing::info!(
         broker = %format!("{}:{}", o.broker.host, o.broker.port),
         client_id = %o.client_id,
         archive = %o.archive.display(),
+        max_message_bytes = MAX_MESSAGE_BYTES,
         "collecting"
     );
-    let mut counts = Counts::default();
-    let mut online: HashMap<String, bool> = HashMap::new();
-    let mut backoff = super::publisher::RECONNECT_FIRST;
+    let mut messages = 0u64;
+    let mut backoff = Backoff::new(super::publisher::RECONNECT_FIRST, o.reconnect_max);
     let mut failing = false;
     loop {
         let ev = tokio::select! {
@@ -83,19 +127,22 @@ pub async fn run(
         match ev {
             Ok(Event::Incoming(Packet::ConnAck(c))) => {
                 tracing::info!(session_present = c.session_present, "connected");
-                backoff = super::publisher::RECONNECT_FIRST;
+                backoff.reset();
                 failing = false;
                 // Again on every connection: a broker that lost its state (no persistence)
                 // forgot the session. Existing subscriptions are simply replaced.
-                let topics = ["params", "events", "status"]
-                    .map(|l| rumqttc::SubscribeFilter::new(fleet_filter(l), QoS::AtLeastOnce));
+                let topics = ["params", "events", "status"].map(|l| {
+                    rumqttc::v5::mqttbytes::v5::Filter::new(fleet_filter(l), QoS::AtLeastOnce)
+                });
                 client.subscribe_many(topics).await?;
             }
             Ok(Event::Incoming(Packet::Publish(p))) => {
-                counts.messages += 1;
-                handle(&p, &mut archive, &mut counts, &mut online);
-                // Only now: the row is committed.
-                let _ = ack_tx.send(p);
+                messages += 1;
+                // Blocks only when the store thread is this far behind: back-pressure on the
+                // broker, whose queue for our session is where the rest waits.
+                if store_tx.send(p).await.is_err() {
+                    anyhow::bail!("the archive thread ended");
+                }
             }
             Ok(_) => {}
             Err(e) => {
@@ -105,15 +152,20 @@ pub async fn run(
                 }
                 tokio::select! {
                     _ = &mut stop => break,
-                    _ = tokio::time::sleep(backoff) => {}
+                    _ = tokio::time::sleep(backoff.next_wait()) => {}
                 }
-                backoff = (backoff * 2).min(o.reconnect_max);
             }
         }
     }
-    drop(ack_tx);
+    stopping.store(true, Ordering::Relaxed);
+    drop(store_tx);
+    let counts = tokio::task::spawn_blocking(move || store.join())
+        .await
+        .ok()
+        .and_then(Result::ok)
+        .unwrap_or_default();
     let _ = tokio::time::timeout(Duration::from_secs(1), acker).await;
-    // A clean disconnect keeps the session (clean_session = false): the broker queues for us.
+    // A clean disconnect keeps the session (session expiry): the broker queues for us.
     let _ = client.disconnect().await;
     let _ = tokio::time::timeout(Duration::from_secs(2), async {
         while let Ok(ev) = el.poll().await {
@@ -123,53 +175,117 @@ pub async fn run(
         }
     })
     .await;
+    let counts = Counts { messages, ..counts };
     tracing::info!(
         messages = counts.messages,
         archived = counts.archived,
         rejected = counts.rejected,
+        commits = counts.commits,
         "stopped"
     );
     Ok(counts)
 }
 
-fn handle(
-    p: &rumqttc::Publish,
-    archive: &mut Archive,
-    counts: &mut Counts,
-    online: &mut HashMap<String, bool>,
-) {
-    let Some((site, rig, leaf)) = split(&p.topic) else {
-        return;
-    };
-    match leaf {
-        "params" => match ParamsEnvelope::from_slice(&p.payload) {
-            Ok(e) => {
-                let r =
-                    Record::from_doc(&e.key, &e.device, &e.rig, &e.started_utc, &e.ts, &e.params);
-                match archive.upsert(&r) {
-                    Ok(id) => {
-                        counts.archived += 1;
-                        tracing::info!(
-                            id,
-                            site = %site,
-                            rig = %e.rig,
-                            device = %e.device,
-                            state = %e.state,
-                            poses = e.params.poses,
-                            dup = p.dup,
-                            "archived"
-                        );
+/// The archive's thread: takes what has queued up (at most [`BATCH_MAX`]), commits it in one
+/// transaction — retried until it lands or the collector stops — then hands the messages to
+/// the acknowledger, in arrival order. On a stop, what is not committed is not acknowledged:
+/// the broker delivers it again to the next run.
+fn store_loop(
+    mut archive: Archive,
+    mut rx: mpsc::Receiver<Publish>,
+    acks: mpsc::UnboundedSender<Publish>,
+    stopping: Arc<AtomicBool>,
+    retry_max: Duration,
+) -> Counts {
+    let mut counts = Counts::default();
+    let mut online: HashMap<String, bool> = HashMap::new();
+    let mut backoff = Backoff::new(STORE_RETRY_FIRST, retry_max);
+    while let Some(first) = rx.blocking_recv() {
+        let mut batch = vec![first];
+        while batch.len() < BATCH_MAX {
+            match rx.try_recv() {
+                Ok(p) => batch.push(p),
+                Err(_) => break,
+            }
+        }
+        let records: Vec<(usize, Record, String)> = batch
+            .iter()
+            .enumerate()
+            .filter_map(|(i, p)| record_of(p, &mut counts, &mut online).map(|(r, s)| (i, r, s)))
+            .collect();
+        if !records.is_empty() {
+            let rows: Vec<Record> = records.iter().map(|(_, r, _)| r.clone()).collect();
+            let mut first_failure = true;
+            loop {
+                match archive.upsert_batch(&rows) {
+                    Ok(()) => {
+                        if !first_failure {
+                            tracing::info!(rows = rows.len(), "archive: stored after retrying");
+                        }
+                        backoff.reset();
+                        break;
                     }
                     Err(err) => {
-                        // Not acknowledged would loop forever on a full disk; log loudly.
-                        counts.rejected += 1;
-                        tracing::error!(error = %err, topic = %p.topic, "archive: calibration not recorded");
+                        if first_failure {
+                            tracing::error!(error = %err, rows = rows.len(), "archive: not stored; retrying, not acknowledged meanwhile");
+                            first_failure = false;
+                        }
+                        if stopping.load(Ordering::Relaxed) {
+                            return counts;
+                        }
+                        std::thread::sleep(backoff.next_wait());
                     }
                 }
             }
+            counts.commits += 1;
+            for (i, r, state) in &records {
+                counts.archived += 1;
+                tracing::info!(
+                    site = %site_of(&batch[*i]),
+                    rig = %r.rig,
+                    device = %r.device,
+                    state = %state,
+                    poses = r.poses,
+                    dup = batch[*i].dup,
+                    "archived"
+                );
+            }
+        }
+        for p in batch {
+            if acks.send(p).is_err() {
+                return counts;
+            }
+        }
+    }
+    counts
+}
+
+fn site_of(p: &Publish) -> String {
+    let topic = String::from_utf8_lossy(&p.topic);
+    split(&topic)
+        .map(|(s, _, _)| s.to_string())
+        .unwrap_or_default()
+}
+
+/// The row a message asks for (a parameters envelope), with its state; `None` for everything
+/// else, which is logged here (a rig's status) or counted as rejected (a bad envelope).
+fn record_of(
+    p: &Publish,
+    counts: &mut Counts,
+    online: &mut HashMap<String, bool>,
+) -> Option<(Record, String)> {
+    let topic = String::from_utf8_lossy(&p.topic);
+    let (site, rig, leaf) = split(&topic)?;
+    match leaf {
+        "params" => match ParamsEnvelope::from_slice(&p.payload) {
+            Ok(e) => Some((
+                Record::from_doc(&e.key, &e.device, &e.rig, &e.started_utc, &e.ts, &e.params),
+                e.state,
+            )),
             Err(err) => {
                 counts.rejected += 1;
-                tracing::warn!(topic = %p.topic, error = %err, "not a parameters envelope; ignored");
+                tracing::warn!(topic = %topic, bytes = p.payload.len(), error = %err, "not a parameters envelope; ignored");
+                None
             }
         },
         "status" => {
@@ -184,7 +300,8 @@ fn handle(
                     );
                 }
             }
+            None
         }
-        _ => {}
+        _ => None,
     }
 }

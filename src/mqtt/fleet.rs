@@ -2,7 +2,9 @@
 
 use super::message::{ParamsEnvelope, StatusMsg};
 use super::topic::{fleet_filter, split};
-use rumqttc::{AsyncClient, Event, MqttOptions, Packet, QoS};
+use rumqttc::v5::mqttbytes::v5::{Filter, Packet};
+use rumqttc::v5::mqttbytes::QoS;
+use rumqttc::v5::{AsyncClient, Event, MqttOptions};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -24,6 +26,10 @@ pub struct RigRow {
     pub rms_ms2: Option<f64>,
     /// `pass` or `fail` when the rig has acceptance limits.
     pub verdict: Option<String>,
+    /// The last message on the rig's topics that could not be read (`params: …`): shown,
+    /// never fatal, so one bad retained document does not hide the rest of the lab.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub problem: Option<String>,
 }
 
 #[derive(Debug, Default)]
@@ -47,8 +53,10 @@ impl Fleet {
                 ..RigRow::default()
             });
         match leaf {
-            "status" => {
-                if let Ok(s) = serde_json::from_slice::<StatusMsg>(payload) {
+            "status" => match serde_json::from_slice::<StatusMsg>(payload) {
+                Err(e) => row.problem = Some(format!("status: {e}")),
+                Ok(s) => {
+                    row.problem = None;
                     row.online = Some(s.online);
                     row.reason = s.reason;
                     if let Some(r) = s.rig {
@@ -58,9 +66,11 @@ impl Fleet {
                         row.device = s.device;
                     }
                 }
-            }
-            "params" => {
-                if let Ok(e) = ParamsEnvelope::from_slice(payload) {
+            },
+            "params" => match ParamsEnvelope::from_slice(payload) {
+                Err(e) => row.problem = Some(format!("params: {e}")),
+                Ok(e) => {
+                    row.problem = None;
                     row.last_fit = Some(e.ts);
                     row.rms_ms2 = e.params.rms_residual;
                     row.verdict = e
@@ -70,7 +80,7 @@ impl Fleet {
                         .map(|v| if v.passed() { "pass" } else { "fail" }.to_string());
                     row.device = Some(e.device);
                 }
-            }
+            },
             "state" | "events" => {
                 if let Ok(v) = serde_json::from_slice::<serde_json::Value>(payload) {
                     if v["event"] == "status" {
@@ -112,6 +122,9 @@ impl Fleet {
                 r.rms_ms2.map_or("-".into(), |x| format!("{x:.4}")),
                 r.verdict.as_deref().unwrap_or("-"),
             ));
+            if let Some(p) = &r.problem {
+                out.push_str(&format!("{:<24} ! {p}\n", ""));
+            }
         }
         out
     }
@@ -130,7 +143,9 @@ pub async fn watch(
 ) -> anyhow::Result<Fleet> {
     let id = format!("accelcal-fleet-{}", std::process::id());
     let mut mo = MqttOptions::new(id, &broker.host, broker.port);
-    mo.set_max_packet_size(256 * 1024, 256 * 1024);
+    // MQTT 5: the broker drops anything larger for us instead of sending it (see
+    // [`super::collect`]); one bad message on a rig's topic cannot stop the view.
+    mo.set_max_packet_size(Some(super::MAX_MESSAGE_BYTES as u32));
     if let Some((u, p)) = credentials {
         mo.set_credentials(u, p);
     }
@@ -156,7 +171,7 @@ pub async fn watch(
         match ev {
             Ok(Event::Incoming(Packet::ConnAck(_))) => {
                 let topics = ["status", "params", "state", "events"]
-                    .map(|l| rumqttc::SubscribeFilter::new(fleet_filter(l), QoS::AtMostOnce));
+                    .map(|l| Filter::new(fleet_filter(l), QoS::AtMostOnce));
                 client.subscribe_many(topics).await?;
             }
             Ok(Event::Incoming(Packet::SubAck(_))) => {
@@ -164,7 +179,8 @@ pub async fn watch(
                 quiet_at = Some(tokio::time::Instant::now() + quiet);
             }
             Ok(Event::Incoming(Packet::Publish(p))) => {
-                if fleet.apply(&p.topic, &p.payload) && !on_change(&fleet, false) {
+                let topic = String::from_utf8_lossy(&p.topic);
+                if fleet.apply(&topic, &p.payload) && !on_change(&fleet, false) {
                     break;
                 }
                 if subscribed && quiet_at.is_some() {
@@ -207,5 +223,13 @@ mod tests {
         );
         assert!(f.table().contains("no (connection lost)"));
         assert!(!f.apply("other/topic", b"{}"));
+        assert!(f.apply("accelcal/v1/lab/r1/params", b"{not json"));
+        let r = &f.rigs[&("lab".to_string(), "r1".to_string())];
+        assert!(r
+            .problem
+            .as_deref()
+            .is_some_and(|p| p.starts_with("params: ")));
+        assert_eq!(r.device.as_deref(), Some("U-1"), "the rest of the row kept");
+        assert!(f.table().contains("! params: "));
     }
 }

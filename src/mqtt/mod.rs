@@ -11,4 +11,11 @@ pub mod publisher;
 pub mod topic;
 
 pub use config::MqttConfig;
+
+/// The largest message a rig publishes or a collector or `fleet` accepts. A parameters
+/// envelope is about 4 KiB, a status line under 2 KiB (`tests/mqtt.rs` measures both), so
+/// this leaves 60× room while bounding what one message can cost a reader. The collector and
+/// `fleet` announce it as their MQTT 5 Maximum Packet Size, so the broker drops anything
+/// larger for them instead of sending it.
+pub const MAX_MESSAGE_BYTES: usize = 256 * 1024;
 pub use publisher::{Publisher, Settings};

@@ -29,8 +29,6 @@ pub const RECONNECT_FIRST: Duration = Duration::from_millis(100);
 pub const DROP_LOG_EVERY: Duration = Duration::from_secs(10);
 /// How long a shutdown waits for the broker to take the offline status.
 pub const SHUTDOWN_WAIT: Duration = Duration::from_secs(2);
-/// Parameters documents with their uncertainty run to a few kB; leave room.
-const MAX_PACKET_BYTES: usize = 256 * 1024;
 
 /// Everything the publisher needs, resolved at start (the password read from its file).
 #[derive(Debug, Clone)]
@@ -93,7 +91,7 @@ impl Settings {
         let mut o = MqttOptions::new(&self.client_id, &self.broker.host, self.broker.port);
         o.set_keep_alive(self.keep_alive);
         o.set_clean_session(true);
-        o.set_max_packet_size(MAX_PACKET_BYTES, MAX_PACKET_BYTES);
+        o.set_max_packet_size(super::MAX_MESSAGE_BYTES, super::MAX_MESSAGE_BYTES);
         o.set_last_will(LastWill::new(
             &self.topics.status,
             StatusMsg::offline(&self.site, &self.rig, "connection lost", false).to_json(),
@@ -356,6 +354,17 @@ impl Link {
     /// time, so the first packet written after the request is this one. `false`: not
     /// confirmed (the link dropped, or no PUBACK within [`ACK_WAIT`]).
     async fn send(&mut self, topic: &str, retain: bool, payload: String) -> bool {
+        // Larger would be refused by the client library as a connection error, and the same
+        // message sent again at the next connection: say it once here and keep the link.
+        if payload.len() + topic.len() + 16 > super::MAX_MESSAGE_BYTES {
+            tracing::error!(
+                topic,
+                bytes = payload.len(),
+                limit = super::MAX_MESSAGE_BYTES,
+                "mqtt: message over the size limit; not published"
+            );
+            return false;
+        }
         while self.wire.try_recv().is_ok() {}
         if self
             .client
@@ -534,7 +543,7 @@ async fn pump(
     reconnect_max: Duration,
 ) {
     let mut generation = 0u64;
-    let mut backoff = RECONNECT_FIRST;
+    let mut backoff = crate::backoff::Backoff::new(RECONNECT_FIRST, reconnect_max);
     let mut failing_since: Option<Instant> = None;
     loop {
         match el.poll().await {
@@ -545,7 +554,7 @@ async fn pump(
                 }
                 tracing::info!(session = generation, "mqtt: connected");
                 m.connected.set(1);
-                backoff = RECONNECT_FIRST;
+                backoff.reset();
                 failing_since = None;
                 let _ = link.send(Some(generation));
             }
@@ -572,8 +581,7 @@ async fn pump(
                 } else {
                     tracing::debug!(error = %e, "mqtt: connect failed");
                 }
-                tokio::time::sleep(backoff).await;
-                backoff = (backoff * 2).min(reconnect_max);
+                tokio::time::sleep(backoff.next_wait()).await;
             }
         }
     }

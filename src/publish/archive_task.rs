@@ -7,6 +7,7 @@
 
 use super::outbox::{lock, Entry, Shared, ARCHIVE};
 use crate::archive::Archive;
+use crate::backoff::Backoff;
 use std::path::PathBuf;
 use std::sync::mpsc;
 use std::time::Duration;
@@ -70,7 +71,7 @@ struct Delivery {
     outbox: Shared,
     path: Option<PathBuf>,
     archive: Option<Archive>,
-    backoff: Duration,
+    backoff: Backoff,
     /// The last attempt failed: retry after `backoff`.
     failing: bool,
     /// An outbox write failed (a full disk): rewrite before anything else.
@@ -82,7 +83,7 @@ fn run(outbox: Shared, path: Option<PathBuf>, rx: mpsc::Receiver<Msg>) {
         outbox,
         path,
         archive: None,
-        backoff: RETRY_FIRST,
+        backoff: Backoff::new(RETRY_FIRST, RETRY_MAX),
         failing: false,
         unwritten: false,
     };
@@ -90,7 +91,7 @@ fn run(outbox: Shared, path: Option<PathBuf>, rx: mpsc::Receiver<Msg>) {
     while !stopping {
         d.attempt();
         let msg = if d.failing || d.unwritten {
-            match rx.recv_timeout(d.backoff) {
+            match rx.recv_timeout(d.backoff.peek()) {
                 Ok(m) => Some(m),
                 Err(mpsc::RecvTimeoutError::Timeout) => None,
                 Err(mpsc::RecvTimeoutError::Disconnected) => Some(Msg::Stop),
@@ -177,7 +178,7 @@ impl Delivery {
             tracing::info!("archive: delivering again");
         }
         self.failing = false;
-        self.backoff = RETRY_FIRST;
+        self.backoff.reset();
     }
 
     fn fail(&mut self, why: String) {
@@ -186,7 +187,7 @@ impl Delivery {
         }
         lock(&self.outbox).failed(ARCHIVE, why);
         if self.failing {
-            self.backoff = (self.backoff * 2).min(RETRY_MAX);
+            self.backoff.next_wait();
         }
         self.failing = true;
     }

@@ -37,10 +37,19 @@ impl Broker {
         let dir = dir.join("mosquitto");
         std::fs::create_dir_all(&dir).expect("broker dir");
         let port = free_port();
+        // As root, mosquitto drops to the `mosquitto` user, which cannot write in the test's
+        // private temp dir: no persistence file, and a restarted broker would forget every
+        // session. Stay root here (the option does nothing for other users).
+        // SAFETY: geteuid(2) has no preconditions.
+        let user = if unsafe { libc::geteuid() } == 0 {
+            "user root\n"
+        } else {
+            ""
+        };
         let conf = format!(
             "listener {port} 127.0.0.1\nallow_anonymous true\npersistence true\n\
              persistence_location {}/\nautosave_interval 1\nlog_dest file {}/mosquitto.log\n\
-             log_type all\n",
+             log_type all\n{user}",
             dir.display(),
             dir.display()
         );
@@ -156,6 +165,19 @@ impl Broker {
         }
         let st = c.status().expect("mosquitto_pub");
         assert!(st.success(), "mosquitto_pub failed");
+    }
+
+    /// `mosquitto_pub -q QOS -f FILE`: a payload too large for a command-line argument.
+    pub fn publish_file(&self, topic: &str, file: &Path, qos: u8, retain: bool) {
+        let mut c = Command::new("mosquitto_pub");
+        c.args(["-h", "127.0.0.1", "-p", &self.port.to_string()])
+            .args(["-q", &qos.to_string(), "-t", topic, "-f"])
+            .arg(file);
+        if retain {
+            c.arg("-r");
+        }
+        let st = c.status().expect("mosquitto_pub");
+        assert!(st.success(), "mosquitto_pub -f failed");
     }
 
     pub fn log_text(&self) -> String {

@@ -4,6 +4,7 @@
 
 pub mod broker;
 pub mod figures;
+pub mod sqlite_lock;
 
 use accelcal::model::{Params, STANDARD_GRAVITY};
 use rand::{Rng, SeedableRng};
@@ -450,4 +451,24 @@ pub fn resumed_poses(d: &Daemon) -> usize {
             .parse()
             .ok()
     })
+}
+
+/// One simulated unit through the link, to its end.
+pub fn sim_unit(link: &Path, id: &str, seed: u64) {
+    let mut sim = Command::new(BIN)
+        .args(["simulate", "--seed", &seed.to_string(), "--poses", "20"])
+        .args([
+            "--fast",
+            "--id",
+            id,
+            "--link",
+            link.to_str().expect("utf-8 path"),
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("simulate");
+    let st = wait_timeout(&mut sim, Duration::from_secs(90)).expect("simulator ends");
+    assert!(st.success());
 }

@@ -588,3 +588,51 @@ fn phyphox_session_follows_the_phone_and_converges_within_4_sigma() {
         start.elapsed().as_secs_f64()
     );
 }
+
+/// An outage of `retries` failed reconnections (each `/config` refused), then the phone is
+/// back: every sample arrives once, in order, the ones recorded meanwhile included.
+fn outage_of(retries: u64) {
+    let phone = FakePhone::start();
+    for k in 1..=50 {
+        phone.push(k as f64 / 100.0, [0.0, 0.0, 9.8]);
+    }
+    let mut p = Poller::start(spec(&phone));
+    p.wait_frames("the first samples", 50);
+    let before = phone.with(|s| {
+        s.fail_all = Some(503);
+        s.requests
+    });
+    p.wait("not reachable", |m, _| {
+        waiting_with(m, "phone not reachable")
+    });
+    // Waits on the phone's own count of refused requests, not on a clock.
+    let end = Instant::now() + Duration::from_secs(30);
+    while phone.with(|s| s.requests) < before + retries {
+        assert!(Instant::now() < end, "the poller stopped retrying");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    for k in 51..=80 {
+        phone.push(k as f64 / 100.0, [0.0, 0.0, 9.8]);
+    }
+    phone.with(|s| s.fail_all = None);
+    p.wait_frames("what was recorded meanwhile", 80);
+    // One garbled reply (a captive portal's page): asked again in full, nothing repeated.
+    phone.with(|s| s.garble_next_get = Some("<html>login</html>".into()));
+    for k in 81..=100 {
+        phone.push(k as f64 / 100.0, [0.0, 0.0, 9.8]);
+    }
+    p.wait_frames("after the garbled reply", 100);
+    let want = expected(&phone);
+    let frames = p.frames.clone();
+    let stats = p.stop();
+    assert_eq!(frames.len(), want.len(), "{retries} retries: {stats:?}");
+    assert_eq!(frames, want, "{retries} retries");
+}
+
+#[test]
+fn phyphox_an_outage_of_2_and_10_retries_loses_and_repeats_nothing() {
+    // The poller's retry waits double from 50 ms to its 100 ms ceiling here: 2 and 10
+    // refused reconnections are about 2× and 10× the retry interval.
+    outage_of(2);
+    outage_of(10);
+}

@@ -408,6 +408,9 @@ pub struct Polled {
 pub struct PollState {
     threshold: Option<f64>,
     session: Option<String>,
+    /// Ask for the buffers in full (the phone refused or garbled a threshold query) while
+    /// still handing out only the samples after `T`: a fresh start, never a replay.
+    full: bool,
 }
 
 impl PollState {
@@ -415,12 +418,20 @@ impl PollState {
         self.threshold
     }
 
+    /// After a reply that made no sense ("Invalid threshold.", broken JSON): the next query
+    /// asks for everything, and what was already handed out is skipped by its time. Within
+    /// one experiment session times only grow, so this loses and repeats nothing; a new
+    /// session is recognised by its id and starts over ([`Polled::restarted`]).
+    pub fn start_over(&mut self) {
+        self.full = true;
+    }
+
     /// The `/get` query: every buffer in full at first and after a restart, then the entries
     /// after `T` (the time buffer filtered by itself, the axes by the time buffer).
     pub fn query(&self, b: &Buffers) -> String {
         let t = url_encode(&b.time);
         let axes = [&b.x, &b.y, &b.z].map(|n| url_encode(n));
-        match self.threshold {
+        match self.threshold.filter(|_| !self.full) {
             None => format!(
                 "{t}=full&{}=full&{}=full&{}=full",
                 axes[0], axes[1], axes[2]
@@ -453,6 +464,7 @@ impl PollState {
         if self.session.is_none() {
             self.session = r.session.clone();
         }
+        self.full = false;
         let n = r.xyz.iter().map(Vec::len).fold(r.time.len(), usize::min);
         let mut p = Polled {
             frames: Vec::with_capacity(n),
@@ -625,7 +637,9 @@ pub fn run(
     // The last `Waiting` said: each reason is reported once, not on every retry.
     let mut told: Option<String> = None;
     while keep_going() {
-        let mut phone = match Phone::connect(spec, std::mem::take(&mut state)) {
+        // A copy: a connection that fails must not take `T` with it, or the next one would
+        // ask for the buffers from the start and count every sample again.
+        let mut phone = match Phone::connect(spec, state.clone()) {
             Ok(p) => p,
             Err(e) => {
                 stats.failures += 1;
@@ -713,9 +727,10 @@ pub fn run(
         stats.failures += 1;
         state = phone.into_state();
         if let PhoneError::Protocol { .. } = why {
-            // A reply that makes no sense ("Invalid threshold.", broken JSON): start over from
-            // the full buffers rather than repeat the same request.
-            state = PollState::default();
+            // A reply that makes no sense ("Invalid threshold.", broken JSON, a captive
+            // portal's HTML): ask for the full buffers rather than repeat the same request,
+            // still skipping what was handed out.
+            state.start_over();
         }
         if !say_once(&mut told, why.to_string(), &mut sink) {
             return stats;

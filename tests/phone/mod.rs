@@ -24,6 +24,11 @@ pub struct PhoneState {
     pub get_delay: Duration,
     /// Answer `/get` with this HTTP status instead.
     pub fail_get: Option<u16>,
+    /// Answer every request (`/config` too) with this status: a phone whose app is gone
+    /// while something else answers on its address, so each reconnection fails.
+    pub fail_all: Option<u16>,
+    /// Answer `/get` with this body (status 200) once: an HTML page, a garbled reply.
+    pub garble_next_get: Option<String>,
     pub requests: u64,
     pub gets: u64,
     /// Requests that came without `Connection: close`.
@@ -268,35 +273,42 @@ fn answer(req: tiny_http::Request, state: &Mutex<PhoneState>) {
         if !close {
             s.keep_alive_requests += 1;
         }
-        match path.as_str() {
-            "/config" => (Duration::ZERO, 200, config_json(s.linear)),
-            "/meta" => (Duration::ZERO, 200, META.to_string()),
-            "/control" => {
-                let map: HashMap<_, _> = q.iter().cloned().collect();
-                let cmd = map.get("cmd").cloned().unwrap_or_default();
-                s.controls.push(cmd.clone());
-                match cmd.as_str() {
-                    "start" => s.measuring = true,
-                    "stop" => s.measuring = false,
-                    "clear" => s.samples.clear(),
-                    _ => {}
+        if let Some(code) = s.fail_all {
+            (Duration::ZERO, code, "{}".to_string())
+        } else if let Some(body) = s.garble_next_get.take().filter(|_| path == "/get") {
+            s.gets += 1;
+            (Duration::ZERO, 200, body)
+        } else {
+            match path.as_str() {
+                "/config" => (Duration::ZERO, 200, config_json(s.linear)),
+                "/meta" => (Duration::ZERO, 200, META.to_string()),
+                "/control" => {
+                    let map: HashMap<_, _> = q.iter().cloned().collect();
+                    let cmd = map.get("cmd").cloned().unwrap_or_default();
+                    s.controls.push(cmd.clone());
+                    match cmd.as_str() {
+                        "start" => s.measuring = true,
+                        "stop" => s.measuring = false,
+                        "clear" => s.samples.clear(),
+                        _ => {}
+                    }
+                    (Duration::ZERO, 200, r#"{"result":true}"#.to_string())
                 }
-                (Duration::ZERO, 200, r#"{"result":true}"#.to_string())
-            }
-            "/get" => {
-                s.gets += 1;
-                match s.fail_get {
-                    Some(code) => (s.get_delay, code, "{}".into()),
-                    None => match get_reply(&s, &q) {
-                        Ok((body, n)) => {
-                            s.served += n;
-                            (s.get_delay, 200, body)
-                        }
-                        Err(e) => (s.get_delay, 400, format!(r#"{{"error":"{e}"}}"#)),
-                    },
+                "/get" => {
+                    s.gets += 1;
+                    match s.fail_get {
+                        Some(code) => (s.get_delay, code, "{}".into()),
+                        None => match get_reply(&s, &q) {
+                            Ok((body, n)) => {
+                                s.served += n;
+                                (s.get_delay, 200, body)
+                            }
+                            Err(e) => (s.get_delay, 400, format!(r#"{{"error":"{e}"}}"#)),
+                        },
+                    }
                 }
+                _ => (Duration::ZERO, 404, "{}".into()),
             }
-            _ => (Duration::ZERO, 404, "{}".into()),
         }
     };
     if !delay.is_zero() {

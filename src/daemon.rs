@@ -456,6 +456,7 @@ impl Daemon {
                 let s = crate::mqtt::Settings::from_config(
                     m,
                     &crate::rig::rig_name(cfg.archive.as_ref()),
+                    &cfg.state.path.display().to_string(),
                 )?;
                 Some(crate::mqtt::Publisher::start(
                     s,

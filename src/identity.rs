@@ -201,6 +201,14 @@ pub fn unit_of_file_stem(stem: &str) -> Option<String> {
     String::from_utf8(out).ok()
 }
 
+/// This machine's name (`/proc/sys/kernel/hostname`), empty where it cannot be read: the
+/// default rig name, and the host a fleet status names.
+pub fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_default()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -127,11 +127,7 @@ pub fn resolve_paths(cfg: &mut Config, base: &Path) {
 /// `[archive] rig`, else the host name, else `rig`.
 pub fn rig_name(a: Option<&ArchiveConfig>) -> String {
     a.and_then(|a| a.rig.clone())
-        .or_else(|| {
-            std::fs::read_to_string("/proc/sys/kernel/hostname")
-                .ok()
-                .map(|s| s.trim().to_string())
-        })
+        .or_else(|| Some(crate::identity::host_name()))
         .filter(|s| !s.is_empty())
         .unwrap_or_else(|| "rig".into())
 }

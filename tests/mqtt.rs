@@ -683,3 +683,66 @@ fn mqtt_units_finished_while_the_broker_is_down_all_reach_the_collector() {
     drop(daemon);
     collector.signal(libc::SIGTERM);
 }
+
+#[test]
+fn mqtt_rigs_whose_names_clean_up_alike_do_not_fight_the_second_refuses() {
+    let d = tempdir();
+    let Some(broker) = Broker::start(d.path()) else {
+        return;
+    };
+    let start = |name: &str, rig: &str| {
+        let dir = d.path().join(name);
+        std::fs::create_dir_all(&dir).expect("dir");
+        let link = dir.join("ttyACM0");
+        let dev = Device::plug(&link);
+        let cfg = config(&dir, &link, "", "");
+        append(
+            &cfg,
+            &format!(
+                "\n[mqtt]\nurl = \"{}\"\nsite = \"lab\"\nrig = \"{rig}\"\nreconnect_max_s = 0.5\n",
+                broker.url()
+            ),
+        );
+        (Daemon::start(&cfg, &[]), dev, dir)
+    };
+    let (first, _dev1, _) = start("one", "bench 1");
+    let own = broker.retained_until("accelcal/v1/lab/bench_1/status", T, |v| v["online"] == true);
+    assert_eq!(own["rig"], "bench 1");
+    let (second, _dev2, _) = start("two", "bench/1");
+    let why = eventually("the second daemon's refusal", T, || {
+        second
+            .log_text()
+            .lines()
+            .find(|l| l.contains("mqtt: refused"))
+            .map(str::to_string)
+    });
+    assert!(why.contains("rig `bench 1`"), "{why}");
+    assert!(why.contains("[mqtt] rig"), "says what to change: {why}");
+    // The first keeps its one session and its topics; nothing flips.
+    std::thread::sleep(Duration::from_secs(2));
+    assert_eq!(
+        first.log_text().matches("mqtt: connected").count(),
+        1,
+        "{}",
+        first.log_text()
+    );
+    let now = broker.retained_until("accelcal/v1/lab/bench_1/status", T, |v| v["online"] == true);
+    assert_eq!(
+        now["owner"], own["owner"],
+        "still the first daemon's status"
+    );
+    // The client ids differ: the broker never dropped one for the other.
+    assert_ne!(own["owner"].as_str(), Some(""), "an owner is named: {own}");
+    assert!(
+        !broker.log_text().contains("already connected"),
+        "no takeover"
+    );
+    let st = second.stop();
+    assert!(st.success(), "{st:?}");
+    let after = broker.retained_until("accelcal/v1/lab/bench_1/status", T, |v| v["online"] == true);
+    assert_eq!(
+        after["owner"], own["owner"],
+        "the refused one left no status behind"
+    );
+    drop(first);
+}

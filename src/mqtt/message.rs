@@ -28,9 +28,24 @@ pub struct StatusMsg {
     pub version: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ts: Option<String>,
+    /// The publishing daemon's MQTT client id, unique per rig instance
+    /// ([`crate::mqtt::publisher::Settings`]): a second daemon whose names clean up to the
+    /// same topics sees a live status with another owner and refuses to publish there.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub owner: Option<String>,
+    /// The host the owner runs on, for the refusal's message.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub host: Option<String>,
 }
 
 impl StatusMsg {
+    /// The same message, naming the daemon that publishes it.
+    pub fn owned_by(mut self, client_id: &str, host: &str) -> StatusMsg {
+        self.owner = Some(client_id.into());
+        self.host = Some(host.into());
+        self
+    }
+
     pub fn online(site: &str, rig: &str, device: &str) -> StatusMsg {
         StatusMsg {
             schema: Some(STATUS_SCHEMA.into()),
@@ -41,6 +56,8 @@ impl StatusMsg {
             device: Some(device.into()),
             version: Some(env!("CARGO_PKG_VERSION").into()),
             ts: Some(utc_ms(SystemTime::now())),
+            owner: None,
+            host: None,
         }
     }
 
@@ -55,6 +72,8 @@ impl StatusMsg {
             device: None,
             version: None,
             ts: ts.then(|| utc_ms(SystemTime::now())),
+            owner: None,
+            host: None,
         }
     }
 

@@ -15,6 +15,7 @@
 use super::config::{BrokerUrl, MqttConfig};
 use super::message::{ParamsEnvelope, StatusMsg, PARAMS_SCHEMA};
 use super::topic::Topics;
+use crate::identity::host_name;
 use crate::metrics::MqttMetrics;
 use crate::pipeline::{Event, FitEvent};
 use crate::publish::envelope::Stamped;
@@ -45,9 +46,46 @@ pub struct Settings {
     pub reconnect_max: Duration,
 }
 
+/// What tells two machines apart when their host names are the same: systemd's machine id,
+/// else the host name.
+fn machine_id() -> String {
+    ["/etc/machine-id", "/var/lib/dbus/machine-id"]
+        .iter()
+        .find_map(|p| std::fs::read_to_string(p).ok())
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty())
+        .unwrap_or_else(host_name)
+}
+
+/// The default client id: `accelcal-<site>-<rig>-<8 hex>`, the hex a hash (FNV-1a) of the
+/// exact site and rig names, this machine's id and the daemon's `instance` (its state
+/// file). A broker lets one connection per client id live and drops the older one, so two
+/// daemons sharing an id knock each other off in turn, for ever. This one differs between
+/// names that clean up alike (`bench 1`, `bench/1`), between hosts with one name, and between
+/// two daemons on one machine; and it stays the same across restarts of one daemon, so the
+/// broker replaces a dead session of its own at once.
+pub fn default_client_id(site: &str, rig: &str, instance: &str) -> String {
+    let mut h: u32 = 0x811c_9dc5;
+    for part in [site, rig, &machine_id(), instance] {
+        for b in part.bytes().chain([0]) {
+            h = (h ^ b as u32).wrapping_mul(0x0100_0193);
+        }
+    }
+    format!(
+        "accelcal-{}-{}-{h:08x}",
+        super::topic::segment(site),
+        super::topic::segment(rig)
+    )
+}
+
 impl Settings {
-    /// `rig_default`: the rig's name when `[mqtt] rig` is not given.
-    pub fn from_config(m: &MqttConfig, rig_default: &str) -> anyhow::Result<Settings> {
+    /// `rig_default`: the rig's name when `[mqtt] rig` is not given; `instance`: what tells
+    /// this daemon from another on the same machine (its state file).
+    pub fn from_config(
+        m: &MqttConfig,
+        rig_default: &str,
+        instance: &str,
+    ) -> anyhow::Result<Settings> {
         let broker = BrokerUrl::parse(&m.url).map_err(|e| anyhow::anyhow!("mqtt.url: {e}"))?;
         let site = m.site.clone().unwrap_or_else(|| "lab".into());
         let rig = m.rig.clone().unwrap_or_else(|| rig_default.to_string());
@@ -55,13 +93,10 @@ impl Settings {
             .topic_prefix
             .clone()
             .unwrap_or_else(|| Topics::default_prefix(&site, &rig));
-        let client_id = m.client_id.clone().unwrap_or_else(|| {
-            format!(
-                "accelcal-{}-{}",
-                super::topic::segment(&site),
-                super::topic::segment(&rig)
-            )
-        });
+        let client_id = m
+            .client_id
+            .clone()
+            .unwrap_or_else(|| default_client_id(&site, &rig, instance));
         let credentials = match (&m.username, m.password_path()) {
             (Some(u), Some(p)) => {
                 let p = p.map_err(|e| anyhow::anyhow!("mqtt.password_file: {e}"))?;
@@ -87,6 +122,11 @@ impl Settings {
         })
     }
 
+    /// `online: true` for `device`, naming this daemon as the owner of the topics.
+    fn status_online(&self, device: &str) -> StatusMsg {
+        StatusMsg::online(&self.site, &self.rig, device).owned_by(&self.client_id, &host_name())
+    }
+
     fn options(&self) -> MqttOptions {
         let mut o = MqttOptions::new(&self.client_id, &self.broker.host, self.broker.port);
         o.set_keep_alive(self.keep_alive);
@@ -94,7 +134,9 @@ impl Settings {
         o.set_max_packet_size(super::MAX_MESSAGE_BYTES, super::MAX_MESSAGE_BYTES);
         o.set_last_will(LastWill::new(
             &self.topics.status,
-            StatusMsg::offline(&self.site, &self.rig, "connection lost", false).to_json(),
+            StatusMsg::offline(&self.site, &self.rig, "connection lost", false)
+                .owned_by(&self.client_id, &host_name())
+                .to_json(),
             QoS::AtLeastOnce,
             true,
         ));
@@ -145,8 +187,7 @@ impl Publisher {
         outbox: outbox::Shared,
     ) -> Publisher {
         let (client, eventloop) = AsyncClient::new(settings.options(), 64);
-        let (status, status_rx) =
-            watch::channel(StatusMsg::online(&settings.site, &settings.rig, device));
+        let (status, status_rx) = watch::channel(settings.status_online(device));
         let (params, params_rx) = watch::channel(None);
         let (state, state_rx) = watch::channel(None);
         let (events, events_rx) = mpsc::channel(settings.queue);
@@ -207,11 +248,8 @@ impl Publisher {
     ) {
         if device != self.device {
             self.device = device.to_string();
-            self.status.send_replace(StatusMsg::online(
-                &self.settings.site,
-                &self.settings.rig,
-                device,
-            ));
+            self.status
+                .send_replace(self.settings.status_online(device));
         }
         match e {
             Event::Status(_) => {
@@ -336,11 +374,17 @@ struct Inputs {
 
 /// What the connection reports about publishes: written (with its packet id) or
 /// acknowledged.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 enum Wire {
     Sent(u16),
     Acked(u16),
+    SubAcked,
+    /// A retained message the broker sent on a subscription.
+    Retained(Vec<u8>),
 }
+
+/// After the SUBACK of the claim check, how long the retained status may take to follow.
+const CLAIM_GRACE: Duration = Duration::from_millis(250);
 
 /// The feeder's side of the connection: the client, and the packet reports.
 struct Link {
@@ -397,6 +441,46 @@ impl Link {
             );
         }
         confirmed
+    }
+
+    /// Before anything is published in a session: the retained status on our topic. `Err`
+    /// with it when another daemon (another owner) is online there — a rig whose names clean
+    /// up to ours, or a copy of this configuration on another machine.
+    async fn claim(&mut self, s: &Settings) -> Result<(), StatusMsg> {
+        while self.wire.try_recv().is_ok() {}
+        if self
+            .client
+            .subscribe(&s.topics.status, QoS::AtLeastOnce)
+            .await
+            .is_err()
+        {
+            return Ok(());
+        }
+        let seen = tokio::time::timeout(ACK_WAIT, async {
+            let mut acked: Option<tokio::time::Instant> = None;
+            loop {
+                let w = match acked {
+                    Some(at) => match tokio::time::timeout_at(at, self.wire.recv()).await {
+                        Ok(w) => w,
+                        Err(_) => return None,
+                    },
+                    None => self.wire.recv().await,
+                };
+                match w? {
+                    Wire::Retained(p) => return Some(p),
+                    Wire::SubAcked => acked = Some(tokio::time::Instant::now() + CLAIM_GRACE),
+                    _ => {}
+                }
+            }
+        })
+        .await
+        .ok()
+        .flatten();
+        let _ = self.client.unsubscribe(&s.topics.status).await;
+        match seen.and_then(|p| serde_json::from_slice::<StatusMsg>(&p).ok()) {
+            Some(m) if m.online && m.owner.as_deref().is_some_and(|o| o != s.client_id) => Err(m),
+            _ => Ok(()),
+        }
     }
 
     /// A parameters envelope, counted delivered in the outbox on its PUBACK.
@@ -456,6 +540,21 @@ async fn run(
             }
             Some(generation) if served != Some(generation) => {
                 served = Some(generation);
+                if let Err(other) = l.claim(&s).await {
+                    refused(&s, &other, &ob);
+                    let _ = l.client.disconnect().await;
+                    // Keep taking the pipeline's messages (so it counts nothing as dropped)
+                    // until the daemon stops; the outbox keeps every calibration for MQTT.
+                    loop {
+                        tokio::select! {
+                            _ = &mut inp.stop => break,
+                            e = inp.events.recv() => if e.is_none() { break },
+                        }
+                    }
+                    let _ = tokio::time::timeout(SHUTDOWN_WAIT, pump).await;
+                    metrics.connected.set(0);
+                    return;
+                }
                 // A new session: what the broker has not confirmed, then everything retained.
                 let status = fresh(&inp.status.borrow_and_update());
                 l.send(&s.topics.status, true, status).await;
@@ -511,6 +610,22 @@ async fn run(
     metrics.connected.set(0);
 }
 
+/// Says why this daemon publishes nothing: another one is online on its topics.
+fn refused(s: &Settings, other: &StatusMsg, ob: &outbox::Shared) {
+    let prefix = s.topics.status.trim_end_matches("/status");
+    let why = format!(
+        "another daemon is online on {prefix}: rig `{}` ({}) on host `{}`; this rig is `{}` ({}). \
+         Give one of them another `[mqtt] rig` (or `site`); this daemon publishes nothing until restarted",
+        other.rig.as_deref().unwrap_or("?"),
+        other.owner.as_deref().unwrap_or("?"),
+        other.host.as_deref().unwrap_or("?"),
+        s.rig,
+        s.client_id,
+    );
+    tracing::error!("mqtt: refused: {why}");
+    outbox::lock(ob).failed(MQTT, why);
+}
+
 /// The documents of calibrations the broker has not confirmed, oldest first, except the
 /// current one (`current`), which the caller publishes retained last. Not retained: the
 /// retained `params` is the newest.
@@ -563,6 +678,12 @@ async fn pump(
             }
             Ok(rumqttc::Event::Incoming(Packet::PubAck(a))) => {
                 let _ = wire.send(Wire::Acked(a.pkid));
+            }
+            Ok(rumqttc::Event::Incoming(Packet::SubAck(_))) => {
+                let _ = wire.send(Wire::SubAcked);
+            }
+            Ok(rumqttc::Event::Incoming(Packet::Publish(p))) if p.retain => {
+                let _ = wire.send(Wire::Retained(p.payload.to_vec()));
             }
             Ok(rumqttc::Event::Outgoing(Outgoing::Disconnect)) => {
                 m.connected.set(0);

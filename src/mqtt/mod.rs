@@ -13,8 +13,9 @@ pub mod topic;
 pub use config::MqttConfig;
 
 /// The largest message a rig publishes or a collector or `fleet` accepts. A parameters
-/// envelope is about 4 KiB, a status line under 2 KiB (`tests/mqtt.rs` measures both), so
-/// this leaves 60× room while bounding what one message can cost a reader. The collector and
+/// envelope is about 2 KiB (a 40-pose document is 1.5 KiB; the README gives the command), so
+/// this leaves two orders of magnitude of room while bounding what one message can cost a
+/// reader. The collector and
 /// `fleet` announce it as their MQTT 5 Maximum Packet Size, so the broker drops anything
 /// larger for them instead of sending it.
 pub const MAX_MESSAGE_BYTES: usize = 256 * 1024;

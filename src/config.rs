@@ -884,6 +884,9 @@ impl Config {
         if let Some(t) = self.metrics.as_ref().and_then(|m| m.textfile.as_ref()) {
             files.push(("metrics.textfile", t));
         }
+        if let Some(a) = &self.archive {
+            files.push(("archive.path", &a.path));
+        }
         for (k, (key, path)) in files.iter().enumerate() {
             if let Some((first, _)) = files[..k].iter().find(|(_, p)| same_file(p, path)) {
                 return Err((
@@ -1129,14 +1132,48 @@ fn int(key: &str, v: u64, lo: u64, hi: u64, note: &str) -> Result<(), (String, S
     }
 }
 
-/// The same file: equal resolved paths, or (when both exist) the same file on disk.
+/// The same file: the same place once `.`, `..` and symbolic links are resolved (for a file
+/// that does not exist yet, through its directory), or the same inode (a hard link).
 fn same_file(a: &Path, b: &Path) -> bool {
-    if a == b {
+    use std::os::unix::fs::MetadataExt;
+    if a == b || resolved(a) == resolved(b) {
         return true;
     }
-    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
-        (Ok(x), Ok(y)) => x == y,
+    match (std::fs::metadata(a), std::fs::metadata(b)) {
+        (Ok(x), Ok(y)) => x.dev() == y.dev() && x.ino() == y.ino(),
         _ => false,
+    }
+}
+
+/// `p` with its directory resolved by the filesystem where it exists, and `.`/`..` removed
+/// by hand where it does not (`sub/../state.json` is `state.json` whether or not `sub` exists).
+fn resolved(p: &Path) -> PathBuf {
+    use std::path::Component;
+    if let Ok(c) = std::fs::canonicalize(p) {
+        return c;
+    }
+    let mut out = PathBuf::new();
+    for c in p.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                if !out.pop() {
+                    out.push("..");
+                }
+            }
+            other => out.push(other.as_os_str()),
+        }
+    }
+    match (out.parent(), out.file_name()) {
+        (Some(dir), Some(name)) => match std::fs::canonicalize(if dir.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            dir
+        }) {
+            Ok(d) => d.join(name),
+            Err(_) => out,
+        },
+        _ => out,
     }
 }
 
@@ -1187,6 +1224,38 @@ path = "state.json"
 
     fn parse(t: &str) -> Result<Config, ConfigError> {
         Config::parse(t, Path::new("/etc/a.toml"), Path::new("/etc"))
+    }
+
+    #[test]
+    fn config_paths_that_are_one_file_are_refused_however_spelled() {
+        let d = tempfile::tempdir().expect("tempdir");
+        let at = |t: &str| {
+            Config::parse(t, &d.path().join("a.toml"), d.path())
+                .err()
+                .map(|e| e.to_string())
+        };
+        let base = "[input]\nport = \"tty0\"\nformat = \"text\"\ncolumns = \"t,x,y,z\"\n\
+                    [state]\npath = \"state.json\"\n";
+        // The archive on the state file.
+        let e = at(&format!("{base}[archive]\npath = \"state.json\"\n")).expect("refused");
+        assert!(
+            e.contains("archive.path") && e.contains("is also state.path"),
+            "{e}"
+        );
+        // Through a directory that does not exist yet.
+        let e = at(&format!("{base}[output]\nfile = \"sub/../state.json\"\n")).expect("refused");
+        assert!(e.contains("output.file") && e.contains("state.path"), "{e}");
+        // A hard link to the recording's input.
+        std::fs::write(d.path().join("in.log"), "0,0,0,9.8\n").expect("write");
+        std::fs::hard_link(d.path().join("in.log"), d.path().join("rec.log")).expect("link");
+        let file_in = "[input]\nfile = \"in.log\"\nformat = \"text\"\ncolumns = \"t,x,y,z\"\n\
+                       [state]\npath = \"state.json\"\n[record]\npath = \"rec.log\"\n";
+        let e = at(file_in).expect("refused");
+        assert!(e.contains("record.path") && e.contains("input.file"), "{e}");
+        assert_eq!(
+            at(&format!("{base}[archive]\npath = \"archive.sqlite\"\n")),
+            None
+        );
     }
 
     #[test]

@@ -396,6 +396,13 @@ impl Daemon {
         if let Some(r) = &cfg.record {
             check_writable_dir(&r.path, "recording")?;
         }
+        if let Some(d) = &cfg.output.dir {
+            // Created here, or refused: a missing directory would fail every unit's document.
+            check_writable_dir(&d.join("unit.json"), "unit documents")?;
+        }
+        if let Some(a) = &cfg.archive {
+            check_writable_dir(&a.path, "archive")?;
+        }
         let mut problems = Vec::new();
         let poses = if fresh {
             tracing::info!("--fresh: starting with no poses");

@@ -161,7 +161,7 @@ pub async fn run(cfg: Config, opts: Options) -> anyhow::Result<RunSummary> {
             _ = stopped(&mut shutdown) => break,
             _ = tick(&mut metrics_tick) => d.sample_metrics(),
             _ = tick(&mut watchdog) => {
-                let _ = sd_notify::notify(&[sd_notify::NotifyState::Watchdog]);
+                let _ = crate::io::systemd::notify(&[sd_notify::NotifyState::Watchdog]);
             }
         }
     }
@@ -813,7 +813,7 @@ impl Daemon {
     fn notify_ready(&mut self) {
         if !self.ready {
             self.ready = true;
-            let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
+            let _ = crate::io::systemd::notify(&[sd_notify::NotifyState::Ready]);
         }
     }
 
@@ -931,7 +931,7 @@ impl Daemon {
                 .map(|(k, st)| format!("; {k}: {} pending", st.pending))
                 .collect::<String>()
         );
-        let _ = sd_notify::notify(&[sd_notify::NotifyState::Status(&msg)]);
+        let _ = crate::io::systemd::notify(&[sd_notify::NotifyState::Status(&msg)]);
         self.metrics.observe_outbox(&outbox);
         StatusExtras {
             saved_poses: self.saved_count,
@@ -1062,16 +1062,17 @@ impl Daemon {
 
     /// SIGHUP. A bad file is logged and the running configuration kept.
     async fn reload(&mut self, path: &std::path::Path) {
-        let _ = sd_notify::notify(&[sd_notify::NotifyState::Reloading]);
+        let _ = crate::io::systemd::notify(&[sd_notify::NotifyState::Reloading]);
         let mut new = match Config::load(path) {
             Ok(c) => c,
             Err(e) => {
                 tracing::error!(error = %e, "SIGHUP: configuration not reloaded");
-                let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
+                let _ = crate::io::systemd::notify(&[sd_notify::NotifyState::Ready]);
                 return;
             }
         };
         tracing::info!(config = %path.display(), "SIGHUP: reloading");
+        keep_restart_only_keys(&self.cfg, &mut new);
         let old_cc = self.core.config().clone();
         let new_cc = new.core_config();
         let same_poses = crate::io::state::pose_identity(&new_cc.format)
@@ -1082,7 +1083,7 @@ impl Daemon {
                  poses belong to the old ones, so the input is kept — restart with --fresh to \
                  switch"
             );
-            let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
+            let _ = crate::io::systemd::notify(&[sd_notify::NotifyState::Ready]);
             return;
         }
         if new_cc.format != old_cc.format {
@@ -1137,33 +1138,8 @@ impl Daemon {
         }
         self.admission.set_queue(new.output.client_queue);
         self.rebind(&mut new).await;
-        if new.state.path != self.cfg.state.path {
-            match check_writable_dir(&new.state.path, "state") {
-                Ok(()) => {
-                    // Writes to the old file are settled or moot: announce what was held.
-                    self.release_all();
-                    self.state = Persisted::new(new.state.path.clone(), 0o644);
-                    self.state_outcome = self.state.outcome();
-                    self.state_counts.clear();
-                    self.queued_poses = None;
-                    self.saved_count = 0;
-                }
-                Err(e) => {
-                    tracing::error!(error = %e, "SIGHUP: state file kept where it was");
-                    new.state.path = self.cfg.state.path.clone();
-                }
-            }
-        }
         if new.record != self.cfg.record {
             self.recorder = recorder(&new);
-        }
-        if new.log != self.cfg.log {
-            tracing::warn!("SIGHUP: [log] changes take effect at the next start");
-        }
-        if new.mqtt != self.cfg.mqtt || new.metrics != self.cfg.metrics {
-            tracing::warn!("SIGHUP: [mqtt] and [metrics] changes take effect at the next start");
-            new.mqtt = self.cfg.mqtt.clone();
-            new.metrics = self.cfg.metrics.clone();
         }
         self.cfg = new;
         if input_changed {
@@ -1179,9 +1155,55 @@ impl Daemon {
         ev.push(Event::Status(Box::new(self.core.status())));
         self.publish(ev);
         self.save_state();
-        let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
+        let _ = crate::io::systemd::notify(&[sd_notify::NotifyState::Ready]);
     }
+}
 
+/// The keys a SIGHUP does not apply, each named in a log line and kept as it was (so the
+/// running configuration says what is in effect): what owns a file or a connection for the
+/// daemon's life. The state file carries the daemon's lock and the rig's `<state>.rig.json`
+/// beside it; the archive and the units' directory belong to the outbox's open calibration;
+/// the id line decides which unit the open calibration is; the broker session and the
+/// metrics listener are set up once.
+fn keep_restart_only_keys(old: &Config, new: &mut Config) {
+    let mut kept = Vec::new();
+    if new.state.path != old.state.path {
+        kept.push("[state] path");
+        new.state.path = old.state.path.clone();
+    }
+    if new.archive != old.archive {
+        kept.push("[archive]");
+        new.archive = old.archive.clone();
+    }
+    if new.output.dir != old.output.dir {
+        kept.push("[output] dir");
+        new.output.dir = old.output.dir.clone();
+    }
+    if new.input.id_line != old.input.id_line {
+        kept.push("[input] id_line");
+        new.input.id_line = old.input.id_line.clone();
+    }
+    if new.log != old.log {
+        kept.push("[log]");
+        new.log = old.log.clone();
+    }
+    if new.mqtt != old.mqtt {
+        kept.push("[mqtt]");
+        new.mqtt = old.mqtt.clone();
+    }
+    if new.metrics != old.metrics {
+        kept.push("[metrics]");
+        new.metrics = old.metrics.clone();
+    }
+    for key in kept {
+        tracing::warn!(
+            key,
+            "SIGHUP: changed, but takes effect at the next start; kept as it was"
+        );
+    }
+}
+
+impl Daemon {
     /// New listeners are bound before the old ones are dropped, and only if every one of them
     /// binds: a SIGHUP never leaves the daemon without a socket. On failure the old listeners
     /// stay and `new` is given the old addresses back, so the running configuration says
@@ -1249,7 +1271,7 @@ impl Daemon {
     /// Finalise a hold in progress, write everything, close the listeners. An error if the
     /// last state or parameters could not be written.
     async fn stop(mut self) -> anyhow::Result<RunSummary> {
-        let _ = sd_notify::notify(&[sd_notify::NotifyState::Stopping]);
+        let _ = crate::io::systemd::notify(&[sd_notify::NotifyState::Stopping]);
         self.input.abort();
         if !matches!(self.connection, Connection::Ended { .. }) {
             let ev = self.core.disconnected();

@@ -505,15 +505,43 @@ fn daemon_notifies_systemd_and_reloads_on_sighup() {
         is_event(v, "status") && connection(v).contains("reopening with new settings")
     });
     wait_connected(&mut c);
+    // Keys a reload does not apply are each named, and kept: the state file (it carries the
+    // lock) is not moved.
+    let text = std::fs::read_to_string(&cfg).expect("cfg");
+    let moved = text.replace("path = \"state.json\"", "path = \"moved.json\"")
+        + "\n[archive]\npath = \"archive.sqlite\"\n";
+    std::fs::write(&cfg, moved).expect("write");
+    daemon.signal(libc::SIGHUP);
+    let kept = eventually("both keys named", T, || {
+        let log = daemon.log_text();
+        let kept: Vec<&str> = log
+            .lines()
+            .filter(|l| l.contains("takes effect at the next start"))
+            .collect();
+        (kept.iter().any(|l| l.contains("[state] path"))
+            && kept.iter().any(|l| l.contains("[archive]")))
+        .then(|| kept.join("\n"))
+    });
+    assert!(!kept.contains("[mqtt]"), "only what changed: {kept}");
+    c.wait("the status after the reload", T, |v| is_event(v, "status"));
+    assert!(
+        !d.path().join("moved.json").exists(),
+        "the state was not moved"
+    );
+
+    std::fs::write(&cfg, &text).expect("write");
     // A broken file is refused and the daemon carries on with what it has.
     std::fs::write(&cfg, "[input\n").expect("write");
     daemon.signal(libc::SIGHUP);
-    eventually("the refusal in the log", T, || {
-        daemon
-            .log_text()
-            .contains("configuration not reloaded")
-            .then_some(())
-    });
+    let end = std::time::Instant::now() + T;
+    while !daemon.log_text().contains("configuration not reloaded") {
+        assert!(
+            std::time::Instant::now() < end,
+            "no refusal: {}",
+            daemon.log_text()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
     assert!(daemon.stop().success());
 }
 

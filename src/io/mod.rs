@@ -18,3 +18,4 @@ pub mod record;
 pub mod serial;
 pub mod socket;
 pub mod state;
+pub mod systemd;

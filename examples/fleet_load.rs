@@ -45,6 +45,32 @@ struct Args {
     /// The accelcal binary; default: build and use target/release/accelcal.
     #[arg(long)]
     bin: Option<PathBuf>,
+    /// CPU-bound competitors: this many threads spinning for the whole burst (a build or a
+    /// `stress --cpu N` on the same cores).
+    #[arg(long, default_value_t = 0)]
+    busy: usize,
+}
+
+/// `n` threads that spin until `stop` is set.
+fn competitors(
+    n: usize,
+    stop: &Arc<std::sync::atomic::AtomicBool>,
+) -> Vec<std::thread::JoinHandle<()>> {
+    (0..n)
+        .map(|_| {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                let mut x = 0u64;
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    for _ in 0..10_000 {
+                        x = std::hint::black_box(
+                            x.wrapping_mul(6364136223846793005).wrapping_add(1),
+                        );
+                    }
+                }
+            })
+        })
+        .collect()
 }
 
 fn build(a: &Args) -> PathBuf {
@@ -210,6 +236,8 @@ fn main() {
         .enable_all()
         .build()
         .expect("runtime");
+    let stop_busy = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let busy = competitors(a.busy, &stop_busy);
     let t0 = Instant::now();
     let events_total = rt.block_on(async {
         let mut tasks = Vec::new();
@@ -229,6 +257,10 @@ fn main() {
     });
     let _ = poll.join();
     let t_burst = t0.elapsed();
+    stop_busy.store(true, std::sync::atomic::Ordering::Relaxed);
+    for b in busy {
+        let _ = b.join();
+    }
     let (cpu1, rss_kb) = usage(collector.id());
     let pubs = published.lock().unwrap_or_else(|e| e.into_inner()).clone();
     let seen = seen.lock().unwrap_or_else(|e| e.into_inner()).clone();
@@ -278,8 +310,8 @@ fn main() {
         .unwrap_or(0);
     let burst_msgs = (n * (a.events + 1 + 1)) as f64; // events, status, params
     println!(
-        "rigs: {n}, events per rig: {}, spread: {} s",
-        a.events, a.spread_s
+        "rigs: {n}, events per rig: {}, spread: {} s, CPU-bound competitor threads: {}",
+        a.events, a.spread_s, a.busy
     );
     println!(
         "archived: {} of {n} within the burst; rows after a duplicate of every envelope: {rows} ({keys} distinct keys)",

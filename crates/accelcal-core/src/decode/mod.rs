@@ -13,10 +13,12 @@ use serde::{Deserialize, Serialize};
 use crate::frame::Frame;
 
 pub mod csvhead;
+pub mod mavlink;
 pub mod text;
 pub mod witmotion;
 
 pub use csvhead::{CsvHeaderDecoder, CsvHeaderSpec, Profile, Refusal};
+pub use mavlink::{ImuMessage, MavlinkDecoder, MavlinkSpec};
 pub use text::TextDecoder;
 pub use witmotion::WitMotionDecoder;
 
@@ -57,6 +59,11 @@ pub enum FormatSpec {
     /// Any CSV whose header names the x, y, z (and t) columns.
     #[serde(rename = "csv-header", alias = "csvheader")]
     CsvHeader(CsvHeaderSpec),
+    /// MAVLink v1/v2 from a flight controller: one IMU message (`message = "raw_imu"`,
+    /// `"scaled_imu"`, `"scaled_imu2"`, `"scaled_imu3"` or `"highres_imu"`), timed by its own
+    /// time field. Most of these are already calibrated by the autopilot
+    /// ([`mavlink::is_calibrated_stream`]).
+    Mavlink(MavlinkSpec),
 }
 
 impl FormatSpec {
@@ -291,11 +298,12 @@ pub struct DecodeStats {
     pub non_finite: u64,
     /// Line over [`MAX_LINE`] bytes, counted once and discarded.
     pub overlong_line: u64,
-    /// WitMotion frame with a wrong checksum.
+    /// Binary frame (WitMotion, MAVLink) with a wrong checksum.
     pub bad_checksum: u64,
-    /// WitMotion bytes dropped while searching for a frame header.
+    /// Binary-stream bytes dropped while searching for a frame header.
     pub garbage_bytes: u64,
-    /// Valid WitMotion frames of other types (gyro, angle…): expected, not errors.
+    /// Valid binary frames of other types (WitMotion gyro and angle, MAVLink heartbeats and
+    /// every message but the configured one): expected, not errors.
     pub other_frames: u64,
     /// Where the first bad input was, e.g. "line 1234: not a number", so a user can look.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -336,12 +344,20 @@ pub trait Decoder: Send {
     }
 }
 
-/// What undecodable bytes look like: `"witmotion"` when 0x55 frame headers recur the way
-/// WitMotion's 11-byte frames place them, `"text"` when they are printable lines, else `None`.
-/// For the hint that the configured `format` is the wrong one.
+/// What undecodable bytes look like: `"mavlink"` when they hold several MAVLink frames with a
+/// right CRC, `"witmotion"` when 0x55 frame headers recur the way WitMotion's 11-byte frames
+/// place them, `"text"` when they are printable lines, else `None`. For the hint that the
+/// configured `format` is the wrong one.
 pub fn sniff(bytes: &[u8]) -> Option<&'static str> {
     if bytes.len() < 64 {
         return None;
+    }
+    // Three CRC-16 checks passing by chance in line noise is a 2⁻⁴⁸ event: several checked
+    // frames are proof, whatever else is in the bytes.
+    let mut mav = MavlinkDecoder::new(&MavlinkSpec::default());
+    mav.feed(bytes, &mut Vec::new());
+    if mav.checked_frames() >= MAVLINK_SNIFF_FRAMES {
+        return Some("mavlink");
     }
     let headers = bytes
         .windows(2)
@@ -358,6 +374,9 @@ pub fn sniff(bytes: &[u8]) -> Option<&'static str> {
     (printable * 100 >= bytes.len() * 95 && lines >= 2).then_some("text")
 }
 
+/// CRC-checked MAVLink frames [`sniff`] needs to call bytes MAVLink.
+const MAVLINK_SNIFF_FRAMES: u64 = 3;
+
 /// Builds the decoder for a spec.
 pub fn decoder_for(spec: &FormatSpec) -> Box<dyn Decoder> {
     match spec {
@@ -367,6 +386,7 @@ pub fn decoder_for(spec: &FormatSpec) -> Box<dyn Decoder> {
         FormatSpec::SensorLogger => Box::new(CsvHeaderDecoder::new(Profile::SensorLogger)),
         FormatSpec::PhysicsToolbox => Box::new(CsvHeaderDecoder::new(Profile::PhysicsToolbox)),
         FormatSpec::CsvHeader(s) => Box::new(CsvHeaderDecoder::new(Profile::Named(s.clone()))),
+        FormatSpec::Mavlink(s) => Box::new(MavlinkDecoder::new(s)),
     }
 }
 

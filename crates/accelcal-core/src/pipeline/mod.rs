@@ -405,6 +405,15 @@ impl Core {
         if self.bytes_since_frame >= HINT_AFTER_BYTES {
             let is_text = matches!(self.cfg.format, FormatSpec::Text(_));
             let what = match (crate::decode::sniff(&self.tail), is_text) {
+                (Some("mavlink"), _) => match &self.cfg.format {
+                    FormatSpec::Mavlink(m) => format!(
+                        "MAVLink frames, but no {} passing the filters; does the flight \
+                         controller stream it (it may need a heartbeat and a \
+                         SET_MESSAGE_INTERVAL request), and are id/sysid/compid right?",
+                        m.message.name()
+                    ),
+                    _ => "bytes look like MAVLink frames; format = \"mavlink\"?".to_string(),
+                },
                 (Some("witmotion"), true) => {
                     "bytes look like WitMotion frames; format = \"witmotion\"?".to_string()
                 }

@@ -29,6 +29,9 @@
 //!   taken as a frame (`other_frames`) only when the byte after it is a start byte (or the
 //!   stream ends with it), so a stray `FE` in line noise does not swallow up to 263 bytes of
 //!   good frames. Otherwise its start byte is garbage.
+//! - a v1 frame longer than its message's base length (pymavlink sends v1 RAW_IMU with the
+//!   extension bytes) is read with its extensions, as the C library reads it; a v1 frame of the
+//!   base length reads them as zero (no id, no temperature);
 //! - signatures are skipped, not verified: the daemon has no key, and a signature protects
 //!   commands, not the telemetry read here.
 //!

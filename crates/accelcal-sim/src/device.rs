@@ -5,7 +5,7 @@
 //! mid-scale, and a WitMotion module that reports g. A fit that only works on m/s² near the
 //! identity would pass every test and fail on the first real device.
 
-use super::encode::{witmotion_value_g, witmotion_word, Format};
+use super::encode::{mavlink_count, witmotion_value_g, witmotion_word, Format};
 use crate::model::Params;
 use crate::params_doc::ParamsDoc;
 use rand::Rng;
@@ -145,10 +145,12 @@ impl Truth {
 }
 
 /// The value a decoder will read back for `x`. Counts saturate at the 16-bit rails like an
-/// ADC; WitMotion words are int16 steps of 16/32768 g.
+/// ADC (unsigned on text, signed int16 in MAVLink's RAW_IMU); WitMotion words are int16 steps
+/// of 16/32768 g.
 pub fn quantise(x: f64, units: Units, format: Format) -> f64 {
     match (units, format) {
         (Units::G, Format::Witmotion) => witmotion_value_g(witmotion_word(x)),
+        (Units::Counts, Format::Mavlink) => mavlink_count(x) as f64,
         (Units::Counts, _) => x.round().clamp(0.0, 65535.0),
         (u, _) => {
             let k = 10f64.powi(u.text_decimals() as i32);

@@ -1,5 +1,5 @@
-//! The wire side of the simulated device: text lines and WitMotion frames (wire-formats.md §1,
-//! §2). The decoders live elsewhere; these encoders are written from the same document so that
+//! The wire side of the simulated device: text lines, WitMotion frames and MAVLink v2
+//! (wire-formats.md §1, §2, §4). The decoders live elsewhere; these encoders are written from the same document so that
 //! a disagreement between the two shows up as a failing round trip rather than as two copies of
 //! the same mistake.
 
@@ -16,6 +16,10 @@ pub enum Format {
     /// WitMotion 11-byte frames: 0x51 acceleration, and now and then 0x52/0x53 as a real
     /// module's output burst has.
     Witmotion,
+    /// MAVLink v2 RAW_IMU (#27) frames from system 1, component 1: signed 16-bit counts, the
+    /// temperature in the extension, `time_usec` from the stream start; and a HEARTBEAT once a
+    /// second, as a flight controller sends one.
+    Mavlink,
 }
 
 /// Arduino's `Serial.println` ends lines with CR LF, so the decoders must cope with it.
@@ -147,9 +151,140 @@ pub fn witmotion_angle(roll_deg: f64, pitch_deg: f64, yaw_deg: f64) -> [u8; 11] 
     witmotion_frame(0x53, [w(roll_deg), w(pitch_deg), w(yaw_deg), 0x3f])
 }
 
+/// MAVLink 2 start byte (mavlink.io/en/guide/serialization.html).
+pub const MAVLINK_STX_V2: u8 = 0xFD;
+/// The simulated flight controller's system and component ids (the usual single autopilot).
+pub const MAVLINK_SYSID: u8 = 1;
+pub const MAVLINK_COMPID: u8 = 1;
+/// RAW_IMU message id and CRC_EXTRA (common.xml; wire-formats.md §4.2).
+pub const MAVLINK_RAW_IMU: (u32, u8) = (27, 144);
+/// HEARTBEAT message id and CRC_EXTRA (common.xml).
+pub const MAVLINK_HEARTBEAT: (u32, u8) = (0, 50);
+
+/// CRC-16/MCRF4XX as the serialization guide's `crc_accumulate`: init 0xFFFF, over everything
+/// after the start byte through the payload, then the message's CRC_EXTRA.
+pub fn mavlink_crc(data: &[u8], crc_extra: u8) -> u16 {
+    let mut crc: u16 = 0xFFFF;
+    for &b in data.iter().chain(std::iter::once(&crc_extra)) {
+        let mut t = b ^ (crc & 0xFF) as u8;
+        t ^= t << 4;
+        crc = (crc >> 8) ^ ((t as u16) << 8) ^ ((t as u16) << 3) ^ ((t as u16) >> 4);
+    }
+    crc
+}
+
+/// An unsigned v2 frame: `FD len 0 0 seq sysid compid msgid(3) payload crc`. The payload's
+/// trailing zero bytes are cut (v2 payload truncation; at least one byte stays).
+pub fn mavlink_v2_frame(seq: u8, (msgid, crc_extra): (u32, u8), payload: &[u8]) -> Vec<u8> {
+    let mut len = payload.len().min(255);
+    while len > 1 && payload[len - 1] == 0 {
+        len -= 1;
+    }
+    let id = msgid.to_le_bytes();
+    let mut f = Vec::with_capacity(12 + len);
+    f.extend_from_slice(&[
+        MAVLINK_STX_V2,
+        len as u8,
+        0,
+        0,
+        seq,
+        MAVLINK_SYSID,
+        MAVLINK_COMPID,
+        id[0],
+        id[1],
+        id[2],
+    ]);
+    f.extend_from_slice(&payload[..len]);
+    let crc = mavlink_crc(&f[1..], crc_extra);
+    f.extend_from_slice(&crc.to_le_bytes());
+    f
+}
+
+/// RAW_IMU, wire order (fields by type size, extensions last): time_usec u64; x/y/z acc, gyro,
+/// mag i16; ext id u8, temperature i16 (cdegC, 0 = not available).
+pub fn mavlink_raw_imu(
+    seq: u8,
+    time_us: u64,
+    acc: [i16; 3],
+    gyro: [i16; 3],
+    imu_id: u8,
+    temp_cdeg: i16,
+) -> Vec<u8> {
+    let mut p = Vec::with_capacity(29);
+    p.extend_from_slice(&time_us.to_le_bytes());
+    for v in acc.iter().chain(&gyro).chain(&[0i16; 3]) {
+        p.extend_from_slice(&v.to_le_bytes());
+    }
+    p.push(imu_id);
+    p.extend_from_slice(&temp_cdeg.to_le_bytes());
+    mavlink_v2_frame(seq, MAVLINK_RAW_IMU, &p)
+}
+
+/// A flight controller's HEARTBEAT: custom_mode u32, type (2, quadrotor), autopilot
+/// (3, ArduPilot), base_mode (0x51: custom mode, stabilize, manual input), system_status
+/// (4, active), mavlink_version 3.
+pub fn mavlink_heartbeat(seq: u8) -> Vec<u8> {
+    mavlink_v2_frame(seq, MAVLINK_HEARTBEAT, &[0, 0, 0, 0, 2, 3, 0x51, 4, 3])
+}
+
+/// The RAW_IMU count for a reading: rounded, saturated at the int16 rails as an IMU's register.
+pub fn mavlink_count(x: f64) -> i16 {
+    x.round().clamp(i16::MIN as f64, i16::MAX as f64) as i16
+}
+
+/// The temperature in cdegC: rounded, and 1 instead of 0, since 0 means "no temperature"
+/// (common.xml: an IMU at 0 °C must send 1).
+pub fn mavlink_temp_cdeg(temp_c: f64) -> i16 {
+    match (temp_c * 100.0)
+        .round()
+        .clamp(i16::MIN as f64, i16::MAX as f64) as i16
+    {
+        0 => 1,
+        c => c,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn mavlink_crc_check_value_and_section_9_vector() {
+        // CRC-16/MCRF4XX check value (wire-formats.md §4.1).
+        assert_eq!(mavlink_crc(b"12345678", b'9'), 0x6F91);
+        // §9: the v2 SCALED_IMU (#26, CRC_EXTRA 170) with temperature 0, truncated to 22.
+        let mut p = 123456u32.to_le_bytes().to_vec();
+        for v in [12i16, -8, -1001, 0, 1, -2, 210, -35, 410, 0] {
+            p.extend_from_slice(&v.to_le_bytes());
+        }
+        let f = mavlink_v2_frame(0, (26, 170), &p);
+        let want = [
+            0xFD, 0x16, 0x00, 0x00, 0x00, 0x01, 0x01, 0x1A, 0x00, 0x00, 0x40, 0xE2, 0x01, 0x00,
+            0x0C, 0x00, 0xF8, 0xFF, 0x17, 0xFC, 0x00, 0x00, 0x01, 0x00, 0xFE, 0xFF, 0xD2, 0x00,
+            0xDD, 0xFF, 0x9A, 0x01, 0xB7, 0x55,
+        ];
+        assert_eq!(f, want);
+    }
+
+    #[test]
+    fn mavlink_raw_imu_layout() {
+        let f = mavlink_raw_imu(9, 1_000_000, [1, -2, 3], [0, 0, 0], 0, 2534);
+        assert_eq!(f[1], 29);
+        assert_eq!(f[4], 9);
+        assert_eq!(&f[7..10], &[27, 0, 0]);
+        assert_eq!(&f[10..18], &1_000_000u64.to_le_bytes());
+        assert_eq!(&f[18..20], &1i16.to_le_bytes());
+        assert_eq!(&f[20..22], &(-2i16).to_le_bytes());
+        assert_eq!(&f[37..39], &2534i16.to_le_bytes());
+        assert_eq!(f.len(), 12 + 29);
+        // No temperature and zero mag (the simulator sends none): truncated after the gyro.
+        assert_eq!(mavlink_raw_imu(0, 1, [1, 1, 1], [-1; 3], 0, 0)[1], 20);
+        assert_eq!(mavlink_raw_imu(0, 1, [1, 1, 1], [1; 3], 0, 0)[1], 19);
+        assert_eq!(mavlink_temp_cdeg(0.001), 1);
+        assert_eq!(mavlink_temp_cdeg(-12.345), -1235);
+        assert_eq!(mavlink_count(40000.0), i16::MAX);
+        assert_eq!(mavlink_heartbeat(0).len(), 12 + 9);
+    }
 
     #[test]
     fn reference_vector_of_wire_formats_section_9() {

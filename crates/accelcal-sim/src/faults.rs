@@ -126,10 +126,15 @@ pub struct FaultStats {
     pub unplugs: u64,
 }
 
-/// Whether a record is a WitMotion frame (checksum-protected) or a text line.
+/// Whether a record is a WitMotion frame (checksum-protected), a MAVLink frame (CRC-protected)
+/// or a text line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RecordKind {
     Frame,
+    /// A MAVLink frame: a corrupted one has one byte after the start byte XORed with a
+    /// non-zero value, which its CRC-16 always detects (a length or id byte hit may instead
+    /// make it look like garbage to the decoder).
+    Mavlink,
     Line,
 }
 
@@ -147,6 +152,10 @@ pub fn damage<R: Rng>(
         match kind {
             RecordKind::Frame if record.len() == 11 => {
                 let i = rng.random_range(2..11);
+                record[i] ^= rng.random_range(1..=255u8);
+            }
+            RecordKind::Mavlink if record.len() > 1 => {
+                let i = rng.random_range(1..record.len());
                 record[i] ^= rng.random_range(1..=255u8);
             }
             _ => {

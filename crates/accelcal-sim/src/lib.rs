@@ -53,7 +53,7 @@ pub struct SimConfig {
 }
 
 /// The sensor's temperature: constant plus a slow linear drift (a warming device). WitMotion's
-/// 0x51 frames always carry it; text streams as a last column (`t,x,y,z,temp`) with
+/// 0x51 frames and MAVLink's RAW_IMU (in 0.01 °C) always carry it; text streams as a last column (`t,x,y,z,temp`) with
 /// `text_column`. It does not affect the readings (the seed model has no temperature term).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Temperature {
@@ -175,6 +175,13 @@ struct KnockPlan {
 /// simulator adds a 0x52 and a 0x53 so a decoder has to skip them.
 pub const WITMOTION_EXTRA_EVERY: u64 = 10;
 
+/// A flight controller sends a HEARTBEAT once a second whatever it streams; the simulator
+/// sends one every this many seconds of stream time.
+pub const MAVLINK_HEARTBEAT_S: f64 = 1.0;
+
+/// The mid-scale of the unsigned counts preset, removed for MAVLink's signed RAW_IMU counts.
+pub const MAVLINK_COUNTS_CENTRE: f64 = 30000.0;
+
 /// The deterministic generator.
 #[derive(Debug, Clone)]
 pub struct Simulator {
@@ -200,6 +207,8 @@ pub struct Simulator {
     /// Draws of the script (move durations, wobble): kept for holds appended while running.
     rng_script: ChaCha8Rng,
     follow: Option<FollowState>,
+    /// MAVLink sequence number of the next frame (every frame sent counts, heartbeats too).
+    mav_seq: u8,
 }
 
 /// An externally driven script: what the generator does between requests.
@@ -240,10 +249,26 @@ impl Simulator {
         if cfg.format == Format::Witmotion && cfg.units != Units::G {
             return bad("the WitMotion format carries g: use units g".into());
         }
+        if cfg.format == Format::Mavlink && cfg.units != Units::Counts {
+            return bad(
+                "the MAVLink format (RAW_IMU) carries int16 counts: use units counts".into(),
+            );
+        }
         cfg.faults.validate().map_err(SimError::Config)?;
         let truth = match cfg.params {
             Some(p) => Truth::new(p, cfg.units, cfg.g, cfg.noise_ms2),
-            None => Truth::random(&mut stream(cfg.seed, 0), cfg.units, cfg.g, cfg.noise_ms2),
+            None => {
+                let t = Truth::random(&mut stream(cfg.seed, 0), cfg.units, cfg.g, cfg.noise_ms2);
+                if cfg.format == Format::Mavlink {
+                    // RAW_IMU counts are signed int16 around zero (an MPU-6000's registers),
+                    // not an unsigned ADC's around mid-scale: the same draw, centred.
+                    let mut p = t.params;
+                    p.offset = p.offset.map(|o| o - MAVLINK_COUNTS_CENTRE);
+                    Truth::new(p, cfg.units, cfg.g, cfg.noise_ms2)
+                } else {
+                    t
+                }
+            }
         };
         truth.params.matrix()?;
         let mut rng_script = stream(cfg.seed, 1);
@@ -292,6 +317,7 @@ impl Simulator {
             prev_up: None,
             stats: FaultStats::default(),
             done: false,
+            mav_seq: 0,
             cfg,
         })
     }
@@ -539,16 +565,23 @@ impl Simulator {
                 events,
             };
         }
-        let temp_c = (self.cfg.format == Format::Witmotion || self.cfg.temperature.text_column)
+        let mut temp_c = (self.cfg.format == Format::Witmotion
+            || self.cfg.format == Format::Mavlink
+            || self.cfg.temperature.text_column)
             .then(|| {
                 self.cfg.temperature.start_c + self.cfg.temperature.drift_c_per_min * t / 60.0
             });
+        if self.cfg.format == Format::Mavlink {
+            // What the decoder reads back: the cdegC on the wire.
+            temp_c = temp_c.map(|c| encode::mavlink_temp_cdeg(c) as f64 / 100.0);
+        }
         let mut bytes = Vec::with_capacity(40);
         if let Some(id) = &self.cfg.id {
             let hold_starts = events
                 .iter()
                 .any(|e| matches!(e, SimEvent::HoldStart { .. }));
-            if self.cfg.format != Format::Witmotion && (k == 0 || hold_starts) {
+            let text = matches!(self.cfg.format, Format::Text | Format::TextNotime);
+            if text && (k == 0 || hold_starts) {
                 bytes.extend_from_slice(format!("# id: {id}\r\n").as_bytes());
             }
         }
@@ -566,6 +599,33 @@ impl Simulator {
                     &mut self.stats,
                     &mut bytes,
                 );
+            }
+            Format::Mavlink => {
+                let mut records = Vec::with_capacity(2);
+                let every = (MAVLINK_HEARTBEAT_S * self.cfg.rate_hz).round().max(1.0) as u64;
+                if k % every == 0 {
+                    records.push(encode::mavlink_heartbeat(self.mav_seq));
+                    self.mav_seq = self.mav_seq.wrapping_add(1);
+                }
+                records.push(encode::mavlink_raw_imu(
+                    self.mav_seq,
+                    (t * 1e6).round() as u64,
+                    raw.map(encode::mavlink_count),
+                    [0; 3],
+                    0,
+                    encode::mavlink_temp_cdeg(temp_c.unwrap_or(0.0)),
+                ));
+                self.mav_seq = self.mav_seq.wrapping_add(1);
+                for r in records {
+                    faults::damage(
+                        &fc,
+                        &mut self.rng_faults,
+                        r,
+                        RecordKind::Mavlink,
+                        &mut self.stats,
+                        &mut bytes,
+                    );
+                }
             }
             Format::Witmotion => {
                 let mut records = vec![encode::witmotion_accel(raw, temp_c.unwrap_or(0.0))];

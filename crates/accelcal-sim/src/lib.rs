@@ -603,7 +603,7 @@ impl Simulator {
             Format::Mavlink => {
                 let mut records = Vec::with_capacity(2);
                 let every = (MAVLINK_HEARTBEAT_S * self.cfg.rate_hz).round().max(1.0) as u64;
-                if k % every == 0 {
+                if k.is_multiple_of(every) {
                     records.push(encode::mavlink_heartbeat(self.mav_seq));
                     self.mav_seq = self.mav_seq.wrapping_add(1);
                 }

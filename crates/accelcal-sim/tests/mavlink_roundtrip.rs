@@ -96,6 +96,11 @@ fn mavlink_simulate_with_faults_never_decodes_a_wrong_value() {
     let (bytes, samples, sim) = simulate(config(faults));
     let (frames, st) = decode(&bytes);
     let fs = sim.stats();
+    eprintln!(
+        "decoded {} of {} samples; {st:?}; {fs:?}",
+        frames.len(),
+        samples.len()
+    );
     assert!(
         fs.corrupted_records > 10 && fs.garbage_bytes > 100,
         "{fs:?}"

@@ -973,6 +973,40 @@ mod tests {
         assert_eq!((c.target_system, c.target_component), (1, 1));
     }
 
+    #[test]
+    fn decode_mavlink_sniffed_from_three_checked_frames() {
+        use super::super::sniff;
+        let mut s = b"\x00\x01".to_vec();
+        for _ in 0..3 {
+            s.extend_from_slice(&V2_SCALED);
+        }
+        assert_eq!(sniff(&s), Some("mavlink"));
+        assert_ne!(sniff(&s[..2 + 2 * 34]), Some("mavlink"));
+        // Noise full of start bytes is not MAVLink.
+        let mut x: u32 = 1;
+        let noise: Vec<u8> = (0..4096)
+            .map(|i| {
+                x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                if i % 7 == 0 {
+                    STX_V2
+                } else {
+                    (x >> 24) as u8
+                }
+            })
+            .collect();
+        assert_ne!(sniff(&noise), Some("mavlink"));
+        // WitMotion and text are still told apart as before.
+        let wit: Vec<u8> = (0..20)
+            .flat_map(|_| {
+                [
+                    0x55, 0x51, 0x1C, 0x00, 0xD3, 0xFF, 0x01, 0x08, 0xE6, 0x09, 0x8C,
+                ]
+            })
+            .collect();
+        assert_eq!(sniff(&wit), Some("witmotion"));
+        assert_eq!(sniff(&b"1,2,3\n".repeat(20)), Some("text"));
+    }
+
     fn stream() -> Vec<u8> {
         let mut s = vec![0x00, 0xFD, 0x01];
         s.extend_from_slice(&V1_SCALED);

@@ -44,6 +44,23 @@ fn witmotion_buffer() -> Vec<u8> {
     b
 }
 
+/// v2 RAW_IMU frames (41 bytes each) as the simulator sends them.
+fn mavlink_buffer() -> Vec<u8> {
+    let mut b = Vec::with_capacity(N * 41);
+    for i in 0..N {
+        let acc = [(i % 100) as i16, -45, -4000 + (i % 7) as i16];
+        b.extend(accelcal::simulate::encode::mavlink_raw_imu(
+            i as u8,
+            i as u64 * 10_000,
+            acc,
+            [1, 2, 3],
+            0,
+            2534,
+        ));
+    }
+    b
+}
+
 fn run(spec: &FormatSpec, buf: &[u8], out: &mut Vec<accelcal::frame::Frame>) -> usize {
     let mut d = decoder_for(spec);
     out.clear();
@@ -73,6 +90,13 @@ fn bench(c: &mut Criterion) {
     assert_eq!(run(&spec, &wit, &mut out), N);
     g.bench_function("witmotion_0x51", |b| {
         b.iter(|| run(&spec, black_box(&wit), &mut out))
+    });
+
+    let mav = mavlink_buffer();
+    let spec = FormatSpec::Mavlink(accelcal::decode::MavlinkSpec::default());
+    assert_eq!(run(&spec, &mav, &mut out), N);
+    g.bench_function("mavlink_raw_imu", |b| {
+        b.iter(|| run(&spec, black_box(&mav), &mut out))
     });
     g.finish();
 }

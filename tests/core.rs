@@ -20,6 +20,7 @@ fn spec_for(sim: &SimConfig) -> FormatSpec {
         Format::Witmotion => FormatSpec::WitMotion {
             rate_hz: sim.rate_hz,
         },
+        Format::Mavlink => FormatSpec::Mavlink(accelcal::decode::MavlinkSpec::default()),
     }
 }
 

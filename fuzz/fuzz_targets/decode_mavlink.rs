@@ -23,9 +23,9 @@ fuzz_target!(|data: &[u8]| {
     let spec = FormatSpec::Mavlink(spec);
     accelcal_fuzz::check_decoder(&spec, rest, *b);
     let (frames, st) = accelcal_fuzz::decode(&spec, rest, usize::MAX);
-    // The shortest frame that yields a sample is a v1 frame with an empty (zero-filled)
-    // payload: 8 bytes.
-    assert!(frames.len() * 8 <= rest.len());
+    // The shortest frame that yields a sample is a v2 one with an empty (zero-filled)
+    // payload: 12 bytes (v1 ones need their full payload).
+    assert!(frames.len() * 12 <= rest.len());
     // Each input byte is used once: in a frame, or counted as garbage or a bad CRC start.
     assert!(st.garbage_bytes + st.bad_checksum <= rest.len() as u64);
     // Time never goes back or repeats, and the gyro is finite where there is one.

@@ -112,6 +112,16 @@ impl ImuMessage {
         }
     }
 
+    /// The payload length without extensions (wire-formats.md §4.2): v1 has no truncation, so
+    /// a shorter v1 payload is malformed.
+    pub fn base_len(self) -> usize {
+        match self {
+            ImuMessage::RawImu => 26,
+            ImuMessage::ScaledImu | ImuMessage::ScaledImu2 | ImuMessage::ScaledImu3 => 22,
+            ImuMessage::HighresImu => 62,
+        }
+    }
+
     /// The unit of [`Frame::raw`] for this message: the core fits raw units, so the values are
     /// passed on in the unit the message carries (counts as-is, mG, m/s²).
     pub fn raw_unit(self) -> &'static str {
@@ -370,6 +380,13 @@ impl MavlinkDecoder {
             && self.spec.compid.is_none_or(|c| c == compid);
         if !wanted {
             self.stats.other_frames += 1;
+            return;
+        }
+        if !v2 && payload.len() < self.spec.message.base_len() {
+            // Only v2 truncates payloads: a short v1 one would read as zeros.
+            self.stats.bad_field_count += 1;
+            let (name, n) = (self.spec.message.name(), payload.len());
+            self.note(at, || format!("v1 {name} with a {n}-byte payload"));
             return;
         }
         let version = if v2 {
@@ -722,6 +739,15 @@ mod tests {
             p.extend_from_slice(&v.to_le_bytes());
         }
         assert_eq!(v2_frame(0, 1, 1, 26, &p, false), V2_SCALED);
+        // A v1 frame shorter than the base length is malformed, not zeros.
+        let mut short = V1_SCALED[..6].to_vec();
+        short[1] = 4;
+        short.extend_from_slice(&V1_SCALED[6..10]);
+        let crc = crc_mcrf4xx(&short[1..], 170);
+        short.extend_from_slice(&crc.to_le_bytes());
+        let (f, st) = run(&scaled(), &short);
+        assert!(f.is_empty());
+        assert_eq!(st.bad_field_count, 1, "{st:?}");
         // RAW_IMU does not pick SCALED_IMU frames.
         let (f, st) = run(&MavlinkSpec::default(), &V1_SCALED);
         assert!(f.is_empty());

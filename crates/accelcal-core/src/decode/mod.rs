@@ -16,9 +16,14 @@ pub mod csvhead;
 pub mod text;
 pub mod witmotion;
 
+// Vendor IMU protocols (binary, self-timed).
+mod vendor;
+pub mod xsens;
+
 pub use csvhead::{CsvHeaderDecoder, CsvHeaderSpec, Profile, Refusal};
 pub use text::TextDecoder;
 pub use witmotion::WitMotionDecoder;
+pub use xsens::XsensDecoder;
 
 /// Rate assumed when neither the configuration nor the stream says otherwise: the most common
 /// output rate of the sketches and modules we target.
@@ -57,6 +62,14 @@ pub enum FormatSpec {
     /// Any CSV whose header names the x, y, z (and t) columns.
     #[serde(rename = "csv-header", alias = "csvheader")]
     CsvHeader(CsvHeaderSpec),
+    // Vendor IMU protocols: each frame carries the device's own time; `rate_hz` is only the
+    // fallback for frames without one.
+    /// Xsens MTi MTData2 (Xbus): m/s² (or raw ADC counts), rad/s, °C, SampleTimeFine.
+    Xsens {
+        /// Output rate (Hz), used only when frames carry no time.
+        #[serde(default)]
+        rate_hz: Option<f64>,
+    },
 }
 
 impl FormatSpec {
@@ -336,12 +349,16 @@ pub trait Decoder: Send {
     }
 }
 
-/// What undecodable bytes look like: `"witmotion"` when 0x55 frame headers recur the way
+/// What undecodable bytes look like: `"xsens"`, `"vectornav"` or `"mip"` when that decoder
+/// finds checksum-valid frames in them, `"witmotion"` when 0x55 frame headers recur the way
 /// WitMotion's 11-byte frames place them, `"text"` when they are printable lines, else `None`.
 /// For the hint that the configured `format` is the wrong one.
 pub fn sniff(bytes: &[u8]) -> Option<&'static str> {
     if bytes.len() < 64 {
         return None;
+    }
+    if let Some(v) = sniff_vendor(bytes) {
+        return Some(v);
     }
     let headers = bytes
         .windows(2)
@@ -358,6 +375,29 @@ pub fn sniff(bytes: &[u8]) -> Option<&'static str> {
     (printable * 100 >= bytes.len() * 95 && lines >= 2).then_some("text")
 }
 
+/// The vendor protocol whose decoder finds at least two checksum-valid frames in `bytes` (for
+/// VectorNav, whose unknown-size frames are found by CRC alone, two accelerometer frames), and
+/// more valid frames than bad checksums. Two sync bytes and a checksum make that very unlikely
+/// by chance.
+fn sniff_vendor(bytes: &[u8]) -> Option<&'static str> {
+    let try_one = |mut d: Box<dyn Decoder>, strict: bool| {
+        let mut out = Vec::new();
+        d.feed(bytes, &mut out);
+        let s = d.stats();
+        let valid = if strict {
+            s.frames
+        } else {
+            s.frames + s.other_frames
+        };
+        valid >= 2 && valid > s.bad_checksum
+    };
+    if try_one(Box::new(XsensDecoder::new(None)), false) {
+        Some("xsens")
+    } else {
+        None
+    }
+}
+
 /// Builds the decoder for a spec.
 pub fn decoder_for(spec: &FormatSpec) -> Box<dyn Decoder> {
     match spec {
@@ -367,6 +407,7 @@ pub fn decoder_for(spec: &FormatSpec) -> Box<dyn Decoder> {
         FormatSpec::SensorLogger => Box::new(CsvHeaderDecoder::new(Profile::SensorLogger)),
         FormatSpec::PhysicsToolbox => Box::new(CsvHeaderDecoder::new(Profile::PhysicsToolbox)),
         FormatSpec::CsvHeader(s) => Box::new(CsvHeaderDecoder::new(Profile::Named(s.clone()))),
+        FormatSpec::Xsens { rate_hz } => Box::new(XsensDecoder::new(*rate_hz)),
     }
 }
 

@@ -411,6 +411,9 @@ impl Core {
                 (Some("text"), false) => {
                     "bytes look like text lines; format = \"text\" with columns?".to_string()
                 }
+                (Some(v @ ("xsens" | "vectornav" | "mip")), _) => {
+                    format!("bytes look like {v} frames; format = \"{v}\"?")
+                }
                 (Some("text"), true) => {
                     "text lines that do not match columns (field count or numbers); check \
                      columns and label"

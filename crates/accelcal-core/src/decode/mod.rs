@@ -17,11 +17,13 @@ pub mod text;
 pub mod witmotion;
 
 // Vendor IMU protocols (binary, self-timed).
+pub mod vectornav;
 mod vendor;
 pub mod xsens;
 
 pub use csvhead::{CsvHeaderDecoder, CsvHeaderSpec, Profile, Refusal};
 pub use text::TextDecoder;
+pub use vectornav::VectornavDecoder;
 pub use witmotion::WitMotionDecoder;
 pub use xsens::XsensDecoder;
 
@@ -66,6 +68,12 @@ pub enum FormatSpec {
     // fallback for frames without one.
     /// Xsens MTi MTData2 (Xbus): m/s² (or raw ADC counts), rad/s, °C, SampleTimeFine.
     Xsens {
+        /// Output rate (Hz), used only when frames carry no time.
+        #[serde(default)]
+        rate_hz: Option<f64>,
+    },
+    /// VectorNav binary output: uncompensated m/s², rad/s, °C, TimeStartup.
+    Vectornav {
         /// Output rate (Hz), used only when frames carry no time.
         #[serde(default)]
         rate_hz: Option<f64>,
@@ -393,6 +401,8 @@ fn sniff_vendor(bytes: &[u8]) -> Option<&'static str> {
     };
     if try_one(Box::new(XsensDecoder::new(None)), false) {
         Some("xsens")
+    } else if try_one(Box::new(VectornavDecoder::new(None)), true) {
+        Some("vectornav")
     } else {
         None
     }
@@ -408,6 +418,7 @@ pub fn decoder_for(spec: &FormatSpec) -> Box<dyn Decoder> {
         FormatSpec::PhysicsToolbox => Box::new(CsvHeaderDecoder::new(Profile::PhysicsToolbox)),
         FormatSpec::CsvHeader(s) => Box::new(CsvHeaderDecoder::new(Profile::Named(s.clone()))),
         FormatSpec::Xsens { rate_hz } => Box::new(XsensDecoder::new(*rate_hz)),
+        FormatSpec::Vectornav { rate_hz } => Box::new(VectornavDecoder::new(*rate_hz)),
     }
 }
 

@@ -17,11 +17,13 @@ pub mod text;
 pub mod witmotion;
 
 // Vendor IMU protocols (binary, self-timed).
+pub mod mip;
 pub mod vectornav;
 mod vendor;
 pub mod xsens;
 
 pub use csvhead::{CsvHeaderDecoder, CsvHeaderSpec, Profile, Refusal};
+pub use mip::MipDecoder;
 pub use text::TextDecoder;
 pub use vectornav::VectornavDecoder;
 pub use witmotion::WitMotionDecoder;
@@ -74,6 +76,12 @@ pub enum FormatSpec {
     },
     /// VectorNav binary output: uncompensated m/s², rad/s, °C, TimeStartup.
     Vectornav {
+        /// Output rate (Hz), used only when frames carry no time.
+        #[serde(default)]
+        rate_hz: Option<f64>,
+    },
+    /// MicroStrain MIP, IMU data set 0x80: scaled accel in g, rad/s, reference time.
+    Mip {
         /// Output rate (Hz), used only when frames carry no time.
         #[serde(default)]
         rate_hz: Option<f64>,
@@ -401,6 +409,8 @@ fn sniff_vendor(bytes: &[u8]) -> Option<&'static str> {
     };
     if try_one(Box::new(XsensDecoder::new(None)), false) {
         Some("xsens")
+    } else if try_one(Box::new(MipDecoder::new(None)), false) {
+        Some("mip")
     } else if try_one(Box::new(VectornavDecoder::new(None)), true) {
         Some("vectornav")
     } else {
@@ -419,6 +429,7 @@ pub fn decoder_for(spec: &FormatSpec) -> Box<dyn Decoder> {
         FormatSpec::CsvHeader(s) => Box::new(CsvHeaderDecoder::new(Profile::Named(s.clone()))),
         FormatSpec::Xsens { rate_hz } => Box::new(XsensDecoder::new(*rate_hz)),
         FormatSpec::Vectornav { rate_hz } => Box::new(VectornavDecoder::new(*rate_hz)),
+        FormatSpec::Mip { rate_hz } => Box::new(MipDecoder::new(*rate_hz)),
     }
 }
 
@@ -499,6 +510,41 @@ mod tests {
         let bad = toml::from_str::<FormatSpec>("format = \"text\"\ncolumns = \"x,x,y,z\"\n")
             .expect_err("dup");
         assert!(bad.to_string().contains("`x` appears twice"), "{bad}");
+    }
+
+    #[test]
+    fn decode_spec_vendor_formats_flat_toml_and_sniff() {
+        for (name, spec) in [
+            ("xsens", FormatSpec::Xsens { rate_hz: None }),
+            ("vectornav", FormatSpec::Vectornav { rate_hz: None }),
+            ("mip", FormatSpec::Mip { rate_hz: None }),
+        ] {
+            let de: FormatSpec = toml::from_str(&format!("format = \"{name}\"\n")).expect("toml");
+            assert_eq!(de, spec);
+            let with: FormatSpec =
+                toml::from_str(&format!("format = \"{name}\"\nrate_hz = 400.0\n")).expect("toml");
+            let back = toml::to_string(&with).expect("ser");
+            assert!(back.contains("rate_hz = 400.0"), "{back}");
+            assert_eq!(toml::from_str::<FormatSpec>(&back).expect("de"), with);
+        }
+        // Sniffing: repeated frames of each protocol (Xsens MTData2 with one
+        // PacketCounter item; MIP empty 0x01 packets; VectorNav common-group Imu frames).
+        let xs: Vec<u8> = [0xFA, 0xFF, 0x36, 0x05, 0x10, 0x20, 0x02, 0x04, 0xD2, 0xBE].repeat(8);
+        assert_eq!(sniff(&xs), Some("xsens"));
+        let mip: Vec<u8> = [0x75, 0x65, 0x01, 0x00, 0xDB, 0x05].repeat(12);
+        assert_eq!(sniff(&mip), Some("mip"));
+        let mut vn = vec![0xFA, 0x01, 0x00, 0x02];
+        vn.extend([0u8; 24]);
+        let crc = vectornav::crc16(&vn[1..]);
+        vn.extend(crc.to_be_bytes());
+        assert_eq!(sniff(&vn.repeat(3)), Some("vectornav"));
+        // Neither WitMotion nor text streams are taken for vendor frames.
+        let wit: Vec<u8> = [
+            0x55, 0x51, 0x1C, 0x00, 0xD3, 0xFF, 0x01, 0x08, 0xE6, 0x09, 0x8C,
+        ]
+        .repeat(10);
+        assert_eq!(sniff(&wit), Some("witmotion"));
+        assert_eq!(sniff(&b"0.01,1.0,2.0,9.8\r\n".repeat(6)), Some("text"));
     }
 
     #[test]

@@ -137,6 +137,9 @@ impl DeviceTime {
     }
 }
 
+/// Largest device time in seconds taken as a time.
+const MAX_SECONDS: f64 = 1e12;
+
 /// Turns the device's own time field into a `t_s` that never goes backwards.
 ///
 /// The rule, the same for all three protocols:
@@ -189,6 +192,12 @@ impl DeviceClock {
 
     /// `t_s` of a frame with this time reading (or none).
     pub(crate) fn at(&mut self, now: Option<DeviceTime>) -> f64 {
+        // Seconds beyond any real clock (GPS weeks end near 4e10 s) are no time at all: they
+        // would make `t_s` overflow.
+        let now = now.filter(|n| match n {
+            DeviceTime::Seconds(s) => s.abs() <= MAX_SECONDS,
+            DeviceTime::Ticks { per_s, .. } => per_s.is_finite() && *per_s > 0.0,
+        });
         let cont = match (self.prev, now, self.base) {
             (Some(a), Some(b), Some(base)) if a.same_scale(b) && base.same_scale(b) => {
                 match (a, b, base) {
@@ -235,7 +244,9 @@ impl DeviceClock {
                 t
             }
             (_, Some(last)) => {
-                let t = last + self.last_step_s.unwrap_or(self.fallback_step_s);
+                // `next_up`: a step below the resolution of a large `t_s` still moves it.
+                let t =
+                    (last + self.last_step_s.unwrap_or(self.fallback_step_s)).max(last.next_up());
                 self.rebase(t, now);
                 t
             }
@@ -362,5 +373,13 @@ mod tests {
         assert!(t > 100.5 && t.is_finite());
         let mut c = DeviceClock::new(None);
         assert_eq!(c.at(Some(DeviceTime::Seconds(f64::INFINITY))), 0.0);
+        assert_eq!(c.at(Some(DeviceTime::Seconds(1e300))), 0.01);
+        // Near the top of a u64 nanosecond count a 1 ns step is below f64 resolution; the
+        // clock still moves forwards.
+        let mut c = DeviceClock::new(None);
+        let a = c.at(ticks(u64::MAX - 10, None, 1e9));
+        let b = c.at(ticks(u64::MAX - 9, None, 1e9));
+        let d = c.at(ticks(u64::MAX - 8, None, 1e9));
+        assert!(a < b && b < d, "{a} {b} {d}");
     }
 }

@@ -20,6 +20,9 @@ fn spec_for(sim: &SimConfig) -> FormatSpec {
         Format::Witmotion => FormatSpec::WitMotion {
             rate_hz: sim.rate_hz,
         },
+        Format::Xsens => FormatSpec::Xsens { rate_hz: None },
+        Format::Vectornav => FormatSpec::Vectornav { rate_hz: None },
+        Format::Mip => FormatSpec::Mip { rate_hz: None },
     }
 }
 

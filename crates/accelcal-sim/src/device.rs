@@ -145,10 +145,11 @@ impl Truth {
 }
 
 /// The value a decoder will read back for `x`. Counts saturate at the 16-bit rails like an
-/// ADC; WitMotion words are int16 steps of 16/32768 g.
+/// ADC; WitMotion words are int16 steps of 16/32768 g; the vendor IMU formats send float32.
 pub fn quantise(x: f64, units: Units, format: Format) -> f64 {
     match (units, format) {
         (Units::G, Format::Witmotion) => witmotion_value_g(witmotion_word(x)),
+        (_, f) if f.is_vendor_imu() => crate::encode_vendor::f32_value(x),
         (Units::Counts, _) => x.round().clamp(0.0, 65535.0),
         (u, _) => {
             let k = 10f64.powi(u.text_decimals() as i32);

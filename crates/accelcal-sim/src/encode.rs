@@ -16,6 +16,29 @@ pub enum Format {
     /// WitMotion 11-byte frames: 0x51 acceleration, and now and then 0x52/0x53 as a real
     /// module's output burst has.
     Witmotion,
+    /// Xsens MTi MTData2 messages: m/s², rad/s, °C, SampleTimeFine ([`crate::encode_vendor`]).
+    Xsens,
+    /// VectorNav binary output: TimeStartup, uncompensated m/s², rad/s, °C.
+    Vectornav,
+    /// MicroStrain MIP IMU packets: g, rad/s, reference time; now and then a filter packet.
+    Mip,
+}
+
+impl Format {
+    /// The unit the format carries, for the formats that fix one.
+    pub fn fixed_units(self) -> Option<crate::device::Units> {
+        use crate::device::Units;
+        match self {
+            Format::Witmotion | Format::Mip => Some(Units::G),
+            Format::Xsens | Format::Vectornav => Some(Units::Ms2),
+            Format::Text | Format::TextNotime => None,
+        }
+    }
+
+    /// Binary vendor IMU formats: f32 readings, a gyro, the device's own time.
+    pub fn is_vendor_imu(self) -> bool {
+        matches!(self, Format::Xsens | Format::Vectornav | Format::Mip)
+    }
 }
 
 /// Arduino's `Serial.println` ends lines with CR LF, so the decoders must cope with it.

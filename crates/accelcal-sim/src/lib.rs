@@ -16,6 +16,7 @@
 
 pub mod device;
 pub mod encode;
+pub mod encode_vendor;
 pub mod faults;
 pub mod script;
 pub mod sink;
@@ -152,6 +153,9 @@ pub struct SimSample {
     pub force_ms2: [f64; 3],
     pub temp_c: Option<f64>,
     pub hold: Option<usize>,
+    /// The angular rate sent (rad/s, as a decoder reads it back), for the IMU formats.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gyro_rad_s: Option<[f64; 3]>,
 }
 
 /// The output for one sample period: its bytes (faults applied), the sample if it was sent,
@@ -174,6 +178,22 @@ struct KnockPlan {
 /// WitMotion modules send a burst of frame types per period; every this many samples the
 /// simulator adds a 0x52 and a 0x53 so a decoder has to skip them.
 pub const WITMOTION_EXTRA_EVERY: u64 = 10;
+
+/// The simulated gyro's constant bias (rad/s), what a still hold measures: small, distinct per
+/// axis, so a decoder that swaps axes is caught.
+pub const GYRO_BIAS_RAD_S: [f64; 3] = [0.0012, -0.0021, 0.0005];
+
+/// The angular rate that turns `prev` into `up` within `dt` (the part that tilts the up vector;
+/// rotation about it is not simulated).
+fn turn_rate_rad_s(prev: Option<[f64; 3]>, up: [f64; 3], dt: f64) -> [f64; 3] {
+    prev.map_or([0.0; 3], |p| {
+        [
+            (p[1] * up[2] - p[2] * up[1]) / dt,
+            (p[2] * up[0] - p[0] * up[2]) / dt,
+            (p[0] * up[1] - p[1] * up[0]) / dt,
+        ]
+    })
+}
 
 /// The deterministic generator.
 #[derive(Debug, Clone)]
@@ -239,6 +259,18 @@ impl Simulator {
         }
         if cfg.format == Format::Witmotion && cfg.units != Units::G {
             return bad("the WitMotion format carries g: use units g".into());
+        }
+        if let Some(u) = cfg.format.fixed_units().filter(|u| *u != cfg.units) {
+            return bad(format!(
+                "the {:?} format carries {}: use units {}",
+                cfg.format,
+                u.name(),
+                match u {
+                    Units::G => "g",
+                    Units::Ms2 => "ms2",
+                    Units::Counts => "counts",
+                }
+            ));
         }
         cfg.faults.validate().map_err(SimError::Config)?;
         let truth = match cfg.params {
@@ -539,16 +571,24 @@ impl Simulator {
                 events,
             };
         }
-        let temp_c = (self.cfg.format == Format::Witmotion || self.cfg.temperature.text_column)
-            .then(|| {
-                self.cfg.temperature.start_c + self.cfg.temperature.drift_c_per_min * t / 60.0
-            });
+        let sends_temp = matches!(
+            self.cfg.format,
+            Format::Witmotion | Format::Xsens | Format::Vectornav
+        );
+        let temp_c = (sends_temp || self.cfg.temperature.text_column).then(|| {
+            self.cfg.temperature.start_c + self.cfg.temperature.drift_c_per_min * t / 60.0
+        });
+        let gyro_rad_s = self.cfg.format.is_vendor_imu().then(|| {
+            let w = turn_rate_rad_s(prev_up, up, dt);
+            [0, 1, 2].map(|i| encode_vendor::f32_value(w[i] + GYRO_BIAS_RAD_S[i]))
+        });
         let mut bytes = Vec::with_capacity(40);
         if let Some(id) = &self.cfg.id {
             let hold_starts = events
                 .iter()
                 .any(|e| matches!(e, SimEvent::HoldStart { .. }));
-            if self.cfg.format != Format::Witmotion && (k == 0 || hold_starts) {
+            let is_text = matches!(self.cfg.format, Format::Text | Format::TextNotime);
+            if is_text && (k == 0 || hold_starts) {
                 bytes.extend_from_slice(format!("# id: {id}\r\n").as_bytes());
             }
         }
@@ -570,14 +610,7 @@ impl Simulator {
             Format::Witmotion => {
                 let mut records = vec![encode::witmotion_accel(raw, temp_c.unwrap_or(0.0))];
                 if k % WITMOTION_EXTRA_EVERY == WITMOTION_EXTRA_EVERY - 1 {
-                    let w = prev_up.map_or([0.0; 3], |p| {
-                        let c = [
-                            p[1] * up[2] - p[2] * up[1],
-                            p[2] * up[0] - p[0] * up[2],
-                            p[0] * up[1] - p[1] * up[0],
-                        ];
-                        c.map(|x| (x / dt).to_degrees())
-                    });
+                    let w = turn_rate_rad_s(prev_up, up, dt).map(f64::to_degrees);
                     records.push(encode::witmotion_gyro(w));
                     let roll = up[1].atan2(up[2]).to_degrees();
                     let pitch = (-up[0]).atan2(up[1].hypot(up[2])).to_degrees();
@@ -588,6 +621,38 @@ impl Simulator {
                         &fc,
                         &mut self.rng_faults,
                         r.to_vec(),
+                        RecordKind::Frame,
+                        &mut self.stats,
+                        &mut bytes,
+                    );
+                }
+            }
+            Format::Xsens | Format::Vectornav | Format::Mip => {
+                let w = gyro_rad_s.unwrap_or([0.0; 3]);
+                let temp = temp_c.unwrap_or(0.0);
+                let mut records = vec![match self.cfg.format {
+                    Format::Xsens => encode_vendor::xsens_mtdata2(
+                        k as u16,
+                        encode_vendor::xsens_sample_time_fine(t),
+                        raw,
+                        w,
+                        temp,
+                    ),
+                    Format::Vectornav => {
+                        encode_vendor::vectornav_imu(encode_vendor::nanoseconds(t), raw, w, temp)
+                    }
+                    _ => encode_vendor::mip_imu(encode_vendor::nanoseconds(t), raw, w),
+                }];
+                if self.cfg.format == Format::Mip
+                    && k % WITMOTION_EXTRA_EVERY == WITMOTION_EXTRA_EVERY - 1
+                {
+                    records.push(encode_vendor::mip_filter_status());
+                }
+                for r in records {
+                    faults::damage(
+                        &fc,
+                        &mut self.rng_faults,
+                        r,
                         RecordKind::Frame,
                         &mut self.stats,
                         &mut bytes,
@@ -605,6 +670,7 @@ impl Simulator {
                 force_ms2: force,
                 temp_c,
                 hold: st.hold,
+                gyro_rad_s,
             }),
             events,
         }

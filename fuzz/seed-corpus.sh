@@ -22,7 +22,7 @@ if [ -z "$BIN" ]; then
     | sed -n 's/.*"target_directory":"\([^"]*\)".*/\1/p')/release/accelcal
 fi
 
-TARGETS="decode_text decode_witmotion decode_csvhead core_feed detect params_doc config_file state_file"
+TARGETS="decode_text decode_witmotion decode_xsens decode_vectornav decode_mip decode_csvhead core_feed detect params_doc config_file state_file"
 for t in $TARGETS; do mkdir -p "$OUT/$t"; done
 
 # seed TARGET NAME PREFIX(printf format) FILE [OFFSET [LEN]]: a LEN-byte slice from OFFSET.
@@ -42,6 +42,13 @@ sim --format text --poses 3 --hold-s 0.5 --garbage-rate 0.01 --corrupt-rate 0.02
 sim --format witmotion --poses 3 --hold-s 0.5 --output "$TMP/wit.bin"
 sim --format witmotion --poses 3 --hold-s 0.5 --garbage-rate 0.01 --corrupt-rate 0.02 \
   --drop-rate 0.005 --output "$TMP/witfaulty.bin"
+# The vendor IMU formats: clean and with line faults (MIP carries g).
+for v in xsens vectornav mip; do
+  u=ms2; [ "$v" = mip ] && u=g
+  sim --format "$v" --units "$u" --poses 3 --hold-s 0.5 --output "$TMP/$v.bin"
+  sim --format "$v" --units "$u" --poses 3 --hold-s 0.5 --garbage-rate 0.01 --corrupt-rate 0.02 \
+    --drop-rate 0.005 --output "$TMP/${v}faulty.bin"
+done
 # Enough holds for the core to collect poses and fit: low rate keeps the seed small.
 sim --format text --rate 20 --poses 12 --hold-s 1.5 --output "$TMP/core.csv"
 sim --format witmotion --rate 20 --poses 12 --hold-s 1.5 --output "$TMP/core.bin"
@@ -54,6 +61,11 @@ seed decode_text sim_faulty '\x00\x03' "$TMP/faulty.csv"
 seed decode_text sim_label '\x81\x02' "$TMP/notime.csv" 0 1024
 seed decode_witmotion sim '\x00\x00' "$TMP/wit.bin"
 seed decode_witmotion sim_faulty '\x01\x04' "$TMP/witfaulty.bin"
+for v in xsens vectornav mip; do
+  seed "decode_$v" sim '\x00\x00' "$TMP/$v.bin"
+  seed "decode_$v" sim_faulty '\x01\x04' "$TMP/${v}faulty.bin"
+  seed "decode_$v" sim_bytewise '\x03\x00' "$TMP/$v.bin" 0 512
+done
 seed core_feed text '\x00' "$TMP/core.csv" 0 100000
 seed core_feed witmotion '\x06' "$TMP/core.bin" 0 100000
 seed core_feed notime_chunked '\x45' "$TMP/notime.csv"

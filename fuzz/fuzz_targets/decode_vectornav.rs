@@ -1,0 +1,22 @@
+//! VectorNav binary decoder; byte 0 picks the fallback rate (including unusable ones), byte 1 the
+//! second chunking.
+#![no_main]
+use accelcal_core::decode::FormatSpec;
+use libfuzzer_sys::fuzz_target;
+
+const RATES: [Option<f64>; 5] = [None, Some(400.0), Some(0.0), Some(-1.0), Some(f64::NAN)];
+
+fuzz_target!(|data: &[u8]| {
+    let [a, b, rest @ ..] = data else { return };
+    let spec = FormatSpec::Vectornav {
+        rate_hz: RATES[*a as usize % RATES.len()],
+    };
+    accelcal_fuzz::check_decoder(&spec, rest, *b);
+    // Every frame needs a whole frame with UncompAccel (18 bytes at least), and time never goes back.
+    let (frames, _) = accelcal_fuzz::decode(&spec, rest, usize::MAX);
+    assert!(frames.len() * 18 <= rest.len());
+    assert!(
+        frames.windows(2).all(|w| w[1].t_s > w[0].t_s),
+        "time went backwards"
+    );
+});

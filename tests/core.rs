@@ -21,6 +21,9 @@ fn spec_for(sim: &SimConfig) -> FormatSpec {
             rate_hz: sim.rate_hz,
         },
         Format::Mavlink => FormatSpec::Mavlink(accelcal::decode::MavlinkSpec::default()),
+        Format::Xsens => FormatSpec::Xsens { rate_hz: None },
+        Format::Vectornav => FormatSpec::Vectornav { rate_hz: None },
+        Format::Mip => FormatSpec::Mip { rate_hz: None },
     }
 }
 

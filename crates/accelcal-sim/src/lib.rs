@@ -16,6 +16,7 @@
 
 pub mod device;
 pub mod encode;
+pub mod encode_vendor;
 pub mod faults;
 pub mod script;
 pub mod sink;
@@ -152,6 +153,9 @@ pub struct SimSample {
     pub force_ms2: [f64; 3],
     pub temp_c: Option<f64>,
     pub hold: Option<usize>,
+    /// The angular rate sent (rad/s, as a decoder reads it back), for the IMU formats.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gyro_rad_s: Option<[f64; 3]>,
 }
 
 /// The output for one sample period: its bytes (faults applied), the sample if it was sent,
@@ -181,6 +185,21 @@ pub const MAVLINK_HEARTBEAT_S: f64 = 1.0;
 
 /// The mid-scale of the unsigned counts preset, removed for MAVLink's signed RAW_IMU counts.
 pub const MAVLINK_COUNTS_CENTRE: f64 = 30000.0;
+/// The simulated gyro's constant bias (rad/s), what a still hold measures: small, distinct per
+/// axis, so a decoder that swaps axes is caught.
+pub const GYRO_BIAS_RAD_S: [f64; 3] = [0.0012, -0.0021, 0.0005];
+
+/// The angular rate that turns `prev` into `up` within `dt` (the part that tilts the up vector;
+/// rotation about it is not simulated).
+fn turn_rate_rad_s(prev: Option<[f64; 3]>, up: [f64; 3], dt: f64) -> [f64; 3] {
+    prev.map_or([0.0; 3], |p| {
+        [
+            (p[1] * up[2] - p[2] * up[1]) / dt,
+            (p[2] * up[0] - p[0] * up[2]) / dt,
+            (p[0] * up[1] - p[1] * up[0]) / dt,
+        ]
+    })
+}
 
 /// The deterministic generator.
 #[derive(Debug, Clone)]
@@ -249,10 +268,17 @@ impl Simulator {
         if cfg.format == Format::Witmotion && cfg.units != Units::G {
             return bad("the WitMotion format carries g: use units g".into());
         }
-        if cfg.format == Format::Mavlink && cfg.units != Units::Counts {
-            return bad(
-                "the MAVLink format (RAW_IMU) carries int16 counts: use units counts".into(),
-            );
+        if let Some(u) = cfg.format.fixed_units().filter(|u| *u != cfg.units) {
+            return bad(format!(
+                "the {:?} format carries {}: use units {}",
+                cfg.format,
+                u.name(),
+                match u {
+                    Units::G => "g",
+                    Units::Ms2 => "ms2",
+                    Units::Counts => "counts",
+                }
+            ));
         }
         cfg.faults.validate().map_err(SimError::Config)?;
         let truth = match cfg.params {
@@ -565,23 +591,28 @@ impl Simulator {
                 events,
             };
         }
-        let mut temp_c = (self.cfg.format == Format::Witmotion
-            || self.cfg.format == Format::Mavlink
-            || self.cfg.temperature.text_column)
-            .then(|| {
-                self.cfg.temperature.start_c + self.cfg.temperature.drift_c_per_min * t / 60.0
-            });
+        let sends_temp = matches!(
+            self.cfg.format,
+            Format::Witmotion | Format::Mavlink | Format::Xsens | Format::Vectornav
+        );
+        let mut temp_c = (sends_temp || self.cfg.temperature.text_column).then(|| {
+            self.cfg.temperature.start_c + self.cfg.temperature.drift_c_per_min * t / 60.0
+        });
         if self.cfg.format == Format::Mavlink {
             // What the decoder reads back: the cdegC on the wire.
             temp_c = temp_c.map(|c| encode::mavlink_temp_cdeg(c) as f64 / 100.0);
         }
+        let gyro_rad_s = self.cfg.format.is_vendor_imu().then(|| {
+            let w = turn_rate_rad_s(prev_up, up, dt);
+            [0, 1, 2].map(|i| encode_vendor::f32_value(w[i] + GYRO_BIAS_RAD_S[i]))
+        });
         let mut bytes = Vec::with_capacity(40);
         if let Some(id) = &self.cfg.id {
             let hold_starts = events
                 .iter()
                 .any(|e| matches!(e, SimEvent::HoldStart { .. }));
-            let text = matches!(self.cfg.format, Format::Text | Format::TextNotime);
-            if text && (k == 0 || hold_starts) {
+            let is_text = matches!(self.cfg.format, Format::Text | Format::TextNotime);
+            if is_text && (k == 0 || hold_starts) {
                 bytes.extend_from_slice(format!("# id: {id}\r\n").as_bytes());
             }
         }
@@ -630,14 +661,7 @@ impl Simulator {
             Format::Witmotion => {
                 let mut records = vec![encode::witmotion_accel(raw, temp_c.unwrap_or(0.0))];
                 if k % WITMOTION_EXTRA_EVERY == WITMOTION_EXTRA_EVERY - 1 {
-                    let w = prev_up.map_or([0.0; 3], |p| {
-                        let c = [
-                            p[1] * up[2] - p[2] * up[1],
-                            p[2] * up[0] - p[0] * up[2],
-                            p[0] * up[1] - p[1] * up[0],
-                        ];
-                        c.map(|x| (x / dt).to_degrees())
-                    });
+                    let w = turn_rate_rad_s(prev_up, up, dt).map(f64::to_degrees);
                     records.push(encode::witmotion_gyro(w));
                     let roll = up[1].atan2(up[2]).to_degrees();
                     let pitch = (-up[0]).atan2(up[1].hypot(up[2])).to_degrees();
@@ -648,6 +672,38 @@ impl Simulator {
                         &fc,
                         &mut self.rng_faults,
                         r.to_vec(),
+                        RecordKind::Frame,
+                        &mut self.stats,
+                        &mut bytes,
+                    );
+                }
+            }
+            Format::Xsens | Format::Vectornav | Format::Mip => {
+                let w = gyro_rad_s.unwrap_or([0.0; 3]);
+                let temp = temp_c.unwrap_or(0.0);
+                let mut records = vec![match self.cfg.format {
+                    Format::Xsens => encode_vendor::xsens_mtdata2(
+                        k as u16,
+                        encode_vendor::xsens_sample_time_fine(t),
+                        raw,
+                        w,
+                        temp,
+                    ),
+                    Format::Vectornav => {
+                        encode_vendor::vectornav_imu(encode_vendor::nanoseconds(t), raw, w, temp)
+                    }
+                    _ => encode_vendor::mip_imu(encode_vendor::nanoseconds(t), raw, w),
+                }];
+                if self.cfg.format == Format::Mip
+                    && k % WITMOTION_EXTRA_EVERY == WITMOTION_EXTRA_EVERY - 1
+                {
+                    records.push(encode_vendor::mip_filter_status());
+                }
+                for r in records {
+                    faults::damage(
+                        &fc,
+                        &mut self.rng_faults,
+                        r,
                         RecordKind::Frame,
                         &mut self.stats,
                         &mut bytes,
@@ -665,6 +721,7 @@ impl Simulator {
                 force_ms2: force,
                 temp_c,
                 hold: st.hold,
+                gyro_rad_s,
             }),
             events,
         }

@@ -17,10 +17,19 @@ pub mod mavlink;
 pub mod text;
 pub mod witmotion;
 
+// Vendor IMU protocols (binary, self-timed).
+pub mod mip;
+pub mod vectornav;
+mod vendor;
+pub mod xsens;
+
 pub use csvhead::{CsvHeaderDecoder, CsvHeaderSpec, Profile, Refusal};
 pub use mavlink::{ImuMessage, MavlinkDecoder, MavlinkSpec};
+pub use mip::MipDecoder;
 pub use text::TextDecoder;
+pub use vectornav::VectornavDecoder;
 pub use witmotion::WitMotionDecoder;
+pub use xsens::XsensDecoder;
 
 /// Rate assumed when neither the configuration nor the stream says otherwise: the most common
 /// output rate of the sketches and modules we target.
@@ -64,6 +73,26 @@ pub enum FormatSpec {
     /// time field. Most of these are already calibrated by the autopilot
     /// ([`mavlink::is_calibrated_stream`]).
     Mavlink(MavlinkSpec),
+    // Vendor IMU protocols: each frame carries the device's own time; `rate_hz` is only the
+    // fallback for frames without one.
+    /// Xsens MTi MTData2 (Xbus): m/s² (or raw ADC counts), rad/s, °C, SampleTimeFine.
+    Xsens {
+        /// Output rate (Hz), used only when frames carry no time.
+        #[serde(default)]
+        rate_hz: Option<f64>,
+    },
+    /// VectorNav binary output: uncompensated m/s², rad/s, °C, TimeStartup.
+    Vectornav {
+        /// Output rate (Hz), used only when frames carry no time.
+        #[serde(default)]
+        rate_hz: Option<f64>,
+    },
+    /// MicroStrain MIP, IMU data set 0x80: scaled accel in g, rad/s, reference time.
+    Mip {
+        /// Output rate (Hz), used only when frames carry no time.
+        #[serde(default)]
+        rate_hz: Option<f64>,
+    },
 }
 
 impl FormatSpec {
@@ -345,7 +374,8 @@ pub trait Decoder: Send {
 }
 
 /// What undecodable bytes look like: `"mavlink"` when they hold several MAVLink frames with a
-/// right CRC, `"witmotion"` when 0x55 frame headers recur the way WitMotion's 11-byte frames
+/// right CRC, `"xsens"`, `"vectornav"` or `"mip"` when that decoder finds checksum-valid frames
+/// in them, `"witmotion"` when 0x55 frame headers recur the way WitMotion's 11-byte frames
 /// place them, `"text"` when they are printable lines, else `None`. For the hint that the
 /// configured `format` is the wrong one.
 pub fn sniff(bytes: &[u8]) -> Option<&'static str> {
@@ -358,6 +388,9 @@ pub fn sniff(bytes: &[u8]) -> Option<&'static str> {
     mav.feed(bytes, &mut Vec::new());
     if mav.checked_frames() >= MAVLINK_SNIFF_FRAMES {
         return Some("mavlink");
+    }
+    if let Some(v) = sniff_vendor(bytes) {
+        return Some(v);
     }
     let headers = bytes
         .windows(2)
@@ -376,6 +409,32 @@ pub fn sniff(bytes: &[u8]) -> Option<&'static str> {
 
 /// CRC-checked MAVLink frames [`sniff`] needs to call bytes MAVLink.
 const MAVLINK_SNIFF_FRAMES: u64 = 3;
+/// The vendor protocol whose decoder finds at least two checksum-valid frames in `bytes` (for
+/// VectorNav, whose unknown-size frames are found by CRC alone, two accelerometer frames), and
+/// more valid frames than bad checksums. Two sync bytes and a checksum make that very unlikely
+/// by chance.
+fn sniff_vendor(bytes: &[u8]) -> Option<&'static str> {
+    let try_one = |mut d: Box<dyn Decoder>, strict: bool| {
+        let mut out = Vec::new();
+        d.feed(bytes, &mut out);
+        let s = d.stats();
+        let valid = if strict {
+            s.frames
+        } else {
+            s.frames + s.other_frames
+        };
+        valid >= 2 && valid > s.bad_checksum
+    };
+    if try_one(Box::new(XsensDecoder::new(None)), false) {
+        Some("xsens")
+    } else if try_one(Box::new(MipDecoder::new(None)), false) {
+        Some("mip")
+    } else if try_one(Box::new(VectornavDecoder::new(None)), true) {
+        Some("vectornav")
+    } else {
+        None
+    }
+}
 
 /// Builds the decoder for a spec.
 pub fn decoder_for(spec: &FormatSpec) -> Box<dyn Decoder> {
@@ -387,6 +446,9 @@ pub fn decoder_for(spec: &FormatSpec) -> Box<dyn Decoder> {
         FormatSpec::PhysicsToolbox => Box::new(CsvHeaderDecoder::new(Profile::PhysicsToolbox)),
         FormatSpec::CsvHeader(s) => Box::new(CsvHeaderDecoder::new(Profile::Named(s.clone()))),
         FormatSpec::Mavlink(s) => Box::new(MavlinkDecoder::new(s)),
+        FormatSpec::Xsens { rate_hz } => Box::new(XsensDecoder::new(*rate_hz)),
+        FormatSpec::Vectornav { rate_hz } => Box::new(VectornavDecoder::new(*rate_hz)),
+        FormatSpec::Mip { rate_hz } => Box::new(MipDecoder::new(*rate_hz)),
     }
 }
 
@@ -467,6 +529,41 @@ mod tests {
         let bad = toml::from_str::<FormatSpec>("format = \"text\"\ncolumns = \"x,x,y,z\"\n")
             .expect_err("dup");
         assert!(bad.to_string().contains("`x` appears twice"), "{bad}");
+    }
+
+    #[test]
+    fn decode_spec_vendor_formats_flat_toml_and_sniff() {
+        for (name, spec) in [
+            ("xsens", FormatSpec::Xsens { rate_hz: None }),
+            ("vectornav", FormatSpec::Vectornav { rate_hz: None }),
+            ("mip", FormatSpec::Mip { rate_hz: None }),
+        ] {
+            let de: FormatSpec = toml::from_str(&format!("format = \"{name}\"\n")).expect("toml");
+            assert_eq!(de, spec);
+            let with: FormatSpec =
+                toml::from_str(&format!("format = \"{name}\"\nrate_hz = 400.0\n")).expect("toml");
+            let back = toml::to_string(&with).expect("ser");
+            assert!(back.contains("rate_hz = 400.0"), "{back}");
+            assert_eq!(toml::from_str::<FormatSpec>(&back).expect("de"), with);
+        }
+        // Sniffing: repeated frames of each protocol (Xsens MTData2 with one
+        // PacketCounter item; MIP empty 0x01 packets; VectorNav common-group Imu frames).
+        let xs: Vec<u8> = [0xFA, 0xFF, 0x36, 0x05, 0x10, 0x20, 0x02, 0x04, 0xD2, 0xBE].repeat(8);
+        assert_eq!(sniff(&xs), Some("xsens"));
+        let mip: Vec<u8> = [0x75, 0x65, 0x01, 0x00, 0xDB, 0x05].repeat(12);
+        assert_eq!(sniff(&mip), Some("mip"));
+        let mut vn = vec![0xFA, 0x01, 0x00, 0x02];
+        vn.extend([0u8; 24]);
+        let crc = vectornav::crc16(&vn[1..]);
+        vn.extend(crc.to_be_bytes());
+        assert_eq!(sniff(&vn.repeat(3)), Some("vectornav"));
+        // Neither WitMotion nor text streams are taken for vendor frames.
+        let wit: Vec<u8> = [
+            0x55, 0x51, 0x1C, 0x00, 0xD3, 0xFF, 0x01, 0x08, 0xE6, 0x09, 0x8C,
+        ]
+        .repeat(10);
+        assert_eq!(sniff(&wit), Some("witmotion"));
+        assert_eq!(sniff(&b"0.01,1.0,2.0,9.8\r\n".repeat(6)), Some("text"));
     }
 
     #[test]

@@ -10,7 +10,8 @@
 //! [`pipeline`] (all of it as one state machine, [`pipeline::Core`]). Facts the shells show
 //! beside the calibration are computed here too: [`magnitude`] (`|a| − g` before and after),
 //! [`noise`] (noise density and random walk from the holds), [`timeline`] (what became of each
-//! hold, and a bounded `|raw|` trace).
+//! hold, and a bounded `|raw|` trace), [`gyro`] (a gyroscope's bias from the same holds, where
+//! the stream carries one).
 //!
 //! The crate depends on nalgebra, serde, serde_json and thiserror only; the workspace test
 //! `tests/core_boundary.rs` fails if anything that does I/O, time or threads enters its
@@ -27,6 +28,7 @@ pub mod accept;
 pub mod decode;
 pub mod fit;
 pub mod frame;
+pub mod gyro;
 pub mod magnitude;
 pub mod model;
 pub mod noise;

@@ -137,6 +137,50 @@ pub struct TemperatureC {
     pub max: f64,
 }
 
+impl TemperatureC {
+    /// Over the poses that carry a temperature (each pose counts once, whatever its length:
+    /// the figure says at what temperatures the orientations were measured), `None` if none do.
+    pub fn of_poses(poses: &[crate::pose::Pose]) -> Option<TemperatureC> {
+        let ts: Vec<f64> = poses.iter().filter_map(|p| p.temp_c).collect();
+        if ts.is_empty() {
+            return None;
+        }
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for &t in &ts {
+            lo = lo.min(t);
+            hi = hi.max(t);
+        }
+        Some(TemperatureC {
+            mean: ts.iter().sum::<f64>() / ts.len() as f64,
+            min: lo,
+            max: hi,
+        })
+    }
+
+    /// Highest minus lowest pose temperature (°C).
+    pub fn span(&self) -> f64 {
+        self.max - self.min
+    }
+}
+
+/// The gyroscope's bias over the poses of the calibration (rad/s), where the stream carries a
+/// gyro: the still holds measure it for free. How it is estimated, and why σ includes the
+/// scatter between the holds (Earth's rotation projects differently in each orientation), is
+/// in [`crate::gyro`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GyroBiasRadS {
+    /// Bias per axis: the sample-weighted mean of the hold means (rad/s). Includes the holds'
+    /// mean share of Earth's rotation (at most 7.3e-5 rad/s).
+    pub value: [f64; 3],
+    /// 1-σ of `value` per axis (rad/s), from the holds' noise and their scatter beyond it.
+    pub sigma: [f64; 3],
+    /// Standard deviation of the hold means beyond their own noise, per axis (rad/s): Earth's
+    /// rate in each orientation and bias drift. ≈ 0 when the holds agree within noise.
+    pub between_holds: [f64; 3],
+    /// Holds (poses) that carried a gyro reading.
+    pub holds: usize,
+}
+
 /// The parameters and, for a fit, its quality. A truth file (simulator) has no quality fields.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ParamsDoc {
@@ -202,6 +246,10 @@ pub struct ParamsDoc {
     /// Sensor temperature over the poses, when the stream carries it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub temperature_c: Option<TemperatureC>,
+    /// The gyroscope's bias over the poses the fit used, when the stream carries a gyro and at
+    /// least two of them have one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gyro_bias_rad_s: Option<GyroBiasRadS>,
 }
 
 /// A text that is not a parameters document.
@@ -262,6 +310,7 @@ impl ParamsDoc {
             calibrated_at: None,
             verdict: None,
             temperature_c: None,
+            gyro_bias_rad_s: None,
         }
     }
 
@@ -319,6 +368,12 @@ impl ParamsDoc {
                 .holdout_relative_error
                 .is_none_or(|h| fin(&[h.rms, h.max]))
             && self.six_param.is_none_or(|s| s.rms_residual.is_finite())
+            && self
+                .temperature_c
+                .is_none_or(|t| fin(&[t.mean, t.min, t.max]))
+            && self
+                .gyro_bias_rad_s
+                .is_none_or(|g| fin(&g.value) && fin(&g.sigma) && fin(&g.between_holds))
     }
 
     /// The offsets in m/s² of specific force (`offset / scale`, per axis): what an
@@ -361,5 +416,45 @@ mod tests {
             ParamsDoc::from_json(&wrong, "<text>"),
             Err(DocError::WrongModel { .. })
         ));
+    }
+
+    /// A document written before the gyro bias existed reads with none, and one without a gyro
+    /// writes no such key; one with it round-trips.
+    #[test]
+    fn params_doc_gyro_bias_is_optional_and_round_trips() {
+        let doc = ParamsDoc::default();
+        let old = doc.to_json();
+        assert!(!old.contains("gyro"), "{old}");
+        let read = ParamsDoc::from_json(&old, "<text>").expect("old json");
+        assert_eq!(read.gyro_bias_rad_s, None);
+        let mut g = doc.clone();
+        g.gyro_bias_rad_s = Some(GyroBiasRadS {
+            value: [0.0123, -0.0045, 0.0007],
+            sigma: [1.1e-5, 1.2e-5, 1.3e-5],
+            between_holds: [4e-5, 0.0, 6e-5],
+            holds: 24,
+        });
+        let j = g.to_json();
+        assert!(j.contains("\"gyro_bias_rad_s\""), "{j}");
+        assert_eq!(ParamsDoc::from_json(&j, "<text>").expect("json"), g);
+        assert!(g.all_finite());
+        g.gyro_bias_rad_s = g.gyro_bias_rad_s.map(|mut b| {
+            b.sigma[1] = f64::NAN;
+            b
+        });
+        assert!(!g.all_finite());
+    }
+
+    #[test]
+    fn params_doc_temperature_of_poses() {
+        use crate::pose::Pose;
+        let mut a = Pose::from_mean([0.0, 0.0, 9.8], [1e-4; 3], 10);
+        assert_eq!(TemperatureC::of_poses(&[a]), None);
+        a.temp_c = Some(20.0);
+        let mut b = a;
+        b.temp_c = Some(23.0);
+        let plain = Pose::from_mean([0.0, 9.8, 0.0], [1e-4; 3], 10);
+        let t = TemperatureC::of_poses(&[a, plain, b]).expect("two temperatures");
+        assert_eq!((t.mean, t.min, t.max, t.span()), (21.5, 20.0, 23.0, 3.0));
     }
 }

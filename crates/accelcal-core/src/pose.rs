@@ -29,6 +29,16 @@ pub struct Pose {
     /// not in [`Pose::var`], which holds the noise the pose's weight reflects.
     #[serde(default, skip_serializing_if = "is_zero6")]
     pub tilt_cov: [f64; 6],
+    /// Mean angular rate over the interval (rad/s, per axis), where every one of its samples
+    /// carried a gyro reading: over exactly the samples of [`Pose::mean`], so that `n` weighs
+    /// it too. At rest this is the gyro's bias (plus Earth's rotation, ≤ 7.3e-5 rad/s, as
+    /// projected on the axes in this orientation). See [`crate::gyro`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gyro_mean_rad_s: Option<[f64; 3]>,
+    /// Per-axis sample variance of the angular rate over the same samples ((rad/s)²): the
+    /// gyro's noise, which gives the precision of [`Pose::gyro_mean_rad_s`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gyro_var: Option<[f64; 3]>,
 }
 
 fn is_zero6(c: &[f64; 6]) -> bool {
@@ -75,7 +85,15 @@ impl Pose {
             t_end_s: 0.0,
             temp_c: None,
             tilt_cov: [0.0; 6],
+            gyro_mean_rad_s: None,
+            gyro_var: None,
         }
+    }
+
+    /// The gyro's mean and variance together, when the pose carries them (they always come
+    /// as a pair from the detector; a hand-edited file with one alone counts as neither).
+    pub fn gyro(&self) -> Option<([f64; 3], [f64; 3])> {
+        self.gyro_mean_rad_s.zip(self.gyro_var)
     }
 }
 
@@ -99,5 +117,28 @@ mod tests {
         assert_eq!(back.tilt_matrix()[2][0], -2e-4);
         let old: Pose = serde_json::from_str(&plain).unwrap();
         assert_eq!(old.tilt_cov, [0.0; 6]);
+    }
+
+    /// A pose with a gyro keeps it through JSON; one written before poses carried a gyro (a
+    /// state file, an event log) reads back without one, and one without writes no gyro keys.
+    #[test]
+    fn pose_gyro_round_trips_and_old_json_has_none() {
+        let old = r#"{"mean":[1.0,2.0,9.8],"var":[1e-4,1e-4,1e-4],"n":300,"t_start_s":1.5,"t_end_s":4.5,"temp_c":21.5}"#;
+        let p: Pose = serde_json::from_str(old).unwrap();
+        assert_eq!(
+            (p.gyro_mean_rad_s, p.gyro_var, p.gyro()),
+            (None, None, None)
+        );
+        assert_eq!(p.temp_c, Some(21.5));
+        let plain = serde_json::to_string(&p).unwrap();
+        assert!(!plain.contains("gyro"), "{plain}");
+        let mut g = p;
+        g.gyro_mean_rad_s = Some([0.01, -0.02, 3e-3]);
+        g.gyro_var = Some([1e-6, 2e-6, 3e-6]);
+        let j = serde_json::to_string(&g).unwrap();
+        assert!(j.contains("\"gyro_mean_rad_s\":[0.01,-0.02,0.003]"), "{j}");
+        let back: Pose = serde_json::from_str(&j).unwrap();
+        assert_eq!(back, g);
+        assert_eq!(back.gyro(), Some(([0.01, -0.02, 3e-3], [1e-6, 2e-6, 3e-6])));
     }
 }

@@ -431,19 +431,42 @@ fn precision_cost(p: &Pose) -> f64 {
     p.var_of_mean().iter().sum()
 }
 
+/// Mean and sample variance of the union of two sets of `na` and `nb` samples, from each
+/// one's mean and sample variance: the within-set sums of squares pooled plus the spread
+/// between the two means.
+fn pooled(
+    na: f64,
+    ma: &[f64; 3],
+    va: &[f64; 3],
+    nb: f64,
+    mb: &[f64; 3],
+    vb: &[f64; 3],
+) -> ([f64; 3], [f64; 3]) {
+    let n = na + nb;
+    let mut mean = [0.0; 3];
+    let mut var = [0.0; 3];
+    for i in 0..3 {
+        mean[i] = (na * ma[i] + nb * mb[i]) / n;
+        let d = ma[i] - mb[i];
+        var[i] =
+            ((na - 1.0) * va[i] + (nb - 1.0) * vb[i] + na * nb / n * d * d) / (n - 1.0).max(1.0);
+    }
+    (mean, var)
+}
+
 /// Two measurements of one position: sample-weighted mean, and the variance of the union of
 /// their samples (within-pose variances pooled plus the spread between the two means).
 fn average(a: &Pose, b: &Pose) -> Pose {
     let (na, nb) = (a.n.max(1) as f64, b.n.max(1) as f64);
     let n = na + nb;
-    let mut mean = [0.0; 3];
-    let mut var = [0.0; 3];
-    for i in 0..3 {
-        mean[i] = (na * a.mean[i] + nb * b.mean[i]) / n;
-        let d = a.mean[i] - b.mean[i];
-        var[i] = ((na - 1.0) * a.var[i] + (nb - 1.0) * b.var[i] + na * nb / n * d * d)
-            / (n - 1.0).max(1.0);
-    }
+    let (mean, var) = pooled(na, &a.mean, &a.var, nb, &b.mean, &b.var);
+    // The gyro as the union of both holds' samples, exactly like the readings: only when both
+    // carry one, because `n` is the gyro's sample count only then (a merged pose whose gyro
+    // covered half its samples would weigh that half as the whole in the bias estimate).
+    let gyro = match (a.gyro(), b.gyro()) {
+        (Some((ma, va)), Some((mb, vb))) => Some(pooled(na, &ma, &va, nb, &mb, &vb)),
+        _ => None,
+    };
     Pose {
         mean,
         var,
@@ -454,6 +477,8 @@ fn average(a: &Pose, b: &Pose) -> Pose {
             (Some(ta), Some(tb)) => Some((na * ta + nb * tb) / n),
             (t, None) | (None, t) => t,
         },
+        gyro_mean_rad_s: gyro.map(|g| g.0),
+        gyro_var: gyro.map(|g| g.1),
         // The two means are two points of the ellipsoid: their spread is a turn too, and the
         // union's slow part is the pooled one plus it.
         tilt_cov: {
@@ -620,6 +645,78 @@ mod tests {
             assert!((p.mean[i] - truth[i]).abs() < 4.0 * 20.0 / 800f64.sqrt());
             assert!((p.var[i] - 400.0).abs() < 100.0, "{:?}", p.var);
         }
+    }
+
+    /// Mean and sample variance per axis of `xs`, the way the detector summarises a hold.
+    fn summary(xs: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
+        let n = xs.len() as f64;
+        let m: [f64; 3] = std::array::from_fn(|i| xs.iter().map(|x| x[i]).sum::<f64>() / n);
+        let v = std::array::from_fn(|i| {
+            xs.iter().map(|x| (x[i] - m[i]).powi(2)).sum::<f64>() / (n - 1.0)
+        });
+        (m, v)
+    }
+
+    /// Two holds of one position averaged: the gyro's mean and variance are those of the union
+    /// of their samples (weighted by n, pooled with the spread between the two means), as for
+    /// the readings; a hold without a gyro makes the union one without.
+    #[test]
+    fn poses_merge_pools_the_gyro_like_the_readings() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let noise = Normal::new(0.0, 1e-3).unwrap();
+        let raw = raw_of([0.0, 0.0, 1.0]);
+        let acc = Normal::new(0.0, 20.0).unwrap();
+        let hold = |rng: &mut ChaCha8Rng, n: usize, bias: [f64; 3]| -> (Vec<[f64; 3]>, Pose) {
+            let xs: Vec<[f64; 3]> = (0..n)
+                .map(|_| std::array::from_fn(|i| raw[i] + acc.sample(rng)))
+                .collect();
+            let ws: Vec<[f64; 3]> = (0..n)
+                .map(|_| std::array::from_fn(|i| bias[i] + noise.sample(rng)))
+                .collect();
+            let (m, v) = summary(&xs);
+            let (gm, gv) = summary(&ws);
+            let mut p = Pose::from_mean(m, v, n as u64);
+            p.gyro_mean_rad_s = Some(gm);
+            p.gyro_var = Some(gv);
+            (ws, p)
+        };
+        // Different biases (drift between the two holds) so the between-means term matters.
+        let (wa, a) = hold(&mut rng, 300, [0.010, -0.020, 0.003]);
+        let (wb, b) = hold(&mut rng, 100, [0.012, -0.019, 0.001]);
+        let mut set = PoseSet::new(PoseSetConfig::default());
+        set.offer(a, DIR);
+        let offer = set.offer(b, DIR);
+        assert!(
+            matches!(
+                offer,
+                Offer::Merged {
+                    how: MergeHow::Averaged,
+                    ..
+                }
+            ),
+            "{offer:?}"
+        );
+        let merged = set.poses()[0];
+        assert_eq!(merged.n, 400);
+        let union: Vec<[f64; 3]> = wa.iter().chain(&wb).copied().collect();
+        let (um, uv) = summary(&union);
+        let (gm, gv) = merged.gyro().expect("both had a gyro");
+        for i in 0..3 {
+            assert!((gm[i] - um[i]).abs() < 1e-15, "{gm:?} vs {um:?}");
+            assert!((gv[i] - uv[i]).abs() < 1e-12 * uv[i], "{gv:?} vs {uv:?}");
+        }
+        // The variance of the union is more than the pooled noise: the means differed.
+        assert!(gv[2] > 1.5e-6, "{gv:?}");
+
+        let mut plain = b;
+        plain.gyro_mean_rad_s = None;
+        plain.gyro_var = None;
+        let mut set = PoseSet::new(PoseSetConfig::default());
+        set.offer(a, DIR);
+        set.offer(plain, DIR);
+        assert_eq!(set.len(), 1);
+        assert_eq!(set.poses()[0].n, 400);
+        assert_eq!(set.poses()[0].gyro(), None);
     }
 
     #[test]

@@ -67,7 +67,8 @@ use serde::{Deserialize, Serialize};
 /// and doubles when the rate needs it (the only allocations after `new`, a few at most);
 /// 65 536 samples cover the default 1.25 s of window and delay up to 52 kHz. Beyond that the
 /// oldest samples leave early, so the effective window (in seconds) shrinks, but memory stays
-/// bounded (2 MiB) however long or fast the stream.
+/// bounded (4 MiB: a sample carries time, reading, temperature and angular rate) however long
+/// or fast the stream.
 pub const MAX_RING_SAMPLES: usize = 1 << 16;
 
 /// A window needs a few samples before its variance means anything.
@@ -384,6 +385,10 @@ struct Sample {
     raw: [f64; 3],
     /// The sensor's temperature (°C), NaN when the stream carries none.
     temp_c: f64,
+    /// Angular rate (rad/s), NaN when the frame carries none. It rides with the sample so that
+    /// a pose's gyro mean is over exactly the samples its accelerometer mean is over, whatever
+    /// the edge location cuts.
+    gyro_rad_s: [f64; 3],
 }
 
 /// A run of consecutive pose samples, for measuring the turn inside a hold.
@@ -402,13 +407,29 @@ struct Block {
     /// Sum and count of the finite temperatures.
     st: f64,
     nt: u64,
+    /// Sums of `ω − gyro centre` and its square over the samples with a finite angular rate,
+    /// and their count (centred like the readings, so a large bias loses nothing to
+    /// cancellation in the variance).
+    gs1: [f64; 3],
+    gs2: [f64; 3],
+    ng: u64,
 }
 
 impl Block {
-    fn add(&mut self, t: f64, raw: &[f64; 3], centre: &[f64; 3], temp_c: f64) {
-        if temp_c.is_finite() {
-            self.st += temp_c;
+    fn add(&mut self, smp: &Sample, centre: &[f64; 3], gyro_centre: &[f64; 3]) {
+        let (t, raw) = (smp.t_s, &smp.raw);
+        if smp.temp_c.is_finite() {
+            self.st += smp.temp_c;
             self.nt += 1;
+        }
+        let w = &smp.gyro_rad_s;
+        if all_finite(0.0, w) {
+            for i in 0..3 {
+                let d = w[i] - gyro_centre[i];
+                self.gs1[i] += d;
+                self.gs2[i] += d * d;
+            }
+            self.ng += 1;
         }
         if self.n == 0 {
             self.t_first_s = t;
@@ -448,6 +469,11 @@ impl Block {
         m.nq += b.nq;
         m.st += b.st;
         m.nt += b.nt;
+        for i in 0..3 {
+            m.gs1[i] += b.gs1[i];
+            m.gs2[i] += b.gs2[i];
+        }
+        m.ng += b.ng;
         m.n += b.n;
         m.t_last_s = b.t_last_s;
         m.last = b.last;
@@ -460,6 +486,8 @@ impl Block {
 #[derive(Debug, Clone, Default)]
 struct PoseAcc {
     centre: [f64; 3],
+    /// The first finite angular rate of the pose (the gyro sums' centre).
+    gyro_centre: [f64; 3],
     total: Block,
     blocks: Vec<Block>,
     block_s: f64,
@@ -483,8 +511,11 @@ impl PoseAcc {
         if self.total.n == 0 {
             self.centre = s.raw;
         }
-        let c = self.centre;
-        self.total.add(s.t_s, &s.raw, &c, s.temp_c);
+        if self.total.ng == 0 && all_finite(0.0, &s.gyro_rad_s) {
+            self.gyro_centre = s.gyro_rad_s;
+        }
+        let (c, gc) = (self.centre, self.gyro_centre);
+        self.total.add(s, &c, &gc);
         let new_block = match self.blocks.last() {
             None => true,
             Some(b) => s.t_s - b.t_first_s >= self.block_s,
@@ -509,7 +540,7 @@ impl PoseAcc {
             self.blocks.push(Block::default());
         }
         if let Some(b) = self.blocks.last_mut() {
-            b.add(s.t_s, &s.raw, &c, s.temp_c);
+            b.add(s, &c, &gc);
         }
     }
 
@@ -533,6 +564,23 @@ impl PoseAcc {
                 0.0
             };
         }
+        // The gyro only when every sample carried one: its mean is then over exactly the
+        // samples of the accelerometer mean, and `n` is its sample count too (the pose set's
+        // merge and the bias estimate weigh by `n`). A hold where the rate dropped out now and
+        // then has no gyro rather than one over an unstated subset.
+        let gyro = (b.n > 0 && b.ng == b.n).then(|| {
+            let mut gm = [0.0; 3];
+            let mut gv = [0.0; 3];
+            for i in 0..3 {
+                gm[i] = self.gyro_centre[i] + b.gs1[i] / n;
+                gv[i] = if b.n > 1 {
+                    ((b.gs2[i] - b.gs1[i] * b.gs1[i] / n) / (n - 1.0)).max(0.0)
+                } else {
+                    0.0
+                };
+            }
+            (gm, gv)
+        });
         Pose {
             mean,
             var,
@@ -541,6 +589,8 @@ impl PoseAcc {
             t_end_s: b.t_last_s,
             temp_c: (b.nt > 0).then(|| b.st / b.nt as f64),
             tilt_cov: [0.0; 6],
+            gyro_mean_rad_s: gyro.map(|g| g.0),
+            gyro_var: gyro.map(|g| g.1),
         }
     }
 
@@ -667,6 +717,7 @@ impl StillDetector {
                 t_s: f64::NAN,
                 raw: [f64::NAN; 3],
                 temp_c: f64::NAN,
+                gyro_rad_s: [f64::NAN; 3],
             },
             same_reading_run: 0,
             same_time_run: 0,
@@ -724,6 +775,7 @@ impl StillDetector {
             t_s: t,
             raw: *x,
             temp_c: f64::NAN,
+            gyro_rad_s: [f64::NAN; 3],
         };
         if self.same_reading_run >= STUCK_RUN {
             self.rejects.stuck += 1;
@@ -769,6 +821,7 @@ impl StillDetector {
             t_s: t,
             raw: x,
             temp_c: f.temp_c.unwrap_or(f64::NAN),
+            gyro_rad_s: f.gyro_rad_s.unwrap_or([f64::NAN; 3]),
         };
         let has_prev = self.head > self.win;
         let prev = self.ring[(self.head.wrapping_sub(1) & self.mask) as usize].raw;
@@ -1685,6 +1738,7 @@ mod tests {
                 t_s: k as f64 / rate_hz,
                 raw: [r * a.sin(), 0.0, r * a.cos()],
                 temp_c: f64::NAN,
+                gyro_rad_s: [f64::NAN; 3],
             });
         }
         let pose = acc.pose();
@@ -1727,6 +1781,58 @@ mod tests {
             .filter(|e| matches!(e, StillEvent::Captured { .. }))
             .count();
         assert_eq!(captured, holds);
+    }
+
+    /// A pose's gyro mean and variance are over exactly the samples of its reading mean (the
+    /// edges located and cut alike): with a rate that ramps with time, any sample more or less
+    /// would move the mean. A hold where one frame lacks the rate has no gyro; the others do.
+    #[test]
+    fn still_gyro_is_over_exactly_the_pose_samples() {
+        let (segs, holds) = tour();
+        let sim = simulate(Z, &segs, 100.0, 20.0, 12);
+        let rate = |t: f64| [0.01 + 1e-3 * t, -0.02 + 3e-4 * (7.0 * t).sin(), 5e-4 * t];
+        let mut frames = sim.frames.clone();
+        for f in &mut frames {
+            f.gyro_rad_s = Some(rate(f.t_s));
+        }
+        let poses = finals(&run(
+            &mut StillDetector::new(StillConfig::default()),
+            &frames,
+        ));
+        assert_eq!(poses.len(), holds);
+        for p in &poses {
+            let inside: Vec<[f64; 3]> = frames
+                .iter()
+                .filter(|f| f.t_s >= p.t_start_s && f.t_s <= p.t_end_s)
+                .map(|f| rate(f.t_s))
+                .collect();
+            assert_eq!(inside.len() as u64, p.n);
+            let n = inside.len() as f64;
+            let (m, v) = p.gyro().expect("every sample had a rate");
+            for i in 0..3 {
+                let want = inside.iter().map(|w| w[i]).sum::<f64>() / n;
+                let var = inside.iter().map(|w| (w[i] - want).powi(2)).sum::<f64>() / (n - 1.0);
+                assert!((m[i] - want).abs() < 1e-14, "{m:?} vs {want}");
+                assert!(
+                    (v[i] - var).abs() <= 1e-9 * var.max(1e-300),
+                    "{v:?} vs {var}"
+                );
+            }
+        }
+        // One frame without a rate in the second hold: that pose alone has no gyro.
+        let mid = 0.5 * (poses[1].t_start_s + poses[1].t_end_s);
+        if let Some(f) = frames.iter_mut().find(|f| f.t_s >= mid) {
+            f.gyro_rad_s = None;
+        }
+        let again = finals(&run(
+            &mut StillDetector::new(StillConfig::default()),
+            &frames,
+        ));
+        assert_eq!(again.len(), holds);
+        for (k, p) in again.iter().enumerate() {
+            assert_eq!(p.gyro().is_some(), k != 1, "pose {k}");
+            assert_eq!(p.mean, poses[k].mean, "the readings are untouched");
+        }
     }
 
     #[test]

@@ -7,7 +7,7 @@
 
 use super::encode::{witmotion_value_g, witmotion_word, Format};
 use crate::model::Params;
-use crate::params_doc::ParamsDoc;
+use crate::params_doc::{GyroBiasRadS, ParamsDoc};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
@@ -57,6 +57,8 @@ pub struct Truth {
     pub g: f64,
     /// White-noise σ per sample, per axis, in raw units (the m/s² figure times the scale).
     pub noise_raw: [f64; 3],
+    /// The gyroscope's true bias (rad/s), when the simulated unit sends a gyro.
+    pub gyro_bias_rad_s: Option<[f64; 3]>,
 }
 
 impl Truth {
@@ -110,12 +112,14 @@ impl Truth {
             units,
             g,
             noise_raw: params.scale.map(|b| (b * noise_ms2).abs()),
+            gyro_bias_rad_s: None,
         }
     }
 
-    /// The truth file: the shared parameters schema, so `compare` reads it like any fit.
+    /// The truth file: the shared parameters schema, so `compare` reads it like any fit. A
+    /// gyro's bias is exact (σ and scatter 0, no holds).
     pub fn doc(&self) -> ParamsDoc {
-        ParamsDoc::from_params(
+        let mut d = ParamsDoc::from_params(
             &self.params,
             self.g,
             &format!(
@@ -123,7 +127,14 @@ impl Truth {
                 self.units.name(),
                 self.g
             ),
-        )
+        );
+        d.gyro_bias_rad_s = self.gyro_bias_rad_s.map(|b| GyroBiasRadS {
+            value: b,
+            sigma: [0.0; 3],
+            between_holds: [0.0; 3],
+            holds: 0,
+        });
+        d
     }
 
     /// The reading for a true specific force: the model's inverse map, white noise, then the

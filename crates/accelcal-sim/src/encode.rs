@@ -34,6 +34,18 @@ pub fn text_line_with_temp(
     decimals: usize,
     temp_c: Option<f64>,
 ) -> Vec<u8> {
+    text_line_full(t_s, raw, decimals, temp_c, None)
+}
+
+/// [`text_line_with_temp`] followed by `gx,gy,gz` (rad/s, [`crate::GYRO_TEXT_DECIMALS`]
+/// decimals) when `gyro_rad_s` is given: `t,x,y,z,temp,gx,gy,gz`, the MPU-6050's order.
+pub fn text_line_full(
+    t_s: Option<f64>,
+    raw: [f64; 3],
+    decimals: usize,
+    temp_c: Option<f64>,
+    gyro_rad_s: Option<[f64; 3]>,
+) -> Vec<u8> {
     let mut v = Vec::with_capacity(56);
     if let Some(t) = t_s {
         push_fixed(&mut v, t, 4);
@@ -48,6 +60,10 @@ pub fn text_line_with_temp(
     if let Some(t) = temp_c {
         v.push(b',');
         push_fixed(&mut v, t, 2);
+    }
+    for w in gyro_rad_s.iter().flatten() {
+        v.push(b',');
+        push_fixed(&mut v, *w, crate::GYRO_TEXT_DECIMALS);
     }
     v.extend_from_slice(LINE_END);
     v
@@ -183,6 +199,20 @@ mod tests {
         assert_eq!(
             text_line(None, [-0.00005, -1.23456, 0.000_001], 6),
             b"-0.000050,-1.234560,0.000001\r\n".to_vec()
+        );
+        assert_eq!(
+            text_line_full(
+                Some(0.5),
+                [1.0, 2.0, 3.0],
+                1,
+                Some(21.5),
+                Some([0.012345, -0.5, 0.0])
+            ),
+            b"0.5000,1.0,2.0,3.0,21.50,0.012345,-0.500000,0.000000\r\n".to_vec()
+        );
+        assert_eq!(
+            text_line_full(None, [1.0, 2.0, 3.0], 0, None, Some([1e-6, 0.0, 2.0])),
+            b"1,2,3,0.000001,0.000000,2.000000\r\n".to_vec()
         );
         // Agrees with the float formatter wherever that one is not on a tie.
         for x in [0.123_44, -7.000_04, 12.5, -0.3] {

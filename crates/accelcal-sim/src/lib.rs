@@ -29,6 +29,7 @@ use encode::Format;
 use faults::{FaultConfig, FaultStats, RecordKind};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::Distribution;
 use script::{HoldSpec, Motion, ScriptSpec, Segment, Timeline};
 use serde::Serialize;
 
@@ -44,6 +45,8 @@ pub struct SimConfig {
     pub noise_ms2: f64,
     pub rate_hz: f64,
     pub temperature: Temperature,
+    /// The unit's gyroscope (on the wire only with `text_columns`).
+    pub gyro: Gyro,
     pub script: ScriptSpec,
     pub faults: FaultConfig,
     pub format: Format,
@@ -63,6 +66,44 @@ pub struct Temperature {
     pub text_column: bool,
 }
 
+/// The sensor's gyroscope: a constant true bias per axis plus white noise, on top of the rate
+/// of the scripted turns (the minimal rotation that turns the up direction as scripted; a turn
+/// about the vertical, tremor and the settle wobble are not in it). Earth's rotation
+/// (7.3e-5 rad/s) is left out, so the holds agree on the bias within their noise; a real
+/// unit's holds also differ by Earth's rate as projected in each orientation, which
+/// `accelcal_core::gyro` allows for. Text formats send it as `gx,gy,gz` (rad/s, 6 decimals)
+/// after the temperature column, in the MPU-6050's register order, with `text_columns`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Gyro {
+    /// True bias per axis (rad/s); `None` draws it from the seed, uniform within
+    /// ±[`GYRO_BIAS_MAX_RAD_S`] per axis.
+    pub bias_rad_s: Option<[f64; 3]>,
+    /// White-noise σ per sample and axis (rad/s).
+    pub noise_rad_s: f64,
+    /// Text formats: send `gx,gy,gz` as the last three columns.
+    pub text_columns: bool,
+}
+
+/// Bound of a drawn gyro bias per axis (rad/s): about 1 °/s, a consumer MEMS gyro's zero-rate
+/// offset before calibration.
+pub const GYRO_BIAS_MAX_RAD_S: f64 = 0.02;
+
+/// Decimals of the gyro columns: a 1e-6 rad/s step, far below any gyro's noise, so the printed
+/// value is the simulated one for every purpose and `SimSample::gyro_rad_s` is it exactly.
+pub const GYRO_TEXT_DECIMALS: usize = 6;
+
+impl Default for Gyro {
+    /// No gyro on the wire; when switched on, a drawn bias and 1e-3 rad/s of noise per sample
+    /// (a consumer part at 100 Hz, e.g. an MPU-6050's 0.005 °/s/√Hz over 50 Hz is 6e-4).
+    fn default() -> Self {
+        Gyro {
+            bias_rad_s: None,
+            noise_rad_s: 1e-3,
+            text_columns: false,
+        }
+    }
+}
+
 impl Default for SimConfig {
     fn default() -> Self {
         SimConfig {
@@ -77,6 +118,7 @@ impl Default for SimConfig {
                 drift_c_per_min: 0.0,
                 text_column: false,
             },
+            gyro: Gyro::default(),
             script: ScriptSpec::Spread {
                 poses: 12,
                 hold_s: 3.0,
@@ -151,6 +193,8 @@ pub struct SimSample {
     /// The true specific force (m/s²), knocks included.
     pub force_ms2: [f64; 3],
     pub temp_c: Option<f64>,
+    /// What the gyro columns carry (rad/s, as printed), when they are sent.
+    pub gyro_rad_s: Option<[f64; 3]>,
     pub hold: Option<usize>,
 }
 
@@ -187,6 +231,7 @@ pub struct Simulator {
     rng_noise: ChaCha8Rng,
     rng_tremor: ChaCha8Rng,
     rng_faults: ChaCha8Rng,
+    rng_gyro: ChaCha8Rng,
     k: u64,
     n_total: u64,
     last_hold: Option<usize>,
@@ -240,11 +285,29 @@ impl Simulator {
         if cfg.format == Format::Witmotion && cfg.units != Units::G {
             return bad("the WitMotion format carries g: use units g".into());
         }
+        if !(cfg.gyro.noise_rad_s.is_finite() && cfg.gyro.noise_rad_s >= 0.0) {
+            return bad(format!(
+                "gyro noise must be ≥ 0 rad/s, got {}",
+                cfg.gyro.noise_rad_s
+            ));
+        }
+        if let Some(b) = cfg.gyro.bias_rad_s {
+            if !b.iter().all(|v| v.is_finite()) {
+                return bad(format!("gyro bias must be finite rad/s, got {b:?}"));
+            }
+        }
         cfg.faults.validate().map_err(SimError::Config)?;
-        let truth = match cfg.params {
+        let mut truth = match cfg.params {
             Some(p) => Truth::new(p, cfg.units, cfg.g, cfg.noise_ms2),
             None => Truth::random(&mut stream(cfg.seed, 0), cfg.units, cfg.g, cfg.noise_ms2),
         };
+        // Its own stream: switching the gyro on changes no other draw.
+        if cfg.gyro.text_columns && cfg.format != Format::Witmotion {
+            truth.gyro_bias_rad_s = Some(cfg.gyro.bias_rad_s.unwrap_or_else(|| {
+                let mut r = stream(cfg.seed, 7);
+                std::array::from_fn(|_| r.random_range(-GYRO_BIAS_MAX_RAD_S..=GYRO_BIAS_MAX_RAD_S))
+            }));
+        }
         truth.params.matrix()?;
         let mut rng_script = stream(cfg.seed, 1);
         let holds = script::holds(&cfg.script, &mut rng_script);
@@ -283,6 +346,7 @@ impl Simulator {
             rng_noise: stream(cfg.seed, 2),
             rng_tremor: stream(cfg.seed, 3),
             rng_faults: stream(cfg.seed, 5),
+            rng_gyro: stream(cfg.seed, 6),
             k: 0,
             n_total,
             last_hold: None,
@@ -531,6 +595,24 @@ impl Simulator {
         };
         let up = st.up;
         let prev_up = self.prev_up.replace(up);
+        // Drawn for every period, sent or not, like the readings' noise.
+        let gyro_rad_s = self.truth.gyro_bias_rad_s.map(|bias| {
+            // The body rate that turns the (fixed) up direction from `prev` to `up` in the
+            // sensor frame: du/dt = u × ω for ω ⟂ u, so ω = du/dt × u.
+            let w = prev_up.map_or([0.0; 3], |p| {
+                let d: [f64; 3] = std::array::from_fn(|i| (up[i] - p[i]) / dt);
+                [
+                    d[1] * up[2] - d[2] * up[1],
+                    d[2] * up[0] - d[0] * up[2],
+                    d[0] * up[1] - d[1] * up[0],
+                ]
+            });
+            let k = 10f64.powi(GYRO_TEXT_DECIMALS as i32);
+            std::array::from_fn(|i| {
+                let n: f64 = rand_distr::StandardNormal.sample(&mut self.rng_gyro);
+                ((w[i] + bias[i] + self.cfg.gyro.noise_rad_s * n) * k).round() / k
+            })
+        });
         if self.down_until_s.is_some() {
             return Chunk {
                 t_s: t,
@@ -557,7 +639,7 @@ impl Simulator {
         match self.cfg.format {
             Format::Text | Format::TextNotime => {
                 let ts = (self.cfg.format == Format::Text).then_some(t);
-                let line = encode::text_line_with_temp(ts, raw, decimals, temp_c);
+                let line = encode::text_line_full(ts, raw, decimals, temp_c, gyro_rad_s);
                 faults::damage(
                     &fc,
                     &mut self.rng_faults,
@@ -604,6 +686,7 @@ impl Simulator {
                 raw,
                 force_ms2: force,
                 temp_c,
+                gyro_rad_s,
                 hold: st.hold,
             }),
             events,

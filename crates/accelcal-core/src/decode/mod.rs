@@ -90,6 +90,11 @@ pub struct TextSpec {
     /// number of fields.
     #[serde(default)]
     pub label: Option<String>,
+    /// Unit of the `gx,gy,gz` columns (rad/s unless given); ignored without them. Left out of
+    /// the serialized spec when it is the default, so specs written before gyros read and
+    /// write back unchanged.
+    #[serde(default, skip_serializing_if = "GyroUnit::is_default")]
+    pub gyro_unit: GyroUnit,
 }
 
 impl TextSpec {
@@ -100,7 +105,127 @@ impl TextSpec {
             rate_hz: None,
             time_unit: TimeUnit::default(),
             label: None,
+            gyro_unit: GyroUnit::default(),
         }
+    }
+}
+
+/// Unit of a text stream's gyro columns: what one unit of the printed number is in rad/s.
+///
+/// One setting carries both the unit and, for raw counts, the sensitivity, because the two are
+/// one fact about the wire (and a scale that could be given beside a unit could contradict
+/// it). Written as the user reads it off the source:
+/// - `"rad/s"` (the default): phone apps (Sensor Logger, phyphox), ROS `Imu` dumps;
+/// - `"deg/s"` (or `"dps"`, `"°/s"`): most driver libraries' converted output;
+/// - `"131 lsb/(deg/s)"`: raw counts at the datasheet's sensitivity, here an MPU-6050 at
+///   ±250 °/s (65.5, 32.8, 16.4 at ±500…±2000 °/s); `"4800 lsb/(rad/s)"` when the scale is
+///   known per rad/s. Counts must be signed (zero rate reads 0): an offset-binary gyro's
+///   mid-scale would be reported as part of its bias.
+///
+/// The gyro is not calibrated here (still holds measure its bias only, never its scale), so a
+/// wrong sensitivity scales the reported bias by the same factor and nothing else.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub enum GyroUnit {
+    /// Radians per second.
+    #[default]
+    RadS,
+    /// Degrees per second.
+    DegS,
+    /// Raw counts, this many per °/s (a datasheet's "LSB/(°/s)").
+    CountsPerDegS(f64),
+    /// Raw counts, this many per rad/s.
+    CountsPerRadS(f64),
+}
+
+/// Why a gyro unit was rejected; the message is shown to the user as is.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum GyroUnitError {
+    /// Not one of the forms [`GyroUnit`] reads.
+    #[error(
+        "unknown gyro unit `{0}`, expected rad/s, deg/s or raw counts as e.g. `131 lsb/(deg/s)`"
+    )]
+    Unknown(String),
+    /// Counts with a sensitivity that is not a positive number.
+    #[error("gyro sensitivity in `{0}` must be a positive number of counts")]
+    Sensitivity(String),
+}
+
+impl GyroUnit {
+    /// rad/s per unit of the printed number.
+    pub fn rad_s_per_unit(self) -> f64 {
+        match self {
+            GyroUnit::RadS => 1.0,
+            GyroUnit::DegS => std::f64::consts::PI / 180.0,
+            GyroUnit::CountsPerDegS(k) => std::f64::consts::PI / 180.0 / k,
+            GyroUnit::CountsPerRadS(k) => 1.0 / k,
+        }
+    }
+
+    fn is_default(&self) -> bool {
+        *self == GyroUnit::RadS
+    }
+
+    /// Reads `rad/s`, `deg/s` (`dps`, `°/s`), `<k> lsb/(deg/s)` or `<k> lsb/(rad/s)` (`counts`
+    /// for `lsb`, blanks, case and the parentheses free).
+    pub fn parse(spec: &str) -> Result<GyroUnit, GyroUnitError> {
+        let norm: String = spec
+            .chars()
+            .filter(|c| !c.is_whitespace() && *c != '(' && *c != ')')
+            .collect::<String>()
+            .to_lowercase()
+            .replace("°/s", "deg/s")
+            .replace("dps", "deg/s")
+            .replace("counts", "lsb");
+        match norm.as_str() {
+            "rad/s" => return Ok(GyroUnit::RadS),
+            "deg/s" => return Ok(GyroUnit::DegS),
+            _ => {}
+        }
+        let unknown = || GyroUnitError::Unknown(spec.trim().to_string());
+        let Some((k, per)) = norm.split_once("lsb/") else {
+            return Err(unknown());
+        };
+        let make = match per {
+            "deg/s" => GyroUnit::CountsPerDegS,
+            "rad/s" => GyroUnit::CountsPerRadS,
+            _ => return Err(unknown()),
+        };
+        match k.parse::<f64>() {
+            Ok(k) if k.is_finite() && k > 0.0 => Ok(make(k)),
+            _ => Err(GyroUnitError::Sensitivity(spec.trim().to_string())),
+        }
+    }
+}
+
+impl FromStr for GyroUnit {
+    type Err = GyroUnitError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        GyroUnit::parse(s)
+    }
+}
+
+impl fmt::Display for GyroUnit {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            GyroUnit::RadS => f.write_str("rad/s"),
+            GyroUnit::DegS => f.write_str("deg/s"),
+            GyroUnit::CountsPerDegS(k) => write!(f, "{k} lsb/(deg/s)"),
+            GyroUnit::CountsPerRadS(k) => write!(f, "{k} lsb/(rad/s)"),
+        }
+    }
+}
+
+/// Serialized as the string the user writes in the config, like [`Columns`].
+impl Serialize for GyroUnit {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for GyroUnit {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        GyroUnit::parse(&s).map_err(serde::de::Error::custom)
     }
 }
 
@@ -146,7 +271,14 @@ pub enum Role {
     /// The sensor's temperature (°C): most boards report their die temperature, and the
     /// largest remaining error of a MEMS accelerometer is its temperature dependence.
     Temp,
-    /// Present on the wire, ignored (gyro columns, counters…).
+    /// The gyroscope's x rate, in [`TextSpec::gyro_unit`]: at rest it reads the gyro's bias,
+    /// which every still hold then measures for free.
+    Gx,
+    /// The gyroscope's y rate.
+    Gy,
+    /// The gyroscope's z rate.
+    Gz,
+    /// Present on the wire, ignored (counters, magnetometer, a gyro not wanted…).
     Skip,
 }
 
@@ -158,13 +290,17 @@ impl Role {
             Role::Y => "y",
             Role::Z => "z",
             Role::Temp => "temp",
+            Role::Gx => "gx",
+            Role::Gy => "gy",
+            Role::Gz => "gz",
             Role::Skip => "_",
         }
     }
 }
 
-/// The field map of a text line. Always holds x, y and z exactly once and t at most once, so
-/// decoders never have to handle a map that cannot produce a frame.
+/// The field map of a text line. Always holds x, y and z exactly once, t and temp at most once,
+/// and gx, gy, gz all three once or none, so decoders never have to handle a map that cannot
+/// produce a frame (a gyro with one axis missing is no angular rate).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Columns {
     roles: Vec<Role>,
@@ -177,10 +313,10 @@ pub enum ColumnsError {
     #[error("no columns given, expected e.g. `t,x,y,z`")]
     Empty,
     /// A field (1-based) between commas is empty.
-    #[error("field {0} is empty, expected t, x, y, z, temp or _")]
+    #[error("field {0} is empty, expected t, x, y, z, temp, gx, gy, gz or _")]
     EmptyField(usize),
-    /// A field is not one of t, x, y, z, _.
-    #[error("unknown field `{0}`, expected t, x, y, z, temp or _")]
+    /// A field is not one of t, x, y, z, temp, gx, gy, gz, _.
+    #[error("unknown field `{0}`, expected t, x, y, z, temp, gx, gy, gz or _")]
     Unknown(String),
     /// A role appears twice.
     #[error("`{0}` appears twice")]
@@ -188,6 +324,9 @@ pub enum ColumnsError {
     /// One of x, y, z is absent.
     #[error("`{0}` is missing; x, y and z are each required once")]
     Missing(&'static str),
+    /// Some but not all of gx, gy, gz: the first one absent.
+    #[error("`{0}` is missing; gx, gy and gz come all three or none")]
+    MissingGyro(&'static str),
 }
 
 impl Columns {
@@ -204,6 +343,9 @@ impl Columns {
                 "y" => Role::Y,
                 "z" => Role::Z,
                 "temp" => Role::Temp,
+                "gx" => Role::Gx,
+                "gy" => Role::Gy,
+                "gz" => Role::Gz,
                 "_" => Role::Skip,
                 "" => return Err(ColumnsError::EmptyField(i + 1)),
                 other => return Err(ColumnsError::Unknown(other.to_string())),
@@ -216,6 +358,12 @@ impl Columns {
         for need in [Role::X, Role::Y, Role::Z] {
             if !roles.contains(&need) {
                 return Err(ColumnsError::Missing(need.symbol()));
+            }
+        }
+        let gyro = [Role::Gx, Role::Gy, Role::Gz];
+        if gyro.iter().any(|g| roles.contains(g)) {
+            if let Some(absent) = gyro.iter().find(|g| !roles.contains(g)) {
+                return Err(ColumnsError::MissingGyro(absent.symbol()));
             }
         }
         Ok(Columns { roles })
@@ -234,6 +382,12 @@ impl Columns {
     /// Whether the lines carry a temperature field (°C).
     pub fn has_temp(&self) -> bool {
         self.roles.contains(&Role::Temp)
+    }
+
+    /// Whether the lines carry a gyroscope (gx, gy and gz: [`Columns::parse`] admits all three
+    /// or none).
+    pub fn has_gyro(&self) -> bool {
+        self.roles.contains(&Role::Gx)
     }
 
     /// The role of each field, in line order.
@@ -393,6 +547,90 @@ mod tests {
         assert!(!Columns::parse("x,y,z,_").expect("valid").has_time());
         let t = Columns::parse("t,x,y,z,temp").expect("valid");
         assert!(t.has_temp() && t.to_string() == "t,x,y,z,temp");
+        assert!(!t.has_gyro());
+        for s in [
+            "t,x,y,z,temp,gx,gy,gz",
+            "gz,gy,gx,x,y,z",
+            "x,y,z,_,gx,gy,gz,_",
+        ] {
+            let c = Columns::parse(s).expect("valid");
+            assert!(c.has_gyro(), "{s}");
+            assert_eq!(c.to_string(), s);
+        }
+    }
+
+    #[test]
+    fn decode_columns_gyro_is_all_three_or_none() {
+        let e = |s: &str| Columns::parse(s).expect_err("invalid").to_string();
+        assert_eq!(
+            e("t,x,y,z,gx"),
+            "`gy` is missing; gx, gy and gz come all three or none"
+        );
+        assert_eq!(
+            e("t,x,y,z,gx,gy"),
+            "`gz` is missing; gx, gy and gz come all three or none"
+        );
+        assert_eq!(
+            e("x,y,z,gz,gy"),
+            "`gx` is missing; gx, gy and gz come all three or none"
+        );
+        assert_eq!(e("x,y,z,gx,gy,gz,gx"), "`gx` appears twice");
+        // The accelerometer's axes are checked first: a gyro is no substitute for them.
+        assert_eq!(
+            e("t,gx,gy,gz"),
+            "`x` is missing; x, y and z are each required once"
+        );
+        assert_eq!(
+            e("x,y,z,wx"),
+            "unknown field `wx`, expected t, x, y, z, temp, gx, gy, gz or _"
+        );
+    }
+
+    #[test]
+    fn decode_gyro_unit_forms_and_errors() {
+        use std::f64::consts::PI;
+        for (s, want) in [
+            ("rad/s", GyroUnit::RadS),
+            (" RAD/S ", GyroUnit::RadS),
+            ("deg/s", GyroUnit::DegS),
+            ("dps", GyroUnit::DegS),
+            ("°/s", GyroUnit::DegS),
+            ("131 lsb/(deg/s)", GyroUnit::CountsPerDegS(131.0)),
+            ("131 LSB/(°/s)", GyroUnit::CountsPerDegS(131.0)),
+            ("16.4 lsb/dps", GyroUnit::CountsPerDegS(16.4)),
+            ("65.5 counts/(deg/s)", GyroUnit::CountsPerDegS(65.5)),
+            ("4800 lsb/(rad/s)", GyroUnit::CountsPerRadS(4800.0)),
+        ] {
+            assert_eq!(GyroUnit::parse(s), Ok(want), "{s}");
+            // What it prints reads back as itself.
+            assert_eq!(GyroUnit::parse(&want.to_string()), Ok(want), "{s}");
+        }
+        assert_eq!(GyroUnit::DegS.rad_s_per_unit(), PI / 180.0);
+        let mpu = GyroUnit::CountsPerDegS(131.0).rad_s_per_unit();
+        assert!((131.0 * mpu - 1f64.to_radians()).abs() < 1e-18);
+        assert_eq!(
+            GyroUnit::CountsPerRadS(4800.0).rad_s_per_unit(),
+            1.0 / 4800.0
+        );
+        let e = |s: &str| GyroUnit::parse(s).expect_err("invalid").to_string();
+        assert_eq!(
+            e("rpm"),
+            "unknown gyro unit `rpm`, expected rad/s, deg/s or raw counts as e.g. `131 lsb/(deg/s)`"
+        );
+        assert_eq!(
+            e("131 lsb/(rev/s)"),
+            "unknown gyro unit `131 lsb/(rev/s)`, expected rad/s, deg/s or raw counts as e.g. `131 lsb/(deg/s)`"
+        );
+        assert_eq!(
+            e("0 lsb/(deg/s)"),
+            "gyro sensitivity in `0 lsb/(deg/s)` must be a positive number of counts"
+        );
+        assert_eq!(
+            e("lsb/(deg/s)"),
+            "gyro sensitivity in `lsb/(deg/s)` must be a positive number of counts"
+        );
+        assert!(GyroUnit::parse("-131 lsb/dps").is_err());
+        assert!(GyroUnit::parse("nan lsb/dps").is_err());
     }
 
     #[test]
@@ -402,7 +640,7 @@ mod tests {
         assert_eq!(e("t,t,x,y,z"), "`t` appears twice");
         assert_eq!(
             e("x,y,q"),
-            "unknown field `q`, expected t, x, y, z, temp or _"
+            "unknown field `q`, expected t, x, y, z, temp, gx, gy, gz or _"
         );
         assert_eq!(e("t,x,y,z,temp,temp"), "`temp` appears twice");
         assert_eq!(
@@ -412,7 +650,7 @@ mod tests {
         assert_eq!(e(""), "no columns given, expected e.g. `t,x,y,z`");
         assert_eq!(
             e("x,,y,z"),
-            "field 2 is empty, expected t, x, y, z, temp or _"
+            "field 2 is empty, expected t, x, y, z, temp, gx, gy, gz or _"
         );
     }
 
@@ -447,6 +685,36 @@ mod tests {
         let bad = toml::from_str::<FormatSpec>("format = \"text\"\ncolumns = \"x,x,y,z\"\n")
             .expect_err("dup");
         assert!(bad.to_string().contains("`x` appears twice"), "{bad}");
+
+        // The gyro unit: absent means rad/s and is not written back; given, it round-trips.
+        let FormatSpec::Text(t) =
+            toml::from_str::<FormatSpec>("format = \"text\"\ncolumns = \"t,x,y,z,gx,gy,gz\"\n")
+                .expect("toml")
+        else {
+            panic!("not text")
+        };
+        assert_eq!(t.gyro_unit, GyroUnit::RadS);
+        assert!(!toml::to_string(&FormatSpec::Text(t))
+            .expect("ser")
+            .contains("gyro"));
+        let spec: FormatSpec = toml::from_str(
+            "format = \"text\"\ncolumns = \"x,y,z,temp,gx,gy,gz\"\ngyro_unit = \"131 lsb/(deg/s)\"\n",
+        )
+        .expect("toml");
+        let FormatSpec::Text(t) = &spec else {
+            panic!("not text")
+        };
+        assert_eq!(t.gyro_unit, GyroUnit::CountsPerDegS(131.0));
+        let back = toml::to_string(&spec).expect("ser");
+        assert_eq!(toml::from_str::<FormatSpec>(&back).expect("de"), spec);
+        let bad = toml::from_str::<FormatSpec>(
+            "format = \"text\"\ncolumns = \"x,y,z,gx,gy,gz\"\ngyro_unit = \"rpm\"\n",
+        )
+        .expect_err("unit");
+        assert!(bad.to_string().contains("unknown gyro unit `rpm`"), "{bad}");
+        let bad = toml::from_str::<FormatSpec>("format = \"text\"\ncolumns = \"x,y,z,gx,gy\"\n")
+            .expect_err("partial");
+        assert!(bad.to_string().contains("`gz` is missing"), "{bad}");
     }
 
     #[test]

@@ -10,7 +10,11 @@ use crate::frame::Frame;
 /// Slot of each role in the value array handed from the field parser to the frame builder.
 const SLOT_T: u8 = 0;
 const SLOT_TEMP: u8 = 4;
-const SKIP: u8 = 5;
+/// gx, gy, gz go to slots 5, 6, 7.
+const SLOT_GX: u8 = 5;
+const SKIP: u8 = 8;
+/// Values per line: t, x, y, z, temp, gx, gy, gz.
+const SLOTS: usize = SKIP as usize;
 
 /// Why a data-like line produced no frame. One line counts once, field count first: with the
 /// wrong number of fields the column map does not apply, so number errors would be misleading.
@@ -27,6 +31,9 @@ pub struct TextDecoder {
     slots: Box<[u8]>,
     has_t: bool,
     has_temp: bool,
+    has_gyro: bool,
+    /// rad/s per unit of the gyro columns ([`super::GyroUnit::rad_s_per_unit`]).
+    gyro_scale: f64,
     per_second: f64,
     spec_rate: Option<f64>,
     meta_rate: Option<f64>,
@@ -57,6 +64,9 @@ impl TextDecoder {
                 Role::Y => 2,
                 Role::Z => 3,
                 Role::Temp => SLOT_TEMP,
+                Role::Gx => SLOT_GX,
+                Role::Gy => SLOT_GX + 1,
+                Role::Gz => SLOT_GX + 2,
                 Role::Skip => SKIP,
             })
             .collect();
@@ -65,6 +75,8 @@ impl TextDecoder {
             slots,
             has_t: spec.columns.has_time(),
             has_temp: spec.columns.has_temp(),
+            has_gyro: spec.columns.has_gyro(),
+            gyro_scale: spec.gyro_unit.rad_s_per_unit(),
             per_second: spec.time_unit.per_second(),
             spec_rate,
             meta_rate: None,
@@ -118,7 +130,7 @@ impl TextDecoder {
         self.stats.skipped_lines += 1;
     }
 
-    fn emit(&mut self, r: Result<[f64; 5], LineError>, out: &mut Vec<Frame>) {
+    fn emit(&mut self, r: Result<[f64; SLOTS], LineError>, out: &mut Vec<Frame>) {
         match r {
             Ok(v) => {
                 let t_s = if self.has_t {
@@ -129,8 +141,11 @@ impl TextDecoder {
                 out.push(Frame {
                     t_s,
                     raw: [v[1], v[2], v[3]],
-                    temp_c: self.has_temp.then_some(v[4]),
-                    gyro_rad_s: None,
+                    temp_c: self.has_temp.then_some(v[SLOT_TEMP as usize]),
+                    gyro_rad_s: self.has_gyro.then(|| {
+                        let g = SLOT_GX as usize;
+                        [v[g], v[g + 1], v[g + 2]].map(|w| w * self.gyro_scale)
+                    }),
                 });
                 self.stats.frames += 1;
             }
@@ -188,9 +203,9 @@ impl TextDecoder {
 
     /// Splits and parses the fields of a data-like line (`s` trimmed at both ends).
     #[inline]
-    fn fields(&self, s: &[u8]) -> Result<[f64; 5], LineError> {
+    fn fields(&self, s: &[u8]) -> Result<[f64; SLOTS], LineError> {
         let n = self.slots.len();
-        let mut vals = [0.0f64; 5];
+        let mut vals = [0.0f64; SLOTS];
         let mut err: Option<LineError> = None;
         let mut k = 0usize;
         let mut i = 0usize;
@@ -703,6 +718,65 @@ a/g:\t-1200\t310\t16010\t-11\t6\t2\r\n";
         d.finish(&mut out);
         assert_eq!(out.len(), 3);
         assert_eq!(out[2].t_s, 1.5);
+    }
+
+    /// `gx,gy,gz` become the frame's angular rate in rad/s, whatever the column order and unit;
+    /// without them a frame has none.
+    #[test]
+    fn decode_text_gyro_columns() {
+        use super::super::GyroUnit;
+        let (f, st, _) = run(
+            &spec("t,x,y,z,temp,gx,gy,gz"),
+            b"0.01,1,2,3,24.5,0.01,-0.02,0.5\r\n0.02,1,2,3,24.5,0,0,-1e-3\r\n",
+        );
+        assert_eq!(st.errors(), 0);
+        assert_eq!(f[0].raw, [1.0, 2.0, 3.0]);
+        assert_eq!(f[0].temp_c, Some(24.5));
+        assert_eq!(f[0].gyro_rad_s, Some([0.01, -0.02, 0.5]));
+        assert_eq!(f[1].gyro_rad_s, Some([0.0, 0.0, -1e-3]));
+        // Any order, skipped fields between.
+        let (f, _, _) = run(&spec("gz,_,gx,x,y,z,gy"), b"3 9 1 10 20 30 2\n");
+        assert_eq!(f[0].raw, [10.0, 20.0, 30.0]);
+        assert_eq!(f[0].gyro_rad_s, Some([1.0, 2.0, 3.0]));
+        assert_eq!(f[0].temp_c, None);
+        // deg/s and MPU-6050 counts (131 per °/s at ±250 °/s).
+        let mut s = spec("x,y,z,gx,gy,gz");
+        s.gyro_unit = GyroUnit::DegS;
+        let (f, _, _) = run(&s, b"0,0,1,90,-180,0\n");
+        assert_eq!(
+            f[0].gyro_rad_s,
+            Some([std::f64::consts::FRAC_PI_2, -std::f64::consts::PI, 0.0])
+        );
+        s.gyro_unit = GyroUnit::CountsPerDegS(131.0);
+        s.label = Some("a/g:".into());
+        let (f, st, _) = run(&s, b"a/g:\t-1204\t312\t16001\t131\t-262\t0\r\n");
+        assert_eq!(st.frames, 1);
+        let g = f[0].gyro_rad_s.expect("gyro");
+        assert!((g[0] - 1f64.to_radians()).abs() < 1e-15, "{g:?}");
+        assert!((g[1] + 2f64.to_radians()).abs() < 1e-15, "{g:?}");
+        assert_eq!(g[2], 0.0);
+        // The same lines with the gyro fields skipped: same readings, no rate.
+        let (f, _, _) = run(&spec("x,y,z,_,_,_"), b"0,0,1,90,-180,0\n");
+        assert_eq!((f[0].raw, f[0].gyro_rad_s), ([0.0, 0.0, 1.0], None));
+    }
+
+    /// A bad gyro field costs the line, counted like a bad reading: a frame with a made-up
+    /// rate would bias the hold's gyro mean.
+    #[test]
+    fn decode_text_gyro_bad_fields_are_counted() {
+        let input = b"1,2,3,0.1,0.2\n1,2,3,0.1,abc,0.3\n1,2,3,nan,0.2,0.3\n1,2,3,0.1,0.2,0.3\n";
+        let (f, st, _) = run(&spec("x,y,z,gx,gy,gz"), input);
+        assert_eq!(f.len(), 1);
+        assert_eq!(f[0].gyro_rad_s, Some([0.1, 0.2, 0.3]));
+        assert_eq!(
+            (st.bad_field_count, st.bad_number, st.non_finite),
+            (1, 1, 1),
+            "{st:?}"
+        );
+        assert_eq!(
+            st.first_error.as_deref(),
+            Some("line 1: wrong number of fields")
+        );
     }
 
     #[test]

@@ -170,8 +170,15 @@ pub struct Status {
 }
 
 /// One line on the socket: the `event` key names the variant.
+///
+/// `Fit` and `Status` (a kilobyte and more) are boxed; `Pose` is not, although a pose with its
+/// gyro makes it some 250 bytes larger than the small variants: there is one per hold, the
+/// event vectors are reused by the shells, and a box would cost an allocation per pose and a
+/// change to every shell that matches on `Event::Pose(PoseEvent { .. })`, for nothing
+/// measurable.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
+#[allow(clippy::large_enum_variant)]
 pub enum Event {
     /// The signal went quiet.
     Still {

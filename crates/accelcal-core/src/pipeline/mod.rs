@@ -822,26 +822,32 @@ impl Core {
 
     /// Temperature over the poses of the set that carry one.
     pub fn temperature(&self) -> Option<crate::params_doc::TemperatureC> {
-        let ts: Vec<f64> = self.set.poses().iter().filter_map(|p| p.temp_c).collect();
-        if ts.is_empty() {
-            return None;
+        crate::params_doc::TemperatureC::of_poses(self.set.poses())
+    }
+
+    /// The gyro bias over the poses `f` used (an outlier the fit left out may be a knocked
+    /// hold, whose gyro saw the knock too). Where too few of them carry a gyro, why goes into
+    /// `unavailable`; a stream without a gyro adds nothing.
+    fn gyro_bias_into(&self, f: &FitResult, doc: &mut crate::params_doc::ParamsDoc) {
+        let used: Vec<Pose> = f
+            .used
+            .iter()
+            .filter_map(|&i| self.set.poses().get(i).copied())
+            .collect();
+        match crate::params_doc::GyroBiasRadS::from_poses(&used) {
+            Ok(b) => doc.gyro_bias_rad_s = Some(b),
+            Err(crate::gyro::GyroRefusal::NoGyro) => {}
+            Err(e) => {
+                doc.unavailable
+                    .insert("gyro_bias_rad_s".into(), e.to_string());
+            }
         }
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for &t in &ts {
-            lo = lo.min(t);
-            hi = hi.max(t);
-        }
-        Some(crate::params_doc::TemperatureC {
-            mean: ts.iter().sum::<f64>() / ts.len() as f64,
-            min: lo,
-            max: hi,
-        })
     }
 
     /// One warning when the set's temperatures first span more than `max_temp_span_c`.
     fn check_temperature(&mut self, out: &mut Vec<Event>) {
         let Some(t) = self.temperature() else { return };
-        let span = t.max - t.min;
+        let span = t.span();
         if span > self.cfg.max_temp_span_c && !self.temp_warned {
             self.temp_warned = true;
             out.push(Event::Warning {
@@ -941,6 +947,7 @@ impl Core {
         let mut params = f.to_doc(&self.cfg.g_source);
         params.state = Some(state.doc_state());
         params.temperature_c = self.temperature();
+        self.gyro_bias_into(f, &mut params);
         params.verdict = self.cfg.accept.as_ref().map(|a| a.verdict(&params));
         FitEvent {
             t_s: self.last_t_s,

@@ -199,6 +199,7 @@ pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
             drift_c_per_min: a.temp_drift_c_per_min,
             text_column: a.temp_column,
         },
+        gyro: Default::default(),
         script,
         faults: FaultConfig {
             garbage_rate: a.garbage_rate,

@@ -724,6 +724,8 @@ mod tests {
                     t_end_s: 1.0,
                     temp_c: None,
                     tilt_cov: [0.0; 6],
+                    gyro_mean_rad_s: None,
+                    gyro_var: None,
                 }
             })
             .collect();

@@ -30,6 +30,7 @@ use encode::Format;
 use faults::{FaultConfig, FaultStats, RecordKind};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::Distribution;
 use script::{HoldSpec, Motion, ScriptSpec, Segment, Timeline};
 use serde::Serialize;
 
@@ -45,6 +46,8 @@ pub struct SimConfig {
     pub noise_ms2: f64,
     pub rate_hz: f64,
     pub temperature: Temperature,
+    /// The unit's gyroscope (on the wire only with `text_columns`).
+    pub gyro: Gyro,
     pub script: ScriptSpec,
     pub faults: FaultConfig,
     pub format: Format,
@@ -64,6 +67,44 @@ pub struct Temperature {
     pub text_column: bool,
 }
 
+/// The sensor's gyroscope: a constant true bias per axis plus white noise, on top of the rate
+/// of the scripted turns (the minimal rotation that turns the up direction as scripted; a turn
+/// about the vertical, tremor and the settle wobble are not in it). Earth's rotation
+/// (7.3e-5 rad/s) is left out, so the holds agree on the bias within their noise; a real
+/// unit's holds also differ by Earth's rate as projected in each orientation, which
+/// `accelcal_core::gyro` allows for. Text formats send it as `gx,gy,gz` (rad/s, 6 decimals)
+/// after the temperature column, in the MPU-6050's register order, with `text_columns`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Gyro {
+    /// True bias per axis (rad/s); `None` draws it from the seed, uniform within
+    /// ±[`GYRO_BIAS_MAX_RAD_S`] per axis.
+    pub bias_rad_s: Option<[f64; 3]>,
+    /// White-noise σ per sample and axis (rad/s).
+    pub noise_rad_s: f64,
+    /// Text formats: send `gx,gy,gz` as the last three columns.
+    pub text_columns: bool,
+}
+
+/// Bound of a drawn gyro bias per axis (rad/s): about 1 °/s, a consumer MEMS gyro's zero-rate
+/// offset before calibration.
+pub const GYRO_BIAS_MAX_RAD_S: f64 = 0.02;
+
+/// Decimals of the gyro columns: a 1e-6 rad/s step, far below any gyro's noise, so the printed
+/// value is the simulated one for every purpose and `SimSample::gyro_rad_s` is it exactly.
+pub const GYRO_TEXT_DECIMALS: usize = 6;
+
+impl Default for Gyro {
+    /// No gyro on the wire; when switched on, a drawn bias and 1e-3 rad/s of noise per sample
+    /// (a consumer part at 100 Hz, e.g. an MPU-6050's 0.005 °/s/√Hz over 50 Hz is 6e-4).
+    fn default() -> Self {
+        Gyro {
+            bias_rad_s: None,
+            noise_rad_s: 1e-3,
+            text_columns: false,
+        }
+    }
+}
+
 impl Default for SimConfig {
     fn default() -> Self {
         SimConfig {
@@ -78,6 +119,7 @@ impl Default for SimConfig {
                 drift_c_per_min: 0.0,
                 text_column: false,
             },
+            gyro: Gyro::default(),
             script: ScriptSpec::Spread {
                 poses: 12,
                 hold_s: 3.0,
@@ -152,10 +194,11 @@ pub struct SimSample {
     /// The true specific force (m/s²), knocks included.
     pub force_ms2: [f64; 3],
     pub temp_c: Option<f64>,
-    pub hold: Option<usize>,
-    /// The angular rate sent (rad/s, as a decoder reads it back), for the IMU formats.
+    /// The angular rate on the wire (rad/s, as a decoder reads it back): the gyro columns of
+    /// a text stream, the gyro of the IMU protocols; `None` where none is sent.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub gyro_rad_s: Option<[f64; 3]>,
+    pub hold: Option<usize>,
 }
 
 /// The output for one sample period: its bytes (faults applied), the sample if it was sent,
@@ -185,18 +228,16 @@ pub const MAVLINK_HEARTBEAT_S: f64 = 1.0;
 
 /// The mid-scale of the unsigned counts preset, removed for MAVLink's signed RAW_IMU counts.
 pub const MAVLINK_COUNTS_CENTRE: f64 = 30000.0;
-/// The simulated gyro's constant bias (rad/s), what a still hold measures: small, distinct per
-/// axis, so a decoder that swaps axes is caught.
-pub const GYRO_BIAS_RAD_S: [f64; 3] = [0.0012, -0.0021, 0.0005];
-
-/// The angular rate that turns `prev` into `up` within `dt` (the part that tilts the up vector;
-/// rotation about it is not simulated).
+/// The body rate that turns the (fixed) up direction from `prev` to `up` in the sensor frame
+/// within `dt`: du/dt = u × ω for ω ⟂ u, so ω = du/dt × u (rotation about the vertical is not
+/// simulated).
 fn turn_rate_rad_s(prev: Option<[f64; 3]>, up: [f64; 3], dt: f64) -> [f64; 3] {
     prev.map_or([0.0; 3], |p| {
+        let d: [f64; 3] = std::array::from_fn(|i| (up[i] - p[i]) / dt);
         [
-            (p[1] * up[2] - p[2] * up[1]) / dt,
-            (p[2] * up[0] - p[0] * up[2]) / dt,
-            (p[0] * up[1] - p[1] * up[0]) / dt,
+            d[1] * up[2] - d[2] * up[1],
+            d[2] * up[0] - d[0] * up[2],
+            d[0] * up[1] - d[1] * up[0],
         ]
     })
 }
@@ -213,6 +254,7 @@ pub struct Simulator {
     rng_noise: ChaCha8Rng,
     rng_tremor: ChaCha8Rng,
     rng_faults: ChaCha8Rng,
+    rng_gyro: ChaCha8Rng,
     k: u64,
     n_total: u64,
     last_hold: Option<usize>,
@@ -280,8 +322,19 @@ impl Simulator {
                 }
             ));
         }
+        if !(cfg.gyro.noise_rad_s.is_finite() && cfg.gyro.noise_rad_s >= 0.0) {
+            return bad(format!(
+                "gyro noise must be ≥ 0 rad/s, got {}",
+                cfg.gyro.noise_rad_s
+            ));
+        }
+        if let Some(b) = cfg.gyro.bias_rad_s {
+            if !b.iter().all(|v| v.is_finite()) {
+                return bad(format!("gyro bias must be finite rad/s, got {b:?}"));
+            }
+        }
         cfg.faults.validate().map_err(SimError::Config)?;
-        let truth = match cfg.params {
+        let mut truth = match cfg.params {
             Some(p) => Truth::new(p, cfg.units, cfg.g, cfg.noise_ms2),
             None => {
                 let t = Truth::random(&mut stream(cfg.seed, 0), cfg.units, cfg.g, cfg.noise_ms2);
@@ -296,6 +349,14 @@ impl Simulator {
                 }
             }
         };
+        // Its own stream: switching the gyro on changes no other draw.
+        let text = matches!(cfg.format, Format::Text | Format::TextNotime);
+        if cfg.format.is_vendor_imu() || (cfg.gyro.text_columns && text) {
+            truth.gyro_bias_rad_s = Some(cfg.gyro.bias_rad_s.unwrap_or_else(|| {
+                let mut r = stream(cfg.seed, 7);
+                std::array::from_fn(|_| r.random_range(-GYRO_BIAS_MAX_RAD_S..=GYRO_BIAS_MAX_RAD_S))
+            }));
+        }
         truth.params.matrix()?;
         let mut rng_script = stream(cfg.seed, 1);
         let holds = script::holds(&cfg.script, &mut rng_script);
@@ -334,6 +395,7 @@ impl Simulator {
             rng_noise: stream(cfg.seed, 2),
             rng_tremor: stream(cfg.seed, 3),
             rng_faults: stream(cfg.seed, 5),
+            rng_gyro: stream(cfg.seed, 6),
             k: 0,
             n_total,
             last_hold: None,
@@ -583,6 +645,22 @@ impl Simulator {
         };
         let up = st.up;
         let prev_up = self.prev_up.replace(up);
+        // Drawn for every period, sent or not, like the readings' noise.
+        let vendor = self.cfg.format.is_vendor_imu();
+        let gyro_rad_s = self.truth.gyro_bias_rad_s.map(|bias| {
+            let w = turn_rate_rad_s(prev_up, up, dt);
+            let k = 10f64.powi(GYRO_TEXT_DECIMALS as i32);
+            std::array::from_fn(|i| {
+                let n: f64 = rand_distr::StandardNormal.sample(&mut self.rng_gyro);
+                let rate = w[i] + bias[i] + self.cfg.gyro.noise_rad_s * n;
+                // What the wire carries: float32 in the vendor protocols, 6 decimals in text.
+                if vendor {
+                    encode_vendor::f32_value(rate)
+                } else {
+                    (rate * k).round() / k
+                }
+            })
+        });
         if self.down_until_s.is_some() {
             return Chunk {
                 t_s: t,
@@ -602,10 +680,6 @@ impl Simulator {
             // What the decoder reads back: the cdegC on the wire.
             temp_c = temp_c.map(|c| encode::mavlink_temp_cdeg(c) as f64 / 100.0);
         }
-        let gyro_rad_s = self.cfg.format.is_vendor_imu().then(|| {
-            let w = turn_rate_rad_s(prev_up, up, dt);
-            [0, 1, 2].map(|i| encode_vendor::f32_value(w[i] + GYRO_BIAS_RAD_S[i]))
-        });
         let mut bytes = Vec::with_capacity(40);
         if let Some(id) = &self.cfg.id {
             let hold_starts = events
@@ -621,7 +695,7 @@ impl Simulator {
         match self.cfg.format {
             Format::Text | Format::TextNotime => {
                 let ts = (self.cfg.format == Format::Text).then_some(t);
-                let line = encode::text_line_with_temp(ts, raw, decimals, temp_c);
+                let line = encode::text_line_full(ts, raw, decimals, temp_c, gyro_rad_s);
                 faults::damage(
                     &fc,
                     &mut self.rng_faults,
@@ -720,8 +794,8 @@ impl Simulator {
                 raw,
                 force_ms2: force,
                 temp_c,
-                hold: st.hold,
                 gyro_rad_s,
+                hold: st.hold,
             }),
             events,
         }

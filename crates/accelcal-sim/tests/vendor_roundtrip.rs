@@ -9,7 +9,7 @@ use accelcal_sim::device::Units;
 use accelcal_sim::encode::Format;
 use accelcal_sim::faults::FaultConfig;
 use accelcal_sim::script::ScriptSpec;
-use accelcal_sim::{SimConfig, SimSample, Simulator, GYRO_BIAS_RAD_S, WITMOTION_EXTRA_EVERY};
+use accelcal_sim::{SimConfig, SimSample, Simulator, WITMOTION_EXTRA_EVERY};
 
 fn config(format: Format, units: Units, faults: FaultConfig) -> SimConfig {
     SimConfig {
@@ -36,13 +36,22 @@ fn spec(format: Format) -> FormatSpec {
 }
 
 fn simulate(cfg: SimConfig) -> (Vec<u8>, Vec<SimSample>) {
+    simulate_with_bias(cfg).0
+}
+
+/// The stream, its samples, and the simulated gyro's true bias (rad/s).
+fn simulate_with_bias(cfg: SimConfig) -> ((Vec<u8>, Vec<SimSample>), [f64; 3]) {
     let mut sim = Simulator::new(cfg).expect("valid config");
+    let bias = sim
+        .truth()
+        .gyro_bias_rad_s
+        .expect("a vendor IMU has a gyro");
     let (mut bytes, mut samples) = (Vec::new(), Vec::new());
     while let Some(c) = sim.next_chunk() {
         bytes.extend_from_slice(&c.bytes);
         samples.extend(c.sample);
     }
-    (bytes, samples)
+    ((bytes, samples), bias)
 }
 
 fn decode(format: Format, bytes: &[u8], chunk: usize) -> (Vec<Frame>, DecodeStats) {
@@ -64,7 +73,8 @@ const FORMATS: [(Format, Units); 3] = [
 #[test]
 fn vendor_roundtrip_same_values_time_and_gyro() {
     for (format, units) in FORMATS {
-        let (bytes, samples) = simulate(config(format, units, FaultConfig::default()));
+        let ((bytes, samples), bias) =
+            simulate_with_bias(config(format, units, FaultConfig::default()));
         assert!(samples.len() > 300, "{format:?}: {} samples", samples.len());
         let (frames, st) = decode(format, &bytes, 4096);
         assert_eq!(st.errors(), 0, "{format:?}: {st:?}");
@@ -81,10 +91,7 @@ fn vendor_roundtrip_same_values_time_and_gyro() {
             assert_eq!(f.t_s, s.t_s, "{format:?} sample {}", s.index);
             assert_eq!(f.gyro_rad_s, s.gyro_rad_s, "{format:?} sample {}", s.index);
             let g = f.gyro_rad_s.expect("gyro");
-            moved |= g
-                .iter()
-                .zip(GYRO_BIAS_RAD_S)
-                .any(|(a, b)| (a - b).abs() > 1e-3);
+            moved |= g.iter().zip(bias).any(|(a, b)| (a - b).abs() > 1e-2);
             match (format, f.temp_c, s.temp_c) {
                 (Format::Mip, None, _) => {}
                 (_, Some(a), Some(b)) => assert!((a - b).abs() < 1e-5, "{a} {b}"),

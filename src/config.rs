@@ -60,6 +60,22 @@ pub struct Config {
 pub enum Format {
     Text,
     Witmotion,
+    /// MAVLink v1/v2 from a flight controller (`message` selects the IMU message).
+    Mavlink,
+    /// Xsens MTi MTData2.
+    Xsens,
+    /// VectorNav binary output (uncompensated acceleration).
+    Vectornav,
+    /// MicroStrain MIP, IMU data set 0x80.
+    Mip,
+}
+
+impl Format {
+    /// The binary protocols whose frames carry their own time: `rate_hz` is only a fallback,
+    /// and text keys (`columns`, `time_unit`, `label`) mean nothing.
+    pub fn is_binary(self) -> bool {
+        !matches!(self, Format::Text)
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -145,6 +161,19 @@ pub struct Input {
     /// Text streams: a regex whose first group is the unit's identity, e.g. `^# id: (\\S+)`.
     #[serde(default)]
     pub id_line: Option<String>,
+    /// MAVLink: the IMU message calibrated (`raw_imu`, `scaled_imu`, `scaled_imu2`,
+    /// `scaled_imu3`, `highres_imu`).
+    #[serde(default)]
+    pub message: Option<crate::decode::ImuMessage>,
+    /// MAVLink: only this IMU instance (RAW_IMU's and HIGHRES_IMU's `id`).
+    #[serde(default)]
+    pub instance: Option<u8>,
+    /// MAVLink: only frames from this system id (the vehicle).
+    #[serde(default)]
+    pub sysid: Option<u8>,
+    /// MAVLink: only frames from this component id (1 = the autopilot).
+    #[serde(default)]
+    pub compid: Option<u8>,
 }
 
 /// Every key at its serde default, as an `[input]` table with no keys gives.
@@ -654,7 +683,11 @@ impl Config {
                     ));
                 }
             }
-            Format::Witmotion => {
+            Format::Witmotion
+            | Format::Mavlink
+            | Format::Xsens
+            | Format::Vectornav
+            | Format::Mip => {
                 // `columns` is tolerated (the daemon warns): it is among the keys every text
                 // config has, and a rig switching format keeps its file otherwise intact.
                 for (k, set) in [
@@ -666,6 +699,26 @@ impl Config {
                     }
                 }
             }
+        }
+        if i.format != Format::Mavlink {
+            for (k, set) in [
+                ("message", i.message.is_some()),
+                ("instance", i.instance.is_some()),
+                ("sysid", i.sysid.is_some()),
+                ("compid", i.compid.is_some()),
+            ] {
+                if set {
+                    return Err((format!("input.{k}"), "only for format = \"mavlink\"".into()));
+                }
+            }
+        }
+        if i.pace == Pace::Rate && i.format.is_binary() && i.format != Format::Witmotion {
+            return Err((
+                "input.pace".into(),
+                "pace = \"rate\" is for text and WitMotion; the IMU protocols' frames vary in \
+                 length (use pace = \"fast\")"
+                    .into(),
+            ));
         }
         if i.pace == Pace::Rate && i.rate_hz.is_none() {
             return Err((
@@ -1025,6 +1078,15 @@ impl Config {
             Format::Witmotion => FormatSpec::WitMotion {
                 rate_hz: i.rate_hz.unwrap_or(crate::decode::DEFAULT_RATE_HZ),
             },
+            Format::Mavlink => FormatSpec::Mavlink(crate::decode::MavlinkSpec {
+                message: i.message.unwrap_or_default(),
+                id: i.instance,
+                sysid: i.sysid,
+                compid: i.compid,
+            }),
+            Format::Xsens => FormatSpec::Xsens { rate_hz: i.rate_hz },
+            Format::Vectornav => FormatSpec::Vectornav { rate_hz: i.rate_hz },
+            Format::Mip => FormatSpec::Mip { rate_hz: i.rate_hz },
             Format::Text => {
                 let cols = i.columns.clone().unwrap_or_else(|| {
                     Columns::parse("t,x,y,z").unwrap_or_else(|_| unreachable!())

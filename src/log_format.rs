@@ -107,10 +107,15 @@ pub enum FormatArg {
     SensorLogger,
     PhysicsToolbox,
     ImuTk,
+    /// MAVLink RAW_IMU (the other IMU messages through a config's `message`).
+    Mavlink,
+    Xsens,
+    Vectornav,
+    Mip,
 }
 
 impl FormatArg {
-    pub const NAMES: [&'static str; 7] = [
+    pub const NAMES: [&'static str; 11] = [
         "auto",
         "text",
         "witmotion",
@@ -118,6 +123,10 @@ impl FormatArg {
         "sensor-logger",
         "physics-toolbox",
         "imu-tk",
+        "mavlink",
+        "xsens",
+        "vectornav",
+        "mip",
     ];
 }
 
@@ -131,6 +140,10 @@ impl fmt::Display for FormatArg {
             FormatArg::SensorLogger => 4,
             FormatArg::PhysicsToolbox => 5,
             FormatArg::ImuTk => 6,
+            FormatArg::Mavlink => 7,
+            FormatArg::Xsens => 8,
+            FormatArg::Vectornav => 9,
+            FormatArg::Mip => 10,
         };
         f.write_str(FormatArg::NAMES[i])
     }
@@ -155,6 +168,10 @@ pub fn parse_format_arg(s: &str) -> Result<FormatArg, LogError> {
         "sensor-logger" | "sensorlogger" => FormatArg::SensorLogger,
         "physics-toolbox" | "physicstoolbox" => FormatArg::PhysicsToolbox,
         "imu-tk" | "imutk" => FormatArg::ImuTk,
+        "mavlink" => FormatArg::Mavlink,
+        "xsens" | "mtdata2" => FormatArg::Xsens,
+        "vectornav" | "vn" => FormatArg::Vectornav,
+        "mip" | "microstrain" => FormatArg::Mip,
         _ => return Err(LogError::BadFormatArg(s.to_string())),
     })
 }
@@ -197,6 +214,10 @@ pub fn resolve(path: &Path, head: &[u8], arg: FormatArg) -> Result<Detected, Log
         FormatArg::Phyphox => phone(FormatSpec::Phyphox, "phyphox CSV"),
         FormatArg::SensorLogger => phone(FormatSpec::SensorLogger, "Sensor Logger CSV"),
         FormatArg::PhysicsToolbox => phone(FormatSpec::PhysicsToolbox, "Physics Toolbox CSV"),
+        FormatArg::Mavlink => imu_protocol("mavlink"),
+        FormatArg::Xsens => imu_protocol("xsens"),
+        FormatArg::Vectornav => imu_protocol("vectornav"),
+        FormatArg::Mip => imu_protocol("mip"),
     };
     check_refusals(path, head, &d.spec).map_err(|reason| LogError::Refused { file, reason })?;
     Ok(d)
@@ -215,6 +236,10 @@ pub fn detect(path: &Path, head: &[u8]) -> Result<Detected, LogError> {
     };
     if head.is_empty() {
         return Err(unrecognised("the file is empty"));
+    }
+    // Checksummed frames (several of them) say which protocol it is better than any sign.
+    if let Some(p) = crate::decode::sniff(head).filter(|p| *p != "text" && *p != "witmotion") {
+        return Ok(imu_protocol(p));
     }
     if looks_witmotion(head) {
         return Ok(witmotion());
@@ -292,6 +317,39 @@ fn other_sensor_header(line: &str) -> Option<&'static str> {
 /// Only called with literals, never with input.
 fn columns(literal: &str) -> Columns {
     Columns::parse(literal).expect("valid literal column map")
+}
+
+/// An IMU protocol by its `sniff` name: every frame carries the device's own time and unit.
+fn imu_protocol(name: &str) -> Detected {
+    use crate::decode::MavlinkSpec;
+    let (spec, description, units) = match name {
+        "mavlink" => (
+            FormatSpec::Mavlink(MavlinkSpec::default()),
+            "MAVLink RAW_IMU (checked frames), raw counts, time from time_usec",
+            Units::Counts,
+        ),
+        "xsens" => (
+            FormatSpec::Xsens { rate_hz: None },
+            "Xsens MTData2 (checked frames), m/s², time from SampleTimeFine",
+            Units::MetresPerSecond2,
+        ),
+        "vectornav" => (
+            FormatSpec::Vectornav { rate_hz: None },
+            "VectorNav binary output (checked frames), uncompensated m/s², time from TimeStartup",
+            Units::MetresPerSecond2,
+        ),
+        _ => (
+            FormatSpec::Mip { rate_hz: None },
+            "MicroStrain MIP IMU set 0x80 (checked frames), g, time from the device",
+            Units::G,
+        ),
+    };
+    Detected {
+        spec,
+        description: description.into(),
+        units,
+        gravity_hint: None,
+    }
 }
 
 fn witmotion() -> Detected {

@@ -14,7 +14,7 @@ pub struct Args {
     /// Log file(s); several files form one session (poses pooled).
     #[arg(required = true)]
     pub files: Vec<PathBuf>,
-    /// auto (by name and content) | text | witmotion | phyphox | sensor-logger | physics-toolbox | imu-tk.
+    /// auto (by name and content) | text | witmotion | phyphox | sensor-logger | physics-toolbox | imu-tk | mavlink | xsens | vectornav | mip.
     #[arg(long, default_value = "auto", value_parser = crate::log_format::parse_format_arg)]
     pub format: crate::log_format::FormatArg,
     /// Field map for text logs, e.g. `t,x,y,z` or `x,y,z,_,_,_` (`_` skips a field).

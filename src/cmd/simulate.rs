@@ -128,11 +128,11 @@ pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
             anyhow::bail!("--id {id:?}: expected one word without spaces or control characters");
         }
     }
-    let units = a.units.unwrap_or(if a.format == Format::Witmotion {
-        Units::G
-    } else {
-        Units::Ms2
-    });
+    // A binary protocol fixes its unit (WitMotion and MIP g, Xsens and VectorNav m/s², MAVLink
+    // RAW_IMU counts); text defaults to m/s².
+    let units = a
+        .units
+        .unwrap_or(a.format.fixed_units().unwrap_or(Units::Ms2));
     let (params, file_g) = match &a.params {
         Some(p) => {
             let doc = ParamsDoc::load(p)?;

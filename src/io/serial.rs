@@ -300,6 +300,10 @@ fn replay<R: Read>(spec: &InputSpec, mut f: R, name: &str, tx: &mpsc::Sender<Inp
             let cut = match spec.format {
                 Format::Text => nth_newline(&pending, batch),
                 Format::Witmotion => (pending.len() >= 11 * batch).then_some(11 * batch),
+                // Frames of varying length: the configuration refuses `pace = "rate"` for them.
+                Format::Mavlink | Format::Xsens | Format::Vectornav | Format::Mip => {
+                    (!pending.is_empty()).then_some(pending.len())
+                }
             };
             let Some(cut) = cut else { break };
             let rest = pending.split_off(cut);

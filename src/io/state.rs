@@ -32,6 +32,10 @@ pub fn pose_identity(f: &FormatSpec) -> FormatSpec {
             FormatSpec::Text(t)
         }
         FormatSpec::WitMotion { .. } => FormatSpec::witmotion(),
+        // The fallback rate times only frames without a time of their own: not the poses.
+        FormatSpec::Xsens { .. } => FormatSpec::Xsens { rate_hz: None },
+        FormatSpec::Vectornav { .. } => FormatSpec::Vectornav { rate_hz: None },
+        FormatSpec::Mip { .. } => FormatSpec::Mip { rate_hz: None },
         other => other.clone(),
     }
 }

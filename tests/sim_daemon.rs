@@ -16,11 +16,14 @@ use serde_json::Value;
 use std::path::Path;
 use std::time::Duration;
 
-fn config(dir: &Path, link: &Path, witmotion: bool, g: f64) -> std::path::PathBuf {
-    let input = if witmotion {
-        "format = \"witmotion\"\nrate_hz = 100.0".to_string()
-    } else {
-        "format = \"text\"\ncolumns = \"t,x,y,z\"".to_string()
+fn config(dir: &Path, link: &Path, format: Format, g: f64) -> std::path::PathBuf {
+    let input = match format {
+        Format::Witmotion => "format = \"witmotion\"\nrate_hz = 100.0",
+        Format::Mavlink => "format = \"mavlink\"\nmessage = \"raw_imu\"",
+        Format::Xsens => "format = \"xsens\"",
+        Format::Vectornav => "format = \"vectornav\"",
+        Format::Mip => "format = \"mip\"",
+        Format::Text | Format::TextNotime => "format = \"text\"\ncolumns = \"t,x,y,z\"",
     };
     let text = format!(
         "[input]\nport = \"{}\"\nexclusive = false\n{input}\n\n[fit]\ng = {g}\nmin_poses = 12\n\n[output]\nfile = \"params.json\"\nsocket = \"events.sock\"\n\n[state]\npath = \"state.json\"\n",
@@ -36,9 +39,8 @@ fn config(dir: &Path, link: &Path, witmotion: bool, g: f64) -> std::path::PathBu
 fn session(sim: SimConfig) -> (ParamsDoc, ParamsDoc, Vec<Value>) {
     let dir = common::tempdir();
     let link = dir.path().join("ttyUSB0");
-    let witmotion = sim.format == Format::Witmotion;
     let g = sim.g;
-    let cfg = config(dir.path(), &link, witmotion, g);
+    let cfg = config(dir.path(), &link, sim.format, g);
     let daemon = Daemon::start(&cfg, &["--fresh"]);
     let mut client = Client::connect(&dir.path().join("events.sock"));
     let device = spawn_pty(
@@ -78,6 +80,37 @@ fn session(sim: SimConfig) -> (ParamsDoc, ParamsDoc, Vec<Value>) {
         est,
         client.seen,
     )
+}
+
+#[test]
+fn the_daemon_calibrates_each_imu_protocol_from_a_pty() {
+    for (seed, format, units) in [
+        (111, Format::Mavlink, Units::Counts),
+        (112, Format::Xsens, Units::Ms2),
+        (113, Format::Vectornav, Units::Ms2),
+        (114, Format::Mip, Units::G),
+    ] {
+        let sim = SimConfig {
+            seed,
+            format,
+            units,
+            script: ScriptSpec::Spread {
+                poses: 20,
+                hold_s: 4.0,
+            },
+            ..SimConfig::default()
+        };
+        let (truth, est, seen) = session(sim);
+        let c = compare::compare(&truth, &est, 4.0).unwrap();
+        assert!(c.within, "seed {seed} {format:?}:\n{}", c.to_text());
+        assert!(est.poses >= 18, "{format:?}: {} poses", est.poses);
+        let gyro = est.gyro_bias_rad_s.is_some();
+        assert_eq!(gyro, format != Format::Mavlink, "{format:?}: gyro bias");
+        assert!(
+            seen.iter().any(|v| is_event(v, "fit")),
+            "{format:?}: fits on the socket"
+        );
+    }
 }
 
 #[test]

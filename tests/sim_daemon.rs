@@ -90,19 +90,7 @@ fn the_daemon_calibrates_each_imu_protocol_from_a_pty() {
         (113, Format::Vectornav, Units::Ms2),
         (114, Format::Mip, Units::G),
     ] {
-        let sim = SimConfig {
-            seed,
-            format,
-            units,
-            script: ScriptSpec::Spread {
-                poses: 20,
-                hold_s: 4.0,
-            },
-            ..SimConfig::default()
-        };
-        let (truth, est, seen) = session(sim);
-        let c = compare::compare(&truth, &est, 4.0).unwrap();
-        assert!(c.within, "seed {seed} {format:?}:\n{}", c.to_text());
+        let (est, seen) = within_4_sigma(seed, format, units);
         assert!(est.poses >= 18, "{format:?}: {} poses", est.poses);
         let gyro = est.gyro_bias_rad_s.is_some();
         assert_eq!(gyro, format != Format::Mavlink, "{format:?}: gyro bias");
@@ -124,20 +112,27 @@ fn converges_for_three_seeds_in_text_and_witmotion() {
         (106, Format::Witmotion, Units::G),
     ] {
         eprintln!("seed {seed} {format:?} {units:?}");
-        let sim = SimConfig {
-            seed,
-            format,
-            units,
-            script: ScriptSpec::Spread {
-                poses: 20,
-                hold_s: 4.0,
-            },
-            ..SimConfig::default()
-        };
-        let (truth, est, _) = session(sim);
-        let c = compare::compare(&truth, &est, 4.0).unwrap();
-        assert!(c.within, "seed {seed} {format:?}:\n{}", c.to_text());
+        within_4_sigma(seed, format, units);
     }
+}
+
+/// A 20-pose spread session of `format` through the daemon: every parameter within 4σ of the
+/// truth. Returns the published parameters and the socket's events.
+fn within_4_sigma(seed: u64, format: Format, units: Units) -> (ParamsDoc, Vec<Value>) {
+    let sim = SimConfig {
+        seed,
+        format,
+        units,
+        script: ScriptSpec::Spread {
+            poses: 20,
+            hold_s: 4.0,
+        },
+        ..SimConfig::default()
+    };
+    let (truth, est, seen) = session(sim);
+    let c = compare::compare(&truth, &est, 4.0).unwrap();
+    assert!(c.within, "seed {seed} {format:?}:\n{}", c.to_text());
+    (est, seen)
 }
 
 #[test]

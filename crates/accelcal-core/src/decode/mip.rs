@@ -28,9 +28,12 @@
 //! fields overrun its payload, or whose accel field has the wrong length, is a
 //! `bad_field_count`.
 
+use super::vendor::framed_decoder;
 use super::vendor::{self, be_f32, be_f64, be_u16, be_u64, DeviceClock, DeviceTime, Framer};
 use super::vendor::{Protocol, Step};
-use super::{DecodeStats, Decoder};
+use super::DecodeStats;
+#[cfg(test)]
+use super::Decoder;
 use crate::frame::Frame;
 
 const SYNC1: u8 = 0x75;
@@ -198,19 +201,7 @@ impl MipDecoder {
     }
 }
 
-impl Decoder for MipDecoder {
-    fn feed(&mut self, bytes: &[u8], out: &mut Vec<Frame>) {
-        self.framer.feed(&mut self.p, bytes, out);
-    }
-
-    fn finish(&mut self, out: &mut Vec<Frame>) {
-        self.framer.finish(&mut self.p, out);
-    }
-
-    fn stats(&self) -> &DecodeStats {
-        &self.p.stats
-    }
-}
+framed_decoder!(MipDecoder);
 
 #[cfg(test)]
 mod tests {

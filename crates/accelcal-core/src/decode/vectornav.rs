@@ -27,10 +27,13 @@
 //! none, the sync byte is garbage. That skips such frames whole instead of rescanning their
 //! payload for sync bytes.
 
+use super::vendor::framed_decoder;
 use super::vendor::{
     self, le_f32, le_u16, le_u64, DeviceClock, DeviceTime, Framer, Protocol, Step,
 };
-use super::{DecodeStats, Decoder};
+use super::DecodeStats;
+#[cfg(test)]
+use super::Decoder;
 use crate::frame::Frame;
 
 const SYNC: u8 = 0xFA;
@@ -270,19 +273,7 @@ impl VectornavDecoder {
     }
 }
 
-impl Decoder for VectornavDecoder {
-    fn feed(&mut self, bytes: &[u8], out: &mut Vec<Frame>) {
-        self.framer.feed(&mut self.p, bytes, out);
-    }
-
-    fn finish(&mut self, out: &mut Vec<Frame>) {
-        self.framer.finish(&mut self.p, out);
-    }
-
-    fn stats(&self) -> &DecodeStats {
-        &self.p.stats
-    }
-}
+framed_decoder!(VectornavDecoder);
 
 #[cfg(test)]
 mod tests {

@@ -38,6 +38,28 @@ pub(crate) trait Protocol {
     const MAX_FRAME: usize;
 }
 
+/// `impl Decoder` for a vendor protocol's decoder: a struct holding its [`Framer`] as `framer`
+/// and its [`Protocol`] state as `p` (with the counters in `p.stats`). The three decoders
+/// differ only in the protocol.
+macro_rules! framed_decoder {
+    ($decoder:ty) => {
+        impl $crate::decode::Decoder for $decoder {
+            fn feed(&mut self, bytes: &[u8], out: &mut Vec<$crate::frame::Frame>) {
+                self.framer.feed(&mut self.p, bytes, out);
+            }
+
+            fn finish(&mut self, out: &mut Vec<$crate::frame::Frame>) {
+                self.framer.finish(&mut self.p, out);
+            }
+
+            fn stats(&self) -> &$crate::decode::DecodeStats {
+                &self.p.stats
+            }
+        }
+    };
+}
+pub(crate) use framed_decoder;
+
 /// The unresolved tail of the stream: always shorter than the protocol's longest frame.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Framer {

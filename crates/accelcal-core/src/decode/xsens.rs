@@ -37,8 +37,11 @@
 //! an `other_frame`; an MTData2 whose item list overruns its data, or whose acceleration item
 //! has the wrong size for its precision, is a `bad_field_count`; NaN/∞ values are `non_finite`.
 
+use super::vendor::framed_decoder;
 use super::vendor::{self, be_u16, be_u32, DeviceClock, DeviceTime, Framer, Protocol, Step};
-use super::{DecodeStats, Decoder};
+use super::DecodeStats;
+#[cfg(test)]
+use super::Decoder;
 use crate::frame::Frame;
 
 const PREAMBLE: u8 = 0xFA;
@@ -262,19 +265,7 @@ impl XsensDecoder {
     }
 }
 
-impl Decoder for XsensDecoder {
-    fn feed(&mut self, bytes: &[u8], out: &mut Vec<Frame>) {
-        self.framer.feed(&mut self.p, bytes, out);
-    }
-
-    fn finish(&mut self, out: &mut Vec<Frame>) {
-        self.framer.finish(&mut self.p, out);
-    }
-
-    fn stats(&self) -> &DecodeStats {
-        &self.p.stats
-    }
-}
+framed_decoder!(XsensDecoder);
 
 #[cfg(test)]
 mod tests {

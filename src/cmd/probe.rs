@@ -23,7 +23,7 @@ pub struct Args {
     /// How long to listen to a device or stdin (s). A file is read from its start.
     #[arg(long, default_value_t = 3.0)]
     pub seconds: f64,
-    /// auto (as `fit` detects it) | text | witmotion | phyphox | sensor-logger | physics-toolbox | imu-tk.
+    /// auto (as `fit` detects it) | text | witmotion | phyphox | sensor-logger | physics-toolbox | imu-tk | mavlink | xsens | vectornav | mip.
     #[arg(long, default_value = "auto", value_parser = log_format::parse_format_arg)]
     pub format: FormatArg,
     /// Print one JSON object instead of the summary.
@@ -274,6 +274,16 @@ fn input_toml(source: &str, spec: &FormatSpec, baud: u32, live: bool) -> Option<
         FormatSpec::WitMotion { rate_hz } => {
             format!("format = \"witmotion\"\nrate_hz = {rate_hz}   # the device's RRATE")
         }
+        FormatSpec::Mavlink(m) => format!(
+            "format = \"mavlink\"\nmessage = \"{}\"",
+            serde_json::to_value(m.message)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_string))
+                .unwrap_or_else(|| "raw_imu".into())
+        ),
+        FormatSpec::Xsens { .. } => "format = \"xsens\"".into(),
+        FormatSpec::Vectornav { .. } => "format = \"vectornav\"".into(),
+        FormatSpec::Mip { .. } => "format = \"mip\"".into(),
         // App exports are for `fit`, not for the daemon's input.
         _ => return None,
     };

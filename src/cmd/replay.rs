@@ -67,6 +67,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         None => match crate::log_format::detect(&a.file, &head)?.with_rate(a.rate).spec {
             FormatSpec::Text(t) => ("text", Some(t.columns.to_string()), t.rate_hz.or(a.rate)),
             FormatSpec::WitMotion { rate_hz } => ("witmotion", None, Some(rate_hz)),
+            FormatSpec::Mavlink(_) => ("mavlink", None, a.rate),
+            FormatSpec::Xsens { .. } => ("xsens", None, a.rate),
+            FormatSpec::Vectornav { .. } => ("vectornav", None, a.rate),
+            FormatSpec::Mip { .. } => ("mip", None, a.rate),
             other => bail!(
                 "{}: replay runs the daemon, which reads text and WitMotion streams; this is {other:?} (use `accelcal fit`)",
                 a.file.display()
@@ -83,8 +87,22 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     } else {
         crate::config::Pace::Rate
     };
-    if format == "witmotion" {
-        cfg.input.format = crate::config::Format::Witmotion;
+    let protocol = match format {
+        "witmotion" => Some(crate::config::Format::Witmotion),
+        "mavlink" => Some(crate::config::Format::Mavlink),
+        "xsens" => Some(crate::config::Format::Xsens),
+        "vectornav" => Some(crate::config::Format::Vectornav),
+        "mip" => Some(crate::config::Format::Mip),
+        _ => None,
+    };
+    if let Some(p) = protocol {
+        cfg.input.format = p;
+        if p != crate::config::Format::Witmotion && pace != "fast" {
+            bail!(
+                "{}: {format} frames carry their own time and vary in length; replay them with --pace fast",
+                a.file.display()
+            );
+        }
     } else {
         cfg.input.format = crate::config::Format::Text;
         if let Some(c) = columns {

@@ -1,7 +1,7 @@
 //! The instruments a rig holds, over the real binary: a simulated unit (offsets, scales and
 //! skew drawn per seed, a gyro bias, a warming sensor) on each IMU protocol — MAVLink RAW_IMU,
 //! Xsens MTData2, VectorNav binary, MicroStrain MIP — written by `accelcal simulate`, recognised
-//! by `accelcal fit` from the bytes alone, and calibrated: every parameter within 4σ of the
+//! by `accelcal probe` and `accelcal fit` from the bytes alone, and calibrated: every parameter within 4σ of the
 //! truth, the gyro bias within 4σ where the protocol carries a gyro, and the calibration's
 //! temperatures those of the simulated sensor.
 
@@ -73,6 +73,18 @@ fn instruments_each_protocol_is_recognised_and_calibrated_within_4_sigma() {
     for (protocol, gyro, temperature) in PROTOCOLS {
         for seed in 1..=3 {
             let (log, truth) = simulate(d.path(), protocol, seed);
+            if seed == 1 {
+                // `probe` names the protocol, the rate, and the table for the daemon.
+                let o = Command::new(BIN)
+                    .arg("probe")
+                    .arg(&log)
+                    .output()
+                    .expect("probe");
+                let text = String::from_utf8_lossy(&o.stdout);
+                assert!(o.status.success(), "{protocol}: {text}");
+                assert!(text.contains(&format!("format = \"{protocol}\"")), "{text}");
+                assert!(text.contains("100.0 Hz"), "{protocol}: the rate: {text}");
+            }
             let est = fit(&log);
             assert_eq!(est.poses, 24, "{protocol} seed {seed}");
             let c = compare(&truth, &est, 4.0).expect("comparable");

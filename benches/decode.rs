@@ -61,6 +61,30 @@ fn mavlink_buffer() -> Vec<u8> {
     b
 }
 
+/// The simulator's stream on a vendor protocol (clean, default script), `N` samples of it, and
+/// how many frames it holds.
+fn simulated(format: accelcal::simulate::encode::Format) -> (Vec<u8>, usize) {
+    use accelcal::simulate::{SimConfig, Simulator};
+    let units = format
+        .fixed_units()
+        .unwrap_or(accelcal::simulate::device::Units::Ms2);
+    let mut sim = Simulator::new(SimConfig {
+        format,
+        units,
+        ..SimConfig::default()
+    })
+    .expect("simulator");
+    let (mut b, mut n) = (Vec::new(), 0);
+    while let Some(c) = sim.next_chunk() {
+        b.extend_from_slice(&c.bytes);
+        n += usize::from(c.sample.is_some());
+        if n == N {
+            break;
+        }
+    }
+    (b, n)
+}
+
 fn run(spec: &FormatSpec, buf: &[u8], out: &mut Vec<accelcal::frame::Frame>) -> usize {
     let mut d = decoder_for(spec);
     out.clear();
@@ -98,6 +122,30 @@ fn bench(c: &mut Criterion) {
     g.bench_function("mavlink_raw_imu", |b| {
         b.iter(|| run(&spec, black_box(&mav), &mut out))
     });
+
+    use accelcal::simulate::encode::Format;
+    for (name, format, spec) in [
+        (
+            "xsens_mtdata2",
+            Format::Xsens,
+            FormatSpec::Xsens { rate_hz: None },
+        ),
+        (
+            "vectornav_binary",
+            Format::Vectornav,
+            FormatSpec::Vectornav { rate_hz: None },
+        ),
+        (
+            "mip_imu_0x80",
+            Format::Mip,
+            FormatSpec::Mip { rate_hz: None },
+        ),
+    ] {
+        let (buf, n) = simulated(format);
+        assert_eq!(run(&spec, &buf, &mut out), n, "{name}");
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_function(name, |b| b.iter(|| run(&spec, black_box(&buf), &mut out)));
+    }
     g.finish();
 }
 

@@ -32,8 +32,6 @@ use super::vendor::framed_decoder;
 use super::vendor::{self, be_f32, be_f64, be_u16, be_u64, DeviceClock, DeviceTime, Framer};
 use super::vendor::{Protocol, Step};
 use super::DecodeStats;
-#[cfg(test)]
-use super::Decoder;
 use crate::frame::Frame;
 
 const SYNC1: u8 = 0x75;
@@ -206,22 +204,11 @@ framed_decoder!(MipDecoder);
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::decode::testing::{assert_every_split_agrees, chunked, fed, hex};
     use proptest::prelude::*;
 
-    fn hex(s: &str) -> Vec<u8> {
-        let s: String = s.split_whitespace().collect();
-        (0..s.len())
-            .step_by(2)
-            .map(|i| u8::from_str_radix(&s[i..i + 2], 16).expect("hex"))
-            .collect()
-    }
-
     fn run(bytes: &[u8]) -> (Vec<Frame>, DecodeStats) {
-        let mut d = MipDecoder::new(None);
-        let mut out = Vec::new();
-        d.feed(bytes, &mut out);
-        d.finish(&mut out);
-        (out, d.stats().clone())
+        fed(MipDecoder::new(None), &[bytes])
     }
 
     /// LORD-MicroStrain/mip_sdk @ 7aa15f415ee7b3d6d4e0f1be6340bb907f24b799,
@@ -330,14 +317,7 @@ mod tests {
         // then found; the 0x75 0x65 0x80 0xFF header cannot complete before the end, and the
         // packets it would swallow are found at `finish`.
         assert_eq!(whole.1.bad_checksum, 1, "{:?}", whole.1);
-        for a in 0..=s.len() {
-            let mut d = MipDecoder::new(None);
-            let mut out = Vec::new();
-            d.feed(&s[..a], &mut out);
-            d.feed(&s[a..], &mut out);
-            d.finish(&mut out);
-            assert_eq!((&out, d.stats()), (&whole.0, &whole.1), "split {a}");
-        }
+        assert_every_split_agrees(|| MipDecoder::new(None), &s, &whole);
     }
 
     proptest! {
@@ -351,18 +331,9 @@ mod tests {
             let at = at.min(s.len());
             s.splice(at..at, noise);
             let whole = run(&s);
-            let mut d = MipDecoder::new(None);
-            let mut out = Vec::new();
-            let mut i = 0;
-            for c in cuts.iter().cycle() {
-                if i >= s.len() { break; }
-                let j = (i + c).min(s.len());
-                d.feed(&s[i..j], &mut out);
-                i = j;
-            }
-            d.finish(&mut out);
-            prop_assert_eq!(&out, &whole.0);
-            prop_assert_eq!(d.stats(), &whole.1);
+            let (frames, stats) = fed(MipDecoder::new(None), &chunked(&s, &cuts));
+            prop_assert_eq!(&frames, &whole.0);
+            prop_assert_eq!(&stats, &whole.1);
         }
     }
 }

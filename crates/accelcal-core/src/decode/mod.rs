@@ -14,6 +14,8 @@ use crate::frame::Frame;
 
 pub mod csvhead;
 pub mod mavlink;
+#[cfg(test)]
+mod testing;
 pub mod text;
 pub mod witmotion;
 

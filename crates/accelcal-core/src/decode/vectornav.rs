@@ -32,8 +32,6 @@ use super::vendor::{
     self, le_f32, le_u16, le_u64, DeviceClock, DeviceTime, Framer, Protocol, Step,
 };
 use super::DecodeStats;
-#[cfg(test)]
-use super::Decoder;
 use crate::frame::Frame;
 
 const SYNC: u8 = 0xFA;
@@ -278,14 +276,11 @@ framed_decoder!(VectornavDecoder);
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::decode::testing::{assert_every_split_agrees, chunked, fed};
     use proptest::prelude::*;
 
     fn run(bytes: &[u8]) -> (Vec<Frame>, DecodeStats) {
-        let mut d = VectornavDecoder::new(None);
-        let mut out = Vec::new();
-        d.feed(bytes, &mut out);
-        d.finish(&mut out);
-        (out, d.stats().clone())
+        fed(VectornavDecoder::new(None), &[bytes])
     }
 
     /// `header` without the sync byte, then the payload, then the CRC as ArduPilot's
@@ -449,14 +444,7 @@ mod tests {
         let s = stream();
         let whole = run(&s);
         assert_eq!(whole.0.len(), 5, "{:?}", whole.1);
-        for a in 0..=s.len() {
-            let mut d = VectornavDecoder::new(None);
-            let mut out = Vec::new();
-            d.feed(&s[..a], &mut out);
-            d.feed(&s[a..], &mut out);
-            d.finish(&mut out);
-            assert_eq!((&out, d.stats()), (&whole.0, &whole.1), "split {a}");
-        }
+        assert_every_split_agrees(|| VectornavDecoder::new(None), &s, &whole);
     }
 
     proptest! {
@@ -470,18 +458,9 @@ mod tests {
             let at = at.min(s.len());
             s.splice(at..at, noise);
             let whole = run(&s);
-            let mut d = VectornavDecoder::new(None);
-            let mut out = Vec::new();
-            let mut i = 0;
-            for c in cuts.iter().cycle() {
-                if i >= s.len() { break; }
-                let j = (i + c).min(s.len());
-                d.feed(&s[i..j], &mut out);
-                i = j;
-            }
-            d.finish(&mut out);
-            prop_assert_eq!(&out, &whole.0);
-            prop_assert_eq!(d.stats(), &whole.1);
+            let (frames, stats) = fed(VectornavDecoder::new(None), &chunked(&s, &cuts));
+            prop_assert_eq!(&frames, &whole.0);
+            prop_assert_eq!(&stats, &whole.1);
         }
     }
 }

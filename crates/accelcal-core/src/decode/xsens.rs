@@ -40,8 +40,6 @@
 use super::vendor::framed_decoder;
 use super::vendor::{self, be_u16, be_u32, DeviceClock, DeviceTime, Framer, Protocol, Step};
 use super::DecodeStats;
-#[cfg(test)]
-use super::Decoder;
 use crate::frame::Frame;
 
 const PREAMBLE: u8 = 0xFA;
@@ -270,22 +268,11 @@ framed_decoder!(XsensDecoder);
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::decode::testing::{assert_every_split_agrees, chunked, fed, hex};
     use proptest::prelude::*;
 
-    fn hex(s: &str) -> Vec<u8> {
-        let s: String = s.split_whitespace().collect();
-        (0..s.len())
-            .step_by(2)
-            .map(|i| u8::from_str_radix(&s[i..i + 2], 16).expect("hex"))
-            .collect()
-    }
-
     fn run(bytes: &[u8]) -> (Vec<Frame>, DecodeStats) {
-        let mut d = XsensDecoder::new(None);
-        let mut out = Vec::new();
-        d.feed(bytes, &mut out);
-        d.finish(&mut out);
-        (out, d.stats().clone())
+        fed(XsensDecoder::new(None), &[bytes])
     }
 
     // Recorded MTi output from `einride/xsens-go` @ cab43081c6079641d7196dcb298e6c5a9fd09689,
@@ -528,14 +515,7 @@ mod tests {
         let whole = run(&s);
         assert_eq!(whole.0.len(), 6, "{:?}", whole.1);
         assert_eq!(whole.0[5].t_s, 0.05);
-        for a in 0..=s.len() {
-            let mut d = XsensDecoder::new(None);
-            let mut out = Vec::new();
-            d.feed(&s[..a], &mut out);
-            d.feed(&s[a..], &mut out);
-            d.finish(&mut out);
-            assert_eq!((&out, d.stats()), (&whole.0, &whole.1), "split {a}");
-        }
+        assert_every_split_agrees(|| XsensDecoder::new(None), &s, &whole);
     }
 
     proptest! {
@@ -549,18 +529,9 @@ mod tests {
             let at = at.min(s.len());
             s.splice(at..at, noise);
             let whole = run(&s);
-            let mut d = XsensDecoder::new(None);
-            let mut out = Vec::new();
-            let mut i = 0;
-            for c in cuts.iter().cycle() {
-                if i >= s.len() { break; }
-                let j = (i + c).min(s.len());
-                d.feed(&s[i..j], &mut out);
-                i = j;
-            }
-            d.finish(&mut out);
-            prop_assert_eq!(&out, &whole.0);
-            prop_assert_eq!(d.stats(), &whole.1);
+            let (frames, stats) = fed(XsensDecoder::new(None), &chunked(&s, &cuts));
+            prop_assert_eq!(&frames, &whole.0);
+            prop_assert_eq!(&stats, &whole.1);
         }
     }
 }

@@ -71,10 +71,13 @@ pub enum Format {
 }
 
 impl Format {
-    /// The binary protocols whose frames carry their own time: `rate_hz` is only a fallback,
-    /// and text keys (`columns`, `time_unit`, `label`) mean nothing.
-    pub fn is_binary(self) -> bool {
-        !matches!(self, Format::Text)
+    /// The IMU protocols: frames of varying length that carry their own time, so `rate_hz` is
+    /// only a fallback and a file cannot be paced by frame count.
+    pub fn is_imu_protocol(self) -> bool {
+        matches!(
+            self,
+            Format::Mavlink | Format::Xsens | Format::Vectornav | Format::Mip
+        )
     }
 }
 
@@ -712,7 +715,7 @@ impl Config {
                 }
             }
         }
-        if i.pace == Pace::Rate && i.format.is_binary() && i.format != Format::Witmotion {
+        if i.pace == Pace::Rate && i.format.is_imu_protocol() {
             return Err((
                 "input.pace".into(),
                 "pace = \"rate\" is for text and WitMotion; the IMU protocols' frames vary in \

@@ -97,7 +97,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     };
     if let Some(p) = protocol {
         cfg.input.format = p;
-        if p != crate::config::Format::Witmotion && pace != "fast" {
+        if p.is_imu_protocol() && pace != "fast" {
             bail!(
                 "{}: {format} frames carry their own time and vary in length; replay them with --pace fast",
                 a.file.display()

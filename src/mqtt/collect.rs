@@ -208,13 +208,16 @@ fn store_loop(
                 Err(_) => break,
             }
         }
-        let records: Vec<(usize, Record, String)> = batch
-            .iter()
-            .enumerate()
-            .filter_map(|(i, p)| record_of(p, &mut counts, &mut online).map(|(r, s)| (i, r, s)))
-            .collect();
-        if !records.is_empty() {
-            let rows: Vec<Record> = records.iter().map(|(_, r, _)| r.clone()).collect();
+        // The rows to commit, and for each the message it came from and its state (for the log).
+        let mut rows: Vec<Record> = Vec::new();
+        let mut from: Vec<(usize, String)> = Vec::new();
+        for (i, p) in batch.iter().enumerate() {
+            if let Some((r, state)) = record_of(p, &mut counts, &mut online) {
+                rows.push(r);
+                from.push((i, state));
+            }
+        }
+        if !rows.is_empty() {
             let mut first_failure = true;
             loop {
                 match archive.upsert_batch(&rows) {
@@ -238,7 +241,7 @@ fn store_loop(
                 }
             }
             counts.commits += 1;
-            for (i, r, state) in &records {
+            for ((i, state), r) in from.iter().zip(&rows) {
                 counts.archived += 1;
                 tracing::info!(
                     site = %site_of(&batch[*i]),

@@ -307,9 +307,6 @@ impl Simulator {
         if !(cfg.noise_ms2.is_finite() && cfg.noise_ms2 >= 0.0) {
             return bad(format!("noise must be ≥ 0 m/s², got {}", cfg.noise_ms2));
         }
-        if cfg.format == Format::Witmotion && cfg.units != Units::G {
-            return bad("the WitMotion format carries g: use units g".into());
-        }
         if let Some(u) = cfg.format.fixed_units().filter(|u| *u != cfg.units) {
             return bad(format!(
                 "the {:?} format carries {}: use units {}",

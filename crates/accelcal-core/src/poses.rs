@@ -44,7 +44,7 @@ pub struct PoseSetConfig {
     /// a re-take of the same position is merged (averaged). A 10° merge looks natural, but on
     /// the real Xsens recording (`xsens_acc.mat`) treating holds 0.5°–10° apart as duplicates
     /// throws away 17 genuinely different positions and doubles the held-out error
-    /// (0.027 % → 0.0124 % of g with them kept; README "Design"). Between `same_deg` and
+    /// (0.027 % → 0.0124 % of g with them kept; docs/design.md). Between `same_deg` and
     /// `merge_deg` the better-measured pose is kept — raise `merge_deg` to get that.
     pub merge_deg: f64,
     /// Below this angle two poses are the same physical position and are averaged. 0.5°:

@@ -1162,7 +1162,7 @@ fn print_t_law_tail() {
     }
 }
 
-/// Where the tail of error/σ comes from with a misfit (README "Why the tails stay"): per
+/// Where the tail of error/σ comes from with a misfit (docs/figures.md "Why the tails stay"): per
 /// pose-count band, the fits with some |error/σ| > 4 and how many of them, against all fits,
 /// had a reduced χ² at or below one (the model error estimated as zero: the pose set took the
 /// misfit into its parameters and left its residuals as small as noise). 2000 fits per row:

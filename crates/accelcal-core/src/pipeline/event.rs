@@ -1,6 +1,6 @@
 //! What the core tells its shells. One JSON object per line on the daemon's socket, in the
 //! session's `--json` output and in logs: `{"event":"pose",...}`. The schema is documented in
-//! the README ("Events"); shells must ignore keys they do not know, so it can grow.
+//! the docs/protocol.md; shells must ignore keys they do not know, so it can grow.
 
 use crate::decode::DecodeStats;
 use crate::params_doc::ParamsDoc;

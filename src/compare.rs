@@ -258,6 +258,7 @@ impl Comparison {
 
     pub fn to_json(&self) -> serde_json::Value {
         serde_json::json!({
+            "schema": "accelcal.compare/1",
             "params": self.params,
             "worst_abs_a_error": self.worst.max_abs_error,
             "worst_relative_error": self.worst.max_abs_error / self.g,

@@ -447,6 +447,64 @@ fn toml_key_path(e: &toml::de::Error) -> Option<String> {
     )
 }
 
+/// toml's and serde's message, with the fix named where it can be: the closest known key for
+/// an unknown one (edit distance, as cargo and clap suggest), the key a "duplicate key" is
+/// about (toml's message leaves it out; the span points at it).
+fn explain(msg: &str, text: &str, span: Option<std::ops::Range<usize>>) -> String {
+    if let Some(unknown) = quoted_field(msg, "unknown field ") {
+        let known: Vec<&str> = msg
+            .split_once("expected one of ")
+            .or_else(|| msg.split_once("expected "))
+            .map(|(_, list)| list.split(", ").map(|k| k.trim_matches('`')).collect())
+            .unwrap_or_default();
+        return match closest_key(&unknown, &known) {
+            Some(k) => format!("unknown key `{unknown}`; did you mean `{k}`?"),
+            None if known.is_empty() => format!("unknown key `{unknown}`"),
+            None => format!(
+                "unknown key `{unknown}`; this table takes {}",
+                known
+                    .iter()
+                    .map(|k| format!("`{k}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        };
+    }
+    if msg.starts_with("duplicate key") && !msg.contains('`') {
+        let key = span
+            .and_then(|s| text.get(s.start..))
+            .map(|rest| {
+                rest.chars()
+                    .take_while(|c| c.is_alphanumeric() || *c == '_' || *c == '-')
+                    .collect::<String>()
+            })
+            .filter(|k| !k.is_empty());
+        if let Some(k) = key {
+            return format!("duplicate key `{k}`: it is set twice; keep one");
+        }
+    }
+    msg.to_string()
+}
+
+/// The known key nearest to `unknown`, when near enough to be what was meant: a Damerau
+/// edit distance of at most a third of its length (`buad` → `baud`, `poses_max` is not
+/// `max_poses`), or the same words in another order.
+fn closest_key<'a>(unknown: &str, known: &[&'a str]) -> Option<&'a str> {
+    let words = |s: &str| {
+        let mut w: Vec<String> = s.split('_').map(str::to_lowercase).collect();
+        w.sort();
+        w
+    };
+    let lower = unknown.to_lowercase();
+    known
+        .iter()
+        .map(|k| (strsim::damerau_levenshtein(&lower, k), *k))
+        .filter(|(d, _)| *d <= (unknown.chars().count() / 3).max(1))
+        .min_by_key(|(d, _)| *d)
+        .map(|(_, k)| k)
+        .or_else(|| known.iter().copied().find(|k| words(k) == words(unknown)))
+}
+
 /// The field a serde "unknown field `x`" / "missing field `x`" message is about.
 fn quoted_field(msg: &str, prefix: &str) -> Option<String> {
     let rest = msg.strip_prefix(prefix)?.strip_prefix('`')?;
@@ -548,6 +606,14 @@ impl Config {
                 };
             }
             let offset = e.span().map(|s| s.start).unwrap_or(0);
+            if key.is_empty() && msg.starts_with("duplicate key") {
+                key = explain(&msg, text, e.span())
+                    .split('`')
+                    .nth(1)
+                    .unwrap_or_default()
+                    .to_string();
+            }
+            let msg = explain(&msg, text, e.span());
             err_at(offset, key, msg)
         })?;
         adjust(&mut cfg);

@@ -118,6 +118,8 @@ pub async fn run(cfg: Config, opts: Options) -> anyhow::Result<RunSummary> {
         }
         d.restart_input();
     }
+    let mut link_tick = tokio::time::interval(LINK_CHECK);
+    link_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut watchdog = sd_notify::watchdog_enabled().map(|t| {
         let mut i = tokio::time::interval((t / 2).max(Duration::from_millis(100)));
         i.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -160,6 +162,7 @@ pub async fn run(cfg: Config, opts: Options) -> anyhow::Result<RunSummary> {
             _ = recv(&mut sigint) => { tracing::info!("SIGINT"); break; }
             _ = stopped(&mut shutdown) => break,
             _ = tick(&mut metrics_tick) => d.sample_metrics(),
+            _ = link_tick.tick() => d.check_link(),
             _ = tick(&mut watchdog) => {
                 let _ = crate::io::systemd::notify(&[sd_notify::NotifyState::Watchdog]);
             }
@@ -283,6 +286,10 @@ struct Daemon {
     rate_window: Option<(std::time::Instant, u64)>,
     /// The daemon's own hint: frames arrive far from `rate_hz` where it gives them their time.
     rate_hint: Option<String>,
+    /// Whether the open port really sends (a silent one looks like a still device).
+    link: crate::io::link_health::LinkHealth,
+    /// "no data from PORT for N s", while it lasts.
+    link_hint: Option<String>,
     rig: crate::rig::Rig,
     /// The broker, when `[mqtt]` is configured.
     mqtt: Option<crate::mqtt::Publisher>,
@@ -559,6 +566,8 @@ impl Daemon {
             hints: Vec::new(),
             rate_window: None,
             rate_hint: None,
+            link: Default::default(),
+            link_hint: None,
             rig,
             mqtt,
             fit_cals: VecDeque::new(),
@@ -641,12 +650,14 @@ impl Daemon {
                     r.write(&b);
                 }
                 self.metrics.bytes.inc_by(b.len() as u64);
+                self.link.bytes(b.len(), std::time::Instant::now());
                 let mut ev = std::mem::take(&mut self.events);
                 ev.clear();
                 let t0 = std::time::Instant::now();
                 self.rig.feed(&mut self.core, &b, &mut ev);
                 let mut hints = self.core.hints();
                 self.check_rate();
+                self.link_hint = None;
                 hints.extend(self.rate_hint.clone());
                 if hints != self.hints {
                     // The input went wrong, or right again: say so once, in the log and in a
@@ -668,6 +679,7 @@ impl Daemon {
                     let text: String = frames.iter().map(crate::io::phyphox::frame_line).collect();
                     r.write(text.as_bytes());
                 }
+                self.link.frames_arrived(std::time::Instant::now());
                 let mut ev = std::mem::take(&mut self.events);
                 ev.clear();
                 let t0 = std::time::Instant::now();
@@ -686,6 +698,8 @@ impl Daemon {
                 }
                 self.input_was_connected = true;
                 self.rate_window = None;
+                self.link
+                    .connected(std::time::Instant::now(), self.core.decode_stats().frames);
                 let mut ev = self.rig.connected(&mut self.core, &dev);
                 self.connection = Connection::Connected {
                     device: dev,
@@ -703,12 +717,16 @@ impl Daemon {
             }
             InputMsg::Retrying(why) => {
                 tracing::warn!(error = %why, "cannot open input; retrying");
+                self.link.disconnected();
+                self.link_hint = None;
                 self.set_disconnected(why);
                 self.notify_ready();
                 self.publish(vec![Event::Status(Box::new(self.core.status()))]);
             }
             InputMsg::Disconnected(why) => {
                 tracing::warn!(reason = %why, "disconnected");
+                self.link.disconnected();
+                self.link_hint = None;
                 self.metrics.input_connected.set(0);
                 if let Some(r) = self.recorder.as_mut() {
                     r.mark_gap(matches!(self.cfg.input.format, crate::config::Format::Text));
@@ -810,6 +828,29 @@ impl Daemon {
         });
     }
 
+    /// Once a second: a port that opened and has sent nothing for a while is said in the
+    /// status's hints and the log, once (bytes that do not decode have the core's own hint).
+    fn check_link(&mut self) {
+        use crate::io::link_health::LinkProblem;
+        let source = self.cfg.source().identity();
+        let hint = match self
+            .link
+            .problem(std::time::Instant::now(), self.core.decode_stats().frames)
+        {
+            Some(p @ LinkProblem::Silent { .. }) => Some(p.describe(&source)),
+            _ => None,
+        };
+        // Said when it starts; the seconds it has lasted do not make a new hint.
+        if hint.is_some() == self.link_hint.is_some() {
+            return;
+        }
+        if let Some(h) = &hint {
+            tracing::warn!("input: {h}");
+        }
+        self.link_hint = hint;
+        self.announce(Event::Status(Box::new(self.core.status())));
+    }
+
     fn notify_ready(&mut self) {
         if !self.ready {
             self.ready = true;
@@ -901,7 +942,7 @@ impl Daemon {
     /// The daemon's own status fields, beside the core's (the core knows nothing of disks);
     /// also tells systemd.
     fn status_extras(&mut self, s: &mut crate::pipeline::Status) -> StatusExtras {
-        if let Some(h) = &self.rate_hint {
+        for h in self.rate_hint.iter().chain(&self.link_hint) {
             if !s.hints.contains(h) {
                 s.hints.push(h.clone());
             }
@@ -1331,6 +1372,9 @@ impl Daemon {
 /// How long a stop waits for the archive to take what the outbox holds (the rest is
 /// delivered at the next start).
 const OUTBOX_STOP_WAIT: Duration = Duration::from_secs(3);
+
+/// How often the daemon asks whether an open port has gone silent.
+const LINK_CHECK: Duration = Duration::from_secs(1);
 
 /// The wall time over which the frame rate is compared with the nominal rate.
 const RATE_WINDOW: Duration = Duration::from_secs(3);

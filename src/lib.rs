@@ -43,6 +43,7 @@ pub mod publish;
 pub mod report;
 pub mod rig;
 pub mod session;
+pub mod stderr_log;
 #[doc(hidden)]
 pub mod testdata;
 pub mod timestamp;

@@ -256,8 +256,11 @@ pub fn detect(path: &Path, head: &[u8]) -> Result<Detected, LogError> {
         ));
     }
     let lines = text_lines(head);
+    // A header is a header only with data under it: prose that mentions a gyroscope (a
+    // recording folder's README) is not a gyroscope export.
+    let has_data = lines.iter().any(|l| is_data_line(l));
     for line in lines.iter().take_while(|l| !is_data_line(l)) {
-        if let Some(what) = other_sensor_header(line) {
+        if let Some(what) = other_sensor_header(line).filter(|_| has_data) {
             return Err(LogError::NotAccelerometer {
                 file: file.clone(),
                 what: what.to_string(),
@@ -474,8 +477,10 @@ fn looks_witmotion(head: &[u8]) -> bool {
 fn text_lines(head: &[u8]) -> Vec<String> {
     let text = String::from_utf8_lossy(head);
     let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
-    let mut lines: Vec<&str> = text.split('\n').collect();
-    if lines.len() > 1 && !text.ends_with('\n') {
+    // A lone CR ends a line too, as in the core's text decoder (old Mac and some serial
+    // terminals' logs, and the daemon's own recording of such a device).
+    let mut lines: Vec<&str> = text.split(['\n', '\r']).collect();
+    if lines.len() > 1 && !text.ends_with(['\n', '\r']) {
         lines.pop();
     }
     lines
@@ -924,6 +929,14 @@ mod tests {
         let mag = "\"Time (s)\",\"Magnetic field x (µT)\",\"Magnetic field y (µT)\",\"Magnetic field z (µT)\",\"Absolute field (µT)\"\n1.0E-2,1.0E1,2.0E1,3.0E1,4.0E1\n";
         let e = detect(Path::new("Raw Data.csv"), mag.as_bytes()).expect_err("mag");
         assert!(e.to_string().contains("a magnetometer export"), "{e}");
+        // Prose that mentions a gyroscope (a recording folder's README) is prose.
+        let prose = b"This folder holds the gyro and accelerometer recordings.\nSee the paper.\n";
+        let e = detect(Path::new("README.md"), prose).expect_err("prose");
+        assert!(e.to_string().contains("cannot tell the format"), "{e}");
+        // A lone CR ends a line, as in the daemon's own recording of such a device.
+        let cr = b"0.00,0.1,0.2,9.8\r0.01,0.1,0.2,9.8\r0.02,0.1,0.2,9.8\r0.03,0.1,0.2,9.8\r";
+        let d = detect(Path::new("cr.log"), cr).expect("CR-only text");
+        assert!(d.description.contains("t,x,y,z"), "{}", d.description);
         // A logger with gyro and accelerometer columns is an accelerometer log.
         let both =
             b"time_ms,gyro_x,gyro_y,gyro_z,ax,ay,az\n0,1,2,3,0.1,0.2,9.8\n10,1,2,3,0.1,0.2,9.8\n";

@@ -45,6 +45,39 @@ pub struct PortInfo {
     pub snippet: String,
 }
 
+/// The processes that hold `device` open, as `pid 4242 (accelcal)`: what a "busy port" error
+/// should name. Reads `/proc/*/fd`; processes of other users are invisible without root and
+/// are left out (an empty list then means "unknown", not "nobody").
+pub fn holders_of(device: &Path) -> Vec<String> {
+    let Ok(target) = std::fs::canonicalize(device) else {
+        return Vec::new();
+    };
+    let me = std::process::id();
+    let Ok(procs) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for p in procs.flatten() {
+        let Some(pid) = p.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+            continue;
+        };
+        if pid == me {
+            continue;
+        }
+        let Ok(fds) = std::fs::read_dir(p.path().join("fd")) else {
+            continue;
+        };
+        if fds
+            .flatten()
+            .any(|fd| std::fs::read_link(fd.path()).is_ok_and(|l| l == target))
+        {
+            let comm = read_trimmed(&p.path(), "comm").unwrap_or_else(|| "?".into());
+            out.push(format!("pid {pid} ({comm})"));
+        }
+    }
+    out
+}
+
 fn read_trimmed(dir: &Path, file: &str) -> Option<String> {
     std::fs::read_to_string(dir.join(file))
         .ok()
@@ -339,5 +372,27 @@ pub(crate) mod tests {
         assert!(describe(ftdi).contains("usb 0403:6001 FTDI FT232R USB UART  serial A10K3XYZ"));
         // No sysfs at all: no ports, no panic.
         assert!(scan(&root.path().join("none"), &dev).is_empty());
+    }
+
+    #[test]
+    fn holders_of_names_another_process_with_the_file_open() {
+        let d = tempfile::tempdir().unwrap();
+        let f = d.path().join("ttyFAKE");
+        std::fs::write(&f, b"").unwrap();
+        assert!(
+            holders_of(&f).is_empty(),
+            "nobody yet (and not this process)"
+        );
+        let mut child = std::process::Command::new("sleep")
+            .arg("30")
+            .stdin(std::fs::File::open(&f).unwrap())
+            .spawn()
+            .unwrap();
+        let want = format!("pid {} (sleep)", child.id());
+        let held = holders_of(&f);
+        let _ = child.kill();
+        let _ = child.wait();
+        assert_eq!(held, vec![want]);
+        assert!(holders_of(&d.path().join("none")).is_empty());
     }
 }

@@ -297,3 +297,72 @@ fn session_config_is_checked_like_the_daemons() {
     assert!(err.contains(&want), "want {want:?} in {err}");
     assert_eq!(err.lines().count(), 1, "{err}");
 }
+
+#[test]
+fn a_mistyped_key_gets_the_key_it_resembles() {
+    let text = GOOD.replacen("rate_hz = 100.0", "rate_hx = 100.0", 1);
+    let (code, _, err, file) = check(&text);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains(&format!(
+            "{file}:5:1: `input.rate_hx`: unknown key `rate_hx`; did you mean `rate_hz`?"
+        )),
+        "{err}"
+    );
+    // Words swapped are still the key meant.
+    let text = GOOD.replacen("merge_deg = 0.5", "deg_merge = 0.5", 1);
+    let (_, _, err, _) = check(&text);
+    assert!(err.contains("did you mean `merge_deg`?"), "{err}");
+    // Nothing close: the table's keys, not a guess.
+    let text = GOOD.replacen("merge_deg = 0.5", "colour = 0.5", 1);
+    let (_, _, err, _) = check(&text);
+    assert!(!err.contains("did you mean"), "{err}");
+    assert!(err.contains("this table takes `merge_deg`"), "{err}");
+}
+
+#[test]
+fn a_key_set_twice_is_named() {
+    let text = GOOD.replacen("rate_hz = 100.0", "rate_hz = 100.0\nrate_hz = 200.0", 1);
+    let (code, _, err, file) = check(&text);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains(&format!(
+            "{file}:6:1: `rate_hz`: duplicate key `rate_hz`: it is set twice; keep one"
+        )),
+        "{err}"
+    );
+}
+
+#[test]
+fn check_config_says_a_port_is_missing_and_takes_a_session_file() {
+    let (code, _, err, file) = check(GOOD);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        err.contains(&format!("{file}: warning: port "))
+            && err.contains("is not there now; the daemon will wait for it (hotplug)")
+            && err.contains("`accelcal ports`"),
+        "{err}"
+    );
+    // A session's file may leave out [state]: refused for the daemon, ok with --session.
+    let session_only = GOOD.replacen("[state]\npath = \"state.json\"\n", "", 1);
+    assert_ne!(session_only, GOOD);
+    let (code, _, err, _) = check(&session_only);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("`state`: missing"), "{err}");
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("session.toml");
+    std::fs::write(&f, &session_only).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_accelcal"))
+        .args(["check-config", "--session"])
+        .arg(&f)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains(": ok for a session"), "{stdout}");
+}

@@ -369,7 +369,7 @@ fn daemon_bad_config_names_file_line_column_and_key() {
     let cases = [
         (
             good.replace("baud = 115200", "baud = 115200\nspeed = 9600"),
-            "4:1: `input.speed`: unknown field `speed`, expected one of `port`, `vid`, `pid`, \
+            "4:1: `input.speed`: unknown key `speed`; this table takes `port`, `vid`, `pid`, \
              `serial`, `file`, `phyphox`, `poll_interval_s`, `phyphox_timeout_s`, `autostart`, \
              `pace`, `exit_on_eof`, `baud`, `data_bits`, `parity`, \
              `stop_bits`, `exclusive`, `reconnect_max_s`, `format`, `columns`, `rate_hz`, \

@@ -37,7 +37,8 @@ fn on_a_rig_commands() -> Vec<String> {
 fn under_prefix(line: &str, prefix: &Path) -> Option<String> {
     let line = line.trim();
     let line = line.strip_prefix("sudo ").unwrap_or(line);
-    if line.is_empty() || line.starts_with("systemctl ") {
+    // `systemd-sysusers` would add the group to this machine's own /etc.
+    if line.is_empty() || line.starts_with("systemctl ") || line.starts_with("systemd-sysusers") {
         return None;
     }
     if line.starts_with("cargo build") {
@@ -61,6 +62,7 @@ fn checkout(dir: &Path) {
         "README.md",
         "config/accelcal.toml",
         "systemd/accelcal@.service",
+        "systemd/accelcal.sysusers",
         "systemd/99-accelcal.rules",
     ] {
         let to = dir.join(f);

@@ -14,6 +14,7 @@ pub struct Args {
     /// Integration time for the position error (s).
     #[arg(long, default_value_t = 10.0)]
     pub time_s: f64,
+    /// Print one JSON object (`schema`, the bound in m/s² and % of g, the position error) instead of the lines.
     #[arg(long)]
     pub json: bool,
 }
@@ -33,6 +34,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let worst_deg = b.cosines.map(|c| c.acos().to_degrees());
     if a.json {
         let v = serde_json::json!({
+            "schema": "accelcal.bound/1",
             "max_skew_deg": a.max_skew_deg,
             "g": a.g,
             "max_error": b.error,

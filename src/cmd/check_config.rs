@@ -13,10 +13,32 @@ pub struct Args {
     /// one-line error still goes to stderr, exit 2).
     #[arg(long)]
     pub json: bool,
+    /// Check the file as `accelcal session --config` reads it: `[state]` may be left out and
+    /// the port may come from `--port` instead.
+    #[arg(long)]
+    pub session: bool,
+}
+
+/// A port path that is not there now: fine for a device that is plugged in later (the
+/// daemon waits for it), but worth saying.
+fn missing_port_warning(c: &Config) -> Option<String> {
+    match c.source() {
+        crate::config::Source::Port(p) if !p.exists() => Some(format!(
+            "warning: port {} is not there now; the daemon will wait for it (hotplug). \
+             `accelcal ports` lists the ports on this machine",
+            p.display()
+        )),
+        _ => None,
+    }
 }
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
-    let c = match Config::load(&a.file) {
+    let user = if a.session {
+        crate::config::Use::Session
+    } else {
+        crate::config::Use::Daemon
+    };
+    let c = match Config::load_as(&a.file, user, |_| {}) {
         Ok(c) => c,
         Err(e) => {
             if a.json {
@@ -35,6 +57,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             return Err(e.into());
         }
     };
+    let warning = missing_port_warning(&c);
+    if let Some(w) = &warning {
+        eprintln!("{}: {w}", a.file.display());
+    }
     if a.json {
         let path = |p: Option<&std::path::Path>| p.map(|p| p.display().to_string());
         let v = serde_json::json!({
@@ -45,15 +71,24 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             "output": path(c.output.file.as_deref()),
             "socket": path(c.output.socket.as_deref()),
             "tcp": c.output.tcp,
+            "warnings": warning.iter().collect::<Vec<_>>(),
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(ExitCode::SUCCESS);
     }
-    println!(
-        "{}: ok (input {}, state {})",
-        a.file.display(),
-        c.source().identity(),
-        c.state.path.display()
-    );
+    if a.session {
+        println!(
+            "{}: ok for a session (input {})",
+            a.file.display(),
+            c.source().identity()
+        );
+    } else {
+        println!(
+            "{}: ok (input {}, state {})",
+            a.file.display(),
+            c.source().identity(),
+            c.state.path.display()
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }

@@ -19,6 +19,7 @@ pub struct Args {
     /// whatever σ says: σ inflated by a misfit cannot pass a wrong calibration.
     #[arg(long, default_value_t = 100.0 * DEFAULT_MAX_ERROR_REL)]
     pub max_error: f64,
+    /// Print one JSON object (per-parameter error, error/σ, worst-case |a| error, verdict) instead of the table.
     #[arg(long)]
     pub json: bool,
 }

@@ -66,6 +66,16 @@ fn demo_config(dir: &Path, link: &Path, witmotion: bool, g: f64) -> anyhow::Resu
     Ok(cfg.checked("demo configuration", dir)?)
 }
 
+/// A line for the person: stdout, or stderr under `--json` (stdout then holds JSON lines only).
+macro_rules! human {
+    ($json:expr) => {
+        if $json { eprintln!() } else { println!() }
+    };
+    ($json:expr, $($t:tt)*) => {
+        if $json { eprintln!($($t)*) } else { println!($($t)*) }
+    };
+}
+
 /// The narration: one line per thing a newcomer should notice.
 struct Narrator {
     start: Instant,
@@ -75,7 +85,11 @@ struct Narrator {
 
 impl Narrator {
     fn say(&self, what: &str) {
-        println!("[{:5.1} s] {what}", self.start.elapsed().as_secs_f64());
+        human!(
+            self.json,
+            "[{:5.1} s] {what}",
+            self.start.elapsed().as_secs_f64()
+        );
     }
 
     fn event(&mut self, line: &str) -> Option<Event> {
@@ -171,7 +185,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     std::fs::create_dir_all(&dir).with_context(|| dir.display().to_string())?;
     let result = demo(&a, &dir, witmotion);
     if a.keep {
-        println!("working directory kept: {}", dir.display());
+        human!(a.json, "working directory kept: {}", dir.display());
     } else {
         let _ = std::fs::remove_dir_all(&dir);
     }
@@ -208,7 +222,8 @@ fn demo(a: &Args, dir: &Path, witmotion: bool) -> anyhow::Result<ExitCode> {
     let truth_path = dir.join("truth.json");
     std::fs::write(&truth_path, truth_doc.to_json())
         .with_context(|| truth_path.display().to_string())?;
-    println!(
+    human!(
+        a.json,
         "accelcal demo: a simulated {} accelerometer on a pseudo-terminal",
         if witmotion {
             "WitMotion (g units)"
@@ -216,7 +231,8 @@ fn demo(a: &Args, dir: &Path, witmotion: bool) -> anyhow::Result<ExitCode> {
             "16-bit (raw counts)"
         }
     );
-    println!(
+    human!(
+        a.json,
         "  device {} (link {}), {} scripted holds, {}× real time",
         device
             .device_path()
@@ -226,11 +242,12 @@ fn demo(a: &Args, dir: &Path, witmotion: bool) -> anyhow::Result<ExitCode> {
         a.poses,
         a.speed
     );
-    println!(
+    human!(
+        a.json,
         "  the daemon reads the link as a serial port and publishes to {}/params.json",
         dir.display()
     );
-    println!();
+    human!(a.json);
 
     let cfg = demo_config(dir, &link, witmotion, truth.g)?;
     // For `--keep`: the configuration the daemon ran with, as a file would give it.
@@ -294,7 +311,7 @@ fn demo(a: &Args, dir: &Path, witmotion: bool) -> anyhow::Result<ExitCode> {
     rt.shutdown_timeout(Duration::from_millis(200));
     outcome?;
 
-    println!();
+    human!(a.json);
     let est = ParamsDoc::load(&out_path).with_context(|| {
         format!(
             "{}: the daemon published no calibration",
@@ -302,18 +319,30 @@ fn demo(a: &Args, dir: &Path, witmotion: bool) -> anyhow::Result<ExitCode> {
         )
     })?;
     let cmp = compare::compare(&truth_doc, &est, 4.0)?;
-    println!("calibration published by the daemon, beside the truth:");
-    print!("{}", cmp.to_text());
+    human!(
+        a.json,
+        "calibration published by the daemon, beside the truth:"
+    );
+    if a.json {
+        eprint!("{}", cmp.to_text());
+    } else {
+        print!("{}", cmp.to_text());
+    }
     let verdict = if cmp.within {
         "PASS: every parameter within 4 σ of the truth"
     } else {
         "FAIL: a parameter is more than 4 σ from the truth"
     };
-    println!(
+    human!(
+        a.json,
         "{verdict} ({} poses, RMS |a|−g {:.2e} m/s²)",
         est.poses,
         est.rms_residual.unwrap_or(f64::NAN)
     );
+    if a.json {
+        // The verdict as the last JSON line: `compare --json`'s document.
+        println!("{}", serde_json::to_string(&cmp.to_json())?);
+    }
     Ok(if cmp.within {
         ExitCode::SUCCESS
     } else {

@@ -79,6 +79,24 @@ pub struct Args {
     /// Stillness threshold: variance at most k × the local noise level, as `[still] k`.
     #[arg(long)]
     pub k: Option<f64>,
+    /// Exit 4 when the calibration is written but its targets are not met (default: exit 0
+    /// and say so on the verdict line).
+    #[arg(long)]
+    pub require_converged: bool,
+}
+
+/// `fit`'s exit codes, one per outcome (README "Exit codes").
+pub mod exit {
+    /// Calibrated (the verdict line says whether every target is met).
+    pub const CALIBRATED: u8 = 0;
+    /// No calibration: too few poses, or the fit was refused.
+    pub const NO_CALIBRATION: u8 = 1;
+    /// Bad input or usage, or an export that could not be written.
+    pub const BAD_INPUT: u8 = 2;
+    /// Calibrated, and the unit fails its acceptance limits.
+    pub const ACCEPTANCE_FAILED: u8 = 3;
+    /// Calibrated, targets not met, and `--require-converged` was given.
+    pub const NOT_CONVERGED: u8 = 4;
 }
 
 /// Why a log gave no calibration, as `fit --json` prints it (and the one-line message says).
@@ -544,7 +562,7 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
                 serde_json::to_string_pretty(&r).context("refusal document")?
             );
         }
-        return Ok(ExitCode::from(1));
+        return Ok(ExitCode::from(exit::NO_CALIBRATION));
     };
     let fit = core.fit().context("internal: fit event without fit")?;
     // The unit is the log it was recorded in, named as the daemon names a file input.
@@ -612,12 +630,21 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
             println!("# {l}");
         }
     }
+    let verdict = core.verdict();
+    if a.json {
+        eprintln!("accelcal: {name}: verdict: {}", verdict.line);
+    } else {
+        println!("# verdict: {}", verdict.line);
+    }
     if let Some(v) = doc.verdict.as_ref().filter(|v| !v.passed()) {
         eprintln!("accelcal: {name}: {}", v.describe());
-        return Ok(ExitCode::from(3));
+        return Ok(ExitCode::from(exit::ACCEPTANCE_FAILED));
     }
     if export_failed {
-        return Ok(ExitCode::from(2));
+        return Ok(ExitCode::from(exit::BAD_INPUT));
     }
-    Ok(ExitCode::SUCCESS)
+    if a.require_converged && verdict.kind == crate::pipeline::VerdictKind::NotConverged {
+        return Ok(ExitCode::from(exit::NOT_CONVERGED));
+    }
+    Ok(ExitCode::from(exit::CALIBRATED))
 }

@@ -17,8 +17,8 @@ use std::time::{Duration, Instant};
 pub struct Args {
     /// A serial device (/dev/ttyACM0, /dev/serial/by-id/…), a recorded file, or `-` for stdin.
     pub source: PathBuf,
-    /// Baud rate for a serial device.
-    #[arg(long, default_value_t = 115200)]
+    /// Baud rate for a serial device (1 to 4 000 000, as `[input] baud`).
+    #[arg(long, default_value_t = 115200, value_parser = clap::value_parser!(u32).range(1..=4_000_000))]
     pub baud: u32,
     /// How long to listen to a device or stdin (s). A file is read from its start.
     #[arg(long, default_value_t = 3.0)]
@@ -63,8 +63,8 @@ struct Magnitude {
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let label = a.source.display().to_string();
-    let (bytes, listened_s) =
-        capture(&a.source, a.baud, a.seconds).with_context(|| format!("{label}: cannot read"))?;
+    let (bytes, listened_s) = capture(&a.source, a.baud, a.seconds)
+        .map_err(|e| anyhow::anyhow!("{label}: {}", why_unreadable(&a.source, &e)))?;
     let mut p = Probe {
         source: label.clone(),
         listened_s,
@@ -91,9 +91,17 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         match log_format::resolve(Path::new(&label), &bytes, a.format) {
             Err(e) => {
                 p.refused = Some(e.to_string());
+                if is_live(&a.source) && a.source != Path::new("-") {
+                    p.advice.push(format!(
+                        "bytes arrive but none decode: check the baud rate first (--baud; {} \
+                         now; common rates 9600, 57600, 115200, 230400, 460800, 921600), then \
+                         the format (--format)",
+                        a.baud
+                    ));
+                }
                 p.advice.push(
-                    "accelcal cannot calibrate from these bytes as they are; see README \
-                     \"The device's side\" for what to send"
+                    "accelcal cannot calibrate from these bytes as they are; docs/devices.md \
+                     lists what it reads"
                         .into(),
                 );
             }
@@ -110,6 +118,32 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::from(1)
     })
+}
+
+/// Why `source` could not be read, with what to do: a missing path points at `accelcal
+/// ports`, a busy port names who holds it (from `/proc`, where it may look).
+fn why_unreadable(source: &Path, e: &anyhow::Error) -> String {
+    let io = e.downcast_ref::<std::io::Error>().map(|e| e.kind());
+    let serial = e.downcast_ref::<serialport::Error>().map(|e| e.kind());
+    let missing = io == Some(std::io::ErrorKind::NotFound)
+        || serial == Some(serialport::ErrorKind::NoDevice)
+        || matches!(
+            serial,
+            Some(serialport::ErrorKind::Io(std::io::ErrorKind::NotFound))
+        );
+    if missing {
+        return "no such port or file; `accelcal ports` lists the serial ports on this machine"
+            .into();
+    }
+    let holders = crate::ports::holders_of(source);
+    if !holders.is_empty() {
+        return format!(
+            "cannot open: {e:#}; it is held by {} — stop that first (a running `accelcal run` \
+             on this port: `systemctl stop accelcal@RIG`)",
+            holders.join(", ")
+        );
+    }
+    format!("cannot read: {e:#}")
 }
 
 fn is_live(source: &Path) -> bool {

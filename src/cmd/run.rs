@@ -1,7 +1,6 @@
 //! `accelcal run --config FILE`: the daemon (see [`crate::daemon`]).
 
 use crate::config::Config;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -13,6 +12,9 @@ pub struct Args {
     /// Start over: ignore and overwrite the saved poses.
     #[arg(long)]
     pub fresh: bool,
+    /// Log lines on stderr as text (default) or one JSON object per line.
+    #[arg(long, value_enum, default_value_t)]
+    pub log_format: crate::stderr_log::LogFormat,
 }
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
@@ -25,12 +27,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         _ => tracing::Level::INFO,
     };
     // Under systemd stderr goes to the journal, which adds its own timestamps.
-    let _ = tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_max_level(level)
-        .with_ansi(std::io::stderr().is_terminal())
-        .with_target(false)
-        .try_init();
+    crate::stderr_log::init(level, a.log_format);
     // One thread: the pipeline is one task and the load is a few kB/s; a second worker would
     // only cost memory. File writes go to tokio's blocking pool, the recording to a thread.
     let rt = tokio::runtime::Builder::new_current_thread()

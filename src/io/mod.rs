@@ -7,12 +7,14 @@
 //! - [`socket`]: the event stream to Unix-socket and TCP clients, never blocked by a slow one;
 //! - [`state`]: the persisted pose set;
 //! - [`record`]: raw byte recording, rotated by size, on its own thread;
-//! - [`limit`]: rate limits for log lines a failure would repeat.
+//! - [`limit`]: rate limits for log lines a failure would repeat;
+//! - [`link_health`]: a silent port or bytes that never decode, told apart from a still device.
 //!
 //! The lines the socket carries are built in [`crate::publish::envelope`].
 
 pub mod atomic;
 pub mod limit;
+pub mod link_health;
 pub mod phyphox;
 pub mod record;
 pub mod serial;

@@ -23,6 +23,7 @@ pub mod screen;
 pub mod view;
 
 use crate::config::Source;
+use crate::io::link_health::LinkHealth;
 use crate::io::serial::{self, InputMsg, InputSpec};
 use crate::io::socket::{self, Admission, Hub, HubMsg, Listener};
 use crate::params_doc::ParamsDoc;
@@ -301,6 +302,18 @@ struct Session {
     hold_after_motion: bool,
     /// The device is a phone: orientations are said the way a person holding one says them.
     phone: bool,
+    /// Whether the connected device is really sending (the core cannot tell silence from a
+    /// device lying still).
+    health: LinkHealth,
+    /// What is wrong with the link now, as said to the person; no instruction while it is.
+    link_problem: Option<String>,
+    /// The port or phone, as the person named it.
+    source: String,
+    /// A frame has decoded since the device last connected: only then is a person asked to
+    /// turn it.
+    heard: bool,
+    /// The kind of [`Self::link_problem`].
+    link_kind: Option<std::mem::Discriminant<crate::io::link_health::LinkProblem>>,
 }
 
 impl Session {
@@ -330,6 +343,22 @@ impl Session {
     }
 
     fn instruction_lines(&self) -> Vec<String> {
+        // Never ask a person to turn a device the session does not hear.
+        if !self.connected {
+            let why = self.waiting.as_deref().unwrap_or("not open yet");
+            return vec![format!(
+                "WAITING for the device ({why}); nothing to turn until it is heard"
+            )];
+        }
+        if let Some(p) = &self.link_problem {
+            return vec![
+                format!("WAITING: {p}"),
+                "nothing to turn until the device is heard".into(),
+            ];
+        }
+        if !self.heard {
+            return vec![format!("listening to {}…", self.source)];
+        }
         match self.guide.request() {
             Some(r) if self.phone => phone::instruction_lines(r),
             Some(r) => view::instruction_lines(r),
@@ -352,6 +381,9 @@ impl Session {
         if !self.connected {
             let why = self.waiting.as_deref().unwrap_or("waiting");
             return format!("device not connected — {why}");
+        }
+        if let Some(p) = &self.link_problem {
+            return p.clone();
         }
         let state = self.guide.core.still_state();
         let progress = self.guide.core.hold_progress();
@@ -391,7 +423,8 @@ impl Session {
 
     fn refresh_live(&mut self) {
         self.out.dirty = true;
-        if self.out.display != Display::Plain {
+        // "moving" of a device not heard yet would be a guess.
+        if self.out.display != Display::Plain || !self.heard {
             return;
         }
         let live = view::live_of(self.guide.core.still_state());
@@ -439,18 +472,52 @@ impl Session {
         done.then_some(End::Converged)
     }
 
+    /// Compare what the link delivers with what a streaming device would: a silent port or
+    /// bytes that never decode are said once, and the instruction waits until data comes.
+    fn check_link(&mut self) {
+        let frames = self.guide.core.decode_stats().frames;
+        if !self.heard && self.health.heard(frames) {
+            self.heard = true;
+            self.show_request();
+        }
+        let now = self.health.problem(Instant::now(), frames);
+        // Said when it starts or changes kind; the seconds it has lasted are not news.
+        if now.as_ref().map(std::mem::discriminant) == self.link_kind {
+            return;
+        }
+        self.link_kind = now.as_ref().map(std::mem::discriminant);
+        let line = now.map(|p| p.describe(&self.source));
+        match (&line, &self.link_problem) {
+            (Some(l), _) => self.out.say(l),
+            (None, Some(_)) => self.out.say("data is arriving"),
+            (None, None) => {}
+        }
+        self.link_problem = line;
+        self.show_request();
+        self.refresh_live();
+    }
+
     fn handle(&mut self, input: InputMsg) -> Option<End> {
         match input {
             InputMsg::Data(b) => {
+                self.health.bytes(b.len(), Instant::now());
                 let ev = self.guide.feed(&b);
-                self.events(ev)
+                let end = self.events(ev);
+                self.check_link();
+                end
             }
             InputMsg::Frames(f) => {
+                self.health.frames_arrived(Instant::now());
                 let ev = self.guide.feed_frames(&f);
-                self.events(ev)
+                let end = self.events(ev);
+                self.check_link();
+                end
             }
             InputMsg::Connected(_) => {
+                self.health
+                    .connected(Instant::now(), self.guide.core.decode_stats().frames);
                 self.connected = true;
+                self.heard = false;
                 self.waiting = None;
                 self.moved = false;
                 self.hold_after_motion = false;
@@ -461,6 +528,9 @@ impl Session {
             // One device per session: the header names it.
             InputMsg::Identified(_) => None,
             InputMsg::Disconnected(reason) => {
+                self.health.disconnected();
+                self.link_problem = None;
+                self.link_kind = None;
                 self.connected = false;
                 self.out
                     .say(&format!("device disconnected — waiting ({reason})"));
@@ -469,9 +539,21 @@ impl Session {
                 self.events(ev)
             }
             InputMsg::Retrying(reason) => {
+                self.health.disconnected();
+                self.link_problem = None;
+                self.link_kind = None;
                 self.connected = false;
+                let reason = if reason.contains("No such file") || reason.contains("not found") {
+                    format!(
+                        "port {} missing — `accelcal ports` lists the ports on this machine",
+                        self.source
+                    )
+                } else {
+                    reason
+                };
                 self.out.say(&format!("waiting for the device ({reason})"));
                 self.waiting = Some(reason);
+                self.show_request();
                 self.refresh_live();
                 None
             }
@@ -514,6 +596,24 @@ impl Session {
                         (false, None, why)
                     }
                 }
+            }
+            (End::Early(why), _, _) if !self.health.ever_frames() => {
+                let what = match (&self.link_problem, &self.waiting, self.connected) {
+                    (Some(p), _, true) => p.clone(),
+                    (_, Some(w), false) => format!("the device never connected ({w})"),
+                    _ => format!("no data from {}", self.source),
+                };
+                outcome.push(format!(
+                    "ENDED EARLY: {why} — nothing saved: the device never sent a frame: {what}"
+                ));
+                if self.out.display == Display::Json {
+                    eprintln!("accelcal: session ended early: {why}; the device never sent a frame: {what}");
+                }
+                (
+                    false,
+                    None,
+                    format!("{why}; the device never sent a frame: {what}"),
+                )
             }
             (End::Early(why), _, _) => {
                 outcome.push(self.quality_line());
@@ -647,11 +747,16 @@ async fn run_async(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<Exit
         started: Instant::now(),
         output: opts.output.clone(),
         header,
-        connected: true,
-        waiting: None,
+        connected: false,
+        waiting: Some(format!("opening {device}")),
         moved: false,
         hold_after_motion: false,
         phone,
+        health: LinkHealth::default(),
+        link_problem: None,
+        source: device.clone(),
+        heard: false,
+        link_kind: None,
     };
     if s.out.display == Display::Plain {
         for l in s.header.clone() {
@@ -682,7 +787,10 @@ async fn run_async(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<Exit
             Some(why) = key_rx.recv() => break End::Early(why),
             _ = sigint.recv() => break End::Early("interrupted".into()),
             _ = sigterm.recv() => break End::Early("interrupted".into()),
-            _ = tick.tick() => s.draw(),
+            _ = tick.tick() => {
+                s.check_link();
+                s.draw();
+            }
         }
     };
     input.abort();

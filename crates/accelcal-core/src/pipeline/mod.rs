@@ -37,8 +37,10 @@
 //! Held poses are not in the state file: a restart forgets them.
 
 pub mod event;
+pub mod verdict;
 
 pub use event::{CalState, Event, FitEvent, PoseAction, PoseEvent, Status, Suggestion};
+pub use verdict::{Verdict, VerdictKind};
 
 use crate::decode::{decoder_for, DecodeStats, Decoder, FormatSpec};
 use crate::fit::{self, FitError, FitOptions, FitResult};

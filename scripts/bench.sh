@@ -116,12 +116,8 @@ for _target, cid, label in ([] if skip else benches):
     medians[cid] = ns
     rate = f"{elems / (ns * 1e-9) / 1e6:.1f} M frames/s" if elems else ""
     rows.append((label, t(ns), rate))
-    if cid == "fit_30_poses/accelcal_refit_20_poses_from_10":
-        rows.append(("  per pose (÷ 20)", t(ns / 20), ""))
-a = medians.get("fit_30_poses/accelcal_cold")
-i = medians.get("fit_30_poses/imu_calib_cold")
-if a and i:
-    rows.append(("fit: imu-calib / accelcal", f"{i / a:.1f}×", ""))
+# No peer row: imu-calib is no longer built beside accelcal (it needs another nalgebra); its
+# comparison is in docs/figures.md with the commit that measured it.
 
 def gnu_time(path):
     txt = open(path).read()

@@ -177,7 +177,16 @@ pub struct Input {
     /// MAVLink: only frames from this component id (1 = the autopilot).
     #[serde(default)]
     pub compid: Option<u8>,
+    /// MAVLink on a port: ask the flight controller for `message` at `rate_hz` (default
+    /// 100 Hz) with a GCS heartbeat and `MAV_CMD_SET_MESSAGE_INTERVAL`, on connecting and every
+    /// few seconds (default `true`). `false` keeps the link read-only (a telemetry splitter
+    /// that another GCS drives).
+    #[serde(default)]
+    pub request_stream: Option<bool>,
 }
+
+/// The rate a flight controller is asked to stream the IMU message at, without `rate_hz`.
+pub const DEFAULT_STREAM_HZ: f64 = 100.0;
 
 /// Every key at its serde default, as an `[input]` table with no keys gives.
 impl Default for Input {
@@ -775,6 +784,7 @@ impl Config {
                 ("instance", i.instance.is_some()),
                 ("sysid", i.sysid.is_some()),
                 ("compid", i.compid.is_some()),
+                ("request_stream", i.request_stream.is_some()),
             ] {
                 if set {
                     return Err((format!("input.{k}"), "only for format = \"mavlink\"".into()));
@@ -1121,6 +1131,26 @@ impl Config {
         }
     }
 
+    /// `[input]`'s MAVLink selection (message, instance, system, component).
+    pub fn mavlink_spec(&self) -> crate::decode::MavlinkSpec {
+        let i = &self.input;
+        crate::decode::MavlinkSpec {
+            message: i.message.unwrap_or_default(),
+            id: i.instance,
+            sysid: i.sysid,
+            compid: i.compid,
+        }
+    }
+
+    /// What the input task asks a flight controller for, if anything: MAVLink on a port with
+    /// `request_stream` not off; the message and the rate (`rate_hz`, else 100 Hz).
+    pub fn stream_request(&self) -> Option<(crate::decode::MavlinkSpec, f64)> {
+        let i = &self.input;
+        let on_port = matches!(self.source(), Source::Port(_) | Source::Usb { .. });
+        (i.format == Format::Mavlink && on_port && i.request_stream.unwrap_or(true))
+            .then(|| (self.mavlink_spec(), i.rate_hz.unwrap_or(DEFAULT_STREAM_HZ)))
+    }
+
     pub fn source(&self) -> Source {
         let i = &self.input;
         if let Some(url) = &i.phyphox {
@@ -1147,12 +1177,7 @@ impl Config {
             Format::Witmotion => FormatSpec::WitMotion {
                 rate_hz: i.rate_hz.unwrap_or(crate::decode::DEFAULT_RATE_HZ),
             },
-            Format::Mavlink => FormatSpec::Mavlink(crate::decode::MavlinkSpec {
-                message: i.message.unwrap_or_default(),
-                id: i.instance,
-                sysid: i.sysid,
-                compid: i.compid,
-            }),
+            Format::Mavlink => FormatSpec::Mavlink(self.mavlink_spec()),
             Format::Xsens => FormatSpec::Xsens { rate_hz: i.rate_hz },
             Format::Vectornav => FormatSpec::Vectornav { rate_hz: i.rate_hz },
             Format::Mip => FormatSpec::Mip { rate_hz: i.rate_hz },

@@ -10,7 +10,7 @@ use crate::config::{Config, Format, Pace, Parity, Source};
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
-use tokio::io::{AsyncRead, AsyncReadExt};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::mpsc;
 use tokio_serial::SerialPortBuilderExt;
 
@@ -18,6 +18,14 @@ const CHUNK: usize = 4096;
 const FIRST_RETRY: Duration = Duration::from_millis(50);
 /// How often an open port's path is checked for existence.
 const VANISH_CHECK: Duration = Duration::from_millis(500);
+/// A ground station's heartbeat period (MAVLink's convention, 1 Hz): autopilots stream to a
+/// link they hear a GCS on.
+pub const HEARTBEAT_EVERY: Duration = Duration::from_secs(1);
+/// Every this many heartbeats the IMU stream is asked for again: the flight controller may boot
+/// after the port opens, and ArduPilot forgets the interval on reboot.
+pub const STREAM_REQUEST_EVERY_HEARTBEATS: u32 = 5;
+/// Longest a stream request may wait for room on the line.
+const WRITE_WITHIN: Duration = Duration::from_millis(200);
 
 #[derive(Debug)]
 pub enum InputMsg {
@@ -52,6 +60,9 @@ pub struct InputSpec {
     pub format: Format,
     /// `[input] phyphox` and its settings.
     pub phone: Option<crate::io::phyphox::PhoneSpec>,
+    /// MAVLink: the message to ask the flight controller for, and at what rate
+    /// ([`Config::stream_request`]).
+    pub stream_request: Option<(crate::decode::MavlinkSpec, f64)>,
 }
 
 impl InputSpec {
@@ -69,6 +80,7 @@ impl InputSpec {
             rate_hz: i.rate_hz,
             format: i.format,
             phone: crate::io::phyphox::spec_from_input(i),
+            stream_request: c.stream_request(),
         }
     }
 }
@@ -211,7 +223,7 @@ async fn port_loop(spec: InputSpec, tx: mpsc::Sender<InputMsg>) {
                 {
                     return;
                 }
-                let reason = pump(s, &tx, Some(&path)).await;
+                let reason = pump(s, &tx, Some(&path), spec.stream_request.as_ref()).await;
                 if tx.is_closed() || tx.send(InputMsg::Disconnected(reason)).await.is_err() {
                     return;
                 }
@@ -229,17 +241,43 @@ async fn port_loop(spec: InputSpec, tx: mpsc::Sender<InputMsg>) {
     }
 }
 
-/// Reads until the stream breaks; returns why.
-async fn pump<R: AsyncRead + Unpin>(
-    mut r: R,
+/// Reads until the stream breaks; returns why. With `request`, also speaks as a ground
+/// station: a heartbeat every [`HEARTBEAT_EVERY`], and the IMU stream asked for at once and
+/// every [`STREAM_REQUEST_EVERY_HEARTBEATS`] heartbeats (the bytes are the core's,
+/// `decode::mavlink`; a write that fails is the link's end, like a read that fails).
+async fn pump<S: AsyncRead + AsyncWrite + Unpin>(
+    mut r: S,
     tx: &mpsc::Sender<InputMsg>,
     path: Option<&Path>,
+    request: Option<&(crate::decode::MavlinkSpec, f64)>,
 ) -> String {
     let mut buf = vec![0u8; CHUNK];
     let mut check = tokio::time::interval(VANISH_CHECK);
     check.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut ask = tokio::time::interval(HEARTBEAT_EVERY);
+    ask.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut seq: u8 = 0;
+    let mut beats: u32 = 0;
     loop {
         tokio::select! {
+            _ = ask.tick(), if request.is_some() => {
+                if let Some((spec, rate_hz)) = request {
+                    let bytes = if beats % STREAM_REQUEST_EVERY_HEARTBEATS == 0 {
+                        seq = seq.wrapping_add(2);
+                        crate::decode::mavlink::stream_request(spec, *rate_hz, seq.wrapping_sub(2))
+                    } else {
+                        seq = seq.wrapping_add(1);
+                        crate::decode::mavlink::gcs_heartbeat(seq.wrapping_sub(1))
+                    };
+                    beats = beats.wrapping_add(1);
+                    // A device that never reads fills the line's buffer: then the request is
+                    // skipped, never the reading.
+                    match tokio::time::timeout(WRITE_WITHIN, r.write_all(&bytes)).await {
+                        Ok(Err(e)) => return format!("writing the stream request: {e}"),
+                        Ok(Ok(())) | Err(_) => {}
+                    }
+                }
+            }
             r = AsyncReadExt::read(&mut r, &mut buf) => match r {
                 Ok(0) => return "end of file".into(),
                 Ok(n) => {

@@ -262,7 +262,7 @@ async fn pump<S: AsyncRead + AsyncWrite + Unpin>(
         tokio::select! {
             _ = ask.tick(), if request.is_some() => {
                 if let Some((spec, rate_hz)) = request {
-                    let bytes = if beats % STREAM_REQUEST_EVERY_HEARTBEATS == 0 {
+                    let bytes = if beats.is_multiple_of(STREAM_REQUEST_EVERY_HEARTBEATS) {
                         seq = seq.wrapping_add(2);
                         crate::decode::mavlink::stream_request(spec, *rate_hz, seq.wrapping_sub(2))
                     } else {
@@ -272,9 +272,8 @@ async fn pump<S: AsyncRead + AsyncWrite + Unpin>(
                     beats = beats.wrapping_add(1);
                     // A device that never reads fills the line's buffer: then the request is
                     // skipped, never the reading.
-                    match tokio::time::timeout(WRITE_WITHIN, r.write_all(&bytes)).await {
-                        Ok(Err(e)) => return format!("writing the stream request: {e}"),
-                        Ok(Ok(())) | Err(_) => {}
+                    if let Ok(Err(e)) = tokio::time::timeout(WRITE_WITHIN, r.write_all(&bytes)).await {
+                        return format!("writing the stream request: {e}");
                     }
                 }
             }

@@ -41,8 +41,52 @@ pub struct PortInfo {
     pub driver: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub usb: Option<UsbInfo>,
+    /// What the USB descriptors say is behind it, when they say (an IMU or a flight
+    /// controller whose protocol accelcal reads).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub instrument: Option<Instrument>,
     /// A ready `[input]` table for the daemon's configuration.
     pub snippet: String,
+}
+
+/// An instrument recognised from its USB descriptors, and the `format` that reads it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Instrument {
+    pub name: &'static str,
+    pub format: &'static str,
+}
+
+/// The instrument behind a USB port, from its vendor id and descriptor strings. Vendor ids
+/// alone are not enough: MicroStrain's GX units enumerate as STMicroelectronics' generic
+/// virtual COM port (0483:5740, product "Lord Inertial Sensor"), as do many flight
+/// controllers, and VectorNav's and many others sit behind an FTDI bridge; so the strings
+/// decide first, and only vendor ids owned by one maker decide alone.
+pub fn instrument_of(u: &UsbInfo) -> Option<Instrument> {
+    let words = format!(
+        "{} {}",
+        u.manufacturer.as_deref().unwrap_or(""),
+        u.product.as_deref().unwrap_or("")
+    )
+    .to_lowercase();
+    let has = |w: &[&str]| w.iter().any(|w| words.contains(w));
+    let is = |name, format| Some(Instrument { name, format });
+    if has(&["lord", "microstrain"]) {
+        return is("MicroStrain inertial sensor (MIP)", "mip");
+    }
+    if has(&["xsens"]) || u.vid == "2639" {
+        return is("Xsens MTi (MTData2)", "xsens");
+    }
+    if has(&["vectornav", "vn-100", "vn-200", "vn-300"]) {
+        return is("VectorNav (binary output)", "vectornav");
+    }
+    // ArduPilot's USB ids (1209:5740/5741), 3D Robotics / PX4 (26ac), CubePilot (2dae),
+    // Holybro (3162), and what their firmware calls itself.
+    let fc_vendor = matches!(u.vid.as_str(), "26ac" | "2dae" | "3162")
+        || (u.vid == "1209" && matches!(u.pid.as_str(), "5740" | "5741"));
+    if fc_vendor || has(&["ardupilot", "px4", "cubepilot", "holybro", "fmu", "pixhawk"]) {
+        return is("flight controller (MAVLink)", "mavlink");
+    }
+    None
 }
 
 /// The processes that hold `device` open, as `pid 4242 (accelcal)`: what a "busy port" error
@@ -186,6 +230,7 @@ pub fn scan(sys: &Path, dev: &Path) -> Vec<PortInfo> {
             by_id: links,
             kind,
             driver,
+            instrument: usb.as_ref().and_then(instrument_of),
             usb,
             snippet: String::new(),
         };
@@ -220,7 +265,18 @@ pub fn input_snippet(p: &PortInfo) -> String {
             u.vid, u.pid
         ));
     }
-    s.push_str("baud = 115200\nformat = \"text\"\ncolumns = \"t,x,y,z\"\n");
+    match p.instrument {
+        Some(i) if i.format == "mavlink" => s.push_str(&format!(
+            "baud = 115200\nformat = \"mavlink\"\nmessage = \"raw_imu\"   # {}\n",
+            i.name
+        )),
+        Some(i) => s.push_str(&format!(
+            "baud = 115200\nformat = {}   # {}; check the unit's baud rate\n",
+            toml_str(i.format),
+            i.name
+        )),
+        None => s.push_str("baud = 115200\nformat = \"text\"\ncolumns = \"t,x,y,z\"\n"),
+    }
     s
 }
 
@@ -241,6 +297,9 @@ pub fn describe(p: &PortInfo) -> String {
     }
     if let Some(d) = &p.driver {
         s.push_str(&format!("  ({d})"));
+    }
+    if let Some(i) = &p.instrument {
+        s.push_str(&format!("  — {}: format = \"{}\"", i.name, i.format));
     }
     s
 }
@@ -394,5 +453,44 @@ pub(crate) mod tests {
         let _ = child.wait();
         assert_eq!(held, vec![want]);
         assert!(holders_of(&d.path().join("none")).is_empty());
+    }
+
+    #[test]
+    fn instruments_are_known_by_their_descriptors() {
+        let usb = |vid: &str, pid: &str, m: &str, p: &str| UsbInfo {
+            vid: vid.into(),
+            pid: pid.into(),
+            serial: None,
+            manufacturer: Some(m.into()).filter(|s: &String| !s.is_empty()),
+            product: Some(p.into()).filter(|s: &String| !s.is_empty()),
+            interface: None,
+        };
+        let f = |u: UsbInfo| instrument_of(&u).map(|i| i.format);
+        // MicroStrain on ST's generic VCP ids: the product string decides.
+        assert_eq!(
+            f(usb("0483", "5740", "", "Lord Inertial Sensor")),
+            Some("mip")
+        );
+        assert_eq!(
+            f(usb(
+                "0483",
+                "5740",
+                "STMicroelectronics",
+                "STM32 Virtual ComPort"
+            )),
+            None
+        );
+        assert_eq!(f(usb("2639", "0301", "", "")), Some("xsens"));
+        assert_eq!(f(usb("0403", "6001", "FTDI", "VN-100")), Some("vectornav"));
+        assert_eq!(f(usb("0403", "6001", "FTDI", "FT232R USB UART")), None);
+        assert_eq!(
+            f(usb("1209", "5740", "ArduPilot", "CubeOrange")),
+            Some("mavlink")
+        );
+        assert_eq!(
+            f(usb("26ac", "0032", "3D Robotics", "PX4 FMU v5.x")),
+            Some("mavlink")
+        );
+        assert_eq!(f(usb("1209", "0001", "", "")), None, "pid.codes is shared");
     }
 }

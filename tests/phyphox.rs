@@ -636,3 +636,50 @@ fn phyphox_an_outage_of_2_and_10_retries_loses_and_repeats_nothing() {
     outage_of(2);
     outage_of(10);
 }
+
+#[test]
+fn phyphox_a_redirect_is_not_followed_and_is_named() {
+    // The other host a redirect points at, counting what reaches it.
+    let other = tiny_http::Server::http("127.0.0.1:0").expect("other host");
+    let other_port = other.server_addr().to_ip().expect("ip").port();
+    let reached = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let r = reached.clone();
+    std::thread::spawn(move || {
+        for req in other.incoming_requests() {
+            r.fetch_add(1, Ordering::Relaxed);
+            let _ = req.respond(tiny_http::Response::from_string("{}"));
+        }
+    });
+    // Something on the phone's address that redirects every request.
+    let portal = tiny_http::Server::http("127.0.0.1:0").expect("portal");
+    let url = format!("http://{}", portal.server_addr().to_ip().expect("ip"));
+    std::thread::spawn(move || {
+        for req in portal.incoming_requests() {
+            let to = format!("http://127.0.0.1:{other_port}{}", req.url());
+            let h = tiny_http::Header::from_bytes(&b"Location"[..], to.as_bytes()).expect("header");
+            let _ = req.respond(tiny_http::Response::empty(302).with_header(h));
+        }
+    });
+    let mut s = PhoneSpec::new(&url);
+    s.poll_interval = Duration::from_millis(10);
+    s.timeout = Duration::from_millis(500);
+    s.reconnect_max = Duration::from_millis(100);
+    let mut p = Poller::start(s);
+    let m = p.wait("the redirect named", |m, _| {
+        waiting_with(m, "a redirect to")
+    });
+    let PhoneMsg::Waiting(text) = m else {
+        unreachable!()
+    };
+    assert!(
+        text.contains(&format!("127.0.0.1:{other_port}/config")),
+        "{text}"
+    );
+    assert!(text.contains("not the phone"), "{text}");
+    p.stop();
+    assert_eq!(
+        reached.load(Ordering::Relaxed),
+        0,
+        "the redirect was not followed"
+    );
+}

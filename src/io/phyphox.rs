@@ -512,6 +512,9 @@ fn agent(timeout: Duration) -> ureq::Agent {
         // some app versions.
         .max_idle_connections(0)
         .max_idle_connections_per_host(0)
+        // A phone never redirects; whatever does (a captive portal, a proxy, another host on
+        // the phone's address) is not the phone, and its samples must not be taken for it.
+        .max_redirects(0)
         .build()
         .into()
 }
@@ -588,6 +591,19 @@ fn get(agent: &ureq::Agent, base: &str, path: &str) -> Result<String, PhoneError
     if status == 400 && path.starts_with("/get") {
         // "Invalid threshold.": the poller starts over from the full buffers.
         return Err(protocol("/get", body.trim().to_string()));
+    }
+    if (300..400).contains(&status) {
+        let to = resp
+            .headers()
+            .get("location")
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or("?")
+            .to_string();
+        return Err(PhoneError::Unreachable(format!(
+            "{url}: HTTP {status}, a redirect to {to}; phyphox never redirects, so this is not \
+             the phone (a captive portal or proxy?): give the address the app shows, not \
+             followed"
+        )));
     }
     if !(200..300).contains(&status) {
         return Err(PhoneError::Unreachable(format!("{url}: HTTP {status}")));

@@ -319,3 +319,41 @@ fn fit_ends_with_a_verdict_line() {
         .expect("fit");
     assert_eq!(o.status.code(), Some(4));
 }
+
+#[test]
+fn fit_names_a_time_column_read_as_an_axis() {
+    let d = common::tempdir();
+    let log = d.path().join("unit.log");
+    let ok = Command::new(BIN)
+        .args([
+            "simulate", "--fast", "--seed", "7", "--poses", "12", "--output",
+        ])
+        .arg(&log)
+        .status()
+        .expect("simulate");
+    assert!(ok.success());
+    // The same samples as x,t,y,z without a header: the time lands in y.
+    let text = std::fs::read_to_string(&log).unwrap();
+    let swapped: String = text
+        .lines()
+        .filter(|l| l.starts_with(|c: char| c.is_ascii_digit() || c == '-'))
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            format!("{},{},{},{}\n", f[1], f[0], f[2], f[3])
+        })
+        .collect();
+    let bad = d.path().join("swapped.log");
+    std::fs::write(&bad, swapped).unwrap();
+    let o = Command::new(BIN)
+        .arg("fit")
+        .arg(&bad)
+        .output()
+        .expect("fit");
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    in_readme("y rises on 100.0 % of the samples, like a clock");
+    assert!(
+        err.contains("y rises on 100.0 % of the samples, like a clock, not an accelerometer axis"),
+        "{err}"
+    );
+}

@@ -20,6 +20,9 @@ pub struct Args {
     /// Field map for text logs, e.g. `t,x,y,z` or `x,y,z,_,_,_` (`_` skips a field).
     #[arg(long)]
     pub columns: Option<String>,
+    /// Unit of the `t` column of a text log: s (default), ms, us, ns.
+    #[arg(long, value_enum)]
+    pub time_unit: Option<TimeUnitArg>,
     /// Nominal sample rate for logs without a time column (Hz). Default: the log's `Fs,` line, else 100.
     #[arg(long)]
     pub rate: Option<f64>,
@@ -99,6 +102,26 @@ pub mod exit {
     pub const NOT_CONVERGED: u8 = 4;
 }
 
+/// `--time-unit`.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TimeUnitArg {
+    S,
+    Ms,
+    Us,
+    Ns,
+}
+
+impl From<TimeUnitArg> for crate::decode::TimeUnit {
+    fn from(u: TimeUnitArg) -> Self {
+        match u {
+            TimeUnitArg::S => crate::decode::TimeUnit::S,
+            TimeUnitArg::Ms => crate::decode::TimeUnit::Ms,
+            TimeUnitArg::Us => crate::decode::TimeUnit::Us,
+            TimeUnitArg::Ns => crate::decode::TimeUnit::Ns,
+        }
+    }
+}
+
 /// Why a log gave no calibration, as `fit --json` prints it (and the one-line message says).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct FitRefusal {
@@ -156,6 +179,13 @@ pub fn refusal_of(core: &Core, min_hold_s: f64, assumed_rate_hz: Option<f64>) ->
     }
     if let Some(r) = assumed_rate_hz {
         parts.push(format!("assumed {r} Hz; pass --rate"));
+    }
+    if status.poses == 0 {
+        parts.extend(
+            core.hints()
+                .into_iter()
+                .filter(|h| h.contains("like a clock") || h.contains("s apart")),
+        );
     }
     FitRefusal {
         refused: true,
@@ -447,6 +477,14 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
             }
             d.spec
         }
+    };
+    let format = match (format, a.time_unit) {
+        (FormatSpec::Text(mut t), Some(u)) => {
+            t.time_unit = u.into();
+            FormatSpec::Text(t)
+        }
+        (_, Some(_)) => bail!("--time-unit is for text logs with a t column"),
+        (f, None) => f,
     };
     let mut cfg = CoreConfig {
         format,

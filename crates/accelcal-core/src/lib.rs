@@ -39,4 +39,5 @@ pub mod pose;
 pub mod poses;
 pub mod sensor;
 pub mod still;
+pub mod stream_clock;
 pub mod timeline;

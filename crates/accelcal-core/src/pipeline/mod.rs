@@ -252,6 +252,8 @@ pub struct Core {
     tail: Vec<u8>,
     /// What the readings and holds say about the kind of sensor (see [`crate::sensor`]).
     signs: crate::sensor::SensorSigns,
+    /// Whether the stream's time and columns read like a sensor's.
+    clock: crate::stream_clock::StreamClock,
 }
 
 /// Bytes without a single decoded frame after which the status says what they look like.
@@ -304,6 +306,7 @@ impl Core {
             bytes_since_frame: 0,
             tail: Vec::new(),
             signs: crate::sensor::SensorSigns::default(),
+            clock: crate::stream_clock::StreamClock::default(),
             cfg,
         };
         if !core.set.is_empty() {
@@ -438,6 +441,11 @@ impl Core {
                 "over {HINT_AFTER_BYTES} bytes and no decoded frame: {what}"
             ));
         }
+        // Only while nothing comes of the stream: a clock that looks odd but gives poses is
+        // not wrong enough to say so.
+        if self.set.poses().is_empty() {
+            h.extend(self.clock.hint());
+        }
         if self.detector.clock_frozen() {
             h.push(format!(
                 "timestamps do not advance (t stuck at {} s): frames are rejected; is the \
@@ -486,6 +494,7 @@ impl Core {
         se.clear();
         self.detector.push(f, &mut se);
         self.signs.frame(f.raw);
+        self.clock.frame(f);
         self.prev = Some(*f);
         self.last_t_s = f.t_s;
         for e in se.drain(..) {

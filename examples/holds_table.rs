@@ -52,6 +52,10 @@ struct Cell {
     kept_s: f64,
     poses: usize,
     within_3sigma: usize,
+    /// Samples of true stillness (after the wobble) in the counted holds.
+    still_samples: f64,
+    /// Of those, the samples inside a final pose of the hold.
+    kept_still_samples: f64,
     discarded: std::collections::BTreeMap<String, usize>,
 }
 
@@ -149,6 +153,7 @@ fn trial(rate_hz: f64, still_s: f64, seed: u64, cfg: &StillConfig, cell: &mut Ce
         }
     }
     let mut captured = vec![0.0f64; holds.len()];
+    let mut kept_still = vec![0.0f64; holds.len()];
     for p in &poses {
         cell.poses += 1;
         // The hold it overlaps most (a sample or two into the move is judged by the bias).
@@ -179,6 +184,10 @@ fn trial(rate_hz: f64, still_s: f64, seed: u64, cfg: &StillConfig, cell: &mut Ce
         };
         captured[k] += p.t_end_s - p.t_start_s + 1.0 / rate_hz;
         let h = &holds[k];
+        let inside = p.t_end_s.min(h.end_s) - p.t_start_s.max(h.still_from_s);
+        if inside >= 0.0 {
+            kept_still[k] += (inside * rate_hz).round() + 1.0;
+        }
         let ok = (0..3).all(|i| {
             let sd = (p.var[i] / p.n as f64).sqrt();
             (p.mean[i] - h.raw[i]).abs() <= 3.0 * sd
@@ -195,7 +204,12 @@ fn trial(rate_hz: f64, still_s: f64, seed: u64, cfg: &StillConfig, cell: &mut Ce
             );
         }
     }
-    for c in captured.iter().skip(1) {
+    for (k, c) in captured.iter().enumerate().skip(1) {
+        let h = &holds[k];
+        if h.end_s.is_finite() {
+            cell.still_samples += ((h.end_s - h.still_from_s) * rate_hz).round();
+            cell.kept_still_samples += kept_still[k];
+        }
         cell.holds += 1;
         if *c > 0.0 {
             cell.captured += 1;
@@ -231,7 +245,9 @@ fn main() {
     }
     println!();
     let (mut all_poses, mut all_ok) = (0usize, 0usize);
+    let mut still_rows = Vec::new();
     for &rate in &a.rates {
+        let mut still_row = format!("| {rate} Hz |");
         print!("| {rate} Hz |");
         for &l in &a.holds {
             let mut cell = Cell::default();
@@ -243,6 +259,13 @@ fn main() {
             }
             all_poses += cell.poses;
             all_ok += cell.within_3sigma;
+            let holds = cell.holds.max(1) as f64;
+            still_row += &format!(
+                " {:.0} of {:.0} ({:.1} %) |",
+                cell.kept_still_samples / holds,
+                cell.still_samples / holds,
+                100.0 * cell.kept_still_samples / cell.still_samples.max(1.0)
+            );
             let kept = if cell.captured > 0 {
                 cell.kept_s / cell.captured as f64
             } else {
@@ -254,6 +277,12 @@ fn main() {
             );
         }
         println!();
+        still_rows.push(still_row);
+    }
+    println!();
+    println!("samples of true stillness per hold in its pose, of those the hold has:");
+    for r in &still_rows {
+        println!("{r}");
     }
     println!(
         "pose means within 3σ of the truth on every axis: {all_ok} of {all_poses} ({:.2} %)",

@@ -898,11 +898,17 @@ fn q_ends_the_session_early_and_says_what_is_missing() {
 /// clocks, so the result is deterministic. (poses, worst σ/target from the geometry) when the
 /// targets are met; `None` if they are not met within 10 simulated minutes.
 fn guided_run(seed: u64, cfg: CoreConfig) -> Option<(usize, f64)> {
+    guided_run_with(seed, cfg, 3.0).map(|(poses, worst, _)| (poses, worst))
+}
+
+/// [`guided_run`] with holds of `hold_s` seconds: (poses, worst σ/target from the geometry,
+/// stream seconds) when the targets are met.
+fn guided_run_with(seed: u64, cfg: CoreConfig, hold_s: f64) -> Option<(usize, f64, f64)> {
     use accelcal::session::Guide;
     let mut sim = Simulator::new(SimConfig {
         seed,
         script: ScriptSpec::Follow {
-            hold_s: 3.0,
+            hold_s,
             idle_s: 5.0,
         },
         ..SimConfig::default()
@@ -918,7 +924,7 @@ fn guided_run(seed: u64, cfg: CoreConfig) -> Option<(usize, f64)> {
     loop {
         if sim.is_idle() {
             if let Some(up) = waiting.take() {
-                sim.push_hold(HoldSpec { up, hold_s: 3.0 });
+                sim.push_hold(HoldSpec { up, hold_s });
             }
         }
         let c = sim
@@ -938,6 +944,7 @@ fn guided_run(seed: u64, cfg: CoreConfig) -> Option<(usize, f64)> {
                     f.reduced_chi2,
                     guide.core().poses().len(),
                 ),
+                c.t_s,
             ));
         }
         if c.t_s > 600.0 {
@@ -1030,6 +1037,40 @@ fn with_tight_targets_the_guided_session_stops_first() {
         assert!(
             guided_total < sweep_total,
             "targets / {tighter}: guided {guided_total} poses over three seeds, fixed sweep {sweep_total}"
+        );
+    }
+}
+
+/// The guided session against the simulator's hand with 1.5 s holds, seeds 11–20: poses and
+/// stream seconds to "done" at the default targets and at targets ÷ 4 and ÷ 8 (docs/figures.md
+/// "σ at every pose count"):
+/// `cargo test --release --test session print_guided_poses_to_done -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn print_guided_poses_to_done() {
+    println!("| targets | seed | poses | stream s |");
+    println!("|---|---|---|---|");
+    for tighter in [1.0, 4.0, 8.0] {
+        let (mut poses, mut secs, mut runs) = (0, 0.0, 0);
+        for seed in 11..=20 {
+            let mut cfg = CoreConfig::default();
+            cfg.targets.sigma_offset_ms2 /= tighter;
+            cfg.targets.sigma_scale_rel /= tighter;
+            cfg.targets.sigma_angle_deg /= tighter;
+            match guided_run_with(seed, cfg, 1.5) {
+                Some((n, _, t_s)) => {
+                    println!("| ÷ {tighter} | {seed} | {n} | {t_s:.1} |");
+                    poses += n;
+                    secs += t_s;
+                    runs += 1;
+                }
+                None => println!("| ÷ {tighter} | {seed} | not done in 600 s | — |"),
+            }
+        }
+        println!(
+            "| ÷ {tighter} | mean of {runs} | {:.1} | {:.1} |",
+            poses as f64 / runs.max(1) as f64,
+            secs / runs.max(1) as f64
         );
     }
 }

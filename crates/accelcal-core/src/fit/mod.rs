@@ -154,6 +154,11 @@ pub struct FitResult {
     pub params: Params,
     /// 1-σ of the nine parameters, seed order.
     pub sigma: [f64; 9],
+    /// The part of [`Self::sigma`] that the poses' own noise gives (seed order): σ of the
+    /// weighted estimate under pure noise, known from the poses' samples rather than estimated
+    /// from the residuals (at most `sigma`).
+    #[serde(skip)]
+    pub noise_sigma: [f64; 9],
     /// Covariance of the nine parameters (seed order), σ² scaled by the residual variance.
     #[serde(skip)]
     pub covariance: [[f64; 9]; 9],
@@ -252,12 +257,23 @@ impl FitResult {
         d
     }
 
-    /// σ to hold against targets: [`Self::sigma`] widened by [`t_widening`] for the degrees of
-    /// freedom its residual variance was measured with. A fit of ten poses must not meet a
-    /// target on a σ that one unlucky degree of freedom could be hiding a misfit behind.
+    /// σ to hold against targets: what [`Self::sigma`] adds to the noise's σ
+    /// ([`Self::noise_sigma`]) widened by [`t_widening`] for the degrees of freedom of the
+    /// residuals it was read off, `σ_t² = σ_n² + t²(σ² − σ_n²)`. A fit of a dozen poses must not
+    /// meet a target on a residual variance that a few unlucky degrees of freedom put too low;
+    /// the noise's part comes from the poses' own samples (hundreds each), not from the
+    /// residuals, and is not widened. Where `σ` is the noise's alone, σ_t is `σ`.
     pub fn sigma_for_targets(&self) -> [f64; 9] {
-        let k = t_widening(self.dof);
-        self.sigma.map(|s| s * k)
+        let t = t_widening(self.dof);
+        std::array::from_fn(|k| {
+            let s = self.sigma[k];
+            let n = self.noise_sigma[k];
+            if !(n.is_finite() && n >= 0.0) {
+                return s * t;
+            }
+            let n = n.min(s);
+            (n * n + t * t * (s * s - n * n)).sqrt()
+        })
     }
 
     /// The axis angles, by their seed names.
@@ -341,8 +357,6 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
     let ps: Vec<&Pose> = used.iter().map(|&i| &all[i]).collect();
     let n = ps.len();
     let p = core.params();
-    let cov = parameter_covariance(&ps, g, &core, &p, opts)?;
-    let sigma: [f64; 9] = std::array::from_fn(|k| cov[(k, k)].max(0.0).sqrt());
     let lin = Linearisation::new(&p).ok_or_else(|| FitError::Degenerate {
         detail: "invalid geometry".into(),
         missing: vec![],
@@ -354,6 +368,9 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
         .zip(&core.noise_var)
         .map(|(r, v)| r * r / v)
         .sum();
+    let (cov, noise_var) = parameter_covariance(&ps, g, &core, &p, opts, noise_chi2)?;
+    let sigma: [f64; 9] = std::array::from_fn(|k| cov[(k, k)].max(0.0).sqrt());
+    let noise_sigma: [f64; 9] = std::array::from_fn(|k| noise_var[k].max(0.0).sqrt().min(sigma[k]));
     let max_relative_error = residuals.iter().fold(0.0f64, |m, r| m.max(r.abs() / g));
     let turns = ps
         .iter()
@@ -375,6 +392,7 @@ pub fn fit(all: &[Pose], opts: &FitOptions, warm: Option<&Params>) -> Result<Fit
     Ok(FitResult {
         params: p,
         sigma,
+        noise_sigma,
         covariance: std::array::from_fn(|i| std::array::from_fn(|j| cov[(i, j)])),
         g,
         used,
@@ -423,14 +441,15 @@ fn parameter_covariance(
     core: &WeightedFit,
     p: &Params,
     opts: &FitOptions,
-) -> Result<M9, FitError> {
+    noise_chi2: f64,
+) -> Result<(M9, lm::V9), FitError> {
     let dir_now = direction_with(Some(p));
     let unscaled = covariance(&core.jtj, ALL_FREE).ok_or_else(|| FitError::Degenerate {
         detail: "the Jacobian is singular".into(),
         missing: missing_faces(ps, &dir_now),
     })?;
     let dof = (ps.len() - 9) as f64;
-    let cov = sigma::parameter_covariance(ps, g, core, &unscaled, dof);
+    let (cov, noise_var) = sigma::parameter_covariance(ps, g, core, &unscaled, dof, noise_chi2);
     let judged = unscaled * sigma::sigma_scale(core.chi2, dof);
     let sigma: [f64; 9] = std::array::from_fn(|k| judged[(k, k)].max(0.0).sqrt());
     let mut loose: Vec<String> = Vec::new();
@@ -449,7 +468,7 @@ fn parameter_covariance(
         loose.push("all parameters (σ not finite)".into());
     }
     if loose.is_empty() {
-        return Ok(cov);
+        return Ok((cov, noise_var));
     }
     let mut missing = missing_faces(ps, &dir_now);
     if missing.is_empty() {
@@ -461,6 +480,8 @@ fn parameter_covariance(
     })
 }
 
+#[cfg(test)]
+mod sigma_tests;
 #[cfg(test)]
 mod tests;
 

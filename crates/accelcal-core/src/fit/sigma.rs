@@ -48,8 +48,212 @@ pub fn inflation(nu: f64) -> f64 {
     }
 }
 
+/// The significance of the gate measured against σ ([`Variant::Gate`], tests only): the
+/// conventional 5 %.
+#[cfg(test)]
+pub(super) const GATE_ALPHA: f64 = 0.05;
+
+/// Whether the residuals show a model error: the noise χ² (`Σ r²/v`, the poses' own noise
+/// alone) beyond the `1 − α` quantile of `χ²_ν`. Measured as a gate between the noise's σ and
+/// the residuals' ([`Variant::Gate`]) and not adopted: docs/figures.md "σ against the bound".
+#[cfg(test)]
+pub(super) fn misfit_shown(noise_chi2: f64, dof: usize) -> bool {
+    use statrs::distribution::{ChiSquared, ContinuousCDF};
+    if dof == 0 || !(noise_chi2.is_finite() && noise_chi2 >= 0.0) {
+        return true;
+    }
+    match ChiSquared::new(dof as f64) {
+        Ok(c) => c.sf(noise_chi2) < ALPHA.with(|a| a.get()),
+        Err(_) => true,
+    }
+}
+
+/// What each of σ's estimates gives for one fit: the covariance the weights and model error
+/// imply, and per parameter the variance of the noise alone, of the residual sandwich (HC2),
+/// of its jackknife form (HC3 for the model-error share) and the sandwich's degrees of freedom.
+pub(super) struct Ingredients {
+    /// `A⁻¹(Σ w²(v + κτ²)·jjᵀ)A⁻¹` (`A⁻¹` when `τ² = 0`), scaled by the reduced χ² floored at
+    /// one; `κ = inflation(ν)`.
+    pub(super) model: M9,
+    /// The same with `κ = 1`: the model error counted once (diagonal).
+    #[cfg_attr(not(test), allow(dead_code))]
+    pub(super) model_once: V9,
+    /// `A⁻¹(Σ w² v·jjᵀ)A⁻¹`: the exact covariance of the weighted estimate under pure noise.
+    pub(super) noise: M9,
+    /// HC2 sandwich per parameter.
+    pub(super) hc2: V9,
+    /// The jackknife form per parameter (`1/(1 − h)^(1 + τ²/(v + τ²))`).
+    pub(super) jackknife: V9,
+    /// Bell–McCaffrey degrees of freedom of each parameter's HC2 sandwich.
+    pub(super) nu_k: V9,
+    /// The common model-error variance of the weights.
+    pub(super) tau2: f64,
+}
+
+impl Ingredients {
+    /// The ingredients of the weighted fit `core` of `ps` (`a_inv` = `(JᵀWJ)⁻¹`,
+    /// `dof` = `n − 9`); `None` for an invalid geometry.
+    pub(super) fn of(
+        ps: &[&Pose],
+        g: f64,
+        core: &WeightedFit,
+        a_inv: &M9,
+        dof: f64,
+    ) -> Option<Self> {
+        let scale = sigma_scale(core.chi2, dof);
+        let lin = Linearisation::new(&core.solved)?;
+        let tau2 = core.model_var;
+        let kappa = match variant() {
+            Variant::TPosterior => inflation(dof).powi(2),
+            _ => inflation(dof),
+        };
+        let n = ps.len();
+        let mut js: Vec<V9> = Vec::with_capacity(n);
+        let mut rho2 = Vec::with_capacity(n);
+        let mut one_minus_h = Vec::with_capacity(n);
+        let mut model_share = Vec::with_capacity(n);
+        let mut noise = M9::zeros();
+        let mut model = M9::zeros();
+        let mut once = M9::zeros();
+        for (k, p) in ps.iter().enumerate() {
+            let (m, grad) = lin.pose_magnitude_and_grad(p);
+            let w = core.weights[k];
+            let j = V9::from(grad) * w;
+            let v = core.noise_var[k];
+            let total = (v + tau2).max(1e-300);
+            noise.ger(v / total, &j, &j, 1.0);
+            model.ger((v + kappa * tau2) / total, &j, &j, 1.0);
+            once.ger(1.0, &j, &j, 1.0);
+            let h = (j.transpose() * a_inv * j)[0].clamp(0.0, 0.999_999);
+            one_minus_h.push(1.0 - h);
+            model_share.push(tau2 / total);
+            rho2.push(((m - g) * w).powi(2));
+            js.push(j);
+        }
+        let (model, once) = if tau2 > 0.0 {
+            (a_inv * model * a_inv * scale, a_inv * once * a_inv * scale)
+        } else {
+            (a_inv * scale, a_inv * scale)
+        };
+        let noise = a_inv * noise * a_inv;
+        let mut hc2 = V9::zeros();
+        let mut jackknife = V9::zeros();
+        let mut nu_k = V9::zeros();
+        for k in 0..9 {
+            let c = a_inv.column(k);
+            // Parameter k's sandwich is Σ_i D_i ρ_i² with D_i = (cᵀj_i)²/(1 − h_i), a quadratic
+            // form ρᵀDρ in the residuals ρ = (I − H)e. With e ~ N(0, I) (the weights right),
+            // G = (I − H)D(I − H): tr G = Σ D_i(1 − h_i), and
+            // tr G² = Σ D_i²(1 − 2h_i) + Σ_ij D_i D_j h_ij², the last term tr((A⁻¹S)²) with
+            // S = Σ D_i j_i j_iᵀ, linear in n.
+            let (mut hc, mut jk, mut tr, mut tr2) = (0.0, 0.0, 0.0, 0.0);
+            let mut s = M9::zeros();
+            for i in 0..n {
+                let a = c.dot(&js[i]).powi(2);
+                let di = a / one_minus_h[i];
+                hc += di * rho2[i];
+                jk += a / one_minus_h[i].powf(1.0 + model_share[i]) * rho2[i];
+                tr += a;
+                tr2 += di * di * (1.0 - 2.0 * (1.0 - one_minus_h[i]));
+                s.ger(di, &js[i], &js[i], 1.0);
+            }
+            let as_ = a_inv * s;
+            tr2 += (as_ * as_).trace();
+            hc2[k] = hc;
+            jackknife[k] = jk;
+            nu_k[k] = if tr2 > 0.0 { tr * tr / tr2 } else { 0.0 };
+        }
+        Some(Ingredients {
+            model,
+            model_once: once.diagonal(),
+            noise,
+            hc2,
+            jackknife,
+            nu_k,
+            tau2,
+        })
+    }
+
+    /// Each parameter's variance from the residuals when they show a model error: the largest
+    /// of the model-based variance, the HC2 sandwich with its excess over the noise inflated for
+    /// its own degrees of freedom, and the jackknife (see [`parameter_covariance`]).
+    fn residual_based(&self) -> M9 {
+        let base = &self.model;
+        let d = V9::from_fn(|k, _| {
+            let nk = self.noise[(k, k)];
+            let (hc, jackknife) = (self.hc2[k], self.jackknife[k]);
+            // The sandwich's excess is inflated for its own uncertainty only when the pooled
+            // residuals show a model error at all (`τ² > 0`): with pure noise the sandwich
+            // scatters about the noise variance, and inflating its upward half makes σ at a
+            // dozen poses as noisy as that scatter.
+            let k_robust = if self.tau2 > 0.0 {
+                inflation(self.nu_k[k])
+            } else {
+                1.0
+            };
+            let robust = match variant() {
+                Variant::Adopted
+                | Variant::Gate
+                | Variant::GateOnce
+                | Variant::GateWiden
+                | Variant::Soft => (nk + k_robust * (hc - nk).max(0.0)).max(jackknife),
+                Variant::TPosterior => (nk + k_robust.powi(2) * (hc - nk).max(0.0)).max(jackknife),
+                Variant::JackknifeT => nk + k_robust * (jackknife - nk).max(hc - nk).max(0.0),
+                Variant::LeverageT => (nk + k_robust * (hc - nk).max(0.0))
+                    .max(nk + (hc - nk).max(0.0) + k_robust * (jackknife - hc).max(0.0)),
+            };
+            let r = robust / base[(k, k)];
+            if r.is_finite() {
+                r.max(1.0).sqrt()
+            } else {
+                1.0
+            }
+        });
+        M9::from_fn(|i, j| base[(i, j)] * d[i] * d[j])
+    }
+}
+
+impl Ingredients {
+    /// Each parameter's variance with every estimate's excess over the noise counted only
+    /// beyond the standard deviation that excess has with pure noise: `√(2/ν)` of the noise
+    /// variance for the pooled model error (`χ²_ν/ν` scatters by that much), `√(2/ν_k)` for a
+    /// sandwich of `ν_k` degrees of freedom. What is left is inflated as in
+    /// [`Ingredients::residual_based`], and σ is the largest of the three.
+    #[cfg(test)]
+    fn beyond_noise_scatter(&self, dof: f64) -> M9 {
+        let s_pooled = (2.0 / dof.max(1.0)).sqrt();
+        let kappa = inflation(dof);
+        let d = V9::from_fn(|k, _| {
+            let nk = self.noise[(k, k)];
+            let s_k = if self.nu_k[k] > 0.0 {
+                (2.0 / self.nu_k[k]).sqrt()
+            } else {
+                f64::INFINITY
+            };
+            let beyond = |x: f64, s: f64| (x - nk * (1.0 + s)).max(0.0);
+            let model = nk + kappa * beyond(self.model_once[k], s_pooled);
+            let k_robust = if self.tau2 > 0.0 {
+                inflation(self.nu_k[k])
+            } else {
+                1.0
+            };
+            let hc = nk + k_robust * beyond(self.hc2[k], s_k);
+            let jk = nk + beyond(self.jackknife[k], s_k);
+            let r = model.max(hc).max(jk) / nk;
+            if r.is_finite() {
+                r.max(1.0).sqrt()
+            } else {
+                1.0
+            }
+        });
+        M9::from_fn(|i, j| self.noise[(i, j)] * d[i] * d[j])
+    }
+}
+
 /// The covariance of the parameters of the weighted fit `core` of `ps` (`a_inv` = `(JᵀWJ)⁻¹`,
-/// `dof` = `n − 9`).
+/// `dof` = `n − 9`, `noise_chi2` = `Σ r²/v` at the solution), and the variance of each
+/// parameter that the poses' noise alone gives (`A⁻¹(Σ w² v·jjᵀ)A⁻¹`, the exact covariance of the
+/// weighted estimate under pure noise: the bound of the pose set when `τ² = 0`).
 ///
 /// 1. Model-based: each pose's variance is `v + τ²`; the `τ²` part, estimated from `dof`
 ///    residuals, counts `inflation(dof)` times: `A⁻¹(Σ w²(v + κτ²)·jjᵀ)A⁻¹` (`A⁻¹` itself when
@@ -62,107 +266,70 @@ pub fn inflation(nu: f64) -> f64 {
 ///    freedom `ν_k` are Satterthwaite's, `(tr G)² / tr G²` of its quadratic form `G` in the
 ///    residuals (Bell and McCaffrey's small-sample correction). Its excess over the noise-only
 ///    variance counts `inflation(ν_k)` times.
-///
 /// 3. Leverage-corrected, per parameter: a pose of leverage `h` shows only `1 − h` of its own
 ///    error in its residual, so a misfit that is largest at the high-leverage poses (the
 ///    corners, for the angles) is what HC2 — unbiased only for an error the same everywhere —
 ///    underestimates. HC3 divides by `(1 − h)²` instead, the delete-one jackknife, which is
-///    biased upwards for independently drawn poses whatever the pattern (Efron–Stein), so it is not inflated further. The
-///    noise share of each residual (`v/(v + τ²)`) is the same everywhere in the weighted
-///    residuals, where HC2 is exact: the exponent of `1/(1 − h)` is `1 + τ²/(v + τ²)`, HC2 for
-///    pure noise and HC3 for a misfit that dominates.
+///    biased upwards for independently drawn poses whatever the pattern (Efron–Stein), so it
+///    is not inflated further. The noise share of each residual (`v/(v + τ²)`) is the same
+///    everywhere in the weighted residuals, where HC2 is exact: the exponent of `1/(1 − h)` is
+///    `1 + τ²/(v + τ²)`, HC2 for pure noise and HC3 for a misfit that dominates.
 ///
 /// Each parameter's σ is the largest of the three (the off-diagonal terms follow, correlations
-/// kept). With pure noise the excesses are zero or small and σ is the noise's.
+/// kept). With pure noise each of them scatters about the noise's variance, and the largest
+/// takes the upper half of every scatter: σ is the bound at the median (1.00–1.08×) but
+/// 1.8–2.3× it at the 95th percentile of clean simulated fits of 13–40 poses. A σ that is the
+/// noise's unless the noise χ² shows a misfit ([`Variant::Gate`]) is tight, and is not honest
+/// with a misfit at 13–17 poses, nor in the tail with a misfit below the noise: measured and
+/// not adopted (docs/figures.md "σ against the bound of its pose set").
 pub(super) fn parameter_covariance(
     ps: &[&Pose],
     g: f64,
     core: &WeightedFit,
     a_inv: &M9,
     dof: f64,
-) -> M9 {
-    let scale = sigma_scale(core.chi2, dof);
-    let Some(lin) = Linearisation::new(&core.solved) else {
-        return a_inv * scale;
+    noise_chi2: f64,
+) -> (M9, V9) {
+    let Some(parts) = Ingredients::of(ps, g, core, a_inv, dof) else {
+        let cov = a_inv * sigma_scale(core.chi2, dof);
+        return (cov, a_inv.diagonal());
     };
-    let tau2 = core.model_var;
-    let variant = variant();
-    let kappa = match variant {
-        Variant::TPosterior => inflation(dof).powi(2),
-        _ => inflation(dof),
-    };
-    let n = ps.len();
-    let mut js: Vec<V9> = Vec::with_capacity(n);
-    let mut rho2 = Vec::with_capacity(n);
-    let mut one_minus_h = Vec::with_capacity(n);
-    let mut model_share = Vec::with_capacity(n);
-    let mut noise = M9::zeros();
-    let mut model = M9::zeros();
-    for (k, p) in ps.iter().enumerate() {
-        let (m, grad) = lin.pose_magnitude_and_grad(p);
-        let w = core.weights[k];
-        let j = V9::from(grad) * w;
-        let v = core.noise_var[k];
-        let total = (v + tau2).max(1e-300);
-        noise.ger(v / total, &j, &j, 1.0);
-        model.ger((v + kappa * tau2) / total, &j, &j, 1.0);
-        let h = (j.transpose() * a_inv * j)[0].clamp(0.0, 0.999_999);
-        one_minus_h.push(1.0 - h);
-        model_share.push(tau2 / total);
-        rho2.push(((m - g) * w).powi(2));
-        js.push(j);
+    let noise = parts.noise.diagonal();
+    (parts.covariance(dof, noise_chi2), noise)
+}
+
+impl Ingredients {
+    /// σ's covariance from its ingredients (the variant a test measures, [`Variant::Adopted`]
+    /// outside the tests).
+    #[cfg(not(test))]
+    fn covariance(&self, _dof: f64, _noise_chi2: f64) -> M9 {
+        self.residual_based()
     }
-    let base = if tau2 > 0.0 {
-        a_inv * model * a_inv * scale
-    } else {
-        a_inv * scale
-    };
-    let noise_cov = a_inv * noise * a_inv;
-    let d = V9::from_fn(|k, _| {
-        let c = a_inv.column(k);
-        // Parameter k's sandwich is Σ_i D_i ρ_i² with D_i = (cᵀj_i)²/(1 − h_i), a quadratic
-        // form ρᵀDρ in the residuals ρ = (I − H)e. With e ~ N(0, I) (the weights right),
-        // G = (I − H)D(I − H): tr G = Σ D_i(1 − h_i), and
-        // tr G² = Σ D_i²(1 − 2h_i) + Σ_ij D_i D_j h_ij², the last term tr((A⁻¹S)²) with
-        // S = Σ D_i j_i j_iᵀ, linear in n.
-        let mut hc = 0.0;
-        let mut jackknife = 0.0;
-        let mut tr = 0.0;
-        let mut tr2 = 0.0;
-        let mut s = M9::zeros();
-        for i in 0..n {
-            let a = c.dot(&js[i]).powi(2);
-            let di = a / one_minus_h[i];
-            hc += di * rho2[i];
-            jackknife += a / one_minus_h[i].powf(1.0 + model_share[i]) * rho2[i];
-            tr += a;
-            tr2 += di * di * (1.0 - 2.0 * (1.0 - one_minus_h[i]));
-            s.ger(di, &js[i], &js[i], 1.0);
+
+    #[cfg(test)]
+    fn covariance(&self, dof: f64, noise_chi2: f64) -> M9 {
+        let shown = || misfit_shown(noise_chi2, dof as usize);
+        match variant() {
+            Variant::Soft => self.beyond_noise_scatter(dof),
+            Variant::Gate | Variant::GateWiden | Variant::GateOnce if !shown() => {
+                if variant() == Variant::GateOnce {
+                    let d = V9::from_fn(|k, _| {
+                        let r = self.model_once[k] / self.noise[(k, k)];
+                        if r.is_finite() {
+                            r.max(1.0).sqrt()
+                        } else {
+                            1.0
+                        }
+                    });
+                    M9::from_fn(|i, j| self.noise[(i, j)] * d[i] * d[j])
+                } else {
+                    self.noise
+                }
+            }
+            Variant::GateWiden => self.residual_based() * t_widening(dof as usize).powi(2),
+            _ => self.residual_based(),
         }
-        let as_ = a_inv * s;
-        tr2 += (as_ * as_).trace();
-        let nu_k = if tr2 > 0.0 { tr * tr / tr2 } else { 0.0 };
-        let nk = noise_cov[(k, k)];
-        // The sandwich's excess is inflated for its own uncertainty only when the pooled
-        // residuals show a model error at all (`τ² > 0`): with pure noise the sandwich
-        // scatters about the noise variance, and inflating its upward half makes σ at a dozen
-        // poses as noisy as that scatter.
-        let k_robust = if tau2 > 0.0 { inflation(nu_k) } else { 1.0 };
-        let robust = match variant {
-            Variant::Adopted => (nk + k_robust * (hc - nk).max(0.0)).max(jackknife),
-            Variant::TPosterior => (nk + k_robust.powi(2) * (hc - nk).max(0.0)).max(jackknife),
-            Variant::JackknifeT => nk + k_robust * (jackknife - nk).max(hc - nk).max(0.0),
-            Variant::LeverageT => (nk + k_robust * (hc - nk).max(0.0))
-                .max(nk + (hc - nk).max(0.0) + k_robust * (jackknife - hc).max(0.0)),
-        };
-        let r = robust / base[(k, k)];
-        if r.is_finite() {
-            r.max(1.0).sqrt()
-        } else {
-            1.0
-        }
-    });
-    M9::from_fn(|i, j| base[(i, j)] * d[i] * d[j])
+    }
 }
 
 /// How much wider σ must be drawn for the same 68.3 % coverage when the variance it is
@@ -178,13 +345,28 @@ pub fn t_widening(dof: usize) -> f64 {
     StudentsT::new(0.0, 1.0, dof as f64).map_or(f64::INFINITY, |t| t.inverse_cdf(p))
 }
 
-/// The widenings measured against the adopted σ on the simulator (the README's σ-honesty
+/// The widenings measured against the adopted σ on the simulator (docs/figures.md σ-honesty
 /// section, `fit::tests::print_sigma_variants`); only [`Variant::Adopted`] is ever built
 /// outside the tests.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(super) enum Variant {
     /// As documented on [`parameter_covariance`].
     Adopted,
+    /// The noise's σ unless the noise χ² shows a misfit at 5 % ([`misfit_shown`]), the adopted
+    /// σ if it does.
+    #[cfg_attr(not(test), allow(dead_code))]
+    Gate,
+    /// [`Variant::Gate`], with the pooled `τ²` counted once instead of the noise's σ when no
+    /// misfit is shown.
+    #[cfg_attr(not(test), allow(dead_code))]
+    GateOnce,
+    /// [`Variant::Gate`], with σ widened by the Student-t factor of `ν` when a misfit is shown.
+    #[cfg_attr(not(test), allow(dead_code))]
+    GateWiden,
+    /// Every estimate's excess over the noise counted only beyond its own null standard
+    /// deviation (`√(2/ν)`, `√(2/ν_k)` of the noise variance), whatever the χ².
+    #[cfg_attr(not(test), allow(dead_code))]
+    Soft,
     /// σ as the standard deviation of the t posterior of every estimated excess: the excess of
     /// the pooled `τ²` counts `inflation(ν)²` times, that of HC2 `inflation(ν_k)²` times.
     #[cfg_attr(not(test), allow(dead_code))]
@@ -201,6 +383,12 @@ pub(super) enum Variant {
 #[cfg(not(test))]
 fn variant() -> Variant {
     Variant::Adopted
+}
+
+#[cfg(test)]
+thread_local! {
+    /// The significance [`misfit_shown`] uses on this thread (tests only: other levels measured).
+    pub(super) static ALPHA: std::cell::Cell<f64> = const { std::cell::Cell::new(GATE_ALPHA) };
 }
 
 #[cfg(test)]

@@ -628,26 +628,26 @@ fn z_of(truth: &Params, f: &FitResult) -> [f64; 9] {
 
 /// One row of the σ-honesty table: pose-count band, fits, RMS of error/σ, fraction of fits
 /// with some |error/σ| > 4.
-struct Band {
-    lo: usize,
-    hi: usize,
-    fits: usize,
+pub(super) struct Band {
+    pub(super) lo: usize,
+    pub(super) hi: usize,
+    pub(super) fits: usize,
     z2: f64,
     count: usize,
-    beyond4: usize,
+    pub(super) beyond4: usize,
     /// Pose sets refused as ill-conditioned (no σ to check).
-    refused: usize,
+    pub(super) refused: usize,
 }
 
 /// `fits` simulated fits with pose counts spread evenly over 10–40 (random sensor, random
 /// directions, random hold lengths), grouped into the bands 10–12, 13–17, 18–40.
-fn sigma_honesty(seed: u64, fits: usize, misfit_ms2: f64) -> Vec<Band> {
+pub(super) fn sigma_honesty(seed: u64, fits: usize, misfit_ms2: f64) -> Vec<Band> {
     sigma_honesty_in(seed, fits, misfit_ms2, &[(10, 12), (13, 17), (18, 40)])
 }
 
 /// [`sigma_honesty`] over the given bands (contiguous, in order), pose counts spread evenly
 /// over them.
-fn sigma_honesty_in(
+pub(super) fn sigma_honesty_in(
     seed: u64,
     fits: usize,
     misfit_ms2: f64,
@@ -705,7 +705,7 @@ fn sigma_honesty_in(
     bands
 }
 
-fn rms_z(b: &Band) -> f64 {
+pub(super) fn rms_z(b: &Band) -> f64 {
     (b.z2 / b.count as f64).sqrt()
 }
 
@@ -799,7 +799,7 @@ fn print_sigma_honesty_table() {
     }
 }
 
-fn print_band(misfit: f64, poses: &str, b: &Band) {
+pub(super) fn print_band(misfit: f64, poses: &str, b: &Band) {
     println!(
         "| {misfit} | {poses} | {} ({}) | {:.3} | {:.1} % |",
         b.fits,
@@ -1053,7 +1053,11 @@ fn sigma_is_never_scaled_below_the_noise() {
             );
         }
         assert_eq!(f.dof, 1);
-        assert!((f.sigma_for_targets()[0] / f.sigma[0] - t_widening(1)).abs() < 1e-12);
+        // The targets' σ widens what σ adds to the noise's by the t factor of one degree of
+        // freedom, and the noise's part not at all.
+        let (s, n) = (f.sigma[0], f.noise_sigma[0]);
+        let widened = (n * n + t_widening(1).powi(2) * (s * s - n * n)).sqrt();
+        assert!((f.sigma_for_targets()[0] / widened - 1.0).abs() < 1e-12);
     }
     assert!(seen_lucky, "no lucky χ² among 40 fits of 10 poses");
     assert!((t_widening(1) - 1.8373).abs() < 1e-3, "{}", t_widening(1));

@@ -52,7 +52,7 @@ struct Cell {
     kept_s: f64,
     poses: usize,
     within_3sigma: usize,
-    /// Samples of true stillness (after the wobble) in the counted holds.
+    /// Samples of true stillness (after the wobble) in the captured holds.
     still_samples: f64,
     /// Of those, the samples inside a final pose of the hold.
     kept_still_samples: f64,
@@ -184,7 +184,9 @@ fn trial(rate_hz: f64, still_s: f64, seed: u64, cfg: &StillConfig, cell: &mut Ce
         };
         captured[k] += p.t_end_s - p.t_start_s + 1.0 / rate_hz;
         let h = &holds[k];
-        let inside = p.t_end_s.min(h.end_s) - p.t_start_s.max(h.still_from_s);
+        // Samples on both sides of the hold's end are one sample apart; the last still one
+        // is a sample before `end_s`.
+        let inside = p.t_end_s.min(h.end_s - 1.0 / rate_hz) - p.t_start_s.max(h.still_from_s);
         if inside >= 0.0 {
             kept_still[k] += (inside * rate_hz).round() + 1.0;
         }
@@ -206,7 +208,7 @@ fn trial(rate_hz: f64, still_s: f64, seed: u64, cfg: &StillConfig, cell: &mut Ce
     }
     for (k, c) in captured.iter().enumerate().skip(1) {
         let h = &holds[k];
-        if h.end_s.is_finite() {
+        if h.end_s.is_finite() && *c > 0.0 {
             cell.still_samples += ((h.end_s - h.still_from_s) * rate_hz).round();
             cell.kept_still_samples += kept_still[k];
         }
@@ -259,7 +261,7 @@ fn main() {
             }
             all_poses += cell.poses;
             all_ok += cell.within_3sigma;
-            let holds = cell.holds.max(1) as f64;
+            let holds = cell.captured.max(1) as f64;
             still_row += &format!(
                 " {:.0} of {:.0} ({:.1} %) |",
                 cell.kept_still_samples / holds,
@@ -280,7 +282,7 @@ fn main() {
         still_rows.push(still_row);
     }
     println!();
-    println!("samples of true stillness per hold in its pose, of those the hold has:");
+    println!("per captured hold: samples of true stillness in its pose, of those the hold has:");
     for r in &still_rows {
         println!("{r}");
     }

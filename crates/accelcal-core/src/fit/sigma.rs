@@ -3,7 +3,8 @@
 //!
 //! Two variances make up each pose's residual: the noise of its mean (measured from its own
 //! samples, hundreds of them: known) and the model error `τ²` (estimated from the `ν = n − 9`
-//! residuals: uncertain). With pure noise σ is the noise's and honest at any pose count. A
+//! residuals: uncertain). With pure noise σ is honest at any pose count and the noise's at the
+//! median, above it where the residual-based estimates scatter high (`fit::sigma_tests`). A
 //! variance estimated from `ν` degrees of freedom is a scaled `χ²_ν/ν`, and `σ² ∝ 1/precision`
 //! then underestimates on average: `E[ν/χ²_ν] = ν/(ν − 2)`. So the estimated *excess* over the
 //! noise — never the noise itself — is inflated by that factor ([`inflation`]), once for the
@@ -11,7 +12,7 @@
 //! its own, smaller Satterthwaite degrees of freedom (the latter only when the pooled `τ²` is
 //! positive). A misfit that grows where a parameter's leverage is high hides in the residuals
 //! of exactly the poses that pin that parameter; the jackknife form of the sandwich (HC3)
-//! undoes that for the model-error share of each residual. The README's σ-honesty table
+//! undoes that for the model-error share of each residual. docs/figures.md's σ-honesty table
 //! measures it (`fit::tests::print_sigma_honesty_table`).
 
 use super::lm::{M9, V9};

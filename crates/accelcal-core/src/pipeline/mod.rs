@@ -926,8 +926,8 @@ impl Core {
         let p = &f.params;
         // σ never falls below what the poses' own noise gives (the fit floors it), and a dozen
         // poses measure the residual variance with a handful of degrees of freedom: the
-        // targets are held against σ widened by the Student-t factor for those degrees of
-        // freedom, so a lucky dozen does not declare "converged".
+        // targets are held against σ whose excess over the noise's is widened by the Student-t
+        // factor for those degrees of freedom, so a lucky dozen does not declare "converged".
         let s = f.sigma_for_targets();
         for i in 0..3 {
             let r_off = s[i] / p.scale[i] / t.sigma_offset_ms2;

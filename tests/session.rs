@@ -1046,7 +1046,7 @@ fn with_tight_targets_the_guided_session_stops_first() {
 /// The guided session against the simulator's hand with 1.5 s holds, seeds 11–20: poses and
 /// stream seconds to "done" at the default targets and at targets ÷ 4 and ÷ 8 (docs/figures.md
 /// "σ at every pose count"):
-/// `cargo test --release --test session print_guided_poses_to_done -- --ignored --nocapture`.
+/// `cargo test --test session print_guided_poses_to_done -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn print_guided_poses_to_done() {

@@ -311,6 +311,15 @@ fn fit_ends_with_a_verdict_line() {
     );
     assert!(last.contains("; next: "), "{last}");
     assert!(last.contains("or relax `[targets]`"), "{last}");
+    // σ three times its target at 12 poses: 100-odd more poses is not a plan.
+    in_readme(
+        "next: far from the targets (about N more poses at this noise): take longer, stiller holds",
+    );
+    assert!(
+        last.contains("; next: far from the targets (about "),
+        "{last}"
+    );
+    assert!(!last.contains("take longer holds"), "said once: {last}");
     let o = Command::new(BIN)
         .arg("fit")
         .arg(&poses_only)

@@ -124,15 +124,19 @@ impl Core {
             format!(" ({})", next.join(", "))
         };
         let mut todo = Vec::new();
+        let mut far = false;
         match more {
             Some(m) if m <= MORE_POSES_PLAN_UP_TO * n.max(1) => todo.push(format!(
                 "about {m} more {}{where_}",
                 if m == 1 { "pose" } else { "poses" }
             )),
-            Some(m) => todo.push(format!(
-                "far from the targets (about {m} more poses at this noise): take longer, \
-                 stiller holds"
-            )),
+            Some(m) => {
+                far = true;
+                todo.push(format!(
+                    "far from the targets (about {m} more poses at this noise): take longer, \
+                     stiller holds"
+                ));
+            }
             None => {}
         }
         if ev.unmet.iter().any(|u| u.starts_with("held-out")) {
@@ -140,7 +144,11 @@ impl Core {
                 "check that every hold was still (`--report DIR` shades each hold)".to_string(),
             );
         }
-        todo.push("or relax `[targets]`, or take longer holds".to_string());
+        todo.push(if far {
+            "or relax `[targets]`".to_string()
+        } else {
+            "or relax `[targets]`, or take longer holds".to_string()
+        });
         Verdict {
             kind: VerdictKind::NotConverged,
             line: format!(

@@ -603,6 +603,8 @@ fn file_input_that_ends_early_saves_nothing_and_says_why() {
     assert!(text.contains("ENDED EARLY: the input ended"), "{text}");
     assert!(text.contains("nothing saved"), "{text}");
     assert!(text.contains("more pose(s) before a first fit"), "{text}");
+    // The same verdict line as `fit`'s, from the core.
+    assert!(text.contains("verdict: no calibration: "), "{text}");
     assert!(text.contains("✓ pose captured"), "{text}");
     assert!(!text.contains('\x1b'), "escape codes on a pipe: {text:?}");
     assert!(!out.exists());

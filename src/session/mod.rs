@@ -618,6 +618,7 @@ impl Session {
             (End::Early(why), _, _) => {
                 outcome.push(self.quality_line());
                 outcome.extend(view::early_lines(why, fit.as_ref(), &status));
+                outcome.push(format!("verdict: {}", self.guide.core.verdict().line));
                 if self.out.display == Display::Json {
                     eprintln!("accelcal: session ended early: {why}");
                 }

@@ -9,6 +9,10 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 
 pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(5);
+/// Connections answered at once. A scraper holds one for milliseconds; more than this are a
+/// flood (or a port scan holding sockets open), and each would cost the daemon a descriptor
+/// for up to [`REQUEST_TIMEOUT`]: beyond it a connection is closed at once, unanswered.
+pub const MAX_CONNECTIONS: usize = 32;
 const MAX_REQUEST_BYTES: usize = 8192;
 const CONTENT_TYPE: &str = "text/plain; version=0.0.4; charset=utf-8";
 
@@ -27,15 +31,21 @@ impl Drop for Server {
 pub async fn listen(addr: &str, m: Shared) -> std::io::Result<Server> {
     let l = TcpListener::bind(addr).await?;
     let addr = l.local_addr()?;
+    let slots = std::sync::Arc::new(tokio::sync::Semaphore::new(MAX_CONNECTIONS));
     let task = tokio::spawn(async move {
         loop {
             let Ok((s, _)) = l.accept().await else {
                 tokio::time::sleep(Duration::from_millis(100)).await;
                 continue;
             };
+            let Ok(slot) = slots.clone().try_acquire_owned() else {
+                drop(s);
+                continue;
+            };
             let m = m.clone();
             tokio::spawn(async move {
                 let _ = tokio::time::timeout(REQUEST_TIMEOUT, answer(s, m)).await;
+                drop(slot);
             });
         }
     });
@@ -124,5 +134,46 @@ impl Textfile {
 impl Drop for Textfile {
     fn drop(&mut self) {
         self.task.abort();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Idle connections beyond the cap are closed at once; once the flood goes, a scrape is
+    /// answered. Real sockets on loopback.
+    #[tokio::test]
+    async fn a_flood_of_idle_connections_is_capped_and_scrapes_resume() {
+        let m: Shared = std::sync::Arc::new(super::super::Metrics::new());
+        let server = listen("127.0.0.1:0", m).await.expect("listen");
+        let mut idle = Vec::new();
+        for _ in 0..MAX_CONNECTIONS {
+            idle.push(TcpStream::connect(server.addr).await.expect("connect"));
+        }
+        // Let the server take them all before the one over the cap.
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let mut over = TcpStream::connect(server.addr).await.expect("connect");
+        let mut b = [0u8; 16];
+        let n = tokio::time::timeout(Duration::from_secs(2), over.read(&mut b))
+            .await
+            .expect("closed at once, not after the request timeout");
+        assert!(matches!(n, Ok(0) | Err(_)), "closed unanswered: {n:?}");
+        drop(idle);
+        let mut ok = None;
+        for _ in 0..50 {
+            let mut s = TcpStream::connect(server.addr).await.expect("connect");
+            s.write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n")
+                .await
+                .expect("write");
+            let mut reply = Vec::new();
+            let _ = s.read_to_end(&mut reply).await;
+            if reply.starts_with(b"HTTP/1.1 200") {
+                ok = Some(reply);
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        assert!(ok.is_some(), "a scrape is answered once the flood is gone");
     }
 }

@@ -102,3 +102,29 @@ fn demo_json_is_json_lines_only() {
     // The narration went to stderr.
     assert!(String::from_utf8_lossy(&o.stderr).contains("PASS: every parameter within 4 σ"));
 }
+
+#[test]
+fn run_logs_json_lines_with_log_format_json() {
+    let d = common::tempdir();
+    let link = d.path().join("tty");
+    let _dev = common::Device::plug(&link);
+    let cfg = common::config(d.path(), &link, "", "");
+    let daemon = common::Daemon::start(&cfg, &["--log-format", "json"]);
+    common::eventually(
+        "the connected line",
+        std::time::Duration::from_secs(20),
+        || daemon.log_text().contains("connected").then_some(()),
+    );
+    let log = daemon.log_text();
+    let st = daemon.stop();
+    assert!(st.success(), "{log}");
+    let mut n = 0;
+    for l in log.lines().filter(|l| !l.trim().is_empty()) {
+        let v: Value = serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}"));
+        assert!(v["timestamp"].is_string() && v["level"].is_string(), "{v}");
+        assert!(v["fields"]["message"].is_string(), "{v}");
+        n += 1;
+    }
+    assert!(n >= 2, "{log}");
+    assert!(log.contains(r#""message":"connected""#), "{log}");
+}

@@ -201,7 +201,23 @@ fn open_port(spec: &InputSpec) -> Result<(tokio_serial::SerialStream, PathBuf), 
         .stop_bits(stop_bits)
         .exclusive(spec.exclusive)
         .open_native_async()
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+        .map_err(|e| {
+            let busy = e.to_string().to_lowercase().contains("busy");
+            let holders = if busy {
+                crate::ports::holders_of(&path)
+            } else {
+                Vec::new()
+            };
+            if holders.is_empty() {
+                format!("{}: {e}", path.display())
+            } else {
+                format!(
+                    "{}: {e}; held by {} — stop that first",
+                    path.display(),
+                    holders.join(", ")
+                )
+            }
+        })?;
     Ok((s, path))
 }
 

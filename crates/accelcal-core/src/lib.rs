@@ -9,7 +9,8 @@
 //! [`model::Params`] with σ), [`params_doc`] (the published parameters document) and
 //! [`pipeline`] (all of it as one state machine, [`pipeline::Core`]). Facts the shells show
 //! beside the calibration are computed here too: [`magnitude`] (`|a| − g` before and after),
-//! [`noise`] (noise density and random walk from the holds), [`timeline`] (what became of each
+//! [`noise`] (noise density and random walk from the holds), [`allan`] (the same figures
+//! from the Allan deviation of one long still record), [`timeline`] (what became of each
 //! hold, and a bounded `|raw|` trace), [`gyro`] (a gyroscope's bias from the same holds, where
 //! the stream carries one).
 //!
@@ -26,6 +27,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod accept;
+pub mod allan;
 pub mod decode;
 pub mod fit;
 pub mod frame;

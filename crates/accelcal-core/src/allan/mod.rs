@@ -1,0 +1,28 @@
+//! The overlapping Allan deviation of a still record, and the noise figures read from it:
+//! white-noise density, rate random walk and bias instability, each with its uncertainty.
+//!
+//! [`noise`](crate::noise) estimates the same figures from the calibration's holds (a few
+//! seconds each): a shortcut that is only an upper bound. This module needs one long record of
+//! a device at rest, and is what the Kalibr export uses when such a record exists.
+//!
+//! - [`adev`]: the estimator itself (θ-cumsum form of NIST SP 1065 eq. 11), on octave-spaced or
+//!   finer averaging times.
+//! - [`edf`]: the equivalent degrees of freedom of each point and its χ² confidence interval.
+//! - [`figures`]: the three figures read from the curve's −½, +½ and flat parts.
+//! - [`record`]: a record from decoded frames, refused when too short, with gaps, or moving.
+
+pub mod adev;
+pub mod edf;
+pub mod figures;
+pub mod record;
+
+pub use adev::{octave_factors, overlapping_adev, AdevPoint, MAX_FACTOR_DIVISOR};
+pub use edf::{NoiseType, ONE_SIGMA};
+pub use figures::{read_figures, Figure, FigureKind, NoiseFigures};
+pub use record::{
+    curve, AccelUnits, AxisNoise, NoiseError, NoiseRecorder, NoiseReport, RecorderConfig,
+    SensorNoise,
+};
+
+#[cfg(test)]
+mod tests;

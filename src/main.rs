@@ -28,6 +28,8 @@ enum Command {
     CheckConfig(accelcal::cmd::check_config::Args),
     /// Calibrate from a log file (text, WitMotion…), through the same core as the daemon.
     Fit(accelcal::cmd::fit::Args),
+    /// The noise of a long still record: Allan deviation, noise density, random walk, bias instability.
+    Noise(accelcal::cmd::noise::Args),
     /// A simulated accelerometer on a pty, in a file or on stdout (known truth, scripted poses, faults).
     Simulate(Box<accelcal::cmd::simulate::Args>),
     /// Guided calibration: asks for the most useful orientation, shows progress, saves when done.
@@ -56,6 +58,7 @@ fn main() -> ExitCode {
         Command::Replay(a) => accelcal::cmd::replay::run(a),
         Command::CheckConfig(a) => accelcal::cmd::check_config::run(a),
         Command::Fit(a) => accelcal::cmd::fit::run(a),
+        Command::Noise(a) => accelcal::cmd::noise::run(a),
         Command::Simulate(a) => accelcal::cmd::simulate::run(*a),
         Command::Compare(a) => accelcal::cmd::compare::run(a),
         Command::Session(a) => accelcal::cmd::session::run(a),

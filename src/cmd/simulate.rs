@@ -37,6 +37,23 @@ pub struct Args {
     /// bandwidth of an unfiltered output.
     #[arg(long, value_name = "UG_PER_RTHZ", conflicts_with = "noise_ms2")]
     pub noise_density_ug: Option<f64>,
+    /// The accelerometer's bias random walk (m/s³/√Hz), for `accelcal noise` to read back.
+    #[arg(long, value_name = "M_S3_PER_RTHZ", default_value_t = 0.0)]
+    pub random_walk_ms3: f64,
+    /// Send a gyroscope in text formats (`gx,gy,gz` after the temperature column, rad/s); the
+    /// IMU protocols always carry one.
+    #[arg(long)]
+    pub gyro: bool,
+    /// The gyro's white noise σ per sample (rad/s).
+    #[arg(long, value_name = "RAD_S", default_value_t = 1e-3)]
+    pub gyro_noise_rad_s: f64,
+    /// The gyro's bias random walk (rad/s²/√Hz).
+    #[arg(long, value_name = "RAD_S2_PER_RTHZ", default_value_t = 0.0)]
+    pub gyro_random_walk: f64,
+    /// One still record instead of poses: the device rests with +Z up for SECONDS (for
+    /// `accelcal noise`).
+    #[arg(long, value_name = "SECONDS", conflicts_with_all = ["script", "poses_clustered", "follow"])]
+    pub still: Option<f64>,
     /// Sample rate.
     #[arg(long = "rate", value_name = "HZ", default_value_t = 100.0)]
     pub rate_hz: f64,
@@ -154,6 +171,14 @@ pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
             hold_s: a.hold_s,
             idle_s: a.idle_s,
         }
+    } else if let Some(s) = a.still {
+        if !(s.is_finite() && s > 0.0) {
+            anyhow::bail!("--still must be a positive number of seconds, got {s}");
+        }
+        ScriptSpec::Listed(vec![crate::simulate::script::HoldSpec {
+            up: [0.0, 0.0, 1.0],
+            hold_s: s,
+        }])
     } else if let Some(path) = &a.script {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("reading the script {}", path.display()))?;
@@ -199,7 +224,13 @@ pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
             drift_c_per_min: a.temp_drift_c_per_min,
             text_column: a.temp_column,
         },
-        gyro: Default::default(),
+        accel_random_walk_ms3: a.random_walk_ms3,
+        gyro: crate::simulate::Gyro {
+            noise_rad_s: a.gyro_noise_rad_s,
+            random_walk_rad_s2: a.gyro_random_walk,
+            text_columns: a.gyro,
+            ..Default::default()
+        },
         script,
         faults: FaultConfig {
             garbage_rate: a.garbage_rate,

@@ -44,6 +44,10 @@ pub struct SimConfig {
     pub g: f64,
     /// White-noise σ per sample in m/s² of specific force (scaled into raw units per axis).
     pub noise_ms2: f64,
+    /// The accelerometer's bias random walk (m/s³/√Hz, per axis in specific force): each sample
+    /// period the bias takes an independent step of σ `K·√τ0`, so its Allan deviation rises as
+    /// `K·√(τ/3)`. 0: a constant bias.
+    pub accel_random_walk_ms3: f64,
     pub rate_hz: f64,
     pub temperature: Temperature,
     /// The unit's gyroscope (on the wire only with `text_columns`).
@@ -81,6 +85,8 @@ pub struct Gyro {
     pub bias_rad_s: Option<[f64; 3]>,
     /// White-noise σ per sample and axis (rad/s).
     pub noise_rad_s: f64,
+    /// The bias random walk (rad/s²/√Hz): a step of σ `K·√τ0` per sample period.
+    pub random_walk_rad_s2: f64,
     /// Text formats: send `gx,gy,gz` as the last three columns.
     pub text_columns: bool,
 }
@@ -100,6 +106,7 @@ impl Default for Gyro {
         Gyro {
             bias_rad_s: None,
             noise_rad_s: 1e-3,
+            random_walk_rad_s2: 0.0,
             text_columns: false,
         }
     }
@@ -113,6 +120,7 @@ impl Default for SimConfig {
             params: None,
             g: STANDARD_GRAVITY,
             noise_ms2: 0.01,
+            accel_random_walk_ms3: 0.0,
             rate_hz: 100.0,
             temperature: Temperature {
                 start_c: 25.0,
@@ -270,6 +278,10 @@ pub struct Simulator {
     follow: Option<FollowState>,
     /// MAVLink sequence number of the next frame (every frame sent counts, heartbeats too).
     mav_seq: u8,
+    /// The bias random walks' own draws (accelerometer, gyro) and where they are.
+    rng_walk: ChaCha8Rng,
+    accel_walk_ms2: [f64; 3],
+    gyro_walk_rad_s: [f64; 3],
 }
 
 /// An externally driven script: what the generator does between requests.
@@ -317,6 +329,18 @@ impl Simulator {
                     Units::Ms2 => "ms2",
                     Units::Counts => "counts",
                 }
+            ));
+        }
+        if !(cfg.accel_random_walk_ms3.is_finite() && cfg.accel_random_walk_ms3 >= 0.0) {
+            return bad(format!(
+                "accelerometer random walk must be ≥ 0 m/s³/√Hz, got {}",
+                cfg.accel_random_walk_ms3
+            ));
+        }
+        if !(cfg.gyro.random_walk_rad_s2.is_finite() && cfg.gyro.random_walk_rad_s2 >= 0.0) {
+            return bad(format!(
+                "gyro random walk must be ≥ 0 rad/s²/√Hz, got {}",
+                cfg.gyro.random_walk_rad_s2
             ));
         }
         if !(cfg.gyro.noise_rad_s.is_finite() && cfg.gyro.noise_rad_s >= 0.0) {
@@ -403,6 +427,9 @@ impl Simulator {
             stats: FaultStats::default(),
             done: false,
             mav_seq: 0,
+            rng_walk: stream(cfg.seed, 8),
+            accel_walk_ms2: [0.0; 3],
+            gyro_walk_rad_s: [0.0; 3],
             cfg,
         })
     }
@@ -623,6 +650,22 @@ impl Simulator {
                 }
             }
         }
+        // The random walks step every period, sent or not, from their own stream: switching
+        // them on changes no other draw, and with both at zero nothing is drawn.
+        let step = dt.sqrt();
+        if self.cfg.accel_random_walk_ms3 > 0.0 {
+            for i in 0..3 {
+                let n: f64 = rand_distr::StandardNormal.sample(&mut self.rng_walk);
+                self.accel_walk_ms2[i] += self.cfg.accel_random_walk_ms3 * step * n;
+                force[i] += self.accel_walk_ms2[i];
+            }
+        }
+        if self.cfg.gyro.random_walk_rad_s2 > 0.0 {
+            for i in 0..3 {
+                let n: f64 = rand_distr::StandardNormal.sample(&mut self.rng_walk);
+                self.gyro_walk_rad_s[i] += self.cfg.gyro.random_walk_rad_s2 * step * n;
+            }
+        }
         // Noise is drawn for every period, sent or not, so unplugs do not shift the draws.
         let raw = match self
             .truth
@@ -649,7 +692,8 @@ impl Simulator {
             let k = 10f64.powi(GYRO_TEXT_DECIMALS as i32);
             std::array::from_fn(|i| {
                 let n: f64 = rand_distr::StandardNormal.sample(&mut self.rng_gyro);
-                let rate = w[i] + bias[i] + self.cfg.gyro.noise_rad_s * n;
+                let rate =
+                    w[i] + bias[i] + self.gyro_walk_rad_s[i] + self.cfg.gyro.noise_rad_s * n;
                 // What the wire carries: float32 in the vendor protocols, 6 decimals in text.
                 if vendor {
                     encode_vendor::f32_value(rate)

@@ -1,0 +1,303 @@
+//! `accelcal noise LOG`: the instrument's noise from one long still record — the overlapping
+//! Allan deviation of each accelerometer (and gyro) axis and the noise density, rate random
+//! walk and bias instability read from it (`accelcal_core::allan`). This module reads the
+//! bytes and formats what the core computed.
+
+use crate::allan::{AccelUnits, FigureKind, NoiseRecorder, NoiseReport, RecorderConfig, SensorNoise};
+use crate::decode::{Columns, FormatSpec, TextSpec};
+use crate::params_doc::ParamsDoc;
+use crate::params_file::ParamsDocFile;
+use anyhow::{bail, Context};
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// The `schema` of `noise --json` (docs/schema/noise.json).
+pub const SCHEMA: &str = "accelcal.noise/1";
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The still record (any log `fit` reads).
+    pub file: PathBuf,
+    /// auto | text | witmotion | phyphox | sensor-logger | physics-toolbox | imu-tk | mavlink | xsens | vectornav | mip.
+    #[arg(long, default_value = "auto", value_parser = crate::log_format::parse_format_arg)]
+    pub format: crate::log_format::FormatArg,
+    /// Field map for text logs, e.g. `t,x,y,z` or `t,x,y,z,gx,gy,gz`.
+    #[arg(long)]
+    pub columns: Option<String>,
+    /// Nominal sample rate for logs without a time column (Hz).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// This sensor's calibration (a parameters document, `fit --output`): the accelerometer's
+    /// readings are calibrated to m/s² before the analysis.
+    #[arg(long, value_name = "FILE", conflicts_with = "raw_per_g")]
+    pub params: Option<PathBuf>,
+    /// Raw units per g, for readings in counts (e.g. 16384 for an MPU-6050 at ±2 g).
+    #[arg(long, value_name = "N")]
+    pub raw_per_g: Option<f64>,
+    /// Local gravity (m/s²), for readings in g and --raw-per-g. Default 9.80665.
+    #[arg(long)]
+    pub g: Option<f64>,
+    /// Points per octave of τ (1: τ0, 2τ0, 4τ0, …).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=16))]
+    pub per_octave: u32,
+    /// Confidence of every interval (0.683: one σ).
+    #[arg(long, default_value_t = crate::allan::ONE_SIGMA)]
+    pub confidence: f64,
+    /// Use only samples from this time on (s, the log's own clock).
+    #[arg(long)]
+    pub from: Option<f64>,
+    /// Use only samples up to this time (s).
+    #[arg(long)]
+    pub to: Option<f64>,
+    /// Print the report as JSON (`schema` accelcal.noise/1).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `noise --json`: the core's report, its schema and the file it came from.
+#[derive(serde::Serialize)]
+struct NoiseDoc<'a> {
+    schema: &'static str,
+    source: String,
+    format: &'a str,
+    #[serde(flatten)]
+    report: &'a NoiseReport,
+}
+
+fn accel_units(a: &Args, hint: Option<f64>) -> anyhow::Result<AccelUnits> {
+    let g = a.g.unwrap_or(crate::model::STANDARD_GRAVITY);
+    if !(g.is_finite() && (9.7..=9.9).contains(&g)) {
+        bail!("--g {g} is not a plausible local gravity (9.7–9.9 m/s²)");
+    }
+    if let Some(p) = &a.params {
+        let doc = ParamsDoc::load(p).with_context(|| p.display().to_string())?;
+        let cal = doc
+            .params()
+            .calibration()
+            .map_err(|e| anyhow::anyhow!("{}: {e}, not a calibration", p.display()))?;
+        return Ok(AccelUnits::Calibrated(cal));
+    }
+    if let Some(n) = a.raw_per_g {
+        if !(n.is_finite() && n > 0.0) {
+            bail!("--raw-per-g {n}: expected a positive number of raw units per g");
+        }
+        return Ok(AccelUnits::Scale(g / n));
+    }
+    // A format that fixes its unit: m/s² as read, or g.
+    Ok(match hint {
+        Some(h) if (h - crate::model::STANDARD_GRAVITY).abs() < 1e-9 => AccelUnits::Scale(1.0),
+        Some(h) if (h - 1.0).abs() < 1e-9 => AccelUnits::Scale(g),
+        _ => AccelUnits::Auto,
+    })
+}
+
+/// Read the file through the decoder into the recorder (constant memory apart from the
+/// record itself: 64 KiB at a time).
+fn record(path: &Path, spec: &FormatSpec, a: &Args, rec: &mut NoiseRecorder) -> anyhow::Result<crate::decode::DecodeStats> {
+    let mut dec = crate::decode::decoder_for(spec);
+    let mut f = std::fs::File::open(path).with_context(|| path.display().to_string())?;
+    let mut buf = vec![0u8; 64 * 1024];
+    let mut frames = Vec::new();
+    let keep = |t: f64| a.from.is_none_or(|f| t >= f) && a.to.is_none_or(|e| t <= e);
+    loop {
+        let n = f.read(&mut buf).with_context(|| path.display().to_string())?;
+        frames.clear();
+        if n == 0 {
+            dec.finish(&mut frames);
+        } else {
+            dec.feed(&buf[..n], &mut frames);
+        }
+        frames.iter().filter(|fr| keep(fr.t_s)).for_each(|fr| rec.push(fr));
+        if n == 0 {
+            break;
+        }
+    }
+    if let Some(r) = dec.refusal() {
+        bail!("{}: {r}", path.display());
+    }
+    Ok(dec.stats().clone())
+}
+
+pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    let path = &a.file;
+    let name = path.display().to_string();
+    if !(a.confidence > 0.0 && a.confidence < 1.0) {
+        bail!("--confidence {}: expected a level between 0 and 1, e.g. 0.683", a.confidence);
+    }
+    let head = crate::log_format::read_head(path)?;
+    if head.is_empty() {
+        bail!("{name}: the file is empty");
+    }
+    let (spec, words, hint) = match &a.columns {
+        Some(c) => {
+            let cols = Columns::parse(c).map_err(|e| anyhow::anyhow!("--columns {c:?}: {e}"))?;
+            let spec = FormatSpec::Text(TextSpec {
+                rate_hz: a.rate,
+                ..TextSpec::new(cols)
+            });
+            (spec, format!("text, columns {c}"), None)
+        }
+        None => {
+            let d = crate::log_format::resolve(path, &head, a.format)?.with_rate(a.rate);
+            if !a.json {
+                eprintln!("note: {name}: read as {}", d.description);
+            }
+            (d.spec, d.description, d.gravity_hint)
+        }
+    };
+    let cfg = RecorderConfig {
+        accel: accel_units(&a, hint)?,
+        per_octave: a.per_octave,
+        confidence: a.confidence,
+        g: a.g.unwrap_or(crate::model::STANDARD_GRAVITY),
+        ..RecorderConfig::default()
+    };
+    let mut rec = NoiseRecorder::new(cfg);
+    let st = record(path, &spec, &a, &mut rec)?;
+    if st.frames == 0 {
+        let why = match &st.first_error {
+            Some(e) => format!("{e} ({} bad lines)", st.errors()),
+            None => format!("{} lines, all headers, comments or metadata", st.skipped_lines),
+        };
+        bail!("{name}: no samples decoded: {why}");
+    }
+    if st.errors() > 0 {
+        eprintln!(
+            "warning: {name}: skipped {}",
+            crate::fit::plural(st.errors() as usize, "bad input")
+        );
+    }
+    let report = match rec.finish() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("accelcal: {name}: cannot characterise the noise: {e}");
+            if a.json {
+                let v = serde_json::json!({
+                    "schema": SCHEMA,
+                    "source": name,
+                    "reason": e.to_string(),
+                    "refusal": e,
+                });
+                println!("{}", serde_json::to_string_pretty(&v).context("refusal document")?);
+            }
+            return Ok(ExitCode::from(1));
+        }
+    };
+    if a.json {
+        let doc = NoiseDoc {
+            schema: SCHEMA,
+            source: name,
+            format: &words,
+            report: &report,
+        };
+        println!("{}", serde_json::to_string_pretty(&doc).context("noise document")?);
+    } else {
+        for l in table_lines(&report) {
+            println!("{l}");
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn fig(f: &crate::allan::Figure) -> String {
+    match f.kind {
+        FigureKind::Read => format!("{:.3e} [{:.3e}, {:.3e}]", f.value, f.low, f.high),
+        FigureKind::UpperBound => format!("≤ {:.3e}", f.high),
+    }
+}
+
+fn sensor_lines(what: &str, s: &SensorNoise, out: &mut Vec<String>) {
+    out.push(format!(
+        "{what} (Allan deviation in {}; intervals at the confidence above):",
+        s.unit
+    ));
+    let taus: Vec<f64> = s.axes.first().map(|a| a.points.iter().map(|p| p.tau_s).collect()).unwrap_or_default();
+    out.push(format!(
+        "  {:>10}  {}",
+        "τ (s)",
+        s.axes.iter().map(|a| format!("{:>34}", format!("σ_{} [low, high]", a.axis))).collect::<String>()
+    ));
+    for (k, tau) in taus.iter().enumerate() {
+        let cells: String = s
+            .axes
+            .iter()
+            .map(|a| {
+                a.points.get(k).map_or(String::new(), |p| {
+                    format!("{:>34}", format!("{:.3e} [{:.3e}, {:.3e}]", p.adev, p.low, p.high))
+                })
+            })
+            .collect();
+        out.push(format!("  {:>10}  {cells}", crate::allan::figures::secs(*tau)));
+    }
+    for a in &s.axes {
+        let Some(f) = &a.figures else {
+            out.push(format!("  {}: the reading does not vary: no figures", a.axis));
+            continue;
+        };
+        let nd = f.noise_density.as_ref().map_or_else(
+            || format!("none ({})", f.density_note.as_deref().unwrap_or("no white part")),
+            |n| format!("{} {} (τ {}–{} s)", fig(n), s.noise_density_unit, crate::allan::figures::secs(n.tau_from_s), crate::allan::figures::secs(n.tau_to_s)),
+        );
+        out.push(format!("  {} noise density      {nd}", a.axis));
+        let rw = &f.random_walk;
+        let mut line = format!("  {} rate random walk   {} {}", a.axis, fig(rw), s.random_walk_unit);
+        if let Some(note) = &rw.note {
+            line.push_str(&format!(" — {note}"));
+        }
+        if let Some(n) = rw.needs_record_s {
+            line.push_str(&format!("; to read it, record at least {n:.0} s"));
+        }
+        out.push(line);
+        let b = &f.bias_instability;
+        let mut line = format!(
+            "  {} bias instability  {} {} (minimum at τ = {} s, ÷ 0.664)",
+            a.axis,
+            fig(b),
+            s.unit,
+            crate::allan::figures::secs(b.tau_from_s)
+        );
+        if let Some(note) = &b.note {
+            line.push_str(&format!(" — {note}"));
+        }
+        out.push(line);
+    }
+}
+
+/// The human table and the verdict line.
+pub fn table_lines(r: &NoiseReport) -> Vec<String> {
+    let mut out = vec![format!(
+        "{} samples at {:.4} Hz, {:.1} s still (t {:.2}–{:.2} s); accelerometer {}; confidence {:.1} %",
+        r.samples,
+        r.rate_hz,
+        r.t_to_s - r.t_from_s,
+        r.t_from_s,
+        r.t_to_s,
+        r.accel_units,
+        100.0 * r.confidence
+    )];
+    sensor_lines("accelerometer", &r.accel, &mut out);
+    if let Some(g) = &r.gyro {
+        sensor_lines("gyroscope", g, &mut out);
+    }
+    out.push(verdict(r));
+    out
+}
+
+/// One line: what was read and what only bounded.
+fn verdict(r: &NoiseReport) -> String {
+    let mut read = Vec::new();
+    let mut bounded = Vec::new();
+    for (what, s) in std::iter::once(("accelerometer", &r.accel)).chain(r.gyro.as_ref().map(|g| ("gyro", g))) {
+        let figs: Vec<_> = s.axes.iter().filter_map(|a| a.figures.as_ref()).collect();
+        let all = |k: &dyn Fn(&crate::allan::NoiseFigures) -> bool| !figs.is_empty() && figs.iter().all(|f| k(f));
+        if all(&|f| f.noise_density.is_some()) { read.push(format!("{what} noise density")) } else { bounded.push(format!("{what} noise density (missing)")) }
+        if all(&|f| f.random_walk.kind == FigureKind::Read) { read.push(format!("{what} random walk")) } else { bounded.push(format!("{what} random walk")) }
+        if all(&|f| f.bias_instability.kind == FigureKind::Read) { read.push(format!("{what} bias instability")) } else { bounded.push(format!("{what} bias instability")) }
+    }
+    let mut v = format!("verdict: read {}", if read.is_empty() { "nothing".into() } else { read.join(", ") });
+    if !bounded.is_empty() {
+        v.push_str(&format!("; upper bounds only: {}", bounded.join(", ")));
+    }
+    v
+}

@@ -76,6 +76,9 @@ pub struct ExportInput<'a> {
     /// `--nominal-scale`: raw units per g of the driver in front of ArduPilot or Kalibr, which
     /// hand on `raw / nominal · 9.80665` m/s². `None`: recognised from the fitted scale.
     pub nominal_raw_per_g: Option<f64>,
+    /// A noise record (`fit --noise FILE`: `accelcal noise --json` output or a still log) and
+    /// what it was read from; the Kalibr export takes its noise figures from it.
+    pub noise_record: Option<(&'a crate::allan::NoiseSummary, &'a str)>,
 }
 
 /// One file of an export: `tag` empty for the file at the requested path, else the file goes
@@ -448,6 +451,73 @@ pub fn kalibr_matrix(fit: &FitResult, nom: &NominalUnit) -> (Matrix3<f64>, Vecto
 const GYRO_NOISE_DENSITY_PLACEHOLDER: f64 = 1e-2;
 const GYRO_RANDOM_WALK_PLACEHOLDER: f64 = 1e-3;
 
+/// The four noise figures of Kalibr's file and what each line says it rests on.
+struct KalibrNoise {
+    accel_density: f64,
+    accel_density_words: String,
+    accel_density_from_holds: bool,
+    accel_random_walk: f64,
+    accel_random_walk_words: String,
+    gyro_density: f64,
+    gyro_random_walk: f64,
+    gyro_words: String,
+    gyro_rw_words: String,
+    gyro_measured: bool,
+}
+
+impl KalibrNoise {
+    /// The noise record's figures where it has them, else the holds' shortcuts and the gyro
+    /// placeholders.
+    fn choose(
+        record: Option<(&crate::allan::NoiseSummary, &str)>,
+        holds_density: f64,
+        holds_random_walk: f64,
+        holds_rw_basis: &str,
+    ) -> KalibrNoise {
+        let placeholder = "NOT CALIBRATED by accelcal: placeholder, replace with your gyroscope's";
+        let mut k = KalibrNoise {
+            accel_density: holds_density,
+            accel_density_words: "estimated from the still holds (shortcut: sigma / sqrt(rate))"
+                .into(),
+            accel_density_from_holds: true,
+            accel_random_walk: holds_random_walk,
+            accel_random_walk_words: holds_rw_basis.to_string(),
+            gyro_density: GYRO_NOISE_DENSITY_PLACEHOLDER,
+            gyro_random_walk: GYRO_RANDOM_WALK_PLACEHOLDER,
+            gyro_words: placeholder.into(),
+            gyro_rw_words: placeholder.into(),
+            gyro_measured: false,
+        };
+        let Some((r, _)) = record else {
+            return k;
+        };
+        let rw_words = |bound: bool| {
+            if bound {
+                "Allan deviation: an upper bound (the record is too short for the +1/2 slope)"
+            } else {
+                "Allan deviation, the +1/2 line at tau = 3 s"
+            }
+        };
+        if let Some(d) = r.accel.density {
+            k.accel_density = d;
+            k.accel_density_words = "Allan deviation, the -1/2 line at tau = 1 s".into();
+            k.accel_density_from_holds = false;
+        }
+        k.accel_random_walk = r.accel.random_walk;
+        k.accel_random_walk_words = rw_words(r.accel.random_walk_is_bound).into();
+        if let Some(g) = &r.gyro {
+            if let Some(d) = g.density {
+                k.gyro_density = d;
+                k.gyro_random_walk = g.random_walk;
+                k.gyro_words = "Allan deviation, the -1/2 line at tau = 1 s".into();
+                k.gyro_rw_words = rw_words(g.random_walk_is_bound).into();
+                k.gyro_measured = true;
+            }
+        }
+        k
+    }
+}
+
 /// `imu.yaml`, the input `kalibr_calibrate_imu_camera --imu` reads (Kalibr's `ImuParameters`:
 /// top-level `rostopic`, `update_rate` and the four noise figures, each > 0), and beside it
 /// the intrinsics in the `imu0:` layout of Kalibr's IMU results.
@@ -476,29 +546,64 @@ fn kalibr(input: &ExportInput) -> Result<Exported, ExportError> {
             "no timing: a deliberately large conservative value".into()
         }
     };
+    let fig = KalibrNoise::choose(input.noise_record, density, noise.random_walk, &rw_basis);
     let mut s = String::new();
     let _ = writeln!(
         s,
         "# Kalibr IMU configuration written by accelcal: the file `kalibr_calibrate_imu_camera --imu` reads.\n\
          # Apply: kalibr_calibrate_imu_camera --imu THIS_FILE --imu-models scale-misalignment ...; the\n\
-         #   accelerometer intrinsics (Kalibr's accelerometers.M) are in the -intrinsics file beside it.\n\
-         # Accelerometer noise estimated by accelcal from {} still holds at {:.3} Hz (median per-sample\n\
-         #   sigma {:.3e} m/s^2, worst axis; density = sigma / sqrt(update_rate), Kalibr's convention).\n\
-         #   Holds that were not perfectly still only raise it. Kalibr's docs advise inflating noise figures.",
-        noise.poses, rate, noise.sample_sigma_ms2
+         #   accelerometer intrinsics (Kalibr's accelerometers.M) are in the -intrinsics file beside it."
+    );
+    match input.noise_record {
+        Some((r, source)) => {
+            let _ = writeln!(
+                s,
+                "# Noise from the Allan deviation of a still record (accelcal noise, {source}: {:.0} s at\n\
+                 #   {:.3} Hz): density = the -1/2 line read at tau = 1 s, random walk = the +1/2 line read\n\
+                 #   at tau = 3 s, worst axis of each sensor. Kalibr's docs advise inflating noise figures.",
+                r.duration_s, r.rate_hz
+            );
+            if fig.accel_density_from_holds {
+                let _ = writeln!(s, "#   The record showed no white part: the accelerometer density is the holds' shortcut below.");
+            }
+        }
+        None => {
+            let _ = writeln!(s, "# No noise record (fit --noise FILE, from `accelcal noise`): the noise figures are shortcuts.");
+        }
+    }
+    if input.noise_record.is_none() || fig.accel_density_from_holds {
+        let _ = writeln!(
+            s,
+            "# Accelerometer noise density estimated by accelcal from {} still holds at {:.3} Hz (median\n\
+             #   per-sample sigma {:.3e} m/s^2, worst axis; density = sigma / sqrt(update_rate), Kalibr's\n\
+             #   convention, valid only for an undecimated output). Holds that were not perfectly still only raise it.",
+            noise.poses, rate, noise.sample_sigma_ms2
+        );
+    }
+    let _ = writeln!(
+        s,
+        "accelerometer_noise_density: {}  # m/s^2/sqrt(Hz), {}",
+        yaml_num(fig.accel_density),
+        fig.accel_density_words
     );
     let _ = writeln!(
         s,
-        "accelerometer_noise_density: {}  # m/s^2/sqrt(Hz), estimated from the still holds",
-        yaml_num(density)
+        "accelerometer_random_walk: {}  # m/s^3/sqrt(Hz), {}",
+        yaml_num(fig.accel_random_walk),
+        fig.accel_random_walk_words
     );
     let _ = writeln!(
         s,
-        "accelerometer_random_walk: {}  # m/s^3/sqrt(Hz), {rw_basis}",
-        yaml_num(noise.random_walk)
+        "gyroscope_noise_density: {}  # rad/s/sqrt(Hz), {}",
+        yaml_num(fig.gyro_density),
+        fig.gyro_words
     );
-    let _ = writeln!(s, "gyroscope_noise_density: {}  # rad/s/sqrt(Hz), NOT CALIBRATED by accelcal: placeholder, replace with your gyroscope's", yaml_num(GYRO_NOISE_DENSITY_PLACEHOLDER));
-    let _ = writeln!(s, "gyroscope_random_walk: {}  # rad/s^2/sqrt(Hz), NOT CALIBRATED by accelcal: placeholder, replace with your gyroscope's", yaml_num(GYRO_RANDOM_WALK_PLACEHOLDER));
+    let _ = writeln!(
+        s,
+        "gyroscope_random_walk: {}  # rad/s^2/sqrt(Hz), {}",
+        yaml_num(fig.gyro_random_walk),
+        fig.gyro_rw_words
+    );
     let _ = writeln!(s, "rostopic: /imu0  # the IMU's ROS topic: edit to yours");
     let _ = writeln!(
         s,
@@ -534,27 +639,43 @@ fn kalibr(input: &ExportInput) -> Result<Exported, ExportError> {
     s.push_str(
         "# Kalibr's bias is a random-walk state it estimates itself, so the constant offset is given\n\
          #   under `accelcal` (not a Kalibr key) for use as an initial bias or to subtract upstream.\n\
-         # Gyroscope: NOT CALIBRATED by accelcal; its noise figures are placeholders.\n",
+",
     );
+    if fig.gyro_measured {
+        s.push_str("# Gyroscope: not calibrated by accelcal; its noise figures are from the noise record.\n");
+    } else {
+        s.push_str(
+            "# Gyroscope: NOT CALIBRATED by accelcal; its noise figures are placeholders.\n",
+        );
+    }
     let _ = writeln!(s, "imu0:");
     let _ = writeln!(s, "  model: scale-misalignment");
     let _ = writeln!(s, "  rostopic: /imu0");
     let _ = writeln!(s, "  update_rate: {}", yaml_num(rate));
-    let _ = writeln!(s, "  accelerometer_noise_density: {}", yaml_num(density));
+    let _ = writeln!(
+        s,
+        "  accelerometer_noise_density: {}",
+        yaml_num(fig.accel_density)
+    );
     let _ = writeln!(
         s,
         "  accelerometer_random_walk: {}",
-        yaml_num(noise.random_walk)
+        yaml_num(fig.accel_random_walk)
+    );
+    let gyro_note = if fig.gyro_measured {
+        ""
+    } else {
+        "  # NOT CALIBRATED: placeholder"
+    };
+    let _ = writeln!(
+        s,
+        "  gyroscope_noise_density: {}{gyro_note}",
+        yaml_num(fig.gyro_density)
     );
     let _ = writeln!(
         s,
-        "  gyroscope_noise_density: {}  # NOT CALIBRATED: placeholder",
-        yaml_num(GYRO_NOISE_DENSITY_PLACEHOLDER)
-    );
-    let _ = writeln!(
-        s,
-        "  gyroscope_random_walk: {}  # NOT CALIBRATED: placeholder",
-        yaml_num(GYRO_RANDOM_WALK_PLACEHOLDER)
+        "  gyroscope_random_walk: {}{gyro_note}",
+        yaml_num(fig.gyro_random_walk)
     );
     let _ = writeln!(s, "  accelerometers:");
     let _ = writeln!(s, "    M:");
@@ -717,6 +838,7 @@ pub(crate) mod tests {
             poses,
             g_source: "standard gravity",
             nominal_raw_per_g: nominal,
+            noise_record: None,
         }
     }
 

@@ -57,6 +57,11 @@ pub struct Args {
     /// raw readings are m/s².
     #[arg(long, value_name = "RAW_PER_G")]
     pub nominal_scale: Option<f64>,
+    /// A noise record for --export kalibr: the output of `accelcal noise --json`, or a long
+    /// still log (analysed with this fit's calibration). Without it the export uses the holds'
+    /// shortcuts and says so.
+    #[arg(long, value_name = "FILE")]
+    pub noise: Option<PathBuf>,
     /// Write an HTML report with plots (self-contained, opens offline) into this directory.
     #[arg(long, value_name = "DIR")]
     pub report: Option<PathBuf>,
@@ -569,6 +574,13 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         &doc.g_source,
     )?;
     let mut export_failed = false;
+    let noise_record = match &a.noise {
+        Some(p) => Some((
+            crate::cmd::noise::summary_from_file(p, fit.params.calibration().ok())?,
+            p.display().to_string(),
+        )),
+        None => None,
+    };
     for spec in &a.exports {
         let (fmt, path) = match spec.split_once('=') {
             Some((f, p)) => (f, Some(PathBuf::from(p))),
@@ -583,6 +595,7 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
             poses: core.poses(),
             g_source: &doc.g_source,
             nominal_raw_per_g: a.nominal_scale,
+            noise_record: noise_record.as_ref().map(|(r, p)| (r, p.as_str())),
         };
         // One export that cannot be written honestly does not cost the others, the report or
         // the parameters: it is reported, and the exit code says so.

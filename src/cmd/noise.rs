@@ -3,7 +3,9 @@
 //! walk and bias instability read from it (`accelcal_core::allan`). This module reads the
 //! bytes and formats what the core computed.
 
-use crate::allan::{AccelUnits, FigureKind, NoiseRecorder, NoiseReport, RecorderConfig, SensorNoise};
+use crate::allan::{
+    AccelUnits, FigureKind, NoiseRecorder, NoiseReport, RecorderConfig, SensorNoise,
+};
 use crate::decode::{Columns, FormatSpec, TextSpec};
 use crate::params_doc::ParamsDoc;
 use crate::params_file::ParamsDocFile;
@@ -94,21 +96,31 @@ fn accel_units(a: &Args, hint: Option<f64>) -> anyhow::Result<AccelUnits> {
 
 /// Read the file through the decoder into the recorder (constant memory apart from the
 /// record itself: 64 KiB at a time).
-fn record(path: &Path, spec: &FormatSpec, a: &Args, rec: &mut NoiseRecorder) -> anyhow::Result<crate::decode::DecodeStats> {
+fn record(
+    path: &Path,
+    spec: &FormatSpec,
+    a: &Args,
+    rec: &mut NoiseRecorder,
+) -> anyhow::Result<crate::decode::DecodeStats> {
     let mut dec = crate::decode::decoder_for(spec);
     let mut f = std::fs::File::open(path).with_context(|| path.display().to_string())?;
     let mut buf = vec![0u8; 64 * 1024];
     let mut frames = Vec::new();
     let keep = |t: f64| a.from.is_none_or(|f| t >= f) && a.to.is_none_or(|e| t <= e);
     loop {
-        let n = f.read(&mut buf).with_context(|| path.display().to_string())?;
+        let n = f
+            .read(&mut buf)
+            .with_context(|| path.display().to_string())?;
         frames.clear();
         if n == 0 {
             dec.finish(&mut frames);
         } else {
             dec.feed(&buf[..n], &mut frames);
         }
-        frames.iter().filter(|fr| keep(fr.t_s)).for_each(|fr| rec.push(fr));
+        frames
+            .iter()
+            .filter(|fr| keep(fr.t_s))
+            .for_each(|fr| rec.push(fr));
         if n == 0 {
             break;
         }
@@ -119,11 +131,55 @@ fn record(path: &Path, spec: &FormatSpec, a: &Args, rec: &mut NoiseRecorder) -> 
     Ok(dec.stats().clone())
 }
 
+/// A noise record for an export (`fit --noise FILE`): the output of `noise --json`, or a still
+/// log analysed here with `calibration` (the fit's) taking its readings to m/s².
+pub fn summary_from_file(
+    path: &Path,
+    calibration: Option<crate::model::Calibration>,
+) -> anyhow::Result<crate::allan::NoiseSummary> {
+    let name = path.display().to_string();
+    let head = crate::log_format::read_head(path)?;
+    if head.iter().find(|b| !b.is_ascii_whitespace()) == Some(&b'{') {
+        let text = std::fs::read_to_string(path).with_context(|| name.clone())?;
+        return crate::allan::NoiseSummary::from_json(&text).map_err(|e| {
+            anyhow::anyhow!(
+                "{name}: {e}; pass the output of `accelcal noise --json` or a still log"
+            )
+        });
+    }
+    if head.is_empty() {
+        bail!("{name}: the file is empty");
+    }
+    let d = crate::log_format::resolve(path, &head, crate::log_format::FormatArg::Auto)?;
+    let accel = match calibration {
+        Some(c) => AccelUnits::Calibrated(c),
+        None => AccelUnits::Auto,
+    };
+    let mut rec = NoiseRecorder::new(RecorderConfig {
+        accel,
+        ..RecorderConfig::default()
+    });
+    let mut dec = crate::decode::decoder_for(&d.spec);
+    let bytes = std::fs::read(path).with_context(|| name.clone())?;
+    let mut frames = Vec::new();
+    dec.feed(&bytes, &mut frames);
+    dec.finish(&mut frames);
+    frames.iter().for_each(|f| rec.push(f));
+    let report = rec
+        .finish()
+        .map_err(|e| anyhow::anyhow!("{name}: noise record: {e}"))?;
+    crate::allan::NoiseSummary::from_report(&report)
+        .ok_or_else(|| anyhow::anyhow!("{name}: noise record: an axis gives no figures"))
+}
+
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let path = &a.file;
     let name = path.display().to_string();
     if !(a.confidence > 0.0 && a.confidence < 1.0) {
-        bail!("--confidence {}: expected a level between 0 and 1, e.g. 0.683", a.confidence);
+        bail!(
+            "--confidence {}: expected a level between 0 and 1, e.g. 0.683",
+            a.confidence
+        );
     }
     let head = crate::log_format::read_head(path)?;
     if head.is_empty() {
@@ -158,7 +214,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     if st.frames == 0 {
         let why = match &st.first_error {
             Some(e) => format!("{e} ({} bad lines)", st.errors()),
-            None => format!("{} lines, all headers, comments or metadata", st.skipped_lines),
+            None => format!(
+                "{} lines, all headers, comments or metadata",
+                st.skipped_lines
+            ),
         };
         bail!("{name}: no samples decoded: {why}");
     }
@@ -179,7 +238,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                     "reason": e.to_string(),
                     "refusal": e,
                 });
-                println!("{}", serde_json::to_string_pretty(&v).context("refusal document")?);
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&v).context("refusal document")?
+                );
             }
             return Ok(ExitCode::from(1));
         }
@@ -191,7 +253,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             format: &words,
             report: &report,
         };
-        println!("{}", serde_json::to_string_pretty(&doc).context("noise document")?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&doc).context("noise document")?
+        );
     } else {
         for l in table_lines(&report) {
             println!("{l}");
@@ -212,11 +277,18 @@ fn sensor_lines(what: &str, s: &SensorNoise, out: &mut Vec<String>) {
         "{what} (Allan deviation in {}; intervals at the confidence above):",
         s.unit
     ));
-    let taus: Vec<f64> = s.axes.first().map(|a| a.points.iter().map(|p| p.tau_s).collect()).unwrap_or_default();
+    let taus: Vec<f64> = s
+        .axes
+        .first()
+        .map(|a| a.points.iter().map(|p| p.tau_s).collect())
+        .unwrap_or_default();
     out.push(format!(
         "  {:>10}  {}",
         "τ (s)",
-        s.axes.iter().map(|a| format!("{:>34}", format!("σ_{} [low, high]", a.axis))).collect::<String>()
+        s.axes
+            .iter()
+            .map(|a| format!("{:>34}", format!("σ_{} [low, high]", a.axis)))
+            .collect::<String>()
     ));
     for (k, tau) in taus.iter().enumerate() {
         let cells: String = s
@@ -224,24 +296,51 @@ fn sensor_lines(what: &str, s: &SensorNoise, out: &mut Vec<String>) {
             .iter()
             .map(|a| {
                 a.points.get(k).map_or(String::new(), |p| {
-                    format!("{:>34}", format!("{:.3e} [{:.3e}, {:.3e}]", p.adev, p.low, p.high))
+                    format!(
+                        "{:>34}",
+                        format!("{:.3e} [{:.3e}, {:.3e}]", p.adev, p.low, p.high)
+                    )
                 })
             })
             .collect();
-        out.push(format!("  {:>10}  {cells}", crate::allan::figures::secs(*tau)));
+        out.push(format!(
+            "  {:>10}  {cells}",
+            crate::allan::figures::secs(*tau)
+        ));
     }
     for a in &s.axes {
         let Some(f) = &a.figures else {
-            out.push(format!("  {}: the reading does not vary: no figures", a.axis));
+            out.push(format!(
+                "  {}: the reading does not vary: no figures",
+                a.axis
+            ));
             continue;
         };
         let nd = f.noise_density.as_ref().map_or_else(
-            || format!("none ({})", f.density_note.as_deref().unwrap_or("no white part")),
-            |n| format!("{} {} (τ {}–{} s)", fig(n), s.noise_density_unit, crate::allan::figures::secs(n.tau_from_s), crate::allan::figures::secs(n.tau_to_s)),
+            || {
+                format!(
+                    "none ({})",
+                    f.density_note.as_deref().unwrap_or("no white part")
+                )
+            },
+            |n| {
+                format!(
+                    "{} {} (τ {}–{} s)",
+                    fig(n),
+                    s.noise_density_unit,
+                    crate::allan::figures::secs(n.tau_from_s),
+                    crate::allan::figures::secs(n.tau_to_s)
+                )
+            },
         );
         out.push(format!("  {} noise density      {nd}", a.axis));
         let rw = &f.random_walk;
-        let mut line = format!("  {} rate random walk   {} {}", a.axis, fig(rw), s.random_walk_unit);
+        let mut line = format!(
+            "  {} rate random walk   {} {}",
+            a.axis,
+            fig(rw),
+            s.random_walk_unit
+        );
         if let Some(note) = &rw.note {
             line.push_str(&format!(" — {note}"));
         }
@@ -288,14 +387,37 @@ pub fn table_lines(r: &NoiseReport) -> Vec<String> {
 fn verdict(r: &NoiseReport) -> String {
     let mut read = Vec::new();
     let mut bounded = Vec::new();
-    for (what, s) in std::iter::once(("accelerometer", &r.accel)).chain(r.gyro.as_ref().map(|g| ("gyro", g))) {
+    for (what, s) in
+        std::iter::once(("accelerometer", &r.accel)).chain(r.gyro.as_ref().map(|g| ("gyro", g)))
+    {
         let figs: Vec<_> = s.axes.iter().filter_map(|a| a.figures.as_ref()).collect();
-        let all = |k: &dyn Fn(&crate::allan::NoiseFigures) -> bool| !figs.is_empty() && figs.iter().all(|f| k(f));
-        if all(&|f| f.noise_density.is_some()) { read.push(format!("{what} noise density")) } else { bounded.push(format!("{what} noise density (missing)")) }
-        if all(&|f| f.random_walk.kind == FigureKind::Read) { read.push(format!("{what} random walk")) } else { bounded.push(format!("{what} random walk")) }
-        if all(&|f| f.bias_instability.kind == FigureKind::Read) { read.push(format!("{what} bias instability")) } else { bounded.push(format!("{what} bias instability")) }
+        let all = |k: &dyn Fn(&crate::allan::NoiseFigures) -> bool| {
+            !figs.is_empty() && figs.iter().all(|f| k(f))
+        };
+        if all(&|f| f.noise_density.is_some()) {
+            read.push(format!("{what} noise density"))
+        } else {
+            bounded.push(format!("{what} noise density (missing)"))
+        }
+        if all(&|f| f.random_walk.kind == FigureKind::Read) {
+            read.push(format!("{what} random walk"))
+        } else {
+            bounded.push(format!("{what} random walk"))
+        }
+        if all(&|f| f.bias_instability.kind == FigureKind::Read) {
+            read.push(format!("{what} bias instability"))
+        } else {
+            bounded.push(format!("{what} bias instability"))
+        }
     }
-    let mut v = format!("verdict: read {}", if read.is_empty() { "nothing".into() } else { read.join(", ") });
+    let mut v = format!(
+        "verdict: read {}",
+        if read.is_empty() {
+            "nothing".into()
+        } else {
+            read.join(", ")
+        }
+    );
     if !bounded.is_empty() {
         v.push_str(&format!("; upper bounds only: {}", bounded.join(", ")));
     }

@@ -692,8 +692,7 @@ impl Simulator {
             let k = 10f64.powi(GYRO_TEXT_DECIMALS as i32);
             std::array::from_fn(|i| {
                 let n: f64 = rand_distr::StandardNormal.sample(&mut self.rng_gyro);
-                let rate =
-                    w[i] + bias[i] + self.gyro_walk_rad_s[i] + self.cfg.gyro.noise_rad_s * n;
+                let rate = w[i] + bias[i] + self.gyro_walk_rad_s[i] + self.cfg.gyro.noise_rad_s * n;
                 // What the wire carries: float32 in the vendor protocols, 6 decimals in text.
                 if vendor {
                     encode_vendor::f32_value(rate)

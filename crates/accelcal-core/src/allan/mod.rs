@@ -10,11 +10,13 @@
 //! - [`edf`]: the equivalent degrees of freedom of each point and its χ² confidence interval.
 //! - [`figures`]: the three figures read from the curve's −½, +½ and flat parts.
 //! - [`record`]: a record from decoded frames, refused when too short, with gaps, or moving.
+//! - [`summary`]: the worst-axis figures another tool's file takes (the Kalibr export).
 
 pub mod adev;
 pub mod edf;
 pub mod figures;
 pub mod record;
+pub mod summary;
 
 pub use adev::{octave_factors, overlapping_adev, AdevPoint, MAX_FACTOR_DIVISOR};
 pub use edf::{NoiseType, ONE_SIGMA};
@@ -23,6 +25,7 @@ pub use record::{
     curve, AccelUnits, AxisNoise, NoiseError, NoiseRecorder, NoiseReport, RecorderConfig,
     SensorNoise,
 };
+pub use summary::{NoiseSummary, SensorSummary};
 
 #[cfg(test)]
 mod tests;

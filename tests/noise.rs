@@ -1,0 +1,288 @@
+//! `accelcal noise` over the real binary: its Allan deviation point by point against
+//! allantools (PyPI) on the same simulated record, its figures against the simulator's truth,
+//! and its refusals.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_accelcal");
+
+fn run(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).output().expect("run accelcal")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A still record from the simulator: `seconds` at 100 Hz, +Z up, white noise 0.01 m/s² per
+/// sample (density 1e-3 m/s²/√Hz), an accelerometer random walk of 1e-4 m/s³/√Hz, and a gyro
+/// (1e-3 rad/s per sample: 1e-4 rad/s/√Hz; random walk 1e-5 rad/s²/√Hz) in the last three
+/// columns. Returns the log and the truth file.
+fn still_record(dir: &Path, seed: u64, seconds: f64) -> (PathBuf, PathBuf) {
+    let log = dir.join(format!("still-{seed}.txt"));
+    let truth = dir.join(format!("truth-{seed}.json"));
+    let o = run(&[
+        "simulate",
+        "--fast",
+        "--seed",
+        &seed.to_string(),
+        "--still",
+        &seconds.to_string(),
+        "--random-walk-ms3",
+        "1e-4",
+        "--gyro",
+        "--gyro-random-walk",
+        "1e-5",
+        "--truth",
+        s(&truth),
+        "--output",
+        s(&log),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    (log, truth)
+}
+
+const COLUMNS: &str = "t,x,y,z,gx,gy,gz";
+
+/// Fails unless `v` matches docs/schema/noise.json.
+fn check_schema(v: &Value) {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/schema/noise.json");
+    let schema: Value =
+        serde_json::from_slice(&std::fs::read(&p).expect("schema")).expect("schema JSON");
+    let validator = jsonschema::validator_for(&schema).expect("the schema compiles");
+    let errors: Vec<String> = validator.iter_errors(v).map(|e| e.to_string()).collect();
+    assert!(
+        errors.is_empty(),
+        "does not match docs/schema/noise.json: {errors:#?}"
+    );
+}
+
+fn noise_json(args: &[&str]) -> Value {
+    let o = run(args);
+    assert!(o.status.success(), "{}", text(&o));
+    let v = serde_json::from_slice(&o.stdout).expect("noise --json");
+    check_schema(&v);
+    v
+}
+
+/// python3 with allantools, or a skip (a failure under CI).
+fn python_with_allantools() -> Option<PathBuf> {
+    let python = accelcal::testdata::tool("python3", &["python3"])?;
+    let ok = Command::new(&python)
+        .args(["-c", "import allantools, numpy, scipy"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if ok {
+        return Some(python);
+    }
+    assert!(
+        !accelcal::testdata::in_ci(),
+        "CI is set and the test needs allantools (pip install allantools); install it"
+    );
+    use std::io::Write;
+    let _ = writeln!(
+        std::io::stderr().lock(),
+        "SKIP(accelcal-test): {} needs allantools (pip install allantools); skipped (under CI=true this fails)",
+        std::thread::current().name().unwrap_or("a test")
+    );
+    None
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs()
+}
+
+#[test]
+fn allan_deviation_equals_allantools_at_every_tau() {
+    let Some(python) = python_with_allantools() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let (log, _) = still_record(dir.path(), 7, 600.0);
+    let ours = noise_json(&[
+        "noise",
+        s(&log),
+        "--columns",
+        COLUMNS,
+        "--per-octave",
+        "2",
+        "--json",
+    ]);
+    assert_eq!(ours["schema"], "accelcal.noise/1");
+    let ours_path = dir.path().join("ours.json");
+    std::fs::write(&ours_path, ours.to_string()).unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/noise/allan_check.py");
+    let rate = f(&ours["rate_hz"]);
+    assert!((rate - 100.0).abs() < 1e-9, "{rate}");
+    let (mut worst_adev, mut worst_edf, mut worst_ci, mut points) = (0f64, 0f64, 0f64, 0);
+    for (sensor, first) in [("accel", 1), ("gyro", 4)] {
+        let o = Command::new(&python)
+            .arg(&script)
+            .args([s(&log), &first.to_string(), "100", s(&ours_path), sensor])
+            .output()
+            .expect("python3");
+        assert!(o.status.success(), "{}", text(&o));
+        let theirs: Value = serde_json::from_slice(&o.stdout).expect("allan_check.py output");
+        for (a, t) in ours[sensor]["axes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(theirs.as_array().unwrap())
+        {
+            let pts = a["points"].as_array().unwrap();
+            assert_eq!(
+                pts.len(),
+                t["adev"].as_array().unwrap().len(),
+                "{sensor} {}: same τ",
+                a["axis"]
+            );
+            assert!(pts.len() >= 20, "{} points", pts.len());
+            for (k, p) in pts.iter().enumerate() {
+                assert_eq!(p["m"], t["m"][k], "{sensor} {}: factor {k}", a["axis"]);
+                assert_eq!(p["terms"], t["n"][k]);
+                let e = rel(f(&p["adev"]), f(&t["adev"][k]));
+                assert!(
+                    e <= 1e-9,
+                    "{sensor} {} τ {}: adev {} vs allantools {} ({e:.1e})",
+                    a["axis"],
+                    p["tau_s"],
+                    p["adev"],
+                    t["adev"][k]
+                );
+                worst_adev = worst_adev.max(e);
+                let edf_theirs = f(&t["edf"][k]).max(1.0);
+                let e = rel(f(&p["edf"]), edf_theirs);
+                assert!(
+                    e <= 1e-9,
+                    "{sensor} τ {}: edf {} vs {edf_theirs}",
+                    p["tau_s"],
+                    p["edf"]
+                );
+                worst_edf = worst_edf.max(e);
+                for end in ["low", "high"] {
+                    let e = rel(f(&p[end]), f(&t[end][k]));
+                    assert!(
+                        e <= 1e-6,
+                        "{sensor} τ {}: {end} {} vs {}",
+                        p["tau_s"],
+                        p[end],
+                        t[end][k]
+                    );
+                    worst_ci = worst_ci.max(e);
+                }
+                points += 1;
+            }
+        }
+    }
+    eprintln!("{points} points: worst relative difference from allantools: adev {worst_adev:.1e}, edf {worst_edf:.1e}, interval {worst_ci:.1e}");
+}
+
+#[test]
+fn figures_recover_the_simulated_noise_within_their_intervals() {
+    let dir = tempfile::tempdir().unwrap();
+    let (log, truth) = still_record(dir.path(), 21, 3600.0);
+    let r = noise_json(&[
+        "noise",
+        s(&log),
+        "--columns",
+        COLUMNS,
+        "--params",
+        s(&truth),
+        "--confidence",
+        "0.95",
+        "--json",
+    ]);
+    for (sensor, nd_truth, rw_truth) in [("accel", 1e-3, 1e-4), ("gyro", 1e-4, 1e-5)] {
+        let mut rw_inside = 0;
+        for a in r[sensor]["axes"].as_array().unwrap() {
+            let fig = &a["figures"];
+            let nd = &fig["noise_density"];
+            assert_eq!(nd["kind"], "read", "{sensor} {}", a["axis"]);
+            assert!(
+                rel(f(&nd["value"]), nd_truth) < 0.05,
+                "{sensor} {}: {nd}",
+                a["axis"]
+            );
+            assert!(
+                f(&nd["low"]) <= nd_truth && nd_truth <= f(&nd["high"]),
+                "{sensor} {}: {nd}",
+                a["axis"]
+            );
+            let rw = &fig["random_walk"];
+            assert_eq!(rw["kind"], "read", "{sensor} {}: {rw}", a["axis"]);
+            rw_inside += (f(&rw["low"]) <= rw_truth && rw_truth <= f(&rw["high"])) as usize;
+            // White noise and a random walk only: the minimum is their crossing, not a floor.
+            assert_eq!(fig["bias_instability"]["kind"], "upper_bound");
+        }
+        // A 95 % interval misses now and then: two of three axes at least (the rate over seeds
+        // is asserted in the core, `allan::tests::coverage_of_the_intervals_over_seeds`).
+        assert!(
+            rw_inside >= 2,
+            "{sensor}: random walk inside its interval on {rw_inside} of 3 axes"
+        );
+    }
+    assert_eq!(r["accel"]["noise_density_unit"], "m/s²/√Hz");
+    assert_eq!(r["accel"]["random_walk_unit"], "m/s³/√Hz");
+    assert_eq!(r["gyro"]["noise_density_unit"], "rad/s/√Hz");
+    assert_eq!(r["gyro"]["random_walk_unit"], "rad/s²/√Hz");
+}
+
+#[test]
+fn a_record_that_moves_or_is_too_short_is_refused_saying_where_and_how_long() {
+    let dir = tempfile::tempdir().unwrap();
+    // A calibration session: twelve poses, the device turned between them.
+    let poses = dir.path().join("poses.txt");
+    let o = run(&["simulate", "--fast", "--output", s(&poses)]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = run(&["noise", s(&poses)]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let msg = text(&o);
+    assert!(
+        msg.contains(&format!(
+            "accelcal: {}: cannot characterise the noise: the record is not still: it moves from",
+            s(&poses)
+        )),
+        "{msg}"
+    );
+    assert!(
+        msg.contains("pass --from/--to around a still stretch"),
+        "{msg}"
+    );
+    let (short, _) = still_record(dir.path(), 3, 3.0);
+    let o = run(&["noise", s(&short), "--json"]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let v: Value = serde_json::from_slice(&o.stdout).expect("refusal json");
+    check_schema(&v);
+    assert_eq!(v["refusal"]["refused"], "too_short");
+    assert_eq!(f(&v["refusal"]["need_s"]), 4.0);
+    assert!(
+        text(&o).contains("needs at least 4.0 s of still data"),
+        "{}",
+        text(&o)
+    );
+    // Bad input: one line, exit 2.
+    let empty = dir.path().join("empty.txt");
+    std::fs::write(&empty, "").unwrap();
+    let o = run(&["noise", s(&empty)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr).lines().count(),
+        1,
+        "{}",
+        text(&o)
+    );
+}

@@ -286,3 +286,99 @@ fn a_record_that_moves_or_is_too_short_is_refused_saying_where_and_how_long() {
         text(&o)
     );
 }
+
+/// The number on a `key: value  # comment` line of a YAML file.
+fn yaml_value(text: &str, key: &str) -> (f64, String) {
+    let line = text
+        .lines()
+        .find(|l| l.starts_with(&format!("{key}:")))
+        .unwrap_or_else(|| panic!("no {key} in\n{text}"));
+    let v = line[key.len() + 1..].split('#').next().unwrap().trim();
+    (
+        v.parse().unwrap_or_else(|_| panic!("{line}")),
+        line.to_string(),
+    )
+}
+
+#[test]
+fn the_kalibr_export_takes_the_noise_record_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let (still, _) = still_record(dir.path(), 11, 1200.0);
+    let o = run(&["noise", s(&still), "--columns", COLUMNS, "--json"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let record = dir.path().join("noise.json");
+    std::fs::write(&record, &o.stdout).unwrap();
+    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let worst = |sensor: &str| {
+        r[sensor]["axes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| f(&a["figures"]["noise_density"]["value"]))
+            .fold(0.0, f64::max)
+    };
+    let poses = dir.path().join("poses.txt");
+    let o = run(&["simulate", "--fast", "--poses", "20", "--output", s(&poses)]);
+    assert!(o.status.success(), "{}", text(&o));
+    // With the record: its worst-axis figures, and the file says where they come from.
+    let yaml = dir.path().join("with.yaml");
+    let o = run(&[
+        "fit",
+        s(&poses),
+        "--export",
+        &format!("kalibr={}", s(&yaml)),
+        "--noise",
+        s(&record),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let t = std::fs::read_to_string(&yaml).unwrap();
+    assert!(
+        t.contains("# Noise from the Allan deviation of a still record (accelcal noise"),
+        "{t}"
+    );
+    let (d, line) = yaml_value(&t, "accelerometer_noise_density");
+    assert!(
+        rel(d, worst("accel")) < 1e-6,
+        "{line} vs {}",
+        worst("accel")
+    );
+    assert!(
+        line.contains("Allan deviation, the -1/2 line at tau = 1 s"),
+        "{line}"
+    );
+    let (g, line) = yaml_value(&t, "gyroscope_noise_density");
+    assert!(rel(g, worst("gyro")) < 1e-6, "{line}");
+    assert!(!line.contains("NOT CALIBRATED"), "{line}");
+    let (_, line) = yaml_value(&t, "accelerometer_random_walk");
+    assert!(line.contains("Allan deviation"), "{line}");
+    // Without: the shortcut, named.
+    let yaml = dir.path().join("without.yaml");
+    let o = run(&[
+        "fit",
+        s(&poses),
+        "--export",
+        &format!("kalibr={}", s(&yaml)),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let t = std::fs::read_to_string(&yaml).unwrap();
+    assert!(t.contains("# No noise record (fit --noise FILE, from `accelcal noise`): the noise figures are shortcuts."), "{t}");
+    let (_, line) = yaml_value(&t, "accelerometer_noise_density");
+    assert!(line.contains("shortcut: sigma / sqrt(rate)"), "{line}");
+    let (_, line) = yaml_value(&t, "gyroscope_noise_density");
+    assert!(line.contains("NOT CALIBRATED"), "{line}");
+    // A record that is not one: one line, exit 2.
+    let o = run(&[
+        "fit",
+        s(&poses),
+        "--export",
+        &format!("kalibr={}", s(&yaml)),
+        "--noise",
+        s(&poses),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("noise record: the record is not still"),
+        "{}",
+        text(&o)
+    );
+}

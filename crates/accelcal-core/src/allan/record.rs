@@ -396,7 +396,15 @@ pub fn curve(y: &[f64], rate_hz: f64, per_octave: u32, confidence: f64) -> Vec<A
             } else {
                 (ln(b).1 - ln(a).1) / (ln(b).0 - ln(a).0)
             };
-            let noise = NoiseType::from_adev_slope(slope);
+            let mut noise = NoiseType::from_adev_slope(slope);
+            // White phase noise rests on nearly every sample whatever the τ; a steep fall between
+            // two scattered points at long τ is not that, so it never gets more degrees of
+            // freedom than white noise would.
+            if noise == NoiseType::WhitePhase
+                && edf_simple(y.len() + 1, m, noise) > edf_simple(y.len() + 1, m, NoiseType::White)
+            {
+                noise = NoiseType::White;
+            }
             let edf = edf_simple(y.len() + 1, m, noise);
             let (low, high) = interval(adev, edf, confidence).unwrap_or((adev, adev));
             AdevPoint {

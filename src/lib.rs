@@ -37,6 +37,7 @@ pub mod io;
 pub mod log_format;
 pub mod metrics;
 pub mod mqtt;
+pub mod noise_report;
 pub mod params_file;
 pub mod ports;
 pub mod publish;

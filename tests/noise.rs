@@ -195,6 +195,7 @@ fn allan_deviation_equals_allantools_at_every_tau() {
 fn figures_recover_the_simulated_noise_within_their_intervals() {
     let dir = tempfile::tempdir().unwrap();
     let (log, truth) = still_record(dir.path(), 21, 3600.0);
+    let report = dir.path().join("report");
     let r = noise_json(&[
         "noise",
         s(&log),
@@ -204,8 +205,26 @@ fn figures_recover_the_simulated_noise_within_their_intervals() {
         s(&truth),
         "--confidence",
         "0.95",
+        "--report",
+        s(&report),
         "--json",
     ]);
+    // The page: both sensors' log–log plots, self-contained, with the figures' table.
+    let page = std::fs::read_to_string(report.join("index.html")).expect("report page");
+    for want in [
+        "accelerometer: overlapping Allan deviation",
+        "gyroscope: overlapping Allan deviation",
+        "m/s³/√Hz",
+        "rad/s²/√Hz",
+        "id=\"verdict\">verdict: read accelerometer noise density",
+    ] {
+        assert!(page.contains(want), "report lacks {want:?}");
+    }
+    assert_eq!(page.matches("<svg").count(), 2);
+    assert!(
+        !page.contains("<script") && !page.contains("src=") && !page.contains("href="),
+        "self-contained"
+    );
     for (sensor, nd_truth, rw_truth) in [("accel", 1e-3, 1e-4), ("gyro", 1e-4, 1e-5)] {
         let mut rw_inside = 0;
         for a in r[sensor]["axes"].as_array().unwrap() {

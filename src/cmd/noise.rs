@@ -52,6 +52,9 @@ pub struct Args {
     /// Use only samples up to this time (s).
     #[arg(long)]
     pub to: Option<f64>,
+    /// Also write an HTML page with the log–log plots (self-contained) into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
     /// Print the report as JSON (`schema` accelcal.noise/1).
     #[arg(long)]
     pub json: bool,
@@ -246,6 +249,11 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::from(1));
         }
     };
+    if let Some(dir) = &a.report {
+        let page = crate::noise_report::write(dir, &report, &name, &verdict(&report))
+            .with_context(|| dir.display().to_string())?;
+        eprintln!("note: report {}", page.display());
+    }
     if a.json {
         let doc = NoiseDoc {
             schema: SCHEMA,

@@ -271,9 +271,11 @@ pub fn read_figures(points: &[AdevPoint], confidence: f64, record_s: f64) -> Opt
         let w = noise_density
             .as_ref()
             .map_or(0.0, |n| n.value * n.value / tau);
-        let k = (random_walk.kind == FigureKind::Read)
-            .then(|| random_walk.value * random_walk.value * tau / 3.0)
-            .unwrap_or(0.0);
+        let k = if random_walk.kind == FigureKind::Read {
+            random_walk.value * random_walk.value * tau / 3.0
+        } else {
+            0.0
+        };
         (w + k).sqrt()
     };
     let floor_note = if j + 1 == p.len() {

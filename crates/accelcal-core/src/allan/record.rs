@@ -328,7 +328,7 @@ impl NoiseRecorder {
         }
         let accel_units = match self.cfg.accel {
             AccelUnits::Calibrated(_) => "calibrated with the given parameters".to_string(),
-            AccelUnits::Scale(k) if k == 1.0 => "m/s² as read".to_string(),
+            AccelUnits::Scale(1.0) => "m/s² as read".to_string(),
             AccelUnits::Scale(k) => format!("× {k:.6e} m/s² per raw unit"),
             AccelUnits::Auto => {
                 let mean: Vec<f64> = self

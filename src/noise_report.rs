@@ -83,19 +83,31 @@ pub fn allan_svg(what: &str, s: &SensorNoise) -> io::Result<String> {
                 .map_err(plot_err)?;
             let Some(f) = &a.figures else { continue };
             let faint = c.mix(0.55).stroke_width(1);
-            // The −½ line through N at τ = 1 s, over the whole τ range.
+            // The −½ line through N at τ = 1 s and the +½ line through K at τ = 3 s.
+            // Each line only over the τ where it stays inside the plot: an end point outside
+            // would be clamped to the border and tilt the line.
             if let Some(n) = &f.noise_density {
-                let line = [t0, t1].map(|t| (t, n.value / t.sqrt()));
-                chart
-                    .draw_series(LineSeries::new(line, faint))
-                    .map_err(plot_err)?;
+                let n = n.value;
+                let (a, b) = (t0.max((n / hi).powi(2)), t1.min((n / lo).powi(2)));
+                if a < b {
+                    let line = [a, b].map(|t| (t, n / t.sqrt()));
+                    chart
+                        .draw_series(LineSeries::new(line, faint))
+                        .map_err(plot_err)?;
+                }
             }
             if f.random_walk.kind == FigureKind::Read {
                 let k = f.random_walk.value;
-                let line = [t0, t1].map(|t| (t, k * (t / 3.0).sqrt()));
-                chart
-                    .draw_series(LineSeries::new(line, faint))
-                    .map_err(plot_err)?;
+                let (a, b) = (
+                    t0.max(3.0 * (lo / k).powi(2)),
+                    t1.min(3.0 * (hi / k).powi(2)),
+                );
+                if a < b {
+                    let line = [a, b].map(|t| (t, k * (t / 3.0).sqrt()));
+                    chart
+                        .draw_series(LineSeries::new(line, faint))
+                        .map_err(plot_err)?;
+                }
             }
             if f.bias_instability.kind == FigureKind::Read {
                 let b = 0.664 * f.bias_instability.value;

@@ -205,6 +205,20 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             (d.spec, d.description, d.gravity_hint)
         }
     };
+    // τ is in samples over the rate: a rate the log does not carry scales every figure.
+    let assumed = a.rate.is_none()
+        && match &spec {
+            FormatSpec::Text(t) => !t.columns.has_time() && t.rate_hz.is_none(),
+            FormatSpec::WitMotion { .. } => true,
+            _ => false,
+        };
+    if assumed {
+        eprintln!(
+            "warning: {name}: no time column and no --rate: τ rests on a nominal rate (the log's \
+             `Fs,` line, else 100 Hz), and the noise density and random walk scale with its square \
+             root; pass --rate"
+        );
+    }
     let cfg = RecorderConfig {
         accel: accel_units(&a, hint)?,
         per_octave: a.per_octave,

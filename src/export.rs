@@ -448,75 +448,8 @@ pub fn kalibr_matrix(fit: &FitResult, nom: &NominalUnit) -> (Matrix3<f64>, Vecto
 /// Gyroscope figures Kalibr requires in its IMU file. accelcal calibrates no gyroscope: these
 /// are deliberately large placeholders (they only make Kalibr trust the gyroscope less) and
 /// the file says so on their lines.
-const GYRO_NOISE_DENSITY_PLACEHOLDER: f64 = 1e-2;
-const GYRO_RANDOM_WALK_PLACEHOLDER: f64 = 1e-3;
-
-/// The four noise figures of Kalibr's file and what each line says it rests on.
-struct KalibrNoise {
-    accel_density: f64,
-    accel_density_words: String,
-    accel_density_from_holds: bool,
-    accel_random_walk: f64,
-    accel_random_walk_words: String,
-    gyro_density: f64,
-    gyro_random_walk: f64,
-    gyro_words: String,
-    gyro_rw_words: String,
-    gyro_measured: bool,
-}
-
-impl KalibrNoise {
-    /// The noise record's figures where it has them, else the holds' shortcuts and the gyro
-    /// placeholders.
-    fn choose(
-        record: Option<(&crate::allan::NoiseSummary, &str)>,
-        holds_density: f64,
-        holds_random_walk: f64,
-        holds_rw_basis: &str,
-    ) -> KalibrNoise {
-        let placeholder = "NOT CALIBRATED by accelcal: placeholder, replace with your gyroscope's";
-        let mut k = KalibrNoise {
-            accel_density: holds_density,
-            accel_density_words: "estimated from the still holds (shortcut: sigma / sqrt(rate))"
-                .into(),
-            accel_density_from_holds: true,
-            accel_random_walk: holds_random_walk,
-            accel_random_walk_words: holds_rw_basis.to_string(),
-            gyro_density: GYRO_NOISE_DENSITY_PLACEHOLDER,
-            gyro_random_walk: GYRO_RANDOM_WALK_PLACEHOLDER,
-            gyro_words: placeholder.into(),
-            gyro_rw_words: placeholder.into(),
-            gyro_measured: false,
-        };
-        let Some((r, _)) = record else {
-            return k;
-        };
-        let rw_words = |bound: bool| {
-            if bound {
-                "Allan deviation: an upper bound (the record is too short for the +1/2 slope)"
-            } else {
-                "Allan deviation, the +1/2 line at tau = 3 s"
-            }
-        };
-        if let Some(d) = r.accel.density {
-            k.accel_density = d;
-            k.accel_density_words = "Allan deviation, the -1/2 line at tau = 1 s".into();
-            k.accel_density_from_holds = false;
-        }
-        k.accel_random_walk = r.accel.random_walk;
-        k.accel_random_walk_words = rw_words(r.accel.random_walk_is_bound).into();
-        if let Some(g) = &r.gyro {
-            if let Some(d) = g.density {
-                k.gyro_density = d;
-                k.gyro_random_walk = g.random_walk;
-                k.gyro_words = "Allan deviation, the -1/2 line at tau = 1 s".into();
-                k.gyro_rw_words = rw_words(g.random_walk_is_bound).into();
-                k.gyro_measured = true;
-            }
-        }
-        k
-    }
-}
+pub(crate) const GYRO_NOISE_DENSITY_PLACEHOLDER: f64 = 1e-2;
+pub(crate) const GYRO_RANDOM_WALK_PLACEHOLDER: f64 = 1e-3;
 
 /// `imu.yaml`, the input `kalibr_calibrate_imu_camera --imu` reads (Kalibr's `ImuParameters`:
 /// top-level `rostopic`, `update_rate` and the four noise figures, each > 0), and beside it
@@ -546,7 +479,12 @@ fn kalibr(input: &ExportInput) -> Result<Exported, ExportError> {
             "no timing: a deliberately large conservative value".into()
         }
     };
-    let fig = KalibrNoise::choose(input.noise_record, density, noise.random_walk, &rw_basis);
+    let fig = crate::kalibr_noise::KalibrNoise::choose(
+        input.noise_record,
+        density,
+        noise.random_walk,
+        &rw_basis,
+    );
     let mut s = String::new();
     let _ = writeln!(
         s,

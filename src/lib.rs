@@ -34,6 +34,7 @@ pub mod daemon;
 pub mod export;
 pub mod identity;
 pub mod io;
+pub mod kalibr_noise;
 pub mod log_format;
 pub mod metrics;
 pub mod mqtt;

@@ -76,6 +76,9 @@ pub struct ExportInput<'a> {
     /// `--nominal-scale`: raw units per g of the driver in front of ArduPilot or Kalibr, which
     /// hand on `raw / nominal · 9.80665` m/s². `None`: recognised from the fitted scale.
     pub nominal_raw_per_g: Option<f64>,
+    /// A noise record (`fit --noise FILE`: `accelcal noise --json` output or a still log) and
+    /// what it was read from; the Kalibr export takes its noise figures from it.
+    pub noise_record: Option<(&'a crate::allan::NoiseSummary, &'a str)>,
 }
 
 /// One file of an export: `tag` empty for the file at the requested path, else the file goes
@@ -445,8 +448,8 @@ pub fn kalibr_matrix(fit: &FitResult, nom: &NominalUnit) -> (Matrix3<f64>, Vecto
 /// Gyroscope figures Kalibr requires in its IMU file. accelcal calibrates no gyroscope: these
 /// are deliberately large placeholders (they only make Kalibr trust the gyroscope less) and
 /// the file says so on their lines.
-const GYRO_NOISE_DENSITY_PLACEHOLDER: f64 = 1e-2;
-const GYRO_RANDOM_WALK_PLACEHOLDER: f64 = 1e-3;
+pub(crate) const GYRO_NOISE_DENSITY_PLACEHOLDER: f64 = 1e-2;
+pub(crate) const GYRO_RANDOM_WALK_PLACEHOLDER: f64 = 1e-3;
 
 /// `imu.yaml`, the input `kalibr_calibrate_imu_camera --imu` reads (Kalibr's `ImuParameters`:
 /// top-level `rostopic`, `update_rate` and the four noise figures, each > 0), and beside it
@@ -476,29 +479,69 @@ fn kalibr(input: &ExportInput) -> Result<Exported, ExportError> {
             "no timing: a deliberately large conservative value".into()
         }
     };
+    let fig = crate::kalibr_noise::KalibrNoise::choose(
+        input.noise_record,
+        density,
+        noise.random_walk,
+        &rw_basis,
+    );
     let mut s = String::new();
     let _ = writeln!(
         s,
         "# Kalibr IMU configuration written by accelcal: the file `kalibr_calibrate_imu_camera --imu` reads.\n\
          # Apply: kalibr_calibrate_imu_camera --imu THIS_FILE --imu-models scale-misalignment ...; the\n\
-         #   accelerometer intrinsics (Kalibr's accelerometers.M) are in the -intrinsics file beside it.\n\
-         # Accelerometer noise estimated by accelcal from {} still holds at {:.3} Hz (median per-sample\n\
-         #   sigma {:.3e} m/s^2, worst axis; density = sigma / sqrt(update_rate), Kalibr's convention).\n\
-         #   Holds that were not perfectly still only raise it. Kalibr's docs advise inflating noise figures.",
-        noise.poses, rate, noise.sample_sigma_ms2
+         #   accelerometer intrinsics (Kalibr's accelerometers.M) are in the -intrinsics file beside it."
+    );
+    match input.noise_record {
+        Some((r, source)) => {
+            let _ = writeln!(
+                s,
+                "# Noise from the Allan deviation of a still record (accelcal noise, {source}: {:.0} s at\n\
+                 #   {:.3} Hz): density = the -1/2 line read at tau = 1 s, random walk = the +1/2 line read\n\
+                 #   at tau = 3 s, worst axis of each sensor. Kalibr's docs advise inflating noise figures.",
+                r.duration_s, r.rate_hz
+            );
+            if fig.accel_density_from_holds {
+                let _ = writeln!(s, "#   The record showed no white part: the accelerometer density is the holds' shortcut below.");
+            }
+        }
+        None => {
+            let _ = writeln!(s, "# No noise record (fit --noise FILE, from `accelcal noise`): the noise figures are shortcuts.");
+        }
+    }
+    if input.noise_record.is_none() || fig.accel_density_from_holds {
+        let _ = writeln!(
+            s,
+            "# Accelerometer noise density estimated by accelcal from {} still holds at {:.3} Hz (median\n\
+             #   per-sample sigma {:.3e} m/s^2, worst axis; density = sigma / sqrt(update_rate), Kalibr's\n\
+             #   convention, valid only for an undecimated output). Holds that were not perfectly still only raise it.",
+            noise.poses, rate, noise.sample_sigma_ms2
+        );
+    }
+    let _ = writeln!(
+        s,
+        "accelerometer_noise_density: {}  # m/s^2/sqrt(Hz), {}",
+        yaml_num(fig.accel_density),
+        fig.accel_density_words
     );
     let _ = writeln!(
         s,
-        "accelerometer_noise_density: {}  # m/s^2/sqrt(Hz), estimated from the still holds",
-        yaml_num(density)
+        "accelerometer_random_walk: {}  # m/s^3/sqrt(Hz), {}",
+        yaml_num(fig.accel_random_walk),
+        fig.accel_random_walk_words
     );
     let _ = writeln!(
         s,
-        "accelerometer_random_walk: {}  # m/s^3/sqrt(Hz), {rw_basis}",
-        yaml_num(noise.random_walk)
+        "gyroscope_noise_density: {}  # rad/s/sqrt(Hz), {}",
+        yaml_num(fig.gyro_density),
+        fig.gyro_words
     );
-    let _ = writeln!(s, "gyroscope_noise_density: {}  # rad/s/sqrt(Hz), NOT CALIBRATED by accelcal: placeholder, replace with your gyroscope's", yaml_num(GYRO_NOISE_DENSITY_PLACEHOLDER));
-    let _ = writeln!(s, "gyroscope_random_walk: {}  # rad/s^2/sqrt(Hz), NOT CALIBRATED by accelcal: placeholder, replace with your gyroscope's", yaml_num(GYRO_RANDOM_WALK_PLACEHOLDER));
+    let _ = writeln!(
+        s,
+        "gyroscope_random_walk: {}  # rad/s^2/sqrt(Hz), {}",
+        yaml_num(fig.gyro_random_walk),
+        fig.gyro_rw_words
+    );
     let _ = writeln!(s, "rostopic: /imu0  # the IMU's ROS topic: edit to yours");
     let _ = writeln!(
         s,
@@ -534,27 +577,43 @@ fn kalibr(input: &ExportInput) -> Result<Exported, ExportError> {
     s.push_str(
         "# Kalibr's bias is a random-walk state it estimates itself, so the constant offset is given\n\
          #   under `accelcal` (not a Kalibr key) for use as an initial bias or to subtract upstream.\n\
-         # Gyroscope: NOT CALIBRATED by accelcal; its noise figures are placeholders.\n",
+",
     );
+    if fig.gyro_measured {
+        s.push_str("# Gyroscope: not calibrated by accelcal; its noise figures are from the noise record.\n");
+    } else {
+        s.push_str(
+            "# Gyroscope: NOT CALIBRATED by accelcal; its noise figures are placeholders.\n",
+        );
+    }
     let _ = writeln!(s, "imu0:");
     let _ = writeln!(s, "  model: scale-misalignment");
     let _ = writeln!(s, "  rostopic: /imu0");
     let _ = writeln!(s, "  update_rate: {}", yaml_num(rate));
-    let _ = writeln!(s, "  accelerometer_noise_density: {}", yaml_num(density));
+    let _ = writeln!(
+        s,
+        "  accelerometer_noise_density: {}",
+        yaml_num(fig.accel_density)
+    );
     let _ = writeln!(
         s,
         "  accelerometer_random_walk: {}",
-        yaml_num(noise.random_walk)
+        yaml_num(fig.accel_random_walk)
+    );
+    let gyro_note = if fig.gyro_measured {
+        ""
+    } else {
+        "  # NOT CALIBRATED: placeholder"
+    };
+    let _ = writeln!(
+        s,
+        "  gyroscope_noise_density: {}{gyro_note}",
+        yaml_num(fig.gyro_density)
     );
     let _ = writeln!(
         s,
-        "  gyroscope_noise_density: {}  # NOT CALIBRATED: placeholder",
-        yaml_num(GYRO_NOISE_DENSITY_PLACEHOLDER)
-    );
-    let _ = writeln!(
-        s,
-        "  gyroscope_random_walk: {}  # NOT CALIBRATED: placeholder",
-        yaml_num(GYRO_RANDOM_WALK_PLACEHOLDER)
+        "  gyroscope_random_walk: {}{gyro_note}",
+        yaml_num(fig.gyro_random_walk)
     );
     let _ = writeln!(s, "  accelerometers:");
     let _ = writeln!(s, "    M:");
@@ -717,6 +776,7 @@ pub(crate) mod tests {
             poses,
             g_source: "standard gravity",
             nominal_raw_per_g: nominal,
+            noise_record: None,
         }
     }
 

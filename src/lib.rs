@@ -18,8 +18,8 @@
 /// benches and examples, and the fuzz targets that need a shell name them so, and one path per
 /// module keeps the two crates' code reading alike.
 pub use accelcal_core::{
-    accept, decode, fit, frame, magnitude, model, noise, params_doc, pipeline, pose, poses, still,
-    timeline,
+    accept, allan, decode, fit, frame, magnitude, model, noise, params_doc, pipeline, pose, poses,
+    still, timeline,
 };
 /// The simulated device under the name the shells and tests use for it.
 pub use accelcal_sim as simulate;
@@ -34,9 +34,11 @@ pub mod daemon;
 pub mod export;
 pub mod identity;
 pub mod io;
+pub mod kalibr_noise;
 pub mod log_format;
 pub mod metrics;
 pub mod mqtt;
+pub mod noise_report;
 pub mod params_file;
 pub mod ports;
 pub mod publish;

@@ -800,6 +800,9 @@ impl Config {
         if let Some(m) = &self.metrics {
             m.check()?;
         }
+        if let Some(a) = &self.archive {
+            a.check()?;
+        }
         Ok(())
     }
 
@@ -940,8 +943,8 @@ impl Config {
         if let Some(t) = self.metrics.as_ref().and_then(|m| m.textfile.as_ref()) {
             files.push(("metrics.textfile", t));
         }
-        if let Some(a) = &self.archive {
-            files.push(("archive.path", &a.path));
+        if let Some(p) = self.archive.as_ref().and_then(|a| a.path.as_ref()) {
+            files.push(("archive.path", p));
         }
         for (k, (key, path)) in files.iter().enumerate() {
             if let Some((first, _)) = files[..k].iter().find(|(_, p)| same_file(p, path)) {
@@ -1002,7 +1005,9 @@ impl Config {
             path_text(&mut r.path, &mut |s| text("record.path", s));
         }
         if let Some(a) = self.archive.as_mut() {
-            path_text(&mut a.path, &mut |s| text("archive.path", s));
+            if let Some(p) = a.path.as_mut() {
+                path_text(p, &mut |s| text("archive.path", s));
+            }
             if let Some(r) = a.rig.as_mut() {
                 text("archive.rig", r);
             }

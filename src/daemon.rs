@@ -400,8 +400,8 @@ impl Daemon {
             // Created here, or refused: a missing directory would fail every unit's document.
             check_writable_dir(&d.join("unit.json"), "unit documents")?;
         }
-        if let Some(a) = &cfg.archive {
-            check_writable_dir(&a.path, "archive")?;
+        if let Some(p) = cfg.archive.as_ref().and_then(|a| a.path.as_ref()) {
+            check_writable_dir(p, "archive")?;
         }
         let mut problems = Vec::new();
         let poses = if fresh {

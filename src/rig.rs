@@ -117,7 +117,14 @@ pub fn resolve_paths(cfg: &mut Config, base: &Path) {
         }
     };
     if let Some(a) = cfg.archive.as_mut() {
-        fix(&mut a.path);
+        if let Some(p) = a.path.as_mut() {
+            fix(p);
+        }
+        if let Some(p) = a.password_file.as_mut() {
+            if !p.to_string_lossy().starts_with(crate::mqtt::config::CREDENTIALS_DIR) {
+                fix(p);
+            }
+        }
     }
     if let Some(d) = cfg.output.dir.as_mut() {
         fix(d);
@@ -185,10 +192,11 @@ impl Rig {
             tracing::info!(entries = ob.len(), outbox = %outbox_dir.display(), "outbox: delivering what a previous run left");
         }
         let outbox = std::sync::Arc::new(std::sync::Mutex::new(ob));
-        let outbox_task = Some(OutboxTask::spawn(
-            outbox.clone(),
-            cfg.archive.as_ref().map(|a| a.path.clone()),
-        ));
+        let archive = match &cfg.archive {
+            Some(a) => Some(a.location().map_err(|e| anyhow::anyhow!("{e}"))?),
+            None => None,
+        };
+        let outbox_task = Some(OutboxTask::spawn(outbox.clone(), archive));
         let cal_path = {
             let mut s = cfg.state.path.clone().into_os_string();
             s.push(".rig.json");

@@ -83,6 +83,20 @@ pub fn tool(what: &str, names: &[&str]) -> Option<PathBuf> {
     None
 }
 
+/// The first of `candidates` (full paths: a tool outside `PATH`, like PostgreSQL's server in
+/// `/usr/lib/postgresql/15/bin`) that is an executable; missing as in [`recording`].
+pub fn tool_at(what: &str, candidates: &[PathBuf]) -> Option<PathBuf> {
+    if let Some(p) = candidates.iter().find(|p| is_executable(p)) {
+        return Some(p.clone());
+    }
+    let names: Vec<String> = candidates.iter().map(|p| p.display().to_string()).collect();
+    missing(
+        &format!("{what} (none of {})", names.join(", ")),
+        "PATH or install it",
+    );
+    None
+}
+
 fn is_executable(p: &Path) -> bool {
     use std::os::unix::fs::PermissionsExt;
     std::fs::metadata(p).is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)

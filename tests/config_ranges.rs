@@ -297,3 +297,52 @@ fn session_config_is_checked_like_the_daemons() {
     assert!(err.contains(&want), "want {want:?} in {err}");
     assert_eq!(err.lines().count(), 1, "{err}");
 }
+
+/// The good file with `table` appended is refused at `key`, on `key`'s line when it has one;
+/// returns the one line of stderr.
+fn refused_with(table: &str, key: &str) -> String {
+    let text = format!("{GOOD}\n{table}");
+    let (code, _, err, file) = check(&text);
+    assert_eq!(code, Some(2), "{table}: {err}");
+    let lines: Vec<&str> = err.lines().collect();
+    assert_eq!(lines.len(), 1, "one line: {err}");
+    let name = key.rsplit('.').next().unwrap();
+    let at = match text
+        .lines()
+        .position(|l| l.trim_start().starts_with(&format!("{name} =")))
+    {
+        Some(i) => format!("{file}:{}:1: `{key}`: ", i + 1),
+        None => format!("`{key}`: "),
+    };
+    assert!(lines[0].contains(&at), "want {at:?} in {err}");
+    err
+}
+
+#[test]
+fn archive_needs_exactly_one_of_path_and_url() {
+    let both = "[archive]\npath = \"a.sqlite\"\nurl = \"postgres://lab:s3cret@db.lab/accelcal\"\n";
+    let e = refused_with(both, "archive.url");
+    assert!(e.contains("not both") && !e.contains("s3cret"), "{e}");
+    let neither = "[archive]\nrig = \"bench-1\"\n";
+    let e = refused_with(neither, "archive.path");
+    assert!(e.contains("missing") && e.contains("url"), "{e}");
+    let pw_for_sqlite = "[archive]\npath = \"a.sqlite\"\npassword_file = \"pw\"\n";
+    refused_with(pw_for_sqlite, "archive.password_file");
+    let (code, _, err, _) = check(&format!(
+        "{GOOD}\n[archive]\nurl = \"postgres://lab@db.lab:5432/accelcal\"\npassword_file = \"pw\"\n"
+    ));
+    assert_eq!(code, Some(0), "{err}");
+}
+
+#[test]
+fn archive_url_refused_without_showing_its_password() {
+    for (url, why) in [
+        ("postgres://lab:s3cret@db.lab:notaport/accelcal", "port"),
+        ("postgres://lab:s3cret@db.lab/accelcal?sslmode=require", "sslmode"),
+        ("mysql://lab:s3cret@db.lab/accelcal", "not a PostgreSQL URL"),
+    ] {
+        let e = refused_with(&format!("[archive]\nurl = \"{url}\"\n"), "archive.url");
+        assert!(e.contains(why), "{e}");
+        assert!(!e.contains("s3cret"), "the password shown: {e}");
+    }
+}

@@ -1,6 +1,7 @@
-//! `accelcal collect --broker URL --archive PATH`: the lab's calibrations into one archive
-//! (see [`crate::mqtt::collect`]).
+//! `accelcal collect --broker URL --archive PATH|postgres://…`: the lab's calibrations into
+//! one archive (see [`crate::mqtt::collect`]).
 
+use crate::archive::{ArchiveConfig, Location};
 use crate::mqtt::config::BrokerUrl;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -11,9 +12,19 @@ pub struct Args {
     /// The broker, `mqtt://host:port`.
     #[arg(long)]
     pub broker: String,
-    /// The SQLite archive (created if missing; the same schema as a rig's `[archive]`).
+    /// The archive: an SQLite file (created if missing), or a PostgreSQL server
+    /// (`postgres://USER@HOST[:PORT]/DATABASE`); the same schema as a rig's `[archive]`.
     #[arg(long)]
-    pub archive: PathBuf,
+    pub archive: String,
+    /// A file whose first line is the PostgreSQL password (instead of one in the URL, which
+    /// every user of the machine can read in the process list).
+    #[arg(long)]
+    pub archive_password_file: Option<PathBuf>,
+    /// Share the lab's messages with the other collectors of this group (MQTT 5
+    /// `$share/GROUP/…`): each message goes to one of them. Give each collector its own
+    /// --client-id.
+    #[arg(long)]
+    pub share_group: Option<String>,
     /// The session's name at the broker: keep it fixed, or the broker keeps nothing for it.
     #[arg(long, default_value = "accelcal-collector")]
     pub client_id: String,
@@ -79,11 +90,36 @@ pub async fn terminated() {
     }
 }
 
+/// `--archive` and `--archive-password-file` as a location.
+fn archive(a: &Args) -> anyhow::Result<Location> {
+    let loc = Location::parse(&a.archive).map_err(|e| anyhow::anyhow!("--archive {e}"))?;
+    match (loc, &a.archive_password_file) {
+        (Location::Postgres(u), Some(pf)) => {
+            let cfg = ArchiveConfig {
+                path: None,
+                url: Some(u),
+                password_file: Some(pf.clone()),
+                rig: None,
+            };
+            cfg.location().map_err(|e| anyhow::anyhow!("{e}"))
+        }
+        (Location::Sqlite(_), Some(_)) => {
+            anyhow::bail!("--archive-password-file: only with a postgres:// --archive")
+        }
+        (loc, None) => Ok(loc),
+    }
+}
+
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     init_log();
+    if let Some(g) = &a.share_group {
+        crate::mqtt::collect::check_share_group(g)
+            .map_err(|e| anyhow::anyhow!("--share-group {e}"))?;
+    }
     let o = crate::mqtt::collect::Options {
         broker: broker(&a.broker)?,
-        archive: a.archive,
+        archive: archive(&a)?,
+        share_group: a.share_group.clone(),
         client_id: a.client_id,
         credentials: a.auth.credentials()?,
         reconnect_max: std::time::Duration::from_secs(10),

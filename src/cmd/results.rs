@@ -1,7 +1,7 @@
 //! `accelcal results`: the calibrations in the archive, as a table, JSON or CSV, and one of
 //! them in full (`results show ROW`).
 
-use crate::archive::{Archive, Filter, Row};
+use crate::archive::{Archive, Filter, Location, Row};
 use anyhow::{bail, Context};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -11,10 +11,11 @@ use std::process::ExitCode;
 pub struct Args {
     #[command(subcommand)]
     pub command: Option<Sub>,
-    /// The archive (SQLite). Default: `[archive] path` of --config.
+    /// The archive: an SQLite file, or a PostgreSQL server (`postgres://USER@HOST/DATABASE`).
+    /// Default: `[archive]` of --config.
     #[arg(long, global = true)]
-    pub archive: Option<PathBuf>,
-    /// A daemon configuration whose `[archive] path` to read.
+    pub archive: Option<String>,
+    /// A daemon configuration whose `[archive]` (`path` or `url`) to read.
     #[arg(long, global = true)]
     pub config: Option<PathBuf>,
     /// Only this unit.
@@ -40,16 +41,16 @@ pub enum Sub {
     },
 }
 
-fn archive_path(a: &Args) -> anyhow::Result<PathBuf> {
+fn archive_location(a: &Args) -> anyhow::Result<Location> {
     if let Some(p) = &a.archive {
-        return Ok(p.clone());
+        return Location::parse(p).map_err(|e| anyhow::anyhow!("--archive {e}"));
     }
     let Some(c) = &a.config else {
-        bail!("give --archive PATH or --config FILE (with an [archive] table)");
+        bail!("give --archive PATH (or postgres://…) or --config FILE (with an [archive] table)");
     };
     let cfg = crate::config::Config::load(c).map_err(|e| anyhow::anyhow!("{e}"))?;
     match cfg.archive {
-        Some(ar) => Ok(ar.path),
+        Some(ar) => ar.location().map_err(|e| anyhow::anyhow!("{e}")),
         None => bail!("{}: no [archive] table", c.display()),
     }
 }
@@ -125,8 +126,8 @@ fn json_row(r: &Row) -> serde_json::Value {
 }
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
-    let path = archive_path(&a)?;
-    let ar = Archive::open_existing(&path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let path = archive_location(&a)?;
+    let ar = Archive::connect_existing(&path).map_err(|e| anyhow::anyhow!("{e}"))?;
     if let Some(Sub::Show { row }) = a.command {
         let r = ar.get(row).map_err(|e| anyhow::anyhow!("{e}"))?;
         if a.json {
@@ -217,7 +218,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         eprintln!(
             "accelcal: {} calibration(s) in {}",
             rows.len(),
-            path.display()
+            path
         );
     }
     Ok(ExitCode::SUCCESS)

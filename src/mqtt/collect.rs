@@ -12,6 +12,13 @@
 //! redelivery, never a loss. A redelivery (or the retained copy every new subscription gets)
 //! is harmless: rows are keyed by the calibration's key, and writing one again updates it.
 //!
+//! Several collectors can share the work (`--share-group`): each subscribes through the MQTT 5
+//! shared subscription `$share/<group>/accelcal/v1/…`, so the broker hands every message to
+//! one of them. Each keeps its own persistent session (its own `--client-id`): a collector
+//! that dies keeps what the broker had sent it, unacknowledged, in its session, and gets it
+//! again when it is back. A message that two collectors both store (a redelivery after a
+//! failover, the same retained document) is still one row: the upsert key.
+//!
 //! The size limit is the broker's to enforce: the CONNECT carries a Maximum Packet Size of
 //! [`MAX_MESSAGE_BYTES`], and an MQTT 5 broker must not send this client anything larger —
 //! it drops such a message for us instead (QoS 0, 1 and retained alike). Under MQTT 3.1.1 the
@@ -21,13 +28,12 @@
 use super::message::{ParamsEnvelope, StatusMsg};
 use super::topic::{fleet_filter, split};
 use super::MAX_MESSAGE_BYTES;
-use crate::archive::{Archive, Record};
+use crate::archive::{Archive, Location, Record};
 use crate::backoff::Backoff;
 use rumqttc::v5::mqttbytes::v5::{Packet, Publish};
 use rumqttc::v5::mqttbytes::QoS;
 use rumqttc::v5::{AsyncClient, Event, MqttOptions};
 use std::collections::HashMap;
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -46,7 +52,10 @@ const STORE_RETRY_FIRST: Duration = Duration::from_millis(100);
 #[derive(Debug, Clone)]
 pub struct Options {
     pub broker: super::config::BrokerUrl,
-    pub archive: PathBuf,
+    pub archive: Location,
+    /// Subscribe through `$share/<group>/…`: the broker shares the messages among the
+    /// collectors of the group.
+    pub share_group: Option<String>,
     /// Fixed: the broker keeps the session under this name.
     pub client_id: String,
     pub credentials: Option<(String, String)>,
@@ -67,10 +76,6 @@ pub async fn run(
     o: Options,
     mut stop: impl std::future::Future<Output = ()> + Unpin,
 ) -> anyhow::Result<Counts> {
-    let (archive, set_aside) = Archive::open_or_set_aside(&o.archive)?;
-    if let Some(note) = set_aside {
-        tracing::warn!("{note}");
-    }
     let mut mo = MqttOptions::new(&o.client_id, &o.broker.host, o.broker.port);
     mo.set_clean_start(false);
     mo.set_session_expiry_interval(Some(SESSION_EXPIRY_S));
@@ -102,17 +107,44 @@ pub async fn run(
     };
     let stopping = Arc::new(AtomicBool::new(false));
     let (store_tx, store_rx) = mpsc::channel::<Publish>(RECEIVE_MAXIMUM as usize);
+    // The archive is opened on its own thread and stays there: a PostgreSQL client blocks on
+    // its calls, which must not happen on this runtime's thread.
+    let (opened_tx, opened_rx) = tokio::sync::oneshot::channel::<Result<(), String>>();
     let store = {
         let stopping = stopping.clone();
         let retry_max = o.reconnect_max;
+        let location = o.archive.clone();
         std::thread::Builder::new()
             .name("accelcal-collect-store".into())
-            .spawn(move || store_loop(archive, store_rx, ack_tx, stopping, retry_max))?
+            .spawn(move || {
+                let archive = match Archive::connect(&location) {
+                    Ok((a, set_aside)) => {
+                        if let Some(note) = set_aside {
+                            tracing::warn!("{note}");
+                        }
+                        let _ = opened_tx.send(Ok(()));
+                        a
+                    }
+                    Err(e) => {
+                        let _ = opened_tx.send(Err(e.to_string()));
+                        return Counts::default();
+                    }
+                };
+                store_loop(archive, store_rx, ack_tx, stopping, retry_max)
+            })?
     };
+    match opened_rx.await {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => anyhow::bail!(
+            "archive {e}; check that the archive is reachable and writable, then start again"
+        ),
+        Err(_) => anyhow::bail!("the archive thread ended before opening the archive"),
+    }
     tracing::info!(
         broker = %format!("{}:{}", o.broker.host, o.broker.port),
         client_id = %o.client_id,
-        archive = %o.archive.display(),
+        archive = %o.archive,
+        share_group = o.share_group.as_deref().unwrap_or(""),
         max_message_bytes = MAX_MESSAGE_BYTES,
         "collecting"
     );
@@ -132,7 +164,10 @@ pub async fn run(
                 // Again on every connection: a broker that lost its state (no persistence)
                 // forgot the session. Existing subscriptions are simply replaced.
                 let topics = ["params", "events", "status"].map(|l| {
-                    rumqttc::v5::mqttbytes::v5::Filter::new(fleet_filter(l), QoS::AtLeastOnce)
+                    rumqttc::v5::mqttbytes::v5::Filter::new(
+                        subscription(o.share_group.as_deref(), l),
+                        QoS::AtLeastOnce,
+                    )
                 });
                 client.subscribe_many(topics).await?;
             }
@@ -261,6 +296,24 @@ fn store_loop(
         }
     }
     counts
+}
+
+/// The filter for `leaf`: every rig's, shared in `group` when there is one.
+pub fn subscription(group: Option<&str>, leaf: &str) -> String {
+    match group {
+        Some(g) => format!("$share/{g}/{}", fleet_filter(leaf)),
+        None => fleet_filter(leaf),
+    }
+}
+
+/// A share group's name: one topic level, no wildcard (MQTT 5, 4.8.2).
+pub fn check_share_group(g: &str) -> Result<(), String> {
+    if g.is_empty() || g.contains(['/', '+', '#']) || g.chars().any(char::is_control) {
+        return Err(format!(
+            "`{g}`: a share group is one non-empty name without `/`, `+` or `#` (e.g. `archive`)"
+        ));
+    }
+    Ok(())
 }
 
 fn site_of(p: &Publish) -> String {

@@ -163,18 +163,7 @@ impl MqttConfig {
 
     /// The password file's path, with `$CREDENTIALS_DIRECTORY` expanded.
     pub fn password_path(&self) -> Option<Result<PathBuf, String>> {
-        let p = self.password_file.as_ref()?;
-        let s = p.to_string_lossy();
-        Some(match s.strip_prefix(CREDENTIALS_DIR) {
-            Some(rest) => match std::env::var_os("CREDENTIALS_DIRECTORY") {
-                Some(d) => Ok(Path::new(&d).join(rest.trim_start_matches('/'))),
-                None => Err(format!(
-                    "{}: CREDENTIALS_DIRECTORY is not set (no LoadCredential= in the unit?)",
-                    p.display()
-                )),
-            },
-            None => Ok(p.clone()),
-        })
+        self.password_file.as_deref().map(credentials_path)
     }
 
     /// Relative `password_file` is relative to the configuration file; a credentials path is
@@ -185,6 +174,22 @@ impl MqttConfig {
                 *p = base.join(&*p);
             }
         }
+    }
+}
+
+/// `p` with a leading `$CREDENTIALS_DIRECTORY` expanded from the environment (systemd's
+/// `LoadCredential=`); any other path as it is.
+pub fn credentials_path(p: &Path) -> Result<PathBuf, String> {
+    let s = p.to_string_lossy();
+    match s.strip_prefix(CREDENTIALS_DIR) {
+        Some(rest) => match std::env::var_os("CREDENTIALS_DIRECTORY") {
+            Some(d) => Ok(Path::new(&d).join(rest.trim_start_matches('/'))),
+            None => Err(format!(
+                "{}: CREDENTIALS_DIRECTORY is not set (no LoadCredential= in the unit?)",
+                p.display()
+            )),
+        },
+        None => Ok(p.to_path_buf()),
     }
 }
 

@@ -2,13 +2,13 @@
 //! fsync, never on the core's task) and delivers what the archive has not confirmed, oldest
 //! first, retrying with one bounded backoff while the archive is locked, full or missing. A
 //! file that is not an archive is set aside and a fresh one started
-//! ([`Archive::open_or_set_aside`]). The SQLite calls (with their 5 s busy timeout) run here
-//! only, so a locked archive costs the pipeline nothing.
+//! ([`Archive::open_or_set_aside`]). The archive's calls (SQLite with its 5 s busy timeout, or
+//! a PostgreSQL server's round trips) run here only, so a locked or unreachable archive costs
+//! the pipeline nothing.
 
 use super::outbox::{lock, Entry, Shared, ARCHIVE};
-use crate::archive::Archive;
+use crate::archive::{Archive, Location};
 use crate::backoff::Backoff;
-use std::path::PathBuf;
 use std::sync::mpsc;
 use std::time::Duration;
 
@@ -32,8 +32,8 @@ pub struct OutboxTask {
 }
 
 impl OutboxTask {
-    /// `archive`: the SQLite file, when `[archive]` is configured.
-    pub fn spawn(outbox: Shared, archive: Option<PathBuf>) -> OutboxTask {
+    /// `archive`: where `[archive]` says, when it is configured.
+    pub fn spawn(outbox: Shared, archive: Option<Location>) -> OutboxTask {
         let (tx, rx) = mpsc::channel();
         let thread = std::thread::Builder::new()
             .name("accelcal-outbox".into())
@@ -69,7 +69,7 @@ impl OutboxTask {
 
 struct Delivery {
     outbox: Shared,
-    path: Option<PathBuf>,
+    path: Option<Location>,
     archive: Option<Archive>,
     backoff: Backoff,
     /// The last attempt failed: retry after `backoff`.
@@ -78,7 +78,7 @@ struct Delivery {
     unwritten: bool,
 }
 
-fn run(outbox: Shared, path: Option<PathBuf>, rx: mpsc::Receiver<Msg>) {
+fn run(outbox: Shared, path: Option<Location>, rx: mpsc::Receiver<Msg>) {
     let mut d = Delivery {
         outbox,
         path,
@@ -141,7 +141,7 @@ impl Delivery {
             return;
         }
         if self.archive.is_none() {
-            match Archive::open_or_set_aside(&path) {
+            match Archive::connect(&path) {
                 Ok((a, note)) => {
                     if let Some(n) = note {
                         tracing::error!("{n}");

@@ -106,6 +106,14 @@ impl Broker {
         }
     }
 
+    /// `kill -9` and reap: whatever mosquitto had not saved is gone, as in a power cut.
+    pub fn kill(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+
     pub fn signal(&self, sig: i32) {
         if let Some(c) = &self.child {
             self.signal_child(c, sig);

@@ -3,6 +3,7 @@
 #![allow(dead_code)]
 
 pub mod broker;
+pub mod pg;
 pub mod figures;
 pub mod sqlite_lock;
 

@@ -307,9 +307,12 @@ fn refused_with(table: &str, key: &str) -> String {
     let lines: Vec<&str> = err.lines().collect();
     assert_eq!(lines.len(), 1, "one line: {err}");
     let name = key.rsplit('.').next().unwrap();
+    let after = GOOD.lines().count();
     let at = match text
         .lines()
+        .skip(after)
         .position(|l| l.trim_start().starts_with(&format!("{name} =")))
+        .map(|i| i + after)
     {
         Some(i) => format!("{file}:{}:1: `{key}`: ", i + 1),
         None => format!("`{key}`: "),

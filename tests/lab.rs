@@ -152,18 +152,41 @@ fn lab_bridged_site_two_shared_collectors_postgres_every_unit_once_through_kills
     // Mid-run: one collector killed; the other goes on archiving.
     rows_at_least(&pg, 8, "the first units archived");
     c1.kill();
+    assert!(counts(&pg).0 < n / 2, "the collector is killed mid-run");
     let before = counts(&pg).0;
     rows_at_least(&pg, before + 5, "the surviving collector archiving alone");
     assert!(c2.archived() > 0, "{}", c2.log_text());
 
     // Then the site broker, killed and started again (what it had not saved is gone): its
     // rigs reconnect and publish again, the bridge reconnects to the centre.
+    let at_site_kill = counts(&pg).0;
     site.kill();
+    assert!(at_site_kill < n, "the site broker is killed mid-run");
     site.up();
     // The dead collector comes back, as its service manager restarts it: what the broker
     // kept for its session (its share while it was away) is delivered now.
     let c1 = Collector::start(d.path(), &centre, &url, "lab-c1", 1);
-    rows_at_least(&pg, n, "every unit archived");
+    let end = std::time::Instant::now() + T;
+    while counts(&pg).0 < n {
+        if std::time::Instant::now() > end {
+            let stored: Vec<String> = pg
+                .client("lab")
+                .query("SELECT key FROM calibrations", &[])
+                .map(|r| r.iter().map(|r| r.get(0)).collect())
+                .unwrap_or_default();
+            let missing: Vec<&String> = keys.iter().filter(|k| !stored.contains(k)).collect();
+            let keep = d.path().to_path_buf();
+            std::mem::forget(d);
+            panic!(
+                "timed out: {} of {n} rows; missing {missing:?}; c1 archived {}, c2 {}; logs in {}",
+                stored.len(),
+                c1.archived(),
+                c2.archived(),
+                keep.display()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
 
     // Exactly once, each unit by its own key; the collectors may have seen some twice.
     std::thread::sleep(Duration::from_millis(500));

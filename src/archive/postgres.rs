@@ -58,7 +58,10 @@ impl PgUrl {
             ));
         }
         let c = postgres::Config::from_str(&self.text).map_err(|e| {
-            format!("{self}: {e}; give postgres://USER[:PASSWORD]@HOST[:PORT]/DATABASE")
+            let cause = std::error::Error::source(&e)
+                .map(|s| format!(" ({s})"))
+                .unwrap_or_default();
+            format!("{self}: {e}{cause}; give postgres://USER[:PASSWORD]@HOST[:PORT]/DATABASE")
         })?;
         if c.get_hosts().is_empty() {
             return Err(format!("{self}: no host; give postgres://USER@HOST/DATABASE"));

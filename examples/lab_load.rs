@@ -17,6 +17,8 @@
 
 #[path = "common/lab_rig.rs"]
 mod lab_rig;
+// The test harness's cluster; the load run uses part of it.
+#[allow(dead_code)]
 #[path = "../tests/common/pg.rs"]
 mod pg;
 #[path = "common/release_bin.rs"]
@@ -59,7 +61,9 @@ fn free_port() -> u16 {
 fn real_doc(bin: &Path, dir: &Path) -> ParamsDoc {
     let log = dir.join("unit.csv");
     let st = Command::new(bin)
-        .args(["simulate", "--poses", "26", "--seed", "3", "--fast", "--output"])
+        .args([
+            "simulate", "--poses", "26", "--seed", "3", "--fast", "--output",
+        ])
         .arg(&log)
         .stdout(Stdio::null())
         .status()
@@ -71,7 +75,11 @@ fn real_doc(bin: &Path, dir: &Path) -> ParamsDoc {
         .args(["--columns", "t,x,y,z", "--json"])
         .output()
         .expect("fit");
-    assert!(o.status.success(), "fit: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "fit: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     ParamsDoc::from_json(&String::from_utf8_lossy(&o.stdout), "fit").expect("document")
 }
 
@@ -105,7 +113,11 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 fn mosquitto(dir: &Path, port: u16, extra: &str) -> Child {
     std::fs::create_dir_all(dir).expect("broker dir");
     // SAFETY: geteuid(2) has no preconditions.
-    let user = if unsafe { libc::geteuid() } == 0 { "user root\n" } else { "" };
+    let user = if unsafe { libc::geteuid() } == 0 {
+        "user root\n"
+    } else {
+        ""
+    };
     let conf = dir.join("mosquitto.conf");
     std::fs::write(
         &conf,
@@ -151,7 +163,11 @@ fn main() {
     let d = tmp.path().to_path_buf();
     let doc = real_doc(&bin, &d);
     let centre_port = free_port();
-    let mut centre = mosquitto(&d.join("centre"), centre_port, "max_queued_messages 100000\n");
+    let mut centre = mosquitto(
+        &d.join("centre"),
+        centre_port,
+        "max_queued_messages 100000\n",
+    );
     let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/mosquitto-site-bridge.conf");
     let bridge = std::fs::read_to_string(shipped)
         .expect("config/mosquitto-site-bridge.conf")
@@ -164,7 +180,11 @@ fn main() {
         .map(|k| {
             let log = d.join(format!("collect.{k}.log"));
             let c = Command::new(&bin)
-                .args(["collect", "--broker", &format!("mqtt://127.0.0.1:{centre_port}")])
+                .args([
+                    "collect",
+                    "--broker",
+                    &format!("mqtt://127.0.0.1:{centre_port}"),
+                ])
                 .args(["--archive", &url, "--share-group", "lab"])
                 .args(["--client-id", &format!("lab-load-{k}")])
                 .stderr(std::fs::File::create(&log).expect("log"))

@@ -121,7 +121,10 @@ pub fn resolve_paths(cfg: &mut Config, base: &Path) {
             fix(p);
         }
         if let Some(p) = a.password_file.as_mut() {
-            if !p.to_string_lossy().starts_with(crate::mqtt::config::CREDENTIALS_DIR) {
+            if !p
+                .to_string_lossy()
+                .starts_with(crate::mqtt::config::CREDENTIALS_DIR)
+            {
                 fix(p);
             }
         }

@@ -23,7 +23,9 @@ fn doc(state: DocState, poses: usize) -> ParamsDoc {
 
 fn pg_archive(pg: &Postgres, db: &str) -> Archive {
     let url = PgUrl::parse(&pg.create_db(db)).expect("url");
-    Archive::connect(&Location::Postgres(url)).expect("connect").0
+    Archive::connect(&Location::Postgres(url))
+        .expect("connect")
+        .0
 }
 
 /// An outbox entry closed with two poses (one rejected by its fit) and a refusal.
@@ -48,27 +50,57 @@ fn closed_entry() -> Entry {
     .expect("entry")
 }
 
+/// A stored pose as compared: index, status, mean, samples.
+type PoseKey = (i64, String, [f64; 3], i64);
+
 /// The archive's life as the daemon and the collector use it, on either engine.
-fn exercise(a: &mut Archive) -> (Vec<Row>, Vec<(i64, String, [f64; 3], i64)>) {
+fn exercise(a: &mut Archive) -> (Vec<Row>, Vec<PoseKey>) {
     let t0 = "2026-12-13T12:00:00Z";
     let rec = |d: &ParamsDoc| Record::from_doc("u1@t0#1", "u1", "rig", t0, t0, d);
-    let id = a.upsert(&rec(&doc(DocState::Calibrating, 12))).expect("insert");
-    assert_eq!(a.upsert(&rec(&doc(DocState::Converged, 14))).expect("again"), id);
-    a.upsert(&rec(&doc(DocState::Calibrating, 15))).expect("worse");
-    a.close("u1@t0#1", "2026-12-13T12:05:00Z", "next unit").expect("close");
-    a.upsert(&rec(&doc(DocState::Converged, 20))).expect("after close");
-    let r2 = Record::from_doc("u2@t1#2", "u2", "rig", "2026-12-14T08:00:00Z", t0, &doc(DocState::Calibrating, 11));
+    let id = a
+        .upsert(&rec(&doc(DocState::Calibrating, 12)))
+        .expect("insert");
+    assert_eq!(
+        a.upsert(&rec(&doc(DocState::Converged, 14)))
+            .expect("again"),
+        id
+    );
+    a.upsert(&rec(&doc(DocState::Calibrating, 15)))
+        .expect("worse");
+    a.close("u1@t0#1", "2026-12-13T12:05:00Z", "next unit")
+        .expect("close");
+    a.upsert(&rec(&doc(DocState::Converged, 20)))
+        .expect("after close");
+    let r2 = Record::from_doc(
+        "u2@t1#2",
+        "u2",
+        "rig",
+        "2026-12-14T08:00:00Z",
+        t0,
+        &doc(DocState::Calibrating, 11),
+    );
     // A batch with a redelivery inside it: one row.
     a.upsert_batch(&[r2.clone(), r2.clone()]).expect("batch");
-    a.close("u2@t1#2", "2026-12-14T08:01:00Z", "device changed to u3").expect("close");
+    a.close("u2@t1#2", "2026-12-14T08:01:00Z", "device changed to u3")
+        .expect("close");
     let e = closed_entry();
     let id3 = a.store(&e).expect("store");
     assert_eq!(a.store(&e).expect("store again"), id3, "idempotent");
     let rows = a.list(&Filter::default()).expect("list");
-    assert_eq!(a.get(id).expect("get").record.poses, 14, "a finished row is not reopened");
-    let since = Filter { device: None, since_utc: Some("2026-12-14".into()) };
+    assert_eq!(
+        a.get(id).expect("get").record.poses,
+        14,
+        "a finished row is not reopened"
+    );
+    let since = Filter {
+        device: None,
+        since_utc: Some("2026-12-14".into()),
+    };
     assert_eq!(a.list(&since).expect("since").len(), 2);
-    let by_device = Filter { device: Some("u3".into()), since_utc: None };
+    let by_device = Filter {
+        device: Some("u3".into()),
+        since_utc: None,
+    };
     assert_eq!(a.list(&by_device).expect("device").len(), 1);
     let poses = a
         .poses_of("u3@t2#3")
@@ -87,7 +119,10 @@ fn archive_postgres_gives_the_rows_sqlite_gives() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut lite = Archive::open(&dir.path().join("a.sqlite")).expect("sqlite");
     let mut post = pg_archive(&pg, "parity");
-    assert_eq!(post.schema_version().expect("version"), lite.schema_version().expect("version"));
+    assert_eq!(
+        post.schema_version().expect("version"),
+        lite.schema_version().expect("version")
+    );
     let (lite_rows, lite_poses) = exercise(&mut lite);
     let (post_rows, post_poses) = exercise(&mut post);
     let records = |rows: Vec<Row>| rows.into_iter().map(|r| r.record).collect::<Vec<_>>();
@@ -97,7 +132,10 @@ fn archive_postgres_gives_the_rows_sqlite_gives() {
     assert_eq!(post_poses[1].1, "rejected");
     let refusal: Option<String> = pg
         .client("parity")
-        .query_one("SELECT refusal FROM calibrations WHERE key = 'u3@t2#3'", &[])
+        .query_one(
+            "SELECT refusal FROM calibrations WHERE key = 'u3@t2#3'",
+            &[],
+        )
         .expect("refusal")
         .get(0);
     assert!(refusal.is_some_and(|r| r.contains("too few poses")));
@@ -115,19 +153,27 @@ fn archive_postgres_migrates_once_under_racing_openers_and_refuses_a_newer_schem
             let url = url.clone();
             std::thread::spawn(move || {
                 let loc = Location::parse(&url).expect("url");
-                Archive::connect(&loc).map(|(a, _)| a.schema_version().ok()).map_err(|e| e.to_string())
+                Archive::connect(&loc)
+                    .map(|(a, _)| a.schema_version().ok())
+                    .map_err(|e| e.to_string())
             })
         })
         .collect();
     for o in openers {
         let v = o.join().expect("opener").expect("connect");
-        assert_eq!(v, Some(accelcal::archive::schema::POSTGRES_MIGRATIONS.len() as i64));
+        assert_eq!(
+            v,
+            Some(accelcal::archive::schema::POSTGRES_MIGRATIONS.len() as i64)
+        );
     }
     assert_eq!(pg.count("race", "SELECT count(*) FROM accelcal_schema"), 1);
     pg.client("race")
         .batch_execute("UPDATE accelcal_schema SET version = 99")
         .expect("bump");
-    let e = Archive::connect(&Location::parse(&url).expect("url")).err().expect("newer").to_string();
+    let e = Archive::connect(&Location::parse(&url).expect("url"))
+        .err()
+        .expect("newer")
+        .to_string();
     assert!(e.contains("schema version 99"), "{e}");
     assert!(!e.contains(PASSWORD), "{e}");
 }
@@ -138,13 +184,19 @@ fn archive_postgres_refused_connections_say_why_without_the_password() {
         return;
     };
     pg.create_db("lab");
-    let wrong = format!("postgres://accelcal:wrong-{PASSWORD}@127.0.0.1:{}/lab", pg.port);
+    let wrong = format!(
+        "postgres://accelcal:wrong-{PASSWORD}@127.0.0.1:{}/lab",
+        pg.port
+    );
     let nodb = pg.url("nosuchdb");
     for (url, why) in [
         (wrong.as_str(), "password authentication failed"),
         (nodb.as_str(), "does not exist"),
     ] {
-        let o = Command::new(BIN).args(["results", "--archive", url]).output().expect("results");
+        let o = Command::new(BIN)
+            .args(["results", "--archive", url])
+            .output()
+            .expect("results");
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success(), "{err}");
         assert!(err.starts_with("accelcal: ") && err.contains(why), "{err}");
@@ -152,7 +204,13 @@ fn archive_postgres_refused_connections_say_why_without_the_password() {
         assert_eq!(err.lines().count(), 1, "{err}");
         assert!(!err.contains(PASSWORD), "the password shown: {err}");
         let o = Command::new(BIN)
-            .args(["collect", "--broker", "mqtt://127.0.0.1:1", "--archive", url])
+            .args([
+                "collect",
+                "--broker",
+                "mqtt://127.0.0.1:1",
+                "--archive",
+                url,
+            ])
             .output()
             .expect("collect");
         let err = String::from_utf8_lossy(&o.stderr);
@@ -165,7 +223,13 @@ fn archive_postgres_refused_connections_say_why_without_the_password() {
     std::fs::write(&pw, format!("{PASSWORD}\n")).expect("pw");
     let bare = format!("postgres://accelcal@127.0.0.1:{}/lab", pg.port);
     let o = Command::new(BIN)
-        .args(["collect", "--broker", "mqtt://127.0.0.1:1", "--archive", &bare])
+        .args([
+            "collect",
+            "--broker",
+            "mqtt://127.0.0.1:1",
+            "--archive",
+            &bare,
+        ])
         .arg("--archive-password-file")
         .arg(&pw)
         .stdin(std::process::Stdio::null())
@@ -184,4 +248,62 @@ fn archive_postgres_refused_connections_say_why_without_the_password() {
         .expect("collect");
     let _ = o;
     assert_eq!(pg.count("lab", "SELECT count(*) FROM accelcal_schema"), 1);
+}
+
+#[test]
+fn archive_postgres_a_rig_daemon_keeps_its_units_there() {
+    let Some(pg) = Postgres::start(&[("fsync", "off")]) else {
+        return;
+    };
+    pg.create_db("rig");
+    let d = common::tempdir();
+    std::fs::write(d.path().join("pg-password"), format!("{PASSWORD}\n")).expect("pw");
+    let link = d.path().join("ttyACM0");
+    let cfg = common::config(
+        d.path(),
+        &link,
+        "id_line = \"^# id: (\\\\S+)\"",
+        "dir = \"units\"",
+    );
+    let table = format!(
+        "\n[archive]\nurl = \"postgres://accelcal@127.0.0.1:{}/rig\"\npassword_file = \"pg-password\"\nrig = \"bench-1\"\n",
+        pg.port
+    );
+    let mut text = std::fs::read_to_string(&cfg).expect("config");
+    text.push_str(&table);
+    std::fs::write(&cfg, text).expect("config");
+    let daemon = common::Daemon::start(&cfg, &[]);
+    // Two units: the first is closed by the second's arrival, with its poses.
+    common::sim_unit(&link, "U-A", 41);
+    common::sim_unit(&link, "U-B", 42);
+    let url = pg.url("rig");
+    let loc = Location::parse(&url).expect("url");
+    let rows = common::eventually(
+        "both units in PostgreSQL",
+        std::time::Duration::from_secs(60),
+        || {
+            let a = Archive::connect_existing(&loc).ok()?;
+            let rows = a.list(&Filter::default()).ok()?;
+            (rows.len() == 2 && rows.iter().any(|r| r.record.finished_utc.is_some()))
+                .then_some(rows)
+        },
+    );
+    let first = rows.iter().find(|r| r.record.device == "U-A").expect("U-A");
+    assert_eq!(first.record.rig, "bench-1");
+    assert!(
+        first.record.finished_utc.is_some(),
+        "closed by the next unit"
+    );
+    let a = Archive::connect_existing(&loc).expect("archive");
+    let poses = common::eventually("U-A's poses", std::time::Duration::from_secs(30), || {
+        let p = a.poses_of(&first.record.key).ok()?;
+        (!p.is_empty()).then_some(p)
+    });
+    assert_eq!(poses.len() as i64, first.record.poses);
+    assert!(rows.iter().any(|r| r.record.device == "U-B"));
+    assert!(
+        !daemon.log_text().contains(PASSWORD),
+        "{}",
+        daemon.log_text()
+    );
 }

@@ -341,7 +341,10 @@ fn archive_needs_exactly_one_of_path_and_url() {
 fn archive_url_refused_without_showing_its_password() {
     for (url, why) in [
         ("postgres://lab:s3cret@db.lab:notaport/accelcal", "port"),
-        ("postgres://lab:s3cret@db.lab/accelcal?sslmode=require", "sslmode"),
+        (
+            "postgres://lab:s3cret@db.lab/accelcal?sslmode=require",
+            "sslmode",
+        ),
         ("mysql://lab:s3cret@db.lab/accelcal", "not a PostgreSQL URL"),
     ] {
         let e = refused_with(&format!("[archive]\nurl = \"{url}\"\n"), "archive.url");

@@ -108,12 +108,8 @@ impl LabRig {
                         .or_insert_with(Instant::now);
                     // From a task: the request channel is drained by this loop's poll.
                     tokio::spawn(async move {
-                        let _ = c
-                            .publish(status_topic, QoS::AtLeastOnce, true, st)
-                            .await;
-                        let _ = c
-                            .publish(params_topic, QoS::AtLeastOnce, true, env)
-                            .await;
+                        let _ = c.publish(status_topic, QoS::AtLeastOnce, true, st).await;
+                        let _ = c.publish(params_topic, QoS::AtLeastOnce, true, env).await;
                     });
                 }
                 Ok(_) => {}

@@ -324,7 +324,8 @@ impl EntryRows {
 /// An open archive, on either engine. Every method is one transaction (or one read).
 pub enum Archive {
     Sqlite(sqlite::SqliteArchive),
-    Postgres(postgres::PgArchive),
+    /// Boxed: a PostgreSQL client is large, an SQLite connection a pointer.
+    Postgres(Box<postgres::PgArchive>),
 }
 
 /// The same call on whichever engine holds the archive.
@@ -362,7 +363,10 @@ impl Archive {
     pub fn connect(loc: &Location) -> Result<(Archive, Option<String>), ArchiveError> {
         match loc {
             Location::Sqlite(p) => Self::open_or_set_aside(p),
-            Location::Postgres(u) => Ok((Archive::Postgres(postgres::PgArchive::connect(u)?), None)),
+            Location::Postgres(u) => Ok((
+                Archive::Postgres(Box::new(postgres::PgArchive::connect(u)?)),
+                None,
+            )),
         }
     }
 
@@ -370,7 +374,9 @@ impl Archive {
     pub fn connect_existing(loc: &Location) -> Result<Archive, ArchiveError> {
         match loc {
             Location::Sqlite(p) => Self::open_existing(p),
-            Location::Postgres(u) => postgres::PgArchive::connect(u).map(Archive::Postgres),
+            Location::Postgres(u) => {
+                postgres::PgArchive::connect(u).map(|a| Archive::Postgres(Box::new(a)))
+            }
         }
     }
 

@@ -64,10 +64,14 @@ impl PgUrl {
             format!("{self}: {e}{cause}; give postgres://USER[:PASSWORD]@HOST[:PORT]/DATABASE")
         })?;
         if c.get_hosts().is_empty() {
-            return Err(format!("{self}: no host; give postgres://USER@HOST/DATABASE"));
+            return Err(format!(
+                "{self}: no host; give postgres://USER@HOST/DATABASE"
+            ));
         }
         if c.get_user().is_none() {
-            return Err(format!("{self}: no user; give postgres://USER@HOST/DATABASE"));
+            return Err(format!(
+                "{self}: no user; give postgres://USER@HOST/DATABASE"
+            ));
         }
         if c.get_ssl_mode() == postgres::config::SslMode::Require {
             return Err(format!(
@@ -208,7 +212,9 @@ impl PgArchive {
         let run = |c: &mut Client| -> Result<i64, postgres::Error> {
             let mut tx = c.transaction()?;
             tx.execute("SELECT pg_advisory_xact_lock($1)", &[&MIGRATION_LOCK])?;
-            tx.batch_execute("CREATE TABLE IF NOT EXISTS accelcal_schema (version BIGINT NOT NULL)")?;
+            tx.batch_execute(
+                "CREATE TABLE IF NOT EXISTS accelcal_schema (version BIGINT NOT NULL)",
+            )?;
             let have: Option<i64> = tx
                 .query_opt("SELECT version FROM accelcal_schema", &[])?
                 .map(|r| r.try_get(0))
@@ -283,8 +289,18 @@ impl PgArchive {
                     tx.execute(
                         &st,
                         &[
-                            key, &p.idx, &p.status, &p.t_start_s, &p.t_end_s, &p.mean[0],
-                            &p.mean[1], &p.mean[2], &p.var[0], &p.var[1], &p.var[2], &p.n,
+                            key,
+                            &p.idx,
+                            &p.status,
+                            &p.t_start_s,
+                            &p.t_end_s,
+                            &p.mean[0],
+                            &p.mean[1],
+                            &p.mean[2],
+                            &p.var[0],
+                            &p.var[1],
+                            &p.var[2],
+                            &p.n,
                             &p.temp_c,
                         ],
                     )?;
@@ -353,10 +369,7 @@ fn why(e: &postgres::Error) -> String {
 /// How many steps the database has: 0 when it has no `accelcal_schema` table yet.
 fn version(c: &mut Client) -> Result<i64, postgres::Error> {
     let known: bool = c
-        .query_one(
-            "SELECT to_regclass('accelcal_schema') IS NOT NULL",
-            &[],
-        )?
+        .query_one("SELECT to_regclass('accelcal_schema') IS NOT NULL", &[])?
         .try_get(0)?;
     if !known {
         return Ok(0);

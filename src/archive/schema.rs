@@ -122,7 +122,8 @@ pub const UPSERT: &str = "INSERT INTO calibrations (key, device, rig, started_ut
       AND NOT (calibrations.state = 'converged' AND excluded.state != 'converged')";
 
 /// Close a calibration: finished, and abandoned unless it converged.
-pub const CLOSE: &str = "UPDATE calibrations SET finished_utc = ?2, updated_utc = ?2, reason = ?3, \
+pub const CLOSE: &str =
+    "UPDATE calibrations SET finished_utc = ?2, updated_utc = ?2, reason = ?3, \
     state = CASE WHEN state = 'converged' THEN state ELSE 'abandoned' END \
     WHERE key = ?1 AND finished_utc IS NULL";
 

@@ -137,9 +137,7 @@ impl SqliteArchive {
         rows.collect::<Result<Vec<_>, _>>().map_err(|e| self.err(e))
     }
 
-    pub fn open_or_set_aside(
-        path: &Path,
-    ) -> Result<(SqliteArchive, Option<String>), ArchiveError> {
+    pub fn open_or_set_aside(path: &Path) -> Result<(SqliteArchive, Option<String>), ArchiveError> {
         match Self::open(path) {
             Ok(a) => Ok((a, None)),
             Err(ArchiveError::Sql { source, .. }) if is_not_an_archive(&source) => {
@@ -197,8 +195,19 @@ fn store_in(tx: &rusqlite::Transaction<'_>, e: &EntryRows) -> rusqlite::Result<i
             tx.execute(
                 schema::INSERT_POSE,
                 params![
-                    key, p.idx, p.status, p.t_start_s, p.t_end_s, p.mean[0], p.mean[1],
-                    p.mean[2], p.var[0], p.var[1], p.var[2], p.n, p.temp_c,
+                    key,
+                    p.idx,
+                    p.status,
+                    p.t_start_s,
+                    p.t_end_s,
+                    p.mean[0],
+                    p.mean[1],
+                    p.mean[2],
+                    p.var[0],
+                    p.var[1],
+                    p.var[2],
+                    p.n,
+                    p.temp_c,
                 ],
             )?;
         }

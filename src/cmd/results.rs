@@ -215,11 +215,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                 c.finished_utc.as_deref().unwrap_or("-")
             );
         }
-        eprintln!(
-            "accelcal: {} calibration(s) in {}",
-            rows.len(),
-            path
-        );
+        eprintln!("accelcal: {} calibration(s) in {}", rows.len(), path);
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -135,6 +135,7 @@ pub async fn run(
     };
     match opened_rx.await {
         Ok(Ok(())) => {}
+        Ok(Err(e)) if e.contains("; check ") => anyhow::bail!("archive {e}"),
         Ok(Err(e)) => anyhow::bail!(
             "archive {e}; check that the archive is reachable and writable, then start again"
         ),

@@ -3,8 +3,8 @@
 #![allow(dead_code)]
 
 pub mod broker;
-pub mod pg;
 pub mod figures;
+pub mod pg;
 pub mod sqlite_lock;
 
 use accelcal::model::{Params, STANDARD_GRAVITY};

@@ -98,7 +98,14 @@ impl Postgres {
         let o = as_server_user(&mut Command::new(bin.join("initdb")))
             .arg("-D")
             .arg(dir.path().join("data"))
-            .args(["-U", USER, "--auth=scram-sha-256", "-E", "UTF8", "--no-sync"])
+            .args([
+                "-U",
+                USER,
+                "--auth=scram-sha-256",
+                "-E",
+                "UTF8",
+                "--no-sync",
+            ])
             .arg(format!("--pwfile={}", pwfile.display()))
             .stdin(Stdio::null())
             .output()
@@ -121,7 +128,11 @@ impl Postgres {
     fn up(&mut self, settings: &[(&str, &str)]) {
         let log = std::fs::File::create(self.dir.path().join("postgres.log")).expect("log");
         if let Some((uid, gid)) = run_as() {
-            let _ = std::os::unix::fs::chown(self.dir.path().join("postgres.log"), Some(uid), Some(gid));
+            let _ = std::os::unix::fs::chown(
+                self.dir.path().join("postgres.log"),
+                Some(uid),
+                Some(gid),
+            );
         }
         let mut c = Command::new(self.bin.join("postgres"));
         as_server_user(&mut c)
@@ -130,7 +141,10 @@ impl Postgres {
             .args(["-p", &self.port.to_string()])
             .args(["-c", "listen_addresses=127.0.0.1"])
             .arg("-c")
-            .arg(format!("unix_socket_directories={}", self.dir.path().display()));
+            .arg(format!(
+                "unix_socket_directories={}",
+                self.dir.path().display()
+            ));
         for (k, v) in settings {
             c.arg("-c").arg(format!("{k}={v}"));
         }
@@ -158,7 +172,11 @@ impl Postgres {
                     panic!("postgres exited ({st}): {}", self.log_text());
                 }
             }
-            assert!(Instant::now() < end, "postgres not ready: {}", self.log_text());
+            assert!(
+                Instant::now() < end,
+                "postgres not ready: {}",
+                self.log_text()
+            );
             std::thread::sleep(Duration::from_millis(50));
         }
     }
@@ -169,10 +187,7 @@ impl Postgres {
 
     /// The URL of database `db`, password included (what a lab's collector is given).
     pub fn url(&self, db: &str) -> String {
-        format!(
-            "postgres://{USER}:{PASSWORD}@127.0.0.1:{}/{db}",
-            self.port
-        )
+        format!("postgres://{USER}:{PASSWORD}@127.0.0.1:{}/{db}", self.port)
     }
 
     pub fn client(&self, db: &str) -> ::postgres::Client {

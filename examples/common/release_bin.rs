@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// `bin`, or `target/release/accelcal` after `cargo build --release --bin accelcal`.
+/// `bin`, or `target/release/accelcal` (under `CARGO_TARGET_DIR` if set) after `cargo build --release --bin accelcal`.
 pub fn release_bin(bin: Option<&Path>) -> PathBuf {
     if let Some(b) = bin {
         return b.to_path_buf();
@@ -17,5 +17,9 @@ pub fn release_bin(bin: Option<&Path>) -> PathBuf {
         .status()
         .expect("run cargo build");
     assert!(st.success(), "cargo build --release failed");
-    dir.join("target/release/accelcal")
+    // Where cargo put it: `CARGO_TARGET_DIR` when the build was told another directory.
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| dir.join("target"));
+    target.join("release/accelcal")
 }

@@ -5,6 +5,11 @@
 
 mod common;
 
+// The lab's lightweight rig: here only its envelope.
+#[allow(dead_code)]
+#[path = "../examples/common/lab_rig.rs"]
+mod lab_rig;
+
 use accelcal::archive::{Archive, Filter, Location, PgUrl, Record, Row};
 use accelcal::params_doc::{DocState, ParamsDoc};
 use accelcal::publish::outbox::Entry;
@@ -306,4 +311,100 @@ fn archive_postgres_a_rig_daemon_keeps_its_units_there() {
         "{}",
         daemon.log_text()
     );
+}
+
+/// `accelcal collect` into `url`, its log in `dir/collect.N.log`, once it is connected.
+fn collector(
+    dir: &std::path::Path,
+    broker: &str,
+    url: &str,
+    n: usize,
+) -> (std::process::Child, std::path::PathBuf) {
+    let log = dir.join(format!("collect.{n}.log"));
+    let child = Command::new(BIN)
+        .args(["collect", "--broker", broker, "--archive", url])
+        .stdin(std::process::Stdio::null())
+        .stderr(std::fs::File::create(&log).expect("log"))
+        .spawn()
+        .expect("collect");
+    common::eventually(
+        "the collector connected",
+        std::time::Duration::from_secs(60),
+        || {
+            std::fs::read_to_string(&log)
+                .ok()?
+                .contains("INFO connected")
+                .then_some(())
+        },
+    );
+    (child, log)
+}
+
+#[test]
+fn archive_postgres_collector_retries_while_the_server_is_away_and_acks_only_what_it_stored() {
+    let Some(mut pg) = Postgres::start(&[("fsync", "off")]) else {
+        return;
+    };
+    let url = pg.create_db("lab");
+    let d = common::tempdir();
+    let Some(broker) = common::broker::Broker::start(d.path()) else {
+        return;
+    };
+    let t = std::time::Duration::from_secs(60);
+    let doc = ParamsDoc::from_params(&common::truth(), 9.80665, "standard gravity");
+    let unit = |i: usize| lab_rig::LabRig::new("lab", i, broker.port, &doc, Default::default());
+    let publish = |i: usize| {
+        let u = unit(i);
+        // Not retained: only a redelivery of an unacknowledged message can bring it back.
+        broker.publish(
+            &format!("accelcal/v1/lab/{}/params", u.rig),
+            &u.envelope(),
+            false,
+        );
+        u.key
+    };
+    let rows = |pg: &Postgres| pg.count("lab", "SELECT count(*) FROM calibrations");
+    let (mut c, log) = collector(d.path(), &broker.url(), &url, 0);
+    let log_text = |p: &std::path::Path| std::fs::read_to_string(p).unwrap_or_default();
+    publish(0);
+    common::eventually("the first row", t, || (rows(&pg) == 1).then_some(()));
+
+    // The server away: the commit fails, is retried, and lands when the server is back.
+    pg.down();
+    publish(1);
+    common::eventually("the failed commit said", t, || {
+        log_text(&log)
+            .contains("not stored; retrying")
+            .then_some(())
+    });
+    pg.up();
+    common::eventually("the retried commit", t, || (rows(&pg) == 2).then_some(()));
+    assert!(
+        log_text(&log).contains("stored after retrying"),
+        "{}",
+        log_text(&log)
+    );
+
+    // Away again, and the collector killed meanwhile: nothing was acknowledged, so the broker
+    // delivers the message again to the next run.
+    pg.down();
+    let key = publish(2);
+    common::eventually("the second failed commit said", t, || {
+        (log_text(&log).matches("not stored; retrying").count() >= 2).then_some(())
+    });
+    let _ = c.kill();
+    let _ = c.wait();
+    pg.up();
+    let (mut c, log) = collector(d.path(), &broker.url(), &url, 1);
+    common::eventually("the redelivered unit", t, || (rows(&pg) == 3).then_some(()));
+    let keys = pg.count(
+        "lab",
+        &format!("SELECT count(*) FROM calibrations WHERE key = '{key}'"),
+    );
+    assert_eq!(keys, 1);
+    for text in [log_text(&log), log_text(&d.path().join("collect.0.log"))] {
+        assert!(!text.contains(PASSWORD), "the password shown: {text}");
+    }
+    let _ = c.kill();
+    let _ = c.wait();
 }

@@ -121,17 +121,17 @@ fn lab_bridged_site_two_shared_collectors_postgres_every_unit_once_through_kills
     let mut c1 = Collector::start(d.path(), &centre, &url, "lab-c1", 0);
     let c2 = Collector::start(d.path(), &centre, &url, "lab-c2", 0);
 
-    // 40 rigs at the site (through the bridge), 20 at the centre itself, under another site
+    // 70 rigs at the site (through the bridge), 30 at the centre itself, under another site
     // with the same rig names: their topics and rows must stay apart. Seeded start times
     // spread over 3 s.
     let doc = a_document();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(30);
     let mut rigs = Vec::new();
-    for i in 0..40 {
+    for i in 0..70 {
         let delay = Duration::from_secs_f64(rng.random_range(0.0..3.0));
         rigs.push(LabRig::new("north", i, site.port, &doc, delay));
     }
-    for i in 0..20 {
+    for i in 0..30 {
         let delay = Duration::from_secs_f64(rng.random_range(0.0..3.0));
         rigs.push(LabRig::new("south", i, centre.port, &doc, delay));
     }

@@ -50,7 +50,8 @@ impl LabRig {
         self.doc.device.clone().unwrap_or_default()
     }
 
-    fn envelope(&self) -> String {
+    /// The parameters envelope it publishes (retained, QoS 1).
+    pub fn envelope(&self) -> String {
         let e = ParamsEnvelope {
             schema: PARAMS_SCHEMA.into(),
             site: self.site.clone(),

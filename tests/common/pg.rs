@@ -20,6 +20,7 @@ pub struct Postgres {
     pub port: u16,
     pub dir: tempfile::TempDir,
     bin: PathBuf,
+    settings: Vec<(String, String)>,
 }
 
 /// The directory holding `initdb`, `postgres` and `pg_isready`: Debian's newest
@@ -120,12 +121,37 @@ impl Postgres {
             port: free_port(),
             dir,
             bin,
+            settings: settings
+                .iter()
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .collect(),
         };
-        pg.up(settings);
+        pg.up();
         Some(pg)
     }
 
-    fn up(&mut self, settings: &[(&str, &str)]) {
+    /// Stop the server (immediate shutdown, as a crash would leave it) and wait for it.
+    pub fn down(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            // SAFETY: kill(2) on our own child's pid.
+            unsafe {
+                libc::kill(c.id() as i32, libc::SIGQUIT);
+            }
+            let end = Instant::now() + Duration::from_secs(10);
+            while !matches!(c.try_wait(), Ok(Some(_)) | Err(_)) {
+                if Instant::now() > end {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+    }
+
+    /// Start (again, on the same port and data) and wait until it accepts connections.
+    pub fn up(&mut self) {
+        assert!(self.child.is_none(), "already running");
         let log = std::fs::File::create(self.dir.path().join("postgres.log")).expect("log");
         if let Some((uid, gid)) = run_as() {
             let _ = std::os::unix::fs::chown(
@@ -145,7 +171,7 @@ impl Postgres {
                 "unix_socket_directories={}",
                 self.dir.path().display()
             ));
-        for (k, v) in settings {
+        for (k, v) in &self.settings {
             c.arg("-c").arg(format!("{k}={v}"));
         }
         let child = c
@@ -213,20 +239,6 @@ impl Postgres {
 
 impl Drop for Postgres {
     fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            // SAFETY: kill(2) on our own child's pid.
-            unsafe {
-                libc::kill(c.id() as i32, libc::SIGQUIT);
-            }
-            let end = Instant::now() + Duration::from_secs(10);
-            while !matches!(c.try_wait(), Ok(Some(_)) | Err(_)) {
-                if Instant::now() > end {
-                    let _ = c.kill();
-                    let _ = c.wait();
-                    break;
-                }
-                std::thread::sleep(Duration::from_millis(10));
-            }
-        }
+        self.down();
     }
 }

@@ -43,16 +43,6 @@ pub struct ArchiveConfig {
 }
 
 impl ArchiveConfig {
-    /// An SQLite archive at `path`.
-    pub fn sqlite(path: PathBuf) -> ArchiveConfig {
-        ArchiveConfig {
-            path: Some(path),
-            url: None,
-            password_file: None,
-            rig: None,
-        }
-    }
-
     /// The key path and what is wrong, for the configuration's error with file:line:column.
     pub fn check(&self) -> Result<(), (String, String)> {
         match (&self.path, &self.url) {

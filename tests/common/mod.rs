@@ -4,6 +4,7 @@
 
 pub mod broker;
 pub mod figures;
+pub mod pg;
 pub mod sqlite_lock;
 
 use accelcal::model::{Params, STANDARD_GRAVITY};

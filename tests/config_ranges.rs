@@ -365,6 +365,7 @@ fn check_config_says_a_port_is_missing_and_takes_a_session_file() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(stdout.contains(": ok for a session"), "{stdout}");
+}
 
 /// The good file with `table` appended is refused at `key`, on `key`'s line when it has one;
 /// returns the one line of stderr.

@@ -3,7 +3,6 @@
 
 use crate::archive::{ArchiveConfig, Location};
 use crate::mqtt::config::BrokerUrl;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -30,6 +29,9 @@ pub struct Args {
     pub client_id: String,
     #[command(flatten)]
     pub auth: Auth,
+    /// Log lines on stderr as text (default) or one JSON object per line.
+    #[arg(long, value_enum, default_value_t)]
+    pub log_format: crate::stderr_log::LogFormat,
 }
 
 /// `--username` and `--password-file`, shared with `fleet`.
@@ -62,15 +64,6 @@ impl Auth {
 
 pub fn broker(url: &str) -> anyhow::Result<BrokerUrl> {
     BrokerUrl::parse(url).map_err(|e| anyhow::anyhow!("--broker: {e}"))
-}
-
-pub fn init_log() {
-    let _ = tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_max_level(tracing::Level::INFO)
-        .with_ansi(std::io::stderr().is_terminal())
-        .with_target(false)
-        .try_init();
 }
 
 /// SIGTERM or SIGINT.
@@ -111,7 +104,7 @@ fn archive(a: &Args) -> anyhow::Result<Location> {
 }
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
-    init_log();
+    crate::stderr_log::init(tracing::Level::INFO, a.log_format);
     if let Some(g) = &a.share_group {
         crate::mqtt::collect::check_share_group(g)
             .map_err(|e| anyhow::anyhow!("--share-group {e}"))?;

@@ -373,7 +373,8 @@ fn daemon_bad_config_names_file_line_column_and_key() {
              `serial`, `file`, `phyphox`, `poll_interval_s`, `phyphox_timeout_s`, `autostart`, \
              `pace`, `exit_on_eof`, `baud`, `data_bits`, `parity`, \
              `stop_bits`, `exclusive`, `reconnect_max_s`, `format`, `columns`, `rate_hz`, \
-             `time_unit`, `label`, `id_line`, `message`, `instance`, `sysid`, `compid`",
+             `time_unit`, `label`, `id_line`, `message`, `instance`, `sysid`, `compid`, \
+             `request_stream`",
         ),
         (
             good.replace("baud = 115200", "baud = \"fast\""),

@@ -148,6 +148,32 @@ pub struct FitRefusal {
     pub not_accelerometer: Option<String>,
 }
 
+/// A log that decoded to no sample is an error saying why; skipped bad input is a warning
+/// naming the first (`fit`, `noise`).
+pub fn check_decoded(name: &str, st: &crate::decode::DecodeStats) -> anyhow::Result<()> {
+    if st.frames == 0 {
+        let why = match &st.first_error {
+            Some(e) => format!("{e} ({} bad lines)", st.errors()),
+            None => format!(
+                "{} lines, all headers, comments or metadata",
+                st.skipped_lines
+            ),
+        };
+        bail!("{name}: no samples decoded: {why}");
+    }
+    if st.errors() > 0 {
+        eprintln!(
+            "warning: {name}: skipped {}{}",
+            crate::fit::plural(st.errors() as usize, "bad input"),
+            st.first_error
+                .as_ref()
+                .map(|e| format!(", first at {e}"))
+                .unwrap_or_default()
+        );
+    }
+    Ok(())
+}
+
 /// The refusal for a log run that published no fit: how far the poses got, what was
 /// discarded and why, what is missing, and the rate assumed if the log has no time.
 pub fn refusal_of(core: &Core, min_hold_s: f64, assumed_rate_hz: Option<f64>) -> FitRefusal {
@@ -554,26 +580,7 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         .map(|p| p.display().to_string())
         .collect::<Vec<_>>()
         .join(", ");
-    if st.frames == 0 {
-        let why = match &st.first_error {
-            Some(e) => format!("{e} ({} bad lines)", st.errors()),
-            None => format!(
-                "{} lines, all headers, comments or metadata",
-                st.skipped_lines
-            ),
-        };
-        bail!("{name}: no samples decoded: {why}");
-    }
-    if st.errors() > 0 {
-        eprintln!(
-            "warning: {name}: skipped {}{}",
-            crate::fit::plural(st.errors() as usize, "bad input"),
-            st.first_error
-                .as_ref()
-                .map(|e| format!(", first at {e}"))
-                .unwrap_or_default()
-        );
-    }
+    check_decoded(&name, &st)?;
     if let Some(r) = core.refusal() {
         bail!("{name}: {r}");
     }

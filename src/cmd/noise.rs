@@ -228,22 +228,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     };
     let mut rec = NoiseRecorder::new(cfg);
     let st = record(path, &spec, &a, &mut rec)?;
-    if st.frames == 0 {
-        let why = match &st.first_error {
-            Some(e) => format!("{e} ({} bad lines)", st.errors()),
-            None => format!(
-                "{} lines, all headers, comments or metadata",
-                st.skipped_lines
-            ),
-        };
-        bail!("{name}: no samples decoded: {why}");
-    }
-    if st.errors() > 0 {
-        eprintln!(
-            "warning: {name}: skipped {}",
-            crate::fit::plural(st.errors() as usize, "bad input")
-        );
-    }
+    crate::cmd::fit::check_decoded(&name, &st)?;
     let report = match rec.finish() {
         Ok(r) => r,
         Err(e) => {

@@ -10,7 +10,7 @@
 //! without a font backend: text is emitted as `<text>` and the browser lays it out.
 
 use std::fmt::Write as _;
-use std::io::{self, Read};
+use std::io;
 use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
@@ -90,28 +90,8 @@ pub fn trace_files(
     window: TimeWindow,
 ) -> io::Result<MagnitudeTrace> {
     let mut trace = MagnitudeTrace::new(600);
-    let mut buf = vec![0u8; 64 * 1024];
-    let mut frames = Vec::new();
-    let keep = |t: f64| window.from_s.is_none_or(|f| t >= f) && window.to_s.is_none_or(|e| t <= e);
     for path in files {
-        let mut dec = crate::decode::decoder_for(spec);
-        let mut f = std::fs::File::open(path)?;
-        loop {
-            let n = f.read(&mut buf)?;
-            frames.clear();
-            if n == 0 {
-                dec.finish(&mut frames);
-            } else {
-                dec.feed(&buf[..n], &mut frames);
-            }
-            frames
-                .iter()
-                .filter(|fr| keep(fr.t_s))
-                .for_each(|fr| trace.push(fr));
-            if n == 0 {
-                break;
-            }
-        }
+        crate::log_format::for_each_frame(path, spec, window, |fr| trace.push(fr))?;
     }
     Ok(trace)
 }

@@ -10,7 +10,6 @@ use crate::decode::{Columns, FormatSpec, TextSpec};
 use crate::params_doc::ParamsDoc;
 use crate::params_file::ParamsDocFile;
 use anyhow::{bail, Context};
-use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -98,36 +97,19 @@ fn accel_units(a: &Args, hint: Option<f64>) -> anyhow::Result<AccelUnits> {
 }
 
 /// Read the file through the decoder into the recorder (constant memory apart from the
-/// record itself: 64 KiB at a time).
+/// record itself).
 fn record(
     path: &Path,
     spec: &FormatSpec,
     a: &Args,
     rec: &mut NoiseRecorder,
 ) -> anyhow::Result<crate::decode::DecodeStats> {
-    let mut dec = crate::decode::decoder_for(spec);
-    let mut f = std::fs::File::open(path).with_context(|| path.display().to_string())?;
-    let mut buf = vec![0u8; 64 * 1024];
-    let mut frames = Vec::new();
-    let keep = |t: f64| a.from.is_none_or(|f| t >= f) && a.to.is_none_or(|e| t <= e);
-    loop {
-        let n = f
-            .read(&mut buf)
-            .with_context(|| path.display().to_string())?;
-        frames.clear();
-        if n == 0 {
-            dec.finish(&mut frames);
-        } else {
-            dec.feed(&buf[..n], &mut frames);
-        }
-        frames
-            .iter()
-            .filter(|fr| keep(fr.t_s))
-            .for_each(|fr| rec.push(fr));
-        if n == 0 {
-            break;
-        }
-    }
+    let window = crate::pipeline::TimeWindow {
+        from_s: a.from,
+        to_s: a.to,
+    };
+    let dec = crate::log_format::for_each_frame(path, spec, window, |fr| rec.push(fr))
+        .with_context(|| path.display().to_string())?;
     if let Some(r) = dec.refusal() {
         bail!("{}: {r}", path.display());
     }

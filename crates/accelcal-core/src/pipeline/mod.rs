@@ -111,7 +111,8 @@ pub struct TimeWindow {
 }
 
 impl TimeWindow {
-    fn contains(&self, t_s: f64) -> bool {
+    /// Whether a sample at `t_s` is inside the window (both ends included).
+    pub fn contains(&self, t_s: f64) -> bool {
         self.from_s.is_none_or(|f| t_s >= f) && self.to_s.is_none_or(|t| t_s <= t)
     }
 }

@@ -35,6 +35,7 @@ pub mod export;
 pub mod identity;
 pub mod io;
 pub mod kalibr_noise;
+pub mod key_error;
 pub mod log_format;
 pub mod metrics;
 pub mod mqtt;

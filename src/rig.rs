@@ -92,48 +92,6 @@ pub struct Rig {
     core_format: crate::decode::FormatSpec,
 }
 
-/// Checks of the rig's keys, for [`Config::validate`]: the key path and what is wrong.
-pub fn validate_config(cfg: &Config) -> Result<(), (String, String)> {
-    if let Some(p) = &cfg.input.id_line {
-        IdScanner::new(p).map_err(|e| ("input.id_line".to_string(), e))?;
-        if cfg.input.format != crate::config::Format::Text {
-            return Err(("input.id_line".into(), "only for format = \"text\"".into()));
-        }
-    }
-    if let Some(a) = &cfg.accept {
-        a.check().map_err(|e| {
-            let key = e.split(' ').next().unwrap_or("accept").to_string();
-            (key, e)
-        })?;
-    }
-    Ok(())
-}
-
-/// Relative rig paths are relative to the configuration file, like the others.
-pub fn resolve_paths(cfg: &mut Config, base: &Path) {
-    let fix = |p: &mut PathBuf| {
-        if p.is_relative() {
-            *p = base.join(&*p);
-        }
-    };
-    if let Some(a) = cfg.archive.as_mut() {
-        if let Some(p) = a.path.as_mut() {
-            fix(p);
-        }
-        if let Some(p) = a.password_file.as_mut() {
-            if !p
-                .to_string_lossy()
-                .starts_with(crate::mqtt::config::CREDENTIALS_DIR)
-            {
-                fix(p);
-            }
-        }
-    }
-    if let Some(d) = cfg.output.dir.as_mut() {
-        fix(d);
-    }
-}
-
 /// `[archive] rig`, else the host name, else `rig`.
 pub fn rig_name(a: Option<&ArchiveConfig>) -> String {
     a.and_then(|a| a.rig.clone())

@@ -19,6 +19,7 @@ mod sqlite;
 
 pub use self::postgres::PgUrl;
 
+use crate::key_error::KeyError;
 use crate::params_doc::ParamsDoc;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -44,23 +45,21 @@ pub struct ArchiveConfig {
 
 impl ArchiveConfig {
     /// The key path and what is wrong, for the configuration's error with file:line:column.
-    pub fn check(&self) -> Result<(), (String, String)> {
+    pub fn check(&self) -> Result<(), KeyError> {
         match (&self.path, &self.url) {
-            (Some(_), Some(_)) => Err((
-                "archive.url".into(),
-                "give either `path` (an SQLite file) or `url` (a PostgreSQL server), not both"
-                    .into(),
+            (Some(_), Some(_)) => Err(KeyError::new(
+                "archive.url",
+                "give either `path` (an SQLite file) or `url` (a PostgreSQL server), not both",
             )),
-            (None, None) => Err((
-                "archive.path".into(),
-                "missing: give `path` (an SQLite file) or `url` (postgres://USER@HOST/DATABASE)"
-                    .into(),
+            (None, None) => Err(KeyError::new(
+                "archive.path",
+                "missing: give `path` (an SQLite file) or `url` (postgres://USER@HOST/DATABASE)",
             )),
-            (Some(_), None) if self.password_file.is_some() => Err((
-                "archive.password_file".into(),
-                "only for `url` (a PostgreSQL server); an SQLite file has no password".into(),
+            (Some(_), None) if self.password_file.is_some() => Err(KeyError::new(
+                "archive.password_file",
+                "only for `url` (a PostgreSQL server); an SQLite file has no password",
             )),
-            (None, Some(u)) => u.check().map_err(|e| ("archive.url".into(), e)),
+            (None, Some(u)) => u.check().map_err(|e| KeyError::new("archive.url", e)),
             _ => Ok(()),
         }
     }

@@ -64,58 +64,6 @@ const MAX_REPLY_BYTES: u64 = 256 << 20;
 /// The experiment phyphox must run for a calibration.
 pub const EXPERIMENT_WITH_G: &str = "Acceleration with g";
 
-/// The `[input]` keys of a phone, checked: the key path and what is wrong.
-pub fn validate_input(i: &crate::config::Input) -> Option<(String, String)> {
-    let err = |k: &str, m: &str| Some((format!("input.{k}"), m.to_string()));
-    let Some(url) = &i.phyphox else {
-        for (k, set) in [
-            ("poll_interval_s", i.poll_interval_s.is_some()),
-            ("phyphox_timeout_s", i.phyphox_timeout_s.is_some()),
-            ("autostart", i.autostart),
-        ] {
-            if set {
-                return err(k, "only with `phyphox`");
-            }
-        }
-        return None;
-    };
-    if url.starts_with("https://") {
-        return err(
-            "phyphox",
-            "phyphox serves plain http (e.g. \"http://192.168.1.23:8080\"), not https",
-        );
-    }
-    let host = url.strip_prefix("http://").unwrap_or("");
-    if host.is_empty() || host.starts_with('/') || host.contains(char::is_whitespace) {
-        return err(
-            "phyphox",
-            "expected the address phyphox shows under \"Allow remote access\", e.g. \"http://192.168.1.23:8080\"",
-        );
-    }
-    if let Some(p) = i.poll_interval_s {
-        if !(p.is_finite() && p > 0.0 && p <= 10.0) {
-            return err("poll_interval_s", "must be > 0 and ≤ 10 (seconds)");
-        }
-    }
-    if let Some(t) = i.phyphox_timeout_s {
-        if !(t.is_finite() && t > 0.0 && t <= 60.0) {
-            return err("phyphox_timeout_s", "must be > 0 and ≤ 60 (seconds)");
-        }
-    }
-    if i.columns.is_some() || i.format != crate::config::Format::Text {
-        let k = if i.columns.is_some() {
-            "columns"
-        } else {
-            "format"
-        };
-        return err(
-            k,
-            "not used with `phyphox` (its samples come as time and three axes)",
-        );
-    }
-    None
-}
-
 /// The poller's settings from `[input]`, when the input is a phone.
 pub fn spec_from_input(i: &crate::config::Input) -> Option<PhoneSpec> {
     let url = i.phyphox.as_deref()?;

@@ -1,5 +1,6 @@
 //! `[metrics]`: where the metrics go.
 
+use crate::key_error::KeyError;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -27,23 +28,23 @@ fn default_interval_s() -> f64 {
 }
 
 impl MetricsConfig {
-    pub fn check(&self) -> Result<(), (String, String)> {
+    pub fn check(&self) -> Result<(), KeyError> {
         if self.listen.is_none() && self.textfile.is_none() {
-            return Err((
-                "metrics.listen".into(),
-                "give `listen` (an address) or `textfile` (a path), or both".into(),
+            return Err(KeyError::new(
+                "metrics.listen",
+                "give `listen` (an address) or `textfile` (a path), or both",
             ));
         }
         if let Some(l) = &self.listen {
             let a: std::net::SocketAddr = l.parse().map_err(|_| {
-                (
-                    "metrics.listen".to_string(),
+                KeyError::new(
+                    "metrics.listen",
                     format!("`{l}` is not IP:PORT (e.g. 127.0.0.1:9948)"),
                 )
             })?;
             if !a.ip().is_loopback() && !self.allow_remote {
-                return Err((
-                    "metrics.listen".into(),
+                return Err(KeyError::new(
+                    "metrics.listen",
                     format!(
                         "{a} is not a loopback address; the metrics have no authentication: \
                          use 127.0.0.1, or set `allow_remote = true` in [metrics]"
@@ -53,8 +54,8 @@ impl MetricsConfig {
         }
         if let Some(t) = &self.textfile {
             if t.extension().is_none_or(|e| e != "prom") {
-                return Err((
-                    "metrics.textfile".into(),
+                return Err(KeyError::new(
+                    "metrics.textfile",
                     format!(
                         "{}: node_exporter reads only files ending in .prom",
                         t.display()
@@ -64,8 +65,8 @@ impl MetricsConfig {
         }
         let i = self.textfile_interval_s;
         if !(i.is_finite() && (1.0..=3600.0).contains(&i)) {
-            return Err((
-                "metrics.textfile_interval_s".into(),
+            return Err(KeyError::new(
+                "metrics.textfile_interval_s",
                 format!("{i} is outside [1, 3600] s"),
             ));
         }

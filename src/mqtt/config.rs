@@ -1,5 +1,6 @@
 //! `[mqtt]`: where the daemon publishes, under which names, and how hard it tries.
 
+use crate::key_error::KeyError;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -129,33 +130,33 @@ impl BrokerUrl {
 
 impl MqttConfig {
     /// The key path and what is wrong, for the configuration's error with file:line:column.
-    pub fn check(&self) -> Result<(), (String, String)> {
-        BrokerUrl::parse(&self.url).map_err(|e| ("mqtt.url".to_string(), e))?;
+    pub fn check(&self) -> Result<(), KeyError> {
+        BrokerUrl::parse(&self.url).map_err(|e| KeyError::new("mqtt.url", e))?;
         for e in &self.events {
             if !EVENT_KINDS.contains(&e.as_str()) {
-                return Err((
-                    "mqtt.events".into(),
+                return Err(KeyError::new(
+                    "mqtt.events",
                     format!("`{e}` is not one of {}", EVENT_KINDS.join(", ")),
                 ));
             }
         }
         if let Some(p) = &self.topic_prefix {
-            super::topic::check_prefix(p).map_err(|e| ("mqtt.topic_prefix".to_string(), e))?;
+            super::topic::check_prefix(p).map_err(|e| KeyError::new("mqtt.topic_prefix", e))?;
         }
         for (key, v) in [("mqtt.site", &self.site), ("mqtt.rig", &self.rig)] {
             if v.as_deref().is_some_and(|s| s.trim().is_empty()) {
-                return Err((key.into(), "must not be empty".into()));
+                return Err(KeyError::new(key, "must not be empty"));
             }
         }
         if let Some(c) = &self.client_id {
             if c.is_empty() || c.len() > 128 {
-                return Err(("mqtt.client_id".into(), "1 to 128 characters".into()));
+                return Err(KeyError::new("mqtt.client_id", "1 to 128 characters"));
             }
         }
         if self.password_file.is_some() && self.username.is_none() {
-            return Err((
-                "mqtt.password_file".into(),
-                "a password needs `username`".into(),
+            return Err(KeyError::new(
+                "mqtt.password_file",
+                "a password needs `username`",
             ));
         }
         Ok(())

@@ -942,7 +942,13 @@ impl Daemon {
     /// The daemon's own status fields, beside the core's (the core knows nothing of disks);
     /// also tells systemd.
     fn status_extras(&mut self, s: &mut crate::pipeline::Status) -> StatusExtras {
-        for h in self.rate_hint.iter().chain(&self.link_hint) {
+        let rig_hint = self.rig.hint();
+        for h in self
+            .rate_hint
+            .iter()
+            .chain(&self.link_hint)
+            .chain(&rig_hint)
+        {
             if !s.hints.contains(h) {
                 s.hints.push(h.clone());
             }

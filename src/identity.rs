@@ -10,24 +10,62 @@ use regex::bytes::Regex;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-/// Identity lines are short; a longer line is data, and is not buffered past this.
-const MAX_ID_LINE: usize = 256;
+/// Identity lines are short (`# id: U-0042`); a longer line is data, and is not buffered past
+/// this. A longer line that still reads as an identity line within its first
+/// `MAX_ID_LINE` bytes is reported ([`Segment::Unreadable`]), never taken as data silently.
+pub const MAX_ID_LINE: usize = 256;
 
 /// A piece of a chunk: bytes for the core, or a new identity announced at this point.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Segment {
     Bytes(Range<usize>),
     Id(String),
+    /// An identity line over [`MAX_ID_LINE`] bytes: the identity cannot be read, so the unit
+    /// is named after a hash of the whole line (the same line names the same unit, another
+    /// line another unit) rather than pooled with the unit before it.
+    Unreadable(Unreadable),
 }
+
+/// An identity line too long to read.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Unreadable {
+    /// `unreadable-id-<16 hex digits>`: FNV-1a of the whole line (without its `\r\n`).
+    pub name: String,
+    /// The line's length in bytes (without its `\r\n`).
+    pub len_bytes: usize,
+}
+
+impl Unreadable {
+    /// One line: what happened, the limit and what to do.
+    pub fn describe(&self) -> String {
+        format!(
+            "an identity line of {} bytes is over the {MAX_ID_LINE}-byte limit, so its identity \
+             cannot be read: this unit is calibrated apart as {}; make the device print an \
+             id line of at most {MAX_ID_LINE} bytes",
+            self.len_bytes, self.name
+        )
+    }
+}
+
+const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+const FNV_PRIME: u64 = 0x0000_0100_0000_01b3;
 
 /// Finds identity lines in a text stream.
 #[derive(Debug, Clone)]
 pub struct IdScanner {
     re: Regex,
-    /// The current line so far (up to [`MAX_ID_LINE`] bytes).
+    /// The current line so far (its first [`MAX_ID_LINE`] bytes).
     line: Vec<u8>,
-    /// The current line is longer than [`MAX_ID_LINE`]: not an identity line.
+    /// The current line is longer than [`MAX_ID_LINE`]: only its start is kept.
     long: bool,
+    /// The current line's length and FNV-1a hash, whatever its length. A `\r` is hashed only
+    /// once a byte other than the line's `\n` follows it (`pending_cr`), so `\r\n` and `\n`
+    /// lines hash alike however the chunks are cut.
+    len_bytes: usize,
+    hash: u64,
+    pending_cr: bool,
+    /// Identity lines over [`MAX_ID_LINE`] bytes seen so far.
+    unreadable: u64,
 }
 
 impl IdScanner {
@@ -43,7 +81,16 @@ impl IdScanner {
             re,
             line: Vec::new(),
             long: false,
+            len_bytes: 0,
+            hash: FNV_OFFSET,
+            pending_cr: false,
+            unreadable: 0,
         })
+    }
+
+    /// Identity lines over [`MAX_ID_LINE`] bytes seen since the scanner was made.
+    pub fn unreadable_count(&self) -> u64 {
+        self.unreadable
     }
 
     /// Split `bytes` at every complete identity line: the bytes up to and including the line,
@@ -56,11 +103,11 @@ impl IdScanner {
             if b != b'\n' {
                 continue;
             }
-            let id = self.take_line(&bytes[line_from..i]);
+            let seg = self.take_line(&bytes[line_from..i]);
             line_from = i + 1;
-            if let Some(id) = id {
+            if let Some(seg) = seg {
                 out.push(Segment::Bytes(start..i + 1));
-                out.push(Segment::Id(id));
+                out.push(seg);
                 start = i + 1;
             }
         }
@@ -72,34 +119,61 @@ impl IdScanner {
     }
 
     fn keep(&mut self, part: &[u8]) {
-        if self.long || self.line.len() + part.len() > MAX_ID_LINE {
-            self.long = true;
-            self.line.clear();
-        } else {
-            self.line.extend_from_slice(part);
+        for &b in part {
+            if self.pending_cr {
+                self.hash_byte(b'\r');
+                self.pending_cr = false;
+            }
+            if b == b'\r' {
+                self.pending_cr = true;
+            } else {
+                self.hash_byte(b);
+            }
         }
+        let room = MAX_ID_LINE.saturating_sub(self.line.len());
+        if part.len() > room {
+            self.long = true;
+        }
+        self.line.extend_from_slice(&part[..part.len().min(room)]);
     }
 
-    /// The identity on the line that ends with `tail`, if it is an identity line.
-    fn take_line(&mut self, tail: &[u8]) -> Option<String> {
+    fn hash_byte(&mut self, b: u8) {
+        self.hash = (self.hash ^ u64::from(b)).wrapping_mul(FNV_PRIME);
+        self.len_bytes += 1;
+    }
+
+    /// What the line that ends with `tail` announces, if it is an identity line.
+    fn take_line(&mut self, tail: &[u8]) -> Option<Segment> {
         self.keep(tail);
         let long = std::mem::take(&mut self.long);
         let mut line = std::mem::take(&mut self.line);
-        if long {
-            return None;
-        }
+        let (len_bytes, hash) = (self.len_bytes, self.hash);
+        self.len_bytes = 0;
+        self.hash = FNV_OFFSET;
+        self.pending_cr = false;
         if line.last() == Some(&b'\r') {
             line.pop();
         }
         let caps = self.re.captures(&line)?;
+        if long {
+            // Its start reads as an identity line: an identity that cannot be read whole.
+            self.unreadable += 1;
+            return Some(Segment::Unreadable(Unreadable {
+                name: format!("unreadable-id-{hash:016x}"),
+                len_bytes,
+            }));
+        }
         let id = std::str::from_utf8(caps.get(1)?.as_bytes()).ok()?.trim();
-        (!id.is_empty()).then(|| id.to_string())
+        (!id.is_empty()).then(|| Segment::Id(id.to_string()))
     }
 
     /// Forget a partial line (the link broke: the next bytes start a new line).
     pub fn reset(&mut self) {
         self.line.clear();
         self.long = false;
+        self.len_bytes = 0;
+        self.hash = FNV_OFFSET;
+        self.pending_cr = false;
     }
 }
 
@@ -224,6 +298,10 @@ mod tests {
                         ids.push(id);
                         bytes.extend_from_slice(b"|");
                     }
+                    Segment::Unreadable(u) => {
+                        ids.push(u.name);
+                        bytes.extend_from_slice(b"?");
+                    }
                 }
             }
         }
@@ -251,6 +329,50 @@ mod tests {
         let long = vec![b'7'; 10_000];
         assert!(ids(&mut s, &[&long, b"\n# id: X\n"]).0 == ["X"]);
         assert!(s.line.capacity() <= 4 * MAX_ID_LINE);
+    }
+
+    #[test]
+    fn an_identity_line_over_the_limit_is_reported_however_the_stream_is_chunked() {
+        let long_id = "U-".to_string() + &"9".repeat(MAX_ID_LINE);
+        let other_id = "U-".to_string() + &"8".repeat(MAX_ID_LINE);
+        let data = "7,".repeat(MAX_ID_LINE);
+        let stream = format!(
+            "0.1,1,2,3\n# id: {long_id}\r\n0.2,1,2,3\n{data}\n# id: {other_id}\n# id: {long_id}\n"
+        );
+        let stream = stream.as_bytes();
+        let segments = |chunks: &[&[u8]]| {
+            let mut s = IdScanner::new(r"^# id: (\S+)").expect("pattern");
+            let mut got = Vec::new();
+            for c in chunks {
+                got.extend(s.split(c).into_iter().filter_map(|seg| match seg {
+                    Segment::Unreadable(u) => Some(u),
+                    _ => None,
+                }));
+            }
+            (got, s.unreadable_count())
+        };
+        let (whole, n) = segments(&[stream]);
+        // The long data line is not an identity line; the three long id lines are reported.
+        assert_eq!(n, 3);
+        assert_eq!(whole.len(), 3, "{whole:?}");
+        assert_eq!(whole[0].len_bytes, "# id: ".len() + long_id.len());
+        // The same line names the same unit (`\r\n` or `\n`), another line another one.
+        assert_eq!(whole[0].name, whole[2].name);
+        assert_ne!(whole[0].name, whole[1].name);
+        assert!(
+            whole[0].name.starts_with("unreadable-id-"),
+            "{}",
+            whole[0].name
+        );
+        let said = whole[0].describe();
+        assert!(
+            said.contains("256-byte limit") && said.contains("at most 256"),
+            "{said}"
+        );
+        for cut in (1..stream.len()).step_by(7) {
+            let (split, _) = segments(&[&stream[..cut], &stream[cut..]]);
+            assert_eq!(split, whole, "cut at {cut}");
+        }
     }
 
     #[test]

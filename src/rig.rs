@@ -17,7 +17,7 @@
 
 use crate::archive::ArchiveConfig;
 use crate::config::{Config, Source};
-use crate::identity::{file_stem, usb_identity, IdScanner, Segment};
+use crate::identity::{file_stem, usb_identity, IdScanner, Segment, Unreadable};
 use crate::io::atomic::{write_atomic, Persisted};
 use crate::io::state::StateFile;
 use crate::params_doc::ParamsDoc;
@@ -66,6 +66,9 @@ impl Calibration {
 
 pub struct Rig {
     scanner: Option<IdScanner>,
+    /// The last identity line too long to read: while its unit is on the link, the status
+    /// says so ([`Rig::hint`]).
+    unreadable: Option<Unreadable>,
     /// The unit whose bytes the core is being fed (ahead of `cal` by the events not yet
     /// published).
     feeding: String,
@@ -224,6 +227,7 @@ impl Rig {
         };
         let mut rig = Rig {
             scanner,
+            unreadable: None,
             feeding: cal.device.clone(),
             cal,
             cal_path,
@@ -330,8 +334,39 @@ impl Rig {
                         self.switch(core, id, reason, out);
                     }
                 }
+                Segment::Unreadable(u) => self.unreadable_line(core, u, out),
             }
         }
+    }
+
+    /// An identity line too long to read: its unit is calibrated apart under the line's hash
+    /// (pooling it with the unit before would mix two units' poses), and the first such line
+    /// of a unit is a warning, in the log and on the socket.
+    fn unreadable_line(&mut self, core: &mut Core, u: Unreadable, out: &mut Vec<Event>) {
+        if u.name == self.feeding {
+            self.unreadable = Some(u);
+            return;
+        }
+        let reason = u.describe();
+        let t_s = core.status().t_s;
+        self.switch(core, u.name.clone(), reason.clone(), out);
+        out.push(Event::Warning {
+            t_s,
+            what: "id_line_too_long".into(),
+            reason,
+        });
+        self.unreadable = Some(u);
+    }
+
+    /// For the status's hints: the unit on the link announced itself with an identity line
+    /// too long to read (and how many such lines came).
+    pub fn hint(&self) -> Option<String> {
+        let u = self
+            .unreadable
+            .as_ref()
+            .filter(|u| u.name == self.feeding)?;
+        let n = self.scanner.as_ref().map_or(0, IdScanner::unreadable_count);
+        Some(format!("{} ({n} such lines so far)", u.describe()))
     }
 
     /// After a (re)connect: a different USB serial behind the port is a different unit.

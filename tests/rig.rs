@@ -514,3 +514,50 @@ fn rig_three_units_without_identities_are_told_apart_by_their_poses() {
     }
     assert!(rows[0].record.finished_utc.is_some() && rows[1].record.finished_utc.is_some());
 }
+
+#[test]
+fn rig_an_identity_line_over_the_limit_is_said_and_its_unit_calibrated_apart() {
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    let cfg = rig_config(d.path(), &link, "exclusive = false");
+    let mut dev = Device::plug(&link);
+    let daemon = Daemon::start(&cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    let mut g = Gen::new(31, 200.0);
+    let dirs = directions();
+    let mut bytes = b"# id: U-0001\n".to_vec();
+    g.session(&dirs[..4], &mut bytes);
+    // A second unit whose firmware prints its identity with a long build string.
+    let long = format!("# id: U-0002-{}\r\n", "b".repeat(300));
+    bytes.extend_from_slice(long.as_bytes());
+    g.session(&dirs[4..8], &mut bytes);
+    dev.write(&bytes);
+    eventually("the pty drained", T, || dev.drained().then_some(()));
+    let changed = c.wait("the unreadable unit", T, |v| {
+        is_event(v, "device_changed")
+            && v["to"]
+                .as_str()
+                .is_some_and(|s| s.starts_with("unreadable-id-"))
+    });
+    assert_eq!(changed["from"], "U-0001", "{changed}");
+    let reason = changed["reason"].as_str().unwrap_or("");
+    assert!(
+        reason.contains(&format!("{} bytes", long.len() - 2)) && reason.contains("256-byte limit"),
+        "{reason}"
+    );
+    let warning = c.wait("the warning", T, |v| is_event(v, "warning"));
+    assert_eq!(warning["what"], "id_line_too_long", "{warning}");
+    drop(dev);
+    let st = c.wait("disconnected", T, |v| {
+        is_event(v, "status") && connection(v).starts_with("disconnected")
+    });
+    let hints = st["hints"].to_string();
+    assert!(
+        hints.contains("256-byte limit") && hints.contains("1 such lines"),
+        "{st}"
+    );
+    assert_eq!(st["device"], changed["to"], "{st}");
+    let log = daemon.log_text();
+    assert!(log.contains("256-byte limit"), "{log}");
+    assert!(daemon.stop().success());
+}

@@ -290,6 +290,8 @@ struct Daemon {
     link: crate::io::link_health::LinkHealth,
     /// "no data from PORT for N s", while it lasts.
     link_hint: Option<String>,
+    /// How far the phone's buffers have been fed to the core, saved with the poses.
+    phone_resume: crate::io::phyphox::ResumeTracker,
     rig: crate::rig::Rig,
     /// The broker, when `[mqtt]` is configured.
     mqtt: Option<crate::mqtt::Publisher>,
@@ -411,6 +413,7 @@ impl Daemon {
             check_writable_dir(p, "archive")?;
         }
         let mut problems = Vec::new();
+        let mut saved_phone = None;
         let poses = if fresh {
             tracing::info!("--fresh: starting with no poses");
             Vec::new()
@@ -426,6 +429,7 @@ impl Daemon {
                         tracing::info!(state = %cfg.state.path.display(), "{n}");
                     }
                     tracing::info!(poses = state.poses.len(), state = %cfg.state.path.display(), "resuming");
+                    saved_phone = state.phone.clone();
                     state.poses
                 }
                 Loaded::SetAside { to, why } => {
@@ -522,6 +526,7 @@ impl Daemon {
             None => None,
         };
         let (tx, input_rx) = mpsc::channel(256);
+        let phone_resume = crate::io::phyphox::ResumeTracker::from_saved(saved_phone);
         let input = if defer_input {
             // Started by `restart_input` once a client is there; until then nothing arrives.
             tokio::spawn(async move {
@@ -529,7 +534,10 @@ impl Daemon {
                 std::future::pending::<()>().await
             })
         } else {
-            serial::spawn(InputSpec::from_config(&cfg), tx)
+            serial::spawn(
+                InputSpec::from_config(&cfg).resuming(phone_resume.point()),
+                tx,
+            )
         };
         let state = Persisted::new(cfg.state.path.clone(), 0o644);
         let state_outcome = state.outcome();
@@ -568,6 +576,7 @@ impl Daemon {
             rate_hint: None,
             link: Default::default(),
             link_hint: None,
+            phone_resume,
             rig,
             mqtt,
             fit_cals: VecDeque::new(),
@@ -604,7 +613,8 @@ impl Daemon {
         self.input_rx = rx;
         self.input_ended = false;
         self.input_started = tokio::time::Instant::now();
-        self.input = serial::spawn(InputSpec::from_config(&self.cfg), tx);
+        let spec = InputSpec::from_config(&self.cfg).resuming(self.phone_resume.point());
+        self.input = serial::spawn(spec, tx);
     }
 
     /// The input task ended without `End`: it panicked (or was cancelled). Log why and start
@@ -683,6 +693,7 @@ impl Daemon {
                 let mut ev = std::mem::take(&mut self.events);
                 ev.clear();
                 let t0 = std::time::Instant::now();
+                self.phone_resume.frames(&frames);
                 self.core.frames_into(&frames, &mut ev);
                 self.observe_fit_time(&ev, t0);
                 if !ev.is_empty() {
@@ -709,6 +720,7 @@ impl Daemon {
                 ev.push(Event::Status(Box::new(self.core.status())));
                 self.publish(ev);
             }
+            InputMsg::PhoneSession(s) => self.phone_resume.session(s),
             InputMsg::Identified(id) => {
                 let ev = self.rig.identified(&mut self.core, id);
                 if !ev.is_empty() {
@@ -1052,11 +1064,12 @@ impl Daemon {
             return None;
         }
         self.queued_poses = Some(poses.to_vec());
-        let s = StateFile::new(
+        let mut s = StateFile::new(
             self.device.clone(),
             self.core.config().format.clone(),
             poses.to_vec(),
         );
+        s.phone = self.phone_resume.point();
         let seq = self.state.set(s.to_json());
         self.state_counts.push_back((seq, poses.len()));
         Some(seq)

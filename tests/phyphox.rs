@@ -683,3 +683,199 @@ fn phyphox_a_redirect_is_not_followed_and_is_named() {
         "the redirect was not followed"
     );
 }
+
+/// The poses of a state file: (mean, n) each.
+fn saved_poses(state: &Path) -> Vec<[f64; 3]> {
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(state).expect("state file")).expect("state JSON");
+    v["poses"]
+        .as_array()
+        .expect("poses")
+        .iter()
+        .map(|p| std::array::from_fn(|k| p["mean"][k].as_f64().expect("mean")))
+        .collect()
+}
+
+fn log_has(d: &Daemon, what: &str) -> Option<()> {
+    d.log_text().contains(what).then_some(())
+}
+
+/// The phone leaves the network and the daemon says so: every sample it fetched before is
+/// through the core by then (the input's messages arrive in order).
+fn drained(phone: &mut FakePhone, client: &mut Client) {
+    phone.go_away();
+    client.wait("the phone gone", Duration::from_secs(30), |v| {
+        is_event(v, "status") && connection(v).contains("phone not reachable")
+    });
+}
+
+#[test]
+fn phyphox_daemon_restart_resumes_after_its_saved_point_and_a_restarted_phone_from_zero() {
+    let (samples, _) = simulated(23, 14);
+    let total = samples.len() as u64;
+    let wait = Duration::from_secs(60);
+    // One run over every sample: the poses a restart must reproduce.
+    let single = {
+        let mut phone = FakePhone::start();
+        phone.with(|s| s.samples = samples.clone());
+        let dir = common::tempdir();
+        let cfg = daemon_config(dir.path(), &phone.url(), "poll_interval_s = 0.05");
+        let daemon = Daemon::start(&cfg, &["--fresh"]);
+        let mut client = Client::connect(&dir.path().join("events.sock"));
+        common::eventually("every sample served", wait, || {
+            (phone.with(|s| s.served) >= total).then_some(())
+        });
+        drained(&mut phone, &mut client);
+        assert!(daemon.stop().success());
+        saved_poses(&dir.path().join("state.json"))
+    };
+    assert!(single.len() >= 12, "{} poses in one run", single.len());
+
+    let mut phone = FakePhone::start();
+    let dir = common::tempdir();
+    let state = dir.path().join("state.json");
+    let cfg = daemon_config(dir.path(), &phone.url(), "poll_interval_s = 0.05");
+    let mut first = Daemon::start(&cfg, &["--fresh"]);
+    let stop = Arc::new(AtomicBool::new(false));
+    let feeder = phone::feed_paced(phone.state.clone(), samples.clone(), 10.0, stop.clone());
+    common::eventually("five poses saved", wait, || {
+        (common::state_poses(&state)? >= 5).then_some(())
+    });
+    first.signal(libc::SIGKILL);
+    common::wait_timeout(&mut first.child, Duration::from_secs(5)).expect("killed");
+    let served_before = phone.with(|s| s.served);
+    let saved: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&state).expect("state")).expect("state JSON");
+    let after_t_s = saved["phone"]["after_t_s"]
+        .as_f64()
+        .expect("a resume point");
+    assert_eq!(saved["phone"]["session"], "0a1b2c", "{}", saved["phone"]);
+    let second = Daemon::start(&cfg, &[]);
+    let mut client = Client::connect(&dir.path().join("events.sock"));
+    feeder.join().expect("feeder");
+    // The restart asks for the samples after the saved point only (and the phone's last time
+    // once, to check its buffers are the same).
+    let after = samples
+        .iter()
+        .filter(|(t, _)| phone::wire(*t) > after_t_s)
+        .count() as u64;
+    common::eventually("the samples after the saved point", wait, || {
+        (phone.with(|s| s.served) - served_before > after).then_some(())
+    });
+    common::eventually("the resume in the log", wait, || {
+        log_has(&second, &format!("resuming after t = {after_t_s} s"))
+    });
+    drained(&mut phone, &mut client);
+    assert!(second.stop().success());
+    assert_eq!(phone.with(|s| s.served) - served_before, after + 1);
+    let resumed = saved_poses(&state);
+    eprintln!(
+        "{} poses in one run, {} after a kill -9 and a restart resumed after t = {after_t_s} s \
+         ({after} samples asked for again of {total})",
+        single.len(),
+        resumed.len()
+    );
+    // No pose twice: every pose is one of the single run's (the hold cut by the kill may be
+    // missing: the restarted detector learns its noise floor again).
+    assert!(
+        resumed.len() == single.len() || resumed.len() + 1 == single.len(),
+        "{} poses after the restart, {} in one run",
+        resumed.len(),
+        single.len()
+    );
+    for p in &resumed {
+        let near = single
+            .iter()
+            .map(|s| (0..3).map(|k| (s[k] - p[k]).abs()).fold(0.0, f64::max))
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            near < 0.05,
+            "pose {p:?} is {near} m/s² from any of one run's"
+        );
+    }
+
+    // The phone's experiment restarted while the daemon was down: read from zero, said.
+    let (again, _) = simulated(24, 4);
+    phone.come_back();
+    phone.restart("9f8e7d");
+    phone.with(|s| s.samples = again.clone());
+    let served_before = phone.with(|s| s.served);
+    let third = Daemon::start(&cfg, &[]);
+    common::eventually("the restarted buffers read from zero", wait, || {
+        (phone.with(|s| s.served) - served_before > again.len() as u64).then_some(())
+    });
+    common::eventually("the restart in the log", wait, || {
+        log_has(&third, "reading them from the start")
+    });
+    assert!(third.log_text().contains("session is 9f8e7d, not 0a1b2c"));
+    assert!(third.stop().success());
+}
+
+/// The daemon's peak resident memory (kB), from `/proc`.
+fn peak_rss_kb(d: &Daemon) -> u64 {
+    let s = std::fs::read_to_string(format!("/proc/{}/status", d.pid())).unwrap_or_default();
+    s.lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or(0)
+}
+
+#[test]
+fn phyphox_daemon_refuses_a_reply_over_the_cap_and_recovers() {
+    let phone = FakePhone::start();
+    for k in 1..=50 {
+        phone.push(k as f64 / 100.0, [0.0, 0.0, 9.8]);
+    }
+    let dir = common::tempdir();
+    let cfg = daemon_config(
+        dir.path(),
+        &phone.url(),
+        "poll_interval_s = 0.05\nreconnect_max_s = 0.2",
+    );
+    let daemon = Daemon::start(&cfg, &["--fresh"]);
+    let mut client = Client::connect(&dir.path().join("events.sock"));
+    let wait = Duration::from_secs(20);
+    client.wait("connected", wait, |v| {
+        is_event(v, "status") && connection(v).starts_with("connected to phyphox")
+    });
+    common::eventually("the first samples", wait, || {
+        (phone.with(|s| s.served) >= 50).then_some(())
+    });
+    // A reply of 512 MiB: read up to the cap, refused, retried; memory stays small.
+    phone.with(|s| s.huge_get = Some(512 << 20));
+    let st = client.wait("the refusal", wait, |v| {
+        is_event(v, "status") && connection(v).contains("MiB cap")
+    });
+    let said = connection(&st);
+    assert!(
+        said.contains("phone not reachable") && said.contains("over the 4 MiB cap"),
+        "{said}"
+    );
+    let gets = phone.with(|s| s.gets);
+    common::eventually("retries", wait, || {
+        (phone.with(|s| s.gets) >= gets + 3).then_some(())
+    });
+    let peak = peak_rss_kb(&daemon);
+    assert!(peak < 128 * 1024, "peak resident memory {peak} kB");
+    // The phone behaves again: the daemon goes on from its latest sample.
+    for k in 51..=80 {
+        phone.push(k as f64 / 100.0, [0.0, 0.0, 9.8]);
+    }
+    phone.with(|s| s.huge_get = None);
+    client.wait("reconnected", wait, |v| {
+        is_event(v, "status") && connection(v).starts_with("connected to phyphox")
+    });
+    let served = phone.with(|s| s.served);
+    for k in 81..=100 {
+        phone.push(k as f64 / 100.0, [0.0, 0.0, 9.8]);
+    }
+    common::eventually("the samples after the recovery", wait, || {
+        (phone.with(|s| s.served) >= served + 20).then_some(())
+    });
+    assert!(
+        daemon.log_text().contains("were skipped"),
+        "{}",
+        daemon.log_text()
+    );
+    assert!(daemon.stop().success());
+}

@@ -19,6 +19,7 @@
 //! "Remote-interface communication" wiki page); see the README's "With a phone".
 
 use crate::frame::Frame;
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::time::{Duration, Instant};
 
@@ -35,6 +36,9 @@ pub struct PhoneSpec {
     pub autostart: bool,
     /// Longest wait between reconnection attempts (the daemon's `reconnect_max_s`).
     pub reconnect_max: Duration,
+    /// Where a previous run of the daemon stopped reading (its state file): the first poll
+    /// checks that the phone's buffers are still the same ones and resumes after it.
+    pub resume: Option<Resume>,
 }
 
 impl PhoneSpec {
@@ -45,6 +49,7 @@ impl PhoneSpec {
             timeout: DEFAULT_TIMEOUT,
             autostart: false,
             reconnect_max: Duration::from_millis(500),
+            resume: None,
         }
     }
 }
@@ -58,8 +63,12 @@ pub const DEFAULT_TIMEOUT: Duration = Duration::from_secs(2);
 const FIRST_RETRY: Duration = Duration::from_millis(50);
 /// With `autostart`, how often `/control?cmd=start` is repeated while the phone stays paused.
 const AUTOSTART_EVERY: Duration = Duration::from_secs(1);
-/// A `full` reply after hours of measuring is large (four buffers of 8-digit numbers).
-const MAX_REPLY_BYTES: u64 = 256 << 20;
+/// The most one reply may hold: about two minutes of the fastest phone accelerometer phyphox
+/// reads (500 Hz with Android's high-sampling-rate permission; four buffers of numbers of
+/// about 13 bytes each, `-9.8066502E0,`: 26 kB/s, 3.4 MB in 130 s) — far more than one poll
+/// (0.1 s, 3 kB) or the catch-up after a Wi-Fi hiccup, and, parsed, a small part of the
+/// daemon's 64 MiB memory budget. The body is read incrementally and refused once past it.
+pub const MAX_REPLY_BYTES: u64 = 4 << 20;
 
 /// The experiment phyphox must run for a calibration.
 pub const EXPERIMENT_WITH_G: &str = "Acceleration with g";
@@ -143,6 +152,17 @@ pub enum PhoneError {
     /// An answer that is not what phyphox sends.
     #[error("phone not reachable: {what} answered something phyphox does not send: {why}")]
     Protocol { what: &'static str, why: String },
+    /// A reply over [`MAX_REPLY_BYTES`]: refused unread. Asking again would only get a
+    /// longer one, so the poller goes on from the phone's latest sample
+    /// ([`PollState::skip_to_latest`]).
+    #[error(
+        "phone not reachable: {url} sent a reply over the {} MiB cap of one reply (about two \
+         minutes of a 500 Hz accelerometer); refused, retrying from the phone's latest sample \
+         (the ones before it are skipped); if this is not the phone, give the address the app \
+         shows",
+        MAX_REPLY_BYTES >> 20
+    )]
+    TooLarge { url: String },
 }
 
 /// The buffers of the accelerometer, as the experiment names them.
@@ -396,6 +416,63 @@ pub struct Polled {
     pub restarted: bool,
     /// `status.measuring` (true when the reply does not say).
     pub measuring: bool,
+    /// The answer to a resume check: kept or dropped, in words for the log.
+    pub resumed: Option<String>,
+}
+
+/// How far a phone's buffers have been read, as the daemon's state file keeps it: a restart
+/// asks for the samples after `after_t_s` instead of the whole buffer again (whose samples
+/// are already in the saved poses, and would come twice).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Resume {
+    /// `status.session` of the experiment the time belongs to (`None`: the app sends none).
+    pub session: Option<String>,
+    /// Every sample up to this experiment time (s) was handed to the core.
+    pub after_t_s: f64,
+}
+
+/// The daemon's side of [`Resume`]: the phone's session and the time of the last sample fed
+/// to the core, for the next state write.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ResumeTracker {
+    session: Option<String>,
+    after_t_s: Option<f64>,
+}
+
+impl ResumeTracker {
+    /// From the state file's resume point (`None`: read the phone from the start).
+    pub fn from_saved(r: Option<Resume>) -> ResumeTracker {
+        match r {
+            Some(r) => ResumeTracker {
+                session: r.session,
+                after_t_s: Some(r.after_t_s).filter(|t| t.is_finite()),
+            },
+            None => ResumeTracker::default(),
+        }
+    }
+
+    /// The poller's session: another one starts its time over, so the point is forgotten.
+    pub fn session(&mut self, session: Option<String>) {
+        if session != self.session {
+            self.session = session;
+            self.after_t_s = None;
+        }
+    }
+
+    /// Frames about to be fed to the core (in time order, as the poller hands them out).
+    pub fn frames(&mut self, frames: &[Frame]) {
+        if let Some(f) = frames.last() {
+            self.after_t_s = Some(f.t_s);
+        }
+    }
+
+    /// What to save; `None` before the first sample.
+    pub fn point(&self) -> Option<Resume> {
+        Some(Resume {
+            session: self.session.clone(),
+            after_t_s: self.after_t_s?,
+        })
+    }
 }
 
 /// The threshold `T` and the experiment session: which samples have been received.
@@ -411,11 +488,41 @@ pub struct PollState {
     /// Ask for the buffers in full (the phone refused or garbled a threshold query) while
     /// still handing out only the samples after `T`: a fresh start, never a replay.
     full: bool,
+    /// `T` and the session come from a previous run: the next reply (the last time only)
+    /// says whether the phone still has those buffers.
+    checking: bool,
+    /// The last reply was over [`MAX_REPLY_BYTES`]: ask for the phone's last time only, and
+    /// go on from there.
+    skipping: bool,
 }
 
 impl PollState {
     pub fn threshold(&self) -> Option<f64> {
         self.threshold
+    }
+
+    /// The experiment session of the samples handed out so far.
+    pub fn session(&self) -> Option<&str> {
+        self.session.as_deref()
+    }
+
+    /// Resume after a saved point: the first query asks only for the phone's last time, and
+    /// [`PollState::accept`] keeps the point if the session is the same and the time has not
+    /// gone back (else the buffers were restarted, and are read from the start).
+    pub fn resuming(r: &Resume) -> PollState {
+        PollState {
+            threshold: Some(r.after_t_s).filter(|t| t.is_finite()),
+            session: r.session.clone(),
+            full: false,
+            checking: true,
+            skipping: false,
+        }
+    }
+
+    /// After a reply over [`MAX_REPLY_BYTES`]: the next query asks for the phone's last time
+    /// only, and `T` moves there (the samples between are skipped, said in [`Polled::resumed`]).
+    pub fn skip_to_latest(&mut self) {
+        self.skipping = true;
     }
 
     /// After a reply that made no sense ("Invalid threshold.", broken JSON): the next query
@@ -430,6 +537,10 @@ impl PollState {
     /// after `T` (the time buffer filtered by itself, the axes by the time buffer).
     pub fn query(&self, b: &Buffers) -> String {
         let t = url_encode(&b.time);
+        if self.checking || self.skipping {
+            // `BUF=` (empty): the last value only.
+            return format!("{t}=");
+        }
         let axes = [&b.x, &b.y, &b.z].map(|n| url_encode(n));
         match self.threshold.filter(|_| !self.full) {
             None => format!(
@@ -450,6 +561,12 @@ impl PollState {
 
     pub fn accept(&mut self, r: GetReply) -> Polled {
         let measuring = r.measuring.unwrap_or(true);
+        if self.checking {
+            return self.check_resume(&r, measuring);
+        }
+        if self.skipping {
+            return self.skip(&r, measuring);
+        }
         if let (Some(new), Some(old)) = (&r.session, &self.session) {
             if new != old {
                 self.session = r.session.clone();
@@ -492,6 +609,71 @@ impl PollState {
             }
         }
         p
+    }
+
+    /// The reply to the skip query (the phone's last time): `T` moves there.
+    fn skip(&mut self, r: &GetReply, measuring: bool) -> Polled {
+        self.skipping = false;
+        if self.session.is_none() {
+            self.session = r.session.clone();
+        }
+        let last = r.time.iter().rev().find_map(|t| *t);
+        let from = self
+            .threshold
+            .map_or("the start".to_string(), |t| format!("t = {t} s"));
+        let note = match last {
+            Some(l) if self.threshold.is_none_or(|t| l > t) => {
+                self.threshold = Some(l);
+                format!(
+                    "phone: the samples from {from} to t = {l} s were skipped (their reply was \
+                     over the {} MiB cap); reading on from there",
+                    MAX_REPLY_BYTES >> 20
+                )
+            }
+            _ => format!("phone: nothing skipped, reading on from {from}"),
+        };
+        Polled {
+            resumed: Some(note),
+            measuring,
+            ..Polled::default()
+        }
+    }
+
+    /// The reply to the resume check (the phone's last time): keep the saved point, or read
+    /// from the start when the phone's buffers are not the ones it belongs to.
+    fn check_resume(&mut self, r: &GetReply, measuring: bool) -> Polled {
+        self.checking = false;
+        let last = r.time.iter().rev().find_map(|t| *t);
+        let saved = self.threshold.unwrap_or(0.0);
+        let changed = match (&r.session, &self.session) {
+            (Some(new), Some(old)) if new != old => {
+                Some(format!("its experiment session is {new}, not {old}"))
+            }
+            _ => match last {
+                None => Some("its buffers are empty".to_string()),
+                Some(l) if l < saved => Some(format!("its time is at {l} s, before {saved} s")),
+                _ => None,
+            },
+        };
+        let note = match changed {
+            Some(why) => {
+                self.threshold = None;
+                self.session = r.session.clone();
+                format!(
+                    "phone: the saved resume point (t = {saved} s) is not in the phone's buffers \
+                     ({why}: the experiment was restarted or cleared); reading them from the start"
+                )
+            }
+            None => format!(
+                "phone: resuming after t = {saved} s (saved by the previous run); the samples \
+                 before it are in the saved poses"
+            ),
+        };
+        Polled {
+            resumed: Some(note),
+            measuring,
+            ..Polled::default()
+        }
     }
 }
 
@@ -587,7 +769,10 @@ fn get(agent: &ureq::Agent, base: &str, path: &str) -> Result<String, PhoneError
         .with_config()
         .limit(MAX_REPLY_BYTES)
         .read_to_string()
-        .map_err(|e| PhoneError::Unreachable(format!("{url}: {e}")))?;
+        .map_err(|e| match e {
+            ureq::Error::BodyExceedsLimit(_) => PhoneError::TooLarge { url: url.clone() },
+            e => PhoneError::Unreachable(format!("{url}: {e}")),
+        })?;
     if status == 400 && path.starts_with("/get") {
         // "Invalid threshold.": the poller starts over from the full buffers.
         return Err(protocol("/get", body.trim().to_string()));
@@ -626,6 +811,11 @@ pub enum PhoneMsg {
     /// The experiment was restarted on the phone: its time starts over, so nothing may span
     /// this point (the shell ends a hold in progress).
     Restarted(String),
+    /// The experiment session the frames that follow belong to (sent when it is first known
+    /// and when it changes): the daemon saves it with its resume point.
+    Session(Option<String>),
+    /// Something for the log (the answer to a resume check).
+    Note(String),
 }
 
 /// Counters of a running poller (for the figures and the logs).
@@ -636,6 +826,8 @@ pub struct PollStats {
     pub nulls: u64,
     pub repeated: u64,
     pub failures: u64,
+    /// Replies refused for being over [`MAX_REPLY_BYTES`] (each also a failure).
+    pub too_large: u64,
 }
 
 /// Polls until `sink` returns false or `keep_going` does. Never returns an error: an
@@ -648,7 +840,11 @@ pub fn run(
     mut sink: impl FnMut(PhoneMsg) -> bool,
 ) -> PollStats {
     let mut stats = PollStats::default();
-    let mut state = PollState::default();
+    let mut state = spec
+        .resume
+        .as_ref()
+        .map_or_else(PollState::default, PollState::resuming);
+    let mut sent_session: Option<Option<String>> = None;
     let mut backoff = crate::backoff::Backoff::new(FIRST_RETRY, spec.reconnect_max);
     // The last `Waiting` said: each reason is reported once, not on every retry.
     let mut told: Option<String> = None;
@@ -659,6 +855,9 @@ pub fn run(
             Ok(p) => p,
             Err(e) => {
                 stats.failures += 1;
+                if let PhoneError::TooLarge { .. } = e {
+                    stats.too_large += 1;
+                }
                 if !say_once(&mut told, e.to_string(), &mut sink) {
                     return stats;
                 }
@@ -685,6 +884,18 @@ pub fn run(
             stats.nulls += polled.nulls;
             stats.repeated += polled.repeated;
             backoff.reset();
+            if let Some(note) = &polled.resumed {
+                if !sink(PhoneMsg::Note(note.clone())) {
+                    return stats;
+                }
+            }
+            let session = phone.state.session().map(str::to_string);
+            if sent_session.as_ref() != Some(&session) {
+                sent_session = Some(session.clone());
+                if !sink(PhoneMsg::Session(session)) {
+                    return stats;
+                }
+            }
             if polled.restarted {
                 let msg = "the experiment was restarted on the phone: its time starts over".into();
                 if !sink(PhoneMsg::Restarted(msg)) {
@@ -742,6 +953,10 @@ pub fn run(
         };
         stats.failures += 1;
         state = phone.into_state();
+        if let PhoneError::TooLarge { .. } = why {
+            stats.too_large += 1;
+            state.skip_to_latest();
+        }
         if let PhoneError::Protocol { .. } = why {
             // A reply that makes no sense ("Invalid threshold.", broken JSON, a captive
             // portal's HTML): ask for the full buffers rather than repeat the same request,
@@ -911,6 +1126,56 @@ mod tests {
         let p = s.accept(parse_get(&reply(&[Some(0.01)], "b", false), &b).unwrap());
         assert_eq!(p.frames.len(), 1);
         assert!(!p.measuring);
+    }
+
+    #[test]
+    fn phyphox_resume_keeps_the_saved_point_unless_the_buffers_restarted() {
+        let b = buffers();
+        let saved = Resume {
+            session: Some("a".into()),
+            after_t_s: 5.0,
+        };
+        // The same session, time past the point: the point is kept, nothing handed out twice.
+        let mut s = PollState::resuming(&saved);
+        assert_eq!(s.query(&b), "acc_time=");
+        let p = s.accept(parse_get(&reply(&[Some(7.0)], "a", true), &b).unwrap());
+        assert!(p.frames.is_empty(), "{p:?}");
+        assert!(p
+            .resumed
+            .as_deref()
+            .is_some_and(|n| n.contains("resuming after t = 5 s")));
+        assert_eq!(s.threshold(), Some(5.0));
+        assert!(s.query(&b).starts_with("acc_time=5&"));
+        let p = s.accept(parse_get(&reply(&[Some(6.0), Some(7.0)], "a", true), &b).unwrap());
+        assert_eq!(p.frames.len(), 2);
+        // Another session, or the same one whose time went back (cleared): from the start.
+        for (last, session, why) in [
+            (7.0, "b", "session is b, not a"),
+            (2.0, "a", "time is at 2 s, before 5 s"),
+        ] {
+            let mut s = PollState::resuming(&saved);
+            let p = s.accept(parse_get(&reply(&[Some(last)], session, true), &b).unwrap());
+            let note = p.resumed.unwrap_or_default();
+            assert!(
+                note.contains(why) && note.contains("from the start"),
+                "{note}"
+            );
+            assert_eq!(s.threshold(), None);
+            assert_eq!(s.session(), Some(session));
+            assert!(s.query(&b).starts_with("acc_time=full"));
+        }
+        // The daemon's tracker: a new session forgets the point; frames move it.
+        let mut t = ResumeTracker::from_saved(Some(saved.clone()));
+        assert_eq!(t.point(), Some(saved));
+        t.session(Some("b".into()));
+        assert_eq!(t.point(), None);
+        t.frames(&[Frame {
+            t_s: 0.5,
+            raw: [0.0, 0.0, 9.8],
+            temp_c: None,
+            gyro_rad_s: None,
+        }]);
+        assert_eq!(t.point().map(|r| r.after_t_s), Some(0.5));
     }
 
     #[test]

@@ -41,6 +41,8 @@ pub enum InputMsg {
     Retrying(String),
     /// The device named itself (a phone's `/meta`): its calibration is kept apart.
     Identified(String),
+    /// A phone's experiment session, for the resume point the state file keeps.
+    PhoneSession(Option<String>),
     /// A file or stdin ended; the task has exited.
     End,
 }
@@ -83,6 +85,14 @@ impl InputSpec {
             stream_request: c.stream_request(),
         }
     }
+
+    /// With a phone's resume point from the state file (nothing for other inputs).
+    pub fn resuming(mut self, r: Option<crate::io::phyphox::Resume>) -> Self {
+        if let Some(p) = self.phone.as_mut() {
+            p.resume = r;
+        }
+        self
+    }
 }
 
 /// Starts the input task. It stops when the receiver is dropped or the handle aborted.
@@ -124,6 +134,11 @@ fn phone_input(spec: &crate::io::phyphox::PhoneSpec, tx: &mpsc::Sender<InputMsg>
                 PhoneMsg::Frames(f) => InputMsg::Frames(f),
                 PhoneMsg::Waiting(why) => InputMsg::Retrying(why),
                 PhoneMsg::Restarted(why) => InputMsg::Disconnected(why),
+                PhoneMsg::Session(s) => InputMsg::PhoneSession(s),
+                PhoneMsg::Note(n) => {
+                    tracing::info!("{n}");
+                    return true;
+                }
             };
             tx.blocking_send(msg).is_ok()
         },

@@ -78,8 +78,10 @@ pub fn pose_problem(p: &Pose) -> Option<String> {
     None
 }
 
-/// What [`StateFile::load_or_set_aside`] found.
+/// What [`StateFile::load_or_set_aside`] found. Made once, at start: the size of its largest
+/// variant (the whole state) costs nothing, and boxing it would only add a dereference.
 #[derive(Debug)]
+#[allow(clippy::large_enum_variant)]
 pub enum Loaded {
     /// No state file yet.
     None,
@@ -103,6 +105,10 @@ pub struct StateFile {
     pub format: FormatSpec,
     pub model: String,
     pub poses: Vec<Pose>,
+    /// A phone's resume point: the samples up to it are in `poses`, so a restart asks only
+    /// for the ones after it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phone: Option<crate::io::phyphox::Resume>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -200,6 +206,7 @@ impl StateFile {
             format,
             model: MODEL.into(),
             poses,
+            phone: None,
         }
     }
 

@@ -526,7 +526,7 @@ impl Session {
                 None
             }
             // One device per session: the header names it.
-            InputMsg::Identified(_) => None,
+            InputMsg::Identified(_) | InputMsg::PhoneSession(_) => None,
             InputMsg::Disconnected(reason) => {
                 self.health.disconnected();
                 self.link_problem = None;

@@ -29,6 +29,10 @@ pub struct PhoneState {
     pub fail_all: Option<u16>,
     /// Answer `/get` with this body (status 200) once: an HTML page, a garbled reply.
     pub garble_next_get: Option<String>,
+    /// Answer every `/get` with a reply of this many bytes (the start of a `/get` reply, then
+    /// numbers), streamed without being held in memory: a phone far behind, or something
+    /// else on its port.
+    pub huge_get: Option<u64>,
     pub requests: u64,
     pub gets: u64,
     /// Requests that came without `Connection: close`.
@@ -267,6 +271,28 @@ fn answer(req: tiny_http::Request, state: &Mutex<PhoneState>) {
         .iter()
         .any(|h| h.field.equiv("Connection") && h.value.as_str().eq_ignore_ascii_case("close"));
     let q = query(&url);
+    let huge = {
+        let mut s = state.lock().unwrap();
+        let huge = s.huge_get.filter(|_| path == "/get");
+        if huge.is_some() {
+            s.requests += 1;
+            s.gets += 1;
+        }
+        huge
+    };
+    if let Some(n) = huge {
+        let _ = req.respond(tiny_http::Response::new(
+            tiny_http::StatusCode(200),
+            vec![
+                tiny_http::Header::from_bytes(&b"Content-Type"[..], &b"application/json"[..])
+                    .expect("a valid header"),
+            ],
+            Numbers { left: n, at: 0 },
+            Some(n as usize),
+            None,
+        ));
+        return;
+    }
     let (delay, status, body) = {
         let mut s = state.lock().unwrap();
         s.requests += 1;
@@ -348,4 +374,29 @@ pub fn feed_paced(
             std::thread::sleep(Duration::from_millis(5));
         }
     })
+}
+
+/// `{"buffer":{"acc_time":{"buffer":[1.0000000E0,1.0000000E0,…` for `left` bytes.
+struct Numbers {
+    left: u64,
+    at: usize,
+}
+
+impl std::io::Read for Numbers {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        const HEAD: &[u8] = br#"{"buffer":{"acc_time":{"size":0,"updateMode":"partial","buffer":["#;
+        const NUMBER: &[u8] = b"1.0000000E0,";
+        let mut n = 0;
+        while n < buf.len() && self.left > 0 {
+            buf[n] = if self.at < HEAD.len() {
+                HEAD[self.at]
+            } else {
+                NUMBER[(self.at - HEAD.len()) % NUMBER.len()]
+            };
+            self.at += 1;
+            self.left -= 1;
+            n += 1;
+        }
+        Ok(n)
+    }
 }

@@ -19,7 +19,7 @@
 /// module keeps the two crates' code reading alike.
 pub use accelcal_core::{
     accept, allan, decode, fit, frame, magnitude, model, noise, params_doc, pipeline, pose, poses,
-    still, timeline,
+    quantisation, still, timeline,
 };
 /// The simulated device under the name the shells and tests use for it.
 pub use accelcal_sim as simulate;

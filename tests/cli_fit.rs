@@ -56,3 +56,63 @@ fn non_finite_numbers_are_named_by_line() {
 }
 
 // The real recordings and the seed bound: tests/figures.rs, against the README's figures.
+
+/// An Arduino sketch that prints m/s² with `Serial.print(float)` (two decimals) from a quiet
+/// sensor: `fit` says the readings lie on a 0.01 grid whose rounding is comparable to the
+/// holds' noise, and what to do; the same log with four decimals says nothing of the kind.
+#[test]
+fn fit_warns_when_two_decimals_are_comparable_to_the_noise() {
+    let dir = tempfile::tempdir().unwrap();
+    let full = dir.path().join("quiet.csv");
+    let (code, _, err) = accelcal(&[
+        "simulate",
+        "--units",
+        "ms2",
+        "--noise-ms2",
+        "0.002",
+        "--poses",
+        "26",
+        "--seed",
+        "8",
+        "--fast",
+        "--output",
+        full.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    // `Serial.print(ax)` rounds to two decimals.
+    let text = std::fs::read_to_string(&full).unwrap();
+    let two: String = text
+        .lines()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            match f
+                .iter()
+                .map(|v| v.parse::<f64>())
+                .collect::<Result<Vec<_>, _>>()
+            {
+                Ok(v) if v.len() == 4 => {
+                    format!("{},{:.2},{:.2},{:.2}\n", f[0], v[1], v[2], v[3])
+                }
+                _ => format!("{l}\n"),
+            }
+        })
+        .collect();
+    let arduino = dir.path().join("arduino.csv");
+    std::fs::write(&arduino, two).unwrap();
+    let fit = |p: &std::path::Path| accelcal(&["fit", p.to_str().unwrap(), "--columns", "t,x,y,z"]);
+    let (code, _, err) = fit(&arduino);
+    assert_ne!(code, 2, "{err}");
+    let warning = err
+        .lines()
+        .find(|l| l.contains("grid"))
+        .unwrap_or_else(|| panic!("no quantisation warning: {err}"));
+    assert!(
+        warning.starts_with("warning: ")
+            && warning.contains("0.01 grid (2 decimals)")
+            && warning.contains("print more decimals"),
+        "{warning}"
+    );
+    let (code, _, err) = fit(&full);
+    assert_eq!(code, 0, "{err}");
+    assert!(!err.contains("grid"), "{err}");
+}

@@ -39,6 +39,7 @@ pub mod params_doc;
 pub mod pipeline;
 pub mod pose;
 pub mod poses;
+pub mod quantisation;
 pub mod sensor;
 pub mod still;
 pub mod stream_clock;

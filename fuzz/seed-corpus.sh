@@ -40,6 +40,7 @@ sim --format text-notime --poses 3 --hold-s 0.5 --output "$TMP/notime.csv"
 sim --format text --poses 3 --hold-s 0.5 --garbage-rate 0.01 --corrupt-rate 0.02 \
   --drop-rate 0.005 --output "$TMP/faulty.csv"
 sim --format witmotion --poses 3 --hold-s 0.5 --output "$TMP/wit.bin"
+sim --format witmotion --gyro --poses 3 --hold-s 0.5 --output "$TMP/witgyro.bin"
 sim --format witmotion --poses 3 --hold-s 0.5 --garbage-rate 0.01 --corrupt-rate 0.02 \
   --drop-rate 0.005 --output "$TMP/witfaulty.bin"
 sim --format mavlink --units counts --poses 3 --hold-s 0.5 --output "$TMP/mav.bin"
@@ -63,6 +64,7 @@ seed decode_text sim_x_y_z '\x01\x01' "$TMP/notime.csv"
 seed decode_text sim_faulty '\x00\x03' "$TMP/faulty.csv"
 seed decode_text sim_label '\x81\x02' "$TMP/notime.csv" 0 1024
 seed decode_witmotion sim '\x00\x00' "$TMP/wit.bin"
+seed decode_witmotion sim_gyro '\x00\x00' "$TMP/witgyro.bin"
 seed decode_witmotion sim_faulty '\x01\x04' "$TMP/witfaulty.bin"
 seed decode_mavlink sim_raw_imu '\x00\x00' "$TMP/mav.bin"
 seed decode_mavlink sim_faulty '\x18\x04' "$TMP/mavfaulty.bin"

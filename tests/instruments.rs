@@ -127,3 +127,41 @@ fn instruments_each_protocol_is_recognised_and_calibrated_within_4_sigma() {
         }
     }
 }
+
+/// A WitMotion module with its angular-rate frames (`0x52`, ±2000 °/s in int16 steps)
+/// switched on: `fit` reads the gyro from them, and its bias is within 4σ of the truth.
+#[test]
+fn instruments_witmotion_angular_rate_gives_the_gyro_bias_within_4_sigma() {
+    let d = tempfile::tempdir().expect("tempdir");
+    for seed in 1..=3u64 {
+        let log = d.path().join(format!("wit-{seed}.bin"));
+        let truth = d.path().join(format!("wit-{seed}.truth.json"));
+        let st = Command::new(BIN)
+            .args(["simulate", "--fast", "--seed", &seed.to_string()])
+            .args(["--poses", "24", "--format", "witmotion", "--gyro"])
+            .arg("--output")
+            .arg(&log)
+            .arg("--truth")
+            .arg(&truth)
+            .output()
+            .expect("simulate");
+        assert!(
+            st.status.success(),
+            "{}",
+            String::from_utf8_lossy(&st.stderr)
+        );
+        let truth = ParamsDoc::load(&truth).expect("truth");
+        let est = fit(&log);
+        assert_eq!(est.poses, 24, "seed {seed}");
+        let (t, e) = (
+            truth.gyro_bias_rad_s.as_ref().expect("true bias"),
+            est.gyro_bias_rad_s
+                .as_ref()
+                .expect("a gyro bias from the 0x52 frames"),
+        );
+        for i in 0..3 {
+            let z = (e.value[i] - t.value[i]) / e.sigma[i];
+            assert!(z.abs() <= 4.0, "witmotion seed {seed} gyro {i}: {z:.2} σ");
+        }
+    }
+}

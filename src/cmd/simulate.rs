@@ -40,8 +40,8 @@ pub struct Args {
     /// The accelerometer's bias random walk (m/s³/√Hz), for `accelcal noise` to read back.
     #[arg(long, value_name = "M_S3_PER_RTHZ", default_value_t = 0.0)]
     pub random_walk_ms3: f64,
-    /// Send a gyroscope in text formats (`gx,gy,gz` after the temperature column, rad/s); the
-    /// IMU protocols always carry one.
+    /// Send a gyroscope in text formats (`gx,gy,gz` after the temperature column, rad/s) and
+    /// WitMotion (a `0x52` frame with every `0x51`); the IMU protocols always carry one.
     #[arg(long)]
     pub gyro: bool,
     /// The gyro's white noise σ per sample (rad/s).

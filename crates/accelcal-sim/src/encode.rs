@@ -173,12 +173,23 @@ pub fn witmotion_accel(raw_g: [f64; 3], temp_c: f64) -> [u8; 11] {
 
 /// 0x52 angular rate, `D/32768·2000` °/s; D3 carries a voltage on some modules.
 pub fn witmotion_gyro(rate_dps: [f64; 3]) -> [u8; 11] {
-    let w = |v: f64| {
-        (v / 2000.0 * 32768.0)
-            .round()
-            .clamp(i16::MIN as f64, i16::MAX as f64) as i16
-    };
+    let w = |v: f64| witmotion_gyro_word(v.to_radians());
     witmotion_frame(0x52, [w(rate_dps[0]), w(rate_dps[1]), w(rate_dps[2]), 0])
+}
+
+/// ±2000 °/s over the int16 range: the 0x52 scale.
+pub const WITMOTION_GYRO_FULL_SCALE_DPS: f64 = 2000.0;
+
+/// The 0x52 word of a rate (rad/s), rounded, saturating at the full scale.
+pub fn witmotion_gyro_word(rate_rad_s: f64) -> i16 {
+    (rate_rad_s.to_degrees() / WITMOTION_GYRO_FULL_SCALE_DPS * 32768.0)
+        .round()
+        .clamp(i16::MIN as f64, i16::MAX as f64) as i16
+}
+
+/// The rate (rad/s) a decoder reads from a 0x52 word.
+pub fn witmotion_gyro_value_rad_s(d: i16) -> f64 {
+    (d as f64 / 32768.0 * WITMOTION_GYRO_FULL_SCALE_DPS).to_radians()
 }
 
 /// 0x53 Euler angles, `D/32768·180` °; D3 is the firmware version in the SDK.

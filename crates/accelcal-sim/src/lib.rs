@@ -50,7 +50,7 @@ pub struct SimConfig {
     pub accel_random_walk_ms3: f64,
     pub rate_hz: f64,
     pub temperature: Temperature,
-    /// The unit's gyroscope (on the wire only with `text_columns`).
+    /// The unit's gyroscope (on the wire only with `text_columns`, in text and WitMotion).
     pub gyro: Gyro,
     pub script: ScriptSpec,
     pub faults: FaultConfig,
@@ -77,7 +77,8 @@ pub struct Temperature {
 /// (7.3e-5 rad/s) is left out, so the holds agree on the bias within their noise; a real
 /// unit's holds also differ by Earth's rate as projected in each orientation, which
 /// `accelcal_core::gyro` allows for. Text formats send it as `gx,gy,gz` (rad/s, 6 decimals)
-/// after the temperature column, in the MPU-6050's register order, with `text_columns`.
+/// after the temperature column, in the MPU-6050's register order, with `text_columns`;
+/// WitMotion then sends it as a `0x52` frame after every `0x51` (±2000 °/s in int16 steps).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Gyro {
     /// True bias per axis (rad/s); `None` draws it from the seed, uniform within
@@ -87,7 +88,8 @@ pub struct Gyro {
     pub noise_rad_s: f64,
     /// The bias random walk (rad/s²/√Hz): a step of σ `K·√τ0` per sample period.
     pub random_walk_rad_s2: f64,
-    /// Text formats: send `gx,gy,gz` as the last three columns.
+    /// Text formats: send `gx,gy,gz` as the last three columns; WitMotion: a `0x52` frame
+    /// with every acceleration.
     pub text_columns: bool,
 }
 
@@ -371,8 +373,12 @@ impl Simulator {
             }
         };
         // Its own stream: switching the gyro on changes no other draw.
-        let text = matches!(cfg.format, Format::Text | Format::TextNotime);
-        if cfg.format.is_vendor_imu() || (cfg.gyro.text_columns && text) {
+        // Text and WitMotion carry a gyro when asked; the IMU protocols always do.
+        let on_request = matches!(
+            cfg.format,
+            Format::Text | Format::TextNotime | Format::Witmotion
+        );
+        if cfg.format.is_vendor_imu() || (cfg.gyro.text_columns && on_request) {
             truth.gyro_bias_rad_s = Some(cfg.gyro.bias_rad_s.unwrap_or_else(|| {
                 let mut r = stream(cfg.seed, 7);
                 std::array::from_fn(|_| r.random_range(-GYRO_BIAS_MAX_RAD_S..=GYRO_BIAS_MAX_RAD_S))
@@ -687,15 +693,19 @@ impl Simulator {
         let prev_up = self.prev_up.replace(up);
         // Drawn for every period, sent or not, like the readings' noise.
         let vendor = self.cfg.format.is_vendor_imu();
+        let witmotion = self.cfg.format == Format::Witmotion;
         let gyro_rad_s = self.truth.gyro_bias_rad_s.map(|bias| {
             let w = turn_rate_rad_s(prev_up, up, dt);
             let k = 10f64.powi(GYRO_TEXT_DECIMALS as i32);
             std::array::from_fn(|i| {
                 let n: f64 = rand_distr::StandardNormal.sample(&mut self.rng_gyro);
                 let rate = w[i] + bias[i] + self.gyro_walk_rad_s[i] + self.cfg.gyro.noise_rad_s * n;
-                // What the wire carries: float32 in the vendor protocols, 6 decimals in text.
+                // What the wire carries: float32 in the vendor protocols, WitMotion's int16
+                // steps of 2000/32768 °/s, 6 decimals in text.
                 if vendor {
                     encode_vendor::f32_value(rate)
+                } else if witmotion {
+                    encode::witmotion_gyro_value_rad_s(encode::witmotion_gyro_word(rate))
                 } else {
                     (rate * k).round() / k
                 }
@@ -774,9 +784,15 @@ impl Simulator {
             }
             Format::Witmotion => {
                 let mut records = vec![encode::witmotion_accel(raw, temp_c.unwrap_or(0.0))];
+                if let Some(w) = gyro_rad_s {
+                    // A simulated gyro: the module's burst carries the rate every period.
+                    records.push(encode::witmotion_gyro(w.map(f64::to_degrees)));
+                }
                 if k % WITMOTION_EXTRA_EVERY == WITMOTION_EXTRA_EVERY - 1 {
-                    let w = turn_rate_rad_s(prev_up, up, dt).map(f64::to_degrees);
-                    records.push(encode::witmotion_gyro(w));
+                    if gyro_rad_s.is_none() {
+                        let w = turn_rate_rad_s(prev_up, up, dt).map(f64::to_degrees);
+                        records.push(encode::witmotion_gyro(w));
+                    }
                     let roll = up[1].atan2(up[2]).to_degrees();
                     let pitch = (-up[0]).atan2(up[1].hypot(up[2])).to_degrees();
                     records.push(encode::witmotion_angle(roll, pitch, 0.0));

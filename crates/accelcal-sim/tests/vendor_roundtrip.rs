@@ -167,3 +167,42 @@ fn vendor_formats_refuse_the_wrong_units() {
         assert!(e.to_string().contains("use units"), "{e}");
     }
 }
+
+/// WitMotion with a simulated gyro: a `0x52` after every `0x51`, and the decoder gives each
+/// acceleration the rate of its own burst, exactly the one the simulator recorded.
+#[test]
+fn witmotion_roundtrip_gyro_from_the_rate_frames() {
+    let mut cfg = config(Format::Witmotion, Units::G, FaultConfig::default());
+    cfg.gyro.text_columns = true;
+    let ((bytes, samples), bias) = simulate_with_bias(cfg);
+    let mut d = decoder_for(&FormatSpec::WitMotion { rate_hz: 100.0 });
+    let mut frames = Vec::new();
+    for c in bytes.chunks(7) {
+        d.feed(c, &mut frames);
+    }
+    d.finish(&mut frames);
+    assert_eq!(d.stats().errors(), 0, "{:?}", d.stats());
+    assert_eq!(frames.len(), samples.len());
+    for (f, s) in frames.iter().zip(&samples) {
+        assert_eq!(f.raw, s.raw, "sample {}", s.index);
+        assert_eq!(f.gyro_rad_s, s.gyro_rad_s, "sample {}", s.index);
+    }
+    // At rest the rate is the bias, within the noise and one int16 step (2000/32768 °/s).
+    let still = samples.iter().filter(|s| s.hold.is_some()).count();
+    assert!(still > 100, "{still} still samples");
+    let step = (2000.0f64 / 32768.0).to_radians();
+    for (f, s) in frames
+        .iter()
+        .zip(&samples)
+        .filter(|(_, s)| s.hold.is_some())
+    {
+        let g = f.gyro_rad_s.expect("a rate");
+        for i in 0..3 {
+            assert!(
+                (g[i] - bias[i]).abs() < 6e-3 + step,
+                "sample {}: {g:?}",
+                s.index
+            );
+        }
+    }
+}

@@ -1,5 +1,14 @@
 //! WitMotion 11-byte serial frames (`0x55 TYPE d0..d7 SUM`), wire-formats.md §1.2.
 //!
+//! `0x51` is the acceleration (`D/32768·16` g, `D3/100` °C); `0x52` the angular rate,
+//! `D/32768·2000` °/s, as WitMotion's SDK scales it (`WITMOTION/WitStandardProtocol_JY901`
+//! @ 01efb69b, `Linux_C/normal/main.c`: `fGyro[i] = sReg[GX+i] / 32768.0f * 2000.0f`). One
+//! output period is a burst of the enabled types in ascending order (`RSW`: `0x51`, then `0x52`,
+//! then `0x53` …), so the rate of a `0x52` goes with the `0x51` just before it: an acceleration
+//! is held until the next frame says whether its rate follows (at most one output period, or
+//! until the stream ends). A lost `0x52` leaves its acceleration without a rate rather than
+//! with another period's — a pose's gyro is over exactly its accelerometer's samples.
+//!
 //! Resynchronisation follows the vendor SDK (`WitSerialDataIn`): a byte that is not `0x55` at
 //! the head is dropped, and a complete frame with a wrong checksum loses only its first byte, so
 //! a real frame starting inside a corrupted one is still found. Matching the SDK means the daemon
@@ -11,6 +20,9 @@ use crate::frame::Frame;
 const HEADER: u8 = 0x55;
 const LEN: usize = 11;
 const TYPE_ACC: u8 = 0x51;
+const TYPE_GYRO: u8 = 0x52;
+/// `0x52` full scale: ±2000 °/s over the int16 range.
+const GYRO_FULL_SCALE_DPS: f64 = 2000.0;
 
 /// Incremental decoder for WitMotion streams.
 #[derive(Debug, Clone)]
@@ -20,6 +32,8 @@ pub struct WitMotionDecoder {
     carry: [u8; LEN - 1],
     carry_len: usize,
     stats: DecodeStats,
+    /// The last acceleration, until the frame after it says whether its rate follows.
+    pending: Option<Frame>,
 }
 
 /// What the bytes at the head of the buffer are.
@@ -55,18 +69,29 @@ impl WitMotionDecoder {
             carry: [0; LEN - 1],
             carry_len: 0,
             stats: DecodeStats::default(),
+            pending: None,
         }
     }
 
     /// Consumes one valid frame (`f` has at least 11 bytes and a good checksum).
     #[inline]
     fn frame(&mut self, f: &[u8], out: &mut Vec<Frame>) {
+        let d = |k: usize| i16::from_le_bytes([f[2 + 2 * k], f[3 + 2 * k]]) as f64;
         if f[1] != TYPE_ACC {
+            // Not a sample of its own (`other_frames`); a rate completes the acceleration
+            // before it, and any other type ends its burst.
             self.stats.other_frames += 1;
+            if let Some(mut acc) = self.pending.take() {
+                if f[1] == TYPE_GYRO {
+                    let rad_s = |k: usize| (d(k) / 32768.0 * GYRO_FULL_SCALE_DPS).to_radians();
+                    acc.gyro_rad_s = Some([rad_s(0), rad_s(1), rad_s(2)]);
+                }
+                out.push(acc);
+            }
             return;
         }
-        let d = |k: usize| i16::from_le_bytes([f[2 + 2 * k], f[3 + 2 * k]]) as f64;
-        out.push(Frame {
+        out.extend(self.pending.take());
+        self.pending = Some(Frame {
             t_s: self.stats.frames as f64 / self.rate,
             raw: [
                 d(0) / 32768.0 * 16.0,
@@ -152,7 +177,8 @@ impl Decoder for WitMotionDecoder {
         self.carry[..rest.len()].copy_from_slice(rest);
     }
 
-    fn finish(&mut self, _out: &mut Vec<Frame>) {
+    fn finish(&mut self, out: &mut Vec<Frame>) {
+        out.extend(self.pending.take());
         // A truncated last frame can never complete.
         self.stats.garbage_bytes += self.carry_len as u64;
         self.carry_len = 0;
@@ -222,6 +248,49 @@ mod tests {
         assert_eq!(d.stats().errors(), 0);
         assert_eq!(out[4].t_s, 4.0 / 200.0);
         assert_eq!(out[4].raw[0], 4.0 / 2048.0);
+        // Each 0x52 goes with the acceleration of its burst.
+        let w = |x: f64| (x / 32768.0 * 2000.0).to_radians();
+        assert!(out
+            .iter()
+            .all(|f| f.gyro_rad_s == Some([w(1.0), w(2.0), w(3.0)])));
+    }
+
+    #[test]
+    fn decode_witmotion_angular_rate_scale_and_a_damaged_rate_frame() {
+        // 0x52: 16384 counts is half of ±2000 °/s; −32768 the full negative scale.
+        let gyro = frame(0x52, [16384, -32768, 164, 0]);
+        let mut s = Vec::new();
+        s.extend_from_slice(&VECTOR);
+        s.extend_from_slice(&gyro);
+        s.extend_from_slice(&VECTOR);
+        let mut bad = gyro;
+        bad[10] ^= 0x40; // a bad checksum
+        s.extend_from_slice(&bad);
+        s.extend_from_slice(&VECTOR);
+        s.extend_from_slice(&gyro[..6]); // torn: cut by the next frame
+        s.extend_from_slice(&VECTOR);
+        s.extend_from_slice(&gyro);
+        // A rate with no acceleration before it (its own was lost) goes with none.
+        s.extend_from_slice(&gyro);
+        let (f, st) = run(&s);
+        assert_eq!(f.len(), 4);
+        let g = f[0].gyro_rad_s.expect("a rate");
+        assert!((g[0] - 1000f64.to_radians()).abs() < 1e-12, "{g:?}");
+        assert!((g[1] + 2000f64.to_radians()).abs() < 1e-12, "{g:?}");
+        assert!((g[2] - (164.0 / 32768.0 * 2000.0f64).to_radians()).abs() < 1e-12);
+        // The damaged rate frames are counted and give their acceleration no rate.
+        assert_eq!(st.bad_checksum, 2, "{st:?}");
+        assert_eq!((f[1].gyro_rad_s, f[2].gyro_rad_s), (None, None));
+        assert_eq!(f[3].gyro_rad_s, Some(g));
+        assert_eq!((st.frames, st.other_frames), (4, 3));
+        // Byte by byte gives the same.
+        let mut d = WitMotionDecoder::new(100.0);
+        let mut out = Vec::new();
+        for b in &s {
+            d.feed(std::slice::from_ref(b), &mut out);
+        }
+        d.finish(&mut out);
+        assert_eq!((out, d.stats()), (f, &st));
     }
 
     #[test]

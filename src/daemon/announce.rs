@@ -92,7 +92,14 @@ impl Daemon {
     /// The daemon's own status fields, beside the core's (the core knows nothing of disks);
     /// also tells systemd.
     pub(super) fn status_extras(&mut self, s: &mut crate::pipeline::Status) -> StatusExtras {
-        for h in self.health.rate_hint.iter().chain(&self.health.link_hint) {
+        let rig_hint = self.rig.hint();
+        for h in self
+            .health
+            .rate_hint
+            .iter()
+            .chain(&self.health.link_hint)
+            .chain(&rig_hint)
+        {
             if !s.hints.contains(h) {
                 s.hints.push(h.clone());
             }

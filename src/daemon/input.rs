@@ -13,7 +13,8 @@ impl Daemon {
         self.input_rx = rx;
         self.input_ended = false;
         self.input_started = tokio::time::Instant::now();
-        self.input = serial::spawn(InputSpec::from_config(&self.cfg), tx);
+        let spec = InputSpec::from_config(&self.cfg).resuming(self.phone_resume.point());
+        self.input = serial::spawn(spec, tx);
     }
 
     /// The input task ended without `End`: it panicked (or was cancelled). Log why and start
@@ -57,6 +58,7 @@ impl Daemon {
             InputMsg::Data(b) => self.on_bytes(&b),
             InputMsg::Frames(frames) => self.on_frames(&frames),
             InputMsg::Connected(dev) => self.on_connected(dev),
+            InputMsg::PhoneSession(s) => self.phone_resume.session(s),
             InputMsg::Identified(id) => {
                 let ev = self.rig.identified(&mut self.core, id);
                 if !ev.is_empty() {
@@ -112,6 +114,7 @@ impl Daemon {
         let mut ev = std::mem::take(&mut self.events);
         ev.clear();
         let t0 = std::time::Instant::now();
+        self.phone_resume.frames(frames);
         self.core.frames_into(frames, &mut ev);
         self.observe_fit_time(&ev, t0);
         if !ev.is_empty() {

@@ -140,6 +140,8 @@ struct Daemon {
     input_ended: bool,
     /// The input's health beyond the core's own hints: rate, silence.
     health: health::InputHealth,
+    /// How far the phone's buffers have been fed to the core, saved with the poses.
+    phone_resume: crate::io::phyphox::ResumeTracker,
     rig: crate::rig::Rig,
     /// The broker, when `[mqtt]` is configured.
     mqtt: Option<crate::mqtt::Publisher>,

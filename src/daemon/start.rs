@@ -95,7 +95,15 @@ impl Daemon {
         }
         let lock = check_locations(&cfg)?;
         let mut problems = Vec::new();
-        let poses = saved_poses(&cfg, fresh, &device, &core_cfg, &mut problems)?;
+        let mut saved_phone = None;
+        let poses = saved_poses(
+            &cfg,
+            fresh,
+            &device,
+            &core_cfg,
+            &mut problems,
+            &mut saved_phone,
+        )?;
         let core = Core::with_poses(core_cfg, poses);
         let rig = crate::rig::Rig::open(&cfg, fresh)?;
         let rig_name = rig.rig_name().to_string();
@@ -106,7 +114,8 @@ impl Daemon {
         let (hub_tx, hub_rx) = mpsc::unbounded_channel();
         let admission = Admission::new(cfg.output.client_queue, None);
         let (unix, tcp) = bind_listeners(&cfg, file, &admission, &hub_tx).await?;
-        let (input, input_rx) = spawn_input(&cfg, defer_input);
+        let phone_resume = crate::io::phyphox::ResumeTracker::from_saved(saved_phone);
+        let (input, input_rx) = spawn_input(&cfg, defer_input, &phone_resume);
         let state = Persisted::new(cfg.state.path.clone(), 0o644);
         let state_outcome = state.outcome();
         let mut d = Daemon {
@@ -137,6 +146,7 @@ impl Daemon {
             ready: false,
             events: Vec::new(),
             input_ended: false,
+            phone_resume,
             rig,
             mqtt,
             fit_cals: VecDeque::new(),
@@ -212,6 +222,7 @@ fn saved_poses(
     device: &str,
     core_cfg: &crate::pipeline::CoreConfig,
     problems: &mut Vec<String>,
+    saved_phone: &mut Option<crate::io::phyphox::Resume>,
 ) -> anyhow::Result<Vec<Pose>> {
     Ok(if fresh {
         tracing::info!("--fresh: starting with no poses");
@@ -228,6 +239,7 @@ fn saved_poses(
                     tracing::info!(state = %cfg.state.path.display(), "{n}");
                 }
                 tracing::info!(poses = state.poses.len(), state = %cfg.state.path.display(), "resuming");
+                *saved_phone = state.phone.clone();
                 state.poses
             }
             Loaded::SetAside { to, why } => {
@@ -353,6 +365,7 @@ async fn bind_listeners(
 fn spawn_input(
     cfg: &Config,
     defer_input: bool,
+    phone_resume: &crate::io::phyphox::ResumeTracker,
 ) -> (tokio::task::JoinHandle<()>, mpsc::Receiver<InputMsg>) {
     let (tx, input_rx) = mpsc::channel(256);
     let input = if defer_input {
@@ -362,7 +375,10 @@ fn spawn_input(
             std::future::pending::<()>().await
         })
     } else {
-        serial::spawn(InputSpec::from_config(cfg), tx)
+        serial::spawn(
+            InputSpec::from_config(cfg).resuming(phone_resume.point()),
+            tx,
+        )
     };
     (input, input_rx)
 }

@@ -29,11 +29,12 @@ impl Daemon {
             return None;
         }
         self.gate.queued_poses = Some(poses.to_vec());
-        let s = StateFile::new(
+        let mut s = StateFile::new(
             self.device.clone(),
             self.core.config().format.clone(),
             poses.to_vec(),
         );
+        s.phone = self.phone_resume.point();
         let seq = self.state.set(s.to_json());
         self.gate.state_counts.push_back((seq, poses.len()));
         Some(seq)

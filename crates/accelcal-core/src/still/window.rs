@@ -1,0 +1,130 @@
+//! The sliding variance window: the ring of samples (the window and the delay line behind
+//! it) and the centred sums kept over it.
+
+use super::detector::{Phase, StillDetector};
+use super::events::StillEvent;
+use super::hold::PoseAcc;
+
+/// Largest number of samples kept (window plus delay line). The ring starts at 1024 samples
+/// and doubles when the rate needs it (the only allocations after `new`, a few at most);
+/// 65 536 samples cover the default 1.25 s of window and delay up to 52 kHz. Beyond that the
+/// oldest samples leave early, so the effective window (in seconds) shrinks, but memory stays
+/// bounded (4 MiB: a sample carries time, reading, temperature and angular rate) however long
+/// or fast the stream.
+pub const MAX_RING_SAMPLES: usize = 1 << 16;
+
+/// A window needs a few samples before its variance means anything.
+pub(super) const MIN_WINDOW_SAMPLES: u64 = 4;
+pub(super) const INITIAL_RING: usize = 1 << 10;
+/// The window sums are recomputed exactly after this many window lengths of add/remove:
+/// rarely enough to cost nothing, often enough that rounding cannot build up.
+pub(super) const RECENTRE_WINDOWS: u64 = 8;
+
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct Sample {
+    pub(super) t_s: f64,
+    pub(super) raw: [f64; 3],
+    /// The sensor's temperature (°C), NaN when the stream carries none.
+    pub(super) temp_c: f64,
+    /// Angular rate (rad/s), NaN when the frame carries none. It rides with the sample so that
+    /// a pose's gyro mean is over exactly the samples its accelerometer mean is over, whatever
+    /// the edge location cuts.
+    pub(super) gyro_rad_s: [f64; 3],
+}
+
+impl StillDetector {
+    #[inline(always)]
+    pub(super) fn at(&self, j: u64) -> &[f64; 3] {
+        &self.ring[(j & self.mask) as usize].raw
+    }
+
+    #[inline(always)]
+    pub(super) fn remove_from_window(&mut self, old: &Sample) {
+        let next = self.ring[((self.win + 1) & self.mask) as usize];
+        let has_next = self.win + 1 < self.head;
+        for i in 0..3 {
+            let d = old.raw[i] - self.centre[i];
+            self.s1[i] -= d;
+            self.s2[i] -= d * d;
+            if has_next {
+                let e = next.raw[i] - old.raw[i];
+                self.q[i] -= e * e;
+            }
+        }
+        self.win += 1;
+        self.removed_since_recentre += 1;
+    }
+
+    /// The ring is full: grow it up to [`MAX_RING_SAMPLES`], else push the oldest sample out
+    /// early (through the window and the delay line).
+    #[cold]
+    pub(super) fn make_room(&mut self, out: &mut Vec<StillEvent>) {
+        let len = self.ring.len();
+        if len < MAX_RING_SAMPLES {
+            let new_len = len * 2;
+            let new_mask = new_len as u64 - 1;
+            let mut ring = vec![Sample::default(); new_len];
+            for i in self.tail..self.head {
+                ring[(i & new_mask) as usize] = self.ring[(i & self.mask) as usize];
+            }
+            self.ring = ring;
+            self.mask = new_mask;
+            return;
+        }
+        let old = self.ring[(self.tail & self.mask) as usize];
+        if self.tail == self.win {
+            self.remove_from_window(&old);
+        }
+        self.tail += 1;
+        self.feed_pose(&old, out);
+    }
+
+    /// Re-centre the window sums on its newest sample and recompute them exactly.
+    #[cold]
+    pub(super) fn recentre(&mut self) {
+        self.removed_since_recentre = 0;
+        let (mut s1, mut s2, mut q) = ([0.0; 3], [0.0; 3], [0.0; 3]);
+        if self.head == self.win {
+            self.s1 = s1;
+            self.s2 = s2;
+            self.q = q;
+            return;
+        }
+        let c = *self.at(self.head - 1);
+        let mut prev: Option<[f64; 3]> = None;
+        for j in self.win..self.head {
+            let x = *self.at(j);
+            for i in 0..3 {
+                let d = x[i] - c[i];
+                s1[i] += d;
+                s2[i] += d * d;
+                if let Some(p) = prev {
+                    let e = x[i] - p[i];
+                    q[i] += e * e;
+                }
+            }
+            prev = Some(x);
+        }
+        self.centre = c;
+        self.s1 = s1;
+        self.s2 = s2;
+        self.q = q;
+    }
+
+    pub(super) fn reset_window(&mut self) {
+        self.head = 0;
+        self.win = 0;
+        self.tail = 0;
+        self.s1 = [0.0; 3];
+        self.s2 = [0.0; 3];
+        self.q = [0.0; 3];
+        self.removed_since_recentre = 0;
+        self.warm_at_s = f64::INFINITY;
+        self.t_last_s = f64::NAN;
+        self.epochs = 0;
+        self.phase = Phase::Moving;
+        self.pose_from_s = f64::INFINITY;
+        self.capture_at_s = f64::INFINITY;
+        self.acc = PoseAcc::new(self.cfg.window_s / 2.0);
+    }
+}

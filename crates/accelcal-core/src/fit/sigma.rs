@@ -13,7 +13,7 @@
 //! positive). A misfit that grows where a parameter's leverage is high hides in the residuals
 //! of exactly the poses that pin that parameter; the jackknife form of the sandwich (HC3)
 //! undoes that for the model-error share of each residual. docs/figures.md's σ-honesty table
-//! measures it (`fit::tests::print_sigma_honesty_table`).
+//! measures it (`fit::misfit_tests::print_sigma_honesty_table`).
 
 use super::lm::{M9, V9};
 use super::residual::Linearisation;
@@ -347,7 +347,7 @@ pub fn t_widening(dof: usize) -> f64 {
 }
 
 /// The widenings measured against the adopted σ on the simulator (docs/figures.md σ-honesty
-/// section, `fit::tests::print_sigma_variants`); only [`Variant::Adopted`] is ever built
+/// section, `fit::misfit_tests::print_sigma_variants`); only [`Variant::Adopted`] is ever built
 /// outside the tests.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(super) enum Variant {

@@ -7,9 +7,9 @@
 //! estimates gives there (docs/figures.md "σ at every pose count").
 
 use super::lm::{Problem, V9};
+use super::misfit_tests::misfit_poses;
 use super::residual::Linearisation;
 use super::sigma::{Ingredients, Variant, ALPHA, GATE_ALPHA, VARIANT};
-use super::tests::misfit_poses;
 use super::weighted::{covariance, noise_variances, weight_of, ALL_FREE};
 use super::*;
 use rand::{Rng, SeedableRng};
@@ -356,7 +356,7 @@ fn print_sigma_tightness() {
 #[test]
 #[ignore]
 fn print_misfit_alpha() {
-    use super::tests::{print_band, sigma_honesty_in};
+    use super::misfit_tests::{print_band, sigma_honesty_in};
     VARIANT.with(|v| v.set(Variant::Gate));
     for alpha in [0.05, 0.01, 0.2] {
         ALPHA.with(|a| a.set(alpha));
@@ -384,7 +384,7 @@ fn print_misfit_alpha() {
 #[test]
 #[ignore]
 fn print_sigma_honesty_gated() {
-    use super::tests::{rms_z, sigma_honesty};
+    use super::misfit_tests::{rms_z, sigma_honesty};
     println!("| misfit (m/s²) | poses | fits (refused) | gated: RMS error/σ | gated: > 4 σ | σ: RMS error/σ | σ: > 4 σ |");
     println!("|---|---|---|---|---|---|---|");
     for (seed, misfit) in [
@@ -401,7 +401,7 @@ fn print_sigma_honesty_gated() {
         let now = sigma_honesty(seed, 3100, misfit);
         VARIANT.with(|v| v.set(Variant::Adopted));
         for (b, n) in before.iter().zip(&now) {
-            let pct = |x: &super::tests::Band| 100.0 * x.beyond4 as f64 / x.fits as f64;
+            let pct = |x: &super::misfit_tests::Band| 100.0 * x.beyond4 as f64 / x.fits as f64;
             println!(
                 "| {misfit} | {}–{} | {} ({}) | {:.3} | {:.1} % | {:.3} | {:.1} % |",
                 n.lo,
@@ -424,7 +424,7 @@ fn print_sigma_honesty_gated() {
 #[test]
 #[ignore]
 fn print_sigma_gate_variants() {
-    use super::tests::{rms_z, sigma_honesty_in};
+    use super::misfit_tests::{rms_z, sigma_honesty_in};
     for (variant, alpha) in [
         (Variant::Adopted, 0.05),
         (Variant::Gate, 0.05),

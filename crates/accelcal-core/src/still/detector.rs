@@ -3,10 +3,10 @@
 
 use super::config::StillConfig;
 use super::events::{StillEvent, StillState};
-use super::floor::{FLOOR_BLOCK_WINDOWS, LEVEL_SPAN};
+use super::floor::FLOOR_BLOCK_WINDOWS;
 use super::hold::PoseAcc;
 use super::rejects::FrameRejects;
-use super::window::{Sample, INITIAL_RING, MIN_WINDOW_SAMPLES, RECENTRE_WINDOWS};
+use super::window::{Sample, INITIAL_RING, MIN_WINDOW_SAMPLES};
 use crate::frame::Frame;
 use crate::pose::Pose;
 
@@ -152,73 +152,8 @@ impl StillDetector {
         }
         self.t_last_s = t;
 
-        if self.head - self.tail > self.mask {
-            self.make_room(out);
-        }
-        let s = Sample {
-            t_s: t,
-            raw: x,
-            temp_c: f.temp_c.unwrap_or(f64::NAN),
-            gyro_rad_s: f.gyro_rad_s.unwrap_or([f64::NAN; 3]),
-        };
-        let has_prev = self.head > self.win;
-        let prev = self.ring[(self.head.wrapping_sub(1) & self.mask) as usize].raw;
-        self.ring[(self.head & self.mask) as usize] = s;
-        self.head += 1;
-        // The sums live in locals for the whole update and the test below: re-loading them
-        // from `self` right after scalar stores defeats store forwarding and doubles the cost.
-        let c = self.centre;
-        let (mut s1, mut s2, mut q) = (self.s1, self.s2, self.q);
-        for i in 0..3 {
-            let d = x[i] - c[i];
-            s1[i] += d;
-            s2[i] += d * d;
-        }
-        if has_prev {
-            for i in 0..3 {
-                let d = x[i] - prev[i];
-                q[i] += d * d;
-            }
-        }
-        // Samples leaving the variance window (they stay in the delay line).
-        let w_edge = t - self.cfg.window_s;
-        while self.win < self.head {
-            let old = self.ring[(self.win & self.mask) as usize];
-            if old.t_s > w_edge {
-                break;
-            }
-            let next = self.ring[((self.win + 1) & self.mask) as usize];
-            for i in 0..3 {
-                let d = old.raw[i] - c[i];
-                s1[i] -= d;
-                s2[i] -= d * d;
-                let e = next.raw[i] - old.raw[i];
-                q[i] -= e * e;
-            }
-            self.win += 1;
-            self.removed_since_recentre += 1;
-        }
-        self.s1 = s1;
-        self.s2 = s2;
-        self.q = q;
-        // Samples leaving the delay line: into the pose, if one is being built.
-        let d_edge = t - self.delay_s;
-        while self.tail < self.win {
-            let old = self.ring[(self.tail & self.mask) as usize];
-            if old.t_s > d_edge {
-                break;
-            }
-            self.tail += 1;
-            self.feed_pose(&old, out);
-        }
+        let sums = self.slide(f, out);
         let n = self.head - self.win;
-        if self.removed_since_recentre >= RECENTRE_WINDOWS * n.max(16) {
-            self.recentre();
-            s1 = self.s1;
-            s2 = self.s2;
-            q = self.q;
-        }
-
         if t < self.warm_at_s || n < MIN_WINDOW_SAMPLES {
             return;
         }
@@ -227,31 +162,14 @@ impl StillDetector {
             self.epoch(nf);
             self.next_epoch_s = t + self.cfg.window_s;
         }
-        // Quiet iff n·S2 − S1² ≤ k·n(n−1)·level on every axis, level = clamp(Q/2(n−1), floor,
-        // LEVEL_SPAN·floor): the variance test without a division. NaN counts as busy.
-        let mut level = [0.0; 3];
-        let busy = match (&self.cfg.abs_threshold, &self.eff_floor) {
-            (Some(a), _) => {
-                let nn = nf * (nf - 1.0);
-                let mut busy = false;
-                for i in 0..3 {
-                    busy |= !(nf * s2[i] - s1[i] * s1[i] <= a * nn);
-                    level[i] = a / self.cfg.k;
-                }
-                busy
-            }
-            (None, None) => true,
-            (None, Some(fl)) => {
-                let mut busy = false;
-                let m1 = nf - 1.0;
-                for i in 0..3 {
-                    let lv = (0.5 * q[i] / m1).clamp(fl[i], LEVEL_SPAN * fl[i]);
-                    level[i] = lv;
-                    busy |= !(nf * s2[i] - s1[i] * s1[i] <= self.cfg.k * nf * m1 * lv);
-                }
-                busy
-            }
-        };
+        let (busy, level) = self.window_busy(nf, &sums);
+        self.advance_phase(t, busy, level, out);
+    }
+
+    /// The window, judged `busy` or quiet at `t` with `level` its local noise level: a hold
+    /// starts, goes on (its edges judged against the latest quiet level) or ends.
+    #[inline(always)]
+    fn advance_phase(&mut self, t: f64, busy: bool, level: [f64; 3], out: &mut Vec<StillEvent>) {
         match (self.phase, busy) {
             (Phase::Moving, false) => {
                 self.quiet_level = level;

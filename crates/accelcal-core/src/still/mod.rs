@@ -66,6 +66,7 @@ mod events;
 mod floor;
 mod hold;
 mod rejects;
+mod threshold;
 mod turn;
 mod window;
 
@@ -77,17 +78,6 @@ pub use floor::LEVEL_SPAN;
 pub use rejects::{FrameRejects, ABSURD_FACTOR, MAX_ABS_READING, STUCK_RUN};
 pub use turn::TURN_Z;
 pub use window::MAX_RING_SAMPLES;
-
-#[cfg(test)]
-use crate::frame::Frame;
-#[cfg(test)]
-use crate::pose::Pose;
-#[cfg(test)]
-use hold::PoseAcc;
-#[cfg(test)]
-use turn::Tilt;
-#[cfg(test)]
-use window::Sample;
 
 #[cfg(test)]
 mod tests;

@@ -1,5 +1,10 @@
+use super::hold::PoseAcc;
+use super::turn::Tilt;
+use super::window::Sample;
 use super::*;
+use crate::frame::Frame;
 use crate::model::Params;
+use crate::pose::Pose;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};

@@ -4,6 +4,7 @@
 use super::detector::{Phase, StillDetector};
 use super::events::StillEvent;
 use super::hold::PoseAcc;
+use crate::frame::Frame;
 
 /// Largest number of samples kept (window plus delay line). The ring starts at 1024 samples
 /// and doubles when the rate needs it (the only allocations after `new`, a few at most);
@@ -20,6 +21,15 @@ pub(super) const INITIAL_RING: usize = 1 << 10;
 /// rarely enough to cost nothing, often enough that rounding cannot build up.
 pub(super) const RECENTRE_WINDOWS: u64 = 8;
 
+/// The window's running sums per axis, around the detector's centre `c`: `Σ(x − c)`,
+/// `Σ(x − c)²` and `Σ(Δx)²` over its successive pairs.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct WindowSums {
+    pub(super) s1: [f64; 3],
+    pub(super) s2: [f64; 3],
+    pub(super) q: [f64; 3],
+}
+
 #[derive(Debug, Clone, Copy, Default)]
 pub(super) struct Sample {
     pub(super) t_s: f64,
@@ -33,6 +43,109 @@ pub(super) struct Sample {
 }
 
 impl StillDetector {
+    /// Store the frame as the newest sample and slide the window to end at it: the sums gain
+    /// the sample and lose those older than `window_s` (which stay in the delay line), and the
+    /// samples leaving the delay line join the pose, if one is being built. Returns the sums
+    /// for the quiet test.
+    #[inline(always)]
+    pub(super) fn slide(&mut self, f: &Frame, out: &mut Vec<StillEvent>) -> WindowSums {
+        let t = f.t_s;
+        if self.head - self.tail > self.mask {
+            self.make_room(out);
+        }
+        let s = Sample {
+            t_s: t,
+            raw: f.raw,
+            temp_c: f.temp_c.unwrap_or(f64::NAN),
+            gyro_rad_s: f.gyro_rad_s.unwrap_or([f64::NAN; 3]),
+        };
+        // The sums live in locals for the whole update and the test after it: re-loading them
+        // from `self` right after scalar stores defeats store forwarding and doubles the cost.
+        let sums = self.add_newest(s);
+        let sums = self.drop_older_than(t - self.cfg.window_s, sums);
+        self.s1 = sums.s1;
+        self.s2 = sums.s2;
+        self.q = sums.q;
+        self.drain_delay_line(t - self.delay_s, out);
+        let n = self.head - self.win;
+        if self.removed_since_recentre >= RECENTRE_WINDOWS * n.max(16) {
+            self.recentre();
+            return WindowSums {
+                s1: self.s1,
+                s2: self.s2,
+                q: self.q,
+            };
+        }
+        sums
+    }
+
+    /// Store `s` at the head of the ring; the window's sums with it added.
+    #[inline(always)]
+    fn add_newest(&mut self, s: Sample) -> WindowSums {
+        let x = s.raw;
+        let has_prev = self.head > self.win;
+        let prev = self.ring[(self.head.wrapping_sub(1) & self.mask) as usize].raw;
+        self.ring[(self.head & self.mask) as usize] = s;
+        self.head += 1;
+        let c = self.centre;
+        let (mut s1, mut s2, mut q) = (self.s1, self.s2, self.q);
+        for i in 0..3 {
+            let d = x[i] - c[i];
+            s1[i] += d;
+            s2[i] += d * d;
+        }
+        if has_prev {
+            for i in 0..3 {
+                let d = x[i] - prev[i];
+                q[i] += d * d;
+            }
+        }
+        WindowSums { s1, s2, q }
+    }
+
+    /// Samples at or before `w_edge` leave the variance window (they stay in the delay line):
+    /// `sums` without them.
+    #[inline(always)]
+    fn drop_older_than(&mut self, w_edge: f64, sums: WindowSums) -> WindowSums {
+        let c = self.centre;
+        let WindowSums {
+            mut s1,
+            mut s2,
+            mut q,
+        } = sums;
+        while self.win < self.head {
+            let old = self.ring[(self.win & self.mask) as usize];
+            if old.t_s > w_edge {
+                break;
+            }
+            let next = self.ring[((self.win + 1) & self.mask) as usize];
+            for i in 0..3 {
+                let d = old.raw[i] - c[i];
+                s1[i] -= d;
+                s2[i] -= d * d;
+                let e = next.raw[i] - old.raw[i];
+                q[i] -= e * e;
+            }
+            self.win += 1;
+            self.removed_since_recentre += 1;
+        }
+        WindowSums { s1, s2, q }
+    }
+
+    /// Samples at or before `d_edge` leave the delay line: into the pose, if one is being
+    /// built.
+    #[inline(always)]
+    fn drain_delay_line(&mut self, d_edge: f64, out: &mut Vec<StillEvent>) {
+        while self.tail < self.win {
+            let old = self.ring[(self.tail & self.mask) as usize];
+            if old.t_s > d_edge {
+                break;
+            }
+            self.tail += 1;
+            self.feed_pose(&old, out);
+        }
+    }
+
     #[inline(always)]
     pub(super) fn at(&self, j: u64) -> &[f64; 3] {
         &self.ring[(j & self.mask) as usize].raw

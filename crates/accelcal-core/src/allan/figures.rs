@@ -187,10 +187,6 @@ pub fn read_figures(points: &[AdevPoint], confidence: f64, record_s: f64) -> Opt
         return None;
     }
     let s = slopes(p);
-    let se = |i: usize| {
-        let v = 1.0 / (2.0 * p[i].edf) + 1.0 / (2.0 * p[i + 1].edf);
-        v.sqrt() / (p[i + 1].tau_s.ln() - p[i].tau_s.ln())
-    };
     let white = best_run(p, 3, |i| (s[i] + 0.5).abs() <= SLOPE_TOL);
     let noise_density =
         white.map(|r| read(p, r, |q| q.adev * q.tau_s.sqrt(), confidence, EdfOf::Best));
@@ -202,65 +198,104 @@ pub fn read_figures(points: &[AdevPoint], confidence: f64, record_s: f64) -> Opt
         )
     });
     let after = white.map_or(0, |(_, e)| e);
+    let random_walk = random_walk(p, &s, after, noise_density.as_ref(), confidence, record_s);
+    let bias_instability = bias_instability(p, noise_density.as_ref(), &random_walk, confidence)?;
+    Some(NoiseFigures {
+        noise_density,
+        density_note,
+        random_walk,
+        bias_instability,
+    })
+}
+
+/// The rate random walk: read from the rising part of the curve after the white part (which
+/// ends at point `after`), or, without one, bounded by the curve. `s` are the curve's
+/// point-to-point slopes.
+fn random_walk(
+    p: &[AdevPoint],
+    s: &[f64],
+    after: usize,
+    noise_density: Option<&Figure>,
+    confidence: f64,
+    record_s: f64,
+) -> Figure {
+    let se = |i: usize| {
+        let v = 1.0 / (2.0 * p[i].edf) + 1.0 / (2.0 * p[i + 1].edf);
+        v.sqrt() / (p[i + 1].tau_s.ln() - p[i].tau_s.ln())
+    };
     let rise = best_run(p, 3, |i| {
         i >= after && s[i] >= RISE_MIN && s[i] <= 0.5 + SLOPE_TOL.max(2.0 * se(i))
     });
-    let k_of = |q: &AdevPoint| q.adev * (3.0 / q.tau_s).sqrt();
     // The white noise's share taken out of each point of the rising part (at most three
     // quarters of its variance: a point it would empty is not on the rising part anyway); the
     // rising part starts a little past the crossing, where white noise still adds to it.
-    let white_var = |tau: f64| {
-        noise_density
-            .as_ref()
-            .map_or(0.0, |n| n.value * n.value / tau)
-    };
+    let white_var = |tau: f64| noise_density.map_or(0.0, |n| n.value * n.value / tau);
     let k_corrected = |q: &AdevPoint| {
         (q.adev * q.adev - white_var(q.tau_s))
             .max(0.25 * q.adev * q.adev)
             .sqrt()
             * (3.0 / q.tau_s).sqrt()
     };
-    let random_walk = match rise {
+    match rise {
         Some(r) => read(p, r, k_corrected, confidence, EdfOf::Median),
-        None => {
-            // The tightest bound over every point, at the upper end of its interval.
-            let (i, bound) = p
-                .iter()
-                .enumerate()
-                .map(|(i, q)| {
-                    (
-                        i,
-                        interval(q.adev, q.edf, confidence).map_or(q.adev, |(_, h)| h)
-                            * (3.0 / q.tau_s).sqrt(),
-                    )
-                })
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .unwrap_or((0, f64::INFINITY));
-            // Where a random walk at the bound would cross the white noise: τc = √3·N/K. To
-            // read it the curve must reach a few octaves past τc (8·τc), and the longest τ is
-            // a quarter of the record.
-            let needs = noise_density
-                .as_ref()
-                .map(|n| 3f64.sqrt() * n.value / bound * 8.0 * MAX_FACTOR_DIVISOR as f64)
-                .filter(|n| n.is_finite() && *n > record_s);
-            Figure {
-                value: k_of(&p[i]),
-                low: 0.0,
-                high: bound,
-                edf: p[i].edf,
-                tau_from_s: p[i].tau_s,
-                tau_to_s: p[i].tau_s,
-                points: 1,
-                kind: FigureKind::UpperBound,
-                note: Some(format!(
-                    "the curve does not rise as √τ up to τ = {} s: an upper bound from τ = {} s",
-                    secs(p[p.len() - 1].tau_s),
-                    secs(p[i].tau_s)
-                )),
-                needs_record_s: needs,
-            }
-        }
-    };
+        None => random_walk_bound(p, noise_density, confidence, record_s),
+    }
+}
+
+/// Without a rising part: the tightest bound over every point, at the upper end of its
+/// interval, with the record length the random walk would need to be read.
+fn random_walk_bound(
+    p: &[AdevPoint],
+    noise_density: Option<&Figure>,
+    confidence: f64,
+    record_s: f64,
+) -> Figure {
+    let k_of = |q: &AdevPoint| q.adev * (3.0 / q.tau_s).sqrt();
+    let (i, bound) = p
+        .iter()
+        .enumerate()
+        .map(|(i, q)| {
+            (
+                i,
+                interval(q.adev, q.edf, confidence).map_or(q.adev, |(_, h)| h)
+                    * (3.0 / q.tau_s).sqrt(),
+            )
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .unwrap_or((0, f64::INFINITY));
+    // Where a random walk at the bound would cross the white noise: τc = √3·N/K. To
+    // read it the curve must reach a few octaves past τc (8·τc), and the longest τ is
+    // a quarter of the record.
+    let needs = noise_density
+        .map(|n| 3f64.sqrt() * n.value / bound * 8.0 * MAX_FACTOR_DIVISOR as f64)
+        .filter(|n| n.is_finite() && *n > record_s);
+    Figure {
+        value: k_of(&p[i]),
+        low: 0.0,
+        high: bound,
+        edf: p[i].edf,
+        tau_from_s: p[i].tau_s,
+        tau_to_s: p[i].tau_s,
+        points: 1,
+        kind: FigureKind::UpperBound,
+        note: Some(format!(
+            "the curve does not rise as √τ up to τ = {} s: an upper bound from τ = {} s",
+            secs(p[p.len() - 1].tau_s),
+            secs(p[i].tau_s)
+        )),
+        needs_record_s: needs,
+    }
+}
+
+/// The bias instability: the flicker floor at the curve's minimum; an upper bound where the
+/// minimum is at an end of the curve or is no more than the white noise and the random walk
+/// explain there.
+fn bias_instability(
+    p: &[AdevPoint],
+    noise_density: Option<&Figure>,
+    random_walk: &Figure,
+    confidence: f64,
+) -> Option<Figure> {
     let (j, min) = p
         .iter()
         .enumerate()
@@ -268,9 +303,7 @@ pub fn read_figures(points: &[AdevPoint], confidence: f64, record_s: f64) -> Opt
         .map(|(j, q)| (j, *q))?;
     let (b_low, b_high) = interval(min.adev, min.edf, confidence).unwrap_or((min.adev, min.adev));
     let explained = |tau: f64| {
-        let w = noise_density
-            .as_ref()
-            .map_or(0.0, |n| n.value * n.value / tau);
+        let w = noise_density.map_or(0.0, |n| n.value * n.value / tau);
         let k = if random_walk.kind == FigureKind::Read {
             random_walk.value * random_walk.value * tau / 3.0
         } else {
@@ -293,7 +326,7 @@ pub fn read_figures(points: &[AdevPoint], confidence: f64, record_s: f64) -> Opt
     } else {
         None
     };
-    let bias_instability = Figure {
+    Some(Figure {
         value: min.adev / FLICKER_FACTOR,
         low: if floor_note.is_some() {
             0.0
@@ -312,11 +345,5 @@ pub fn read_figures(points: &[AdevPoint], confidence: f64, record_s: f64) -> Opt
         },
         note: floor_note,
         needs_record_s: None,
-    };
-    Some(NoiseFigures {
-        noise_density,
-        density_note,
-        random_walk,
-        bias_instability,
     })
 }

@@ -271,6 +271,39 @@ impl NoiseRecorder {
             return Err(NoiseError::NoSamples);
         }
         let span = self.t_last - self.t_first;
+        let rate_hz = self.check_length(n, span)?;
+        self.check_gaps(rate_hz)?;
+        self.check_still()?;
+        let accel_units = self.accel_units(n)?;
+        let cfg = &self.cfg;
+        let sensor = |axes: &[Vec<f64>; 3], unit, nd, rw| SensorNoise {
+            unit,
+            noise_density_unit: nd,
+            random_walk_unit: rw,
+            axes: ["x", "y", "z"]
+                .iter()
+                .zip(axes)
+                .map(|(name, y)| axis_noise(name, y, rate_hz, cfg.per_octave, cfg.confidence, span))
+                .collect(),
+        };
+        Ok(NoiseReport {
+            rate_hz,
+            samples: n,
+            t_from_s: self.t_first,
+            t_to_s: self.t_last,
+            confidence: cfg.confidence,
+            accel_units,
+            accel: sensor(&self.accel, "m/s²", "m/s²/√Hz", "m/s³/√Hz"),
+            gyro: self
+                .gyro
+                .as_ref()
+                .map(|g| sensor(g, "rad/s", "rad/s/√Hz", "rad/s²/√Hz")),
+        })
+    }
+
+    /// The record's rate, if its `n` samples over `span` seconds reach the τ its figures are
+    /// read at.
+    fn check_length(&self, n: usize, span: f64) -> Result<f64, NoiseError> {
         let rate_hz = if n >= 2 && span > 0.0 {
             (n - 1) as f64 / span
         } else {
@@ -289,6 +322,11 @@ impl NoiseRecorder {
                 need_s,
             });
         }
+        Ok(rate_hz)
+    }
+
+    /// The samples are evenly spaced at `rate_hz`: time never goes back, and no step is a gap.
+    fn check_gaps(&self, rate_hz: f64) -> Result<(), NoiseError> {
         let period_s = 1.0 / rate_hz;
         if let Some((at_s, step_s)) = self
             .backwards
@@ -300,6 +338,12 @@ impl NoiseRecorder {
                 period_s,
             });
         }
+        Ok(())
+    }
+
+    /// The detector saw no motion: no `Moving` span, and a first quiet window within the
+    /// settling time.
+    fn check_still(&mut self) -> Result<(), NoiseError> {
         if let Some(from) = self.moving_since.take() {
             self.spans.push([from, self.t_last]);
         }
@@ -322,11 +366,17 @@ impl NoiseRecorder {
             return Err(NoiseError::Moves {
                 from_s,
                 to_s,
-                spans: self.spans,
+                spans: std::mem::take(&mut self.spans),
                 more,
             });
         }
-        let accel_units = match self.cfg.accel {
+        Ok(())
+    }
+
+    /// How the readings become m/s², in words; with [`AccelUnits::Auto`], from `|a|` at rest
+    /// over the `n` samples (and the readings in g taken to m/s²).
+    fn accel_units(&mut self, n: usize) -> Result<String, NoiseError> {
+        Ok(match self.cfg.accel {
             AccelUnits::Calibrated(_) => "calibrated with the given parameters".to_string(),
             AccelUnits::Scale(1.0) => "m/s² as read".to_string(),
             AccelUnits::Scale(k) => format!("× {k:.6e} m/s² per raw unit"),
@@ -354,30 +404,6 @@ impl NoiseRecorder {
                     format!("g as read (|a| at rest {magnitude:.5}), × {g} m/s²")
                 }
             }
-        };
-        let cfg = &self.cfg;
-        let sensor = |axes: &[Vec<f64>; 3], unit, nd, rw| SensorNoise {
-            unit,
-            noise_density_unit: nd,
-            random_walk_unit: rw,
-            axes: ["x", "y", "z"]
-                .iter()
-                .zip(axes)
-                .map(|(name, y)| axis_noise(name, y, rate_hz, cfg.per_octave, cfg.confidence, span))
-                .collect(),
-        };
-        Ok(NoiseReport {
-            rate_hz,
-            samples: n,
-            t_from_s: self.t_first,
-            t_to_s: self.t_last,
-            confidence: cfg.confidence,
-            accel_units,
-            accel: sensor(&self.accel, "m/s²", "m/s²/√Hz", "m/s³/√Hz"),
-            gyro: self
-                .gyro
-                .as_ref()
-                .map(|g| sensor(g, "rad/s", "rad/s/√Hz", "rad/s²/√Hz")),
         })
     }
 }

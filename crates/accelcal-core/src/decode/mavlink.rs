@@ -303,6 +303,9 @@ impl Clock {
     }
 }
 
+/// A stamp (ticks, ticks per second), an acceleration, an angular rate and a temperature.
+type ImuReading = ((u64, f64), [f64; 3], Option<[f64; 3]>, Option<f64>);
+
 /// Incremental decoder for MAVLink streams; see the module documentation.
 #[derive(Debug, Clone)]
 pub struct MavlinkDecoder {
@@ -369,6 +372,24 @@ impl MavlinkDecoder {
 
     /// A CRC-checked frame `f` (start byte through CRC, and the signature if any).
     fn frame(&mut self, f: &[u8], v2: bool, at: u64, out: &mut Vec<Frame>) {
+        let Some(msg) = self.wanted_message(f, v2, at) else {
+            return;
+        };
+        let Some(((stamp, per_s), raw, gyro_rad_s, temp_c)) = self.reading(msg, at) else {
+            return;
+        };
+        out.push(Frame {
+            t_s: self.clock.stamp(stamp, per_s),
+            raw,
+            temp_c,
+            gyro_rad_s,
+        });
+        self.stats.frames += 1;
+    }
+
+    /// The message of frame `f` when it is the configured one, from the configured system and
+    /// component, and its payload parses; otherwise `None`, counted.
+    fn wanted_message(&mut self, f: &[u8], v2: bool, at: u64) -> Option<MavMessage> {
         let (sysid, compid, msgid, payload_at) = if v2 {
             (f[5], f[6], u32::from_le_bytes([f[7], f[8], f[9], 0]), 10)
         } else {
@@ -380,31 +401,36 @@ impl MavlinkDecoder {
             && self.spec.compid.is_none_or(|c| c == compid);
         if !wanted {
             self.stats.other_frames += 1;
-            return;
+            return None;
         }
         if !v2 && payload.len() < self.spec.message.base_len() {
             // Only v2 truncates payloads: a short v1 one would read as zeros.
             self.stats.bad_field_count += 1;
             let (name, n) = (self.spec.message.name(), payload.len());
             self.note(at, || format!("v1 {name} with a {n}-byte payload"));
-            return;
+            return None;
         }
         let version = if v2 {
             MavlinkVersion::V2
         } else {
             MavlinkVersion::V1
         };
-        let msg = match MavMessage::parse(version, msgid, payload) {
-            Ok(m) => m,
+        match MavMessage::parse(version, msgid, payload) {
+            Ok(m) => Some(m),
             Err(e) => {
                 // Unreachable for the IMU messages (no enum fields to be out of range), but a
                 // decoder must not fail: count it where a user would look.
                 self.stats.bad_field_count += 1;
                 let name = self.spec.message.name();
                 self.note(at, || format!("{name}: {e}"));
-                return;
+                None
             }
-        };
+        }
+    }
+
+    /// What an IMU message reads: its stamp (ticks, ticks per second), acceleration, angular
+    /// rate and temperature; `None`, counted, for another instance or a non-finite reading.
+    fn reading(&mut self, msg: MavMessage, at: u64) -> Option<ImuReading> {
         let id_ok = |id: u8| self.spec.id.is_none_or(|want| want == id);
         // Temperatures in cdegC, where 0 means "not available" (common.xml: an IMU at 0 °C
         // must send 1).
@@ -417,7 +443,7 @@ impl MavlinkDecoder {
                 cdeg(temp),
             )
         };
-        let ((stamp, per_s), raw, gyro_rad_s, temp_c) = match msg {
+        let reading = match msg {
             MavMessage::RAW_IMU(d) if id_ok(d.id) => (
                 (d.time_usec, 1e6),
                 [d.xacc, d.yacc, d.zacc].map(|v| v as f64),
@@ -447,7 +473,7 @@ impl MavlinkDecoder {
                 if !raw.iter().all(|v| v.is_finite()) {
                     self.stats.non_finite += 1;
                     self.note(at, || "HIGHRES_IMU acceleration is not finite".into());
-                    return;
+                    return None;
                 }
                 let gyro = [d.xgyro, d.ygyro, d.zgyro].map(|v| v as f64);
                 let temp = d.temperature as f64;
@@ -461,16 +487,10 @@ impl MavlinkDecoder {
             // Another instance (`id` filter).
             _ => {
                 self.stats.other_frames += 1;
-                return;
+                return None;
             }
         };
-        out.push(Frame {
-            t_s: self.clock.stamp(stamp, per_s),
-            raw,
-            temp_c,
-            gyro_rad_s,
-        });
-        self.stats.frames += 1;
+        Some(reading)
     }
 
     /// Scans `s` from `p` (stream offset of `s[0]` is `base`); returns where the unresolved

@@ -484,82 +484,29 @@ const POW10: [f64; 23] = [
 pub(crate) fn parse_number(s: &[u8], start: usize) -> (Option<f64>, usize) {
     let mut i = start;
     let len = s.len();
-    let neg = match s.get(i) {
-        Some(b'-') => {
-            i += 1;
-            true
-        }
-        Some(b'+') => {
-            i += 1;
-            false
-        }
-        _ => false,
-    };
+    let neg = take_sign(s, &mut i);
     // Digits are counted by position, not per digit: at most 19 digits (leading zeros
     // included) cannot overflow u64, anything longer takes the slow path.
     let mut m: u64 = 0;
-    let int_start = i;
-    while let Some(&c) = s.get(i) {
-        let d = c.wrapping_sub(b'0');
-        if d > 9 {
-            break;
-        }
-        m = m.wrapping_mul(10).wrapping_add(d as u64);
-        i += 1;
-    }
-    let mut ndig = i - int_start;
+    let mut ndig = take_digits(s, &mut i, &mut m);
     let mut exp: i64 = 0;
     if s.get(i) == Some(&b'.') {
         i += 1;
-        let frac_start = i;
-        while let Some(&c) = s.get(i) {
-            let d = c.wrapping_sub(b'0');
-            if d > 9 {
-                break;
-            }
-            m = m.wrapping_mul(10).wrapping_add(d as u64);
-            i += 1;
-        }
-        ndig += i - frac_start;
-        exp = -((i - frac_start) as i64);
+        let frac = take_digits(s, &mut i, &mut m);
+        ndig += frac;
+        exp = -(frac as i64);
     }
-    let any = ndig > 0;
-    let mut ok = any;
+    let mut ok = ndig > 0;
     if ok && i < len && (s[i] == b'e' || s[i] == b'E') {
         i += 1;
-        let eneg = match s.get(i) {
-            Some(b'-') => {
-                i += 1;
-                true
-            }
-            Some(b'+') => {
-                i += 1;
-                false
-            }
-            _ => false,
-        };
-        let mut e: i64 = 0;
-        let mut edigits = false;
-        while i < len && s[i].is_ascii_digit() {
-            e = (e * 10 + (s[i] - b'0') as i64).min(1_000_000);
-            edigits = true;
-            i += 1;
+        match take_exponent(s, &mut i) {
+            Some(e) => exp += e,
+            None => ok = false,
         }
-        ok = edigits;
-        exp += if eneg { -e } else { e };
     }
     let at_end = i >= len || is_sep(s[i]);
     if ok && at_end && ndig <= 19 && m <= (1u64 << 53) {
-        let v = if m == 0 {
-            Some(0.0)
-        } else if (0..=22).contains(&exp) {
-            Some(m as f64 * POW10[exp as usize])
-        } else if (-22..0).contains(&exp) {
-            Some(m as f64 / POW10[(-exp) as usize])
-        } else {
-            None
-        };
-        if let Some(v) = v {
+        if let Some(v) = exact_value(m, exp) {
             return (Some(if neg { -v } else { v }), i);
         }
     }
@@ -568,6 +515,68 @@ pub(crate) fn parse_number(s: &[u8], start: usize) -> (Option<f64>, usize) {
         .ok()
         .and_then(|t| t.parse::<f64>().ok());
     (v, end)
+}
+
+/// The optional sign at `s[*i]`, consumed: whether it is a minus.
+#[inline(always)]
+fn take_sign(s: &[u8], i: &mut usize) -> bool {
+    match s.get(*i) {
+        Some(b'-') => {
+            *i += 1;
+            true
+        }
+        Some(b'+') => {
+            *i += 1;
+            false
+        }
+        _ => false,
+    }
+}
+
+/// The decimal digits from `s[*i]`, consumed and appended to `m` (wrapping: the caller
+/// bounds the count); how many there were.
+#[inline(always)]
+fn take_digits(s: &[u8], i: &mut usize, m: &mut u64) -> usize {
+    let start = *i;
+    while let Some(&c) = s.get(*i) {
+        let d = c.wrapping_sub(b'0');
+        if d > 9 {
+            break;
+        }
+        *m = m.wrapping_mul(10).wrapping_add(d as u64);
+        *i += 1;
+    }
+    *i - start
+}
+
+/// The exponent after an `e` at `s[*i]`: sign and digits, consumed, its size bounded
+/// (anything that large takes the slow path anyway); `None` without a digit.
+#[inline(always)]
+fn take_exponent(s: &[u8], i: &mut usize) -> Option<i64> {
+    let neg = take_sign(s, i);
+    let mut e: i64 = 0;
+    let mut digits = false;
+    while *i < s.len() && s[*i].is_ascii_digit() {
+        e = (e * 10 + (s[*i] - b'0') as i64).min(1_000_000);
+        digits = true;
+        *i += 1;
+    }
+    digits.then_some(if neg { -e } else { e })
+}
+
+/// `m · 10^exp` where both are exact in f64, so that one multiplication or division rounds
+/// correctly; `None` beyond ±22.
+#[inline(always)]
+fn exact_value(m: u64, exp: i64) -> Option<f64> {
+    if m == 0 {
+        Some(0.0)
+    } else if (0..=22).contains(&exp) {
+        Some(m as f64 * POW10[exp as usize])
+    } else if (-22..0).contains(&exp) {
+        Some(m as f64 / POW10[(-exp) as usize])
+    } else {
+        None
+    }
 }
 
 #[cfg(test)]

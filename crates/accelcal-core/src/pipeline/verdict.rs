@@ -7,7 +7,7 @@
 //! more. It is an estimate, said as one; the suggested directions (the core's `next`, ordered
 //! by the information each adds) shrink σ faster than the average pose.
 
-use super::{CalState, Core};
+use super::{CalState, Core, FitEvent};
 use serde::{Deserialize, Serialize};
 
 /// What the verdict says, for an exit code or a colour.
@@ -65,40 +65,11 @@ impl Core {
             .collect();
         let ev = match self.fit_event() {
             Some(ev) if self.refused.is_none() => ev,
-            _ => {
-                let why = self
-                    .refused
-                    .clone()
-                    .unwrap_or_else(|| "no still hold was found in the data".to_string());
-                let line = if self.poses().is_empty() {
-                    format!(
-                        "no calibration: {why}; hold the device still for a few seconds in each \
-                         of at least {} orientations",
-                        self.min_poses()
-                    )
-                } else {
-                    format!("no calibration: {why}")
-                };
-                return Verdict {
-                    kind: VerdictKind::NoCalibration,
-                    line,
-                    next,
-                    more_poses: None,
-                };
-            }
+            _ => return self.no_calibration(next),
         };
         let n = self.poses().len();
         if let Some(v) = ev.params.verdict.as_ref().filter(|v| !v.passed()) {
-            return Verdict {
-                kind: VerdictKind::AcceptanceFailed,
-                line: format!(
-                    "FAIL: the unit is outside its acceptance limits: {}; its parameters are \
-                     written, the unit should not ship",
-                    v.describe()
-                ),
-                next: Vec::new(),
-                more_poses: None,
-            };
+            return acceptance_failed(v);
         }
         let acceptance = if ev.params.verdict.is_some() {
             "; acceptance: pass"
@@ -116,49 +87,90 @@ impl Core {
                 more_poses: None,
             };
         }
-        let ratio = ev.worst_sigma_ratio;
-        let more = (ratio > 1.0).then(|| more_poses_needed(n, ratio));
-        let where_ = if next.is_empty() {
-            String::new()
+        not_converged(ev, n, next, acceptance)
+    }
+
+    /// No fit, or a refused one: why, and what to hold.
+    fn no_calibration(&self, next: Vec<String>) -> Verdict {
+        let why = self
+            .refused
+            .clone()
+            .unwrap_or_else(|| "no still hold was found in the data".to_string());
+        let line = if self.poses().is_empty() {
+            format!(
+                "no calibration: {why}; hold the device still for a few seconds in each \
+                 of at least {} orientations",
+                self.min_poses()
+            )
         } else {
-            format!(" ({})", next.join(", "))
+            format!("no calibration: {why}")
         };
-        let mut todo = Vec::new();
-        let mut far = false;
-        match more {
-            Some(m) if m <= MORE_POSES_PLAN_UP_TO * n.max(1) => todo.push(format!(
-                "about {m} more {}{where_}",
-                if m == 1 { "pose" } else { "poses" }
-            )),
-            Some(m) => {
-                far = true;
-                todo.push(format!(
-                    "far from the targets (about {m} more poses at this noise): take longer, \
-                     stiller holds"
-                ));
-            }
-            None => {}
-        }
-        if ev.unmet.iter().any(|u| u.starts_with("held-out")) {
-            todo.push(
-                "check that every hold was still (`--report DIR` shades each hold)".to_string(),
-            );
-        }
-        todo.push(if far {
-            "or relax `[targets]`".to_string()
-        } else {
-            "or relax `[targets]`, or take longer holds".to_string()
-        });
         Verdict {
-            kind: VerdictKind::NotConverged,
-            line: format!(
-                "not converged on {n} poses: {}{acceptance}; next: {}",
-                shown_unmet(&ev.unmet),
-                todo.join(", ")
-            ),
+            kind: VerdictKind::NoCalibration,
+            line,
             next,
-            more_poses: more,
+            more_poses: None,
         }
+    }
+}
+
+/// The unit is outside its acceptance limits `v`.
+fn acceptance_failed(v: &crate::accept::Verdict) -> Verdict {
+    Verdict {
+        kind: VerdictKind::AcceptanceFailed,
+        line: format!(
+            "FAIL: the unit is outside its acceptance limits: {}; its parameters are \
+             written, the unit should not ship",
+            v.describe()
+        ),
+        next: Vec::new(),
+        more_poses: None,
+    }
+}
+
+/// A fit `ev` on `n` poses that misses some target: the worst of them, and what would meet
+/// them (more poses, and where; stiller holds; other targets).
+fn not_converged(ev: &FitEvent, n: usize, next: Vec<String>, acceptance: &str) -> Verdict {
+    let ratio = ev.worst_sigma_ratio;
+    let more = (ratio > 1.0).then(|| more_poses_needed(n, ratio));
+    let where_ = if next.is_empty() {
+        String::new()
+    } else {
+        format!(" ({})", next.join(", "))
+    };
+    let mut todo = Vec::new();
+    let mut far = false;
+    match more {
+        Some(m) if m <= MORE_POSES_PLAN_UP_TO * n.max(1) => todo.push(format!(
+            "about {m} more {}{where_}",
+            if m == 1 { "pose" } else { "poses" }
+        )),
+        Some(m) => {
+            far = true;
+            todo.push(format!(
+                "far from the targets (about {m} more poses at this noise): take longer, \
+                 stiller holds"
+            ));
+        }
+        None => {}
+    }
+    if ev.unmet.iter().any(|u| u.starts_with("held-out")) {
+        todo.push("check that every hold was still (`--report DIR` shades each hold)".to_string());
+    }
+    todo.push(if far {
+        "or relax `[targets]`".to_string()
+    } else {
+        "or relax `[targets]`, or take longer holds".to_string()
+    });
+    Verdict {
+        kind: VerdictKind::NotConverged,
+        line: format!(
+            "not converged on {n} poses: {}{acceptance}; next: {}",
+            shown_unmet(&ev.unmet),
+            todo.join(", ")
+        ),
+        next,
+        more_poses: more,
     }
 }
 

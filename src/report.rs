@@ -854,6 +854,7 @@ mod tests {
             params: f.to_doc("standard gravity"),
             reduced_chi2: f.reduced_chi2,
             unmet,
+            unmet_targets: Vec::new(),
             worst_sigma_ratio: 0.5,
             iterations: f.iterations,
         }

@@ -475,6 +475,7 @@ mod tests {
             params,
             reduced_chi2: 1.0,
             unmet,
+            unmet_targets: Vec::new(),
             worst_sigma_ratio: 0.42,
             iterations: 3,
         }

@@ -107,14 +107,87 @@ pub struct FitEvent {
     pub params: ParamsDoc,
     /// Residual variance in units of the poses' sample noise.
     pub reduced_chi2: f64,
-    /// Which targets are not met yet (empty when converged).
+    /// Which targets are not met yet (empty when converged), in words: one
+    /// [`UnmetTarget::describe`] per entry of `unmet_targets`.
     pub unmet: Vec<String>,
+    /// The same targets as numbers, in the same order.
+    #[serde(default)]
+    pub unmet_targets: Vec<UnmetTarget>,
     /// Largest σ relative to its target (≤ 1 means every σ target is met), σ taken with the
     /// residual variance floored at the poses' own noise (`reduced_chi2` below 1 counts as 1).
     /// `worst_sigma_ratio / √max(reduced_chi2, 1)` is what the pose geometry alone delivers.
     pub worst_sigma_ratio: f64,
     /// Solver iterations.
     pub iterations: u32,
+}
+
+/// Which kind of target a fit misses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UnmetKind {
+    /// A parameter's σ (`[targets]` `sigma_offset_ms2`, `sigma_scale_rel`, `sigma_angle_deg`).
+    Sigma,
+    /// The held-out relative error (`[targets]` `holdout_rel`).
+    Holdout,
+}
+
+/// A target a fit does not meet yet, as numbers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UnmetTarget {
+    /// A σ or the held-out error.
+    pub kind: UnmetKind,
+    /// The parameter whose σ it is (a name of
+    /// [`Params::NAMES`](crate::model::Params::NAMES)); absent for the held-out error.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parameter: Option<String>,
+    /// What the fit reached, in the target's unit: the σ (offsets in m/s², scales relative,
+    /// angles in degrees, as the targets say them) or the held-out RMS relative error.
+    pub value: f64,
+    /// The target, in the same unit.
+    pub target: f64,
+    /// `value / target`: above 1 (or not a number) for a target that is not met.
+    pub ratio: f64,
+}
+
+impl UnmetTarget {
+    /// A parameter's σ against its target.
+    pub fn sigma(parameter: &str, value: f64, target: f64) -> Self {
+        UnmetTarget {
+            kind: UnmetKind::Sigma,
+            parameter: Some(parameter.to_string()),
+            value,
+            target,
+            ratio: value / target,
+        }
+    }
+
+    /// The held-out RMS relative error against its target.
+    pub fn holdout(value: f64, target: f64) -> Self {
+        UnmetTarget {
+            kind: UnmetKind::Holdout,
+            parameter: None,
+            value,
+            target,
+            ratio: value / target,
+        }
+    }
+
+    /// In words, as [`FitEvent::unmet`] says it: `σ(b2) 3.00× target`,
+    /// `held-out error 0.250 % > 0.200 %`.
+    pub fn describe(&self) -> String {
+        match self.kind {
+            UnmetKind::Sigma => format!(
+                "σ({}) {:.2}× target",
+                self.parameter.as_deref().unwrap_or("?"),
+                self.ratio
+            ),
+            UnmetKind::Holdout => format!(
+                "held-out error {:.3} % > {:.3} %",
+                100.0 * self.value,
+                100.0 * self.target
+            ),
+        }
+    }
 }
 
 /// The calibration's progress: poses, coverage, what to do next.

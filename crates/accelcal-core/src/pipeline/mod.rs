@@ -44,7 +44,9 @@ mod swap;
 pub mod verdict;
 
 pub use config::{CoreConfig, Targets, TimeWindow};
-pub use event::{CalState, Event, FitEvent, PoseAction, PoseEvent, Status, Suggestion};
+pub use event::{
+    CalState, Event, FitEvent, PoseAction, PoseEvent, Status, Suggestion, UnmetKind, UnmetTarget,
+};
 pub use status::HINT_AFTER_BYTES;
 pub use swap::{RELEASE_RUN, SWAP_MIN_REL, SWAP_RUN, SWAP_RUN_AFTER_GAP, SWAP_Z};
 pub use verdict::{Verdict, VerdictKind};

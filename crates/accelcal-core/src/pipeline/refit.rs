@@ -1,7 +1,7 @@
 //! The fit of the pose set as it grows: when to refit, what the fit event says of the
 //! targets, and what goes into the published document beside the parameters.
 
-use super::{CalState, Core, Event, FitEvent};
+use super::{CalState, Core, Event, FitEvent, UnmetTarget};
 use crate::fit::{self, FitError, FitResult};
 use crate::model::Params;
 use crate::pose::Pose;
@@ -105,26 +105,27 @@ impl Core {
         // factor for those degrees of freedom, so a lucky dozen does not declare "converged".
         let s = f.sigma_for_targets();
         for i in 0..3 {
-            let r_off = s[i] / p.scale[i] / t.sigma_offset_ms2;
-            let r_sc = s[3 + i] / p.scale[i] / t.sigma_scale_rel;
-            let r_an = s[6 + i].to_degrees() / t.sigma_angle_deg;
-            for (r, name) in [
-                (r_off, Params::NAMES[i]),
-                (r_sc, Params::NAMES[3 + i]),
-                (r_an, Params::NAMES[6 + i]),
+            for u in [
+                UnmetTarget::sigma(Params::NAMES[i], s[i] / p.scale[i], t.sigma_offset_ms2),
+                UnmetTarget::sigma(
+                    Params::NAMES[3 + i],
+                    s[3 + i] / p.scale[i],
+                    t.sigma_scale_rel,
+                ),
+                UnmetTarget::sigma(
+                    Params::NAMES[6 + i],
+                    s[6 + i].to_degrees(),
+                    t.sigma_angle_deg,
+                ),
             ] {
-                worst = worst.max(r);
-                if !(r <= 1.0) {
-                    unmet.push(format!("σ({name}) {:.2}× target", r));
+                worst = worst.max(u.ratio);
+                if !(u.ratio <= 1.0) {
+                    unmet.push(u);
                 }
             }
         }
         if !(f.holdout.rms <= t.holdout_rel) {
-            unmet.push(format!(
-                "held-out error {:.3} % > {:.3} %",
-                100.0 * f.holdout.rms,
-                100.0 * t.holdout_rel
-            ));
+            unmet.push(UnmetTarget::holdout(f.holdout.rms, t.holdout_rel));
         }
         let state = if unmet.is_empty() {
             CalState::Converged
@@ -141,7 +142,8 @@ impl Core {
             state,
             params,
             reduced_chi2: f.reduced_chi2,
-            unmet,
+            unmet: unmet.iter().map(UnmetTarget::describe).collect(),
+            unmet_targets: unmet,
             worst_sigma_ratio: worst,
             iterations: f.iterations,
         }

@@ -7,7 +7,7 @@
 //! more. It is an estimate, said as one; the suggested directions (the core's `next`, ordered
 //! by the information each adds) shrink σ faster than the average pose.
 
-use super::{CalState, Core, FitEvent};
+use super::{CalState, Core, FitEvent, UnmetKind, UnmetTarget};
 use serde::{Deserialize, Serialize};
 
 /// What the verdict says, for an exit code or a colour.
@@ -154,7 +154,11 @@ fn not_converged(ev: &FitEvent, n: usize, next: Vec<String>, acceptance: &str) -
         }
         None => {}
     }
-    if ev.unmet.iter().any(|u| u.starts_with("held-out")) {
+    if ev
+        .unmet_targets
+        .iter()
+        .any(|u| u.kind == UnmetKind::Holdout)
+    {
         todo.push("check that every hold was still (`--report DIR` shades each hold)".to_string());
     }
     todo.push(if far {
@@ -166,7 +170,7 @@ fn not_converged(ev: &FitEvent, n: usize, next: Vec<String>, acceptance: &str) -
         kind: VerdictKind::NotConverged,
         line: format!(
             "not converged on {n} poses: {}{acceptance}; next: {}",
-            shown_unmet(&ev.unmet),
+            shown_unmet(&ev.unmet_targets),
             todo.join(", ")
         ),
         next,
@@ -176,20 +180,17 @@ fn not_converged(ev: &FitEvent, n: usize, next: Vec<String>, acceptance: &str) -
 
 /// The worst few unmet targets (the held-out error first, then σ by how far off), and how
 /// many more.
-fn shown_unmet(unmet: &[String]) -> String {
-    let ratio = |u: &String| {
-        u.split(") ")
-            .nth(1)
-            .and_then(|r| r.split('×').next())
-            .and_then(|r| r.parse::<f64>().ok())
-            .unwrap_or(f64::INFINITY)
+fn shown_unmet(unmet: &[UnmetTarget]) -> String {
+    let order = |u: &UnmetTarget| match u.kind {
+        UnmetKind::Holdout => f64::INFINITY,
+        UnmetKind::Sigma => u.ratio,
     };
-    let mut sorted: Vec<&String> = unmet.iter().collect();
-    sorted.sort_by(|a, b| ratio(b).total_cmp(&ratio(a)));
+    let mut sorted: Vec<&UnmetTarget> = unmet.iter().collect();
+    sorted.sort_by(|a, b| order(b).total_cmp(&order(a)));
     let mut s = sorted
         .into_iter()
         .take(UNMET_SHOWN)
-        .cloned()
+        .map(UnmetTarget::describe)
         .collect::<Vec<_>>()
         .join(", ");
     if unmet.len() > UNMET_SHOWN {
@@ -213,18 +214,21 @@ mod tests {
 
     #[test]
     fn the_worst_unmet_targets_come_first() {
-        let unmet: Vec<String> = [
-            "σ(s1) 1.20× target",
-            "σ(phi) 144.56× target",
-            "σ(b2) 3.00× target",
-            "σ(b3) 1.01× target",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+        let unmet = [
+            UnmetTarget::sigma("s1", 1.2e-3, 1e-3),
+            UnmetTarget::sigma("phi", 144.56, 1.0),
+            UnmetTarget::holdout(2.5e-3, 2e-3),
+            UnmetTarget::sigma("b2", 3.0, 1.0),
+            UnmetTarget::sigma("b3", 1.01, 1.0),
+        ];
         assert_eq!(
             shown_unmet(&unmet),
-            "σ(phi) 144.56× target, σ(b2) 3.00× target, σ(s1) 1.20× target and 1 more"
+            "held-out error 0.250 % > 0.200 %, σ(phi) 144.56× target, σ(b2) 3.00× target \
+             and 2 more"
+        );
+        assert_eq!(
+            shown_unmet(&unmet[..2]),
+            "σ(phi) 144.56× target, σ(s1) 1.20× target"
         );
     }
 }

@@ -6,7 +6,10 @@
 //! Pure: a document in, a verdict out, no clock and no I/O, so the core can attach it to every
 //! fit and a replay gives the same verdict.
 
+// The verdict is part of the parameters document, which carries it; it is named here too, as
+// what the limits give.
 use crate::params_doc::ParamsDoc;
+pub use crate::params_doc::{Failed, Outcome, Verdict};
 use serde::{Deserialize, Serialize};
 
 /// Every limit is optional: only the given ones are checked. All are "largest allowed".
@@ -27,67 +30,6 @@ pub struct AcceptLimits {
     pub max_rms_ms2: Option<f64>,
     /// Largest held-out RMS relative error `| |a| − g | / g`.
     pub max_holdout_rel: Option<f64>,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-/// Pass or fail.
-pub enum Outcome {
-    /// Every limit given is met.
-    Pass,
-    /// At least one limit is not.
-    Fail,
-}
-
-/// One limit a unit did not meet.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Failed {
-    /// The key of the limit, as in `[accept]`.
-    pub limit: String,
-    /// Which parameter broke it: `x`, `y`, `z`, `phi`, `psi`, `theta`, or empty.
-    #[serde(default, skip_serializing_if = "String::is_empty")]
-    pub what: String,
-    /// The unit's value, in the limit's unit.
-    pub value: f64,
-    /// The limit.
-    pub max: f64,
-}
-
-/// What the limits say of one calibration.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Verdict {
-    /// Pass or fail.
-    pub result: Outcome,
-    /// Empty on a pass.
-    #[serde(default)]
-    pub failed: Vec<Failed>,
-}
-
-impl Verdict {
-    /// True on a pass.
-    pub fn passed(&self) -> bool {
-        self.result == Outcome::Pass
-    }
-
-    /// `pass`, or `fail: max_offset_ms2 x 0.61 > 0.5; …`.
-    pub fn describe(&self) -> String {
-        if self.passed() {
-            return "pass".into();
-        }
-        let parts: Vec<String> = self
-            .failed
-            .iter()
-            .map(|f| {
-                let what = if f.what.is_empty() {
-                    String::new()
-                } else {
-                    format!(" {}", f.what)
-                };
-                format!("{}{what} {:.4} > {}", f.limit, f.value, f.max)
-            })
-            .collect();
-        format!("fail: {}", parts.join("; "))
-    }
 }
 
 const AXES: [&str; 3] = ["x", "y", "z"];

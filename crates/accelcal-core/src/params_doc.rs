@@ -242,7 +242,7 @@ pub struct ParamsDoc {
     pub calibrated_at: Option<String>,
     /// The acceptance verdict, when limits were given.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub verdict: Option<crate::accept::Verdict>,
+    pub verdict: Option<Verdict>,
     /// Sensor temperature over the poses, when the stream carries it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub temperature_c: Option<TemperatureC>,
@@ -250,6 +250,67 @@ pub struct ParamsDoc {
     /// least two of them have one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gyro_bias_rad_s: Option<GyroBiasRadS>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+/// Pass or fail.
+pub enum Outcome {
+    /// Every limit given is met.
+    Pass,
+    /// At least one limit is not.
+    Fail,
+}
+
+/// One limit a unit did not meet.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Failed {
+    /// The key of the limit, as in `[accept]`.
+    pub limit: String,
+    /// Which parameter broke it: `x`, `y`, `z`, `phi`, `psi`, `theta`, or empty.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub what: String,
+    /// The unit's value, in the limit's unit.
+    pub value: f64,
+    /// The limit.
+    pub max: f64,
+}
+
+/// What the limits say of one calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Verdict {
+    /// Pass or fail.
+    pub result: Outcome,
+    /// Empty on a pass.
+    #[serde(default)]
+    pub failed: Vec<Failed>,
+}
+
+impl Verdict {
+    /// True on a pass.
+    pub fn passed(&self) -> bool {
+        self.result == Outcome::Pass
+    }
+
+    /// `pass`, or `fail: max_offset_ms2 x 0.61 > 0.5; …`.
+    pub fn describe(&self) -> String {
+        if self.passed() {
+            return "pass".into();
+        }
+        let parts: Vec<String> = self
+            .failed
+            .iter()
+            .map(|f| {
+                let what = if f.what.is_empty() {
+                    String::new()
+                } else {
+                    format!(" {}", f.what)
+                };
+                format!("{}{what} {:.4} > {}", f.limit, f.value, f.max)
+            })
+            .collect();
+        format!("fail: {}", parts.join("; "))
+    }
 }
 
 /// A text that is not a parameters document.

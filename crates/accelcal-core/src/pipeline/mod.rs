@@ -36,132 +36,28 @@
 //! that agrees with the first within noise (then pooling them costs nothing measurable).
 //! Held poses are not in the state file: a restart forgets them.
 
+mod config;
 pub mod event;
+mod refit;
+mod status;
+mod swap;
 pub mod verdict;
 
-pub use event::{CalState, Event, FitEvent, PoseAction, PoseEvent, Status, Suggestion};
+pub use config::{CoreConfig, Targets, TimeWindow};
+pub use event::{
+    CalState, Event, FitEvent, PoseAction, PoseEvent, Status, Suggestion, UnmetKind, UnmetTarget,
+};
+pub use status::HINT_AFTER_BYTES;
+pub use swap::{RELEASE_RUN, SWAP_MIN_REL, SWAP_RUN, SWAP_RUN_AFTER_GAP, SWAP_Z};
 pub use verdict::{Verdict, VerdictKind};
 
-use crate::decode::{decoder_for, DecodeStats, Decoder, FormatSpec};
-use crate::fit::{self, FitError, FitOptions, FitResult};
+use crate::decode::{decoder_for, DecodeStats, Decoder};
+use crate::fit::{self, FitOptions, FitResult};
 use crate::frame::Frame;
 use crate::model::Params;
 use crate::pose::Pose;
-use crate::poses::{describe_direction, Coverage, Offer, PoseSet, PoseSetConfig};
-use crate::still::{
-    DiscardCounts, FrameRejects, StillConfig, StillDetector, StillEvent, StillState,
-};
-use serde::{Deserialize, Serialize};
-
-/// When a calibration counts as converged. Defaults are those of a hand-held session with a
-/// consumer MEMS part; a rig with a jig can ask for more.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Targets {
-    /// σ of each offset, in m/s² (σ_s / b).
-    pub sigma_offset_ms2: f64,
-    /// σ of each scale, relative (σ_b / b).
-    pub sigma_scale_rel: f64,
-    /// σ of each angle, degrees.
-    pub sigma_angle_deg: f64,
-    /// RMS held-out relative error `|a − g|/g` (the seed's check: 0.21 % on phone 1).
-    pub holdout_rel: f64,
-}
-
-impl Targets {
-    /// The σ targets in the units of `p`'s parameters (seed order): offsets and scales scale
-    /// with the sensor's own scale, angles in radians.
-    pub fn in_units_of(&self, p: &Params) -> [f64; 9] {
-        std::array::from_fn(|k| match k {
-            0..=2 => self.sigma_offset_ms2 * p.scale[k].abs(),
-            3..=5 => self.sigma_scale_rel * p.scale[k - 3].abs(),
-            _ => self.sigma_angle_deg.to_radians(),
-        })
-    }
-
-    /// The σ targets for an ideal sensor that reads g as 1: offsets in units of g.
-    pub fn relative(&self, g: f64) -> [f64; 9] {
-        std::array::from_fn(|k| match k {
-            0..=2 => self.sigma_offset_ms2 / g,
-            3..=5 => self.sigma_scale_rel,
-            _ => self.sigma_angle_deg.to_radians(),
-        })
-    }
-}
-
-impl Default for Targets {
-    fn default() -> Self {
-        Targets {
-            sigma_offset_ms2: 0.005,
-            sigma_scale_rel: 5e-4,
-            sigma_angle_deg: 0.05,
-            holdout_rel: 2e-3,
-        }
-    }
-}
-
-/// Only frames with `from_s ≤ t ≤ to_s` (stream time) reach the detector: `fit --from/--to`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct TimeWindow {
-    /// Earliest stream time kept (s); `None`: from the start.
-    pub from_s: Option<f64>,
-    /// Latest stream time kept (s); `None`: to the end.
-    pub to_s: Option<f64>,
-}
-
-impl TimeWindow {
-    /// Whether a sample at `t_s` is inside the window (both ends included).
-    pub fn contains(&self, t_s: f64) -> bool {
-        self.from_s.is_none_or(|f| t_s >= f) && self.to_s.is_none_or(|t| t_s <= t)
-    }
-}
-
-/// Everything that decides what the core computes from the bytes.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct CoreConfig {
-    /// Which part of the stream is used.
-    pub window: TimeWindow,
-    /// The wire format.
-    pub format: FormatSpec,
-    /// The stillness detector's tuning.
-    pub still: StillConfig,
-    /// The pose set's merge and coverage angles.
-    pub poses: PoseSetConfig,
-    /// The fit's tuning.
-    pub fit: FitOptions,
-    /// Refit only once the set has this many poses (never fewer than [`fit::MIN_POSES`]).
-    pub min_poses: usize,
-    /// The σ and held-out targets that make a calibration converged.
-    pub targets: Targets,
-    /// Where `g` came from, for the report.
-    pub g_source: String,
-    /// Acceptance limits: every fit carries its verdict.
-    pub accept: Option<crate::accept::AcceptLimits>,
-    /// A pose set whose pose temperatures span more than this (°C) gets a warning: the
-    /// nine-parameter model has no temperature term, and a MEMS part's offsets move with it.
-    pub max_temp_span_c: f64,
-}
-
-impl Default for CoreConfig {
-    fn default() -> Self {
-        CoreConfig {
-            window: TimeWindow::default(),
-            format: FormatSpec::Text(crate::decode::TextSpec::new(
-                crate::decode::Columns::parse("t,x,y,z").unwrap_or_else(|_| unreachable!()),
-            )),
-            still: StillConfig::default(),
-            poses: PoseSetConfig::default(),
-            fit: FitOptions::default(),
-            min_poses: 12,
-            targets: Targets::default(),
-            g_source: "standard gravity".into(),
-            accept: None,
-            max_temp_span_c: 5.0,
-        }
-    }
-}
+use crate::poses::{describe_direction, Offer, PoseSet};
+use crate::still::{DiscardCounts, FrameRejects, StillDetector, StillEvent, StillState};
 
 /// A spike is a single frame at least this many noise σ from both neighbours (on one axis),
 /// while the neighbours agree with each other to within half of it.
@@ -193,22 +89,6 @@ fn is_spike(prev: &Frame, p: &Frame, next: &Frame, floor: &[f64; 3]) -> bool {
 
 /// How often a `hold` progress event is emitted, in stream seconds.
 const HOLD_EVENT_EVERY_S: f64 = 0.25;
-/// How many suggestions a status carries: every missing reference direction, best first.
-const SUGGESTIONS: usize = 26;
-
-/// A new pose this many σ (noise of its mean, model error and the fit's uncertainty in its
-/// direction) from the current fit's prediction is inconsistent with it. A pose of the same
-/// sensor is beyond 8 σ with a probability of about 1e-15 if the σ is right; the margin is
-/// for σ being wrong (a model error measured from few poses).
-pub const SWAP_Z: f64 = 8.0;
-/// … and at least this fraction of g from it (0.05 %), whatever its σ.
-pub const SWAP_MIN_REL: f64 = 5e-4;
-/// Inconsistent poses among the held ones that mean another sensor.
-pub const SWAP_RUN: usize = 3;
-/// The same, when the run began right after a disconnect.
-pub const SWAP_RUN_AFTER_GAP: usize = 2;
-/// Consistent poses in a row that end a run of held poses: it was a knock.
-pub const RELEASE_RUN: usize = 3;
 
 /// The whole calibration as one synchronous state machine: bytes in, events out. The daemon,
 /// the guided session, `fit` on a log and replay all drive this one type, so the same bytes
@@ -256,9 +136,6 @@ pub struct Core {
     /// Whether the stream's time and columns read like a sensor's.
     clock: crate::stream_clock::StreamClock,
 }
-
-/// Bytes without a single decoded frame after which the status says what they look like.
-pub const HINT_AFTER_BYTES: u64 = 4096;
 
 impl Core {
     /// A core with an empty pose set.
@@ -402,59 +279,6 @@ impl Core {
         }
         self.frames_into(&frames, out);
         self.frames = frames;
-    }
-
-    /// What is probably wrong with the input, in words, from the bytes and frames alone:
-    /// bytes but no frame (and what the bytes look like), a clock that does not advance.
-    pub fn hints(&self) -> Vec<String> {
-        let mut h = Vec::new();
-        if self.bytes_since_frame >= HINT_AFTER_BYTES {
-            let is_text = matches!(self.cfg.format, FormatSpec::Text(_));
-            let what = match (crate::decode::sniff(&self.tail), is_text) {
-                (Some("mavlink"), _) => match &self.cfg.format {
-                    FormatSpec::Mavlink(m) => format!(
-                        "MAVLink frames, but no {} passing the filters; does the flight \
-                         controller stream it (it may need a heartbeat and a \
-                         SET_MESSAGE_INTERVAL request), and are id/sysid/compid right?",
-                        m.message.name()
-                    ),
-                    _ => "bytes look like MAVLink frames; format = \"mavlink\"?".to_string(),
-                },
-                (Some("witmotion"), true) => {
-                    "bytes look like WitMotion frames; format = \"witmotion\"?".to_string()
-                }
-                (Some("text"), false) => {
-                    "bytes look like text lines; format = \"text\" with columns?".to_string()
-                }
-                (Some(v @ ("xsens" | "vectornav" | "mip")), _) => {
-                    format!("bytes look like {v} frames; format = \"{v}\"?")
-                }
-                (Some("text"), true) => {
-                    "text lines that do not match columns (field count or numbers); check \
-                     columns and label"
-                        .to_string()
-                }
-                _ => "the bytes look like neither text lines nor WitMotion frames; check the \
-                      baud rate and format"
-                    .to_string(),
-            };
-            h.push(format!(
-                "over {HINT_AFTER_BYTES} bytes and no decoded frame: {what}"
-            ));
-        }
-        // Only while nothing comes of the stream: a clock that looks odd but gives poses is
-        // not wrong enough to say so.
-        if self.set.poses().is_empty() {
-            h.extend(self.clock.hint());
-        }
-        if self.detector.clock_frozen() {
-            h.push(format!(
-                "timestamps do not advance (t stuck at {} s): frames are rejected; is the \
-                 device's clock running, and is the right column t?",
-                self.last_t_s
-            ));
-        }
-        h
     }
 
     /// Frames that were decoded elsewhere (tests, other front ends).
@@ -668,128 +492,6 @@ impl Core {
         }
     }
 
-    /// Poses held back as possibly another sensor's (see the module documentation).
-    pub fn held_poses(&self) -> Vec<Pose> {
-        self.held.iter().map(|(p, _)| *p).collect()
-    }
-
-    /// `Some` when `pose` is inconsistent with the current fit (module documentation).
-    fn inconsistent(&self, pose: &Pose) -> Option<fit::Consistency> {
-        if !self.cfg.poses.detect_swap {
-            return None;
-        }
-        let f = self.fit.as_ref()?;
-        let c = fit::consistency(f, pose)?;
-        (c.residual.abs() > SWAP_Z * c.sigma && c.residual.abs() > SWAP_MIN_REL * f.g).then_some(c)
-    }
-
-    fn on_pose(&mut self, pose: Pose, out: &mut Vec<Event>) {
-        let bad = self.inconsistent(&pose);
-        if self.held.is_empty() && bad.is_none() {
-            self.after_gap = false;
-            self.accept_pose(pose, out);
-            return;
-        }
-        self.held.push((pose, bad));
-        let reason = match bad {
-            Some(c) => {
-                self.held_bad += 1;
-                self.held_good_run = 0;
-                format!(
-                    "inconsistent with the current calibration: |a|−g {:+.3e} ({:.0} σ); held \
-                     until the next poses tell a knock from another sensor",
-                    c.residual,
-                    c.z().abs()
-                )
-            }
-            None => {
-                self.held_good_run += 1;
-                format!(
-                    "consistent, held behind {} inconsistent pose(s)",
-                    self.held_bad
-                )
-            }
-        };
-        let need = if self.after_gap {
-            SWAP_RUN_AFTER_GAP
-        } else {
-            SWAP_RUN
-        };
-        if self.held_bad >= need {
-            self.device_changed(out);
-        } else if self.held_good_run >= RELEASE_RUN {
-            // A knock or a bad hold, not another sensor: the consistent poses join, the
-            // inconsistent ones are dropped with the reason.
-            self.after_gap = false;
-            self.held_bad = 0;
-            self.held_good_run = 0;
-            for (p, bad) in std::mem::take(&mut self.held) {
-                match bad {
-                    None => self.accept_pose(p, out),
-                    Some(c) => out.push(Event::Pose(PoseEvent {
-                        action: PoseAction::Discarded,
-                        t_s: p.t_end_s,
-                        index: None,
-                        pose: Some(p),
-                        dir: None,
-                        dir_name: None,
-                        angle_deg: None,
-                        reason: Some(format!(
-                            "inconsistent with the calibration (|a|−g {:+.3e}, {:.0} σ) while \
-                             the poses after it agree: a knock or a bad hold",
-                            c.residual,
-                            c.z().abs()
-                        )),
-                        poses: self.set.len(),
-                    })),
-                }
-            }
-        } else {
-            out.push(self.pose_event(PoseAction::Held, pose, None, None, Some(reason)));
-        }
-    }
-
-    /// The held poses are another sensor's: close this calibration, start the next with them.
-    fn device_changed(&mut self, out: &mut Vec<Event>) {
-        let held = std::mem::take(&mut self.held);
-        self.held_bad = 0;
-        let bad: Vec<fit::Consistency> = held.iter().filter_map(|(_, c)| *c).collect();
-        let g = self.cfg.fit.g;
-        let list = |f: &dyn Fn(&fit::Consistency) -> String| {
-            bad.iter().map(f).collect::<Vec<_>>().join(", ")
-        };
-        let reason = format!(
-            "{} of {} new poses inconsistent with the calibration of the previous {} beyond \
-             noise and misfit (|a|−g {} % of g; {} σ){}",
-            bad.len(),
-            held.len(),
-            self.set.len(),
-            list(&|c| format!("{:+.2}", 100.0 * c.residual / g)),
-            list(&|c| format!("{:.0}", c.z().abs())),
-            if self.after_gap {
-                ", after a disconnect"
-            } else {
-                ", without a disconnect"
-            }
-        );
-        out.push(Event::DeviceChanged {
-            t_s: self.last_t_s,
-            from: String::new(),
-            to: String::new(),
-            reason,
-            previous_poses: self.set.len(),
-        });
-        self.set = PoseSet::new(self.cfg.poses.clone());
-        self.fit = None;
-        self.fit_event = None;
-        self.refused = None;
-        self.held_good_run = 0;
-        self.after_gap = false;
-        for (p, _) in held {
-            self.accept_pose(p, out);
-        }
-    }
-
     fn accept_pose(&mut self, pose: Pose, out: &mut Vec<Event>) {
         let params = self.current_params().copied();
         let dir_fn = fit::direction_with(params.as_ref());
@@ -841,256 +543,6 @@ impl Core {
         if action != PoseAction::Discarded {
             self.check_temperature(out);
             self.refit(out);
-        }
-    }
-
-    /// Temperature over the poses of the set that carry one.
-    pub fn temperature(&self) -> Option<crate::params_doc::TemperatureC> {
-        crate::params_doc::TemperatureC::of_poses(self.set.poses())
-    }
-
-    /// The gyro bias over the poses `f` used (an outlier the fit left out may be a knocked
-    /// hold, whose gyro saw the knock too). Where too few of them carry a gyro, why goes into
-    /// `unavailable`; a stream without a gyro adds nothing.
-    fn gyro_bias_into(&self, f: &FitResult, doc: &mut crate::params_doc::ParamsDoc) {
-        let used: Vec<Pose> = f
-            .used
-            .iter()
-            .filter_map(|&i| self.set.poses().get(i).copied())
-            .collect();
-        match crate::params_doc::GyroBiasRadS::from_poses(&used) {
-            Ok(b) => doc.gyro_bias_rad_s = Some(b),
-            Err(crate::gyro::GyroRefusal::NoGyro) => {}
-            Err(e) => {
-                doc.unavailable
-                    .insert("gyro_bias_rad_s".into(), e.to_string());
-            }
-        }
-    }
-
-    /// One warning when the set's temperatures first span more than `max_temp_span_c`.
-    fn check_temperature(&mut self, out: &mut Vec<Event>) {
-        let Some(t) = self.temperature() else { return };
-        let span = t.span();
-        if span > self.cfg.max_temp_span_c && !self.temp_warned {
-            self.temp_warned = true;
-            out.push(Event::Warning {
-                t_s: self.last_t_s,
-                what: "temperature_span".into(),
-                reason: format!(
-                    "the poses span {span:.1} °C ({:.1} to {:.1} °C), more than \
-                     max_temp_span_c = {} °C: the calibration mixes temperatures (the model has \
-                     no temperature term); calibrate at a steady temperature",
-                    t.min, t.max, self.cfg.max_temp_span_c
-                ),
-            });
-        } else if span <= self.cfg.max_temp_span_c {
-            self.temp_warned = false;
-        }
-    }
-
-    fn min_poses(&self) -> usize {
-        self.cfg.min_poses.max(fit::MIN_POSES)
-    }
-
-    fn refit(&mut self, out: &mut Vec<Event>) {
-        let n = self.set.len();
-        if n >= self.min_poses() {
-            let warm = self.fit.as_ref().map(|f| f.params);
-            match fit::fit(self.set.poses(), &self.cfg.fit, warm.as_ref()) {
-                Ok(f) => {
-                    self.refused = None;
-                    let ev = self.fit_event_for(&f);
-                    self.fit = Some(f);
-                    self.fit_event = Some(ev.clone());
-                    out.push(Event::Fit(Box::new(ev)));
-                }
-                Err(e) => {
-                    let missing = e.missing().to_vec();
-                    self.refused = Some(e.to_string());
-                    out.push(Event::Refused {
-                        t_s: self.last_t_s,
-                        reason: e.to_string(),
-                        missing,
-                        poses: n,
-                    });
-                }
-            }
-        } else if n > 0 {
-            // Not an error: say how far there is to go and what would help.
-            let e = FitError::TooFewPoses {
-                have: n,
-                need: self.min_poses(),
-                missing: fit::missing_faces(
-                    &self.set.poses().iter().collect::<Vec<_>>(),
-                    &self.directions(),
-                ),
-            };
-            self.refused = Some(e.to_string());
-        }
-        out.push(Event::Status(Box::new(self.status())));
-    }
-
-    fn fit_event_for(&self, f: &FitResult) -> FitEvent {
-        let t = &self.cfg.targets;
-        let mut unmet = Vec::new();
-        let mut worst: f64 = 0.0;
-        let p = &f.params;
-        // σ never falls below what the poses' own noise gives (the fit floors it), and a dozen
-        // poses measure the residual variance with a handful of degrees of freedom: the
-        // targets are held against σ whose excess over the noise's is widened by the Student-t
-        // factor for those degrees of freedom, so a lucky dozen does not declare "converged".
-        let s = f.sigma_for_targets();
-        for i in 0..3 {
-            let r_off = s[i] / p.scale[i] / t.sigma_offset_ms2;
-            let r_sc = s[3 + i] / p.scale[i] / t.sigma_scale_rel;
-            let r_an = s[6 + i].to_degrees() / t.sigma_angle_deg;
-            for (r, name) in [
-                (r_off, Params::NAMES[i]),
-                (r_sc, Params::NAMES[3 + i]),
-                (r_an, Params::NAMES[6 + i]),
-            ] {
-                worst = worst.max(r);
-                if !(r <= 1.0) {
-                    unmet.push(format!("σ({name}) {:.2}× target", r));
-                }
-            }
-        }
-        if !(f.holdout.rms <= t.holdout_rel) {
-            unmet.push(format!(
-                "held-out error {:.3} % > {:.3} %",
-                100.0 * f.holdout.rms,
-                100.0 * t.holdout_rel
-            ));
-        }
-        let state = if unmet.is_empty() {
-            CalState::Converged
-        } else {
-            CalState::Calibrating
-        };
-        let mut params = f.to_doc(&self.cfg.g_source);
-        params.state = Some(state.doc_state());
-        params.temperature_c = self.temperature();
-        self.gyro_bias_into(f, &mut params);
-        params.verdict = self.cfg.accept.as_ref().map(|a| a.verdict(&params));
-        FitEvent {
-            t_s: self.last_t_s,
-            state,
-            params,
-            reduced_chi2: f.reduced_chi2,
-            unmet,
-            worst_sigma_ratio: worst,
-            iterations: f.iterations,
-        }
-    }
-
-    /// Where the calibration stands.
-    pub fn state(&self) -> CalState {
-        match &self.fit_event {
-            Some(e) if self.refused.is_none() => e.state,
-            _ => CalState::Waiting,
-        }
-    }
-
-    /// The coverage of the 26 reference directions as a person holding the device sees it:
-    /// the pose set plus `held`, a pose captured (a [`PoseAction::Captured`] event) whose hold
-    /// has not ended yet — it is final in all but its last samples, and a screen that waited
-    /// for the hold to end would show it one pose late.
-    pub fn coverage_with(&self, held: Option<&Pose>) -> Coverage {
-        let dir = self.directions();
-        match held {
-            None => self.set.coverage(&dir),
-            Some(h) => {
-                let mut poses = self.set.poses().to_vec();
-                poses.push(*h);
-                PoseSet::from_poses_with(self.cfg.poses.clone(), poses).coverage(&dir)
-            }
-        }
-    }
-
-    /// Where the calibration stands, and what to do next.
-    pub fn status(&self) -> Status {
-        let dir = self.directions();
-        let cov = self.set.coverage(&dir);
-        let mut next: Vec<Suggestion> = match &self.fit {
-            Some(f) => {
-                // Every direction covered and the targets still not met (a rig's tight
-                // targets): ask again where a second pose helps most. A re-take lands a degree
-                // or more from the first (a hand, a fixture's play) and counts as a pose of its
-                // own; one within `same_deg` is averaged with it.
-                let again = cov.missing.is_empty() && self.state() != CalState::Converged;
-                let cands: Vec<(&[f64; 3], String)> = if again {
-                    cov.covered
-                        .iter()
-                        .map(|c| (&c.dir, format!("{} (again)", c.name)))
-                        .collect()
-                } else {
-                    cov.missing
-                        .iter()
-                        .map(|m| (&m.dir, m.name.clone()))
-                        .collect()
-                };
-                let dirs: Vec<[f64; 3]> = cands.iter().map(|(d, _)| **d).collect();
-                let gains = fit::expected_gain(f, &dirs, &self.cfg.targets.in_units_of(&f.params));
-                cands
-                    .into_iter()
-                    .zip(gains)
-                    .map(|((dir, name), gain)| Suggestion {
-                        dir: *dir,
-                        name,
-                        gain,
-                    })
-                    .collect()
-            }
-            // Before a fit: the precomputed design order (`fit::design_order`), skipping what
-            // is covered. No gain is known yet.
-            None => {
-                let refs = crate::poses::reference_directions();
-                let mut v: Vec<(usize, Suggestion)> = cov
-                    .missing
-                    .iter()
-                    .map(|m| {
-                        let same = |r: &[f64; 3]| {
-                            r[0] * m.dir[0] + r[1] * m.dir[1] + r[2] * m.dir[2] > 1.0 - 1e-9
-                        };
-                        let rank = refs
-                            .iter()
-                            .position(same)
-                            .and_then(|i| self.design_rank.get(i).copied())
-                            .unwrap_or(usize::MAX);
-                        (
-                            rank,
-                            Suggestion {
-                                dir: m.dir,
-                                name: m.name.clone(),
-                                gain: 0.0,
-                            },
-                        )
-                    })
-                    .collect();
-                v.sort_by_key(|(rank, _)| *rank);
-                v.into_iter().map(|(_, s)| s).collect()
-            }
-        };
-        next.sort_by(|a, b| b.gain.total_cmp(&a.gain));
-        next.truncate(SUGGESTIONS);
-        Status {
-            t_s: self.last_t_s,
-            state: self.state(),
-            poses: self.set.len(),
-            min_poses: self.min_poses(),
-            covered: cov.covered.iter().map(|c| c.name.clone()).collect(),
-            missing: cov.missing.iter().map(|c| c.name.clone()).collect(),
-            spread: cov.spread,
-            next,
-            decode: self.decode_stats(),
-            spikes: self.spikes,
-            rejected_frames: self.detector.frame_rejects(),
-            discarded_holds: self.discarded,
-            refused: self.refused.clone(),
-            held_poses: self.held.len(),
-            hints: self.hints(),
-            connection: None,
         }
     }
 }

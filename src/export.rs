@@ -29,10 +29,21 @@ pub enum ExportFormat {
     ArduPilot,
     /// C header with `ACCEL_M[3][3]` and `ACCEL_OFFSET[3]`.
     CHeader,
+    /// PX4 temperature compensation (`TC_A*`): [`crate::export_thermal`].
+    Px4,
+    /// ArduPilot temperature calibration (`INS_TCAL1_*`, `INS_ACC1_CALTEMP`).
+    ArduPilotTcal,
 }
 
 impl ExportFormat {
-    pub const NAMES: [&'static str; 4] = ["imu-tk", "kalibr", "ardupilot", "c-header"];
+    pub const NAMES: [&'static str; 6] = [
+        "imu-tk",
+        "kalibr",
+        "ardupilot",
+        "c-header",
+        "px4",
+        "ardupilot-tcal",
+    ];
 
     /// A conventional file name for `--export FMT` without an explicit path.
     pub fn default_file_name(self) -> &'static str {
@@ -41,13 +52,15 @@ impl ExportFormat {
             ExportFormat::Kalibr => "imu.yaml",
             ExportFormat::ArduPilot => "accel.param",
             ExportFormat::CHeader => "accel_calibration.h",
+            ExportFormat::Px4 => "tc_accel.params",
+            ExportFormat::ArduPilotTcal => "tcal.param",
         }
     }
 }
 
 /// An unknown `--export` name.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown export format `{0}`; expected imu-tk, kalibr, ardupilot or c-header")]
+#[error("unknown export format `{0}`; expected imu-tk, kalibr, ardupilot, c-header, px4 or ardupilot-tcal")]
 pub struct UnknownExport(pub String);
 
 impl FromStr for ExportFormat {
@@ -58,6 +71,8 @@ impl FromStr for ExportFormat {
             "kalibr" => Ok(ExportFormat::Kalibr),
             "ardupilot" | "apm" | "param" => Ok(ExportFormat::ArduPilot),
             "c-header" | "c" | "h" | "header" => Ok(ExportFormat::CHeader),
+            "px4" | "px4-tc" => Ok(ExportFormat::Px4),
+            "ardupilot-tcal" | "tcal" => Ok(ExportFormat::ArduPilotTcal),
             _ => Err(UnknownExport(s.to_string())),
         }
     }
@@ -79,6 +94,8 @@ pub struct ExportInput<'a> {
     /// A noise record (`fit --noise FILE`: `accelcal noise --json` output or a still log) and
     /// what it was read from; the Kalibr export takes its noise figures from it.
     pub noise_record: Option<(&'a crate::allan::NoiseSummary, &'a str)>,
+    /// The thermal model (`fit --thermal`), for `px4` and `ardupilot-tcal`.
+    pub thermal: Option<&'a crate::thermal::ThermalModel>,
 }
 
 /// One file of an export: `tag` empty for the file at the requested path, else the file goes
@@ -121,6 +138,9 @@ pub enum ExportError {
     /// The poses carry no timing, so no rate or noise density.
     #[error("kalibr: the poses carry no sample timing, so update_rate and the noise density cannot be estimated")]
     NoTiming,
+    /// A thermal export of a calibration without a thermal model.
+    #[error("{0}: the calibration has no thermal model: fit a log whose poses span temperatures with `fit --thermal`, or a soak with `accelcal thermal`")]
+    NoThermal(&'static str),
 }
 
 /// Where a companion file goes: `imu.yaml` + `intrinsics` → `imu-intrinsics.yaml`.
@@ -150,6 +170,27 @@ pub fn export(fmt: ExportFormat, input: &ExportInput) -> Result<Exported, Export
         ExportFormat::Kalibr => kalibr(input),
         ExportFormat::ArduPilot => ardupilot(input),
         ExportFormat::CHeader => Ok(one(c_header(input.fit, input.g_source))),
+        ExportFormat::Px4 => {
+            let m = input.thermal.ok_or(ExportError::NoThermal("px4"))?;
+            crate::export_thermal::px4(
+                m,
+                &input.fit.params,
+                input.fit.g,
+                input.nominal_raw_per_g,
+                0,
+            )
+        }
+        ExportFormat::ArduPilotTcal => {
+            let m = input
+                .thermal
+                .ok_or(ExportError::NoThermal("ardupilot-tcal"))?;
+            crate::export_thermal::ardupilot(
+                m,
+                &input.fit.params,
+                input.fit.g,
+                input.nominal_raw_per_g,
+            )
+        }
     }
 }
 
@@ -777,6 +818,7 @@ pub(crate) mod tests {
             g_source: "standard gravity",
             nominal_raw_per_g: nominal,
             noise_record: None,
+            thermal: None,
         }
     }
 

@@ -19,7 +19,7 @@
 /// module keeps the two crates' code reading alike.
 pub use accelcal_core::{
     accept, allan, decode, fit, frame, magnitude, model, noise, params_doc, pipeline, pose, poses,
-    still, timeline,
+    still, thermal, timeline,
 };
 /// The simulated device under the name the shells and tests use for it.
 pub use accelcal_sim as simulate;
@@ -32,6 +32,7 @@ pub mod compare;
 pub mod config;
 pub mod daemon;
 pub mod export;
+pub mod export_thermal;
 pub mod identity;
 pub mod io;
 pub mod kalibr_noise;

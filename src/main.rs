@@ -30,6 +30,8 @@ enum Command {
     Fit(accelcal::cmd::fit::Args),
     /// The noise of a long still record: Allan deviation, noise density, random walk, bias instability.
     Noise(accelcal::cmd::noise::Args),
+    /// The thermal model from a warm-up soak in one orientation (offset polynomial in T); px4 / ardupilot-tcal exports.
+    Thermal(accelcal::cmd::thermal::Args),
     /// A simulated accelerometer on a pty, in a file or on stdout (known truth, scripted poses, faults).
     Simulate(Box<accelcal::cmd::simulate::Args>),
     /// Guided calibration: asks for the most useful orientation, shows progress, saves when done.
@@ -59,6 +61,7 @@ fn main() -> ExitCode {
         Command::CheckConfig(a) => accelcal::cmd::check_config::run(a),
         Command::Fit(a) => accelcal::cmd::fit::run(a),
         Command::Noise(a) => accelcal::cmd::noise::run(a),
+        Command::Thermal(a) => accelcal::cmd::thermal::run(a),
         Command::Simulate(a) => accelcal::cmd::simulate::run(*a),
         Command::Compare(a) => accelcal::cmd::compare::run(a),
         Command::Session(a) => accelcal::cmd::session::run(a),

@@ -146,6 +146,15 @@ pub struct Record {
     pub version: String,
     /// The parameters document, JSON.
     pub document: String,
+    /// The thermal model's reference temperature (°C), when the document carries one.
+    #[serde(default)]
+    pub thermal_t_ref_c: Option<f64>,
+    /// Lowest temperature (°C) the thermal model is valid at.
+    #[serde(default)]
+    pub thermal_t_min_c: Option<f64>,
+    /// Highest temperature (°C) the thermal model is valid at.
+    #[serde(default)]
+    pub thermal_t_max_c: Option<f64>,
 }
 
 impl Record {
@@ -187,6 +196,9 @@ impl Record {
             temp_max_c: doc.temperature_c.map(|t| t.max),
             version: env!("CARGO_PKG_VERSION").into(),
             document: doc.to_json(),
+            thermal_t_ref_c: doc.thermal.as_ref().map(|m| m.t_ref_c),
+            thermal_t_min_c: doc.thermal.as_ref().map(|m| m.t_min_c),
+            thermal_t_max_c: doc.thermal.as_ref().map(|m| m.t_max_c),
         }
     }
 }

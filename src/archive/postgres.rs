@@ -380,7 +380,7 @@ fn version(c: &mut Client) -> Result<i64, postgres::Error> {
         .unwrap_or(0))
 }
 
-fn upsert_params(r: &Record) -> [&(dyn ToSql + Sync); 18] {
+fn upsert_params(r: &Record) -> [&(dyn ToSql + Sync); 21] {
     [
         &r.key,
         &r.device,
@@ -400,6 +400,9 @@ fn upsert_params(r: &Record) -> [&(dyn ToSql + Sync); 18] {
         &r.temp_max_c,
         &r.version,
         &r.document,
+        &r.thermal_t_ref_c,
+        &r.thermal_t_min_c,
+        &r.thermal_t_max_c,
     ]
 }
 
@@ -434,6 +437,9 @@ fn row_of(r: &postgres::Row) -> Result<Row, postgres::Error> {
             temp_max_c: r.try_get(16)?,
             version: r.try_get(17)?,
             document: r.try_get(18)?,
+            thermal_t_ref_c: r.try_get(19)?,
+            thermal_t_min_c: r.try_get(20)?,
+            thermal_t_max_c: r.try_get(21)?,
         },
     })
 }

@@ -53,6 +53,9 @@ pub const SQLITE_MIGRATIONS: &[&str] = &[
     ALTER TABLE calibrations ADD COLUMN refusal TEXT;",
     // 3: every unit the archive knows.
     DEVICES_VIEW,
+    // 4: the thermal model's reference and valid range (the model is in the document), so that
+    // a query can ask which units are calibrated at a temperature.
+    THERMAL_COLUMNS,
 ];
 
 /// PostgreSQL's steps, the same tables at the same numbers; `accelcal_schema.version` is how
@@ -96,7 +99,14 @@ pub const POSTGRES_MIGRATIONS: &[&str] = &[
     );
     ALTER TABLE calibrations ADD COLUMN refusal TEXT;",
     DEVICES_VIEW,
+    THERMAL_COLUMNS,
 ];
+
+/// Step 4 in both engines (`REAL` is PostgreSQL's single precision, so each spells its own).
+const THERMAL_COLUMNS: &str =
+    "ALTER TABLE calibrations ADD COLUMN thermal_t_ref_c DOUBLE PRECISION;
+    ALTER TABLE calibrations ADD COLUMN thermal_t_min_c DOUBLE PRECISION;
+    ALTER TABLE calibrations ADD COLUMN thermal_t_max_c DOUBLE PRECISION;";
 
 /// A view, not a table: derived from the calibrations, it can never disagree with them, and
 /// the collector's write path stays one statement per message.
@@ -109,15 +119,19 @@ const DEVICES_VIEW: &str = "CREATE VIEW devices AS
 /// converged one: the idempotent upsert every writer uses.
 pub const UPSERT: &str = "INSERT INTO calibrations (key, device, rig, started_utc, finished_utc, \
     updated_utc, state, reason, verdict, failed, poses, rms_ms2, holdout_rel, \
-    temp_mean_c, temp_min_c, temp_max_c, version, document) \
-    VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18) \
+    temp_mean_c, temp_min_c, temp_max_c, version, document, thermal_t_ref_c, thermal_t_min_c, \
+    thermal_t_max_c) \
+    VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, \
+    ?20, ?21) \
     ON CONFLICT (key) DO UPDATE SET \
       finished_utc = excluded.finished_utc, updated_utc = excluded.updated_utc, \
       state = excluded.state, reason = excluded.reason, verdict = excluded.verdict, \
       failed = excluded.failed, poses = excluded.poses, rms_ms2 = excluded.rms_ms2, \
       holdout_rel = excluded.holdout_rel, temp_mean_c = excluded.temp_mean_c, \
       temp_min_c = excluded.temp_min_c, temp_max_c = excluded.temp_max_c, \
-      version = excluded.version, document = excluded.document \
+      version = excluded.version, document = excluded.document, \
+      thermal_t_ref_c = excluded.thermal_t_ref_c, thermal_t_min_c = excluded.thermal_t_min_c, \
+      thermal_t_max_c = excluded.thermal_t_max_c \
     WHERE calibrations.finished_utc IS NULL \
       AND NOT (calibrations.state = 'converged' AND excluded.state != 'converged')";
 
@@ -144,7 +158,7 @@ pub const POSES_OF: &str = "SELECT idx, status, mean_x, mean_y, mean_z, n FROM p
 /// The columns of a [`super::Row`], in its order.
 const COLUMNS: &str = "id, key, device, rig, started_utc, finished_utc, updated_utc, state, \
     reason, verdict, failed, poses, rms_ms2, holdout_rel, temp_mean_c, temp_min_c, temp_max_c, \
-    version, document";
+    version, document, thermal_t_ref_c, thermal_t_min_c, thermal_t_max_c";
 
 /// The filters are typed (`CAST`) because PostgreSQL cannot tell a parameter's type from
 /// `IS NULL` alone.

@@ -242,6 +242,9 @@ fn upsert_in(c: &Connection, r: &Record) -> rusqlite::Result<usize> {
             r.temp_max_c,
             r.version,
             r.document,
+            r.thermal_t_ref_c,
+            r.thermal_t_min_c,
+            r.thermal_t_max_c,
         ],
     )
 }
@@ -283,6 +286,9 @@ fn row_of(r: &rusqlite::Row<'_>) -> rusqlite::Result<Row> {
             temp_max_c: r.get(16)?,
             version: r.get(17)?,
             document: r.get(18)?,
+            thermal_t_ref_c: r.get(19)?,
+            thermal_t_min_c: r.get(20)?,
+            thermal_t_max_c: r.get(21)?,
         },
     })
 }

@@ -22,6 +22,10 @@ pub struct Args {
     /// Print one JSON object (per-parameter error, error/σ, worst-case |a| error, verdict) instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Compare the parameters as they stand at this temperature (°C), where a document carries
+    /// a thermal model [default: the estimate's reference temperature].
+    #[arg(long, value_name = "C")]
+    pub temp_c: Option<f64>,
 }
 
 /// Exit 0 when every parameter is within `--max-sigma` σ and the worst-case error of `|a|`
@@ -33,8 +37,12 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     if !(a.max_error.is_finite() && a.max_error > 0.0) {
         anyhow::bail!("--max-error must be a positive % of g, got {}", a.max_error);
     }
-    let truth = ParamsDoc::load(&a.truth)?;
-    let est = ParamsDoc::load(&a.estimate)?;
+    let mut truth = ParamsDoc::load(&a.truth)?;
+    let mut est = ParamsDoc::load(&a.estimate)?;
+    if let Some((t, e, at_c)) = crate::compare::at_temperature(&truth, &est, a.temp_c) {
+        eprintln!("note: both documents evaluated at {at_c:.2} °C (thermal model)");
+        (truth, est) = (t, e);
+    }
     let c = compare_with(&truth, &est, a.max_sigma, a.max_error / 100.0)
         .map_err(|e| anyhow::anyhow!("cannot compare: {e}"))?;
     if a.json {

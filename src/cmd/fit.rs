@@ -91,6 +91,41 @@ pub struct Args {
     /// and say so on the verdict line).
     #[arg(long)]
     pub require_converged: bool,
+    /// Fit the thermal model with the nine parameters (offset polynomial in T and, where the
+    /// poses cover every face at two temperatures, a scale slope): docs/thermal.md. Refused,
+    /// with exit 1, when the poses' temperatures do not allow it.
+    #[arg(long)]
+    pub thermal: bool,
+    /// A warm-up soak in one orientation whose temperature bins join the poses in the thermal
+    /// fit (implies --thermal).
+    #[arg(long, value_name = "SOAKLOG")]
+    pub thermal_soak: Option<PathBuf>,
+}
+
+/// `--thermal` / `--thermal-soak`: the document with the thermal model (and the joint fit's
+/// nine parameters at its reference), or why not.
+fn thermal(
+    a: &Args,
+    doc: &crate::params_doc::ParamsDoc,
+    core: &Core,
+) -> anyhow::Result<crate::params_doc::ParamsDoc> {
+    if !a.thermal && a.thermal_soak.is_none() {
+        return Ok(doc.clone());
+    }
+    let soak = match &a.thermal_soak {
+        Some(p) => {
+            let spec = crate::cmd::thermal::format_of(p, a.format, a.columns.as_deref())?;
+            let opts = crate::thermal::ThermalOptions::default();
+            crate::cmd::thermal::soak_bins(p, &spec, &opts)?.0
+        }
+        None => Vec::new(),
+    };
+    let (d, lines) =
+        crate::cmd::thermal::attach_poses(doc, core.poses(), &soak, &core.config().fit)?;
+    for l in lines {
+        eprintln!("note: {l}");
+    }
+    Ok(d)
 }
 
 /// `fit`'s exit codes, one per outcome (README "Exit codes").
@@ -628,6 +663,13 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         std::time::SystemTime::now(),
         fit_ev.state.doc_state(),
     );
+    let doc = match thermal(&a, &doc, core) {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("accelcal: {name}: no thermal model: {e:#}");
+            return Ok(ExitCode::from(exit::NO_CALIBRATION));
+        }
+    };
     let doc = &doc;
     if let Some(out) = &a.output {
         crate::publish::document::save(out, doc)?;
@@ -659,6 +701,7 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
             g_source: &doc.g_source,
             nominal_raw_per_g: a.nominal_scale,
             noise_record: noise_record.as_ref().map(|(r, p)| (r, p.as_str())),
+            thermal: doc.thermal.as_ref(),
         };
         // One export that cannot be written honestly does not cost the others, the report or
         // the parameters: it is reported, and the exit code says so.

@@ -20,6 +20,7 @@ pub mod results;
 pub mod run;
 pub mod session;
 pub mod simulate;
+pub mod thermal;
 
 /// Print an error the way ripgrep does — `accelcal: <what>: <why>` on one line — and map it to
 /// exit code 2 (usage/config/input errors); a command that completed but failed its goal returns

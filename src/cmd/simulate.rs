@@ -66,6 +66,31 @@ pub struct Args {
     /// Linear temperature drift (°C per minute).
     #[arg(long, default_value_t = 0.0)]
     pub temp_drift_c_per_min: f64,
+    /// A first-order warm-up from --temp-c towards this temperature (°C), on top of the drift:
+    /// `T(t) = T_end − (T_end − T_start)·e^(−t/τ)`.
+    #[arg(long, value_name = "C")]
+    pub warmup_to_c: Option<f64>,
+    /// Time constant of the warm-up (s).
+    #[arg(long, value_name = "SECONDS", default_value_t = 600.0)]
+    pub warmup_tau_s: f64,
+    /// The readings depend on temperature: a thermal truth drawn from the seed (own random
+    /// stream; offset within ±2 mg/°C, ±0.02 mg/°C², ±5e-4 mg/°C³, scale ±300 ppm/°C), or the
+    /// --thermal-offset-mg-per-c / --thermal-scale-ppm-per-c given. In the truth file.
+    #[arg(long)]
+    pub thermal: bool,
+    /// Linear offset drift per axis, `X,Y,Z` in mg/°C (implies --thermal, without a draw).
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_triple)]
+    pub thermal_offset_mg_per_c: Option<[f64; 3]>,
+    /// Scale slope per axis, `X,Y,Z` in ppm/°C (implies --thermal, without a draw).
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_triple)]
+    pub thermal_scale_ppm_per_c: Option<[f64; 3]>,
+    /// Where the thermal truth's drift is zero (°C) [default: --temp-c].
+    #[arg(long, value_name = "C")]
+    pub thermal_ref_c: Option<f64>,
+    /// A soak: one hold with +Z up for SECONDS while the temperature changes (with
+    /// --warmup-to-c or --temp-drift-c-per-min), a temperature column on text formats.
+    #[arg(long, value_name = "SECONDS", conflicts_with_all = ["script", "poses_clustered", "follow", "still"])]
+    pub soak: Option<f64>,
     /// Motion script: one hold per line (`+x 3`, `-y+z`, `0 0.7 0.7 2.5`), or TOML
     /// (`[[hold]] up = "+x"  hold_s = 3`) when the name ends in .toml.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["poses", "poses_clustered"])]
@@ -138,6 +163,47 @@ pub struct Args {
 }
 
 /// The library configuration for the command-line options.
+/// `X,Y,Z`: three numbers.
+fn parse_triple(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("{s:?}: {e}; expected X,Y,Z"))?;
+    match v[..] {
+        [x, y, z] if v.iter().all(|v| v.is_finite()) => Ok([x, y, z]),
+        _ => Err(format!("{s:?}: expected three finite numbers X,Y,Z")),
+    }
+}
+
+/// The warm-up and the thermal truth of the flags (both off without them).
+fn thermal_of(a: &Args) -> crate::simulate::thermal::Thermal {
+    use crate::simulate::thermal::{draw, Thermal, ThermalTruth, Warmup};
+    let t_ref_c = a.thermal_ref_c.unwrap_or(a.temp_c);
+    let given = a.thermal_offset_mg_per_c.is_some() || a.thermal_scale_ppm_per_c.is_some();
+    let mg = STANDARD_GRAVITY * 1e-3;
+    let truth = if given {
+        let o = a.thermal_offset_mg_per_c.unwrap_or([0.0; 3]);
+        Some(ThermalTruth {
+            t_ref_c,
+            offset_ms2_per_c_k: o.map(|c| [c * mg, 0.0, 0.0]),
+            scale_slope_per_c: a
+                .thermal_scale_ppm_per_c
+                .unwrap_or([0.0; 3])
+                .map(|k| k * 1e-6),
+        })
+    } else {
+        a.thermal.then(|| draw(a.seed, t_ref_c))
+    };
+    Thermal {
+        truth,
+        warmup: a.warmup_to_c.map(|end_c| Warmup {
+            end_c,
+            tau_s: a.warmup_tau_s,
+        }),
+    }
+}
+
 pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
     if let Some(id) = &a.id {
         // One token on one line: the daemon's identity pattern takes `\S+`.
@@ -171,7 +237,7 @@ pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
             hold_s: a.hold_s,
             idle_s: a.idle_s,
         }
-    } else if let Some(s) = a.still {
+    } else if let Some(s) = a.still.or(a.soak) {
         if !(s.is_finite() && s > 0.0) {
             anyhow::bail!("--still must be a positive number of seconds, got {s}");
         }
@@ -222,8 +288,9 @@ pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
         temperature: Temperature {
             start_c: a.temp_c,
             drift_c_per_min: a.temp_drift_c_per_min,
-            text_column: a.temp_column,
+            text_column: a.temp_column || a.soak.is_some(),
         },
+        thermal: thermal_of(a),
         accel_random_walk_ms3: a.random_walk_ms3,
         gyro: crate::simulate::Gyro {
             noise_rad_s: a.gyro_noise_rad_s,

@@ -42,4 +42,5 @@ pub mod poses;
 pub mod sensor;
 pub mod still;
 pub mod stream_clock;
+pub mod thermal;
 pub mod timeline;

@@ -250,6 +250,10 @@ pub struct ParamsDoc {
     /// least two of them have one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gyro_bias_rad_s: Option<GyroBiasRadS>,
+    /// The thermal model and its valid range ([`crate::thermal`]): the nine parameters above
+    /// hold at its `t_ref_c`; absent when none was fitted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thermal: Option<crate::thermal::ThermalModel>,
 }
 
 /// A text that is not a parameters document.
@@ -311,6 +315,7 @@ impl ParamsDoc {
             verdict: None,
             temperature_c: None,
             gyro_bias_rad_s: None,
+            thermal: None,
         }
     }
 

@@ -59,6 +59,9 @@ pub struct Truth {
     pub noise_raw: [f64; 3],
     /// The gyroscope's true bias (rad/s), when the simulated unit sends a gyro.
     pub gyro_bias_rad_s: Option<[f64; 3]>,
+    /// The thermal truth and the temperature range (°C) of the stream, for the truth file,
+    /// when the readings depend on temperature.
+    pub thermal: Option<(crate::thermal::ThermalTruth, (f64, f64))>,
 }
 
 impl Truth {
@@ -113,6 +116,7 @@ impl Truth {
             g,
             noise_raw: params.scale.map(|b| (b * noise_ms2).abs()),
             gyro_bias_rad_s: None,
+            thermal: None,
         }
     }
 
@@ -128,6 +132,9 @@ impl Truth {
                 self.g
             ),
         );
+        d.thermal = self
+            .thermal
+            .map(|(th, range)| th.model(&self.params, range));
         d.gyro_bias_rad_s = self.gyro_bias_rad_s.map(|b| GyroBiasRadS {
             value: b,
             sigma: [0.0; 3],
@@ -145,7 +152,37 @@ impl Truth {
         rng: &mut R,
         format: Format,
     ) -> Result<[f64; 3], crate::model::ModelError> {
-        let clean = self.params.invert(force_ms2)?;
+        self.reading_at(force_ms2, None, rng, format)
+    }
+
+    /// [`Truth::reading`] at a temperature: with a thermal truth, the inverse map of the
+    /// parameters as they stand at `T` (offsets drifted, scales sloped); without one, exactly
+    /// [`Truth::reading`].
+    pub fn reading_at<R: Rng>(
+        &self,
+        force_ms2: [f64; 3],
+        thermal: Option<(crate::thermal::ThermalTruth, f64)>,
+        rng: &mut R,
+        format: Format,
+    ) -> Result<[f64; 3], crate::model::ModelError> {
+        let clean = match thermal {
+            None => self.params.invert(force_ms2)?,
+            Some((th, t_c)) => {
+                let d = t_c - th.t_ref_c;
+                let p = Params {
+                    offset: std::array::from_fn(|i| {
+                        let c = &th.offset_ms2_per_c_k[i];
+                        let drift_ms2 = ((c[2] * d + c[1]) * d + c[0]) * d;
+                        self.params.offset[i] + drift_ms2 * self.params.scale[i].abs()
+                    }),
+                    scale: std::array::from_fn(|i| {
+                        self.params.scale[i] * (1.0 + th.scale_slope_per_c[i] * d)
+                    }),
+                    ..self.params
+                };
+                p.invert(force_ms2)?
+            }
+        };
         let mut raw = [0.0; 3];
         for i in 0..3 {
             let n: f64 = StandardNormal.sample(rng);

@@ -20,6 +20,7 @@ pub mod encode_vendor;
 pub mod faults;
 pub mod script;
 pub mod sink;
+pub mod thermal;
 
 // The core's modules under the names the simulator has always used for them.
 use accelcal_core::{model, params_doc};
@@ -50,6 +51,8 @@ pub struct SimConfig {
     pub accel_random_walk_ms3: f64,
     pub rate_hz: f64,
     pub temperature: Temperature,
+    /// The warm-up curve and the readings' dependence on temperature (both off by default).
+    pub thermal: thermal::Thermal,
     /// The unit's gyroscope (on the wire only with `text_columns`).
     pub gyro: Gyro,
     pub script: ScriptSpec,
@@ -62,7 +65,8 @@ pub struct SimConfig {
 
 /// The sensor's temperature: constant plus a slow linear drift (a warming device). WitMotion's
 /// 0x51 frames and MAVLink's RAW_IMU (in 0.01 °C) always carry it; text streams as a last column (`t,x,y,z,temp`) with
-/// `text_column`. It does not affect the readings (the seed model has no temperature term).
+/// `text_column`. It affects the readings only through a [`thermal::ThermalTruth`]
+/// ([`SimConfig::thermal`]); [`thermal::Warmup`] adds a first-order warm-up to the drift.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Temperature {
     pub start_c: f64,
@@ -127,6 +131,7 @@ impl Default for SimConfig {
                 drift_c_per_min: 0.0,
                 text_column: false,
             },
+            thermal: thermal::Thermal::default(),
             gyro: Gyro::default(),
             script: ScriptSpec::Spread {
                 poses: 12,
@@ -386,6 +391,33 @@ impl Simulator {
         }
         let timeline = Timeline::build(&holds, &mut rng_script);
         let n_total = (timeline.end_s * cfg.rate_hz).ceil() as u64;
+        if let Some(w) = cfg.thermal.warmup {
+            if !(w.end_c.is_finite() && w.tau_s.is_finite() && w.tau_s > 0.0) {
+                return bad(format!(
+                    "warm-up: end temperature must be finite and τ > 0 s, got {} °C and {} s",
+                    w.end_c, w.tau_s
+                ));
+            }
+        }
+        if let Some(th) = cfg.thermal.truth {
+            let flat = th.offset_ms2_per_c_k.iter().flatten();
+            if !(th.t_ref_c.is_finite() && flat.chain(&th.scale_slope_per_c).all(|v| v.is_finite()))
+            {
+                return bad("thermal truth: every coefficient must be a finite number".into());
+            }
+            // The range the stream's temperature covers (sampled: drift and warm-up together
+            // need not be monotonic), for the truth file.
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for k in 0..=256 {
+                let t = thermal::temperature_at(
+                    &cfg.temperature,
+                    cfg.thermal.warmup,
+                    timeline.end_s * k as f64 / 256.0,
+                );
+                (lo, hi) = (lo.min(t), hi.max(t));
+            }
+            truth.thermal = Some((th, (lo, hi)));
+        }
         let knocks = plan_knocks(&timeline, cfg.faults.knocks, &mut stream(cfg.seed, 4));
         let mut unplugs = Vec::new();
         plan_unplugs(&mut unplugs, &cfg.faults, timeline.end_s);
@@ -667,10 +699,14 @@ impl Simulator {
             }
         }
         // Noise is drawn for every period, sent or not, so unplugs do not shift the draws.
-        let raw = match self
-            .truth
-            .reading(force, &mut self.rng_noise, self.cfg.format)
-        {
+        let true_temp_c =
+            thermal::temperature_at(&self.cfg.temperature, self.cfg.thermal.warmup, t);
+        let raw = match self.truth.reading_at(
+            force,
+            self.cfg.thermal.truth.map(|th| (th, true_temp_c)),
+            &mut self.rng_noise,
+            self.cfg.format,
+        ) {
             Ok(r) => r,
             // Unreachable: the geometry was checked in `new`; end the stream rather than panic.
             Err(_) => {
@@ -713,9 +749,7 @@ impl Simulator {
             self.cfg.format,
             Format::Witmotion | Format::Mavlink | Format::Xsens | Format::Vectornav
         );
-        let mut temp_c = (sends_temp || self.cfg.temperature.text_column).then(|| {
-            self.cfg.temperature.start_c + self.cfg.temperature.drift_c_per_min * t / 60.0
-        });
+        let mut temp_c = (sends_temp || self.cfg.temperature.text_column).then_some(true_temp_c);
         if self.cfg.format == Format::Mavlink {
             // What the decoder reads back: the cdegC on the wire.
             temp_c = temp_c.map(|c| encode::mavlink_temp_cdeg(c) as f64 / 100.0);

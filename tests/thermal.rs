@@ -1,0 +1,262 @@
+//! The thermal model end to end over the real binary: a simulated warm-up soak (known linear
+//! drift) → `accelcal thermal` → the document's `thermal` section → the PX4 and ArduPilot
+//! files, whose numbers each autopilot's formula (re-implemented from its source, cited in
+//! src/export_thermal.rs) turns back into the model's drift; and a rig's pose set at changing
+//! temperature through `fit --thermal`.
+
+use accelcal::params_doc::ParamsDoc;
+use accelcal::params_file::ParamsDocFile;
+use std::path::Path;
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_accelcal");
+const MG: f64 = 9.80665e-3;
+/// The simulated drift (mg/°C per axis), zero at 25 °C.
+const DRIFT_MG_PER_C: [f64; 3] = [1.5, -1.0, 2.0];
+
+fn run(args: &[&str], dir: &Path) -> std::process::Output {
+    let out = Command::new(BIN)
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("run accelcal");
+    assert!(
+        out.status.success(),
+        "accelcal {args:?}: {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn value(text: &str, name: &str) -> f64 {
+    text.lines()
+        .filter(|l| !l.starts_with('#'))
+        .find_map(|l| {
+            let f: Vec<&str> = l.split(['\t', ',']).collect();
+            let at = f.iter().position(|x| *x == name)?;
+            f.get(at + 1)?.parse().ok()
+        })
+        .unwrap_or(f64::NAN)
+}
+
+#[test]
+fn soak_to_document_to_px4_and_ardupilot_files() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let drift = DRIFT_MG_PER_C.map(|v| v.to_string()).join(",");
+    // The calibration: a pose set at 25 °C; then a soak of the same unit (seed) warming.
+    run(
+        &[
+            "simulate",
+            "--format",
+            "text",
+            "--fast",
+            "--output",
+            "poses.txt",
+            "--seed",
+            "3",
+            "--poses",
+            "20",
+            "--temp-column",
+            "--temp-c",
+            "25",
+        ],
+        d,
+    );
+    run(&["fit", "poses.txt", "--output", "doc.json"], d);
+    let sim_soak = [
+        "simulate",
+        "--format",
+        "text",
+        "--fast",
+        "--output",
+        "soak.txt",
+        "--truth",
+        "truth.json",
+        "--seed",
+        "3",
+        "--soak",
+        "2400",
+        "--rate",
+        "20",
+        "--temp-c",
+        "15",
+        "--warmup-to-c",
+        "45",
+        "--warmup-tau-s",
+        "600",
+        "--thermal-offset-mg-per-c",
+        &drift,
+        "--thermal-ref-c",
+        "25",
+    ];
+    run(&sim_soak, d);
+    let truth = ParamsDoc::load(&d.join("truth.json")).expect("truth");
+    assert!(
+        truth.thermal.is_some(),
+        "the truth file carries the thermal truth"
+    );
+    run(
+        &[
+            "thermal",
+            "soak.txt",
+            "--params",
+            "doc.json",
+            "--t-ref-c",
+            "25",
+            "--output",
+            "thermal.json",
+            "--export",
+            "px4=tc.params",
+            "--export",
+            "ardupilot-tcal=tcal.param",
+            "--px4-device-id",
+            "2293768",
+        ],
+        d,
+    );
+    let doc = ParamsDoc::load(&d.join("thermal.json")).expect("document");
+    let m = doc.thermal.clone().expect("thermal section");
+    assert_eq!(m.t_ref_c, 25.0);
+    assert!(m.t_min_c < 16.0 && m.t_max_c > 43.0, "{m:?}");
+    assert_eq!(m.order, [1, 1, 1], "{:?}", m.notes);
+    for i in 0..3 {
+        let want = DRIFT_MG_PER_C[i] * MG * doc.scale[i];
+        let (c, s) = (m.offset_raw_per_c_k[i][0], m.offset_sigma_raw_per_c_k[i][0]);
+        assert!((c - want).abs() < 4.0 * s, "axis {i}: {c} ± {s} vs {want}");
+    }
+    let px4 = std::fs::read_to_string(d.join("tc.params")).expect("px4 file");
+    let ap = std::fs::read_to_string(d.join("tcal.param")).expect("ardupilot file");
+    assert_eq!(value(&px4, "TC_A0_ID"), 2293768.0);
+    let (tref, tmin, tmax) = (
+        value(&px4, "TC_A0_TREF"),
+        value(&px4, "TC_A0_TMIN"),
+        value(&px4, "TC_A0_TMAX"),
+    );
+    let (amin, amax, cal) = (
+        value(&ap, "INS_TCAL1_TMIN"),
+        value(&ap, "INS_TCAL1_TMAX"),
+        value(&ap, "INS_ACC1_CALTEMP"),
+    );
+    let tmid = (amax + amin) * 0.5;
+    for t in [12.0, 20.0, 25.0, 33.3, 44.0, 50.0] {
+        let model = m.offset_drift(t);
+        for (i, ax) in ["X", "Y", "Z"].iter().enumerate() {
+            // PX4: calc_thermal_offsets_3D.
+            let dd = t.clamp(tmin, tmax) - tref;
+            let x = |k: usize| value(&px4, &format!("TC_A0_X{k}_{i}"));
+            let px4_off = x(0) + x(1) * dd + x(2) * dd * dd + x(3) * dd * dd * dd;
+            // ArduPilot: correct_sensor (v −= P(T − tmid); v += P(CALTEMP − tmid)).
+            let c = |k: usize| value(&ap, &format!("INS_TCAL1_ACC{k}_{ax}"));
+            let p = |d: f64| (c(1) + (c(2) + c(3) * d) * d) * d * 1e-6;
+            let ap_off = p(t.clamp(amin, amax) - tmid) - p(cal.clamp(amin, amax) - tmid);
+            // The simulator's m/s² are the driver's: the model's raw drift is the same number.
+            assert!(
+                (px4_off - model[i]).abs() < 1e-6,
+                "px4 at {t} °C axis {i}: {px4_off} vs {}",
+                model[i]
+            );
+            assert!(
+                (ap_off - model[i]).abs() < 2e-6,
+                "ardupilot at {t} °C axis {i}: {ap_off} vs {}",
+                model[i]
+            );
+            // And the truth, within the fit's reach (0.2 mg).
+            let truth_off = DRIFT_MG_PER_C[i] * MG * (t.clamp(tmin, tmax) - 25.0);
+            assert!(
+                (px4_off - truth_off).abs() < 0.2 * MG,
+                "truth at {t} °C axis {i}: {px4_off} vs {truth_off}"
+            );
+        }
+    }
+}
+
+#[test]
+fn fit_thermal_on_a_warming_rig_and_its_refusal_at_one_temperature() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let sim = |name: &str, drift: &str| {
+        run(
+            &[
+                "simulate",
+                "--format",
+                "text",
+                "--fast",
+                "--output",
+                name,
+                "--seed",
+                "11",
+                "--poses",
+                "40",
+                "--hold-s",
+                "4",
+                "--temp-column",
+                "--temp-c",
+                "18",
+                "--temp-drift-c-per-min",
+                drift,
+                "--thermal-offset-mg-per-c",
+                "1.5,-1,2",
+                "--thermal-scale-ppm-per-c",
+                "200,-150,250",
+                "--thermal-ref-c",
+                "30",
+                "--truth",
+                "truth.json",
+            ],
+            d,
+        );
+    };
+    sim("rig.txt", "4");
+    let out = run(
+        &[
+            "fit",
+            "rig.txt",
+            "--thermal",
+            "--json",
+            "--export",
+            "px4=tc.params",
+        ],
+        d,
+    );
+    let doc =
+        ParamsDoc::from_json(&String::from_utf8_lossy(&out.stdout), "stdout").expect("document");
+    let m = doc.thermal.expect("thermal section");
+    assert!(m.t_max_c - m.t_min_c > 10.0, "{m:?}");
+    assert!(m.order[0] >= 1 && m.scale_slope_per_c.is_some(), "{m:?}");
+    let truth = ParamsDoc::load(&d.join("truth.json")).expect("truth");
+    let t = truth.thermal.expect("truth thermal");
+    let (k, ks) = (
+        m.scale_slope_per_c.unwrap_or_default(),
+        m.scale_slope_sigma_per_c.unwrap_or_default(),
+    );
+    let kt = t.scale_slope_per_c.unwrap_or_default();
+    for i in 0..3 {
+        assert!(
+            (k[i] - kt[i]).abs() < 4.0 * ks[i],
+            "slope axis {i}: {} ± {} vs {}",
+            k[i],
+            ks[i],
+            kt[i]
+        );
+    }
+    let px4 = std::fs::read_to_string(d.join("tc.params")).expect("px4 file");
+    assert!(
+        px4.contains("NOT EXPORTED"),
+        "the scale slope is named: {px4}"
+    );
+    // One temperature: refused, with the span and what to record.
+    sim("flat.txt", "0");
+    let out = Command::new(BIN)
+        .args(["fit", "flat.txt", "--thermal"])
+        .current_dir(d)
+        .output()
+        .expect("run");
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("no thermal model: the poses cover 0.0 °C") && err.contains("≥ 5.0 °C away"),
+        "{err}"
+    );
+}

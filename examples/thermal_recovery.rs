@@ -13,7 +13,8 @@
 //!   (τ = 15 min), 20 Hz; binned and fitted by `thermal::soak`. In one orientation the scale
 //!   slope is part of the offset's c1 (`k_i·b_i·(e_i·a)`), so the truth it is held against is
 //!   that effective c1.
-//! - a **rig**: 48 well-spread holds of 4 s at 100 Hz while the temperature rises 5 °C/min
+//! - a **rig**: 16 well-spread holds of 4 s at 100 Hz, collected three times over while the
+//!   temperature rises 5 °C/min
 //!   from 18 °C; each hold's samples after the first second are its pose (mean, variance,
 //!   mean temperature); fitted by `thermal::rig` with the nine parameters.
 //!
@@ -29,7 +30,8 @@ use accelcal::fit::{fit, FitOptions};
 use accelcal::frame::Frame;
 use accelcal::model::{Params, STANDARD_GRAVITY};
 use accelcal::pose::Pose;
-use accelcal::simulate::script::{HoldSpec, ScriptSpec};
+use accelcal::simulate::script::{spread_directions, HoldSpec, ScriptSpec};
+use rand::SeedableRng;
 use accelcal::simulate::thermal::{draw, Thermal, ThermalTruth, Warmup};
 use accelcal::simulate::{SimConfig, Simulator, Temperature};
 use accelcal::thermal::rig::fit_poses;
@@ -203,16 +205,19 @@ fn abs_a_error_mg(p: &Params, m: Option<&ThermalModel>, pose: &Pose) -> f64 {
     (cal.magnitude(x) - STANDARD_GRAVITY) / MG
 }
 
-fn rig(seed: u64) -> (Outcome, Option<(f64, f64)>) {
+fn rig(seed: u64) -> Outcome {
     let temp = Temperature {
         start_c: 18.0,
         drift_c_per_min: 5.0,
         text_column: true,
     };
-    let script = ScriptSpec::Spread {
-        poses: 48,
-        hold_s: 4.0,
-    };
+    // A rig's pose set, collected three times while the temperature rises.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let dirs = spread_directions(&mut rng, 16);
+    let holds = (0..3)
+        .flat_map(|_| dirs.iter().map(|&up| HoldSpec { up, hold_s: 4.0 }))
+        .collect();
+    let script = ScriptSpec::Listed(holds);
     let (mut s, th) = sim(seed, script, 100.0, temp, None);
     let p = s.truth().params;
     let poses = rig_poses(&mut s);
@@ -245,15 +250,12 @@ fn rig(seed: u64) -> (Outcome, Option<(f64, f64)>) {
         .iter()
         .map(|(_, q)| abs_a_error_mg(&joint.params, Some(&joint.model), q))
         .collect());
-    (
-        Outcome {
-            err_sigma,
-            before_mg: before,
-            after_mg: after,
-            orders: f.model.order,
-        },
-        slope.map(|(_, s)| (s[0], s[1])),
-    )
+    Outcome {
+        err_sigma,
+        before_mg: before,
+        after_mg: after,
+        orders: f.model.order,
+    }
 }
 
 const NAMES: [&str; 12] = [
@@ -319,9 +321,9 @@ fn main() {
         &soaks,
         9,
     );
-    let rigs: Vec<Outcome> = (0..a.seeds).map(|s| rig(2000 + s).0).collect();
+    let rigs: Vec<Outcome> = (0..a.seeds).map(|s| rig(2000 + s)).collect();
     table(
-        "Rig (48 poses of 4 s, 18 → 40 °C at 5 °C/min, 100 Hz); k in 1/°C",
+        "Rig (16 orientations × 3 passes, 4 s holds, from 18 °C at 5 °C/min, 100 Hz); k in 1/°C",
         &rigs,
         12,
     );

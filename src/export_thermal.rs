@@ -116,7 +116,7 @@ fn unit(target: &'static str, p: &Params, given: Option<f64>) -> Result<NominalU
 }
 
 /// The comment lines both files share: the range, the scale slope left out, the axes.
-fn common_notes(m: &ThermalModel, p: &Params, nom: &NominalUnit, g: f64) -> (String, Vec<String>) {
+fn common_notes(m: &ThermalModel, nom: &NominalUnit, g: f64) -> (String, Vec<String>) {
     let mut s = String::new();
     let mut warnings = Vec::new();
     let _ = writeln!(
@@ -145,7 +145,6 @@ fn common_notes(m: &ThermalModel, p: &Params, nom: &NominalUnit, g: f64) -> (Str
         let _ = writeln!(s, "# {w}");
         warnings.push(w);
     }
-    let _ = p;
     (s, warnings)
 }
 
@@ -159,7 +158,7 @@ pub fn px4(
 ) -> Result<Exported, ExportError> {
     let nom = unit("px4", p, nominal_raw_per_g)?;
     let tc = px4_params(m, nom.m_s2_per_raw());
-    let (notes, mut warnings) = common_notes(m, p, &nom, g);
+    let (notes, mut warnings) = common_notes(m, &nom, g);
     let mut s = String::from(
         "# PX4 accelerometer temperature compensation written by accelcal.\n\
          # Apply: QGroundControl > Parameters > Tools > Load from file, then reboot. PX4 applies\n\
@@ -203,7 +202,7 @@ pub fn ardupilot(
 ) -> Result<Exported, ExportError> {
     let nom = unit("ardupilot-tcal", p, nominal_raw_per_g)?;
     let ap = ardupilot_tcal_params(m, nom.m_s2_per_raw());
-    let (notes, mut warnings) = common_notes(m, p, &nom, g);
+    let (notes, mut warnings) = common_notes(m, &nom, g);
     let mut s = String::from(
         "# ArduPilot IMU temperature calibration written by accelcal.\n\
          # Apply: load in the ground station (MAVProxy: `param load FILE`), then reboot. ArduPilot applies\n\

@@ -309,6 +309,42 @@ mod tests {
         }
     }
 
+    /// Schema step 4: a document's thermal model lands in the range columns and, whole, in
+    /// the stored document.
+    #[test]
+    fn archive_keeps_the_thermal_model_and_its_range() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut a = Archive::open(&dir.path().join("t.sqlite")).expect("open");
+        let model = crate::thermal::ThermalModel {
+            t_ref_c: 30.0,
+            t_min_c: 18.5,
+            t_max_c: 44.0,
+            source: crate::thermal::ThermalSource::Soak,
+            order: [1, 0, 0],
+            criterion: crate::thermal::CRITERION.into(),
+            offset_raw_per_c_k: [[0.015, 0.0, 0.0], [0.0; 3], [0.0; 3]],
+            offset_sigma_raw_per_c_k: [[1e-4, 0.0, 0.0], [0.0; 3], [0.0; 3]],
+            scale_slope_per_c: None,
+            scale_slope_sigma_per_c: None,
+            notes: vec![],
+        };
+        let d = ParamsDoc {
+            thermal: Some(model.clone()),
+            ..doc(DocState::Converged, 12)
+        };
+        let t0 = "2026-12-13T12:00:00Z";
+        let id = a
+            .upsert(&Record::from_doc("u9@t0#1", "u9", "rig", t0, t0, &d))
+            .expect("insert");
+        let row = a.get(id).expect("row");
+        assert_eq!(
+            (row.record.thermal_t_ref_c, row.record.thermal_t_min_c, row.record.thermal_t_max_c),
+            (Some(30.0), Some(18.5), Some(44.0))
+        );
+        let back = ParamsDoc::from_json(&row.record.document, "archive").expect("document");
+        assert_eq!(back.thermal, Some(model));
+    }
+
     #[test]
     fn archive_upsert_is_idempotent_and_keeps_converged_rows() {
         let dir = tempfile::tempdir().expect("tempdir");

@@ -589,6 +589,12 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         cfg.poses.merge_deg = m;
         cfg.poses.same_deg = cfg.poses.same_deg.min(m);
     }
+    if (a.thermal || a.thermal_soak.is_some()) && a.merge_deg.is_none() {
+        // A rig repeats its orientations at each temperature: merging them would average the
+        // temperatures away (docs/thermal.md).
+        cfg.poses.merge_deg = 0.0;
+        cfg.poses.same_deg = 0.0;
+    }
     let show = a.events;
     let window = cfg.window;
     let mut timeline = crate::timeline::Timeline::new();

@@ -189,7 +189,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let params = match &doc {
         Some(d) => d.params(),
         None => {
-            let b = (fit.reading_at_ref.iter().map(|v| v * v).sum::<f64>()).sqrt()
+            let b = fit.reading_at_ref.iter().map(|v| v * v).sum::<f64>().sqrt()
                 / crate::model::STANDARD_GRAVITY;
             crate::model::Params::orthogonal([0.0; 3], [b; 3])
         }

@@ -31,13 +31,13 @@ use accelcal::frame::Frame;
 use accelcal::model::{Params, STANDARD_GRAVITY};
 use accelcal::pose::Pose;
 use accelcal::simulate::script::{spread_directions, HoldSpec, ScriptSpec};
-use rand::SeedableRng;
 use accelcal::simulate::thermal::{draw, Thermal, ThermalTruth, Warmup};
 use accelcal::simulate::{SimConfig, Simulator, Temperature};
 use accelcal::thermal::rig::fit_poses;
 use accelcal::thermal::soak::{fit_soak, SoakBins};
 use accelcal::thermal::{ThermalModel, ThermalOptions};
 use clap::Parser;
+use rand::SeedableRng;
 
 #[derive(Parser, Debug)]
 struct Args {

@@ -219,14 +219,14 @@ pub fn ardupilot(
         warnings.push(w);
     }
     let _ = writeln!(s, "INS_TCAL1_ENABLE,1");
-    let _ = writeln!(s, "INS_TCAL1_TMIN,{:.3}", ap.tmin_c);
-    let _ = writeln!(s, "INS_TCAL1_TMAX,{:.3}", ap.tmax_c);
+    let _ = writeln!(s, "INS_TCAL1_TMIN,{:.6}", ap.tmin_c);
+    let _ = writeln!(s, "INS_TCAL1_TMAX,{:.6}", ap.tmax_c);
     for k in 0..3 {
         for (i, ax) in ["X", "Y", "Z"].iter().enumerate() {
             let _ = writeln!(s, "INS_TCAL1_ACC{}_{ax},{:.6}", k + 1, ap.acc[k][i]);
         }
     }
-    let _ = writeln!(s, "INS_ACC1_CALTEMP,{:.3}", ap.caltemp_c);
+    let _ = writeln!(s, "INS_ACC1_CALTEMP,{:.6}", ap.caltemp_c);
     Ok(Exported {
         files: vec![ExportFile { tag: "", text: s }],
         warnings,

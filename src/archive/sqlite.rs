@@ -338,7 +338,11 @@ mod tests {
             .expect("insert");
         let row = a.get(id).expect("row");
         assert_eq!(
-            (row.record.thermal_t_ref_c, row.record.thermal_t_min_c, row.record.thermal_t_max_c),
+            (
+                row.record.thermal_t_ref_c,
+                row.record.thermal_t_min_c,
+                row.record.thermal_t_max_c
+            ),
             (Some(30.0), Some(18.5), Some(44.0))
         );
         let back = ParamsDoc::from_json(&row.record.document, "archive").expect("document");

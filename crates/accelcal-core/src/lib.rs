@@ -47,4 +47,5 @@ pub mod quantisation;
 pub mod sensor;
 pub mod still;
 pub mod stream_clock;
+pub mod thermal;
 pub mod timeline;

@@ -26,6 +26,9 @@
 //! others (`|a| − g`, mg; before: the nine-parameter fit of the same poses ignoring
 //! temperature).
 
+// Axis × coefficient tables are indexed as the model writes them (`[axis][k]`).
+#![allow(clippy::needless_range_loop)]
+
 use accelcal::fit::{fit, FitOptions};
 use accelcal::frame::Frame;
 use accelcal::model::{Params, STANDARD_GRAVITY};

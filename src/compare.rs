@@ -326,6 +326,47 @@ impl Comparison {
     }
 }
 
+/// The two documents as they stand at one temperature, when either carries a thermal model
+/// (`None` when neither does): each one's nine parameters moved by its own model to `t_c`
+/// (default: the estimate's reference, else its mean pose temperature, else the truth's
+/// reference), so that a calibration referred to
+/// 32 °C is not judged against a truth referred to 25 °C. A drifted offset's σ adds the
+/// coefficients' σ times `ΔT^k` in quadrature (their correlation with the offset left out).
+pub fn at_temperature(
+    truth: &ParamsDoc,
+    estimate: &ParamsDoc,
+    t_c: Option<f64>,
+) -> Option<(ParamsDoc, ParamsDoc, f64)> {
+    if truth.thermal.is_none() && estimate.thermal.is_none() {
+        return None;
+    }
+    let t = t_c
+        .or(estimate.thermal.as_ref().map(|m| m.t_ref_c))
+        .or(estimate.temperature_c.map(|t| t.mean))
+        .or(truth.thermal.as_ref().map(|m| m.t_ref_c))?;
+    let moved = |d: &ParamsDoc| -> ParamsDoc {
+        let Some(m) = &d.thermal else {
+            return d.clone();
+        };
+        let p = m.params_at(&d.params(), t);
+        let mut out = ParamsDoc {
+            sigma: d.sigma,
+            ..ParamsDoc::from_params(&p, d.g, &d.g_source)
+        };
+        if let Some(s) = out.sigma.as_mut() {
+            let dt = m.delta_c(t);
+            for i in 0..3 {
+                let drift: f64 = (0..3)
+                    .map(|k| (m.offset_sigma_raw_per_c_k[i][k] * dt.powi(k as i32 + 1)).powi(2))
+                    .sum();
+                s.offset[i] = (s.offset[i].powi(2) + drift).sqrt();
+            }
+        }
+        out
+    };
+    Some((moved(truth), moved(estimate), t))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -368,45 +409,4 @@ mod tests {
         assert!((w.min_error + 0.05).abs() < 1e-9, "{w:?}");
         assert!(w.max_abs_error <= w.bound + 1e-12);
     }
-}
-
-/// The two documents as they stand at one temperature, when either carries a thermal model
-/// (`None` when neither does): each one's nine parameters moved by its own model to `t_c`
-/// (default: the estimate's reference, else its mean pose temperature, else the truth's
-/// reference), so that a calibration referred to
-/// 32 °C is not judged against a truth referred to 25 °C. A drifted offset's σ adds the
-/// coefficients' σ times `ΔT^k` in quadrature (their correlation with the offset left out).
-pub fn at_temperature(
-    truth: &ParamsDoc,
-    estimate: &ParamsDoc,
-    t_c: Option<f64>,
-) -> Option<(ParamsDoc, ParamsDoc, f64)> {
-    if truth.thermal.is_none() && estimate.thermal.is_none() {
-        return None;
-    }
-    let t = t_c
-        .or(estimate.thermal.as_ref().map(|m| m.t_ref_c))
-        .or(estimate.temperature_c.map(|t| t.mean))
-        .or(truth.thermal.as_ref().map(|m| m.t_ref_c))?;
-    let moved = |d: &ParamsDoc| -> ParamsDoc {
-        let Some(m) = &d.thermal else {
-            return d.clone();
-        };
-        let p = m.params_at(&d.params(), t);
-        let mut out = ParamsDoc {
-            sigma: d.sigma,
-            ..ParamsDoc::from_params(&p, d.g, &d.g_source)
-        };
-        if let Some(s) = out.sigma.as_mut() {
-            let dt = m.delta_c(t);
-            for i in 0..3 {
-                let drift: f64 = (0..3)
-                    .map(|k| (m.offset_sigma_raw_per_c_k[i][k] * dt.powi(k as i32 + 1)).powi(2))
-                    .sum();
-                s.offset[i] = (s.offset[i].powi(2) + drift).sqrt();
-            }
-        }
-        out
-    };
-    Some((moved(truth), moved(estimate), t))
 }

@@ -133,8 +133,8 @@ fn soak_to_document_to_px4_and_ardupilot_files() {
     assert_eq!(m.t_ref_c, 25.0);
     assert!(m.t_min_c < 16.0 && m.t_max_c > 43.0, "{m:?}");
     assert_eq!(m.order, [1, 1, 1], "{:?}", m.notes);
-    for i in 0..3 {
-        let want = DRIFT_MG_PER_C[i] * MG * doc.scale[i];
+    for (i, drift_mg_per_c) in DRIFT_MG_PER_C.iter().enumerate() {
+        let want = drift_mg_per_c * MG * doc.scale[i];
         let (c, s) = (m.offset_raw_per_c_k[i][0], m.offset_sigma_raw_per_c_k[i][0]);
         assert!((c - want).abs() < 4.0 * s, "axis {i}: {c} ± {s} vs {want}");
     }

@@ -155,39 +155,8 @@ pub struct SoakFit {
 /// The offset polynomial per axis from a soak's bins; `T_ref` is `opts.t_ref_c` or the
 /// centre of the soak's span.
 pub fn fit_soak(bins: &[SoakBin], opts: &ThermalOptions) -> Result<SoakFit, ThermalRefusal> {
-    if bins.is_empty() {
-        return Err(ThermalRefusal::NoTemperature { what: "sample" });
-    }
-    let lo = bins.iter().map(|b| b.temp_c).fold(f64::INFINITY, f64::min);
-    let hi = bins
-        .iter()
-        .map(|b| b.temp_c)
-        .fold(f64::NEG_INFINITY, f64::max);
-    if !(hi - lo >= opts.min_span_soak_c) {
-        return Err(ThermalRefusal::SpanTooSmall {
-            what: "soak's samples",
-            span_c: hi - lo,
-            lo_c: lo,
-            hi_c: hi,
-            need_c: opts.min_span_soak_c,
-            todo: "start colder or warm the unit longer, in the same orientation, until the \
-                   temperature stops rising"
-                .into(),
-        });
-    }
+    let (lo, hi) = check_soak_bins(bins, opts)?;
     let max_order = opts.max_order.min(3) as usize;
-    let need = max_order + 2;
-    if bins.len() < need {
-        return Err(ThermalRefusal::TooFew {
-            what: "temperature bins",
-            have: bins.len(),
-            need,
-            todo: format!(
-                "hold the orientation for longer (a bin needs ≥ {} samples in {} °C)",
-                opts.min_bin_samples, opts.bin_c
-            ),
-        });
-    }
     let t_ref = opts.t_ref_c.unwrap_or(0.5 * (lo + hi));
     let x: Vec<f64> = bins.iter().map(|b| b.temp_c - t_ref).collect();
     let mut model = ThermalModel {
@@ -241,6 +210,45 @@ pub fn fit_soak(bins: &[SoakBin], opts: &ThermalOptions) -> Result<SoakFit, Ther
         bic,
         reduced_chi2,
     })
+}
+
+/// The soak's temperature span (lowest, highest bin), refused when it is too small or the
+/// bins too few for the highest order asked.
+fn check_soak_bins(bins: &[SoakBin], opts: &ThermalOptions) -> Result<(f64, f64), ThermalRefusal> {
+    if bins.is_empty() {
+        return Err(ThermalRefusal::NoTemperature { what: "sample" });
+    }
+    let lo = bins.iter().map(|b| b.temp_c).fold(f64::INFINITY, f64::min);
+    let hi = bins
+        .iter()
+        .map(|b| b.temp_c)
+        .fold(f64::NEG_INFINITY, f64::max);
+    if !(hi - lo >= opts.min_span_soak_c) {
+        return Err(ThermalRefusal::SpanTooSmall {
+            what: "soak's samples",
+            span_c: hi - lo,
+            lo_c: lo,
+            hi_c: hi,
+            need_c: opts.min_span_soak_c,
+            todo: "start colder or warm the unit longer, in the same orientation, until the \
+                   temperature stops rising"
+                .into(),
+        });
+    }
+    let max_order = opts.max_order.min(3) as usize;
+    let need = max_order + 2;
+    if bins.len() < need {
+        return Err(ThermalRefusal::TooFew {
+            what: "temperature bins",
+            have: bins.len(),
+            need,
+            todo: format!(
+                "hold the orientation for longer (a bin needs ≥ {} samples in {} °C)",
+                opts.min_bin_samples, opts.bin_c
+            ),
+        });
+    }
+    Ok((lo, hi))
 }
 
 /// The soak's frames at once: bins them with `opts` and fits. A stream with no temperature is

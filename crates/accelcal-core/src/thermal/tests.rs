@@ -123,7 +123,11 @@ fn a_bin_where_the_unit_moved_is_left_out() {
     let clean = b.bins(50).len();
     let t = frames[40_000].temp_c;
     for f in frames.iter_mut().filter(|f| f.temp_c == t) {
-        f.raw[0] += if f.t_s as u64 % 2 == 0 { 3.0 } else { -3.0 };
+        f.raw[0] += if (f.t_s as u64).is_multiple_of(2) {
+            3.0
+        } else {
+            -3.0
+        };
     }
     let mut b = SoakBins::new(0.5);
     frames.iter().for_each(|f| b.push(f));

@@ -18,6 +18,7 @@
 //! save that is re-read before it is reported, and an end as soon as the targets are met.
 
 pub mod drawing;
+mod ending;
 pub mod phone;
 pub mod screen;
 pub mod view;
@@ -565,113 +566,6 @@ impl Session {
             }
         }
     }
-
-    /// Save (only when converged), say how it went, tell the clients, and pick the exit code.
-    fn finish(&mut self, end: End) -> ExitCode {
-        let status = self.guide.core.status();
-        let fit = self.guide.core.fit_event().cloned();
-        let mut outcome: Vec<String> = Vec::new();
-        let (ok, saved, reason) = match (&end, &fit, self.guide.core.fit()) {
-            (End::Converged, Some(fe), Some(fr)) => {
-                match save_verified(&self.output, &fe.params, &self.out.device) {
-                    Ok(_) => {
-                        let path = self.output.display().to_string();
-                        let ba = view::before_after(self.guide.core.poses(), &fr.params, fr.g);
-                        outcome = view::done_lines(
-                            fe,
-                            &status,
-                            &path,
-                            ba,
-                            self.started.elapsed().as_secs_f64(),
-                        );
-                        (true, Some(path), "converged".to_string())
-                    }
-                    Err(e) => {
-                        let why = format!("converged, but the parameters were NOT saved: {e:#}");
-                        outcome.push(why.clone());
-                        outcome.push(fe.params.to_json());
-                        if self.out.display == Display::Json {
-                            eprintln!("accelcal: {why}");
-                        }
-                        (false, None, why)
-                    }
-                }
-            }
-            (End::Early(why), _, _) if !self.health.ever_frames() => {
-                let what = match (&self.link_problem, &self.waiting, self.connected) {
-                    (Some(p), _, true) => p.clone(),
-                    (_, Some(w), false) => format!("the device never connected ({w})"),
-                    _ => format!("no data from {}", self.source),
-                };
-                outcome.push(format!(
-                    "ENDED EARLY: {why} — nothing saved: the device never sent a frame: {what}"
-                ));
-                if self.out.display == Display::Json {
-                    eprintln!("accelcal: session ended early: {why}; the device never sent a frame: {what}");
-                }
-                (
-                    false,
-                    None,
-                    format!("{why}; the device never sent a frame: {what}"),
-                )
-            }
-            (End::Early(why), _, _) => {
-                outcome.push(self.quality_line());
-                outcome.extend(view::early_lines(why, fit.as_ref(), &status));
-                outcome.push(format!("verdict: {}", self.guide.core.verdict().line));
-                if self.out.display == Display::Json {
-                    eprintln!("accelcal: session ended early: {why}");
-                }
-                (false, None, why.clone())
-            }
-            (End::Converged, _, _) => (false, None, "internal: converged without a fit".into()),
-        };
-        match self.out.screen.take() {
-            Some(screen) => {
-                // The last frame: coverage as it ends, the outcome in place of the request.
-                let (rows, _) = screen::Screen::size();
-                let lines = view::frame_lines(
-                    &view::Frame {
-                        header: &self.header,
-                        coverage: view::coverage_lines(
-                            &self.guide.coverage(),
-                            self.guide.poses_now().0,
-                            self.guide.poses_now().1,
-                            None,
-                        ),
-                        state: outcome.iter().flat_map(|l| view::wrap(l)).collect(),
-                        log: &self.out.log,
-                    },
-                    rows.saturating_sub(2),
-                );
-                screen.finish(&lines);
-            }
-            None => {
-                self.out.say("");
-                for l in &outcome {
-                    self.out.say(l);
-                }
-            }
-        }
-        let missing: Vec<String> = match &fit {
-            Some(f) if !ok => f.unmet.clone(),
-            _ => Vec::new(),
-        };
-        let end = ShellEvent::End {
-            ok,
-            reason,
-            saved,
-            poses: status.poses,
-            unmet: missing,
-            missing_directions: status.missing.clone(),
-        };
-        self.out.proto(envelope::Line::Shell(&end), Line::Other);
-        if ok {
-            ExitCode::SUCCESS
-        } else {
-            ExitCode::from(1)
-        }
-    }
 }
 
 /// Run a session until the targets are met (exit 0, file saved and verified), `q`, a signal
@@ -687,8 +581,18 @@ pub fn run(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<ExitCode> {
     code
 }
 
+/// What the session waits on: the input task, the socket hub, the key reader and the
+/// signals that stop it.
+struct Wakeups {
+    input: mpsc::Receiver<InputMsg>,
+    hub: mpsc::UnboundedReceiver<HubMsg>,
+    keys: mpsc::UnboundedReceiver<String>,
+    sigint: tokio::signal::unix::Signal,
+    sigterm: tokio::signal::unix::Signal,
+}
+
 async fn run_async(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<ExitCode> {
-    let (hub_tx, mut hub_rx) = mpsc::unbounded_channel::<HubMsg>();
+    let (hub_tx, hub_rx) = mpsc::unbounded_channel::<HubMsg>();
     let admission = Admission::new(opts.client_queue, None);
     let listener: Option<Listener> = match &opts.socket {
         Some(p) => Some(
@@ -697,34 +601,50 @@ async fn run_async(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<Exit
         ),
         None => None,
     };
-    let (in_tx, mut in_rx) = mpsc::channel(256);
+    let (in_tx, in_rx) = mpsc::channel(256);
     let input = serial::spawn(opts.input.clone(), in_tx);
     let keys = screen::RawKeys::new();
-    let (key_tx, mut key_rx) = mpsc::unbounded_channel::<String>();
+    let (key_tx, key_rx) = mpsc::unbounded_channel::<String>();
     screen::spawn_keys(key_tx, keys.is_raw());
-    let mut sigint = signal(SignalKind::interrupt()).context("handling SIGINT")?;
-    let mut sigterm = signal(SignalKind::terminate()).context("handling SIGTERM")?;
+    let mut wake = Wakeups {
+        input: in_rx,
+        hub: hub_rx,
+        keys: key_rx,
+        sigint: signal(SignalKind::interrupt()).context("handling SIGINT")?,
+        sigterm: signal(SignalKind::terminate()).context("handling SIGTERM")?,
+    };
     let screen = match opts.display {
         Display::Tty => Some(screen::Screen::start().context("taking over the terminal")?),
         _ => None,
     };
-    let phone = opts.input.phone.is_some();
-    let device = match &opts.input.source {
+    let mut s = Session::new(cfg, &opts, screen);
+    s.begin();
+    let end = s.run_until_end(&mut wake).await;
+    input.abort();
+    drop(keys);
+    let code = s.finish(end);
+    drop(wake.hub);
+    s.out.hub.close(CLOSE_WITHIN).await;
+    drop(listener);
+    Ok(code)
+}
+
+/// The device as the person named it: a port's or file's path, a phone's address.
+fn device_name(source: &Source) -> String {
+    match source {
         Source::Port(p) | Source::File(p) => p.display().to_string(),
         Source::Phyphox(url) => url.clone(),
         other => other.identity(),
-    };
-    let identity = opts.input.source.identity();
-    let rig = crate::rig::rig_name(None);
-    let mut hub = Hub::default();
-    hub.set_hello(envelope::HelloInfo {
-        device: identity.clone(),
-        rig: rig.clone(),
-    });
-    let header = vec![
+    }
+}
+
+/// The frame's first lines: what the session runs on, where the results go, what "up" means
+/// for this device and how to stop.
+fn header_lines(device: &str, output: &Path, phone: bool) -> Vec<String> {
+    vec![
         format!(
             "accelcal session on {device} — results go to {}",
-            opts.output.display()
+            output.display()
         ),
         if phone {
             "\"screen up\" means the phone lies on its back, screen to the sky. Press q to stop."
@@ -732,108 +652,95 @@ async fn run_async(cfg: CoreConfig, opts: SessionOptions) -> anyhow::Result<Exit
             "\"+Z up\" means the sensor's +Z axis points to the sky. Press q to stop."
         }
         .to_string(),
-    ];
-    let mut s = Session {
-        guide: Guide::new(cfg),
-        out: Out {
-            display: opts.display,
-            screen,
-            log: Vec::new(),
-            dirty: true,
-            hub,
-            stamper: Stamper::new(&rig),
+    ]
+}
+
+impl Session {
+    /// A session that has not heard the device yet, its lines going to `screen` when there is
+    /// one and to stdout and the socket clients.
+    fn new(cfg: CoreConfig, opts: &SessionOptions, screen: Option<screen::Screen>) -> Self {
+        let phone = opts.input.phone.is_some();
+        let device = device_name(&opts.input.source);
+        let identity = opts.input.source.identity();
+        let rig = crate::rig::rig_name(None);
+        let mut hub = Hub::default();
+        hub.set_hello(envelope::HelloInfo {
             device: identity.clone(),
-        },
-        live: None,
-        started: Instant::now(),
-        output: opts.output.clone(),
-        header,
-        connected: false,
-        waiting: Some(format!("opening {device}")),
-        moved: false,
-        hold_after_motion: false,
-        phone,
-        health: LinkHealth::default(),
-        link_problem: None,
-        source: device.clone(),
-        heard: false,
-        link_kind: None,
-    };
-    if s.out.display == Display::Plain {
-        for l in s.header.clone() {
-            s.out.say(&l);
+            rig: rig.clone(),
+        });
+        Session {
+            guide: Guide::new(cfg),
+            out: Out {
+                display: opts.display,
+                screen,
+                log: Vec::new(),
+                dirty: true,
+                hub,
+                stamper: Stamper::new(&rig),
+                device: identity.clone(),
+            },
+            live: None,
+            started: Instant::now(),
+            output: opts.output.clone(),
+            header: header_lines(&device, &opts.output, phone),
+            connected: false,
+            waiting: Some(format!("opening {device}")),
+            moved: false,
+            hold_after_motion: false,
+            phone,
+            health: LinkHealth::default(),
+            link_problem: None,
+            source: device.clone(),
+            heard: false,
+            link_kind: None,
         }
     }
-    s.replan();
-    s.refresh_live();
-    s.draw();
-    let mut tick = tokio::time::interval(TICK);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let end = loop {
-        tokio::select! {
-            m = in_rx.recv() => match m {
-                Some(m) => {
-                    if let Some(end) = s.handle(m) {
-                        break end;
-                    }
-                    // A log file comes in as fast as it is read: let the client writers run
-                    // between chunks, or clients that do read would fall behind and be dropped.
-                    if !s.out.hub.is_empty() {
-                        tokio::task::yield_now().await;
-                    }
-                }
-                None => break End::Early("internal: the input task ended".into()),
-            },
-            Some(m) = hub_rx.recv() => s.out.hub.handle(m),
-            Some(why) = key_rx.recv() => break End::Early(why),
-            _ = sigint.recv() => break End::Early("interrupted".into()),
-            _ = sigterm.recv() => break End::Early("interrupted".into()),
-            _ = tick.tick() => {
-                s.check_link();
-                s.draw();
+
+    /// The first things said: the header (off a terminal), the first request and the live
+    /// state, and the first frame.
+    fn begin(&mut self) {
+        if self.out.display == Display::Plain {
+            for l in self.header.clone() {
+                self.out.say(&l);
             }
         }
-    };
-    input.abort();
-    drop(keys);
-    let code = s.finish(end);
-    drop(hub_rx);
-    s.out.hub.close(CLOSE_WITHIN).await;
-    drop(listener);
-    Ok(code)
+        self.replan();
+        self.refresh_live();
+        self.draw();
+    }
+
+    /// Takes what arrives — input, the socket clients' messages, keys, signals, the redraw
+    /// tick — until the session ends, and says why it ended.
+    async fn run_until_end(&mut self, wake: &mut Wakeups) -> End {
+        let mut tick = tokio::time::interval(TICK);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        loop {
+            tokio::select! {
+                m = wake.input.recv() => match m {
+                    Some(m) => {
+                        if let Some(end) = self.handle(m) {
+                            break end;
+                        }
+                        // A log file comes in as fast as it is read: let the client writers run
+                        // between chunks, or clients that do read would fall behind and be dropped.
+                        if !self.out.hub.is_empty() {
+                            tokio::task::yield_now().await;
+                        }
+                    }
+                    None => break End::Early("internal: the input task ended".into()),
+                },
+                Some(m) = wake.hub.recv() => self.out.hub.handle(m),
+                Some(why) = wake.keys.recv() => break End::Early(why),
+                _ = wake.sigint.recv() => break End::Early("interrupted".into()),
+                _ = wake.sigterm.recv() => break End::Early("interrupted".into()),
+                _ = tick.tick() => {
+                    self.check_link();
+                    self.draw();
+                }
+            }
+        }
+    }
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::params_doc::Sigma;
-    use crate::params_file::ParamsDocFile;
-
-    fn doc() -> ParamsDoc {
-        let mut p = crate::model::Params::orthogonal([0.1, -0.2, 0.3], [1.01, 0.99, 1.0]);
-        p.phi_rad = std::f64::consts::FRAC_PI_2 + 1e-3 / 3.0;
-        let mut d = ParamsDoc::from_params(&p, 9.80665, "standard gravity");
-        d.sigma = Some(Sigma::from_array(&[1.0 / 3.0; 9]));
-        d.rms_residual = Some(0.1 + 0.2);
-        d
-    }
-
-    #[test]
-    fn saves_are_atomic_and_verified_in_json_and_toml() {
-        let dir = tempfile::tempdir().unwrap();
-        for name in ["cal.json", "cal.toml"] {
-            let p = dir.path().join(name);
-            let saved = save_verified(&p, &doc(), "U-1").unwrap();
-            assert_eq!(ParamsDoc::load(&p).unwrap(), saved);
-            assert_eq!(saved.device.as_deref(), Some("U-1"));
-            assert!(saved.calibrated_at.is_some());
-        }
-        // No temporary left behind.
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
-        let missing = dir.path().join("no/such/dir/cal.json");
-        let e = save_verified(&missing, &doc(), "U-1")
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("writing"), "{e}");
-    }
-}
+mod tests;

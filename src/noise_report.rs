@@ -4,7 +4,7 @@
 //! +½ line through the random walk at τ = 3 s, the bias-instability floor at 0.664·B) — and
 //! the figures' table. Everything on it was computed by the core (`accelcal_core::allan`).
 
-use crate::allan::{FigureKind, NoiseReport, SensorNoise};
+use crate::allan::{AxisNoise, FigureKind, NoiseFigures, NoiseReport, SensorNoise};
 use plotters::prelude::*;
 use std::fmt::Write as _;
 use std::io;
@@ -27,20 +27,48 @@ fn esc(s: &str) -> String {
         .replace('>', "&gt;")
 }
 
+/// A log–log chart drawn into an SVG string.
+type LogChart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<LogCoord<f64>, LogCoord<f64>>>;
+
+/// The plotted ranges: τ from `t0` to `t1`, σ from `lo` to `hi`.
+#[derive(Clone, Copy)]
+struct Bounds {
+    t0: f64,
+    t1: f64,
+    lo: f64,
+    hi: f64,
+}
+
+impl Bounds {
+    /// Every point with its interval (clipped to a decade either side of the point), with a
+    /// margin; `None` when the points span no positive range to plot.
+    fn of(s: &SensorNoise) -> Option<Self> {
+        let pts = s.axes.iter().flat_map(|a| a.points.iter());
+        let (mut t0, mut t1, mut lo, mut hi) = (f64::INFINITY, 0f64, f64::INFINITY, 0f64);
+        for p in pts {
+            t0 = t0.min(p.tau_s);
+            t1 = t1.max(p.tau_s);
+            lo = lo.min(p.low.max(p.adev * 0.1));
+            hi = hi.max(p.high.min(p.adev * 10.0));
+        }
+        if !(t0 > 0.0 && t1 > t0 && lo > 0.0 && hi > lo) {
+            return None;
+        }
+        Some(Bounds {
+            t0: t0 / 1.5,
+            t1: t1 * 1.5,
+            lo: lo / 1.5,
+            hi: hi * 1.5,
+        })
+    }
+}
+
 /// The log–log plot of one sensor.
 pub fn allan_svg(what: &str, s: &SensorNoise) -> io::Result<String> {
-    let pts = s.axes.iter().flat_map(|a| a.points.iter());
-    let (mut t0, mut t1, mut lo, mut hi) = (f64::INFINITY, 0f64, f64::INFINITY, 0f64);
-    for p in pts {
-        t0 = t0.min(p.tau_s);
-        t1 = t1.max(p.tau_s);
-        lo = lo.min(p.low.max(p.adev * 0.1));
-        hi = hi.max(p.high.min(p.adev * 10.0));
-    }
-    if !(t0 > 0.0 && t1 > t0 && lo > 0.0 && hi > lo) {
+    let Some(bounds) = Bounds::of(s) else {
         return Ok(String::new());
-    }
-    let (t0, t1, lo, hi) = (t0 / 1.5, t1 * 1.5, lo / 1.5, hi * 1.5);
+    };
+    let Bounds { t0, t1, lo, hi } = bounds;
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (900, 520)).into_drawing_area();
@@ -63,57 +91,9 @@ pub fn allan_svg(what: &str, s: &SensorNoise) -> io::Result<String> {
             .draw()
             .map_err(plot_err)?;
         for (a, c) in s.axes.iter().zip(AXIS_COLOURS) {
-            chart
-                .draw_series(LineSeries::new(
-                    a.points.iter().map(|p| (p.tau_s, p.adev)),
-                    c.stroke_width(2),
-                ))
-                .map_err(plot_err)?
-                .label(format!("{} axis", a.axis))
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
-                });
-            chart
-                .draw_series(a.points.iter().map(|p| {
-                    PathElement::new(
-                        vec![(p.tau_s, p.low.max(lo)), (p.tau_s, p.high.min(hi))],
-                        c.stroke_width(1),
-                    )
-                }))
-                .map_err(plot_err)?;
-            let Some(f) = &a.figures else { continue };
-            let faint = c.mix(0.55).stroke_width(1);
-            // The −½ line through N at τ = 1 s and the +½ line through K at τ = 3 s.
-            // Each line only over the τ where it stays inside the plot: an end point outside
-            // would be clamped to the border and tilt the line.
-            if let Some(n) = &f.noise_density {
-                let n = n.value;
-                let (a, b) = (t0.max((n / hi).powi(2)), t1.min((n / lo).powi(2)));
-                if a < b {
-                    let line = [a, b].map(|t| (t, n / t.sqrt()));
-                    chart
-                        .draw_series(LineSeries::new(line, faint))
-                        .map_err(plot_err)?;
-                }
-            }
-            if f.random_walk.kind == FigureKind::Read {
-                let k = f.random_walk.value;
-                let (a, b) = (
-                    t0.max(3.0 * (lo / k).powi(2)),
-                    t1.min(3.0 * (hi / k).powi(2)),
-                );
-                if a < b {
-                    let line = [a, b].map(|t| (t, k * (t / 3.0).sqrt()));
-                    chart
-                        .draw_series(LineSeries::new(line, faint))
-                        .map_err(plot_err)?;
-                }
-            }
-            if f.bias_instability.kind == FigureKind::Read {
-                let b = 0.664 * f.bias_instability.value;
-                chart
-                    .draw_series(LineSeries::new([(t0, b), (t1, b)], faint))
-                    .map_err(plot_err)?;
+            draw_axis_curve(&mut chart, a, c, bounds)?;
+            if let Some(f) = &a.figures {
+                draw_figure_lines(&mut chart, f, c, bounds)?;
             }
         }
         chart
@@ -127,6 +107,76 @@ pub fn allan_svg(what: &str, s: &SensorNoise) -> io::Result<String> {
         root.present().map_err(plot_err)?;
     }
     Ok(svg)
+}
+
+/// One axis' curve with its legend entry, and each point's interval as a vertical bar
+/// clipped to the plot.
+fn draw_axis_curve(
+    chart: &mut LogChart<'_, '_>,
+    a: &AxisNoise,
+    c: RGBColor,
+    Bounds { lo, hi, .. }: Bounds,
+) -> io::Result<()> {
+    chart
+        .draw_series(LineSeries::new(
+            a.points.iter().map(|p| (p.tau_s, p.adev)),
+            c.stroke_width(2),
+        ))
+        .map_err(plot_err)?
+        .label(format!("{} axis", a.axis))
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+    chart
+        .draw_series(a.points.iter().map(|p| {
+            PathElement::new(
+                vec![(p.tau_s, p.low.max(lo)), (p.tau_s, p.high.min(hi))],
+                c.stroke_width(1),
+            )
+        }))
+        .map_err(plot_err)?;
+    Ok(())
+}
+
+/// The faint lines the axis' figures were read from, where read: the −½ line through N at
+/// τ = 1 s, the +½ line through K at τ = 3 s, and the bias-instability floor 0.664·B.
+fn draw_figure_lines(
+    chart: &mut LogChart<'_, '_>,
+    f: &NoiseFigures,
+    c: RGBColor,
+    Bounds { t0, t1, lo, hi }: Bounds,
+) -> io::Result<()> {
+    let faint = c.mix(0.55).stroke_width(1);
+    // Each line only over the τ where it stays inside the plot: an end point outside would be
+    // clamped to the border and tilt the line.
+    if let Some(n) = &f.noise_density {
+        let n = n.value;
+        let (a, b) = (t0.max((n / hi).powi(2)), t1.min((n / lo).powi(2)));
+        if a < b {
+            let line = [a, b].map(|t| (t, n / t.sqrt()));
+            chart
+                .draw_series(LineSeries::new(line, faint))
+                .map_err(plot_err)?;
+        }
+    }
+    if f.random_walk.kind == FigureKind::Read {
+        let k = f.random_walk.value;
+        let (a, b) = (
+            t0.max(3.0 * (lo / k).powi(2)),
+            t1.min(3.0 * (hi / k).powi(2)),
+        );
+        if a < b {
+            let line = [a, b].map(|t| (t, k * (t / 3.0).sqrt()));
+            chart
+                .draw_series(LineSeries::new(line, faint))
+                .map_err(plot_err)?;
+        }
+    }
+    if f.bias_instability.kind == FigureKind::Read {
+        let b = 0.664 * f.bias_instability.value;
+        chart
+            .draw_series(LineSeries::new([(t0, b), (t1, b)], faint))
+            .map_err(plot_err)?;
+    }
+    Ok(())
 }
 
 /// The page's HTML.

@@ -157,6 +157,14 @@ pub fn summary_from_file(
         .ok_or_else(|| anyhow::anyhow!("{name}: noise record: an axis gives no figures"))
 }
 
+/// How the log is read: the decoder's format, in words for the output, and the raw magnitude
+/// of 1 g when the format fixes the unit.
+struct ReadAs {
+    spec: FormatSpec,
+    words: String,
+    gravity_hint: Option<f64>,
+}
+
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let path = &a.file;
     let name = path.display().to_string();
@@ -170,88 +178,118 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     if head.is_empty() {
         bail!("{name}: the file is empty");
     }
-    let (spec, words, hint) = match &a.columns {
-        Some(c) => {
-            let cols = Columns::parse(c).map_err(|e| anyhow::anyhow!("--columns {c:?}: {e}"))?;
-            let spec = FormatSpec::Text(TextSpec {
-                rate_hz: a.rate,
-                ..TextSpec::new(cols)
-            });
-            (spec, format!("text, columns {c}"), None)
-        }
-        None => {
-            let d = crate::log_format::resolve(path, &head, a.format)?.with_rate(a.rate);
-            if !a.json {
-                eprintln!("note: {name}: read as {}", d.description);
-            }
-            (d.spec, d.description, d.gravity_hint)
-        }
-    };
-    // τ is in samples over the rate: a rate the log does not carry scales every figure.
-    let assumed = a.rate.is_none()
-        && match &spec {
-            FormatSpec::Text(t) => !t.columns.has_time() && t.rate_hz.is_none(),
-            FormatSpec::WitMotion { .. } => true,
-            _ => false,
-        };
-    if assumed {
-        eprintln!(
-            "warning: {name}: no time column and no --rate: τ rests on a nominal rate (the log's \
-             `Fs,` line, else 100 Hz), and the noise density and random walk scale with its square \
-             root; pass --rate"
-        );
-    }
+    let how = read_as(&a, &head)?;
+    warn_if_rate_assumed(&a, &how.spec);
     let cfg = RecorderConfig {
-        accel: accel_units(&a, hint)?,
+        accel: accel_units(&a, how.gravity_hint)?,
         per_octave: a.per_octave,
         confidence: a.confidence,
         g: a.g.unwrap_or(crate::model::STANDARD_GRAVITY),
         ..RecorderConfig::default()
     };
     let mut rec = NoiseRecorder::new(cfg);
-    let st = record(path, &spec, &a, &mut rec)?;
+    let st = record(path, &how.spec, &a, &mut rec)?;
     crate::cmd::fit::check_decoded(&name, &st)?;
     let report = match rec.finish() {
         Ok(r) => r,
-        Err(e) => {
-            eprintln!("accelcal: {name}: cannot characterise the noise: {e}");
-            if a.json {
-                let v = serde_json::json!({
-                    "schema": SCHEMA,
-                    "source": name,
-                    "reason": e.to_string(),
-                    "refusal": e,
-                });
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&v).context("refusal document")?
-                );
-            }
-            return Ok(ExitCode::from(1));
-        }
+        Err(e) => return refused(&a, name, &e),
     };
     if let Some(dir) = &a.report {
         let page = crate::noise_report::write(dir, &report, &name, &verdict(&report))
             .with_context(|| dir.display().to_string())?;
         eprintln!("note: report {}", page.display());
     }
+    print_report(&a, name, &how.words, &report)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `--columns` as given, else the format `--format` names or detection finds (said on stderr
+/// unless `--json`).
+fn read_as(a: &Args, head: &[u8]) -> anyhow::Result<ReadAs> {
+    Ok(match &a.columns {
+        Some(c) => {
+            let cols = Columns::parse(c).map_err(|e| anyhow::anyhow!("--columns {c:?}: {e}"))?;
+            let spec = FormatSpec::Text(TextSpec {
+                rate_hz: a.rate,
+                ..TextSpec::new(cols)
+            });
+            ReadAs {
+                spec,
+                words: format!("text, columns {c}"),
+                gravity_hint: None,
+            }
+        }
+        None => {
+            let d = crate::log_format::resolve(&a.file, head, a.format)?.with_rate(a.rate);
+            if !a.json {
+                eprintln!("note: {}: read as {}", a.file.display(), d.description);
+            }
+            ReadAs {
+                spec: d.spec,
+                words: d.description,
+                gravity_hint: d.gravity_hint,
+            }
+        }
+    })
+}
+
+/// τ is in samples over the rate: a rate the log does not carry scales every figure, so it is
+/// said when neither the log nor `--rate` gives one.
+fn warn_if_rate_assumed(a: &Args, spec: &FormatSpec) {
+    let assumed = a.rate.is_none()
+        && match spec {
+            FormatSpec::Text(t) => !t.columns.has_time() && t.rate_hz.is_none(),
+            FormatSpec::WitMotion { .. } => true,
+            _ => false,
+        };
+    if assumed {
+        eprintln!(
+            "warning: {}: no time column and no --rate: τ rests on a nominal rate (the log's \
+             `Fs,` line, else 100 Hz), and the noise density and random walk scale with its square \
+             root; pass --rate",
+            a.file.display()
+        );
+    }
+}
+
+/// The record gives no figures: why, on stderr and (with `--json`) as a refusal document;
+/// exit 1.
+fn refused(a: &Args, name: String, e: &crate::allan::NoiseError) -> anyhow::Result<ExitCode> {
+    eprintln!("accelcal: {name}: cannot characterise the noise: {e}");
+    if a.json {
+        let v = serde_json::json!({
+            "schema": SCHEMA,
+            "source": name,
+            "reason": e.to_string(),
+            "refusal": e,
+        });
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&v).context("refusal document")?
+        );
+    }
+    Ok(ExitCode::from(1))
+}
+
+/// The report on stdout: the JSON document with `--json`, else the table and the verdict.
+fn print_report(a: &Args, name: String, words: &str, report: &NoiseReport) -> anyhow::Result<()> {
     if a.json {
         let doc = NoiseDoc {
             schema: SCHEMA,
             source: name,
-            format: &words,
-            report: &report,
+            format: words,
+            report,
         };
         println!(
             "{}",
             serde_json::to_string_pretty(&doc).context("noise document")?
         );
     } else {
-        for l in table_lines(&report) {
+        for l in table_lines(report) {
             println!("{l}");
         }
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(())
 }
 
 fn fig(f: &crate::allan::Figure) -> String {
@@ -261,11 +299,27 @@ fn fig(f: &crate::allan::Figure) -> String {
     }
 }
 
+/// One sensor: the Allan deviation per τ for every axis, then each axis' figures.
 fn sensor_lines(what: &str, s: &SensorNoise, out: &mut Vec<String>) {
     out.push(format!(
         "{what} (Allan deviation in {}; intervals at the confidence above):",
         s.unit
     ));
+    adev_table_lines(s, out);
+    for a in &s.axes {
+        let Some(f) = &a.figures else {
+            out.push(format!(
+                "  {}: the reading does not vary: no figures",
+                a.axis
+            ));
+            continue;
+        };
+        figure_lines(s, a.axis, f, out);
+    }
+}
+
+/// The τ column (the first axis' τ) and one `σ [low, high]` column per axis.
+fn adev_table_lines(s: &SensorNoise, out: &mut Vec<String>) {
     let taus: Vec<f64> = s
         .axes
         .first()
@@ -297,59 +351,58 @@ fn sensor_lines(what: &str, s: &SensorNoise, out: &mut Vec<String>) {
             crate::allan::figures::secs(*tau)
         ));
     }
-    for a in &s.axes {
-        let Some(f) = &a.figures else {
-            out.push(format!(
-                "  {}: the reading does not vary: no figures",
-                a.axis
-            ));
-            continue;
-        };
-        let nd = f.noise_density.as_ref().map_or_else(
-            || {
-                format!(
-                    "none ({})",
-                    f.density_note.as_deref().unwrap_or("no white part")
-                )
-            },
-            |n| {
-                format!(
-                    "{} {} (τ {}–{} s)",
-                    fig(n),
-                    s.noise_density_unit,
-                    crate::allan::figures::secs(n.tau_from_s),
-                    crate::allan::figures::secs(n.tau_to_s)
-                )
-            },
-        );
-        out.push(format!("  {} noise density      {nd}", a.axis));
-        let rw = &f.random_walk;
-        let mut line = format!(
-            "  {} rate random walk   {} {}",
-            a.axis,
-            fig(rw),
-            s.random_walk_unit
-        );
-        if let Some(note) = &rw.note {
-            line.push_str(&format!(" — {note}"));
-        }
-        if let Some(n) = rw.needs_record_s {
-            line.push_str(&format!("; to read it, record at least {n:.0} s"));
-        }
-        out.push(line);
-        let b = &f.bias_instability;
-        let mut line = format!(
-            "  {} bias instability  {} {} (minimum at τ = {} s, ÷ 0.664)",
-            a.axis,
-            fig(b),
-            s.unit,
-            crate::allan::figures::secs(b.tau_from_s)
-        );
-        if let Some(note) = &b.note {
-            line.push_str(&format!(" — {note}"));
-        }
-        out.push(line);
+}
+
+/// One axis' noise density (with the τ it was read over), rate random walk (with what it
+/// would take to read it) and bias instability (with the τ of the minimum).
+fn figure_lines(
+    s: &SensorNoise,
+    axis: &str,
+    f: &crate::allan::NoiseFigures,
+    out: &mut Vec<String>,
+) {
+    let nd = f.noise_density.as_ref().map_or_else(
+        || {
+            format!(
+                "none ({})",
+                f.density_note.as_deref().unwrap_or("no white part")
+            )
+        },
+        |n| {
+            format!(
+                "{} {} (τ {}–{} s)",
+                fig(n),
+                s.noise_density_unit,
+                crate::allan::figures::secs(n.tau_from_s),
+                crate::allan::figures::secs(n.tau_to_s)
+            )
+        },
+    );
+    out.push(format!("  {axis} noise density      {nd}"));
+    let rw = &f.random_walk;
+    let mut line = format!(
+        "  {axis} rate random walk   {} {}",
+        fig(rw),
+        s.random_walk_unit
+    );
+    if let Some(note) = &rw.note {
+        line.push_str(&format!(" — {note}"));
     }
+    if let Some(n) = rw.needs_record_s {
+        line.push_str(&format!("; to read it, record at least {n:.0} s"));
+    }
+    out.push(line);
+    let b = &f.bias_instability;
+    let mut line = format!(
+        "  {axis} bias instability  {} {} (minimum at τ = {} s, ÷ 0.664)",
+        fig(b),
+        s.unit,
+        crate::allan::figures::secs(b.tau_from_s)
+    );
+    if let Some(note) = &b.note {
+        line.push_str(&format!(" — {note}"));
+    }
+    out.push(line);
 }
 
 /// The human table and the verdict line.

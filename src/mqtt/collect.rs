@@ -72,67 +72,17 @@ pub struct Counts {
     pub commits: u64,
 }
 
+/// Collects until `stop`: the archive opened on its own thread, then every message from the
+/// broker handed to it; at the end what was committed is acknowledged and the session kept.
 pub async fn run(
     o: Options,
     mut stop: impl std::future::Future<Output = ()> + Unpin,
 ) -> anyhow::Result<Counts> {
-    let mut mo = MqttOptions::new(&o.client_id, &o.broker.host, o.broker.port);
-    mo.set_clean_start(false);
-    mo.set_session_expiry_interval(Some(SESSION_EXPIRY_S));
-    mo.set_manual_acks(true);
-    mo.set_keep_alive(Duration::from_secs(30));
-    mo.set_max_packet_size(Some(MAX_MESSAGE_BYTES as u32));
-    mo.set_receive_maximum(Some(RECEIVE_MAXIMUM));
-    if let Some((u, p)) = &o.credentials {
-        mo.set_credentials(u, p);
-    }
-    #[cfg(feature = "mqtt-tls")]
-    if o.broker.tls {
-        mo.set_transport(rumqttc::Transport::tls_with_default_config());
-    }
-    let (client, mut el) = AsyncClient::new(mo, 256);
-    // Acknowledgements go through the client's request channel, which only the event loop
-    // drains: awaited in the loop below, a burst that fills the channel would deadlock it. A
-    // task of their own sends them in order while the loop keeps polling.
-    let (ack_tx, mut ack_rx) = mpsc::unbounded_channel::<Publish>();
-    let acker = {
-        let client = client.clone();
-        tokio::spawn(async move {
-            while let Some(p) = ack_rx.recv().await {
-                if client.ack(&p).await.is_err() {
-                    return;
-                }
-            }
-        })
-    };
+    let (client, mut el) = AsyncClient::new(session_options(&o), 256);
+    let (ack_tx, acker) = spawn_acker(&client);
     let stopping = Arc::new(AtomicBool::new(false));
     let (store_tx, store_rx) = mpsc::channel::<Publish>(RECEIVE_MAXIMUM as usize);
-    // The archive is opened on its own thread and stays there: a PostgreSQL client blocks on
-    // its calls, which must not happen on this runtime's thread.
-    let (opened_tx, opened_rx) = tokio::sync::oneshot::channel::<Result<(), String>>();
-    let store = {
-        let stopping = stopping.clone();
-        let retry_max = o.reconnect_max;
-        let location = o.archive.clone();
-        std::thread::Builder::new()
-            .name("accelcal-collect-store".into())
-            .spawn(move || {
-                let archive = match Archive::connect(&location) {
-                    Ok((a, set_aside)) => {
-                        if let Some(note) = set_aside {
-                            tracing::warn!("{note}");
-                        }
-                        let _ = opened_tx.send(Ok(()));
-                        a
-                    }
-                    Err(e) => {
-                        let _ = opened_tx.send(Err(e.to_string()));
-                        return Counts::default();
-                    }
-                };
-                store_loop(archive, store_rx, ack_tx, stopping, retry_max)
-            })?
-    };
+    let (store, opened_rx) = spawn_store(&o, store_rx, ack_tx, stopping.clone())?;
     match opened_rx.await {
         Ok(Ok(())) => {}
         Ok(Err(e)) if e.contains("; check ") => anyhow::bail!("archive {e}"),
@@ -149,12 +99,125 @@ pub async fn run(
         max_message_bytes = MAX_MESSAGE_BYTES,
         "collecting"
     );
+    let messages = receive(&o, &client, &mut el, &store_tx, &mut stop).await?;
+    stopping.store(true, Ordering::Relaxed);
+    drop(store_tx);
+    let counts = tokio::task::spawn_blocking(move || store.join())
+        .await
+        .ok()
+        .and_then(Result::ok)
+        .unwrap_or_default();
+    let _ = tokio::time::timeout(Duration::from_secs(1), acker).await;
+    // A clean disconnect keeps the session (session expiry): the broker queues for us.
+    let _ = client.disconnect().await;
+    let _ = tokio::time::timeout(Duration::from_secs(2), async {
+        while let Ok(ev) = el.poll().await {
+            if matches!(ev, Event::Outgoing(rumqttc::Outgoing::Disconnect)) {
+                break;
+            }
+        }
+    })
+    .await;
+    let counts = Counts { messages, ..counts };
+    tracing::info!(
+        messages = counts.messages,
+        archived = counts.archived,
+        rejected = counts.rejected,
+        commits = counts.commits,
+        "stopped"
+    );
+    Ok(counts)
+}
+
+/// The persistent session's CONNECT: a fixed client id, no clean start, manual
+/// acknowledgements, and the size and in-flight limits the broker must respect.
+fn session_options(o: &Options) -> MqttOptions {
+    let mut mo = MqttOptions::new(&o.client_id, &o.broker.host, o.broker.port);
+    mo.set_clean_start(false);
+    mo.set_session_expiry_interval(Some(SESSION_EXPIRY_S));
+    mo.set_manual_acks(true);
+    mo.set_keep_alive(Duration::from_secs(30));
+    mo.set_max_packet_size(Some(MAX_MESSAGE_BYTES as u32));
+    mo.set_receive_maximum(Some(RECEIVE_MAXIMUM));
+    if let Some((u, p)) = &o.credentials {
+        mo.set_credentials(u, p);
+    }
+    #[cfg(feature = "mqtt-tls")]
+    if o.broker.tls {
+        mo.set_transport(rumqttc::Transport::tls_with_default_config());
+    }
+    mo
+}
+
+/// Acknowledgements go through the client's request channel, which only the event loop
+/// drains: awaited in the receiving loop, a burst that fills the channel would deadlock it. A
+/// task of their own sends them in order while the loop keeps polling.
+fn spawn_acker(
+    client: &AsyncClient,
+) -> (mpsc::UnboundedSender<Publish>, tokio::task::JoinHandle<()>) {
+    let (ack_tx, mut ack_rx) = mpsc::unbounded_channel::<Publish>();
+    let client = client.clone();
+    let acker = tokio::spawn(async move {
+        while let Some(p) = ack_rx.recv().await {
+            if client.ack(&p).await.is_err() {
+                return;
+            }
+        }
+    });
+    (ack_tx, acker)
+}
+
+/// Whether the store thread opened the archive: `Err` with why not.
+type Opened = tokio::sync::oneshot::Receiver<Result<(), String>>;
+
+/// The archive is opened on its own thread and stays there: a PostgreSQL client blocks on its
+/// calls, which must not happen on this runtime's thread. The receiver says whether it opened.
+fn spawn_store(
+    o: &Options,
+    store_rx: mpsc::Receiver<Publish>,
+    ack_tx: mpsc::UnboundedSender<Publish>,
+    stopping: Arc<AtomicBool>,
+) -> std::io::Result<(std::thread::JoinHandle<Counts>, Opened)> {
+    let (opened_tx, opened_rx) = tokio::sync::oneshot::channel::<Result<(), String>>();
+    let retry_max = o.reconnect_max;
+    let location = o.archive.clone();
+    let store = std::thread::Builder::new()
+        .name("accelcal-collect-store".into())
+        .spawn(move || {
+            let archive = match Archive::connect(&location) {
+                Ok((a, set_aside)) => {
+                    if let Some(note) = set_aside {
+                        tracing::warn!("{note}");
+                    }
+                    let _ = opened_tx.send(Ok(()));
+                    a
+                }
+                Err(e) => {
+                    let _ = opened_tx.send(Err(e.to_string()));
+                    return Counts::default();
+                }
+            };
+            store_loop(archive, store_rx, ack_tx, stopping, retry_max)
+        })?;
+    Ok((store, opened_rx))
+}
+
+/// Polls the broker connection until `stop`: subscribes again on every CONNACK, hands each
+/// message to the store thread, and retries an unreachable broker with backoff. Returns the
+/// messages received.
+async fn receive<S: std::future::Future<Output = ()> + Unpin>(
+    o: &Options,
+    client: &AsyncClient,
+    el: &mut rumqttc::v5::EventLoop,
+    store_tx: &mpsc::Sender<Publish>,
+    stop: &mut S,
+) -> anyhow::Result<u64> {
     let mut messages = 0u64;
     let mut backoff = Backoff::new(super::publisher::RECONNECT_FIRST, o.reconnect_max);
     let mut failing = false;
     loop {
         let ev = tokio::select! {
-            _ = &mut stop => break,
+            _ = &mut *stop => break,
             ev = el.poll() => ev,
         };
         match ev {
@@ -187,39 +250,13 @@ pub async fn run(
                     failing = true;
                 }
                 tokio::select! {
-                    _ = &mut stop => break,
+                    _ = &mut *stop => break,
                     _ = tokio::time::sleep(backoff.next_wait()) => {}
                 }
             }
         }
     }
-    stopping.store(true, Ordering::Relaxed);
-    drop(store_tx);
-    let counts = tokio::task::spawn_blocking(move || store.join())
-        .await
-        .ok()
-        .and_then(Result::ok)
-        .unwrap_or_default();
-    let _ = tokio::time::timeout(Duration::from_secs(1), acker).await;
-    // A clean disconnect keeps the session (session expiry): the broker queues for us.
-    let _ = client.disconnect().await;
-    let _ = tokio::time::timeout(Duration::from_secs(2), async {
-        while let Ok(ev) = el.poll().await {
-            if matches!(ev, Event::Outgoing(rumqttc::Outgoing::Disconnect)) {
-                break;
-            }
-        }
-    })
-    .await;
-    let counts = Counts { messages, ..counts };
-    tracing::info!(
-        messages = counts.messages,
-        archived = counts.archived,
-        rejected = counts.rejected,
-        commits = counts.commits,
-        "stopped"
-    );
-    Ok(counts)
+    Ok(messages)
 }
 
 /// The archive's thread: takes what has queued up (at most [`BATCH_MAX`]), commits it in one

@@ -504,6 +504,9 @@ impl Link {
     }
 }
 
+/// Feeds the broker connection for the daemon's life: on every new session the claim check,
+/// then what the broker has not confirmed and everything retained; between, each change of
+/// status, parameters and state, and each event; at the end the offline status.
 async fn run(
     s: Settings,
     client: AsyncClient,
@@ -543,59 +546,18 @@ async fn run(
                 if let Err(other) = l.claim(&s).await {
                     refused(&s, &other, &ob);
                     let _ = l.client.disconnect().await;
-                    // Keep taking the pipeline's messages (so it counts nothing as dropped)
-                    // until the daemon stops; the outbox keeps every calibration for MQTT.
-                    loop {
-                        tokio::select! {
-                            _ = &mut inp.stop => break,
-                            e = inp.events.recv() => if e.is_none() { break },
-                        }
-                    }
+                    take_until_stopped(&mut inp).await;
                     let _ = tokio::time::timeout(SHUTDOWN_WAIT, pump).await;
                     metrics.connected.set(0);
                     return;
                 }
-                // A new session: what the broker has not confirmed, then everything retained.
-                let status = fresh(&inp.status.borrow_and_update());
-                l.send(&s.topics.status, true, status).await;
-                let latest = inp.params.borrow_and_update().clone();
-                redeliver(&mut l, &s, &ob, latest.as_ref().map(|p| p.key.as_str())).await;
-                if let Some(p) = latest {
-                    l.send_params(&s.topics.params, true, &p, &ob).await;
-                }
-                let state = inp.state.borrow_and_update().clone();
-                if let Some(st) = state {
-                    l.send(&s.topics.state, true, st).await;
-                }
+                start_session(&mut l, &s, &mut inp, &ob).await;
                 continue;
             }
             Some(_) => {}
         }
-        tokio::select! {
-            biased;
-            _ = &mut inp.stop => break,
-            r = link.changed() => if r.is_err() { break },
-            Ok(()) = inp.status.changed() => {
-                let p = fresh(&inp.status.borrow_and_update());
-                l.send(&s.topics.status, true, p).await;
-            }
-            Ok(()) = inp.params.changed() => {
-                let latest = inp.params.borrow_and_update().clone();
-                if let Some(p) = latest {
-                    // A unit finished since: its last document first, then this one.
-                    redeliver(&mut l, &s, &ob, Some(&p.key)).await;
-                    l.send_params(&s.topics.params, true, &p, &ob).await;
-                }
-            }
-            Ok(()) = inp.state.changed() => {
-                let latest = inp.state.borrow_and_update().clone();
-                if let Some(p) = latest {
-                    l.send(&s.topics.state, true, p).await;
-                }
-            }
-            Some(e) = inp.events.recv() => {
-                l.send(&s.topics.events, false, e).await;
-            }
+        if !forward_next(&mut l, &s, &mut inp, &mut link, &ob).await {
+            break;
         }
     }
     // Shutdown (or the pump ended).
@@ -608,6 +570,71 @@ async fn run(
         pump.abort();
     }
     metrics.connected.set(0);
+}
+
+/// Keeps taking the pipeline's messages (so it counts nothing as dropped) until the daemon
+/// stops; the outbox keeps every calibration for MQTT.
+async fn take_until_stopped(inp: &mut Inputs) {
+    loop {
+        tokio::select! {
+            _ = &mut inp.stop => break,
+            e = inp.events.recv() => if e.is_none() { break },
+        }
+    }
+}
+
+/// A new session: what the broker has not confirmed, then everything retained (status,
+/// the latest parameters, the state).
+async fn start_session(l: &mut Link, s: &Settings, inp: &mut Inputs, ob: &outbox::Shared) {
+    let status = fresh(&inp.status.borrow_and_update());
+    l.send(&s.topics.status, true, status).await;
+    let latest = inp.params.borrow_and_update().clone();
+    redeliver(l, s, ob, latest.as_ref().map(|p| p.key.as_str())).await;
+    if let Some(p) = latest {
+        l.send_params(&s.topics.params, true, &p, ob).await;
+    }
+    let state = inp.state.borrow_and_update().clone();
+    if let Some(st) = state {
+        l.send(&s.topics.state, true, st).await;
+    }
+}
+
+/// Publishes the next thing that changes, or returns when the session changes; `false` when
+/// the daemon stops or the connection's task is gone.
+async fn forward_next(
+    l: &mut Link,
+    s: &Settings,
+    inp: &mut Inputs,
+    link: &mut watch::Receiver<Option<u64>>,
+    ob: &outbox::Shared,
+) -> bool {
+    tokio::select! {
+        biased;
+        _ = &mut inp.stop => return false,
+        r = link.changed() => if r.is_err() { return false },
+        Ok(()) = inp.status.changed() => {
+            let p = fresh(&inp.status.borrow_and_update());
+            l.send(&s.topics.status, true, p).await;
+        }
+        Ok(()) = inp.params.changed() => {
+            let latest = inp.params.borrow_and_update().clone();
+            if let Some(p) = latest {
+                // A unit finished since: its last document first, then this one.
+                redeliver(l, s, ob, Some(&p.key)).await;
+                l.send_params(&s.topics.params, true, &p, ob).await;
+            }
+        }
+        Ok(()) = inp.state.changed() => {
+            let latest = inp.state.borrow_and_update().clone();
+            if let Some(p) = latest {
+                l.send(&s.topics.state, true, p).await;
+            }
+        }
+        Some(e) = inp.events.recv() => {
+            l.send(&s.topics.events, false, e).await;
+        }
+    }
+    true
 }
 
 /// Says why this daemon publishes nothing: another one is online on its topics.

@@ -76,7 +76,22 @@ impl Default for Metrics {
 impl Metrics {
     pub fn new() -> Metrics {
         let mut r = Registry::with_prefix("accelcal");
-        let m = Metrics {
+        let m = Metrics::unregistered();
+        m.register_outbox(&mut r);
+        m.register_build_info(&mut r);
+        m.register_input(&mut r);
+        m.register_poses(&mut r);
+        m.register_fits(&mut r);
+        m.register_outputs(&mut r);
+        m.register_mqtt(&mut r);
+        m.preset_labels();
+        Metrics { registry: r, ..m }
+    }
+
+    /// Every metric at zero, registered nowhere yet: [`Metrics::new`] registers them and puts
+    /// its registry in place of this empty one.
+    fn unregistered() -> Metrics {
+        Metrics {
             registry: Registry::default(),
             build_info: Family::default(),
             frames: Counter::default(),
@@ -106,147 +121,183 @@ impl Metrics {
             outbox_pending: Family::default(),
             outbox_delivered: Family::default(),
             outbox_failing: Family::default(),
-        };
+        }
+    }
+
+    /// The outbox's account per durable sink.
+    fn register_outbox(&self, r: &mut Registry) {
         r.register(
             "outbox_pending",
             "Calibration versions a durable sink (archive, mqtt) has not confirmed",
-            m.outbox_pending.clone(),
+            self.outbox_pending.clone(),
         );
         r.register(
             "outbox_delivered",
             "Calibration versions a durable sink confirmed since start",
-            m.outbox_delivered.clone(),
+            self.outbox_delivered.clone(),
         );
         r.register(
             "outbox_failing",
             "1 while a durable sink's last delivery failed",
-            m.outbox_failing.clone(),
+            self.outbox_failing.clone(),
         );
+    }
+
+    /// The version, as a gauge that is always 1.
+    fn register_build_info(&self, r: &mut Registry) {
         // A gauge, not OpenMetrics' `info`: the classic text format has no such type.
-        r.register("build_info", "accelcal's version", m.build_info.clone());
-        m.build_info
+        r.register("build_info", "accelcal's version", self.build_info.clone());
+        self.build_info
             .get_or_create(&[("version", env!("CARGO_PKG_VERSION"))])
             .set(1);
-        r.register("frames", "Frames decoded", m.frames.clone());
-        r.register("input_bytes", "Bytes read from the input", m.bytes.clone());
+    }
+
+    /// What the input delivers and what the decoder and the stillness detector make of it.
+    fn register_input(&self, r: &mut Registry) {
+        r.register("frames", "Frames decoded", self.frames.clone());
+        r.register(
+            "input_bytes",
+            "Bytes read from the input",
+            self.bytes.clone(),
+        );
         r.register(
             "decode_errors",
             "Input the decoder could not use, by kind",
-            m.decode_errors.clone(),
+            self.decode_errors.clone(),
         );
         r.register(
             "spikes",
             "Frames dropped as single-sample spikes",
-            m.spikes.clone(),
+            self.spikes.clone(),
         );
         r.register(
             "rejected_frames",
             "Frames the stillness detector kept out, by reason",
-            m.rejected_frames.clone(),
+            self.rejected_frames.clone(),
         );
         r.register(
             "input_connected",
             "1 while the input (port, phone, file) is open",
-            m.input_connected.clone(),
+            self.input_connected.clone(),
         );
         r.register(
             "input_reconnects",
             "Times the input was lost and opened again",
-            m.input_reconnects.clone(),
+            self.input_reconnects.clone(),
         );
+    }
+
+    /// The holds and the pose set.
+    fn register_poses(&self, r: &mut Registry) {
         r.register(
             "holds",
             "Still intervals by outcome: pose, or why it was discarded",
-            m.holds.clone(),
+            self.holds.clone(),
         );
-        r.register("poses", "Poses in the set", m.poses.clone());
+        r.register("poses", "Poses in the set", self.poses.clone());
         r.register(
             "pose_actions",
             "Pose events by action",
-            m.pose_actions.clone(),
+            self.pose_actions.clone(),
         );
-        r.register("fits", "Refits by result", m.fits.clone());
+    }
+
+    /// The refits and the last fit's figures.
+    fn register_fits(&self, r: &mut Registry) {
+        r.register("fits", "Refits by result", self.fits.clone());
         r.register(
             "fit_rms_ms2",
             "The last fit's RMS residual (m/s²)",
-            m.fit_rms_ms2.clone(),
+            self.fit_rms_ms2.clone(),
         );
         r.register(
             "fit_holdout_rel",
             "The last fit's held-out relative error",
-            m.fit_holdout_rel.clone(),
+            self.fit_holdout_rel.clone(),
         );
         r.register(
             "fit_worst_sigma_ratio",
             "The last fit's largest σ relative to its target",
-            m.fit_worst_sigma_ratio.clone(),
+            self.fit_worst_sigma_ratio.clone(),
         );
         r.register(
             "fit_reduced_chi2",
             "The last fit's reduced χ²",
-            m.fit_reduced_chi2.clone(),
+            self.fit_reduced_chi2.clone(),
         );
         r.register(
             "fit_duration_seconds",
             "Time of the pipeline step that produced a fit",
-            m.fit_duration_s.clone(),
+            self.fit_duration_s.clone(),
         );
+    }
+
+    /// The calibration's state and where it goes: the last publish and the socket clients.
+    fn register_outputs(&self, r: &mut Registry) {
         r.register(
             "state",
             "1 for the calibration's state (waiting, calibrating, converged)",
-            m.state.clone(),
+            self.state.clone(),
         );
         r.register(
             "last_publish_timestamp_seconds",
             "When the last parameters were published (Unix time)",
-            m.last_publish_s.clone(),
+            self.last_publish_s.clone(),
         );
         r.register(
             "socket_clients",
             "Clients on the event socket",
-            m.socket_clients.clone(),
+            self.socket_clients.clone(),
         );
         r.register(
             "socket_client_drops",
             "Clients dropped because they did not read",
-            m.client_drops.clone(),
+            self.client_drops.clone(),
         );
+    }
+
+    /// The broker connection (shared with the publisher task).
+    fn register_mqtt(&self, r: &mut Registry) {
         r.register(
             "mqtt_connected",
             "1 while connected to the broker",
-            m.mqtt.connected.clone(),
+            self.mqtt.connected.clone(),
         );
         r.register(
             "mqtt_dropped_events",
             "Events not published because the broker queue was full",
-            m.mqtt.dropped.clone(),
+            self.mqtt.dropped.clone(),
         );
         r.register(
             "mqtt_reconnects",
             "Broker sessions after the first",
-            m.mqtt.reconnects.clone(),
+            self.mqtt.reconnects.clone(),
         );
         r.register(
             "mqtt_published",
             "Messages handed to the broker connection",
-            m.mqtt.published.clone(),
+            self.mqtt.published.clone(),
         );
         r.register(
             "mqtt_last_publish_timestamp_seconds",
             "When the last message was handed to the broker connection (Unix time)",
-            m.mqtt.last_publish_s.clone(),
+            self.mqtt.last_publish_s.clone(),
         );
+    }
+
+    /// The states and fit results that exist before the first event, so a dashboard sees
+    /// them at zero rather than absent.
+    fn preset_labels(&self) {
         for s in [
             CalState::Waiting,
             CalState::Calibrating,
             CalState::Converged,
         ] {
-            m.state.get_or_create(&[("state", s.as_str())]).set(0);
+            self.state.get_or_create(&[("state", s.as_str())]).set(0);
         }
         for a in ["published", "refused"] {
-            let _ = m.fits.get_or_create(&[("result", a)]);
+            let _ = self.fits.get_or_create(&[("result", a)]);
         }
-        Metrics { registry: r, ..m }
     }
 
     /// The classic Prometheus text format (0.0.4), which both a Prometheus scrape and

@@ -15,7 +15,7 @@ use crate::pipeline::{CalState, Event, PoseAction};
 use crate::simulate::device::Units;
 use crate::simulate::encode::Format;
 use crate::simulate::script::ScriptSpec;
-use crate::simulate::sink::{spawn_pty, Pacing, PtyOptions};
+use crate::simulate::sink::{spawn_pty, Pacing, PtyDevice, PtyOptions};
 use crate::simulate::SimConfig;
 use anyhow::Context;
 use std::path::{Path, PathBuf};
@@ -192,8 +192,37 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     result
 }
 
+/// The demo in its working directory: the device, the daemon on its link with the
+/// narration, then the published calibration beside the truth; exit 0 only if every
+/// parameter is within 4 σ.
 fn demo(a: &Args, dir: &Path, witmotion: bool) -> anyhow::Result<ExitCode> {
     let link = dir.join("ttyACM0");
+    let device = start_device(a, &link, witmotion)?;
+    let truth = *device.truth();
+    let truth_doc = ParamsDoc::from_params(&truth.params, truth.g, "the simulated world");
+    let truth_path = dir.join("truth.json");
+    std::fs::write(&truth_path, truth_doc.to_json())
+        .with_context(|| truth_path.display().to_string())?;
+    introduce(a, dir, &link, &device, witmotion);
+
+    let cfg = demo_config(dir, &link, witmotion, truth.g)?;
+    // For `--keep`: the configuration the daemon ran with, as a file would give it.
+    let cfg_path = dir.join("accelcal.toml");
+    let text = format!(
+        "# the configuration `accelcal demo` ran the daemon with\n{}",
+        toml::to_string(&cfg).context("the demo configuration as TOML")?
+    );
+    std::fs::write(&cfg_path, &text).with_context(|| cfg_path.display().to_string())?;
+    let out_path: PathBuf = dir.join("params.json");
+    let sock = dir.join("events.sock");
+    run_daemon(a, cfg, cfg_path, &sock, device)?;
+    human!(a.json);
+    judge(a, &truth_doc, &out_path)
+}
+
+/// The simulated device on a pseudo-terminal behind `link`: a scripted session of `--poses`
+/// holds, in raw counts as text or in g as WitMotion frames.
+fn start_device(a: &Args, link: &Path, witmotion: bool) -> anyhow::Result<PtyDevice> {
     let sim = SimConfig {
         seed: a.seed,
         units: if witmotion { Units::G } else { Units::Counts },
@@ -208,20 +237,19 @@ fn demo(a: &Args, dir: &Path, witmotion: bool) -> anyhow::Result<ExitCode> {
         },
         ..SimConfig::default()
     };
-    let device = spawn_pty(
+    spawn_pty(
         sim,
         PtyOptions {
-            link: Some(link.clone()),
+            link: Some(link.to_path_buf()),
             pacing: Pacing::Speed(a.speed),
             ..PtyOptions::default()
         },
     )
-    .context("starting the simulated device")?;
-    let truth = *device.truth();
-    let truth_doc = ParamsDoc::from_params(&truth.params, truth.g, "the simulated world");
-    let truth_path = dir.join("truth.json");
-    std::fs::write(&truth_path, truth_doc.to_json())
-        .with_context(|| truth_path.display().to_string())?;
+    .context("starting the simulated device")
+}
+
+/// What the demo runs on and where the daemon publishes, before anything happens.
+fn introduce(a: &Args, dir: &Path, link: &Path, device: &PtyDevice, witmotion: bool) {
     human!(
         a.json,
         "accelcal demo: a simulated {} accelerometer on a pseudo-terminal",
@@ -248,59 +276,34 @@ fn demo(a: &Args, dir: &Path, witmotion: bool) -> anyhow::Result<ExitCode> {
         dir.display()
     );
     human!(a.json);
+}
 
-    let cfg = demo_config(dir, &link, witmotion, truth.g)?;
-    // For `--keep`: the configuration the daemon ran with, as a file would give it.
-    let cfg_path = dir.join("accelcal.toml");
-    let text = format!(
-        "# the configuration `accelcal demo` ran the daemon with\n{}",
-        toml::to_string(&cfg).context("the demo configuration as TOML")?
-    );
-    std::fs::write(&cfg_path, &text).with_context(|| cfg_path.display().to_string())?;
-    let out_path: PathBuf = dir.join("params.json");
-    let sock = dir.join("events.sock");
-
+/// The daemon on the link, narrated from its socket until the script has played out, then
+/// stopped; its error, or the narration's, if either failed.
+fn run_daemon(
+    a: &Args,
+    cfg: Config,
+    cfg_path: PathBuf,
+    sock: &Path,
+    device: PtyDevice,
+) -> anyhow::Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()?;
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-    let sim_s = device.duration_s();
     let outcome: anyhow::Result<()> = rt.block_on(async {
         let daemon = tokio::spawn(crate::daemon::run(
             cfg,
-            crate::daemon::Options { config_path: Some(cfg_path.clone()), fresh: true, signals: false, shutdown: Some(stop_rx), wait_for_client: None },
+            crate::daemon::Options {
+                config_path: Some(cfg_path.clone()),
+                fresh: true,
+                signals: false,
+                shutdown: Some(stop_rx),
+                wait_for_client: None,
+            },
         ));
-        let start = Instant::now();
-        let stream = connect(&sock, start + Duration::from_secs(10)).await?;
-        let mut lines = BufReader::new(stream).lines();
-        let mut narrator = Narrator { start, fits: 0, json: a.json };
-        // The script's length in real time, plus the drain: then the last hold is final.
-        let budget = Duration::from_secs_f64(sim_s / a.speed + 20.0);
-        let device_done = tokio::task::spawn_blocking(move || device.wait());
-        tokio::pin!(device_done);
-        let mut device_finished = false;
-        let mut quiet_since: Option<Instant> = None;
-        loop {
-            tokio::select! {
-                line = lines.next_line() => match line {
-                    Ok(Some(l)) => { narrator.event(&l); }
-                    _ => break,
-                },
-                r = &mut device_done, if !device_finished => {
-                    device_finished = true;
-                    quiet_since = Some(Instant::now());
-                    if let Ok(Err(e)) = r { narrator.say(&format!("simulator: {e}")); }
-                    narrator.say("device unplugged at the end of the script");
-                }
-                _ = tokio::time::sleep(Duration::from_millis(100)) => {
-                    if start.elapsed() > budget { narrator.say("time budget used up"); break; }
-                    // After the device is gone the daemon finalises the last hold at once;
-                    // half a second of silence means everything has been published.
-                    if quiet_since.is_some_and(|q| q.elapsed() > Duration::from_millis(500)) { break; }
-                }
-            }
-        }
+        narrate(a, sock, device).await?;
         let _ = stop_tx.send(true);
         match tokio::time::timeout(Duration::from_secs(5), daemon).await {
             Ok(Ok(r)) => r.map(|_| ()),
@@ -309,16 +312,60 @@ fn demo(a: &Args, dir: &Path, witmotion: bool) -> anyhow::Result<ExitCode> {
         }
     });
     rt.shutdown_timeout(Duration::from_millis(200));
-    outcome?;
+    outcome
+}
 
-    human!(a.json);
-    let est = ParamsDoc::load(&out_path).with_context(|| {
+/// Narrates the daemon's events until the device has unplugged at the end of its script and
+/// the daemon has gone quiet, or the time budget is used up.
+async fn narrate(a: &Args, sock: &Path, device: PtyDevice) -> anyhow::Result<()> {
+    let sim_s = device.duration_s();
+    let start = Instant::now();
+    let stream = connect(sock, start + Duration::from_secs(10)).await?;
+    let mut lines = BufReader::new(stream).lines();
+    let mut narrator = Narrator {
+        start,
+        fits: 0,
+        json: a.json,
+    };
+    // The script's length in real time, plus the drain: then the last hold is final.
+    let budget = Duration::from_secs_f64(sim_s / a.speed + 20.0);
+    let device_done = tokio::task::spawn_blocking(move || device.wait());
+    tokio::pin!(device_done);
+    let mut device_finished = false;
+    let mut quiet_since: Option<Instant> = None;
+    loop {
+        tokio::select! {
+            line = lines.next_line() => match line {
+                Ok(Some(l)) => { narrator.event(&l); }
+                _ => break,
+            },
+            r = &mut device_done, if !device_finished => {
+                device_finished = true;
+                quiet_since = Some(Instant::now());
+                if let Ok(Err(e)) = r { narrator.say(&format!("simulator: {e}")); }
+                narrator.say("device unplugged at the end of the script");
+            }
+            _ = tokio::time::sleep(Duration::from_millis(100)) => {
+                if start.elapsed() > budget { narrator.say("time budget used up"); break; }
+                // After the device is gone the daemon finalises the last hold at once;
+                // half a second of silence means everything has been published.
+                if quiet_since.is_some_and(|q| q.elapsed() > Duration::from_millis(500)) { break; }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The published calibration beside the truth, and the verdict: exit 0 only if every
+/// parameter is within 4 σ.
+fn judge(a: &Args, truth_doc: &ParamsDoc, out_path: &Path) -> anyhow::Result<ExitCode> {
+    let est = ParamsDoc::load(out_path).with_context(|| {
         format!(
             "{}: the daemon published no calibration",
             out_path.display()
         )
     })?;
-    let cmp = compare::compare(&truth_doc, &est, 4.0)?;
+    let cmp = compare::compare(truth_doc, &est, 4.0)?;
     human!(
         a.json,
         "calibration published by the daemon, beside the truth:"

@@ -44,6 +44,14 @@ pub struct Args {
     pub json: bool,
 }
 
+/// What the daemon is told to read: the recording's format by the daemon's name for it, the
+/// text columns and the rate.
+struct Recording {
+    format: &'static str,
+    columns: Option<String>,
+    rate: Option<f64>,
+}
+
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     if a.socket.is_none() && a.output.is_none() {
         bail!("give --socket PATH (or --output FILE): a replay with no consumer does nothing");
@@ -61,22 +69,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     // With only --output there is no client to wait for.
     let wait = (!a.no_wait && a.socket.is_some())
         .then(|| std::time::Duration::from_secs_f64(a.wait_timeout_s));
-    let head = crate::log_format::read_head(&a.file)?;
-    let (format, columns, rate) = match &a.columns {
-        Some(c) => ("text", Some(c.clone()), a.rate),
-        None => match crate::log_format::detect(&a.file, &head)?.with_rate(a.rate).spec {
-            FormatSpec::Text(t) => ("text", Some(t.columns.to_string()), t.rate_hz.or(a.rate)),
-            FormatSpec::WitMotion { rate_hz } => ("witmotion", None, Some(rate_hz)),
-            FormatSpec::Mavlink(_) => ("mavlink", None, a.rate),
-            FormatSpec::Xsens { .. } => ("xsens", None, a.rate),
-            FormatSpec::Vectornav { .. } => ("vectornav", None, a.rate),
-            FormatSpec::Mip { .. } => ("mip", None, a.rate),
-            other => bail!(
-                "{}: replay runs the daemon, which reads text and WitMotion streams; this is {other:?} (use `accelcal fit`)",
-                a.file.display()
-            ),
-        },
-    };
+    let recording = recording(&a)?;
     let file = std::fs::canonicalize(&a.file).with_context(|| a.file.display().to_string())?;
     // A replay starts fresh and keeps nothing: its state lives only as long as the run.
     let state = std::env::temp_dir().join(format!("accelcal-replay-{}.json", std::process::id()));
@@ -87,32 +80,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     } else {
         crate::config::Pace::Rate
     };
-    let protocol = match format {
-        "witmotion" => Some(crate::config::Format::Witmotion),
-        "mavlink" => Some(crate::config::Format::Mavlink),
-        "xsens" => Some(crate::config::Format::Xsens),
-        "vectornav" => Some(crate::config::Format::Vectornav),
-        "mip" => Some(crate::config::Format::Mip),
-        _ => None,
-    };
-    if let Some(p) = protocol {
-        cfg.input.format = p;
-        if p.is_imu_protocol() && pace != "fast" {
-            bail!(
-                "{}: {format} frames carry their own time and vary in length; replay them with --pace fast",
-                a.file.display()
-            );
-        }
-    } else {
-        cfg.input.format = crate::config::Format::Text;
-        if let Some(c) = columns {
-            cfg.input.columns = Some(
-                crate::decode::Columns::parse(&c)
-                    .map_err(|e| anyhow::anyhow!("--columns {c:?}: {e}"))?,
-            );
-        }
-    }
-    cfg.input.rate_hz = Some(rate.unwrap_or(crate::decode::DEFAULT_RATE_HZ));
+    set_input_format(&mut cfg, &a, recording, &pace)?;
     cfg.fit.min_poses = Some(a.min_poses);
     cfg.fit.g = a.g;
     cfg.output.socket = a.socket.clone();
@@ -140,9 +108,82 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     ));
     let _ = std::fs::remove_file(&state);
     let _ = std::fs::remove_file(state.with_extension("json.lock"));
-    let summary = result?;
+    print_summary(&a, &result?)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The recording as `--columns` gives it, else as detected: text and the streams the daemon
+/// reads; a phone export is refused (it is for `fit`).
+fn recording(a: &Args) -> anyhow::Result<Recording> {
+    let head = crate::log_format::read_head(&a.file)?;
+    let (format, columns, rate) = match &a.columns {
+        Some(c) => ("text", Some(c.clone()), a.rate),
+        None => match crate::log_format::detect(&a.file, &head)?.with_rate(a.rate).spec {
+            FormatSpec::Text(t) => ("text", Some(t.columns.to_string()), t.rate_hz.or(a.rate)),
+            FormatSpec::WitMotion { rate_hz } => ("witmotion", None, Some(rate_hz)),
+            FormatSpec::Mavlink(_) => ("mavlink", None, a.rate),
+            FormatSpec::Xsens { .. } => ("xsens", None, a.rate),
+            FormatSpec::Vectornav { .. } => ("vectornav", None, a.rate),
+            FormatSpec::Mip { .. } => ("mip", None, a.rate),
+            other => bail!(
+                "{}: replay runs the daemon, which reads text and WitMotion streams; this is {other:?} (use `accelcal fit`)",
+                a.file.display()
+            ),
+        },
+    };
+    Ok(Recording {
+        format,
+        columns,
+        rate,
+    })
+}
+
+/// The daemon's `[input]` format, columns and rate for the recording. IMU protocols' frames
+/// vary in length and carry their own time, so they replay only with `--pace fast`.
+fn set_input_format(
+    cfg: &mut Config,
+    a: &Args,
+    recording: Recording,
+    pace: &str,
+) -> anyhow::Result<()> {
+    let Recording {
+        format,
+        columns,
+        rate,
+    } = recording;
+    let protocol = match format {
+        "witmotion" => Some(crate::config::Format::Witmotion),
+        "mavlink" => Some(crate::config::Format::Mavlink),
+        "xsens" => Some(crate::config::Format::Xsens),
+        "vectornav" => Some(crate::config::Format::Vectornav),
+        "mip" => Some(crate::config::Format::Mip),
+        _ => None,
+    };
+    if let Some(p) = protocol {
+        cfg.input.format = p;
+        if p.is_imu_protocol() && pace != "fast" {
+            bail!(
+                "{}: {format} frames carry their own time and vary in length; replay them with --pace fast",
+                a.file.display()
+            );
+        }
+    } else {
+        cfg.input.format = crate::config::Format::Text;
+        if let Some(c) = columns {
+            cfg.input.columns = Some(
+                crate::decode::Columns::parse(&c)
+                    .map_err(|e| anyhow::anyhow!("--columns {c:?}: {e}"))?,
+            );
+        }
+    }
+    cfg.input.rate_hz = Some(rate.unwrap_or(crate::decode::DEFAULT_RATE_HZ));
+    Ok(())
+}
+
+/// What was replayed: the daemon's summary as JSON (with the file), or one line.
+fn print_summary(a: &Args, summary: &crate::daemon::RunSummary) -> anyhow::Result<()> {
     if a.json {
-        let mut v = serde_json::to_value(&summary)?;
+        let mut v = serde_json::to_value(summary)?;
         v["file"] = serde_json::Value::String(a.file.display().to_string());
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
@@ -160,5 +201,5 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                 .unwrap_or_default()
         );
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(())
 }

@@ -129,44 +129,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let path = archive_location(&a)?;
     let ar = Archive::connect_existing(&path).map_err(|e| anyhow::anyhow!("{e}"))?;
     if let Some(Sub::Show { row }) = a.command {
-        let r = ar.get(row).map_err(|e| anyhow::anyhow!("{e}"))?;
-        if a.json {
-            println!("{}", serde_json::to_string_pretty(&json_row(&r))?);
-            return Ok(ExitCode::SUCCESS);
-        }
-        let c = &r.record;
-        println!("calibration {} of {} on {}", r.id, c.device, c.rig);
-        println!("  state        {}", c.state);
-        if let Some(why) = &c.reason {
-            println!("  reason       {why}");
-        }
-        println!(
-            "  verdict      {}",
-            c.verdict.as_deref().unwrap_or("(no limits)")
-        );
-        if let Some(f) = &c.failed {
-            println!("  failed       {f}");
-        }
-        println!("  started      {}", c.started_utc);
-        println!(
-            "  finished     {}",
-            c.finished_utc.as_deref().unwrap_or("(open)")
-        );
-        println!("  poses        {}", c.poses);
-        println!("  RMS          {} m/s²", opt(&c.rms_ms2));
-        println!("  held-out     {}", opt(&c.holdout_rel));
-        if c.temp_mean_c.is_some() {
-            println!(
-                "  temperature  {} °C (min {}, max {})",
-                opt(&c.temp_mean_c),
-                opt(&c.temp_min_c),
-                opt(&c.temp_max_c)
-            );
-        }
-        println!("  accelcal     {}", c.version);
-        println!("  key          {}", c.key);
-        println!("{}", c.document);
-        return Ok(ExitCode::SUCCESS);
+        return show(&ar, row, a.json);
     }
     if let Some(s) = &a.since {
         check_since(s)?;
@@ -187,37 +150,77 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             println!("{}", csv_line(r));
         }
     } else {
-        println!(
-            "{:>4}  {:<24} {:<11} {:<7} {:>5} {:>10} {:>9}  {:<20} {:<20}",
-            "id",
-            "device",
-            "state",
-            "verdict",
-            "poses",
-            "RMS m/s²",
-            "held-out",
-            "started",
-            "finished"
-        );
-        for r in &rows {
-            let c = &r.record;
-            println!(
-                "{:>4}  {:<24} {:<11} {:<7} {:>5} {:>10} {:>9}  {:<20} {:<20}",
-                r.id,
-                c.device,
-                c.state,
-                c.verdict.as_deref().unwrap_or("-"),
-                c.poses,
-                c.rms_ms2.map_or("-".into(), |x| format!("{x:.2e}")),
-                c.holdout_rel
-                    .map_or("-".into(), |x| format!("{:.3} %", 100.0 * x)),
-                c.started_utc,
-                c.finished_utc.as_deref().unwrap_or("-")
-            );
-        }
+        print_table(&rows);
         eprintln!("accelcal: {} calibration(s) in {}", rows.len(), path);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `results show ROW`: every column of one calibration, then its parameters document (or
+/// the row as JSON).
+fn show(ar: &Archive, row: i64, json: bool) -> anyhow::Result<ExitCode> {
+    let r = ar.get(row).map_err(|e| anyhow::anyhow!("{e}"))?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&json_row(&r))?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    let c = &r.record;
+    println!("calibration {} of {} on {}", r.id, c.device, c.rig);
+    println!("  state        {}", c.state);
+    if let Some(why) = &c.reason {
+        println!("  reason       {why}");
+    }
+    println!(
+        "  verdict      {}",
+        c.verdict.as_deref().unwrap_or("(no limits)")
+    );
+    if let Some(f) = &c.failed {
+        println!("  failed       {f}");
+    }
+    println!("  started      {}", c.started_utc);
+    println!(
+        "  finished     {}",
+        c.finished_utc.as_deref().unwrap_or("(open)")
+    );
+    println!("  poses        {}", c.poses);
+    println!("  RMS          {} m/s²", opt(&c.rms_ms2));
+    println!("  held-out     {}", opt(&c.holdout_rel));
+    if c.temp_mean_c.is_some() {
+        println!(
+            "  temperature  {} °C (min {}, max {})",
+            opt(&c.temp_mean_c),
+            opt(&c.temp_min_c),
+            opt(&c.temp_max_c)
+        );
+    }
+    println!("  accelcal     {}", c.version);
+    println!("  key          {}", c.key);
+    println!("{}", c.document);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The human table: one calibration per line under a header.
+fn print_table(rows: &[Row]) {
+    println!(
+        "{:>4}  {:<24} {:<11} {:<7} {:>5} {:>10} {:>9}  {:<20} {:<20}",
+        "id", "device", "state", "verdict", "poses", "RMS m/s²", "held-out", "started", "finished"
+    );
+    for r in rows {
+        let c = &r.record;
+        println!(
+            "{:>4}  {:<24} {:<11} {:<7} {:>5} {:>10} {:>9}  {:<20} {:<20}",
+            r.id,
+            c.device,
+            c.state,
+            c.verdict.as_deref().unwrap_or("-"),
+            c.poses,
+            c.rms_ms2.map_or("-".into(), |x| format!("{x:.2e}")),
+            c.holdout_rel
+                .map_or("-".into(), |x| format!("{:.3} %", 100.0 * x)),
+            c.started_utc,
+            c.finished_utc.as_deref().unwrap_or("-")
+        );
+    }
 }
 
 #[cfg(test)]

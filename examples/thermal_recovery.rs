@@ -16,7 +16,7 @@
 //! - a **rig**: 16 well-spread holds of 4 s at 100 Hz, collected three times over while the
 //!   temperature rises 5 °C/min
 //!   from 18 °C; each hold's samples after the first second are its pose (mean, variance,
-//!   mean temperature); fitted by `thermal::rig` with the nine parameters.
+//!   mean temperature); fitted by `fit::thermal` with the nine parameters.
 //!
 //! For every coefficient: the fraction of seeds whose estimate is within 4σ of the truth
 //! among the seeds whose chosen order fitted it ("fitted": a term the order left out has no
@@ -29,6 +29,7 @@
 // Axis × coefficient tables are indexed as the model writes them (`[axis][k]`).
 #![allow(clippy::needless_range_loop)]
 
+use accelcal::fit::thermal::fit_poses;
 use accelcal::fit::{fit, FitOptions};
 use accelcal::frame::Frame;
 use accelcal::model::{Params, STANDARD_GRAVITY};
@@ -36,7 +37,6 @@ use accelcal::pose::Pose;
 use accelcal::simulate::script::{spread_directions, HoldSpec, ScriptSpec};
 use accelcal::simulate::thermal::{draw, Thermal, ThermalTruth, Warmup};
 use accelcal::simulate::{SimConfig, Simulator, Temperature};
-use accelcal::thermal::rig::fit_poses;
 use accelcal::thermal::soak::{fit_soak, SoakBins};
 use accelcal::thermal::{ThermalModel, ThermalOptions};
 use clap::Parser;

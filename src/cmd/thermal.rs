@@ -102,7 +102,7 @@ pub fn attach_poses(
 ) -> Result<(ParamsDoc, Vec<String>), crate::thermal::ThermalRefusal> {
     let mut all = poses.to_vec();
     all.extend(soak.iter().map(SoakBin::to_pose));
-    let f = crate::thermal::rig::fit_poses(&all, &ThermalOptions::default(), fit_opts)?;
+    let f = crate::fit::thermal::fit_poses(&all, &ThermalOptions::default(), fit_opts)?;
     let mut model = f.model;
     if !soak.is_empty() {
         model.source = ThermalSource::SoakAndPoses;

@@ -14,6 +14,8 @@ mod lm;
 mod outliers;
 mod residual;
 mod sigma;
+/// The nine parameters with the thermal model, from poses at several temperatures.
+pub mod thermal;
 mod weighted;
 
 pub use init::InitError;

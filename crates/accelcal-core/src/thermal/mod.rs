@@ -26,7 +26,7 @@
 //!   axis that reads zero, all of it on the axis along gravity), because one orientation
 //!   cannot tell them apart. Neither autopilot models a scale over temperature, for that
 //!   reason.
-//! - [`rig`]: the pose sets a rig collects at changing temperature: one joint fit of the nine
+//! - `fit::thermal`: the pose sets a rig collects at changing temperature: one joint fit of the nine
 //!   parameters, the offset polynomial and, when the poses cover every face at two
 //!   temperatures far enough apart, the scale slope.
 //!
@@ -38,10 +38,7 @@
 //! which poses are missing.
 
 pub mod poly;
-pub mod rig;
 pub mod soak;
-#[cfg(test)]
-mod tests;
 
 use crate::model::Params;
 use serde::{Deserialize, Serialize};

@@ -15,10 +15,12 @@
 //! [`ThermalOptions::min_slope_separation_c`] apart, and kept only when its σ is below
 //! [`ThermalOptions::max_slope_sigma_per_c`]; otherwise a note in the model says why.
 
-use super::{poly, ThermalModel, ThermalOptions, ThermalRefusal, ThermalSource, CRITERION};
-use crate::fit::{direction_with, missing_faces, FitOptions};
+use super::{direction_with, missing_faces, FitOptions};
 use crate::model::Params;
 use crate::pose::Pose;
+use crate::thermal::{
+    poly, ThermalModel, ThermalOptions, ThermalRefusal, ThermalSource, CRITERION,
+};
 use nalgebra::{DMatrix, DVector, Vector3};
 
 /// The joint fit's outcome.
@@ -292,8 +294,7 @@ fn prepare(
             todo: "hold more orientations across the temperature range".into(),
         });
     }
-    let base =
-        crate::fit::fit(&with, fit_opts, None).map_err(|e| ThermalRefusal::Fit(e.to_string()))?;
+    let base = super::fit(&with, fit_opts, None).map_err(|e| ThermalRefusal::Fit(e.to_string()))?;
     let t_ref = opts.t_ref_c.unwrap_or(mean);
     let ps = with
         .iter()
@@ -412,3 +413,8 @@ fn result(
         bic,
     }
 }
+
+/// The thermal fits (soak and pose sets) on synthetic data with a known truth.
+#[cfg(test)]
+#[path = "thermal_tests.rs"]
+mod tests;

@@ -1,11 +1,12 @@
 //! The thermal fits on synthetic data with a known truth (seeded, deterministic).
 
-use super::rig::fit_poses;
-use super::soak::{fit_frames, SoakBins};
-use super::*;
+use super::fit_poses;
 use crate::fit::FitOptions;
 use crate::frame::Frame;
+use crate::model::Params;
 use crate::pose::Pose;
+use crate::thermal::soak::{fit_frames, SoakBins};
+use crate::thermal::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};

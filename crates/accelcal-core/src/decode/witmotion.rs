@@ -192,6 +192,7 @@ impl Decoder for WitMotionDecoder {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::decode::testing::fed;
 
     /// wire-formats.md §9: Ax=28, Ay=-45, Az=2049, T=2534.
     const VECTOR: [u8; 11] = [
@@ -284,13 +285,8 @@ mod tests {
         assert_eq!(f[3].gyro_rad_s, Some(g));
         assert_eq!((st.frames, st.other_frames), (4, 3));
         // Byte by byte gives the same.
-        let mut d = WitMotionDecoder::new(100.0);
-        let mut out = Vec::new();
-        for b in &s {
-            d.feed(std::slice::from_ref(b), &mut out);
-        }
-        d.finish(&mut out);
-        assert_eq!((out, d.stats()), (f, &st));
+        let bytes: Vec<&[u8]> = s.chunks(1).collect();
+        assert_eq!(fed(WitMotionDecoder::new(100.0), &bytes), (f, st));
     }
 
     #[test]
@@ -308,14 +304,8 @@ mod tests {
         assert_eq!(st.garbage_bytes, 3 + 10 + 4);
         assert_eq!(f[1].t_s, 0.01);
         // Byte by byte gives the same.
-        let mut d = WitMotionDecoder::new(100.0);
-        let mut out = Vec::new();
-        for b in &s {
-            d.feed(std::slice::from_ref(b), &mut out);
-        }
-        d.finish(&mut out);
-        assert_eq!(out, f);
-        assert_eq!(d.stats(), &st);
+        let bytes: Vec<&[u8]> = s.chunks(1).collect();
+        assert_eq!(fed(WitMotionDecoder::new(100.0), &bytes), (f, st));
     }
 
     #[test]

@@ -1,4 +1,5 @@
 use super::*;
+use crate::decode::testing::fed;
 use proptest::prelude::*;
 
 /// wire-formats.md §9: SCALED_IMU, seq 0, sys 1, comp 1, t = 123456 ms, acc 12/-8/-1001 mG,
@@ -203,14 +204,8 @@ fn decode_mavlink_bad_crc_flags_garbage_and_resync() {
         "{st:?}"
     );
     // Byte by byte gives the same.
-    let mut d = MavlinkDecoder::new(&scaled());
-    let mut out = Vec::new();
-    for b in &s {
-        d.feed(std::slice::from_ref(b), &mut out);
-    }
-    d.finish(&mut out);
-    assert_eq!(out, f);
-    assert_eq!(d.stats(), &st);
+    let bytes: Vec<&[u8]> = s.chunks(1).collect();
+    assert_eq!(fed(MavlinkDecoder::new(&scaled()), &bytes), (f, st));
 }
 
 #[test]

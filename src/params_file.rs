@@ -108,6 +108,29 @@ fn parse_named(text: &str, is_toml: bool, source: &str) -> Result<ParamsDoc, Doc
     doc.checked(source)
 }
 
+/// A thermal model from a file, checked before use: a parameters document's `thermal`
+/// section (JSON or TOML by extension), or the section alone as JSON (what `accelcal thermal
+/// SOAKLOG` prints without `--params`). The error names the file and what to do.
+pub fn load_thermal_model(path: &Path) -> Result<crate::thermal::ThermalModel, String> {
+    let name = path.display();
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{name}: {e}"))?;
+    let model = match serde_json::from_str::<crate::thermal::ThermalModel>(&text) {
+        Ok(m) => m,
+        Err(_) => ParamsDoc::load(path)
+            .map_err(|e| e.to_string())?
+            .thermal
+            .ok_or_else(|| {
+                format!(
+                    "{name}: the document has no `thermal` section: measure one with \
+                     `accelcal thermal SOAKLOG --params DOC --output DOC` or `accelcal fit LOG \
+                     --thermal --output DOC`"
+                )
+            })?,
+    };
+    model.check().map_err(|e| format!("{name}: {e}"))?;
+    Ok(model)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -279,3 +279,252 @@ fn fit_thermal_on_a_warming_rig_and_its_refusal_at_one_temperature() {
         "{err}"
     );
 }
+
+/// The daemon on a recorded log, as a rig runs it: `[input] file`, exits at the end of the
+/// file with the document in `[output] file`.
+fn daemon_on(log: &str, fit_keys: &str, out: &str, d: &Path) -> ParamsDoc {
+    let cfg = d.join(format!("{out}.toml"));
+    std::fs::write(
+        &cfg,
+        format!(
+            "[input]\nfile = \"{log}\"\nformat = \"text\"\ncolumns = \"t,x,y,z,temp\"\n\n\
+             [fit]\nmin_poses = 10\n{fit_keys}\n\n[output]\nfile = \"{out}.json\"\n\n\
+             [state]\npath = \"{out}-state.json\"\n"
+        ),
+    )
+    .expect("config");
+    let mut child = Command::new(BIN)
+        .args(["run", "--config"])
+        .arg(&cfg)
+        .current_dir(d)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run accelcal");
+    let end = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    let status = loop {
+        if let Some(st) = child.try_wait().expect("wait") {
+            break st;
+        }
+        assert!(
+            std::time::Instant::now() < end,
+            "the daemon did not end with the file"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let mut err = String::new();
+    if let Some(mut e) = child.stderr.take() {
+        std::io::Read::read_to_string(&mut e, &mut err).expect("stderr");
+    }
+    assert!(status.success(), "{status}: {err}");
+    ParamsDoc::load(&d.join(format!("{out}.json"))).expect("the daemon's document")
+}
+
+/// The offsets of two documents, each with its σ: `|a − b| < k σ` on every axis.
+fn offsets_within(a: &ParamsDoc, b: &ParamsDoc, k: f64) -> Result<(), String> {
+    let s = a.sigma.as_ref().ok_or("no σ")?.to_array();
+    for (i, (x, y)) in a.offset.iter().zip(&b.offset).enumerate() {
+        if (x - y).abs() >= k * s[i] {
+            return Err(format!("offset {i}: {x} vs {y} (σ {})", s[i]));
+        }
+    }
+    Ok(())
+}
+
+#[test]
+fn a_soak_model_applied_by_fit_and_the_daemon_brings_a_warming_rig_back_to_t_ref() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let drift = DRIFT_MG_PER_C.map(|v| v.to_string()).join(",");
+    // One unit (seed 4): a soak measures its drift; later a rig calibrates it while it warms.
+    let unit = [
+        "--seed",
+        "4",
+        "--thermal-offset-mg-per-c",
+        &drift,
+        "--thermal-ref-c",
+        "25",
+    ];
+    let soak = [
+        "simulate",
+        "--format",
+        "text",
+        "--fast",
+        "--output",
+        "soak.txt",
+        "--soak",
+        "2400",
+        "--rate",
+        "20",
+        "--temp-c",
+        "15",
+        "--warmup-to-c",
+        "45",
+        "--warmup-tau-s",
+        "600",
+    ];
+    run(&[&soak[..], &unit[..]].concat(), d);
+    let model = run(
+        &[
+            "thermal",
+            "soak.txt",
+            "--columns",
+            "t,x,y,z,temp",
+            "--t-ref-c",
+            "25",
+            "--json",
+        ],
+        d,
+    );
+    std::fs::write(d.join("model.json"), &model.stdout).expect("model");
+    let rig = [
+        "simulate",
+        "--format",
+        "text",
+        "--fast",
+        "--output",
+        "rig.txt",
+        "--poses",
+        "24",
+        "--hold-s",
+        "4",
+        "--temp-column",
+        "--temp-c",
+        "18",
+        "--temp-drift-c-per-min",
+        "6",
+        "--truth",
+        "truth.json",
+    ];
+    run(&[&rig[..], &unit[..]].concat(), d);
+    let fit = |extra: &[&str], out: &str| {
+        let args = [
+            &[
+                "fit",
+                "rig.txt",
+                "--columns",
+                "t,x,y,z,temp",
+                "--output",
+                out,
+            ],
+            extra,
+        ];
+        run(&args.concat(), d);
+        ParamsDoc::load(&d.join(out)).expect("document")
+    };
+    let applied = fit(&["--thermal-model", "model.json"], "applied.json");
+    let blind = fit(&[], "blind.json");
+    let m = applied
+        .thermal
+        .clone()
+        .expect("the document carries the applied model");
+    assert_eq!(m.t_ref_c, 25.0);
+    let t = applied.temperature_c.expect("pose temperatures");
+    assert!(t.max - t.min > 8.0, "the rig warmed: {t:?}");
+    // The truth's nine parameters hold at 25 °C: with the model, the fit's offsets are those
+    // (within 4σ); without it they carry the drift of the poses' mean temperature.
+    let truth = ParamsDoc::load(&d.join("truth.json")).expect("truth");
+    let truth_at_ref = ParamsDoc {
+        offset: truth.offset,
+        ..applied.clone()
+    };
+    offsets_within(&applied, &truth_at_ref, 4.0).expect("applied model: offsets at T_ref");
+    let blind_truth = ParamsDoc {
+        sigma: blind.sigma,
+        ..truth_at_ref.clone()
+    };
+    assert!(
+        offsets_within(&blind, &blind_truth, 4.0).is_err(),
+        "without the model the offsets should show the drift: {:?} vs {:?}",
+        blind.offset,
+        truth.offset
+    );
+    // The daemon, told the same model in its configuration, publishes the same calibration.
+    let live = daemon_on("rig.txt", "thermal_model = \"model.json\"", "live", d);
+    assert_eq!(live.thermal, applied.thermal);
+    offsets_within(&applied, &live, 0.05).expect("daemon and fit agree");
+    assert_eq!(live.poses, applied.poses);
+}
+
+#[test]
+fn the_daemon_fits_the_thermal_model_live_as_fit_does() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    run(
+        &[
+            "simulate",
+            "--format",
+            "text",
+            "--fast",
+            "--output",
+            "rig.txt",
+            "--seed",
+            "11",
+            "--poses",
+            "40",
+            "--hold-s",
+            "4",
+            "--temp-column",
+            "--temp-c",
+            "18",
+            "--temp-drift-c-per-min",
+            "4",
+            "--thermal-offset-mg-per-c",
+            "1.5,-1,2",
+            "--thermal-ref-c",
+            "30",
+        ],
+        d,
+    );
+    run(
+        &[
+            "fit",
+            "rig.txt",
+            "--columns",
+            "t,x,y,z,temp",
+            "--thermal",
+            "--output",
+            "fit.json",
+        ],
+        d,
+    );
+    let offline = ParamsDoc::load(&d.join("fit.json")).expect("fit's document");
+    let live = daemon_on("rig.txt", "thermal = true", "live", d);
+    let (a, b) = (
+        offline.thermal.as_ref().expect("fit's model"),
+        live.thermal.as_ref().expect("the daemon's model"),
+    );
+    assert_eq!(a.order, b.order);
+    for i in 0..3 {
+        let (ca, cb, s) = (
+            a.offset_raw_per_c_k[i][0],
+            b.offset_raw_per_c_k[i][0],
+            a.offset_sigma_raw_per_c_k[i][0],
+        );
+        assert!(
+            (ca - cb).abs() < 0.05 * s,
+            "c1 axis {i}: {ca} vs {cb} (σ {s})"
+        );
+    }
+    offsets_within(&offline, &live, 0.05).expect("same nine parameters");
+    // A daemon told both to fit and to apply a model is refused at start, naming the key.
+    std::fs::write(d.join("m.json"), serde_json::to_string(a).expect("json")).expect("m");
+    let cfg = d.join("both.toml");
+    std::fs::write(
+        &cfg,
+        "[input]\nfile = \"rig.txt\"\nformat = \"text\"\ncolumns = \"t,x,y,z,temp\"\n[fit]\nthermal = true\nthermal_model = \"m.json\"\n\
+         [state]\npath = \"s.json\"\n",
+    )
+    .expect("config");
+    let out = Command::new(BIN)
+        .args(["check-config"])
+        .arg(&cfg)
+        .current_dir(d)
+        .output()
+        .expect("check-config");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("fit.thermal") && err.contains("not both"),
+        "{err}"
+    );
+}

@@ -3,7 +3,7 @@
 //! one is given; and the pose-set fit `fit --thermal` shares its helpers here.
 
 use crate::decode::{Columns, FormatSpec, TextSpec};
-use crate::params_doc::{ParamsDoc, Sigma};
+use crate::params_doc::ParamsDoc;
 use crate::params_file::ParamsDocFile;
 use crate::pose::Pose;
 use crate::thermal::soak::{fit_soak, SoakBin, SoakBins};
@@ -92,8 +92,8 @@ pub fn soak_bins(
 }
 
 /// `doc` with the joint fit's nine parameters at `T_ref`, their σ and residual, and the
-/// thermal model, from `poses` (a log's pose set, plus a soak's bins when given); the lines
-/// to print about it.
+/// thermal model, from `poses` (a log's pose set) and a soak's bins (each a still pose at its
+/// temperature); the lines to print about it.
 pub fn attach_poses(
     doc: &ParamsDoc,
     poses: &[Pose],
@@ -102,34 +102,39 @@ pub fn attach_poses(
 ) -> Result<(ParamsDoc, Vec<String>), crate::thermal::ThermalRefusal> {
     let mut all = poses.to_vec();
     all.extend(soak.iter().map(SoakBin::to_pose));
-    let f = crate::fit::thermal::fit_poses(&all, &ThermalOptions::default(), fit_opts)?;
-    let mut model = f.model;
+    let mut f = crate::fit::thermal::fit_poses(&all, &ThermalOptions::default(), fit_opts)?;
     if !soak.is_empty() {
-        model.source = ThermalSource::SoakAndPoses;
+        f.model.source = ThermalSource::SoakAndPoses;
     }
-    let base = ParamsDoc::from_params(&f.params, doc.g, &doc.g_source);
     let mut d = doc.clone();
-    (d.offset, d.scale, d.angles, d.matrix) = (base.offset, base.scale, base.angles, base.matrix);
-    d.sigma = f
-        .sigma9
-        .iter()
-        .all(|s| s.is_finite())
-        .then(|| Sigma::from_array(&f.sigma9));
-    d.rms_residual = Some(f.rms_residual_ms2).filter(|r| r.is_finite());
-    let mut lines = vec![format!(
-        "thermal model over {:.1}–{:.1} °C (reference {:.1} °C) from {} poses: offset order {}, scale slope {}; RMS |a| − g {:.3e} m/s², reduced χ² {:.2}",
-        model.t_min_c,
-        model.t_max_c,
-        model.t_ref_c,
-        f.poses,
-        model.order[0],
-        if model.scale_slope_per_c.is_some() { "fitted" } else { "not fitted" },
-        f.rms_residual_ms2,
-        f.reduced_chi2
-    )];
-    lines.extend(model.notes.iter().cloned());
-    d.thermal = Some(model);
+    crate::pipeline::thermal::with_thermal_fit(&mut d, &f);
+    let mut lines = vec![describe_model(&f.model, Some(&f))];
+    lines.extend(f.model.notes.iter().cloned());
     Ok((d, lines))
+}
+
+/// One line about a model: its range and reference, the offset order, whether the scale
+/// slope was fitted, and with the joint fit at hand its poses and residual.
+pub fn describe_model(
+    m: &crate::thermal::ThermalModel,
+    fit: Option<&crate::fit::thermal::PosesFit>,
+) -> String {
+    let slope = if m.scale_slope_per_c.is_some() {
+        "fitted"
+    } else {
+        "not fitted"
+    };
+    let mut line = format!(
+        "thermal model over {:.1}–{:.1} °C (reference {:.1} °C): offset order {}, scale slope {slope}",
+        m.t_min_c, m.t_max_c, m.t_ref_c, m.order[0]
+    );
+    if let Some(f) = fit {
+        line.push_str(&format!(
+            "; from {} poses, RMS |a| − g {:.3e} m/s², reduced χ² {:.2}",
+            f.poses, f.rms_residual_ms2, f.reduced_chi2
+        ));
+    }
+    line
 }
 
 /// The soak's reference temperature: given, else the calibration's mean pose temperature.

@@ -140,6 +140,11 @@ impl Config {
                 .fit
                 .max_temp_span_c
                 .unwrap_or_else(|| CoreConfig::default().max_temp_span_c),
+            thermal: match &self.fit.thermal_model_loaded {
+                Some(m) => crate::pipeline::ThermalUse::Apply(m.clone()),
+                None if self.fit.thermal == Some(true) => crate::pipeline::ThermalUse::Fit,
+                None => crate::pipeline::ThermalUse::Off,
+            },
             // A daemon takes the stream as it comes; time windows are for `fit` on a log.
             window: Default::default(),
         }

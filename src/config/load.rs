@@ -75,6 +75,11 @@ impl Config {
             err_at(offset, key, message)
         })?;
         cfg.resolve_paths(base);
+        cfg.load_thermal_model()
+            .map_err(|KeyError { key, message }| {
+                let offset = find_key(text, &key).unwrap_or(0);
+                err_at(offset, key, message)
+            })?;
         cfg.check_collisions()
             .map_err(|KeyError { key, message }| {
                 let offset = find_key(text, &key).unwrap_or(0);
@@ -110,6 +115,7 @@ impl Config {
         self.expand_instance().map_err(err)?;
         self.validate().map_err(err)?;
         self.resolve_paths(base);
+        self.load_thermal_model().map_err(err)?;
         self.check_collisions().map_err(err)?;
         Ok(self)
     }

@@ -50,6 +50,9 @@ impl Config {
         if let Some(r) = self.record.as_mut() {
             path_text(&mut r.path, &mut |s| text("record.path", s));
         }
+        if let Some(p) = self.fit.thermal_model.as_mut() {
+            path_text(p, &mut |s| text("fit.thermal_model", s));
+        }
         if let Some(a) = self.archive.as_mut() {
             if let Some(p) = a.path.as_mut() {
                 path_text(p, &mut |s| text("archive.path", s));
@@ -97,6 +100,9 @@ impl Config {
         if let Some(r) = self.record.as_mut() {
             fix(&mut r.path);
         }
+        if let Some(p) = self.fit.thermal_model.as_mut() {
+            fix(p);
+        }
         resolve_rig_paths(self, base);
         if let Some(m) = self.mqtt.as_mut() {
             m.resolve_paths(base);
@@ -129,5 +135,26 @@ pub(super) fn resolve_rig_paths(cfg: &mut Config, base: &Path) {
     }
     if let Some(d) = cfg.output.dir.as_mut() {
         fix(d);
+    }
+}
+
+impl Config {
+    /// `[fit] thermal_model` read and checked (after the paths are resolved); `thermal = true`
+    /// beside it is refused, as a given model is applied, not fitted again.
+    pub(super) fn load_thermal_model(&mut self) -> Result<(), KeyError> {
+        let Some(p) = &self.fit.thermal_model else {
+            return Ok(());
+        };
+        if self.fit.thermal == Some(true) {
+            return Err(KeyError::new(
+                "fit.thermal",
+                "give either `thermal = true` (fit the model) or `thermal_model` (apply one \
+                 measured before), not both",
+            ));
+        }
+        let m = crate::params_file::load_thermal_model(p)
+            .map_err(|e| KeyError::new("fit.thermal_model", e))?;
+        self.fit.thermal_model_loaded = Some(Box::new(m));
+        Ok(())
     }
 }

@@ -31,6 +31,9 @@ impl Config {
         real("poses.merge_deg", p.merge_deg, Closed(0.0), 90.0, "°")?;
         real("poses.same_deg", p.same_deg, Closed(0.0), 90.0, "°")?;
         real("poses.cover_deg", p.cover_deg, Open(0.0), 90.0, "°")?;
+        if let Some(t) = p.merge_temp_c {
+            real("poses.merge_temp_c", t, Closed(0.0), 1_000.0, " °C")?;
+        }
         if p.max_poses != 0 {
             let lo = self.min_poses().max(10) as u64;
             int(

@@ -194,6 +194,18 @@ pub struct Fit {
     /// Warn when the poses' temperatures span more than this (°C); default 5.
     #[serde(default)]
     pub max_temp_span_c: Option<f64>,
+    /// Fit the thermal model with every refit once the poses' temperatures allow it (a rig
+    /// whose unit warms over the day; docs/thermal.md). Default off.
+    #[serde(default)]
+    pub thermal: Option<bool>,
+    /// A thermal model measured before (a document with a `thermal` section, or the section
+    /// alone), applied to every pose: the nine parameters then hold at its reference
+    /// temperature. Read when the configuration is (at start and on SIGHUP).
+    #[serde(default)]
+    pub thermal_model: Option<PathBuf>,
+    /// [`Fit::thermal_model`] as read and checked.
+    #[serde(skip)]
+    pub thermal_model_loaded: Option<Box<crate::thermal::ThermalModel>>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

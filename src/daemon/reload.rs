@@ -81,6 +81,7 @@ impl Daemon {
         if new_cc.still != old_cc.still
             || new_cc.poses != old_cc.poses
             || new_cc.format != old_cc.format
+            || new_cc.thermal != old_cc.thermal
         {
             ev.extend(self.core.disconnected());
             let poses = self.core.poses().to_vec();

@@ -69,7 +69,19 @@ pub struct PoseSetConfig {
     /// by its recent poses) — so the set stays spread. 200: eight times the 26 reference
     /// directions, where σ has long stopped improving in proportion to the pose count.
     pub max_poses: usize,
+    /// Two poses whose temperatures differ by more than this (°C) are never merged, however
+    /// close their directions: a rig that repeats its orientations as the unit warms is
+    /// measuring the drift, and averaging the two would average it away. `None`: no limit,
+    /// unless the core fits or applies a thermal model, which sets
+    /// [`THERMAL_MERGE_TEMP_C`]. Poses without a temperature merge by direction alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub merge_temp_c: Option<f64>,
 }
+
+/// The merge limit (°C) when a thermal model is fitted or applied and none is given: with a
+/// drift of 2 mg/°C the mean of two holds 1 °C apart is the reading at their mean temperature
+/// to within the drift's curvature (≤ 0.02 mg/°C² × 0.25 °C², far below any noise).
+pub const THERMAL_MERGE_TEMP_C: f64 = 1.0;
 
 impl Default for PoseSetConfig {
     fn default() -> Self {
@@ -79,6 +91,7 @@ impl Default for PoseSetConfig {
             cover_deg: 25.0,
             detect_swap: true,
             max_poses: 200,
+            merge_temp_c: None,
         }
     }
 }
@@ -241,6 +254,7 @@ impl PoseSet {
             .poses
             .iter()
             .enumerate()
+            .filter(|(_, p)| self.same_temperature(p, &pose))
             .filter_map(|(i, p)| unit_dir(dir, p.mean).map(|v| (i, angle_deg(u, v))))
             .min_by(|a, b| a.1.total_cmp(&b.1));
         let Some((index, angle)) = nearest.filter(|(_, a)| *a < self.cfg.merge_deg) else {
@@ -288,6 +302,15 @@ impl PoseSet {
             index,
             angle_deg: angle,
             how,
+        }
+    }
+
+    /// Whether two poses may merge as far as their temperatures go (see
+    /// [`PoseSetConfig::merge_temp_c`]).
+    fn same_temperature(&self, a: &Pose, b: &Pose) -> bool {
+        match (self.cfg.merge_temp_c, a.temp_c, b.temp_c) {
+            (Some(limit), Some(ta), Some(tb)) => (ta - tb).abs() <= limit,
+            _ => true,
         }
     }
 

@@ -98,6 +98,34 @@ pub struct CoreConfig {
     /// A pose set whose pose temperatures span more than this (°C) gets a warning: the
     /// nine-parameter model has no temperature term, and a MEMS part's offsets move with it.
     pub max_temp_span_c: f64,
+    /// What the fit does with the poses' temperatures.
+    pub thermal: ThermalUse,
+}
+
+/// What the core does with temperature beyond recording it per pose (docs/thermal.md, "In
+/// the daemon and `fit`").
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ThermalUse {
+    /// The nine parameters alone; a pose set spanning more than `max_temp_span_c` is warned
+    /// about.
+    #[default]
+    Off,
+    /// With every refit, also the joint fit of the nine parameters and the thermal model
+    /// ([`crate::fit::thermal::fit_poses`]) once the poses' temperatures allow it; until then
+    /// the document says what is missing (`unavailable.thermal`).
+    Fit,
+    /// A model measured before (a soak, an earlier rig run): each pose is brought back to the
+    /// model's `T_ref` before the fit, so the nine parameters hold at `T_ref` and the document
+    /// carries the model with them.
+    Apply(Box<crate::thermal::ThermalModel>),
+}
+
+impl ThermalUse {
+    /// Whether a temperature term is in the fit (fitted or applied).
+    pub fn is_on(&self) -> bool {
+        !matches!(self, ThermalUse::Off)
+    }
 }
 
 impl Default for CoreConfig {
@@ -115,6 +143,7 @@ impl Default for CoreConfig {
             g_source: "standard gravity".into(),
             accept: None,
             max_temp_span_c: 5.0,
+            thermal: ThermalUse::Off,
         }
     }
 }

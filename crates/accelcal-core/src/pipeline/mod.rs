@@ -41,9 +41,10 @@ pub mod event;
 mod refit;
 mod status;
 mod swap;
+pub mod thermal;
 pub mod verdict;
 
-pub use config::{CoreConfig, Targets, TimeWindow};
+pub use config::{CoreConfig, Targets, ThermalUse, TimeWindow};
 pub use event::{
     CalState, Event, FitEvent, PoseAction, PoseEvent, Status, Suggestion, UnmetKind, UnmetTarget,
 };
@@ -148,7 +149,7 @@ impl Core {
     pub fn with_poses(cfg: CoreConfig, poses: Vec<Pose>) -> Self {
         let decoder = decoder_for(&cfg.format);
         let detector = StillDetector::new(cfg.still.clone());
-        let set = PoseSet::from_poses_with(cfg.poses.clone(), poses);
+        let set = PoseSet::from_poses_with(thermal::effective_poses_config(&cfg), poses);
         let mut core = Core {
             decoder,
             detector,
@@ -423,7 +424,7 @@ impl Core {
 
     /// Start over with no poses (`--fresh`, or a `reset` command).
     pub fn reset(&mut self) -> Vec<Event> {
-        self.set = PoseSet::new(self.cfg.poses.clone());
+        self.set = PoseSet::new(thermal::effective_poses_config(&self.cfg));
         self.signs = crate::sensor::SensorSigns::default();
         self.fit = None;
         self.fit_event = None;

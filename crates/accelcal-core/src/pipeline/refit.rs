@@ -35,7 +35,7 @@ impl Core {
     pub(super) fn check_temperature(&mut self, out: &mut Vec<Event>) {
         let Some(t) = self.temperature() else { return };
         let span = t.span();
-        if span > self.cfg.max_temp_span_c && !self.temp_warned {
+        if span > self.cfg.max_temp_span_c && !self.temp_warned && !self.cfg.thermal.is_on() {
             self.temp_warned = true;
             out.push(Event::Warning {
                 t_s: self.last_t_s,
@@ -60,7 +60,7 @@ impl Core {
         let n = self.set.len();
         if n >= self.min_poses() {
             let warm = self.fit.as_ref().map(|f| f.params);
-            match fit::fit(self.set.poses(), &self.cfg.fit, warm.as_ref()) {
+            match self.fit_set(warm.as_ref()) {
                 Ok(f) => {
                     self.refused = None;
                     let ev = self.fit_event_for(&f);
@@ -136,6 +136,7 @@ impl Core {
         params.state = Some(state.doc_state());
         params.temperature_c = self.temperature();
         self.gyro_bias_into(f, &mut params);
+        self.thermal_into(&mut params);
         params.verdict = self.cfg.accept.as_ref().map(|a| a.verdict(&params));
         FitEvent {
             t_s: self.last_t_s,

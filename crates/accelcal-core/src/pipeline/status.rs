@@ -87,7 +87,8 @@ impl Core {
             Some(h) => {
                 let mut poses = self.set.poses().to_vec();
                 poses.push(*h);
-                PoseSet::from_poses_with(self.cfg.poses.clone(), poses).coverage(&dir)
+                PoseSet::from_poses_with(super::thermal::effective_poses_config(&self.cfg), poses)
+                    .coverage(&dir)
             }
         }
     }

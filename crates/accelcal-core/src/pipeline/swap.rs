@@ -33,7 +33,7 @@ impl Core {
             return None;
         }
         let f = self.fit.as_ref()?;
-        let c = fit::consistency(f, pose)?;
+        let c = fit::consistency(f, &self.as_fitted(pose))?;
         (c.residual.abs() > SWAP_Z * c.sigma && c.residual.abs() > SWAP_MIN_REL * f.g).then_some(c)
     }
 
@@ -133,7 +133,7 @@ impl Core {
             reason,
             previous_poses: self.set.len(),
         });
-        self.set = PoseSet::new(self.cfg.poses.clone());
+        self.set = PoseSet::new(super::thermal::effective_poses_config(&self.cfg));
         self.fit = None;
         self.fit_event = None;
         self.refused = None;

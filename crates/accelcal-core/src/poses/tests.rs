@@ -392,3 +392,38 @@ fn poses_config_serde() {
     assert_eq!(c.same_deg, 0.5);
     assert!(toml::from_str::<PoseSetConfig>("merge = 8.0").is_err());
 }
+
+/// One position held at 20 °C and again at 30 °C: averaged by direction alone, kept apart
+/// under `merge_temp_c` (a rig measuring the drift), averaged again within the limit; a pose
+/// without a temperature merges by direction.
+#[test]
+fn poses_at_different_temperatures_are_not_merged_under_merge_temp_c() {
+    let raw = raw_of([0.0, 0.0, 1.0]);
+    let at = |t: Option<f64>| {
+        let mut p = Pose::from_mean(raw, [1e-4; 3], 200);
+        p.temp_c = t;
+        p
+    };
+    let offer = |limit: Option<f64>, second: Pose| {
+        let mut set = PoseSet::new(PoseSetConfig {
+            merge_temp_c: limit,
+            ..PoseSetConfig::default()
+        });
+        set.offer(at(Some(20.0)), DIR);
+        set.offer(second, DIR)
+    };
+    let averaged = |o: &Offer| {
+        matches!(
+            o,
+            Offer::Merged {
+                how: MergeHow::Averaged,
+                ..
+            }
+        )
+    };
+    assert!(averaged(&offer(None, at(Some(30.0)))));
+    let apart = offer(Some(1.0), at(Some(30.0)));
+    assert!(matches!(apart, Offer::Added { index: 1, .. }), "{apart:?}");
+    assert!(averaged(&offer(Some(1.0), at(Some(20.8)))));
+    assert!(averaged(&offer(Some(1.0), at(None))));
+}

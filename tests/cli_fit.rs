@@ -115,4 +115,28 @@ fn fit_warns_when_two_decimals_are_comparable_to_the_noise() {
     let (code, _, err) = fit(&full);
     assert_eq!(code, 0, "{err}");
     assert!(!err.contains("grid"), "{err}");
+    // The core says it, so the daemon on the same bytes logs the same warning, once.
+    let daemon = |log: &std::path::Path, name: &str| {
+        let cfg = dir.path().join(format!("{name}.toml"));
+        std::fs::write(
+            &cfg,
+            format!(
+                "[input]\nfile = \"{}\"\nformat = \"text\"\ncolumns = \"t,x,y,z\"\n\n\
+                 [state]\npath = \"{name}-state.json\"\n",
+                log.display()
+            ),
+        )
+        .unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_accelcal"))
+            .args(["run", "--config", cfg.to_str().unwrap()])
+            .current_dir(dir.path())
+            .output()
+            .expect("run the daemon");
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "{err}");
+        err
+    };
+    let err = daemon(&arduino, "two");
+    assert_eq!(err.matches("0.01 grid (2 decimals)").count(), 1, "{err}");
+    assert!(!daemon(&full, "four").contains("grid"));
 }

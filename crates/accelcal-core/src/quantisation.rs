@@ -48,6 +48,12 @@ impl DecimalGrid {
         if !raw.iter().all(|v| v.is_finite()) {
             return;
         }
+        self.values += 1;
+        // Once no grid holds (any stream of full-precision doubles, after a few frames) the
+        // count is all there is to keep.
+        if !self.on.iter().any(|&o| o) {
+            return;
+        }
         for v in raw {
             for k in 0..=MAX_DECIMALS {
                 if self.on[k] && !on_grid(v, k) {
@@ -55,7 +61,6 @@ impl DecimalGrid {
                 }
             }
         }
-        self.values += 1;
     }
 
     /// The coarsest grid every reading lies on (`1`, `0.1`, … `0.0001`), once there are

@@ -164,29 +164,6 @@ pub struct FitRefusal {
     pub not_accelerometer: Option<String>,
 }
 
-/// Readings printed with too few decimals (Arduino's `Serial.print(float)`: two) lose the
-/// resolution a hold's mean needs once the rounding is comparable to the noise: said as a
-/// warning, with the grid, both noises and what to do. The grid comes from a second pass over
-/// the decoded readings (the core's [`crate::quantisation::DecimalGrid`]); a file that cannot
-/// be read again is not a reason to fail a fit that already ran.
-fn warn_quantisation(
-    name: &str,
-    files: &[PathBuf],
-    spec: &FormatSpec,
-    window: crate::pipeline::TimeWindow,
-    poses: &[crate::pose::Pose],
-) {
-    let mut grid = crate::quantisation::DecimalGrid::default();
-    for f in files {
-        if crate::log_format::for_each_frame(f, spec, window, |fr| grid.frame(fr.raw)).is_err() {
-            return;
-        }
-    }
-    if let Some(q) = crate::quantisation::quantisation(&grid, poses).filter(|q| q.matters()) {
-        eprintln!("warning: {name}: {}", q.describe());
-    }
-}
-
 /// A log that decoded to no sample is an error saying why; skipped bad input is a warning
 /// naming the first (`fit`, `noise`).
 pub fn check_decoded(name: &str, st: &crate::decode::DecodeStats) -> anyhow::Result<()> {

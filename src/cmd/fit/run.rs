@@ -2,8 +2,8 @@
 //! the core, then — a refusal, or the document with its report, exports and verdict.
 
 use super::{
-    assumed_rate, check_decoded, exit, gravity_from, refusal_of, run_files, summary_lines,
-    warn_quantisation, Args, Spool,
+    assumed_rate, check_decoded, exit, gravity_from, refusal_of, run_files, summary_lines, Args,
+    Spool,
 };
 use crate::decode::{Columns, FormatSpec, TextSpec};
 use crate::model::Gravity;
@@ -36,7 +36,6 @@ pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
         .join(", ");
     let st = core.decode_stats();
     check_decoded(&name, &st)?;
-    warn_quantisation(&name, &a.files, &spec, window, core.poses());
     if let Some(r) = core.refusal() {
         bail!("{name}: {r}");
     }

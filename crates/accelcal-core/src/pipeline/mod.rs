@@ -136,6 +136,9 @@ pub struct Core {
     signs: crate::sensor::SensorSigns,
     /// Whether the stream's time and columns read like a sensor's.
     clock: crate::stream_clock::StreamClock,
+    /// Which decimal grid the readings lie on, and whether its rounding was reported.
+    grid: crate::quantisation::DecimalGrid,
+    grid_warned: bool,
 }
 
 impl Core {
@@ -186,6 +189,8 @@ impl Core {
             tail: Vec::new(),
             signs: crate::sensor::SensorSigns::default(),
             clock: crate::stream_clock::StreamClock::default(),
+            grid: crate::quantisation::DecimalGrid::default(),
+            grid_warned: false,
             cfg,
         };
         if !core.set.is_empty() {
@@ -321,6 +326,7 @@ impl Core {
         self.detector.push(f, &mut se);
         self.signs.frame(f.raw);
         self.clock.frame(f);
+        self.grid.frame(f.raw);
         self.prev = Some(*f);
         self.last_t_s = f.t_s;
         for e in se.drain(..) {
@@ -543,6 +549,7 @@ impl Core {
         out.push(self.pose_event(action, pose, index, angle_deg, reason));
         if action != PoseAction::Discarded {
             self.check_temperature(out);
+            self.check_quantisation(out);
             self.refit(out);
         }
     }

@@ -52,6 +52,26 @@ impl Core {
         }
     }
 
+    /// One warning when the readings' decimal grid first matters beside the holds' noise
+    /// (Arduino's two decimals: [`crate::quantisation`]); the daemon, the session and `fit` say
+    /// it alike.
+    pub(super) fn check_quantisation(&mut self, out: &mut Vec<Event>) {
+        if self.grid_warned {
+            return;
+        }
+        let Some(q) =
+            crate::quantisation::quantisation(&self.grid, self.set.poses()).filter(|q| q.matters())
+        else {
+            return;
+        };
+        self.grid_warned = true;
+        out.push(Event::Warning {
+            t_s: self.last_t_s,
+            what: "quantisation".into(),
+            reason: q.describe(),
+        });
+    }
+
     pub(super) fn min_poses(&self) -> usize {
         self.cfg.min_poses.max(fit::MIN_POSES)
     }

@@ -627,3 +627,41 @@ fn daemon_replays_a_file_or_stdin_and_exits() {
         "same bytes, same parameters"
     );
 }
+
+/// A SIGHUP that changes the acceptance limits applies them to the calibration the daemon
+/// holds: the core is rebuilt from its poses and the fit republished with the new verdict
+/// (every key of the core's configuration is applied, not only the fit's).
+#[test]
+fn a_sighup_applies_new_acceptance_limits_to_the_calibration_held() {
+    let d = tempdir();
+    let dirs = directions();
+    let mut bytes = Vec::new();
+    Gen::new(6, 200.0).session(&dirs, &mut bytes);
+    std::fs::write(d.path().join("session.log"), &bytes).expect("log");
+    let base = config(d.path(), Path::new("unused"), "", "");
+    let text = std::fs::read_to_string(&base).expect("cfg").replace(
+        "port = \"unused\"",
+        "file = \"session.log\"\nexit_on_eof = false",
+    );
+    let cfg = d.path().join("stay.toml");
+    std::fs::write(&cfg, &text).expect("cfg");
+    let daemon = Daemon::start(&cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    c.wait("the end of the input", T, |v| {
+        is_event(v, "status") && connection(v).starts_with("input ended")
+    });
+    assert!(
+        c.seen
+            .iter()
+            .filter(|v| is_event(v, "fit"))
+            .all(|v| v["params"]["verdict"].is_null()),
+        "no limits, no verdict"
+    );
+    std::fs::write(&cfg, format!("{text}\n[accept]\nmax_rms_ms2 = 1e-9\n")).expect("cfg");
+    daemon.signal(libc::SIGHUP);
+    let fit = c.wait("the fit with the new verdict", T, |v| {
+        is_event(v, "fit") && v["params"]["verdict"]["result"] == "fail"
+    });
+    assert_eq!(fit["params"]["poses"], dirs.len(), "{fit}");
+    assert!(daemon.stop().success());
+}

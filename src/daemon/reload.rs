@@ -74,26 +74,27 @@ impl Daemon {
         Some(new)
     }
 
-    /// Detector, pose-set and decoder settings live inside the core: it is rebuilt from its
-    /// poses. Fit settings and targets are a reconfiguration (a refit).
+    /// Fit settings and targets are a reconfiguration (a refit); any other change of the
+    /// core's configuration — detector, pose set, decoder, acceptance, temperature — lives
+    /// inside the core, which is rebuilt from its poses. Comparing whole configurations means
+    /// a key added to [`crate::pipeline::CoreConfig`] is never ignored by a SIGHUP.
     fn reload_core(&mut self, new_cc: crate::pipeline::CoreConfig, ev: &mut Vec<Event>) {
         let old_cc = self.core.config().clone();
-        if new_cc.still != old_cc.still
-            || new_cc.poses != old_cc.poses
-            || new_cc.format != old_cc.format
-            || new_cc.thermal != old_cc.thermal
-        {
+        let beyond_refit = crate::pipeline::CoreConfig {
+            fit: old_cc.fit.clone(),
+            min_poses: old_cc.min_poses,
+            targets: old_cc.targets.clone(),
+            g_source: old_cc.g_source.clone(),
+            ..new_cc.clone()
+        };
+        if beyond_refit != old_cc {
             ev.extend(self.core.disconnected());
             let poses = self.core.poses().to_vec();
             self.core = Core::with_poses(new_cc, poses);
             if let Some(f) = self.core.fit_event() {
                 ev.push(Event::Fit(Box::new(f.clone())));
             }
-        } else if new_cc.fit != old_cc.fit
-            || new_cc.min_poses != old_cc.min_poses
-            || new_cc.targets != old_cc.targets
-            || new_cc.g_source != old_cc.g_source
-        {
+        } else if new_cc != old_cc {
             ev.extend(self.core.reconfigure(
                 new_cc.fit,
                 new_cc.min_poses,

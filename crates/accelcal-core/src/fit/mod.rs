@@ -485,6 +485,8 @@ fn parameter_covariance(
 #[cfg(test)]
 mod misfit_tests;
 #[cfg(test)]
+mod sigma_candidates;
+#[cfg(test)]
 mod sigma_tests;
 #[cfg(test)]
 mod tests;

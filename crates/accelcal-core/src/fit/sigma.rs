@@ -89,6 +89,30 @@ pub(super) struct Ingredients {
     pub(super) nu_k: V9,
     /// The common model-error variance of the weights.
     pub(super) tau2: f64,
+    /// `(JᵀWJ)⁻¹` and each pose's terms, for the estimates the tests measure against σ.
+    #[cfg(test)]
+    pub(super) a_inv: M9,
+    #[cfg(test)]
+    pub(super) per_pose: Vec<PoseTerm>,
+}
+
+/// One pose's part in σ (tests only): its weighted gradient `j`, noise variance `v`, total
+/// variance of its weight `v + τ²`, residual `|a| − g` and leverage `h`.
+#[cfg(test)]
+#[derive(Clone, Copy)]
+pub(super) struct PoseTerm {
+    pub(super) j: V9,
+    pub(super) v: f64,
+    pub(super) total: f64,
+    pub(super) r: f64,
+    pub(super) h: f64,
+}
+
+#[cfg(test)]
+impl PoseTerm {
+    fn of(j: V9, v: f64, total: f64, r: f64, h: f64) -> Self {
+        PoseTerm { j, v, total, r, h }
+    }
 }
 
 impl Ingredients {
@@ -116,6 +140,8 @@ impl Ingredients {
         let mut noise = M9::zeros();
         let mut model = M9::zeros();
         let mut once = M9::zeros();
+        #[cfg(test)]
+        let mut per_pose = Vec::with_capacity(n);
         for (k, p) in ps.iter().enumerate() {
             let (m, grad) = lin.pose_magnitude_and_grad(p);
             let w = core.weights[k];
@@ -130,6 +156,8 @@ impl Ingredients {
             model_share.push(tau2 / total);
             rho2.push(((m - g) * w).powi(2));
             js.push(j);
+            #[cfg(test)]
+            per_pose.push(PoseTerm::of(j, v, total, m - g, h));
         }
         let (model, once) = if tau2 > 0.0 {
             (a_inv * model * a_inv * scale, a_inv * once * a_inv * scale)
@@ -172,13 +200,17 @@ impl Ingredients {
             jackknife,
             nu_k,
             tau2,
+            #[cfg(test)]
+            a_inv: *a_inv,
+            #[cfg(test)]
+            per_pose,
         })
     }
 
     /// Each parameter's variance from the residuals when they show a model error: the largest
     /// of the model-based variance, the HC2 sandwich with its excess over the noise inflated for
     /// its own degrees of freedom, and the jackknife (see [`parameter_covariance`]).
-    fn residual_based(&self) -> M9 {
+    pub(super) fn residual_based(&self) -> M9 {
         let base = &self.model;
         let d = V9::from_fn(|k, _| {
             let nk = self.noise[(k, k)];

@@ -76,14 +76,14 @@ fn sigma_wls(truth: &Params, ps: &[Pose]) -> [f64; 9] {
 }
 
 /// One clean simulated fit: its truth, σ_WLS and the fit.
-struct CleanFit {
-    truth: Params,
-    wls: [f64; 9],
-    fit: FitResult,
-    poses: Vec<Pose>,
+pub(super) struct CleanFit {
+    pub(super) truth: Params,
+    pub(super) wls: [f64; 9],
+    pub(super) fit: FitResult,
+    pub(super) poses: Vec<Pose>,
 }
 
-fn opts() -> FitOptions {
+pub(super) fn opts() -> FitOptions {
     FitOptions {
         g: G,
         outlier_sigma: f64::INFINITY,
@@ -94,7 +94,7 @@ fn opts() -> FitOptions {
 /// `per_cell` clean fits of every sensor kind at every pose count of 13–40 (random directions,
 /// holds of 40–400 samples, pure white noise), from `seed`; sets refused as ill-conditioned
 /// are drawn again.
-fn clean_fits(seed: u64, per_cell: usize) -> Vec<CleanFit> {
+pub(super) fn clean_fits(seed: u64, per_cell: usize) -> Vec<CleanFit> {
     let mut out = Vec::new();
     let mut attempt = 0u64;
     for (s, &kind) in SENSORS.iter().enumerate() {
@@ -129,7 +129,7 @@ fn clean_fits(seed: u64, per_cell: usize) -> Vec<CleanFit> {
 }
 
 /// The `q` quantile (nearest rank) of `v`.
-fn quantile(v: &mut [f64], q: f64) -> f64 {
+pub(super) fn quantile(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
     let i = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
     v[i]
@@ -314,7 +314,7 @@ fn print_sigma_ingredients() {
 }
 
 /// The ingredients of σ for a clean fit's poses, recomputed as [`fit`] computes them.
-fn ingredients(f: &CleanFit) -> Ingredients {
+pub(super) fn ingredients(f: &CleanFit) -> Ingredients {
     let start = starting_point(&f.poses, G, None).unwrap();
     let (core, used, _) = outliers::screened_fit(&f.poses, &opts(), start).unwrap();
     let ps: Vec<&Pose> = used.iter().map(|&i| &f.poses[i]).collect();

@@ -314,7 +314,10 @@ impl Ingredients {
 /// 1.8–2.3× it at the 95th percentile of clean simulated fits of 13–40 poses. A σ that is the
 /// noise's unless the noise χ² shows a misfit ([`Variant::Gate`]) is tight, and is not honest
 /// with a misfit at 13–17 poses, nor in the tail with a misfit below the noise: measured and
-/// not adopted (docs/figures.md "σ against the bound of its pose set").
+/// not adopted. Nor are the smooth weights of the excess on the χ², the REML `τ²`, the
+/// posterior mean under a reference prior, Birge's ratio, a pose-outlier test or a tight base
+/// layered under σ: none measured is both tight and honest (`fit::sigma_candidates`, asserted;
+/// docs/figures.md "σ against the bound of its pose set", with the frontier).
 pub(super) fn parameter_covariance(
     ps: &[&Pose],
     g: f64,

@@ -363,7 +363,8 @@ fn side_by_side_layered() -> Vec<Candidate> {
 
 /// The smooth family `σ² = σ_n² + w(χ²)·(σ_r² − σ_n²)⁺` with `σ_r` today's σ, the weight
 /// James–Stein's (`c`) or a normal CDF in the standardised χ² (`z0`); and the layered
-/// family, a James–Stein-shrunk pooled `τ²` (`c`) with today's σ from `z1` on.
+/// family, a James–Stein-shrunk pooled `τ²` × `ν/(ν − 2)` or REML `τ²` (`c`) with today's σ
+/// from `z1` on.
 fn frontier_families() -> Vec<Candidate> {
     let mut c = Vec::new();
     for cj in [0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0] {
@@ -386,7 +387,62 @@ fn frontier_families() -> Vec<Candidate> {
             ));
         }
     }
+    c.extend(widened_family());
+    c.extend(target_family());
+    for cj in [0.0, 0.25, 0.5] {
+        for z1 in [2.0, 3.0, 4.0] {
+            c.push(candidate(
+                format!("layered: JS(c={cj}) REML once, layer z1={z1}"),
+                move |s: &Sample| layered(s, &reml_js(s, cj), z1),
+            ));
+        }
+    }
     c
+}
+
+/// The layered family with the median's allowance spent: σ widened whole by `f`.
+fn widened_family() -> Vec<Candidate> {
+    let mut c = Vec::new();
+    for f in [1.03, 1.05] {
+        for (cj, z1) in [(2.0, 2.0), (2.0, 3.0), (3.0, 2.0), (3.0, 3.0)] {
+            c.push(candidate(
+                format!("widened: {f} × (JS(c={cj}) pooled×ν/(ν−2), layer z1={z1})"),
+                move |s: &Sample| layered(s, &pooled_js(s, cj), z1).map(|x| x * f * f),
+            ));
+        }
+    }
+    c
+}
+
+/// Per parameter the largest of the pooled `τ²` × `ν/(ν − 2)`, the HC2 sandwich (its excess
+/// not inflated) and the jackknife: today's σ without the sandwich's own `ν_k` inflation.
+fn uninflated(s: &Sample) -> [f64; 9] {
+    let m = diag(&s.parts.model);
+    std::array::from_fn(|k| m[k].max(s.parts.hc2[k]).max(s.parts.jackknife[k]))
+}
+
+/// The layered family with a quieter layer: [`uninflated`] instead of today's σ.
+fn target_family() -> Vec<Candidate> {
+    let mut c = Vec::new();
+    for f in [1.0, 1.05] {
+        for (cj, z1) in [(2.0, 2.0), (2.0, 3.0), (3.0, 2.0), (3.0, 3.0), (3.0, 1.5)] {
+            c.push(candidate(
+                format!("quiet layer: {f} × (JS(c={cj}) pooled×ν/(ν−2), uninflated from z1={z1})"),
+                move |s: &Sample| {
+                    let w =
+                        phi((z_of(s) - z1) / 0.5).max(f64::from(u8::from(outlier_shown(s, 0.01))));
+                    blend(&pooled_js(s, cj), &uninflated(s), w).map(|x| x * f * f)
+                },
+            ));
+        }
+    }
+    c
+}
+
+/// The REML `τ²` counted once, its excess over the noise shrunk by [`js_weight`] with
+/// constant `c`.
+fn reml_js(s: &Sample, c: f64) -> [f64; 9] {
+    blend(&noise(s), &with_tau2(&s.parts, s.reml), js_weight(s, c))
 }
 
 /// What one candidate gives on [`Samples`].

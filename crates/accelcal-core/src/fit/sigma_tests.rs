@@ -179,8 +179,9 @@ fn widened_ratio(f: &CleanFit) -> [f64; 9] {
 /// 13–40), σ is the bound of its pose set at the median: per parameter the median of σ/σ_WLS is
 /// at most 1.10, and so is that of the σ held against the targets (only its excess over the
 /// noise widened; widened whole, its median was 1.09–1.11 on 1008 fits), and σ is honest (RMS
-/// of error/σ within 0.8–1.25). The 95th percentile, 1.8–2.3, is not asserted: docs/figures.md
-/// "σ against the bound of its pose set".
+/// of error/σ within 0.8–1.25). The 95th percentile, 1.8–2.3, is not asserted: no estimator
+/// measured meets it and stays honest (`no_estimator_measured_is_tight_and_honest` in
+/// `fit::sigma_candidates`; docs/figures.md "σ against the bound of its pose set").
 #[test]
 fn sigma_is_the_bound_at_the_median_on_clean_data() {
     let fits = clean_fits(800, 3);

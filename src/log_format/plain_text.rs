@@ -2,7 +2,7 @@
 //! unit and units a header or the numbers themselves say.
 
 use super::{Detected, Units};
-use crate::decode::{Columns, FormatSpec, TextSpec, TimeUnit};
+use crate::decode::{Columns, FormatSpec, GyroUnit, TextSpec, TimeUnit};
 
 /// The complete lines of `head`, trimmed (a cut last line is dropped when others exist).
 pub(super) fn text_lines(head: &[u8]) -> Vec<String> {
@@ -73,6 +73,21 @@ pub(super) fn role_of(name: &str) -> Option<char> {
             return Some(c);
         }
     }
+    if let Some(c) = gyro_role(n) {
+        return Some(c);
+    }
+    if [
+        "temp",
+        "temperature",
+        "tempc",
+        "temperaturec",
+        "tempdegc",
+        "celsius",
+    ]
+    .contains(&n)
+    {
+        return Some('T');
+    }
     if [
         "t",
         "time",
@@ -93,6 +108,60 @@ pub(super) fn role_of(name: &str) -> Option<char> {
         return Some('t');
     }
     None
+}
+
+/// Gyro roles: `u`, `v`, `w` for the x, y, z rate (`gx`, `gyro_x`, `wx`, `rotation_rate_x`,
+/// with or without a unit after the axis: `gx_rad_s`, `gyroX (deg/s)`).
+fn gyro_role(n: &str) -> Option<char> {
+    let base = ["rads", "degs", "dps", "deg", "rad"]
+        .iter()
+        .find_map(|u| n.strip_suffix(u))
+        .unwrap_or(n);
+    for (axis, c) in [("x", 'u'), ("y", 'v'), ("z", 'w')] {
+        let hit = [
+            "g",
+            "gyr",
+            "gyro",
+            "gyroscope",
+            "w",
+            "omega",
+            "rot",
+            "rotationrate",
+            "angvel",
+            "angularvelocity",
+        ]
+        .iter()
+        .any(|p| base == format!("{p}{axis}"));
+        if hit {
+            return Some(c);
+        }
+    }
+    None
+}
+
+/// The gyro unit a header states in its gyro columns' names (`rad`, `deg`, `dps`, `°`), or
+/// why the columns are left out: a number's unit is not guessed from values at rest, where a
+/// gyro in °/s and one in rad/s both read near zero.
+fn gyro_unit_of_header(header: &[&str], roles: &[char]) -> Result<GyroUnit, String> {
+    let names: Vec<String> = header
+        .iter()
+        .zip(roles)
+        .filter(|(_, r)| matches!(r, 'u' | 'v' | 'w'))
+        .map(|(h, _)| h.to_ascii_lowercase())
+        .collect();
+    let deg = names
+        .iter()
+        .all(|n| n.contains("deg") || n.contains("dps") || n.contains('°'));
+    let rad = names.iter().all(|n| n.contains("rad"));
+    match (deg, rad) {
+        (true, false) => Ok(GyroUnit::DegS),
+        (false, true) => Ok(GyroUnit::RadS),
+        _ => Err(format!(
+            "gyro columns {} name no unit: left out (name it, e.g. gx_rad_s or gx_dps, or pass \
+             --columns with gx,gy,gz for rad/s)",
+            names.join(",")
+        )),
+    }
 }
 
 fn time_unit_of_name(name: &str) -> Option<TimeUnit> {
@@ -200,9 +269,33 @@ fn roles_from_header(header: &[&str]) -> Option<Vec<char>> {
         .iter()
         .map(|name| role_of(name).unwrap_or('_'))
         .collect();
-    let once = |c| r.iter().filter(|&&x| x == c).count() == 1;
-    (once('x') && once('y') && once('z') && r.iter().filter(|&&x| x == 't').count() <= 1)
+    let once = |r: &[char], c| r.iter().filter(|&&x| x == c).count() == 1;
+    let mut r = r;
+    // The rate is read only as a whole (x, y and z once each), a temperature only once.
+    if !(once(&r, 'u') && once(&r, 'v') && once(&r, 'w')) {
+        r.iter_mut()
+            .filter(|c| matches!(c, 'u' | 'v' | 'w'))
+            .for_each(|c| *c = '_');
+    }
+    if !once(&r, 'T') {
+        r.iter_mut().filter(|c| **c == 'T').for_each(|c| *c = '_');
+    }
+    (once(&r, 'x')
+        && once(&r, 'y')
+        && once(&r, 'z')
+        && r.iter().filter(|&&x| x == 't').count() <= 1)
         .then_some(r)
+}
+
+/// A role's name in a column map.
+fn column_name(role: char) -> String {
+    match role {
+        'u' => "gx".into(),
+        'v' => "gy".into(),
+        'w' => "gz".into(),
+        'T' => "temp".into(),
+        c => c.to_string(),
+    }
 }
 
 /// The roles from the field count alone: 3 → x,y,z; a first column that increases → t,x,y,z;
@@ -319,8 +412,22 @@ pub(super) fn guess_text(lines: &[String]) -> Option<Detected> {
         .filter(|h| h.len() == data.n);
     let header_roles = header.as_deref().and_then(roles_from_header);
     let from_header = header_roles.is_some();
-    let roles = header_roles.unwrap_or_else(|| roles_from_count(&data));
-    let col_str: Vec<String> = roles.iter().map(|c| c.to_string()).collect();
+    let mut roles = header_roles.unwrap_or_else(|| roles_from_count(&data));
+    let mut gyro_unit = GyroUnit::RadS;
+    let mut gyro_note = None;
+    if let (Some(h), true) = (&header, roles.contains(&'u')) {
+        match gyro_unit_of_header(h, &roles) {
+            Ok(u) => gyro_unit = u,
+            Err(note) => {
+                gyro_note = Some(note);
+                roles
+                    .iter_mut()
+                    .filter(|c| matches!(c, 'u' | 'v' | 'w'))
+                    .for_each(|c| *c = '_');
+            }
+        }
+    }
+    let col_str: Vec<String> = roles.iter().map(|&c| column_name(c)).collect();
     let cols = Columns::parse(&col_str.join(",")).ok()?;
 
     let t_idx = roles.iter().position(|&c| c == 't');
@@ -342,9 +449,16 @@ pub(super) fn guess_text(lines: &[String]) -> Option<Detected> {
         units,
         rate,
     };
-    let description = describe_text(lines, &data, &findings);
+    let mut description = describe_text(lines, &data, &findings);
+    if roles.contains(&'u') {
+        description.push_str(&format!(", gyro in {}", gyro_unit_words(gyro_unit)));
+    }
+    if let Some(note) = gyro_note {
+        description.push_str(&format!("; {note}"));
+    }
     let mut spec = TextSpec::new(cols);
     spec.time_unit = time_unit;
+    spec.gyro_unit = gyro_unit;
     spec.rate_hz = if t_idx.is_none() { rate } else { None };
     Some(Detected {
         spec: FormatSpec::Text(spec),
@@ -352,4 +466,11 @@ pub(super) fn guess_text(lines: &[String]) -> Option<Detected> {
         units,
         gravity_hint,
     })
+}
+
+fn gyro_unit_words(u: GyroUnit) -> &'static str {
+    match u {
+        GyroUnit::DegS => "°/s",
+        _ => "rad/s",
+    }
 }

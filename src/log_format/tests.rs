@@ -1,5 +1,5 @@
 use super::*;
-use crate::decode::{decoder_for, FormatSpec, TextSpec, TimeUnit};
+use crate::decode::{decoder_for, FormatSpec, GyroUnit, TextSpec, TimeUnit};
 use proptest::prelude::*;
 use std::path::Path;
 
@@ -295,4 +295,48 @@ proptest! {
             }
         }
     }
+}
+
+/// A header naming gyro and temperature columns maps them (`gx,gy,gz`, `temp`) when it names
+/// the rate's unit; without a unit the rate is left out and the description says how to name
+/// it; a rate named on two axes only is not a rate.
+#[test]
+fn detect_gyro_and_temperature_columns_from_a_header() {
+    let rows = "0.00,0.1,0.2,9.8,24.5,0.01,-0.02,0.003\n0.01,0.1,0.2,9.8,24.5,0.01,-0.02,0.003\n";
+    let with = |header: &str| {
+        let text = format!("{header}\n{rows}{rows}");
+        detect(Path::new("imu.csv"), text.as_bytes()).expect("detected")
+    };
+    let d = with("t,ax,ay,az,temp_c,gx_rad_s,gy_rad_s,gz_rad_s");
+    let s = text_spec(&d);
+    assert_eq!(
+        s.columns.to_string(),
+        "t,x,y,z,temp,gx,gy,gz",
+        "{}",
+        d.description
+    );
+    assert_eq!(s.gyro_unit, GyroUnit::RadS);
+    assert!(d.description.contains("gyro in rad/s"), "{}", d.description);
+    let d = with("time,accX,accY,accZ,temperature,gyroX_dps,gyroY_dps,gyroZ_dps");
+    assert_eq!(text_spec(&d).columns.to_string(), "t,x,y,z,temp,gx,gy,gz");
+    assert_eq!(text_spec(&d).gyro_unit, GyroUnit::DegS);
+    let d = with("t,ax,ay,az,temp,gx,gy,gz");
+    assert_eq!(text_spec(&d).columns.to_string(), "t,x,y,z,temp,_,_,_");
+    assert!(
+        d.description.contains("name no unit: left out"),
+        "{}",
+        d.description
+    );
+    let d = with("t,ax,ay,az,temp,gx_rad_s,gy_rad_s,other");
+    assert_eq!(text_spec(&d).columns.to_string(), "t,x,y,z,temp,_,_,_");
+    // Decoded: the rate in rad/s whichever unit the header named.
+    let text = format!("t,ax,ay,az,temp,gx_dps,gy_dps,gz_dps\n{rows}");
+    let d = detect(Path::new("imu.csv"), text.as_bytes()).expect("detected");
+    let mut dec = decoder_for(&d.spec);
+    let mut frames = Vec::new();
+    dec.feed(text.as_bytes(), &mut frames);
+    dec.finish(&mut frames);
+    let g = frames[0].gyro_rad_s.expect("a rate");
+    assert!((g[0] - 0.01f64.to_radians()).abs() < 1e-15, "{g:?}");
+    assert_eq!(frames[0].temp_c, Some(24.5));
 }

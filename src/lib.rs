@@ -26,16 +26,15 @@ pub use accelcal_sim as simulate;
 
 pub mod accept_file;
 pub mod archive;
+pub mod atomic_file;
 pub mod backoff;
 pub mod cmd;
 pub mod compare;
 pub mod config;
 pub mod daemon;
 pub mod export;
-pub mod export_thermal;
 pub mod identity;
 pub mod io;
-pub mod kalibr_noise;
 pub mod key_error;
 pub mod log_format;
 pub mod metrics;

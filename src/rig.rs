@@ -15,54 +15,21 @@
 //! `<state>.rig.json`, so a restart — a `kill -9` included — continues the same calibration
 //! and archive row instead of starting a duplicate.
 
-use crate::archive::ArchiveConfig;
+use crate::archive::task::OutboxTask;
+use crate::archive::Location;
+use crate::atomic_file::{write_atomic, Persisted};
+use crate::config::archive::ArchiveConfig;
 use crate::config::{Config, Source};
 use crate::identity::{file_stem, usb_identity, IdScanner, Segment, Unreadable};
-use crate::io::atomic::{write_atomic, Persisted};
 use crate::io::state::StateFile;
 use crate::params_doc::ParamsDoc;
 use crate::pipeline::{Core, Event, FitEvent};
-use crate::publish::archive_task::OutboxTask;
+use crate::publish::calibration::Calibration;
 use crate::publish::outbox::{self, Entry, Outbox, Refusal};
 use anyhow::Context;
-use serde::{Deserialize, Serialize};
+
 use std::path::{Path, PathBuf};
 use std::time::SystemTime;
-
-/// The calibration in progress, as saved in `<state>.rig.json`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Calibration {
-    pub device: String,
-    /// The archive key: the device, the start and a nonce, unique per calibration.
-    pub key: String,
-    pub started_utc: String,
-    /// Where the identity came from, in words (`usb serial, /dev/serial/by-id/…`).
-    #[serde(default)]
-    pub context: String,
-    /// Units the core told apart on this link without an identity, this one included: names
-    /// them (`<link>#<start>.<n>`).
-    #[serde(default)]
-    pub unnamed: u32,
-}
-
-impl Calibration {
-    fn new(device: &str, context: &str) -> Calibration {
-        let now = SystemTime::now();
-        let started_utc = crate::timestamp::utc(now);
-        let nonce = now
-            .duration_since(SystemTime::UNIX_EPOCH)
-            .map(|d| d.subsec_nanos())
-            .unwrap_or(0)
-            ^ std::process::id().rotate_left(16);
-        Calibration {
-            device: device.into(),
-            key: format!("{device}@{started_utc}#{nonce:08x}"),
-            started_utc,
-            context: context.into(),
-            unnamed: 0,
-        }
-    }
-}
 
 pub struct Rig {
     scanner: Option<IdScanner>,
@@ -157,7 +124,7 @@ impl Rig {
         }
         let outbox = std::sync::Arc::new(std::sync::Mutex::new(ob));
         let archive = match &cfg.archive {
-            Some(a) => Some(a.location().map_err(|e| anyhow::anyhow!("{e}"))?),
+            Some(a) => Some(Location::of(a).map_err(|e| anyhow::anyhow!("{e}"))?),
             None => None,
         };
         let outbox_task = Some(OutboxTask::spawn(outbox.clone(), archive));

@@ -16,73 +16,17 @@
 mod postgres;
 pub mod schema;
 mod sqlite;
+pub mod task;
 
-pub use self::postgres::PgUrl;
+/// The URL type of `[archive] url`, which the PostgreSQL engine connects to.
+pub use crate::config::archive::PgUrl;
 
-use crate::key_error::KeyError;
+use crate::config::archive::ArchiveConfig;
+
+use crate::config::credentials::credentials_path;
 use crate::params_doc::ParamsDoc;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-
-/// `[archive]` in the daemon's configuration: `path` (SQLite) or `url` (PostgreSQL).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ArchiveConfig {
-    /// The SQLite file (created with its directory's permissions).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub path: Option<PathBuf>,
-    /// A PostgreSQL server: `postgres://USER@HOST:PORT/DATABASE`.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub url: Option<PgUrl>,
-    /// A file whose first line is the PostgreSQL password (`$CREDENTIALS_DIRECTORY/NAME`
-    /// reads a systemd credential), so the URL in the file carries none.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub password_file: Option<PathBuf>,
-    /// This rig's name in every row (default: the host name).
-    #[serde(default)]
-    pub rig: Option<String>,
-}
-
-impl ArchiveConfig {
-    /// The key path and what is wrong, for the configuration's error with file:line:column.
-    pub fn check(&self) -> Result<(), KeyError> {
-        match (&self.path, &self.url) {
-            (Some(_), Some(_)) => Err(KeyError::new(
-                "archive.url",
-                "give either `path` (an SQLite file) or `url` (a PostgreSQL server), not both",
-            )),
-            (None, None) => Err(KeyError::new(
-                "archive.path",
-                "missing: give `path` (an SQLite file) or `url` (postgres://USER@HOST/DATABASE)",
-            )),
-            (Some(_), None) if self.password_file.is_some() => Err(KeyError::new(
-                "archive.password_file",
-                "only for `url` (a PostgreSQL server); an SQLite file has no password",
-            )),
-            (None, Some(u)) => u.check().map_err(|e| KeyError::new("archive.url", e)),
-            _ => Ok(()),
-        }
-    }
-
-    /// Where the rows go; the password file is read here (at start), not kept in the
-    /// configuration.
-    pub fn location(&self) -> Result<Location, String> {
-        if let Some(u) = &self.url {
-            let mut u = u.clone();
-            if let Some(p) = &self.password_file {
-                let p = crate::mqtt::config::credentials_path(p)?;
-                let pw = std::fs::read_to_string(&p)
-                    .map_err(|e| format!("archive.password_file {}: {e}", p.display()))?;
-                u.set_password(pw.lines().next().unwrap_or("").to_string());
-            }
-            return Ok(Location::Postgres(u));
-        }
-        match &self.path {
-            Some(p) => Ok(Location::Sqlite(p.clone())),
-            None => Err("[archive] has neither `path` nor `url`".into()),
-        }
-    }
-}
 
 /// Where an archive is: an SQLite file or a PostgreSQL server.
 #[derive(Debug, Clone, PartialEq)]
@@ -92,6 +36,25 @@ pub enum Location {
 }
 
 impl Location {
+    /// Where `[archive]`'s rows go; the password file is read here (at start), not kept in
+    /// the configuration.
+    pub fn of(cfg: &ArchiveConfig) -> Result<Location, String> {
+        if let Some(u) = &cfg.url {
+            let mut u = u.clone();
+            if let Some(p) = &cfg.password_file {
+                let p = credentials_path(p)?;
+                let pw = std::fs::read_to_string(&p)
+                    .map_err(|e| format!("archive.password_file {}: {e}", p.display()))?;
+                u.set_password(pw.lines().next().unwrap_or("").to_string());
+            }
+            return Ok(Location::Postgres(u));
+        }
+        match &cfg.path {
+            Some(p) => Ok(Location::Sqlite(p.clone())),
+            None => Err("[archive] has neither `path` nor `url`".into()),
+        }
+    }
+
     /// `--archive`'s value: a `postgres://` or `postgresql://` URL, else an SQLite path.
     pub fn parse(arg: &str) -> Result<Location, String> {
         if PgUrl::looks_like(arg) {

@@ -12,137 +12,13 @@
 //! place, and the errors name the archive by that form.
 
 use super::schema::{self, POSTGRES_MIGRATIONS as MIGRATIONS};
-use super::{ArchiveError, EntryRows, Filter, Record, Row, StoredPose};
+use super::{ArchiveError, EntryRows, Filter, PgUrl, Record, Row, StoredPose};
 use postgres::types::ToSql;
 use postgres::{Client, NoTls};
-use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
-use std::str::FromStr;
-use std::time::Duration;
 
 /// An arbitrary constant: the advisory lock the migrations take.
 const MIGRATION_LOCK: i64 = 0x6163_6365_6c63_616c;
-/// A connection attempt that takes longer fails (and is retried by the caller).
-const CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
-
-/// A PostgreSQL connection URL. Compared and stored whole; shown without its password.
-#[derive(Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(transparent)]
-pub struct PgUrl {
-    text: String,
-    /// From `[archive] password_file`, read at start.
-    #[serde(skip)]
-    password: Option<String>,
-}
-
-impl PgUrl {
-    /// `postgres://` or `postgresql://`.
-    pub fn looks_like(s: &str) -> bool {
-        s.starts_with("postgres://") || s.starts_with("postgresql://")
-    }
-
-    pub fn parse(s: &str) -> Result<PgUrl, String> {
-        let u = PgUrl {
-            text: s.to_string(),
-            password: None,
-        };
-        u.check()?;
-        Ok(u)
-    }
-
-    /// Why the URL cannot be used, in words that never repeat its password.
-    pub fn check(&self) -> Result<(), String> {
-        if !Self::looks_like(&self.text) {
-            return Err(format!(
-                "{self}: not a PostgreSQL URL; give postgres://USER@HOST[:PORT]/DATABASE"
-            ));
-        }
-        let c = postgres::Config::from_str(&self.text).map_err(|e| {
-            let cause = std::error::Error::source(&e)
-                .map(|s| format!(" ({s})"))
-                .unwrap_or_default();
-            format!("{self}: {e}{cause}; give postgres://USER[:PASSWORD]@HOST[:PORT]/DATABASE")
-        })?;
-        if c.get_hosts().is_empty() {
-            return Err(format!(
-                "{self}: no host; give postgres://USER@HOST/DATABASE"
-            ));
-        }
-        if c.get_user().is_none() {
-            return Err(format!(
-                "{self}: no user; give postgres://USER@HOST/DATABASE"
-            ));
-        }
-        if c.get_ssl_mode() == postgres::config::SslMode::Require {
-            return Err(format!(
-                "{self}: sslmode=require, but this accelcal connects without TLS; reach the \
-                 server over loopback or a tunnel, and leave sslmode out"
-            ));
-        }
-        Ok(())
-    }
-
-    pub(super) fn set_password(&mut self, pw: String) {
-        self.password = Some(pw);
-    }
-
-    fn config(&self) -> Result<postgres::Config, String> {
-        let mut c = postgres::Config::from_str(&self.text).map_err(|e| format!("{self}: {e}"))?;
-        if let Some(p) = &self.password {
-            c.password(p);
-        }
-        if c.get_connect_timeout().is_none() {
-            c.connect_timeout(CONNECT_TIMEOUT);
-        }
-        if c.get_application_name().is_none() {
-            c.application_name("accelcal");
-        }
-        Ok(c)
-    }
-
-    /// The URL with `***` for the password, in the userinfo and in a `password=` parameter.
-    fn redacted(&self) -> String {
-        let t = &self.text;
-        let (scheme, rest) = t.split_once("://").unwrap_or(("", t));
-        let (authority, tail) = match rest.find(['/', '?']) {
-            Some(i) => rest.split_at(i),
-            None => (rest, ""),
-        };
-        let authority = match authority.rsplit_once('@') {
-            Some((userinfo, hosts)) => match userinfo.split_once(':') {
-                Some((user, _)) => format!("{user}:***@{hosts}"),
-                None => format!("{userinfo}@{hosts}"),
-            },
-            None => authority.to_string(),
-        };
-        let tail = match tail.split_once('?') {
-            Some((path, query)) => {
-                let q: Vec<String> = query
-                    .split('&')
-                    .map(|kv| match kv.split_once('=') {
-                        Some((k, _)) if k == "password" => format!("{k}=***"),
-                        _ => kv.to_string(),
-                    })
-                    .collect();
-                format!("{path}?{}", q.join("&"))
-            }
-            None => tail.to_string(),
-        };
-        format!("{scheme}://{authority}{tail}")
-    }
-}
-
-impl std::fmt::Display for PgUrl {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.redacted())
-    }
-}
-
-impl std::fmt::Debug for PgUrl {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "PgUrl({})", self.redacted())
-    }
-}
 
 pub struct PgArchive {
     url: PgUrl,
@@ -442,25 +318,4 @@ fn row_of(r: &postgres::Row) -> Result<Row, postgres::Error> {
             thermal_t_max_c: r.try_get(21)?,
         },
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn archive_postgres_url_never_shows_its_password() {
-        let u = PgUrl::parse("postgres://lab:s3cret@db.lab:5433/accelcal?password=s3cret")
-            .expect("url");
-        for shown in [u.to_string(), format!("{u:?}")] {
-            assert!(!shown.contains("s3cret"), "{shown}");
-            assert!(shown.contains("lab:***@db.lab:5433/accelcal"), "{shown}");
-        }
-        let e = PgUrl::parse("postgres://lab:s3cret@db.lab:notaport/x").expect_err("port");
-        assert!(!e.contains("s3cret") && e.contains("port"), "{e}");
-        let e = PgUrl::parse("postgres://lab:s3cret@h/x?sslmode=require").expect_err("tls");
-        assert!(!e.contains("s3cret") && e.contains("sslmode"), "{e}");
-        assert!(PgUrl::parse("postgres://h/x").is_err(), "no user");
-        assert!(PgUrl::parse("postgresql://lab@[::1]:5432/x").is_ok());
-    }
 }

@@ -1,8 +1,9 @@
 //! `accelcal collect --broker URL --archive PATH|postgres://…`: the lab's calibrations into
 //! one archive (see [`crate::mqtt::collect`]).
 
-use crate::archive::{ArchiveConfig, Location};
-use crate::mqtt::config::BrokerUrl;
+use crate::archive::Location;
+use crate::config::archive::ArchiveConfig;
+use crate::config::mqtt::BrokerUrl;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -94,7 +95,7 @@ fn archive(a: &Args) -> anyhow::Result<Location> {
                 password_file: Some(pf.clone()),
                 rig: None,
             };
-            cfg.location().map_err(|e| anyhow::anyhow!("{e}"))
+            Location::of(&cfg).map_err(|e| anyhow::anyhow!("{e}"))
         }
         (Location::Sqlite(_), Some(_)) => {
             anyhow::bail!("--archive-password-file: only with a postgres:// --archive")

@@ -50,7 +50,7 @@ fn archive_location(a: &Args) -> anyhow::Result<Location> {
     };
     let cfg = crate::config::Config::load(c).map_err(|e| anyhow::anyhow!("{e}"))?;
     match cfg.archive {
-        Some(ar) => ar.location().map_err(|e| anyhow::anyhow!("{e}")),
+        Some(ar) => crate::archive::Location::of(&ar).map_err(|e| anyhow::anyhow!("{e}")),
         None => bail!("{}: no [archive] table", c.display()),
     }
 }

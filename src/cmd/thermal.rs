@@ -232,9 +232,9 @@ fn write_exports(
             .map_err(|e| anyhow::anyhow!("--export {spec:?}: {e}"))?;
         let out = match fmt {
             crate::export::ExportFormat::Px4 => {
-                crate::export_thermal::px4(m, p, g, a.nominal_scale, a.px4_device_id)
+                crate::export::thermal::px4(m, p, g, a.nominal_scale, a.px4_device_id)
             }
-            _ => crate::export_thermal::ardupilot(m, p, g, a.nominal_scale),
+            _ => crate::export::thermal::ardupilot(m, p, g, a.nominal_scale),
         }
         .map_err(|e| anyhow::anyhow!("{e}"))?;
         let path = path.unwrap_or_else(|| PathBuf::from(fmt.default_file_name()));

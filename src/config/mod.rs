@@ -5,10 +5,14 @@
 //! key path, because the person reading them is editing `/etc/accelcal/rig1.toml` over ssh.
 //! `config/accelcal.toml` documents every key.
 
+pub mod archive;
 mod checks;
+pub mod credentials;
 mod derived;
 mod error;
 mod load;
+pub mod metrics;
+pub mod mqtt;
 mod paths;
 mod ranges;
 mod sections;
@@ -56,7 +60,7 @@ pub struct Config {
     #[serde(default)]
     pub accept: Option<crate::accept::AcceptLimits>,
     #[serde(default)]
-    pub archive: Option<crate::archive::ArchiveConfig>,
+    pub archive: Option<archive::ArchiveConfig>,
     /// The instance this file configures: its file name without `.toml` (`rig1` for
     /// `/etc/accelcal/rig1.toml`, also when that is a symbolic link to a shared template, as
     /// systemd's `accelcal@rig1` reads it). `{instance}` in a path or name stands for it.
@@ -64,8 +68,8 @@ pub struct Config {
     pub instance: String,
     /// Publish to an MQTT broker (`accelcal collect`, `accelcal fleet` read it).
     #[serde(default)]
-    pub mqtt: Option<crate::mqtt::MqttConfig>,
+    pub mqtt: Option<mqtt::MqttConfig>,
     /// Prometheus metrics: an HTTP listener and/or a textfile.
     #[serde(default)]
-    pub metrics: Option<crate::metrics::MetricsConfig>,
+    pub metrics: Option<metrics::MetricsConfig>,
 }

@@ -121,7 +121,7 @@ pub(super) fn resolve_rig_paths(cfg: &mut Config, base: &Path) {
         if let Some(p) = a.password_file.as_mut() {
             if !p
                 .to_string_lossy()
-                .starts_with(crate::mqtt::config::CREDENTIALS_DIR)
+                .starts_with(super::credentials::CREDENTIALS_DIR)
             {
                 fix(p);
             }

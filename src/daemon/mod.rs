@@ -13,12 +13,12 @@
 //! - a run whose last state or parameters could not be written ends with an error, not 0;
 //! - a client that does not read is dropped, not waited for; one that hangs up is freed at once.
 
+use crate::atomic_file::{LockFile, Outcome, Persisted};
 use crate::config::Config;
-use crate::io::atomic::{LockFile, Outcome, Persisted};
 use crate::io::record::RecorderTask;
 use crate::io::serial::InputMsg;
-use crate::io::socket::{Admission, Hub, HubMsg, Listener};
 use crate::pipeline::{Core, Event};
+use crate::publish::socket::{Admission, Hub, HubMsg, Listener};
 
 use crate::publish::envelope::Stamper;
 use crate::timestamp::utc;
@@ -147,7 +147,7 @@ struct Daemon {
     mqtt: Option<crate::mqtt::Publisher>,
     /// The calibration of each fit on its way to being announced, with its document's
     /// version (a unit change right after a fit must not relabel it).
-    fit_cals: VecDeque<(crate::rig::Calibration, u64)>,
+    fit_cals: VecDeque<(crate::publish::calibration::Calibration, u64)>,
     metrics: crate::metrics::Shared,
     metrics_on: bool,
     core_sample: crate::metrics::CoreSample,

@@ -2,16 +2,16 @@
 //! opened, the first state written before anything is captured.
 
 use super::{Connection, Daemon, INPUT_RESTART_FIRST, INPUT_RESTART_MAX};
+use crate::atomic_file::{LockFile, Persisted};
 use crate::config::Config;
-use crate::io::atomic::{LockFile, Persisted};
 use crate::io::record::RecorderTask;
 use crate::io::serial::InputMsg;
 use crate::io::serial::{self, InputSpec};
-use crate::io::socket::{self, Admission, Hub, HubMsg, Listener};
 use crate::io::state::{Loaded, StateFile};
 use crate::pipeline::{Core, Event};
 use crate::pose::Pose;
 use crate::publish::envelope::Stamper;
+use crate::publish::socket::{self, Admission, Hub, HubMsg, Listener};
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -8,7 +8,6 @@
 //! it once a second and added as differences, so they keep counting across a new unit on
 //! the rig (which starts a fresh core).
 
-pub mod config;
 pub mod serve;
 
 use crate::decode::DecodeStats;
@@ -22,8 +21,6 @@ use prometheus_client::metrics::histogram::Histogram;
 use prometheus_client::registry::Registry;
 use std::sync::atomic::AtomicU64;
 use std::sync::Arc;
-
-pub use config::MetricsConfig;
 
 type Label = [(&'static str, &'static str); 1];
 type FGauge = Gauge<f64, AtomicU64>;

@@ -3,7 +3,7 @@
 //! that sends nothing is cut off after [`REQUEST_TIMEOUT`].
 
 use super::Shared;
-use crate::io::atomic::Persisted;
+use crate::atomic_file::Persisted;
 use std::time::Duration;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};

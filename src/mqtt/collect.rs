@@ -51,7 +51,7 @@ const STORE_RETRY_FIRST: Duration = Duration::from_millis(100);
 
 #[derive(Debug, Clone)]
 pub struct Options {
-    pub broker: super::config::BrokerUrl,
+    pub broker: crate::config::mqtt::BrokerUrl,
     pub archive: Location,
     /// Subscribe through `$share/<group>/…`: the broker shares the messages among the
     /// collectors of the group.

@@ -135,7 +135,7 @@ impl Fleet {
 /// completes. `quiet`: called with `true` once no message came for that long after the
 /// subscription (the retained topics have all arrived).
 pub async fn watch(
-    broker: &super::config::BrokerUrl,
+    broker: &crate::config::mqtt::BrokerUrl,
     credentials: Option<(String, String)>,
     quiet: Duration,
     mut on_change: impl FnMut(&Fleet, bool) -> bool,

@@ -4,13 +4,10 @@
 //! rigs live. The broker is never in the pipeline's way: see [`publisher`].
 
 pub mod collect;
-pub mod config;
 pub mod fleet;
 pub mod message;
 pub mod publisher;
 pub mod topic;
-
-pub use config::MqttConfig;
 
 /// The largest message a rig publishes or a collector or `fleet` accepts. A parameters
 /// envelope is about 2 KiB (a 40-pose document is 1.5 KiB; the README gives the command), so

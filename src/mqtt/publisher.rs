@@ -12,9 +12,9 @@
 //!   publishes `online:false`, `shutdown` itself before disconnecting (a clean disconnect
 //!   discards the will).
 
-use super::config::{BrokerUrl, MqttConfig};
 use super::message::{ParamsEnvelope, StatusMsg, PARAMS_SCHEMA};
 use super::topic::Topics;
+use crate::config::mqtt::{BrokerUrl, MqttConfig};
 use crate::identity::host_name;
 use crate::metrics::MqttMetrics;
 use crate::pipeline::{Event, FitEvent};
@@ -243,7 +243,7 @@ impl Publisher {
         e: &Event,
         line: &Stamped,
         device: &str,
-        cal: &crate::rig::Calibration,
+        cal: &crate::publish::calibration::Calibration,
         doc_version: u64,
     ) {
         if device != self.device {
@@ -317,7 +317,7 @@ fn envelope_json(
     s: &Settings,
     f: &FitEvent,
     device: &str,
-    cal: &crate::rig::Calibration,
+    cal: &crate::publish::calibration::Calibration,
     seq: u64,
 ) -> String {
     let e = ParamsEnvelope {

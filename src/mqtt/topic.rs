@@ -26,22 +26,6 @@ pub fn segment(name: &str) -> String {
     }
 }
 
-/// A configured prefix: levels without wildcards, none empty.
-pub fn check_prefix(p: &str) -> Result<(), String> {
-    if p.is_empty() || p.len() > 512 {
-        return Err("1 to 512 characters".into());
-    }
-    if p.contains(['+', '#', '\0']) {
-        return Err(format!("`{p}`: no `+`, `#` or NUL in a topic"));
-    }
-    if p.split('/').any(str::is_empty) {
-        return Err(format!(
-            "`{p}`: no empty level (leading, trailing or double `/`)"
-        ));
-    }
-    Ok(())
-}
-
 /// The rig's four topics.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Topics {
@@ -82,6 +66,7 @@ pub fn split(topic: &str) -> Option<(&str, &str, &str)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::mqtt::check_prefix;
 
     #[test]
     fn mqtt_topic_segments_are_sanitised() {

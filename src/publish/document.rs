@@ -52,7 +52,7 @@ fn is_toml(path: &Path) -> bool {
 /// Write `doc` to `path` atomically and verify it reads back equal.
 pub fn save(path: &Path, doc: &ParamsDoc) -> Result<(), SaveError> {
     let p = path.display().to_string();
-    crate::io::atomic::write_atomic(path, &render(path, doc), 0o644).map_err(|source| {
+    crate::atomic_file::write_atomic(path, &render(path, doc), 0o644).map_err(|source| {
         SaveError::Write {
             path: p.clone(),
             source,

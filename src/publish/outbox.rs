@@ -233,7 +233,7 @@ impl Outbox {
     fn write(&self, e: &Entry) -> std::io::Result<()> {
         let mut b = serde_json::to_vec(e).map_err(std::io::Error::other)?;
         b.push(b'\n');
-        crate::io::atomic::write_atomic(&self.path_of(e.order), &b, 0o644)
+        crate::atomic_file::write_atomic(&self.path_of(e.order), &b, 0o644)
     }
 
     /// Store a new version of a calibration (created on its first version), durably: when

@@ -4,7 +4,7 @@
 //! which orientation would help most; the session only moves bytes in, keys in (`q`), and
 //! words, pictures and JSON lines out. Its I/O is the daemon's: the input task of
 //! [`crate::io::serial`] (a port reopened after an unplug with the daemon's capped backoff, a
-//! log file, a phone) and the socket hub of [`crate::io::socket`] (a bounded queue and a writer
+//! log file, a phone) and the socket hub of [`crate::publish::socket`] (a bounded queue and a writer
 //! task per client, so a client that does not read is dropped and never slows the session or
 //! the other clients, which get every line whole). Everything said is rendered by the pure
 //! functions of [`view`]; on a terminal [`screen`] redraws one frame in place, elsewhere the
@@ -26,12 +26,12 @@ pub mod view;
 use crate::config::Source;
 use crate::io::link_health::LinkHealth;
 use crate::io::serial::{self, InputMsg, InputSpec};
-use crate::io::socket::{self, Admission, Hub, HubMsg, Listener};
 use crate::params_doc::ParamsDoc;
 use crate::pipeline::{CalState, Core, CoreConfig, Event, PoseAction, Suggestion};
 use crate::pose::Pose;
 use crate::poses::Coverage;
 use crate::publish::envelope::{self, About, ShellEvent, Stamper};
+use crate::publish::socket::{self, Admission, Hub, HubMsg, Listener};
 use anyhow::Context;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

@@ -1,5 +1,6 @@
 //! `[mqtt]`: where the daemon publishes, under which names, and how hard it tries.
 
+use super::credentials::{credentials_path, CREDENTIALS_DIR};
 use crate::key_error::KeyError;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -18,10 +19,6 @@ pub const EVENT_KINDS: &[&str] = &[
     "moving",
     "status",
 ];
-
-/// The prefix a credentials path may start with: systemd's `LoadCredential=` directory,
-/// expanded from the environment at start (the path is not known when the file is written).
-pub const CREDENTIALS_DIR: &str = "$CREDENTIALS_DIRECTORY";
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -141,7 +138,7 @@ impl MqttConfig {
             }
         }
         if let Some(p) = &self.topic_prefix {
-            super::topic::check_prefix(p).map_err(|e| KeyError::new("mqtt.topic_prefix", e))?;
+            check_prefix(p).map_err(|e| KeyError::new("mqtt.topic_prefix", e))?;
         }
         for (key, v) in [("mqtt.site", &self.site), ("mqtt.rig", &self.rig)] {
             if v.as_deref().is_some_and(|s| s.trim().is_empty()) {
@@ -178,20 +175,20 @@ impl MqttConfig {
     }
 }
 
-/// `p` with a leading `$CREDENTIALS_DIRECTORY` expanded from the environment (systemd's
-/// `LoadCredential=`); any other path as it is.
-pub fn credentials_path(p: &Path) -> Result<PathBuf, String> {
-    let s = p.to_string_lossy();
-    match s.strip_prefix(CREDENTIALS_DIR) {
-        Some(rest) => match std::env::var_os("CREDENTIALS_DIRECTORY") {
-            Some(d) => Ok(Path::new(&d).join(rest.trim_start_matches('/'))),
-            None => Err(format!(
-                "{}: CREDENTIALS_DIRECTORY is not set (no LoadCredential= in the unit?)",
-                p.display()
-            )),
-        },
-        None => Ok(p.to_path_buf()),
+/// A configured prefix: levels without wildcards, none empty.
+pub fn check_prefix(p: &str) -> Result<(), String> {
+    if p.is_empty() || p.len() > 512 {
+        return Err("1 to 512 characters".into());
     }
+    if p.contains(['+', '#', '\0']) {
+        return Err(format!("`{p}`: no `+`, `#` or NUL in a topic"));
+    }
+    if p.split('/').any(str::is_empty) {
+        return Err(format!(
+            "`{p}`: no empty level (leading, trailing or double `/`)"
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -6,9 +6,9 @@
 //! a PostgreSQL server's round trips) run here only, so a locked or unreachable archive costs
 //! the pipeline nothing.
 
-use super::outbox::{lock, Entry, Shared, ARCHIVE};
-use crate::archive::{Archive, Location};
+use super::{Archive, Location};
 use crate::backoff::Backoff;
+use crate::publish::outbox::{lock, Entry, Shared, ARCHIVE};
 use std::sync::mpsc;
 use std::time::Duration;
 

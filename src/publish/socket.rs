@@ -17,8 +17,8 @@
 //! capped below the descriptor limit so that a flood of them can never leave the daemon unable
 //! to reopen its port or write its state.
 
+use super::envelope::{hello_line, HelloInfo};
 use crate::io::limit::LogLimit;
-use crate::publish::envelope::{hello_line, HelloInfo};
 use std::os::unix::fs::{FileTypeExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -263,7 +263,7 @@ impl Client {
 }
 
 /// All clients and the lines a newcomer gets first: a `hello`, then the latest `status` and
-/// `fit`. The lines arrive built and numbered ([`crate::publish::envelope::Stamper`]); the hub
+/// `fit`. The lines arrive built and numbered ([`super::envelope::Stamper`]); the hub
 /// only knows the next number, for the `hello`.
 #[derive(Default)]
 pub struct Hub {

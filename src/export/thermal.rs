@@ -26,7 +26,7 @@
 //! Neither models a scale over temperature: a fitted scale slope is named in the file's
 //! comment with the error it leaves, and not exported.
 
-use crate::export::{nominal_unit, ExportError, ExportFile, Exported, NominalUnit};
+use super::{nominal_unit, ExportError, ExportFile, Exported, NominalUnit};
 use crate::model::Params;
 use crate::thermal::ThermalModel;
 use std::fmt::Write as _;

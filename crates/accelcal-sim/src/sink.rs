@@ -443,6 +443,120 @@ fn spawn_follow(
         })
 }
 
+/// The pty side of a running device: the pty (none while unplugged), the link that names it,
+/// and the channels that are told.
+struct PtyLink<'a> {
+    pty: Option<Pty>,
+    link: Option<&'a Path>,
+    tx: &'a Sender<DeviceEvent>,
+    current: &'a Mutex<Option<PathBuf>>,
+    opened: usize,
+}
+
+impl PtyLink<'_> {
+    fn set_current(&self, p: Option<PathBuf>) {
+        if let Ok(mut g) = self.current.lock() {
+            *g = p;
+        }
+    }
+
+    /// Closes `p`: its link removed (if it still points at it), `Closed` sent.
+    fn close(&self, p: Pty) {
+        if let Some(l) = self.link {
+            remove_link_to(l, &p.path);
+        }
+        let path = p.path.clone();
+        drop(p);
+        self.set_current(None);
+        let _ = self.tx.send(DeviceEvent::Closed { path });
+    }
+
+    /// The script's events, in order: an unplug closes the pty, a replug opens a new one.
+    fn forward(&mut self, events: &[SimEvent]) -> Result<(), SimError> {
+        for ev in events {
+            match ev {
+                SimEvent::Unplug { .. } => {
+                    let _ = self.tx.send(DeviceEvent::Sim(*ev));
+                    if let Some(p) = self.pty.take() {
+                        self.close(p);
+                    }
+                }
+                SimEvent::Replug { .. } => {
+                    let p = open_pty(self.link)?;
+                    self.opened += 1;
+                    self.set_current(Some(p.path.clone()));
+                    let _ = self.tx.send(DeviceEvent::Opened {
+                        path: p.path.clone(),
+                        link: self.link.map(Path::to_path_buf),
+                    });
+                    self.pty = Some(p);
+                    let _ = self.tx.send(DeviceEvent::Sim(*ev));
+                }
+                _ => {
+                    let _ = self.tx.send(DeviceEvent::Sim(*ev));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The follow thread (`--follow`) and what it hands over.
+struct Follower {
+    inbox: Arc<Mutex<FollowInbox>>,
+    stop: Arc<AtomicBool>,
+    thread: JoinHandle<()>,
+    /// How long each requested hold lasts.
+    hold_s: f64,
+}
+
+impl Follower {
+    fn start(
+        path: PathBuf,
+        sim: &Simulator,
+        tx: &Sender<DeviceEvent>,
+    ) -> Result<Follower, SimError> {
+        let hold_s = match sim.config().script {
+            super::script::ScriptSpec::Follow { hold_s, .. } => hold_s,
+            _ => 0.0,
+        };
+        let inbox = Arc::new(Mutex::new(FollowInbox::default()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread = spawn_follow(path, inbox.clone(), stop.clone(), tx.clone())
+            .map_err(|e| SimError::io("starting the follow thread", e))?;
+        Ok(Follower {
+            inbox,
+            stop,
+            thread,
+            hold_s,
+        })
+    }
+
+    /// A hung-up session ends the script; an idle device takes the latest request.
+    fn hand_over(&self, sim: &mut Simulator) {
+        if let Ok(mut g) = self.inbox.lock() {
+            if g.closed {
+                sim.end();
+            }
+            if sim.is_idle() {
+                if let Some(up) = g.latest.take() {
+                    sim.push_hold(super::script::HoldSpec {
+                        up,
+                        hold_s: self.hold_s,
+                    });
+                }
+            }
+        }
+    }
+
+    /// Stops the thread; true if the session had hung up (no reader is left to drain for).
+    fn stop(self) -> bool {
+        self.stop.store(true, Ordering::Relaxed);
+        let _ = self.thread.join();
+        self.inbox.lock().is_ok_and(|g| g.closed)
+    }
+}
+
 fn run_pty(
     mut sim: Simulator,
     first: Pty,
@@ -451,22 +565,49 @@ fn run_pty(
     tx: &Sender<DeviceEvent>,
     current: &Mutex<Option<PathBuf>>,
 ) -> Result<SimReport, SimError> {
-    let link = opts.link.as_deref();
-    let set_current = |p: Option<PathBuf>| {
-        if let Ok(mut g) = current.lock() {
-            *g = p;
-        }
-    };
-    let close = |p: Pty| {
-        if let Some(l) = link {
-            remove_link_to(l, &p.path);
-        }
-        let path = p.path.clone();
-        drop(p);
-        set_current(None);
-        let _ = tx.send(DeviceEvent::Closed { path });
+    let mut dev = PtyLink {
+        pty: Some(first),
+        link: opts.link.as_deref(),
+        tx,
+        current,
+        opened: 1,
     };
     let pacer = Pacer::new(opts.pacing);
+    let follower = match &opts.follow {
+        Some(p) => Some(Follower::start(p.clone(), &sim, tx)?),
+        None => None,
+    };
+    let (samples, stopped) =
+        write_chunks(&mut sim, &mut dev, follower.as_ref(), &pacer, opts, stop)?;
+    let abandoned = follower.is_some_and(Follower::stop);
+    let mut drained = true;
+    if let Some(p) = dev.pty.take() {
+        if !stopped && !abandoned {
+            drained = drain(&p, opts.drain_timeout_s, stop);
+            let _ = tx.send(DeviceEvent::Drained { complete: drained });
+        }
+        dev.close(p);
+    }
+    Ok(SimReport {
+        stats: sim.stats(),
+        samples,
+        end_s: sim.duration_s(),
+        ptys_opened: dev.opened,
+        drained,
+        stopped,
+    })
+}
+
+/// The simulator's chunks to the pty, paced, each chunk's events forwarded before its bytes:
+/// the samples written and whether `stop` ended it.
+fn write_chunks(
+    sim: &mut Simulator,
+    dev: &mut PtyLink,
+    follower: Option<&Follower>,
+    pacer: &Pacer,
+    opts: &PtyOptions,
+    stop: &AtomicBool,
+) -> Result<(u64, bool), SimError> {
     // Unpaced, one write per sample would cap the rate at the syscall rate; coalesce up to a
     // page, but never across an event, so data and events keep their order.
     let coalesce = if opts.pacing.factor().is_none() {
@@ -475,108 +616,31 @@ fn run_pty(
         0
     };
     let mut pending: Vec<u8> = Vec::with_capacity(coalesce + 64);
-    let mut pty = Some(first);
-    let mut opened = 1;
     let mut samples = 0;
-    let mut stopped = false;
-    let follow_hold_s = match sim.config().script {
-        super::script::ScriptSpec::Follow { hold_s, .. } => hold_s,
-        _ => 0.0,
-    };
-    let inbox = Arc::new(Mutex::new(FollowInbox::default()));
-    let follow_stop = Arc::new(AtomicBool::new(false));
-    let follower = match &opts.follow {
-        Some(p) => Some(
-            spawn_follow(p.clone(), inbox.clone(), follow_stop.clone(), tx.clone())
-                .map_err(|e| SimError::io("starting the follow thread", e))?,
-        ),
-        None => None,
-    };
     loop {
-        if follower.is_some() {
-            if let Ok(mut g) = inbox.lock() {
-                if g.closed {
-                    sim.end();
-                }
-                if sim.is_idle() {
-                    if let Some(up) = g.latest.take() {
-                        sim.push_hold(super::script::HoldSpec {
-                            up,
-                            hold_s: follow_hold_s,
-                        });
-                    }
-                }
-            }
+        if let Some(f) = follower {
+            f.hand_over(sim);
         }
         let Some(chunk) = sim.next_chunk() else {
             break;
         };
         if !pacer.wait_until(chunk.t_s, stop) {
-            stopped = true;
-            break;
+            return Ok((samples, true));
         }
-        if !chunk.events.is_empty() && !flush(&mut pty, &mut pending, stop)? {
-            stopped = true;
-            break;
+        if !chunk.events.is_empty() && !flush(&mut dev.pty, &mut pending, stop)? {
+            return Ok((samples, true));
         }
-        for ev in &chunk.events {
-            match ev {
-                SimEvent::Unplug { .. } => {
-                    let _ = tx.send(DeviceEvent::Sim(*ev));
-                    if let Some(p) = pty.take() {
-                        close(p);
-                    }
-                }
-                SimEvent::Replug { .. } => {
-                    let p = open_pty(link)?;
-                    opened += 1;
-                    set_current(Some(p.path.clone()));
-                    let _ = tx.send(DeviceEvent::Opened {
-                        path: p.path.clone(),
-                        link: link.map(Path::to_path_buf),
-                    });
-                    pty = Some(p);
-                    let _ = tx.send(DeviceEvent::Sim(*ev));
-                }
-                _ => {
-                    let _ = tx.send(DeviceEvent::Sim(*ev));
-                }
-            }
-        }
-        if pty.is_some() {
+        dev.forward(&chunk.events)?;
+        if dev.pty.is_some() {
             pending.extend_from_slice(&chunk.bytes);
             samples += u64::from(chunk.sample.is_some());
-            if pending.len() >= coalesce && !flush(&mut pty, &mut pending, stop)? {
-                stopped = true;
-                break;
+            if pending.len() >= coalesce && !flush(&mut dev.pty, &mut pending, stop)? {
+                return Ok((samples, true));
             }
         }
     }
-    if !stopped && !flush(&mut pty, &mut pending, stop)? {
-        stopped = true;
-    }
-    follow_stop.store(true, Ordering::Relaxed);
-    if let Some(h) = follower {
-        let _ = h.join();
-    }
-    let mut drained = true;
-    // A follower whose session hung up has no reader left to drain for.
-    let abandoned = inbox.lock().is_ok_and(|g| g.closed);
-    if let Some(p) = pty.take() {
-        if !stopped && !abandoned {
-            drained = drain(&p, opts.drain_timeout_s, stop);
-            let _ = tx.send(DeviceEvent::Drained { complete: drained });
-        }
-        close(p);
-    }
-    Ok(SimReport {
-        stats: sim.stats(),
-        samples,
-        end_s: sim.duration_s(),
-        ptys_opened: opened,
-        drained,
-        stopped,
-    })
+    let stopped = !flush(&mut dev.pty, &mut pending, stop)?;
+    Ok((samples, stopped))
 }
 
 /// Write the pending bytes; false when stopped meanwhile.

@@ -7,7 +7,7 @@ use crate::simulate::device::Units;
 use crate::simulate::encode::Format;
 use crate::simulate::faults::FaultConfig;
 use crate::simulate::script::{parse_script, ScriptSpec};
-use crate::simulate::sink::{spawn_pty, write_stream, DeviceEvent, Pacing, PtyOptions};
+use crate::simulate::sink::{spawn_pty, write_stream, DeviceEvent, Pacing, PtyOptions, SimReport};
 use crate::simulate::{SimConfig, SimEvent, Simulator, Temperature};
 use anyhow::Context;
 use std::io::Write;
@@ -162,7 +162,6 @@ pub struct Args {
     pub json: bool,
 }
 
-/// The library configuration for the command-line options.
 /// `X,Y,Z`: three numbers.
 fn parse_triple(s: &str) -> Result<[f64; 3], String> {
     let v: Vec<f64> = s
@@ -204,6 +203,7 @@ fn thermal_of(a: &Args) -> crate::simulate::thermal::Thermal {
     }
 }
 
+/// The library configuration for the command-line options.
 pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
     if let Some(id) = &a.id {
         // One token on one line: the daemon's identity pattern takes `\S+`.
@@ -223,67 +223,12 @@ pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
         }
         None => (None, None),
     };
-    let script = if a.follow.is_some() {
-        if !(a.hold_s.is_finite() && a.hold_s > 0.0) {
-            anyhow::bail!(
-                "--hold-s must be a positive number of seconds, got {}",
-                a.hold_s
-            );
-        }
-        if !(a.idle_s.is_finite() && a.idle_s >= 0.0) {
-            anyhow::bail!("--idle-s must be ≥ 0 seconds, got {}", a.idle_s);
-        }
-        ScriptSpec::Follow {
-            hold_s: a.hold_s,
-            idle_s: a.idle_s,
-        }
-    } else if let Some(s) = a.still.or(a.soak) {
-        if !(s.is_finite() && s > 0.0) {
-            anyhow::bail!("--still must be a positive number of seconds, got {s}");
-        }
-        ScriptSpec::Listed(vec![crate::simulate::script::HoldSpec {
-            up: [0.0, 0.0, 1.0],
-            hold_s: s,
-        }])
-    } else if let Some(path) = &a.script {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("reading the script {}", path.display()))?;
-        let is_toml = path.extension().is_some_and(|e| e == "toml");
-        ScriptSpec::Listed(
-            parse_script(&text, is_toml, a.hold_s)
-                .with_context(|| format!("script {}", path.display()))?,
-        )
-    } else {
-        if a.poses == 0 {
-            anyhow::bail!("--poses must be at least 1");
-        }
-        if !(a.hold_s.is_finite() && a.hold_s > 0.0) {
-            anyhow::bail!(
-                "--hold-s must be a positive number of seconds, got {}",
-                a.hold_s
-            );
-        }
-        if a.poses_clustered {
-            ScriptSpec::Clustered {
-                poses: a.poses,
-                hold_s: a.hold_s,
-            }
-        } else {
-            ScriptSpec::Spread {
-                poses: a.poses,
-                hold_s: a.hold_s,
-            }
-        }
-    };
     Ok(SimConfig {
         seed: a.seed,
         units,
         params,
         g: a.g.or(file_g).unwrap_or(STANDARD_GRAVITY),
-        noise_ms2: match a.noise_density_ug {
-            Some(d) => d * 1e-6 * STANDARD_GRAVITY * (a.rate_hz / 2.0).max(0.0).sqrt(),
-            None => a.noise_ms2,
-        },
+        noise_ms2: noise_ms2_of(a),
         rate_hz: a.rate_hz,
         temperature: Temperature {
             start_c: a.temp_c,
@@ -298,7 +243,7 @@ pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
             text_columns: a.gyro,
             ..Default::default()
         },
-        script,
+        script: script_of(a)?,
         faults: FaultConfig {
             garbage_rate: a.garbage_rate,
             drop_rate: a.drop_rate,
@@ -313,27 +258,81 @@ pub fn config(a: &Args) -> anyhow::Result<SimConfig> {
     })
 }
 
+/// The white noise per sample (m/s²): `--noise-density-ug` (µg/√Hz over the Nyquist band of
+/// `--rate-hz`) when given, else `--noise-ms2`.
+fn noise_ms2_of(a: &Args) -> f64 {
+    match a.noise_density_ug {
+        Some(d) => d * 1e-6 * STANDARD_GRAVITY * (a.rate_hz / 2.0).max(0.0).sqrt(),
+        None => a.noise_ms2,
+    }
+}
+
+fn check_hold_s(a: &Args) -> anyhow::Result<()> {
+    if !(a.hold_s.is_finite() && a.hold_s > 0.0) {
+        anyhow::bail!(
+            "--hold-s must be a positive number of seconds, got {}",
+            a.hold_s
+        );
+    }
+    Ok(())
+}
+
+/// What the device does: follow requests (`--follow`), hold still (`--still`, `--soak`), a
+/// script file, or `--poses` spread or clustered.
+fn script_of(a: &Args) -> anyhow::Result<ScriptSpec> {
+    if a.follow.is_some() {
+        check_hold_s(a)?;
+        if !(a.idle_s.is_finite() && a.idle_s >= 0.0) {
+            anyhow::bail!("--idle-s must be ≥ 0 seconds, got {}", a.idle_s);
+        }
+        return Ok(ScriptSpec::Follow {
+            hold_s: a.hold_s,
+            idle_s: a.idle_s,
+        });
+    }
+    if let Some(s) = a.still.or(a.soak) {
+        if !(s.is_finite() && s > 0.0) {
+            anyhow::bail!("--still must be a positive number of seconds, got {s}");
+        }
+        return Ok(ScriptSpec::Listed(vec![
+            crate::simulate::script::HoldSpec {
+                up: [0.0, 0.0, 1.0],
+                hold_s: s,
+            },
+        ]));
+    }
+    if let Some(path) = &a.script {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading the script {}", path.display()))?;
+        let is_toml = path.extension().is_some_and(|e| e == "toml");
+        return Ok(ScriptSpec::Listed(
+            parse_script(&text, is_toml, a.hold_s)
+                .with_context(|| format!("script {}", path.display()))?,
+        ));
+    }
+    if a.poses == 0 {
+        anyhow::bail!("--poses must be at least 1");
+    }
+    check_hold_s(a)?;
+    Ok(if a.poses_clustered {
+        ScriptSpec::Clustered {
+            poses: a.poses,
+            hold_s: a.hold_s,
+        }
+    } else {
+        ScriptSpec::Spread {
+            poses: a.poses,
+            hold_s: a.hold_s,
+        }
+    })
+}
+
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let cfg = config(&a)?;
-    let pacing = match (a.fast, a.speed) {
-        (true, _) => Pacing::Fast,
-        (false, Some(s)) if s.is_finite() && s > 0.0 => Pacing::Speed(s),
-        (false, Some(s)) => anyhow::bail!("--speed must be a positive factor, got {s}"),
-        (false, None) => Pacing::RealTime,
-    };
+    let pacing = pacing_of(&a)?;
     let mut sim = Simulator::new(cfg)?;
     if let Some(path) = &a.truth {
-        // The truth is exact: its state is `converged` by construction. A reader (a test,
-        // `compare`) never sees half a truth file.
-        let device = a.id.clone().unwrap_or_else(|| "simulated".into());
-        let doc = crate::publish::document::stamp(
-            &sim.truth().doc(),
-            &device,
-            std::time::SystemTime::now(),
-            crate::params_doc::DocState::Converged,
-        );
-        crate::publish::document::save(path, &doc)
-            .with_context(|| format!("writing the truth file {}", path.display()))?;
+        write_truth(&a, &sim, path)?;
     }
     crate::cmd::install_interrupt_handlers();
     let report = if let Some(out) = &a.output {
@@ -352,86 +351,133 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     } else {
         let cfg = sim.config().clone();
         drop(sim);
-        let dev = spawn_pty(
-            cfg,
-            PtyOptions {
-                link: a.link.clone(),
-                pacing,
-                drain_timeout_s: a.drain_timeout_s,
-                follow: a.follow.clone(),
-            },
-        )?;
-        let mut err = std::io::stderr();
-        loop {
-            if crate::cmd::interrupted() {
-                dev.stop();
-            }
-            let ev = match dev.events().recv_timeout(Duration::from_millis(100)) {
-                Ok(ev) => ev,
-                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
-                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
-            };
-            let line = match &ev {
-                DeviceEvent::Opened { path, link } => Some(match link {
-                    Some(l) => format!(
-                        "accelcal-simulate: device {} link {}",
-                        path.display(),
-                        l.display()
-                    ),
-                    None => format!("accelcal-simulate: device {}", path.display()),
-                }),
-                DeviceEvent::Closed { path } => {
-                    Some(format!("accelcal-simulate: closed {}", path.display()))
-                }
-                DeviceEvent::Sim(SimEvent::Unplug { t_s, down_s }) => Some(format!(
-                    "accelcal-simulate: unplug at {t_s:.3} s for {down_s:.3} s"
-                )),
-                DeviceEvent::FollowConnected { path } => Some(format!(
-                    "accelcal-simulate: following {}",
-                    path.display()
-                )),
-                DeviceEvent::FollowClosed => {
-                    Some("accelcal-simulate: the follow socket hung up: ending".into())
-                }
-                DeviceEvent::Request { up } if a.events => Some(format!(
-                    "{{\"event\":\"request\",\"up\":[{},{},{}]}}",
-                    up[0], up[1], up[2]
-                )),
-                DeviceEvent::Sim(e) if a.events => serde_json::to_string(e).ok(),
-                DeviceEvent::Drained { complete: false } => Some(
-                    "accelcal-simulate: warning: the reader did not drain the pty in time; unread bytes were lost"
-                        .into(),
-                ),
-                _ => None,
-            };
-            if let Some(l) = line {
-                let _ = writeln!(err, "{l}");
-            }
-            if ev == DeviceEvent::Finished {
-                break;
-            }
-        }
-        dev.wait()?
+        run_on_pty(&a, cfg, pacing)?
     };
     if a.json {
-        let v = serde_json::json!({
-            "samples": report.samples,
-            "simulated_s": report.end_s,
-            "bytes": report.stats.bytes_out,
-            "corrupted_records": report.stats.corrupted_records,
-            "garbage_bytes": report.stats.garbage_bytes,
-            "dropped_bytes": report.stats.dropped_bytes,
-            "knocks": report.stats.knocks,
-            "unplugs": report.stats.unplugs,
-            "interrupted": report.stopped,
-        });
-        if a.output.as_deref().is_some_and(|o| o.as_os_str() == "-") {
-            eprintln!("{v}");
-        } else {
-            println!("{}", serde_json::to_string_pretty(&v)?);
-        }
-        return Ok(ExitCode::SUCCESS);
+        print_json_summary(&a, &report)?;
+    } else {
+        print_summary(&report);
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `--fast`, `--speed FACTOR` or real time.
+fn pacing_of(a: &Args) -> anyhow::Result<Pacing> {
+    Ok(match (a.fast, a.speed) {
+        (true, _) => Pacing::Fast,
+        (false, Some(s)) if s.is_finite() && s > 0.0 => Pacing::Speed(s),
+        (false, Some(s)) => anyhow::bail!("--speed must be a positive factor, got {s}"),
+        (false, None) => Pacing::RealTime,
+    })
+}
+
+/// `--truth FILE`: the simulated sensor's parameters as a parameters document.
+fn write_truth(a: &Args, sim: &Simulator, path: &std::path::Path) -> anyhow::Result<()> {
+    // The truth is exact: its state is `converged` by construction. A reader (a test,
+    // `compare`) never sees half a truth file.
+    let device = a.id.clone().unwrap_or_else(|| "simulated".into());
+    let doc = crate::publish::document::stamp(
+        &sim.truth().doc(),
+        &device,
+        std::time::SystemTime::now(),
+        crate::params_doc::DocState::Converged,
+    );
+    crate::publish::document::save(path, &doc)
+        .with_context(|| format!("writing the truth file {}", path.display()))?;
+    Ok(())
+}
+
+/// The device on a pty until it finishes or is interrupted, its events told on stderr.
+fn run_on_pty(a: &Args, cfg: SimConfig, pacing: Pacing) -> anyhow::Result<SimReport> {
+    let dev = spawn_pty(
+        cfg,
+        PtyOptions {
+            link: a.link.clone(),
+            pacing,
+            drain_timeout_s: a.drain_timeout_s,
+            follow: a.follow.clone(),
+        },
+    )?;
+    let mut err = std::io::stderr();
+    loop {
+        if crate::cmd::interrupted() {
+            dev.stop();
+        }
+        let ev = match dev.events().recv_timeout(Duration::from_millis(100)) {
+            Ok(ev) => ev,
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+        };
+        if let Some(l) = event_line(&ev, a.events) {
+            let _ = writeln!(err, "{l}");
+        }
+        if ev == DeviceEvent::Finished {
+            break;
+        }
+    }
+    Ok(dev.wait()?)
+}
+
+/// The stderr line for a device event, if it has one; with `--events` the script's events
+/// and the follow requests as JSON too.
+fn event_line(ev: &DeviceEvent, events: bool) -> Option<String> {
+    match ev {
+        DeviceEvent::Opened { path, link } => Some(match link {
+            Some(l) => format!(
+                "accelcal-simulate: device {} link {}",
+                path.display(),
+                l.display()
+            ),
+            None => format!("accelcal-simulate: device {}", path.display()),
+        }),
+        DeviceEvent::Closed { path } => {
+            Some(format!("accelcal-simulate: closed {}", path.display()))
+        }
+        DeviceEvent::Sim(SimEvent::Unplug { t_s, down_s }) => Some(format!(
+            "accelcal-simulate: unplug at {t_s:.3} s for {down_s:.3} s"
+        )),
+        DeviceEvent::FollowConnected { path } => Some(format!(
+            "accelcal-simulate: following {}",
+            path.display()
+        )),
+        DeviceEvent::FollowClosed => {
+            Some("accelcal-simulate: the follow socket hung up: ending".into())
+        }
+        DeviceEvent::Request { up } if events => Some(format!(
+            "{{\"event\":\"request\",\"up\":[{},{},{}]}}",
+            up[0], up[1], up[2]
+        )),
+        DeviceEvent::Sim(e) if events => serde_json::to_string(e).ok(),
+        DeviceEvent::Drained { complete: false } => Some(
+            "accelcal-simulate: warning: the reader did not drain the pty in time; unread bytes were lost"
+                .into(),
+        ),
+        _ => None,
+    }
+}
+
+/// `--json`: on stderr when stdout carries the stream, else pretty on stdout.
+fn print_json_summary(a: &Args, report: &SimReport) -> anyhow::Result<()> {
+    let v = serde_json::json!({
+        "samples": report.samples,
+        "simulated_s": report.end_s,
+        "bytes": report.stats.bytes_out,
+        "corrupted_records": report.stats.corrupted_records,
+        "garbage_bytes": report.stats.garbage_bytes,
+        "dropped_bytes": report.stats.dropped_bytes,
+        "knocks": report.stats.knocks,
+        "unplugs": report.stats.unplugs,
+        "interrupted": report.stopped,
+    });
+    if a.output.as_deref().is_some_and(|o| o.as_os_str() == "-") {
+        eprintln!("{v}");
+    } else {
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    }
+    Ok(())
+}
+
+fn print_summary(report: &SimReport) {
     eprintln!(
         "accelcal-simulate: done: {} samples, {:.1} s simulated, {} bytes, {} corrupted records, {} garbage and {} dropped bytes, {} knocks, {} unplugs{}",
         report.samples,
@@ -444,5 +490,4 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         report.stats.unplugs,
         if report.stopped { " (interrupted)" } else { "" }
     );
-    Ok(ExitCode::SUCCESS)
 }

@@ -12,6 +12,10 @@
 // Numeric code indexes parallel arrays (parameter k of value, σ, name); iterator chains over
 // three zipped arrays read worse than `for k in 0..9`.
 #![allow(clippy::needless_range_loop)]
+// No product function over 80 lines (`clippy.toml`): a longer one is a few steps that want
+// names. Tests are exempt: a scenario reads best as one function.
+#![warn(clippy::too_many_lines)]
+#![cfg_attr(test, allow(clippy::too_many_lines))]
 
 /// The core's modules at the paths they have inside the core (`accelcal::still`,
 /// `accelcal::pipeline::Core`, …): the shells here (`crate::still`), the binary's tests,

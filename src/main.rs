@@ -1,5 +1,8 @@
 //! The `accelcal` command line: clap parses, the library does the work.
 
+// No function over 80 lines here either (`clippy.toml`), as in the library.
+#![warn(clippy::too_many_lines)]
+
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 

@@ -1,7 +1,7 @@
 //! The thermal model end to end over the real binary: a simulated warm-up soak (known linear
 //! drift) → `accelcal thermal` → the document's `thermal` section → the PX4 and ArduPilot
 //! files, whose numbers each autopilot's formula (re-implemented from its source, cited in
-//! src/export_thermal.rs) turns back into the model's drift; and a rig's pose set at changing
+//! src/export/thermal.rs) turns back into the model's drift; and a rig's pose set at changing
 //! temperature through `fit --thermal`.
 
 use accelcal::params_doc::ParamsDoc;

@@ -10,7 +10,10 @@
 //! and one retained parameters envelope (a real `accelcal fit` document, renamed per rig) at a
 //! random moment within `--spread-s`. A poller reads the collector's SQLite archive every
 //! millisecond and notes when each calibration's row appears. Then every rig publishes its
-//! envelope once more (a duplicate). Reports: rows (must be exactly one per rig), publish →
+//! envelope once more (a duplicate). An observer subscribed to every rig's `events` counts
+//! the event lines it receives against those the rigs' clients sent (and the broker's
+//! PUBACKs against the publishes), so a loss is reported, not assumed away. Reports: rows
+//! (must be exactly one per rig), publish →
 //! archive latency p50/p99/max, the collector's messages per second over the burst, its CPU
 //! time and peak RSS. Exits 1 if a calibration is missing or duplicated.
 
@@ -29,7 +32,8 @@ use rumqttc::{AsyncClient, LastWill, MqttOptions, QoS};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::{Arc, Mutex};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant, SystemTime};
 
 #[derive(Parser, Debug)]
@@ -52,6 +56,10 @@ struct Args {
     /// `stress --cpu N` on the same cores).
     #[arg(long, default_value_t = 0)]
     busy: usize,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// `n` threads that spin until `stop` is set.
@@ -184,7 +192,8 @@ fn main() {
     let stop_busy = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let busy = competitors(a.busy, &stop_busy);
     let t0 = Instant::now();
-    let events_total = rt.block_on(async {
+    let (received, observer) = rt.block_on(observe_events(port));
+    let sent = rt.block_on(async {
         let mut tasks = Vec::new();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         for i in 0..n {
@@ -194,7 +203,7 @@ fn main() {
                 rig(i, port, delay, doc, events, published).await
             }));
         }
-        let mut total = 0;
+        let mut total = Sent::default();
         for t in tasks {
             total += t.await.expect("rig task");
         }
@@ -202,6 +211,12 @@ fn main() {
     });
     let _ = poll.join();
     let t_burst = t0.elapsed();
+    // The observer's last lines: until it has as many as were sent, or 5 s.
+    let end = Instant::now() + Duration::from_secs(5);
+    while lock(&received).lines.len() < sent.events && Instant::now() < end {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    observer.abort();
     stop_busy.store(true, std::sync::atomic::Ordering::Relaxed);
     for b in busy {
         let _ = b.join();
@@ -253,7 +268,10 @@ fn main() {
             l[i + 9..].split_whitespace().next()?.parse().ok()
         })
         .unwrap_or(0);
-    let burst_msgs = (n * (a.events + 1 + 1)) as f64; // events, status, params
+    // What the rigs' clients sent in the burst, as counted, not as planned.
+    let burst_msgs = sent.publishes as f64;
+    let got = lock(&received);
+    let event_lost = sent.events.saturating_sub(got.lines.len());
     println!(
         "rigs: {n}, events per rig: {}, spread: {} s, CPU-bound competitor threads: {}",
         a.events, a.spread_s, a.busy
@@ -276,16 +294,46 @@ fn main() {
         cpu1 - cpu0,
         rss_kb as f64 / 1024.0
     );
-    let _ = events_total;
+    println!(
+        "event lines: sent {} (of {} planned), received by an observer {} ({} repeats, {} unreadable), lost {event_lost}; \
+         broker PUBACKs {} of {} publishes",
+        sent.events,
+        n * a.events,
+        got.lines.len(),
+        got.repeats,
+        got.unreadable,
+        sent.acked,
+        sent.publishes
+    );
     let ok = seen.len() == n && rows == n as i64 && keys == n as i64;
+    if event_lost > 0 || sent.acked < sent.publishes {
+        eprintln!("note: event lines or acknowledgements missing (counted above)");
+    }
     if !ok {
         eprintln!("FAILED: every calibration must be archived exactly once");
         std::process::exit(1);
     }
 }
 
-/// One rig: connect, status, `events` events, then its envelope after `delay`; returns the
-/// messages published.
+/// What one rig's client sent: publishes it accepted, event lines among them, and the
+/// broker's acknowledgements (PUBACK) it got back before leaving.
+#[derive(Debug, Default, Clone, Copy)]
+struct Sent {
+    publishes: usize,
+    events: usize,
+    acked: usize,
+}
+
+impl std::ops::AddAssign for Sent {
+    fn add_assign(&mut self, o: Sent) {
+        self.publishes += o.publishes;
+        self.events += o.events;
+        self.acked += o.acked;
+    }
+}
+
+/// One rig: connect, status, `events` events, then its envelope after `delay`; returns what
+/// it sent and what the broker acknowledged (it waits up to 5 s for the PUBACKs).
 async fn rig(
     i: usize,
     port: u16,
@@ -293,7 +341,7 @@ async fn rig(
     mut doc: ParamsDoc,
     events: usize,
     published: Arc<Mutex<HashMap<String, Instant>>>,
-) -> usize {
+) -> Sent {
     let rig = format!("rig-{i:03}");
     let prefix = format!("accelcal/v1/load/{rig}");
     let mut o = MqttOptions::new(format!("load-{rig}"), "127.0.0.1", port);
@@ -305,28 +353,46 @@ async fn rig(
         true,
     ));
     let (client, mut el) = AsyncClient::new(o, 64);
-    let pump = tokio::spawn(async move {
-        while let Ok(ev) = el.poll().await {
-            if matches!(ev, rumqttc::Event::Outgoing(rumqttc::Outgoing::Disconnect)) {
-                break;
+    let acks = Arc::new(AtomicUsize::new(0));
+    let pump = {
+        let acks = acks.clone();
+        tokio::spawn(async move {
+            while let Ok(ev) = el.poll().await {
+                match ev {
+                    rumqttc::Event::Incoming(rumqttc::Packet::PubAck(_)) => {
+                        acks.fetch_add(1, Ordering::Relaxed);
+                    }
+                    rumqttc::Event::Outgoing(rumqttc::Outgoing::Disconnect) => break,
+                    _ => {}
+                }
             }
-        }
-    });
+        })
+    };
+    let mut sent = Sent::default();
     let device = format!("U-{i:03}");
     let q = QoS::AtLeastOnce;
     let st = StatusMsg::online("load", &rig, &device).to_json();
-    let _ = client
+    if client
         .publish(format!("{prefix}/status"), q, true, st)
-        .await;
+        .await
+        .is_ok()
+    {
+        sent.publishes += 1;
+    }
     for k in 0..events {
         let e = format!(
             "{{\"event\":\"pose\",\"action\":\"added\",\"t_s\":{k}.0,\"poses\":{},\"device\":\"{device}\",\"rig\":\"{rig}\",\"seq\":{k},\"ts\":\"{}\"}}",
             k + 1,
             utc_ms(SystemTime::now())
         );
-        let _ = client
+        if client
             .publish(format!("{prefix}/events"), q, false, e)
-            .await;
+            .await
+            .is_ok()
+        {
+            sent.publishes += 1;
+            sent.events += 1;
+        }
     }
     tokio::time::sleep(delay).await;
     doc.device = Some(device.clone());
@@ -350,12 +416,72 @@ async fn rig(
         .lock()
         .unwrap_or_else(|e| e.into_inner())
         .insert(key, Instant::now());
-    let _ = client
+    if client
         .publish(format!("{prefix}/params"), q, true, body)
-        .await;
-    // Leave only once the broker has everything (the disconnect goes after the publishes).
-    tokio::time::sleep(Duration::from_millis(100)).await;
+        .await
+        .is_ok()
+    {
+        sent.publishes += 1;
+    }
+    // Leave only once the broker has acknowledged everything (or 5 s went by: counted).
+    let end = Instant::now() + Duration::from_secs(5);
+    while acks.load(Ordering::Relaxed) < sent.publishes && Instant::now() < end {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    sent.acked = acks.load(Ordering::Relaxed);
     let _ = client.disconnect().await;
     let _ = tokio::time::timeout(Duration::from_secs(5), pump).await;
-    events + 2
+    sent
+}
+
+/// Every event line on the broker, as a lab's observer sees it: a QoS 1 subscription to all
+/// rigs' `events`, each line counted by (topic, `seq`), repeats apart. Subscribed before it
+/// returns.
+async fn observe_events(port: u16) -> (Arc<Mutex<Received>>, tokio::task::JoinHandle<()>) {
+    let mut o = MqttOptions::new("load-observer", "127.0.0.1", port);
+    o.set_max_packet_size(256 * 1024, 256 * 1024);
+    let (client, mut el) = AsyncClient::new(o, 1024);
+    client
+        .subscribe("accelcal/v1/load/+/events", QoS::AtLeastOnce)
+        .await
+        .expect("subscribe");
+    let got: Arc<Mutex<Received>> = Arc::default();
+    let (subscribed_tx, subscribed_rx) = tokio::sync::oneshot::channel::<()>();
+    let task = {
+        let got = got.clone();
+        tokio::spawn(async move {
+            let mut subscribed = Some(subscribed_tx);
+            while let Ok(ev) = el.poll().await {
+                match ev {
+                    rumqttc::Event::Incoming(rumqttc::Packet::SubAck(_)) => {
+                        if let Some(t) = subscribed.take() {
+                            let _ = t.send(());
+                        }
+                    }
+                    rumqttc::Event::Incoming(rumqttc::Packet::Publish(p)) => {
+                        let seq = serde_json::from_slice::<serde_json::Value>(&p.payload)
+                            .ok()
+                            .and_then(|v| v["seq"].as_u64());
+                        let mut g = got.lock().unwrap_or_else(|e| e.into_inner());
+                        match seq {
+                            Some(seq) if !g.lines.insert((p.topic.clone(), seq)) => g.repeats += 1,
+                            Some(_) => {}
+                            None => g.unreadable += 1,
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        })
+    };
+    let _ = tokio::time::timeout(Duration::from_secs(10), subscribed_rx).await;
+    (got, task)
+}
+
+/// The observer's count.
+#[derive(Debug, Default)]
+struct Received {
+    lines: std::collections::HashSet<(String, u64)>,
+    repeats: usize,
+    unreadable: usize,
 }

@@ -314,10 +314,24 @@ fn monitor(
 }
 
 /// A pty whose slave is behind `link`. The slave is held open so the pty outlives a killed
-/// daemon; dropping the device closes the master: an unplug.
+/// daemon; dropping the device removes the link, then closes the master: an unplug. The
+/// link goes first: the kernel hands a closed pty's `/dev/pts` number to the next pty anyone
+/// opens, and a link left pointing at it would lead the daemon into another process's
+/// terminal.
 struct Device {
     master: serialport::TTYPort,
     slave: serialport::TTYPort,
+    link: PathBuf,
+    name: String,
+}
+
+impl Drop for Device {
+    fn drop(&mut self) {
+        // Runs before the fields (the ptys) are closed.
+        if std::fs::read_link(&self.link).is_ok_and(|t| t == Path::new(&self.name)) {
+            let _ = std::fs::remove_file(&self.link);
+        }
+    }
 }
 
 impl Device {
@@ -336,7 +350,12 @@ impl Device {
             .expect("pty timeout");
         let name = slave.name().expect("pty slave name");
         replace_symlink(Path::new(&name), link).expect("repoint the symlink");
-        Device { master, slave }
+        Device {
+            master,
+            slave,
+            link: link.to_path_buf(),
+            name,
+        }
     }
 
     /// Bytes written but not yet read by the daemon.

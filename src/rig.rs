@@ -438,11 +438,8 @@ impl Rig {
         tracing::info!(previous = %self.cal.device, device = %device, reason = %reason, "device changed");
         if let (Some(d), Some(doc)) = (&self.dir, &self.last_doc) {
             let path = d.join(format!("{}.json", file_stem(&self.cal.device)));
-            if let Err(e) =
-                write_atomic(&path, &crate::publish::document::render(&path, doc), 0o644)
-            {
-                tracing::error!(path = %path.display(), error = %e, "cannot write");
-            }
+            let bytes = crate::publish::document::render(&path, doc);
+            self.write_unit_doc(path, bytes);
         }
         let poses = std::mem::take(&mut self.closing_poses);
         if self.last_doc.is_some() || previous_poses > 0 {
@@ -477,6 +474,17 @@ impl Rig {
             tracing::error!(error = %e, "calibration record not saved");
         }
         self.dir_writer = self.writer_for(device);
+    }
+
+    /// A closed unit's document, written now; one the disk refuses (a full disk) goes to the
+    /// outbox's thread, which writes it again until the disk takes it.
+    fn write_unit_doc(&mut self, path: PathBuf, bytes: Vec<u8>) {
+        if let Err(e) = write_atomic(&path, &bytes, 0o644) {
+            tracing::error!(path = %path.display(), error = %e, "cannot write; kept and written again later");
+            if let Some(t) = &self.outbox_task {
+                t.keep_file(path, bytes);
+            }
+        }
     }
 
     /// Write the current unit's document now (shutdown).

@@ -337,6 +337,37 @@ fn phyphox_null_values_are_skipped_and_counted() {
 }
 
 #[test]
+fn phyphox_each_reply_over_the_cap_is_counted_too_large() {
+    let phone = FakePhone::start();
+    for k in 1..=20 {
+        phone.push(k as f64 / 100.0, [0.0, 0.0, 9.8]);
+    }
+    let mut p = Poller::start(spec(&phone));
+    p.wait_frames("the first samples", 20);
+    // 8 MiB replies: each read up to the 4 MiB cap and refused, then retried.
+    phone.with(|s| s.huge_get = Some(8 << 20));
+    p.wait("the refusal", |m, _| waiting_with(m, "MiB cap"));
+    common::eventually("three huge replies", Duration::from_secs(15), || {
+        (phone.with(|s| s.huge_served) >= 3).then_some(())
+    });
+    let normal = phone.with(|s| {
+        s.huge_get = None;
+        s.gets - s.huge_served
+    });
+    // Two ordinary replies: the poller is past the skip and polling from its latest sample.
+    common::eventually("ordinary replies again", Duration::from_secs(15), || {
+        (phone.with(|s| s.gets - s.huge_served) >= normal + 2).then_some(())
+    });
+    phone.push(0.5, [0.0, 0.0, 9.8]);
+    p.wait_frames("a sample after the recovery", 21);
+    let stats = p.stop();
+    let huge = phone.with(|s| s.huge_served);
+    assert!(huge >= 3);
+    assert_eq!(stats.too_large, huge, "{stats:?}");
+    assert!(stats.failures >= stats.too_large, "{stats:?}");
+}
+
+#[test]
 fn phyphox_dropped_connection_and_slow_answers_lose_nothing() {
     let mut phone = FakePhone::start();
     for k in 1..=50 {

@@ -110,7 +110,11 @@ impl Daemon {
         if s.connection.is_none() {
             s.connection = Some(self.connection.describe());
         }
-        let outbox = crate::publish::outbox::lock(self.rig.outbox()).status();
+        let (outbox, unwritten) = {
+            let o = crate::publish::outbox::lock(self.rig.outbox());
+            (o.status(), outbox_problem(&o))
+        };
+        let problems: Vec<String> = self.problems.iter().cloned().chain(unwritten).collect();
         let msg = format!(
             "{}: {} poses (min {}); {}; {} saved{}{}",
             s.state.as_str(),
@@ -118,7 +122,7 @@ impl Daemon {
             s.min_poses,
             s.connection.as_deref().unwrap_or(""),
             self.gate.saved_count,
-            self.problems
+            problems
                 .iter()
                 .map(|p| format!("; {p}"))
                 .collect::<String>(),
@@ -133,7 +137,7 @@ impl Daemon {
         self.metrics.observe_outbox(&outbox);
         StatusExtras {
             saved_poses: self.gate.saved_count,
-            problems: self.problems.clone(),
+            problems,
             mqtt: self.mqtt.as_ref().map(|m| MqttLink {
                 connected: m.connected(),
                 dropped_events: m.dropped(),
@@ -195,4 +199,16 @@ impl Daemon {
             rig: self.rig.rig_name().to_string(),
         }
     }
+}
+
+/// A full disk under the outbox: what is held in memory only, and why.
+fn outbox_problem(o: &crate::publish::outbox::Outbox) -> Option<String> {
+    let n = o.unwritten();
+    (n > 0).then(|| {
+        format!(
+            "outbox not written ({}: {}); {n} calibration(s) held in memory only until the disk takes them",
+            o.dir().display(),
+            o.write_error().unwrap_or("unknown error")
+        )
+    })
 }

@@ -324,7 +324,7 @@ impl Metrics {
                 .set(st.delivered as i64);
             self.outbox_failing
                 .get_or_create(&l)
-                .set(i64::from(st.last_error.is_some()));
+                .set(i64::from(st.last_error.is_some() || st.unwritten > 0));
         }
     }
 

@@ -9,6 +9,8 @@
 use super::outbox::{lock, Entry, Shared, ARCHIVE};
 use crate::archive::{Archive, Location};
 use crate::backoff::Backoff;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
 use std::sync::mpsc;
 use std::time::Duration;
 
@@ -21,6 +23,8 @@ enum Msg {
     Put(Box<Entry>),
     /// Something new is in the outbox.
     Wake,
+    /// A file the disk refused (a closed unit's document): written again until it takes it.
+    Keep(PathBuf, Vec<u8>),
     /// Deliver what can be delivered, then end.
     Stop,
 }
@@ -52,6 +56,13 @@ impl OutboxTask {
         let _ = self.tx.send(Msg::Wake);
     }
 
+    /// `bytes` could not be written to `path` (a full disk): written again from this thread,
+    /// with the outbox's rewrites, until the disk takes it (a later file for the same path
+    /// replaces it).
+    pub fn keep_file(&self, path: PathBuf, bytes: Vec<u8>) {
+        let _ = self.tx.send(Msg::Keep(path, bytes));
+    }
+
     /// Deliver what can be delivered within `wait`, then stop; what is not delivered stays in
     /// the outbox for the next start.
     pub async fn stop(mut self, wait: Duration) {
@@ -74,8 +85,8 @@ struct Delivery {
     backoff: Backoff,
     /// The last attempt failed: retry after `backoff`.
     failing: bool,
-    /// An outbox write failed (a full disk): rewrite before anything else.
-    unwritten: bool,
+    /// Files the disk refused, by path (see [`OutboxTask::keep_file`]).
+    files: BTreeMap<PathBuf, Vec<u8>>,
 }
 
 fn run(outbox: Shared, path: Option<Location>, rx: mpsc::Receiver<Msg>) {
@@ -85,12 +96,12 @@ fn run(outbox: Shared, path: Option<Location>, rx: mpsc::Receiver<Msg>) {
         archive: None,
         backoff: Backoff::new(RETRY_FIRST, RETRY_MAX),
         failing: false,
-        unwritten: false,
+        files: BTreeMap::new(),
     };
     let mut stopping = false;
     while !stopping {
         d.attempt();
-        let msg = if d.failing || d.unwritten {
+        let msg = if d.failing || d.unwritten() {
             match rx.recv_timeout(d.backoff.peek()) {
                 Ok(m) => Some(m),
                 Err(mpsc::RecvTimeoutError::Timeout) => None,
@@ -105,6 +116,9 @@ fn run(outbox: Shared, path: Option<Location>, rx: mpsc::Receiver<Msg>) {
             match m {
                 Msg::Put(e) => d.store(*e),
                 Msg::Wake => {}
+                Msg::Keep(p, b) => {
+                    d.files.insert(p, b);
+                }
                 Msg::Stop => stopping = true,
             }
             next = rx.try_recv().ok();
@@ -116,24 +130,33 @@ fn run(outbox: Shared, path: Option<Location>, rx: mpsc::Receiver<Msg>) {
 impl Delivery {
     fn store(&mut self, e: Entry) {
         let key = e.key.clone();
+        let was = self.unwritten();
         if let Err(err) = lock(&self.outbox).put(e) {
-            tracing::error!(key = %key, error = %err, "outbox: not written; kept in memory and retried");
-            self.unwritten = true;
+            // A full disk fails every version of the open calibration: said once.
+            if !was {
+                tracing::error!(key = %key, error = %err, "outbox: not written; kept in memory and retried");
+            }
         }
     }
 
+    /// Some entry's last version is in memory only (a failed write here or on the
+    /// pipeline's task), or a kept file is: written again on every attempt until the disk
+    /// takes it.
+    fn unwritten(&self) -> bool {
+        !self.files.is_empty() || lock(&self.outbox).unwritten() > 0
+    }
+
     fn attempt(&mut self) {
-        if self.unwritten {
+        if lock(&self.outbox).unwritten() > 0 {
             match lock(&self.outbox).retry_writes() {
-                Ok(()) => {
-                    tracing::info!("outbox: written again");
-                    self.unwritten = false;
-                }
+                Ok(()) => tracing::info!("outbox: written again"),
                 Err(e) => tracing::debug!(error = %e, "outbox: still not written"),
             }
         }
+        self.retry_files();
         let Some(path) = self.path.clone() else {
-            return;
+            // No archive: only the rewrites wait, longer each time.
+            return self.succeeded();
         };
         let pending = lock(&self.outbox).pending(ARCHIVE);
         if pending.is_empty() {
@@ -173,12 +196,30 @@ impl Delivery {
         self.succeeded();
     }
 
+    /// One attempt at each kept file.
+    fn retry_files(&mut self) {
+        let files = std::mem::take(&mut self.files);
+        for (path, bytes) in files {
+            match crate::io::atomic::write_atomic(&path, &bytes, 0o644) {
+                Ok(()) => tracing::info!(path = %path.display(), "written again"),
+                Err(_) => {
+                    self.files.insert(path, bytes);
+                }
+            }
+        }
+    }
+
     fn succeeded(&mut self) {
         if self.failing {
             tracing::info!("archive: delivering again");
         }
         self.failing = false;
-        self.backoff.reset();
+        if self.unwritten() {
+            // The outbox's disk is still full: the next rewrite waits longer.
+            self.backoff.next_wait();
+        } else {
+            self.backoff.reset();
+        }
     }
 
     fn fail(&mut self, why: String) {

@@ -100,9 +100,17 @@ pub struct SinkStatus {
     pub delivered: u64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub last_error: Option<String>,
+    /// Of the pending ones, those held in memory only: their last version could not be
+    /// written to the outbox (a full disk); written again as soon as the disk takes them.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub unwritten: usize,
     /// Something the operator should know that is not a failure (a damaged archive set aside).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// Every sink's account.
@@ -119,6 +127,10 @@ pub struct Outbox {
     dir: PathBuf,
     sinks: Vec<&'static str>,
     entries: BTreeMap<u64, Entry>,
+    /// Entries whose last version is not on disk (the write failed), by order.
+    unwritten: std::collections::BTreeSet<u64>,
+    /// Why the last write failed, while any entry is unwritten.
+    write_error: Option<String>,
     status: OutboxStatus,
     next_order: u64,
     /// Bumped whenever [`Outbox::status`] changes, so the daemon can say so at once.
@@ -185,6 +197,8 @@ impl Outbox {
             dir: dir.to_path_buf(),
             sinks: sinks.to_vec(),
             entries,
+            unwritten: Default::default(),
+            write_error: None,
             status: OutboxStatus::default(),
             next_order,
             changed: tokio::sync::watch::Sender::new(0),
@@ -224,8 +238,14 @@ impl Outbox {
     fn recount_quietly(&mut self) {
         for s in &self.sinks {
             let n = self.entries.values().filter(|e| e.pending_for(s)).count();
+            let kept = self
+                .entries
+                .values()
+                .filter(|e| e.pending_for(s) && self.unwritten.contains(&e.order))
+                .count();
             if let Some(st) = self.status.sinks.get_mut(*s) {
                 st.pending = n;
+                st.unwritten = kept;
             }
         }
     }
@@ -234,6 +254,39 @@ impl Outbox {
         let mut b = serde_json::to_vec(e).map_err(std::io::Error::other)?;
         b.push(b'\n');
         crate::io::atomic::write_atomic(&self.path_of(e.order), &b, 0o644)
+    }
+
+    /// Writes the entry `order` and keeps account of a failure: an entry whose last version
+    /// is not on disk stays in [`Outbox::unwritten`] until a write of it succeeds.
+    fn write_order(&mut self, order: u64) -> std::io::Result<()> {
+        let Some(e) = self.entries.get(&order) else {
+            self.unwritten.remove(&order);
+            return Ok(());
+        };
+        match self.write(e) {
+            Ok(()) => {
+                self.unwritten.remove(&order);
+                if self.unwritten.is_empty() {
+                    self.write_error = None;
+                }
+                Ok(())
+            }
+            Err(err) => {
+                self.unwritten.insert(order);
+                self.write_error = Some(err.to_string());
+                Err(err)
+            }
+        }
+    }
+
+    /// Entries held in memory only (their last version could not be written).
+    pub fn unwritten(&self) -> usize {
+        self.unwritten.len()
+    }
+
+    /// Why the last outbox write failed, while an entry is unwritten.
+    pub fn write_error(&self) -> Option<&str> {
+        self.write_error.as_deref()
     }
 
     /// Store a new version of a calibration (created on its first version), durably: when
@@ -264,18 +317,18 @@ impl Outbox {
         }
         let order = e.order;
         self.entries.insert(order, e);
+        let res = self.write_order(order);
         self.recount();
-        self.write(&self.entries[&order])
+        res
     }
 
-    /// Rewrite every entry (after a failed [`Outbox::put`]: a full disk that has room again).
+    /// Write again every entry whose last version is not on disk (after a failed
+    /// [`Outbox::put`] or confirmation: a full disk that has room again), oldest first.
     pub fn retry_writes(&mut self) -> std::io::Result<()> {
-        for e in self.entries.values() {
-            if !self.path_of(e.order).exists() {
-                self.write(e)?;
-            }
-        }
-        Ok(())
+        let orders: Vec<u64> = self.unwritten.iter().copied().collect();
+        let res = orders.into_iter().try_for_each(|o| self.write_order(o));
+        self.recount();
+        res
     }
 
     /// The stored entry of `key` (a calibration resumed after a restart continues its
@@ -320,12 +373,13 @@ impl Outbox {
         self.bump();
         let res = if done {
             self.entries.remove(&order);
+            self.unwritten.remove(&order);
             match std::fs::remove_file(self.path_of(order)) {
                 Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e),
                 _ => Ok(()),
             }
         } else {
-            self.write(&self.entries[&order])
+            self.write_order(order)
         };
         self.recount();
         res

@@ -6,6 +6,7 @@ pub mod broker;
 pub mod figures;
 pub mod pg;
 pub mod sqlite_lock;
+pub mod tmpfs;
 
 use accelcal::model::{Params, STANDARD_GRAVITY};
 use rand::{Rng, SeedableRng};

@@ -33,6 +33,8 @@ pub struct PhoneState {
     /// numbers), streamed without being held in memory: a phone far behind, or something
     /// else on its port.
     pub huge_get: Option<u64>,
+    /// `/get` requests answered with the `huge_get` reply.
+    pub huge_served: u64,
     pub requests: u64,
     pub gets: u64,
     /// Requests that came without `Connection: close`.
@@ -277,6 +279,7 @@ fn answer(req: tiny_http::Request, state: &Mutex<PhoneState>) {
         if huge.is_some() {
             s.requests += 1;
             s.gets += 1;
+            s.huge_served += 1;
         }
         huge
     };

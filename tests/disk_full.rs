@@ -1,0 +1,370 @@
+//! A full disk under the rig and under the lab: a real 1 MiB tmpfs holding the rig's state,
+//! outbox, archive and unit files (or the collector's SQLite), a filler file taking every free
+//! byte, units finishing meanwhile on the simulator's real ptys, then the space given back.
+//! Nothing is lost, nothing is stored twice, nothing is acknowledged before it is on disk.
+
+mod common;
+
+use common::broker::Broker;
+use common::tmpfs::Tmpfs;
+use common::*;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+const T: Duration = Duration::from_secs(90);
+const FILLER: &str = "filler";
+
+/// The rig with everything it writes on `fs` (the socket and its log beside the config).
+fn rig_config(dir: &Path, fs: &Path, link: &Path) -> PathBuf {
+    let text = format!(
+        r#"[input]
+port = "{link}"
+format = "text"
+columns = "t,x,y,z"
+id_line = "^# id: (\\S+)"
+
+[fit]
+g = 9.80665
+
+[output]
+file = "{fs}/params.json"
+socket = "events.sock"
+dir = "{fs}/units"
+
+[state]
+path = "{fs}/state.json"
+
+[archive]
+path = "{fs}/archive.sqlite"
+rig = "bench-1"
+"#,
+        link = link.display(),
+        fs = fs.display()
+    );
+    let p = dir.join("accelcal.toml");
+    std::fs::write(&p, text).expect("config");
+    p
+}
+
+fn rows(db: &Path) -> Vec<accelcal::archive::Row> {
+    accelcal::archive::Archive::open_existing(db)
+        .and_then(|a| a.list(&Default::default()))
+        .unwrap_or_default()
+}
+
+/// Rows per device.
+fn per_device(rows: &[accelcal::archive::Row]) -> BTreeMap<String, usize> {
+    let mut m = BTreeMap::new();
+    for r in rows {
+        *m.entry(r.record.device.clone()).or_insert(0) += 1;
+    }
+    m
+}
+
+fn outbox_problem(v: &Value) -> bool {
+    v["problems"].as_array().is_some_and(|p| {
+        p.iter()
+            .any(|p| p.as_str().is_some_and(|s| s.contains("outbox not written")))
+    })
+}
+
+#[test]
+fn disk_full_the_rig_keeps_calibrating_and_every_unit_is_archived_once_when_space_returns() {
+    let d = tempdir();
+    let Some(fs) = Tmpfs::mount(&d.path().join("fs"), "1m") else {
+        return;
+    };
+    let link = d.path().join("ttyACM0");
+    let cfg = rig_config(d.path(), &fs.dir, &link);
+    let db = fs.dir.join("archive.sqlite");
+    let daemon = Daemon::start(&cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    sim_unit(&link, "U-1", 51);
+    c.wait("U-1's fit", T, |v| {
+        is_event(v, "fit") && v["device"] == "U-1"
+    });
+    eventually("U-1 in the archive", T, || {
+        (rows(&db).len() == 1).then_some(())
+    });
+
+    let took = fs.fill(FILLER);
+    assert!(fs.is_full(), "the filler left room ({took} bytes taken)");
+    let units = ["U-2", "U-3", "U-4"];
+    for (k, id) in units.iter().enumerate() {
+        sim_unit(&link, id, 52 + k as u64);
+        c.wait("the unit's fit, disk full", T, |v| {
+            is_event(v, "fit") && v["device"] == *id
+        });
+    }
+    // U-1..U-3 are closed, each in memory only: the status says so.
+    let st = c.wait("the status naming the unwritten outbox", T, |v| {
+        is_event(v, "status")
+            && v["device"] == "U-4"
+            && outbox_problem(v)
+            && v["outbox"]["archive"]["pending"].as_u64() >= Some(3)
+    });
+    let archive = &st["outbox"]["archive"];
+    eprintln!("disk full: outbox {archive}; problems {}", st["problems"]);
+    assert!(archive["unwritten"].as_u64() >= Some(2), "{st}");
+    assert!(
+        archive["last_error"]
+            .as_str()
+            .is_some_and(|e| e.contains("full") || e.contains("space")),
+        "{st}"
+    );
+    assert!(
+        daemon.log_text().contains("No space left on device"),
+        "{}",
+        daemon.log_text()
+    );
+    assert_eq!(rows(&db).len(), 1, "nothing new could be stored");
+
+    fs.free(FILLER);
+    let got = eventually("every unit archived once the space is back", T, || {
+        let r = rows(&db);
+        (r.len() == 4 && r.iter().filter(|r| r.record.finished_utc.is_some()).count() == 3)
+            .then_some(r)
+    });
+    let counts = per_device(&got);
+    assert_eq!(
+        counts,
+        [("U-1", 1), ("U-2", 1), ("U-3", 1), ("U-4", 1)]
+            .map(|(k, v)| (k.to_string(), v))
+            .into(),
+        "one row per unit"
+    );
+    let a = accelcal::archive::Archive::open_existing(&db).expect("archive");
+    for r in got.iter().filter(|r| r.record.finished_utc.is_some()) {
+        let poses = a.poses_of(&r.record.key).expect("poses");
+        assert_eq!(poses.len() as i64, r.record.poses, "{}", r.record.device);
+        assert!(r.record.poses >= 12, "{r:?}");
+    }
+    drop(a);
+    // The units finished on the full disk have their files now.
+    for id in ["U-1", "U-2", "U-3"] {
+        let p = fs.dir.join("units").join(format!("{id}.json"));
+        let doc = eventually("the unit's file", T, || std::fs::read(&p).ok());
+        let v: Value = serde_json::from_slice(&doc).expect("the unit's file parses");
+        assert_eq!(v["device"], id, "{v}");
+    }
+    assert!(
+        !daemon.log_text().contains("panicked"),
+        "{}",
+        daemon.log_text()
+    );
+    assert!(daemon.stop().success());
+    let left: Vec<_> = std::fs::read_dir(fs.dir.join("state.json.outbox"))
+        .expect("outbox")
+        .filter_map(|e| e.ok())
+        .collect();
+    assert_eq!(left.len(), 1, "only the open U-4 stays: {left:?}");
+    // A restart delivers nothing twice.
+    let daemon = Daemon::start(&cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    c.wait("a status", T, |v| is_event(v, "status"));
+    assert!(daemon.stop().success());
+    let after = rows(&db);
+    assert_eq!(after.len(), 4, "no duplicate after a restart");
+    eprintln!(
+        "units finished 4 (3 on the full disk), rows {}, duplicates 0, lost 0",
+        after.len()
+    );
+}
+
+/// `accelcal collect` with its log in `dir`.
+fn collector(dir: &Path, url: &str, db: &Path, n: usize) -> (Child, PathBuf) {
+    let log = dir.join(format!("collect.{n}.log"));
+    let child = Command::new(BIN)
+        .args(["collect", "--broker", url, "--archive"])
+        .arg(db)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).expect("log"))
+        .spawn()
+        .expect("collector");
+    eventually("the collector's connection", T, || {
+        read(&log).contains("connected").then_some(())
+    });
+    (child, log)
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_default()
+}
+
+fn envelope(rig: &str, key: &str) -> String {
+    use accelcal::mqtt::message::{ParamsEnvelope, PARAMS_SCHEMA};
+    let mut doc =
+        accelcal::params_doc::ParamsDoc::from_params(&truth(), 9.80665, "standard gravity");
+    doc.poses = 20;
+    doc.device = Some(format!("U-{rig}"));
+    serde_json::to_string(&ParamsEnvelope {
+        schema: PARAMS_SCHEMA.into(),
+        site: "lab".into(),
+        rig: rig.into(),
+        device: format!("U-{rig}"),
+        key: key.into(),
+        started_utc: "2026-12-15T09:00:00Z".into(),
+        seq: 1,
+        ts: accelcal::timestamp::utc_ms(std::time::SystemTime::now()),
+        state: "converged".into(),
+        reduced_chi2: Some(1.0),
+        worst_sigma_ratio: Some(0.5),
+        params: doc,
+    })
+    .expect("envelope")
+}
+
+fn lab_rows(db: &Path) -> Vec<String> {
+    let mut k: Vec<String> = rows(db).into_iter().map(|r| r.record.key).collect();
+    k.sort();
+    k
+}
+
+#[test]
+fn disk_full_the_collector_acknowledges_nothing_before_commit_and_stores_each_once_after() {
+    let d = tempdir();
+    let Some(broker) = Broker::start(d.path()) else {
+        return;
+    };
+    let Some(fs) = Tmpfs::mount(&d.path().join("fs"), "1m") else {
+        return;
+    };
+    let db = fs.dir.join("lab.sqlite");
+    let (mut c, log) = collector(d.path(), &broker.url(), &db, 0);
+    let key = |i: usize| format!("U-r{i}@2026-12-15T09:0{i}:00Z#{i}");
+    let publish = |i: usize| {
+        broker.publish(
+            &format!("accelcal/v1/lab/r{i}/params"),
+            &envelope(&format!("r{i}"), &key(i)),
+            false,
+        )
+    };
+    publish(1);
+    eventually("the first calibration", T, || {
+        (lab_rows(&db).len() == 1).then_some(())
+    });
+
+    // Full: two calibrations fail to commit; the same collector stores them once there is room.
+    fs.fill(FILLER);
+    publish(2);
+    publish(3);
+    eventually("the failed commit", T, || {
+        read(&log).contains("not stored; retrying").then_some(())
+    });
+    assert_eq!(lab_rows(&db).len(), 1, "nothing stored on the full disk");
+    fs.free(FILLER);
+    eventually("both stored after retrying", T, || {
+        (lab_rows(&db).len() == 3).then_some(())
+    });
+    assert!(
+        read(&log).contains("stored after retrying"),
+        "{}",
+        read(&log)
+    );
+
+    // Full again, and the collector killed before the space returns: neither message was
+    // acknowledged, so the broker hands both to the next collector (non-retained: only a
+    // redelivery can bring them back).
+    fs.fill(FILLER);
+    publish(4);
+    publish(5);
+    eventually("the second failed commit", T, || {
+        (read(&log).matches("not stored; retrying").count() >= 2).then_some(())
+    });
+    assert_eq!(lab_rows(&db).len(), 3);
+    let _ = c.kill();
+    let _ = c.wait();
+    fs.free(FILLER);
+    let (mut c, log1) = collector(d.path(), &broker.url(), &db, 1);
+    let got = eventually("all five calibrations", T, || {
+        let k = lab_rows(&db);
+        (k.len() >= 5).then_some(k)
+    });
+    // A few deliveries more would show as rows more: there are none.
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(lab_rows(&db), got);
+    assert_eq!(got, (1..=5).map(key).collect::<Vec<_>>());
+    assert!(!read(&log).contains("panicked") && !read(&log1).contains("panicked"));
+    // SAFETY: kill(2) on our own child.
+    unsafe {
+        libc::kill(c.id() as i32, libc::SIGTERM);
+    }
+    assert!(wait_timeout(&mut c, Duration::from_secs(10)).is_some_and(|s| s.success()));
+    eprintln!("published 5 (4 on the full disk), rows 5, duplicates 0, lost 0");
+}
+
+#[test]
+fn disk_full_units_closed_in_memory_reach_the_disk_when_space_returns_and_survive_kill_9() {
+    if accelcal::testdata::tool("sqlite3", &["sqlite3"]).is_none() {
+        return;
+    }
+    let d = tempdir();
+    let Some(fs) = Tmpfs::mount(&d.path().join("fs"), "1m") else {
+        return;
+    };
+    let link = d.path().join("ttyACM0");
+    let cfg = rig_config(d.path(), &fs.dir, &link);
+    let db = fs.dir.join("archive.sqlite");
+    let daemon = Daemon::start(&cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    sim_unit(&link, "U-1", 61);
+    c.wait("U-1's fit", T, |v| {
+        is_event(v, "fit") && v["device"] == "U-1"
+    });
+    eventually("U-1 in the archive", T, || {
+        (rows(&db).len() == 1).then_some(())
+    });
+    // The archive away too, so only the outbox can keep the closes: U-1's file on disk is
+    // its open version, and its close (with the poses) is refused by the full disk.
+    let lock = common::sqlite_lock::Lock::take(&db).expect("lock");
+    fs.fill(FILLER);
+    for (k, id) in ["U-2", "U-3"].iter().enumerate() {
+        sim_unit(&link, id, 62 + k as u64);
+        c.wait("the unit's fit, disk full", T, |v| {
+            is_event(v, "fit") && v["device"] == *id
+        });
+    }
+    c.wait("U-1 and U-2 closed in memory only", T, |v| {
+        is_event(v, "status") && v["outbox"]["archive"]["unwritten"].as_u64() >= Some(2)
+    });
+    fs.free(FILLER);
+    c.wait(
+        "every version on disk again, the archive still away",
+        T,
+        |v| {
+            is_event(v, "status")
+                && v["outbox"]["archive"]["pending"].as_u64() >= Some(3)
+                && v["outbox"]["archive"].get("unwritten").is_none()
+                && !outbox_problem(v)
+        },
+    );
+    daemon.signal(9);
+    drop(daemon);
+    lock.release();
+    let daemon = Daemon::start(&cfg, &[]);
+    let got = eventually(
+        "the closes archived from the outbox after the restart",
+        T,
+        || {
+            let r = rows(&db);
+            (r.len() == 3 && r.iter().filter(|r| r.record.finished_utc.is_some()).count() == 2)
+                .then_some(r)
+        },
+    );
+    let a = accelcal::archive::Archive::open_existing(&db).expect("archive");
+    for r in got.iter().filter(|r| r.record.finished_utc.is_some()) {
+        assert!(["U-1", "U-2"].contains(&r.record.device.as_str()), "{r:?}");
+        let poses = a.poses_of(&r.record.key).expect("poses");
+        assert!(r.record.poses >= 12, "{r:?}");
+        assert_eq!(poses.len() as i64, r.record.poses, "{}", r.record.device);
+    }
+    drop(a);
+    assert!(daemon.stop().success());
+    assert_eq!(per_device(&rows(&db)).values().sum::<usize>(), 3);
+    assert!(per_device(&rows(&db)).values().all(|n| *n == 1));
+    eprintln!("units finished 3 (2 closed on the full disk), rows 3, duplicates 0, lost 0");
+}

@@ -34,13 +34,14 @@ struct Args {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Poses per unit.
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = 20)]
     poses: usize,
-    /// Each hold (simulated seconds).
-    #[arg(long, default_value_t = 1.5)]
+    /// Each hold (simulated seconds; a restarted daemon learns the noise floor from ~2 s of
+    /// stillness before it takes poses again).
+    #[arg(long, default_value_t = 2.5)]
     hold_s: f64,
     /// The simulator's pace, times real time.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 30.0)]
     speed: f64,
     /// Give up after this many seconds.
     #[arg(long, default_value_t = 900.0)]

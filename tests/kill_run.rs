@@ -21,9 +21,9 @@ fn kill_run_six_units_two_kills_of_each_every_unit_once_in_both_archives() {
         daemon_kills: 2,
         collector_kills: 2,
         seed: 7,
-        poses: 16,
-        hold_s: 1.5,
-        speed: 20.0,
+        poses: 20,
+        hold_s: 2.5,
+        speed: 30.0,
         max: Duration::from_secs(60),
         dir: d.path().to_path_buf(),
     };
@@ -31,5 +31,10 @@ fn kill_run_six_units_two_kills_of_each_every_unit_once_in_both_archives() {
     eprintln!("{}", out.table(&plan));
     assert_eq!((out.daemon_kills, out.collector_kills), (2, 2));
     assert!(out.ok(), "{}", out.table(&plan));
+    assert!(
+        out.no_fit.len() <= 1,
+        "most units must reach a fit: {}",
+        out.table(&plan)
+    );
     assert!(out.wall < Duration::from_secs(60), "{:?}", out.wall);
 }

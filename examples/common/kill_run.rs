@@ -45,6 +45,8 @@ pub struct Count {
     pub duplicates: usize,
     /// Units with no row.
     pub lost: usize,
+    /// Their names.
+    pub missing: Vec<String>,
 }
 
 /// What a run did.
@@ -53,8 +55,11 @@ pub struct Outcome {
     pub units: usize,
     pub rig: Count,
     pub lab: Count,
-    /// Rig rows whose key the lab does not have at the rig's pose count.
+    /// Rig rows with a document whose key the lab does not have at the rig's pose count.
     pub lab_mismatched: usize,
+    /// Units the rig archived without a document (never a fit: too few poses after a kill
+    /// took the noise floor's learning with it): nothing for the broker to carry.
+    pub no_fit: Vec<String>,
     pub daemon_kills: usize,
     pub collector_kills: usize,
     pub wall: Duration,
@@ -65,8 +70,11 @@ pub struct Outcome {
 impl Outcome {
     /// Every unit once in each archive, the same calibration in both.
     pub fn ok(&self) -> bool {
-        let clean = |c: &Count| c.rows == self.units && c.duplicates == 0 && c.lost == 0;
-        self.error.is_none() && clean(&self.rig) && clean(&self.lab) && self.lab_mismatched == 0
+        let clean = |c: &Count, n: usize| c.rows == n && c.duplicates == 0 && c.lost == 0;
+        self.error.is_none()
+            && clean(&self.rig, self.units)
+            && clean(&self.lab, self.units - self.no_fit.len())
+            && self.lab_mismatched == 0
     }
 
     /// The summary table (Markdown).
@@ -81,7 +89,13 @@ impl Outcome {
             self.wall.as_secs_f64()
         );
         s += "| | rig archive (SQLite) | lab archive (collector, SQLite) |\n|---|---|---|\n";
-        s += &format!("| units finished | {} | {} |\n", self.units, self.units);
+        s += &format!(
+            "| units finished | {} | {} with a fit ({} without: {:?}) |\n",
+            self.units,
+            self.units - self.no_fit.len(),
+            self.no_fit.len(),
+            self.no_fit
+        );
         s += &format!("| rows | {} | {} |\n", self.rig.rows, self.lab.rows);
         s += &format!(
             "| duplicates | {} | {} |\n",
@@ -97,7 +111,10 @@ impl Outcome {
             self.lab_mismatched
         );
         if let Some(e) = &self.error {
-            s += &format!("\nFAILED: {e}\n");
+            s += &format!(
+                "\nFAILED: {e}; missing in the rig's archive {:?}, in the lab's {:?}\n",
+                self.rig.missing, self.lab.missing
+            );
         }
         s
     }
@@ -279,7 +296,16 @@ impl Procs {
 /// The simulator, one unit after another; `started` counts the units begun and `at` holds
 /// when the current one began.
 fn drive(p: Plan, link: PathBuf, started: Arc<AtomicUsize>, at: Arc<Mutex<Instant>>) {
+    let t0 = Instant::now();
     for u in 0..p.units {
+        journal(
+            &p.dir,
+            &format!(
+                "{:.3} s (driver): {} starts\n",
+                t0.elapsed().as_secs_f64(),
+                unit_name(u)
+            ),
+        );
         *at.lock().unwrap_or_else(|e| e.into_inner()) = Instant::now();
         started.store(u + 1, Ordering::SeqCst);
         let st = Command::new(&p.bin)
@@ -298,9 +324,21 @@ fn drive(p: Plan, link: PathBuf, started: Arc<AtomicUsize>, at: Arc<Mutex<Instan
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .status();
-        if !st.is_ok_and(|s| s.success()) {
+        if !st.as_ref().is_ok_and(|s| s.success()) {
             eprintln!("kill_run: the simulator of {} failed: {st:?}", unit_name(u));
         }
+    }
+}
+
+/// A line in `kill_run.log` (the run's moments, for a post-mortem).
+fn journal(dir: &Path, line: &str) {
+    use std::io::Write;
+    if let Ok(mut f) = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(dir.join("kill_run.log"))
+    {
+        let _ = f.write_all(line.as_bytes());
     }
 }
 
@@ -351,6 +389,14 @@ pub fn run(p: &Plan) -> Outcome {
             std::thread::sleep(Duration::from_millis(5));
         }
         procs.kill(k.daemon);
+        let line = format!(
+            "{:.3} s: kill -9 of the {} during {} (+{:.3} s planned)\n",
+            t0.elapsed().as_secs_f64(),
+            if k.daemon { "daemon" } else { "collector" },
+            unit_name(started.load(Ordering::SeqCst).saturating_sub(1)),
+            k.after.as_secs_f64()
+        );
+        journal(&p.dir, &line);
         if k.daemon {
             out.daemon_kills += 1;
         } else {
@@ -395,29 +441,42 @@ fn rows(db: &Path) -> Vec<Row> {
         .unwrap_or_default()
 }
 
-fn count_of(p: &Plan, rows: &[Row]) -> Count {
+/// The row holds a parameters document (the calibration had a fit).
+fn has_doc(r: &Row) -> bool {
+    let d = r.record.document.trim();
+    !d.is_empty() && d != "{}" && d != "null"
+}
+
+fn count_of(p: &Plan, rows: &[Row], skip: &[String]) -> Count {
     let mut per: BTreeMap<&str, usize> = BTreeMap::new();
     for r in rows {
         *per.entry(r.record.device.as_str()).or_insert(0) += 1;
     }
-    let names: Vec<String> = (0..p.units).map(unit_name).collect();
+    let missing: Vec<String> = (0..p.units)
+        .map(unit_name)
+        .filter(|n| !skip.contains(n) && !per.contains_key(n.as_str()))
+        .collect();
     Count {
         rows: rows.len(),
         duplicates: per.values().map(|n| n.saturating_sub(1)).sum(),
-        lost: names
-            .iter()
-            .filter(|n| !per.contains_key(n.as_str()))
-            .count(),
+        lost: missing.len(),
+        missing,
     }
 }
 
 fn count(p: &Plan, out: &mut Outcome) {
     let rig = rows(&p.dir.join("archive.sqlite"));
     let lab = rows(&p.dir.join("lab.sqlite"));
-    out.rig = count_of(p, &rig);
-    out.lab = count_of(p, &lab);
+    out.no_fit = rig
+        .iter()
+        .filter(|r| !has_doc(r))
+        .map(|r| r.record.device.clone())
+        .collect();
+    out.rig = count_of(p, &rig, &[]);
+    out.lab = count_of(p, &lab, &out.no_fit);
     out.lab_mismatched = rig
         .iter()
+        .filter(|r| has_doc(r))
         .filter(|r| {
             !lab.iter()
                 .any(|l| l.record.key == r.record.key && l.record.poses == r.record.poses)

@@ -2,7 +2,6 @@
 //! (the CI-sized `examples/kill_run.rs`): the real binary, the simulator's real ptys, a real
 //! mosquitto, real SQLite on both sides. Every unit once in each archive.
 
-#[allow(dead_code)]
 mod common;
 #[path = "../examples/common/kill_run.rs"]
 mod kill_run;

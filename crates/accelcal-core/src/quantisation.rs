@@ -67,7 +67,7 @@ impl DecimalGrid {
         // Once no grid holds (any stream of full-precision doubles, after a few frames) the
         // count is all there is to keep.
         if !self.on.iter().any(|&o| o)
-            || (self.values > DENSE_VALUES && self.values % SPARSE_EVERY != 0)
+            || (self.values > DENSE_VALUES && !self.values.is_multiple_of(SPARSE_EVERY))
         {
             return;
         }

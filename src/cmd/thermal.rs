@@ -163,9 +163,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         );
     }
     for spec in &a.exports {
-        let fmt = spec.split_once('=').map_or(spec.as_str(), |(f, _)| f);
-        match fmt.parse::<crate::export::ExportFormat>() {
-            Ok(crate::export::ExportFormat::Px4 | crate::export::ExportFormat::ArduPilotTcal) => {}
+        match crate::export::ExportFormat::parse_arg(spec) {
+            Ok((crate::export::ExportFormat::Px4 | crate::export::ExportFormat::ArduPilotTcal, _)) => {}
             _ => bail!("--export {spec:?}: `thermal` writes px4 or ardupilot-tcal; the other exports come from `fit`"),
         }
     }
@@ -228,13 +227,7 @@ fn write_exports(
     g: f64,
 ) -> anyhow::Result<()> {
     for spec in &a.exports {
-        let (fmt, path) = match spec.split_once('=') {
-            Some((f, p)) => (f, Some(PathBuf::from(p))),
-            None => (spec.as_str(), None),
-        };
-        let fmt: crate::export::ExportFormat = fmt
-            .parse()
-            .map_err(|e| anyhow::anyhow!("--export {spec:?}: {e}"))?;
+        let (fmt, path) = crate::export::ExportFormat::parse_arg(spec)?;
         let out = match fmt {
             crate::export::ExportFormat::Px4 => {
                 crate::export::thermal::px4(m, p, g, a.nominal_scale, a.px4_device_id)
@@ -242,7 +235,6 @@ fn write_exports(
             _ => crate::export::thermal::ardupilot(m, p, g, a.nominal_scale),
         }
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let path = path.unwrap_or_else(|| PathBuf::from(fmt.default_file_name()));
         std::fs::write(&path, &out.files[0].text).with_context(|| path.display().to_string())?;
         eprintln!("note: wrote {}", path.display());
         for w in &out.warnings {

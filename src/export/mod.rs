@@ -70,6 +70,21 @@ impl ExportFormat {
             ExportFormat::ArduPilotTcal => "tcal.param",
         }
     }
+
+    /// `--export FMT[=PATH]` (`fit`, `thermal`): the format, and the path — the format's
+    /// conventional name in the current directory when none is given. The error names the
+    /// argument as given.
+    pub fn parse_arg(spec: &str) -> anyhow::Result<(ExportFormat, PathBuf)> {
+        let (name, path) = match spec.split_once('=') {
+            Some((f, p)) => (f, Some(PathBuf::from(p))),
+            None => (spec, None),
+        };
+        let fmt: ExportFormat = name
+            .parse()
+            .map_err(|e| anyhow::anyhow!("--export {spec:?}: {e}"))?;
+        let path = path.unwrap_or_else(|| PathBuf::from(fmt.default_file_name()));
+        Ok((fmt, path))
+    }
 }
 
 /// An unknown `--export` name.

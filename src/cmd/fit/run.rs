@@ -11,7 +11,7 @@ use crate::params_doc::ParamsDoc;
 use crate::params_file::ParamsDocFile;
 use crate::pipeline::{Core, CoreConfig, Event, ThermalUse, TimeWindow};
 use anyhow::{bail, Context};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
 
 pub fn run(mut a: Args) -> anyhow::Result<ExitCode> {
@@ -69,9 +69,7 @@ fn spool_stdin(a: &mut Args) -> anyhow::Result<Option<Spool>> {
 /// Every `--export FMT[=PATH]` names a format, checked before the log is read.
 fn check_export_names(exports: &[String]) -> anyhow::Result<()> {
     for spec in exports {
-        let fmt = spec.split_once('=').map_or(spec.as_str(), |(f, _)| f);
-        fmt.parse::<crate::export::ExportFormat>()
-            .map_err(|e| anyhow::anyhow!("--export {spec:?}: {e}"))?;
+        crate::export::ExportFormat::parse_arg(spec)?;
     }
     Ok(())
 }
@@ -310,14 +308,7 @@ impl Finished<'_> {
         };
         let mut failed = false;
         for spec in &a.exports {
-            let (fmt, path) = match spec.split_once('=') {
-                Some((f, p)) => (f, Some(PathBuf::from(p))),
-                None => (spec.as_str(), None),
-            };
-            let fmt: crate::export::ExportFormat = fmt
-                .parse()
-                .map_err(|e| anyhow::anyhow!("--export {spec:?}: {e}"))?;
-            let path = path.unwrap_or_else(|| PathBuf::from(fmt.default_file_name()));
+            let (fmt, path) = crate::export::ExportFormat::parse_arg(spec)?;
             let input = crate::export::ExportInput {
                 fit,
                 poses: self.core.poses(),

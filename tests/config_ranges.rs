@@ -421,3 +421,29 @@ fn archive_url_refused_without_showing_its_password() {
         assert!(!e.contains("s3cret"), "the password shown: {e}");
     }
 }
+
+/// `max_poses` is bounded by what the shipped unit's memory holds: no "no cap", nothing above
+/// 20 000, and the refusal says why.
+#[test]
+fn max_poses_within_the_memory_budget() {
+    refused(
+        "cover_deg = 25.0",
+        "cover_deg = 25.0\nmax_poses = 0",
+        "poses.max_poses",
+    );
+    refused(
+        "cover_deg = 25.0",
+        "cover_deg = 25.0\nmax_poses = 100000",
+        "poses.max_poses",
+    );
+    let (code, _, err, _) =
+        check(&GOOD.replacen("cover_deg = 25.0", "cover_deg = 25.0\nmax_poses = 0", 1));
+    assert_eq!(code, Some(2));
+    assert!(
+        err.contains("MemoryMax=64M") && err.contains("at most 20000"),
+        "{err}"
+    );
+    let (code, _, err, _) =
+        check(&GOOD.replacen("cover_deg = 25.0", "cover_deg = 25.0\nmax_poses = 20000", 1));
+    assert_eq!(code, Some(0), "{err}");
+}

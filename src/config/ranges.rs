@@ -2,6 +2,11 @@
 
 use super::*;
 
+/// The most poses a daemon may keep: about 1 KB each in the set and the fit (100 000 took
+/// 97 MB), so 20 000 stay near 20 MB beside a ~12 MB process and the fit's transient copies,
+/// inside the shipped unit's `MemoryMax=64M`; and their state file inside its read budget.
+pub const MAX_POSES: usize = 20_000;
+
 impl Config {
     /// The range of every numeric key (the README's configuration table lists them). A value
     /// outside is a typo or a trap: a negative σ target always counts as met, `folds = 0` has
@@ -34,16 +39,25 @@ impl Config {
         if let Some(t) = p.merge_temp_c {
             real("poses.merge_temp_c", t, Closed(0.0), 1_000.0, " °C")?;
         }
-        if p.max_poses != 0 {
-            let lo = self.min_poses().max(10) as u64;
-            int(
+        if p.max_poses == 0 {
+            return Err(KeyError::new(
                 "poses.max_poses",
-                p.max_poses as u64,
-                lo,
-                100_000,
-                " (0 for no cap; at least fit.min_poses)",
-            )?;
+                format!(
+                    "0 (no cap) lets the pose set, the fit's memory and the state file grow \
+                     without bound (100 000 poses took 97 MB, beyond the shipped unit's \
+                     MemoryMax=64M, and a state past its read budget is refused at the next \
+                     start): give a cap of at most {MAX_POSES}"
+                ),
+            ));
         }
+        let lo = self.min_poses().max(10) as u64;
+        int(
+            "poses.max_poses",
+            p.max_poses as u64,
+            lo,
+            MAX_POSES as u64,
+            " (at least fit.min_poses; the most that fits the shipped unit's MemoryMax=64M)",
+        )?;
         let f = &self.fit;
         if let Some(h) = f.height_m {
             real("fit.height_m", h, Closed(-1_000.0), 20_000.0, " m")?;

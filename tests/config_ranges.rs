@@ -447,3 +447,12 @@ fn max_poses_within_the_memory_budget() {
         check(&GOOD.replacen("cover_deg = 25.0", "cover_deg = 25.0\nmax_poses = 20000", 1));
     assert_eq!(code, Some(0), "{err}");
 }
+
+/// A path given as `""` is refused by name, not taken for the current directory.
+#[test]
+fn empty_paths_are_refused_by_name() {
+    refused("file = \"params.json\"", "file = \"\"", "output.file");
+    let (code, _, err, _) = check(&GOOD.replacen("path = \"raw.log\"", "path = \"  \"", 1));
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("`record.path`: is empty"), "{err}");
+}

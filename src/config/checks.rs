@@ -6,6 +6,7 @@ use super::*;
 impl Config {
     /// Checks serde cannot express: the key path and what is wrong, for the first one.
     pub(super) fn validate(&self) -> Result<(), KeyError> {
+        self.check_empty_paths()?;
         check_input_source(&self.input)?;
         check_input_format(&self.input)?;
         self.check_ranges()?;
@@ -15,6 +16,47 @@ impl Config {
         check_gravity(&self.fit)?;
         self.check_outputs()?;
         self.check_tables()
+    }
+
+    /// A path or port given as `""` (or only spaces) is refused by name: an empty
+    /// `output.file` would be a write to the directory itself, an empty `input.port` an open
+    /// of nothing retried forever.
+    fn check_empty_paths(&self) -> Result<(), KeyError> {
+        let blank = |s: &str| s.trim().is_empty();
+        let paths: [(&str, Option<&str>); 7] = [
+            ("input.port", self.input.port.as_deref()),
+            (
+                "input.file",
+                self.input.file.as_deref().and_then(|p| p.to_str()),
+            ),
+            (
+                "output.file",
+                self.output.file.as_deref().and_then(|p| p.to_str()),
+            ),
+            (
+                "output.socket",
+                self.output.socket.as_deref().and_then(|p| p.to_str()),
+            ),
+            (
+                "output.dir",
+                self.output.dir.as_deref().and_then(|p| p.to_str()),
+            ),
+            (
+                "record.path",
+                self.record.as_ref().and_then(|r| r.path.to_str()),
+            ),
+            (
+                "fit.thermal_model",
+                self.fit.thermal_model.as_deref().and_then(|p| p.to_str()),
+            ),
+        ];
+        match paths.iter().find(|(_, v)| v.is_some_and(blank)) {
+            Some((key, _)) => Err(KeyError::new(
+                *key,
+                "is empty: give a path, or leave the key out",
+            )),
+            None => Ok(()),
+        }
     }
 
     /// `[output]`, `[record]` and `[log]` values beyond their ranges.

@@ -48,6 +48,40 @@ pub fn write_atomic(path: &Path, bytes: &[u8], mode: u32) -> std::io::Result<()>
     result
 }
 
+/// Temp files of [`write_atomic`] for `path` left by a writer that died before its rename
+/// (`kill -9`, a power cut): `.NAME.tmp.PID.N` beside `path` whose PID is no running process.
+/// Removed; the names of those removed are returned for the log. A file of a live process (a
+/// write in flight) is left alone, so this is safe to call while another process writes.
+pub fn remove_stale_temps(path: &Path) -> Vec<PathBuf> {
+    let (Some(dir), Some(name)) = (path.parent(), path.file_name()) else {
+        return Vec::new();
+    };
+    let dir = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
+    let prefix = format!(".{}.tmp.", name.to_string_lossy());
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut removed = Vec::new();
+    for e in entries.flatten() {
+        let file = e.file_name();
+        let Some(rest) = file.to_str().and_then(|f| f.strip_prefix(&prefix)) else {
+            continue;
+        };
+        let Some(pid) = rest.split('.').next().and_then(|p| p.parse::<u32>().ok()) else {
+            continue;
+        };
+        let alive = pid == std::process::id() || Path::new(&format!("/proc/{pid}")).exists();
+        if !alive && std::fs::remove_file(e.path()).is_ok() {
+            removed.push(e.path());
+        }
+    }
+    removed
+}
+
 /// One file written from a background task with "latest wins": the pipeline hands over new
 /// content without waiting for the disk, writes that are overtaken are skipped, and an older
 /// write can never land after a newer one (the sequence number is checked under the lock).
@@ -216,6 +250,25 @@ impl LockFile {
 
 #[cfg(test)]
 mod tests {
+    /// A dead writer's temp file goes; a live one's, another file's and the file stay.
+    #[test]
+    fn stale_temps_of_dead_writers_are_removed() {
+        let d = tempfile::tempdir().expect("tempdir");
+        let p = d.path().join("state.json");
+        std::fs::write(&p, "{}").expect("file");
+        // PID 4194304 is above Linux's pid_max limit: never a running process.
+        let dead = d.path().join(".state.json.tmp.4194304.0");
+        let live = d
+            .path()
+            .join(format!(".state.json.tmp.{}.7", std::process::id()));
+        let other = d.path().join(".params.json.tmp.4194304.0");
+        for f in [&dead, &live, &other] {
+            std::fs::write(f, "x").expect("temp");
+        }
+        assert_eq!(remove_stale_temps(&p), vec![dead.clone()]);
+        assert!(!dead.exists() && live.exists() && other.exists() && p.exists());
+    }
+
     use super::*;
 
     #[test]

@@ -645,11 +645,16 @@ fn a_sighup_applies_new_acceptance_limits_to_the_calibration_held() {
     );
     let cfg = d.path().join("stay.toml");
     std::fs::write(&cfg, &text).expect("cfg");
+    // A temp file a killed writer left beside the state (PID above Linux's pid_max): removed
+    // at start, once the lock is held.
+    let stale = d.path().join(".state.json.tmp.4194304.0");
+    std::fs::write(&stale, "{").expect("stale temp");
     let daemon = Daemon::start(&cfg, &[]);
     let mut c = Client::connect(&d.path().join("events.sock"));
     c.wait("the end of the input", T, |v| {
         is_event(v, "status") && connection(v).starts_with("input ended")
     });
+    assert!(!stale.exists(), "{}", daemon.log_text());
     assert!(
         c.seen
             .iter()

@@ -187,6 +187,23 @@ impl Daemon {
     }
 }
 
+/// Temp files that a `kill -9` left beside the files this daemon replaces atomically (the
+/// state, its calibration record, the parameters file), removed once the state's lock is held.
+fn remove_stale_temps(cfg: &Config) {
+    let mut rig = cfg.state.path.clone().into_os_string();
+    rig.push(".rig.json");
+    let files = [
+        Some(cfg.state.path.clone()),
+        Some(PathBuf::from(rig)),
+        cfg.output.file.clone(),
+    ];
+    for f in files.iter().flatten() {
+        for p in crate::atomic_file::remove_stale_temps(f) {
+            tracing::info!(file = %p.display(), "removed a temp file a stopped writer left");
+        }
+    }
+}
+
 /// Every location the daemon will write checked (created if missing), and the state file's
 /// lock taken: a second daemon on the same state is refused here.
 fn check_locations(cfg: &Config) -> anyhow::Result<LockFile> {
@@ -198,6 +215,7 @@ fn check_locations(cfg: &Config) -> anyhow::Result<LockFile> {
     };
     let lock = LockFile::acquire(&lock_path)
         .map_err(|e| anyhow::anyhow!("{}: {e}", lock_path.display()))?;
+    remove_stale_temps(cfg);
     if let Some(p) = &cfg.output.file {
         check_writable_dir(p, "parameters file")?;
     }

@@ -243,8 +243,9 @@ impl Finished<'_> {
             &doc.g_source,
         )?;
         let export_failed = self.write_exports(fit, &doc)?;
-        self.print(fit, &doc);
-        Ok(self.exit_code(&doc, export_failed))
+        let verdict = self.core.verdict();
+        self.print(fit, &doc, &verdict);
+        Ok(self.exit_code(&doc, export_failed, verdict.kind))
     }
 
     /// `--thermal`: the core fitted the model with every refit, and the document has it or
@@ -338,7 +339,12 @@ impl Finished<'_> {
     }
 
     /// The document (TOML + summary, or JSON) on stdout and the verdict line.
-    fn print(&self, fit: &crate::fit::FitResult, doc: &ParamsDoc) {
+    fn print(
+        &self,
+        fit: &crate::fit::FitResult,
+        doc: &ParamsDoc,
+        verdict: &crate::pipeline::Verdict,
+    ) {
         if self.a.json {
             println!("{}", doc.to_json());
         } else {
@@ -348,7 +354,6 @@ impl Finished<'_> {
                 println!("# {l}");
             }
         }
-        let verdict = self.core.verdict();
         if self.a.json {
             eprintln!("accelcal: {}: verdict: {}", self.name, verdict.line);
         } else {
@@ -357,7 +362,12 @@ impl Finished<'_> {
     }
 
     /// README "Exit codes": acceptance first, then a failed export, then `--require-converged`.
-    fn exit_code(&self, doc: &ParamsDoc, export_failed: bool) -> ExitCode {
+    fn exit_code(
+        &self,
+        doc: &ParamsDoc,
+        export_failed: bool,
+        kind: crate::pipeline::VerdictKind,
+    ) -> ExitCode {
         if let Some(v) = doc.verdict.as_ref().filter(|v| !v.passed()) {
             eprintln!("accelcal: {}: {}", self.name, v.describe());
             return ExitCode::from(exit::ACCEPTANCE_FAILED);
@@ -365,7 +375,6 @@ impl Finished<'_> {
         if export_failed {
             return ExitCode::from(exit::BAD_INPUT);
         }
-        let kind = self.core.verdict().kind;
         if self.a.require_converged && kind == crate::pipeline::VerdictKind::NotConverged {
             return ExitCode::from(exit::NOT_CONVERGED);
         }

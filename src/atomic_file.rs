@@ -48,6 +48,34 @@ pub fn write_atomic(path: &Path, bytes: &[u8], mode: u32) -> std::io::Result<()>
     result
 }
 
+/// Why a write of `path` failed, said with what to do: the directory that does not exist, the
+/// permission that is missing, a full disk; otherwise the system's own words. For the one-line
+/// errors of commands a person runs (`fit --output`, `--export`), where "No such file or
+/// directory" alone does not say which part of the path is missing.
+pub fn why_not_written(path: &Path, e: &std::io::Error) -> String {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    match e.kind() {
+        std::io::ErrorKind::NotFound if !dir.is_dir() => format!(
+            "the directory {} does not exist: create it, or name a file in an existing directory",
+            dir.display()
+        ),
+        std::io::ErrorKind::PermissionDenied => format!(
+            "permission denied: writing needs write access to {} (or name another path)",
+            dir.display()
+        ),
+        std::io::ErrorKind::StorageFull => {
+            format!(
+                "the disk holding {} is full: free space and run again",
+                dir.display()
+            )
+        }
+        _ => e.to_string(),
+    }
+}
+
 /// Temp files of [`write_atomic`] for `path` left by a writer that died before its rename
 /// (`kill -9`, a power cut): `.NAME.tmp.PID.N` beside `path` whose PID is no running process.
 /// Removed; the names of those removed are returned for the log. A file of a live process (a

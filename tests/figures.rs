@@ -321,3 +321,59 @@ fn every_row_of_the_figures_table_is_checked_by_a_test() {
         }
     }
 }
+
+/// `--export kalibr` on both accelerometer recordings: the rate, the noise density (the holds'
+/// shortcut: no noise record is given) and the random walk's upper bound that
+/// docs/reports-and-exports.md quotes, read from the written `imu.yaml` as Kalibr would.
+#[test]
+fn kalibr_exports_of_the_recordings_match_the_docs() {
+    let Some([rate, density, walk]) = kalibr_figures("imu_tk/xsens_acc.mat", &["--g", "9.81744"])
+    else {
+        return;
+    };
+    check("xsens.kalibr.rate_hz", rate);
+    check("xsens.kalibr.noise_density", density);
+    check("xsens.kalibr.random_walk", walk);
+    let Some([rate, density, walk]) =
+        kalibr_figures("mpu6050-tomisuarez/example_data_calibration.csv", &[])
+    else {
+        return;
+    };
+    check("mpu6050.kalibr.rate_hz", rate);
+    check("mpu6050.kalibr.noise_density", density);
+    check("mpu6050.kalibr.random_walk", walk);
+}
+
+/// `update_rate`, `accelerometer_noise_density` and `accelerometer_random_walk` of the
+/// `imu.yaml` that `fit FILE --export kalibr` writes (None: the recording is not here).
+fn kalibr_figures(file: &str, extra: &[&str]) -> Option<[f64; 3]> {
+    let p = testdata::recording(file)?;
+    let d = common::tempdir();
+    let yaml = d.path().join("imu.yaml");
+    let export = format!("kalibr={}", yaml.display());
+    let mut args = vec!["fit", p.to_str().unwrap(), "--export", export.as_str()];
+    args.extend_from_slice(extra);
+    let r = accelcal(&args);
+    assert_eq!(r.code, 0, "accelcal {args:?}: {}", r.stderr);
+    let text = std::fs::read_to_string(&yaml).expect("imu.yaml written");
+    assert!(
+        text.contains("shortcut"),
+        "the file says which shortcut: {text}"
+    );
+    let value = |name: &str| -> f64 {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("{name}:")))
+            .unwrap_or_else(|| panic!("{name} missing in {text}"));
+        line[name.len() + 1..]
+            .split('#')
+            .next()
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or_else(|| panic!("{name}: not a number in {line}"))
+    };
+    Some([
+        value("update_rate"),
+        value("accelerometer_noise_density"),
+        value("accelerometer_random_walk"),
+    ])
+}

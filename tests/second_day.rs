@@ -366,3 +366,47 @@ fn fit_names_a_time_column_read_as_an_axis() {
         "{err}"
     );
 }
+
+/// A parameters file or an export under a directory that does not exist: one line naming the
+/// directory and what to do, said once (not "No such file or directory" twice), exit 2, and
+/// nothing written anywhere else.
+#[test]
+fn fit_names_the_missing_directory_it_cannot_write() {
+    let d = common::tempdir();
+    let log = d.path().join("unit.log");
+    let ok = Command::new(BIN)
+        .args([
+            "simulate", "--fast", "--seed", "7", "--poses", "14", "--output",
+        ])
+        .arg(&log)
+        .status()
+        .expect("simulate");
+    assert!(ok.success());
+    for (flag, value) in [
+        ("--output", "nodir/cal.toml"),
+        ("--export", "kalibr=nodir/imu.yaml"),
+    ] {
+        let o = Command::new(BIN)
+            .current_dir(d.path())
+            .arg("fit")
+            .arg(&log)
+            .args([flag, value])
+            .output()
+            .expect("fit");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{flag} {value}: {err}");
+        let line = err
+            .lines()
+            .find(|l| l.starts_with("accelcal: "))
+            .unwrap_or_else(|| panic!("{flag} {value}: no error line in {err}"));
+        assert!(
+            line.contains("cannot write nodir/")
+                && line.ends_with(
+                    "the directory nodir does not exist: create it, or name a file in an existing directory"
+                ),
+            "{flag} {value}: {line}"
+        );
+        assert!(!line.contains("os error"), "{line}");
+        assert!(!d.path().join("nodir").exists());
+    }
+}

@@ -29,11 +29,26 @@ pub fn finish(result: anyhow::Result<ExitCode>) -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
-            eprintln!("accelcal: {}", chain.join(": "));
+            eprintln!("accelcal: {}", one_line(&e));
             ExitCode::from(2)
         }
     }
+}
+
+/// The error and its causes joined by `: `, leaving out a cause whose words the line already
+/// ends with (an error that prints its source, wrapped by one that does too, would otherwise
+/// say "No such file or directory" twice).
+fn one_line(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain().map(|c| c.to_string()) {
+        if line.is_empty() {
+            line = cause;
+        } else if !line.ends_with(&cause) {
+            line.push_str(": ");
+            line.push_str(&cause);
+        }
+    }
+    line
 }
 
 /// Set by SIGINT/SIGTERM once [`install_interrupt_handlers`] ran: the simulator polls it to end

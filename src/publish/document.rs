@@ -12,10 +12,13 @@ use std::time::SystemTime;
 /// Why a document was not saved.
 #[derive(Debug, thiserror::Error)]
 pub enum SaveError {
-    #[error("writing {path}: {source}")]
+    /// The reason is said for a person ([`crate::atomic_file::why_not_written`]); the
+    /// kind is kept for callers that tell a full disk from the rest.
+    #[error("cannot write {path}: {why}")]
     Write {
         path: String,
-        source: std::io::Error,
+        why: String,
+        kind: std::io::ErrorKind,
     },
     #[error("{path}: reading it back: {why}")]
     ReadBack { path: String, why: String },
@@ -52,10 +55,11 @@ fn is_toml(path: &Path) -> bool {
 /// Write `doc` to `path` atomically and verify it reads back equal.
 pub fn save(path: &Path, doc: &ParamsDoc) -> Result<(), SaveError> {
     let p = path.display().to_string();
-    crate::atomic_file::write_atomic(path, &render(path, doc), 0o644).map_err(|source| {
+    crate::atomic_file::write_atomic(path, &render(path, doc), 0o644).map_err(|e| {
         SaveError::Write {
             path: p.clone(),
-            source,
+            why: crate::atomic_file::why_not_written(path, &e),
+            kind: e.kind(),
         }
     })?;
     let back = ParamsDoc::load(path).map_err(|e| SaveError::ReadBack {

@@ -328,7 +328,13 @@ impl Finished<'_> {
             };
             for f in &out.files {
                 let p = crate::export::companion_path(&path, f.tag);
-                std::fs::write(&p, &f.text).with_context(|| p.display().to_string())?;
+                crate::atomic_file::write_atomic(&p, f.text.as_bytes(), 0o644).map_err(|e| {
+                    anyhow::anyhow!(
+                        "cannot write {}: {}",
+                        p.display(),
+                        crate::atomic_file::why_not_written(&p, &e)
+                    )
+                })?;
                 eprintln!("note: wrote {}", p.display());
             }
             for w in &out.warnings {

@@ -7,6 +7,7 @@
 use std::io;
 
 use plotters::coord::types::RangedCoordf64;
+use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::poses::Coverage;
@@ -169,6 +170,9 @@ pub(super) fn timeline_svg(trace: &[TracePoint], holds: &[Hold]) -> io::Result<S
     {
         let root = SVGBackend::with_string(&mut svg, (900, 330)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
+        // The legend beside the plot, not on it: every part of the stream may hold data.
+        let (root, side) = root.split_horizontally(790);
+        draw_outcome_key(&side)?;
         let (t0, t1) = time_span(trace, holds);
         let vals: Vec<f64> = trace.iter().flat_map(|p| [p.min, p.max]).collect();
         let (lo, hi) = y_range(&vals);
@@ -193,13 +197,36 @@ pub(super) fn timeline_svg(trace: &[TracePoint], holds: &[Hold]) -> io::Result<S
         // A hold shorter than a pixel or two (a discarded flicker) still shows as a bar.
         draw_hold_bars(&mut chart, holds, (lo, hi), (t1 - t0) / 400.0)?;
         draw_trace_envelope(&mut chart, trace)?;
-        draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         root.present().map_err(plot_err)?;
     }
     Ok(svg)
 }
 
-/// One legend entry per outcome and a full-height bar per hold, at least `min_width` seconds
+/// The hold outcomes' colours, as a key in the strip right of the time line.
+fn draw_outcome_key(side: &DrawingArea<SVGBackend<'_>, Shift>) -> io::Result<()> {
+    for (k, o) in [
+        HoldOutcome::Added,
+        HoldOutcome::Merged,
+        HoldOutcome::Discarded,
+        HoldOutcome::Held,
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let y = 60 + 24 * k as i32;
+        let c = hold_colour(o);
+        side.draw(&Rectangle::new(
+            [(4, y - 7), (22, y + 7)],
+            c.mix(0.5).filled(),
+        ))
+        .map_err(plot_err)?;
+        side.draw(&Text::new(o.as_str(), (28, y - 8), (FONT, 15)))
+            .map_err(plot_err)?;
+    }
+    Ok(())
+}
+
+/// A full-height bar per hold, at least `min_width` seconds
 /// wide; discarded holds darker, since they are what a reader looks for.
 fn draw_hold_bars(
     chart: &mut Chart<'_, '_>,
@@ -224,11 +251,7 @@ fn draw_hold_bars(
                 let end = h.end_s.max(h.start_s + min_width);
                 Rectangle::new([(h.start_s, lo), (end, hi)], c.mix(alpha).filled())
             }))
-            .map_err(plot_err)?
-            .label(o.as_str())
-            .legend(move |(x, y)| {
-                Rectangle::new([(x, y - 6), (x + 16, y + 6)], c.mix(0.5).filled())
-            });
+            .map_err(plot_err)?;
     }
     Ok(())
 }

@@ -9,7 +9,8 @@ use super::{esc, pct, FitOutcome, ReportData};
 use crate::fit::FitResult;
 use crate::magnitude;
 use crate::model::{Params, STANDARD_GRAVITY};
-use crate::poses::describe_direction;
+use crate::pose::Pose;
+use crate::poses::{describe_direction, MergeHow};
 use crate::timeline::{Hold, HoldOutcome};
 
 /// A figure in m/s² with mg beside it.
@@ -148,6 +149,40 @@ fn fit_quality_table(h: &mut String, fit: &FitResult) {
     let _ = writeln!(h, "</table>");
 }
 
+/// The holds whose samples make pose `i`, in stream order: the hold that added it and those
+/// averaged into it since (a hold that replaced it starts the list again; one it outlived adds
+/// nothing).
+pub(super) fn holds_of_pose(holds: &[Hold], i: usize) -> Vec<&Hold> {
+    let mut made = Vec::new();
+    for h in holds.iter().filter(|h| h.index == Some(i)) {
+        let how = h.reason.as_deref();
+        match h.outcome {
+            HoldOutcome::Added => made = vec![h],
+            HoldOutcome::Merged if how == Some(MergeHow::ReplacedByNew.reason()) => made = vec![h],
+            HoldOutcome::Merged if how == Some(MergeHow::Averaged.reason()) => made.push(h),
+            _ => {}
+        }
+    }
+    made
+}
+
+/// A pose's stream time: its span, or, when holds apart in time were averaged into it, those
+/// holds (a span of 1.32–413.62 s would read as one hold of seven minutes).
+pub(super) fn pose_time_cell(p: &Pose, made: &[&Hold]) -> String {
+    if made.len() <= 1 {
+        return format!("{:.2}–{:.2}", p.t_start_s, p.t_end_s);
+    }
+    let spans: Vec<String> = made
+        .iter()
+        .map(|h| format!("{:.2}–{:.2}", h.start_s, h.end_s))
+        .collect();
+    let shown = match spans.as_slice() {
+        [first, .., last] if spans.len() > 3 => format!("{first}, …, {last}"),
+        _ => spans.join(", "),
+    };
+    format!("{shown}<br><small>{} holds averaged</small>", made.len())
+}
+
 /// Every pose of the set: its time, samples, up direction, `|a| − g` before and after, and
 /// whether the fit used it.
 pub(super) fn poses_html(h: &mut String, data: &ReportData, dirs: &[[f64; 3]]) {
@@ -189,10 +224,9 @@ pub(super) fn poses_html(h: &mut String, data: &ReportData, dirs: &[[f64; 3]]) {
         };
         let _ = writeln!(
             h,
-            "<tr><td>{i}</td><td>{:.2}–{:.2}</td><td>{}</td><td class=\"l\">{}</td><td>{:+.3e}</td>\
+            "<tr><td>{i}</td><td>{}</td><td>{}</td><td class=\"l\">{}</td><td>{:+.3e}</td>\
              <td>{a}</td><td>{ap}</td><td class=\"l\">{used}</td></tr>",
-            p.t_start_s,
-            p.t_end_s,
+            pose_time_cell(p, &holds_of_pose(data.holds, i)),
             p.n,
             esc(&describe_direction(dirs[i])),
             before[i]

@@ -2,6 +2,7 @@ use super::*;
 use crate::export::tests::synthetic;
 use crate::model::Params;
 use crate::pipeline::CalState;
+use crate::poses::MergeHow;
 use crate::timeline::HoldOutcome;
 
 fn event_for(f: &FitResult, state: CalState, unmet: Vec<String>) -> FitEvent {
@@ -175,4 +176,66 @@ fn report_of_a_refused_log_has_the_coverage_plot() {
     assert!(html.contains("id=\"sphere\"") && html.contains("id=\"pose-table\""));
     assert!(!html.contains("id=\"parameters\""));
     assert!(html.contains("A pose would help at"));
+}
+
+/// A pose made of holds apart in time lists those holds, not one span from the first to the
+/// last; a hold that replaced the pose starts the list again, one the pose outlived adds
+/// nothing.
+#[test]
+fn a_pose_averaged_from_holds_apart_in_time_lists_them() {
+    let (_, poses, _) = synthetic();
+    let hold = |start_s: f64, outcome, reason: Option<MergeHow>| Hold {
+        start_s,
+        end_s: start_s + 10.0,
+        outcome,
+        index: Some(0),
+        samples: Some(1000),
+        reason: reason.map(|r| r.reason().to_string()),
+    };
+    let mut p = poses[0].clone();
+    p.t_start_s = 1.0;
+    p.t_end_s = 411.0;
+    let hs = vec![
+        hold(1.0, HoldOutcome::Added, None),
+        hold(200.0, HoldOutcome::Merged, Some(MergeHow::Averaged)),
+        hold(300.0, HoldOutcome::Merged, Some(MergeHow::KeptBetter)),
+        hold(401.0, HoldOutcome::Merged, Some(MergeHow::Averaged)),
+    ];
+    let cell = super::tables::pose_time_cell(&p, &super::tables::holds_of_pose(&hs, 0));
+    assert_eq!(
+        cell,
+        "1.00–11.00, 200.00–210.00, 401.00–411.00<br><small>3 holds averaged</small>"
+    );
+    let mut replaced = hs.clone();
+    replaced.push(hold(
+        500.0,
+        HoldOutcome::Merged,
+        Some(MergeHow::ReplacedByNew),
+    ));
+    let mut q = p.clone();
+    q.t_start_s = 500.0;
+    q.t_end_s = 510.0;
+    let made = super::tables::holds_of_pose(&replaced, 0);
+    assert_eq!(made.len(), 1);
+    assert_eq!(super::tables::pose_time_cell(&q, &made), "500.00–510.00");
+}
+
+/// The time line's key stands right of the plotting area, so no hold is drawn under it.
+#[test]
+fn the_time_line_key_is_beside_the_plot() {
+    let (_, poses, _) = synthetic();
+    let svg = super::plots::timeline_svg(&[], &holds(&poses)).expect("svg");
+    for word in ["kept", "merged", "discarded", "held"] {
+        let at = svg
+            .find(&format!(">\n{word}\n<"))
+            .unwrap_or_else(|| panic!("{word} not in the key"));
+        let tag = &svg[svg[..at].rfind("<text").expect("a text element")..at];
+        let x: f64 = tag
+            .split("x=\"")
+            .nth(1)
+            .and_then(|r| r.split('"').next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no x in {tag}"));
+        assert!(x >= 790.0, "{word} drawn at x = {x}, inside the plot");
+    }
 }

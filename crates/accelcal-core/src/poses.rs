@@ -108,6 +108,20 @@ pub enum MergeHow {
     ReplacedByNew,
 }
 
+impl MergeHow {
+    /// The pipeline's words for it, in the pose event's `reason` (and so in the time line's
+    /// holds, which the report reads back to tell the holds averaged into a pose).
+    pub fn reason(self) -> &'static str {
+        match self {
+            MergeHow::Averaged => "same position: averaged",
+            MergeHow::KeptBetter => "near an existing pose: kept the better-measured one",
+            MergeHow::ReplacedByNew => {
+                "near an existing pose: the new one is better measured and replaced it"
+            }
+        }
+    }
+}
+
 /// What [`PoseSet::offer`] did.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "offer", rename_all = "snake_case")]

@@ -532,16 +532,7 @@ impl Core {
                     PoseAction::Merged,
                     Some(index),
                     Some(angle_deg),
-                    Some(match how {
-                        crate::poses::MergeHow::Averaged => "same position: averaged".to_string(),
-                        crate::poses::MergeHow::KeptBetter => {
-                            "near an existing pose: kept the better-measured one".to_string()
-                        }
-                        crate::poses::MergeHow::ReplacedByNew => {
-                            "near an existing pose: the new one is better measured and replaced it"
-                                .to_string()
-                        }
-                    }),
+                    Some(how.reason().to_string()),
                 )
             }
             Offer::Rejected { reason } => (PoseAction::Discarded, None, None, Some(reason)),

@@ -192,7 +192,7 @@ fn a_pose_averaged_from_holds_apart_in_time_lists_them() {
         samples: Some(1000),
         reason: reason.map(|r| r.reason().to_string()),
     };
-    let mut p = poses[0].clone();
+    let mut p = poses[0];
     p.t_start_s = 1.0;
     p.t_end_s = 411.0;
     let hs = vec![
@@ -212,7 +212,7 @@ fn a_pose_averaged_from_holds_apart_in_time_lists_them() {
         HoldOutcome::Merged,
         Some(MergeHow::ReplacedByNew),
     ));
-    let mut q = p.clone();
+    let mut q = p;
     q.t_start_s = 500.0;
     q.t_end_s = 510.0;
     let made = super::tables::holds_of_pose(&replaced, 0);

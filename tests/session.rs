@@ -727,6 +727,8 @@ struct ScreenFacts {
     poses: Option<usize>,
     next_blocks: usize,
     fit_lines: usize,
+    /// `M` of `fit: waiting for poses: M of N needed`.
+    waiting_with: Option<usize>,
 }
 
 fn facts(screen: &str) -> ScreenFacts {
@@ -759,6 +761,10 @@ fn facts(screen: &str) -> ScreenFacts {
         poses: head.split_once('(').and_then(|(_, r)| number(r)),
         next_blocks: screen.lines().filter(|l| l.starts_with("NEXT ▶")).count(),
         fit_lines: screen.lines().filter(|l| l.starts_with("fit: ")).count(),
+        waiting_with: screen
+            .lines()
+            .find_map(|l| l.strip_prefix("fit: waiting for poses: "))
+            .and_then(number),
     }
 }
 
@@ -778,6 +784,10 @@ fn assert_consistent(screen: &str) -> ScreenFacts {
         f.poses.is_some_and(|p| p >= f.covered.min(1)),
         "{f:?}\n{screen}"
     );
+    // The fit's line counts the poses the coverage line counts (a held pose included).
+    if f.waiting_with.is_some() {
+        assert_eq!(f.waiting_with, f.poses, "{f:?}\n{screen}");
+    }
     f
 }
 

@@ -339,8 +339,13 @@ impl Session {
         view::coverage_lines(&cov, poses, held, self.guide.request())
     }
 
+    /// The fit's line, counting a pose captured and still held as the coverage line does (the
+    /// core has it only once the hold ends), so the frame never says "5 poses" beside "4 of 12
+    /// needed".
     fn quality_line(&self) -> String {
-        view::quality_line(self.guide.core.fit_event(), &self.guide.core.status())
+        let mut status = self.guide.core.status();
+        status.poses = self.guide.poses_now().0;
+        view::quality_line(self.guide.core.fit_event(), &status)
     }
 
     fn instruction_lines(&self) -> Vec<String> {

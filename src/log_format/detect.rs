@@ -76,6 +76,14 @@ pub fn detect(path: &Path, head: &[u8]) -> Result<Detected, LogError> {
         ));
     }
     let lines = text_lines(head);
+    if is_nmea(&lines) {
+        return Err(LogError::NotAccelerometer {
+            file: file.clone(),
+            what: "NMEA 0183 sentences ($GPGGA, $GNRMC, …) from a GPS receiver; is this the \
+                   IMU's log (or port)? A flight controller's GPS often sits on the next USB port"
+                .to_string(),
+        });
+    }
     // A header is a header only with data under it: prose that mentions a gyroscope (a
     // recording folder's README) is not a gyroscope export.
     let has_data = lines.iter().any(|l| is_data_line(l));
@@ -106,6 +114,22 @@ pub fn detect(path: &Path, head: &[u8]) -> Result<Detected, LogError> {
     }
     guess_text(&lines)
         .ok_or_else(|| unrecognised("no header of a known app and no lines of 3 or more numbers"))
+}
+
+/// Most lines are NMEA 0183 sentences: `$`, a talker and a sentence name (`GPGGA`, `GNRMC`),
+/// comma-separated fields and a `*hh` checksum. A GPS receiver's stream, which no accelerometer
+/// format resembles.
+fn is_nmea(lines: &[String]) -> bool {
+    let sentence = |l: &String| {
+        let b = l.trim().as_bytes();
+        b.len() > 9
+            && b[0] == b'$'
+            && b[1..6].iter().all(u8::is_ascii_uppercase)
+            && b[6] == b','
+            && b[b.len() - 3] == b'*'
+    };
+    let n = lines.iter().filter(|l| !l.trim().is_empty()).count();
+    n > 0 && lines.iter().filter(|l| sentence(l)).count() * 2 > n
 }
 
 /// A header naming another sensor's columns and no acceleration column: a phone app's GPS,

@@ -181,6 +181,15 @@ fn detect_refuses_other_sensors_exports() {
     let mag = "\"Time (s)\",\"Magnetic field x (µT)\",\"Magnetic field y (µT)\",\"Magnetic field z (µT)\",\"Absolute field (µT)\"\n1.0E-2,1.0E1,2.0E1,3.0E1,4.0E1\n";
     let e = detect(Path::new("Raw Data.csv"), mag.as_bytes()).expect_err("mag");
     assert!(e.to_string().contains("a magnetometer export"), "{e}");
+    // A GPS receiver's NMEA sentences (a flight controller's GPS port) are named as such.
+    let nmea = "$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47\r\n\
+                $GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W*6A\r\n";
+    let e = detect(Path::new("gps.log"), nmea.repeat(20).as_bytes()).expect_err("NMEA");
+    assert!(
+        e.to_string()
+            .starts_with("gps.log: not an accelerometer log: NMEA 0183 sentences"),
+        "{e}"
+    );
     // Prose that mentions a gyroscope (a recording folder's README) is prose.
     let prose = b"This folder holds the gyro and accelerometer recordings.\nSee the paper.\n";
     let e = detect(Path::new("README.md"), prose).expect_err("prose");

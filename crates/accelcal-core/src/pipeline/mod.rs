@@ -69,7 +69,7 @@ const SPIKE_SIGMAS: f64 = 12.0;
 /// away and straight back within one sample while its neighbours agree, so such a frame is
 /// dropped rather than let it break a hold. A knock spans several samples and is left to the
 /// stillness detector.
-fn is_spike(prev: &Frame, p: &Frame, next: &Frame, floor: &[f64; 3]) -> bool {
+fn is_spike(prev: &Reading, p: &Frame, next: &Frame, floor: &[f64; 3]) -> bool {
     // A corrupted timestamp: out of order between two neighbours that are in order.
     if prev.t_s <= next.t_s && !(prev.t_s <= p.t_s && p.t_s <= next.t_s) {
         return true;
@@ -86,6 +86,13 @@ fn is_spike(prev: &Frame, p: &Frame, next: &Frame, floor: &[f64; 3]) -> bool {
         }
     }
     out
+}
+
+/// The time and reading of the last frame the detector saw: all the spike check needs of it.
+#[derive(Debug, Clone, Copy)]
+struct Reading {
+    t_s: f64,
+    raw: [f64; 3],
 }
 
 /// How often a `hold` progress event is emitted, in stream seconds.
@@ -111,7 +118,7 @@ pub struct Core {
     /// The frame waiting for its successor before the spike check.
     pending: Option<Frame>,
     /// The last frame the detector saw.
-    prev: Option<Frame>,
+    prev: Option<Reading>,
     spikes: u64,
     /// Still intervals that did not become poses, by reason.
     discarded: DiscardCounts,
@@ -289,27 +296,29 @@ impl Core {
 
     /// Frames that were decoded elsewhere (tests, other front ends).
     pub fn frames_into(&mut self, frames: &[Frame], out: &mut Vec<Event>) {
+        // One frame of delay: a frame is judged by its neighbours before the detector sees it
+        // (see `is_spike`). Inside the slice the frame waiting is borrowed; only the last one
+        // is copied, to wait for the next chunk.
+        let carried = self.pending.take();
+        let mut pending = carried.as_ref();
         for f in frames {
             if !self.cfg.window.contains(f.t_s) {
                 continue;
             }
-            // One frame of delay: a frame is judged by its neighbours before the detector sees
-            // it (see `is_spike`).
-            match self.pending.replace(*f) {
-                None => {}
-                Some(p) => {
-                    let spike = match (self.prev, self.detector.noise_floor()) {
-                        (Some(prev), Some(floor)) => is_spike(&prev, &p, f, &floor),
-                        _ => false,
-                    };
-                    if spike {
-                        self.spikes += 1;
-                    } else {
-                        self.step(&p, out);
-                    }
+            if let Some(p) = pending {
+                let spike = match (&self.prev, self.detector.noise_floor()) {
+                    (Some(prev), Some(floor)) => is_spike(prev, p, f, &floor),
+                    _ => false,
+                };
+                if spike {
+                    self.spikes += 1;
+                } else {
+                    self.step(p, out);
                 }
             }
+            pending = Some(f);
         }
+        self.pending = pending.copied();
     }
 
     /// The frame held back for the spike check goes to the detector (end of stream or gap:
@@ -327,7 +336,10 @@ impl Core {
         self.signs.frame(f.raw);
         self.clock.frame(f);
         self.grid.frame(f.raw);
-        self.prev = Some(*f);
+        self.prev = Some(Reading {
+            t_s: f.t_s,
+            raw: f.raw,
+        });
         self.last_t_s = f.t_s;
         for e in se.drain(..) {
             self.on_still(e, out);

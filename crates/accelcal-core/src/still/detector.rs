@@ -6,7 +6,7 @@ use super::events::{StillEvent, StillState};
 use super::floor::FLOOR_BLOCK_WINDOWS;
 use super::hold::PoseAcc;
 use super::rejects::FrameRejects;
-use super::window::{Sample, INITIAL_RING, MIN_WINDOW_SAMPLES};
+use super::window::{Extra, Sample, INITIAL_RING, MIN_WINDOW_SAMPLES};
 use crate::frame::Frame;
 use crate::pose::Pose;
 
@@ -28,6 +28,9 @@ pub struct StillDetector {
     // Ring of samples with monotonic indices: tail ≤ win ≤ head, head − tail ≤ ring.len().
     // [tail, win) is the delay line, [win, head) the variance window.
     pub(super) ring: Vec<Sample>,
+    /// The temperature and angular rate of each ring slot: empty until a frame carries either
+    /// (see [`Extra`]), then as long as `ring`.
+    pub(super) extras: Vec<Extra>,
     pub(super) mask: u64,
     pub(super) head: u64,
     pub(super) win: u64,
@@ -87,6 +90,7 @@ impl StillDetector {
         StillDetector {
             delay_s: 1.5 * cfg.window_s + cfg.trim_s,
             ring: vec![Sample::default(); INITIAL_RING],
+            extras: Vec::new(),
             mask: INITIAL_RING as u64 - 1,
             head: 0,
             win: 0,
@@ -116,8 +120,6 @@ impl StillDetector {
             last_seen: Sample {
                 t_s: f64::NAN,
                 raw: [f64::NAN; 3],
-                temp_c: f64::NAN,
-                gyro_rad_s: [f64::NAN; 3],
             },
             same_reading_run: 0,
             same_time_run: 0,

@@ -145,11 +145,10 @@ impl StillDetector {
         let cut_s =
             self.ring[(onset.min(self.head - 1) & self.mask) as usize].t_s - self.cfg.trim_s;
         for j in p0..onset {
-            let s = self.ring[(j & self.mask) as usize];
-            if self.cfg.trim_s > 0.0 && s.t_s >= cut_s {
+            if self.cfg.trim_s > 0.0 && self.ring[(j & self.mask) as usize].t_s >= cut_s {
                 break;
             }
-            self.feed_pose(&s, out);
+            self.feed_pose(j, out);
         }
         // Those samples are in the pose now (or dropped): nothing more joins it.
         self.pose_from_s = f64::INFINITY;

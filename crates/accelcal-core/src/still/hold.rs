@@ -6,7 +6,7 @@ use super::events::{DiscardKind, StillEvent};
 use super::floor::LEVEL_SPAN;
 use super::rejects::all_finite;
 use super::turn::Tilt;
-use super::window::Sample;
+use super::window::{Extra, Sample};
 use crate::pose::Pose;
 
 /// A pose needs enough samples that its variance is a usable weight.
@@ -14,16 +14,18 @@ pub(super) const MIN_POSE_SAMPLES: u64 = 8;
 /// Block summaries kept per pose for the tilt measurement (pairs are merged beyond this).
 pub(super) const TILT_BLOCKS: usize = 64;
 
-/// A run of consecutive pose samples, for measuring the turn inside a hold.
+/// The sums of a whole hold: its readings (centred on its first), their successive
+/// differences, its time span; and the temperature and angular rate, which only a stream that
+/// carries them ever adds to (see [`Extra`]).
 #[derive(Debug, Clone, Copy, Default)]
-pub(super) struct Block {
+pub(super) struct HoldSums {
     pub(super) t_first_s: f64,
     pub(super) t_last_s: f64,
     pub(super) n: u64,
     /// Sums of `x − centre` and `(x − centre)²` (centre of the pose).
     pub(super) s1: [f64; 3],
     pub(super) s2: [f64; 3],
-    /// Sum of squared successive differences inside the block, and their count.
+    /// Sum of squared successive differences, and their count.
     pub(super) q: [f64; 3],
     pub(super) nq: u64,
     pub(super) last: [f64; 3],
@@ -38,22 +40,11 @@ pub(super) struct Block {
     pub(super) ng: u64,
 }
 
-impl Block {
-    pub(super) fn add(&mut self, smp: &Sample, centre: &[f64; 3], gyro_centre: &[f64; 3]) {
+impl HoldSums {
+    /// One more sample's reading.
+    #[inline(always)]
+    pub(super) fn add(&mut self, smp: &Sample, centre: &[f64; 3]) {
         let (t, raw) = (smp.t_s, &smp.raw);
-        if smp.temp_c.is_finite() {
-            self.st += smp.temp_c;
-            self.nt += 1;
-        }
-        let w = &smp.gyro_rad_s;
-        if all_finite(0.0, w) {
-            for i in 0..3 {
-                let d = w[i] - gyro_centre[i];
-                self.gs1[i] += d;
-                self.gs2[i] += d * d;
-            }
-            self.ng += 1;
-        }
         if self.n == 0 {
             self.t_first_s = t;
         } else {
@@ -73,6 +64,50 @@ impl Block {
         self.last = *raw;
     }
 
+    /// The same sample's temperature and angular rate, those that are finite.
+    #[inline]
+    pub(super) fn add_extra(&mut self, e: &Extra, gyro_centre: &[f64; 3]) {
+        if e.temp_c.is_finite() {
+            self.st += e.temp_c;
+            self.nt += 1;
+        }
+        let w = &e.gyro_rad_s;
+        if all_finite(0.0, w) {
+            for i in 0..3 {
+                let d = w[i] - gyro_centre[i];
+                self.gs1[i] += d;
+                self.gs2[i] += d * d;
+            }
+            self.ng += 1;
+        }
+    }
+}
+
+/// A run of consecutive pose samples, for measuring the turn inside a hold: what [`Tilt`]
+/// reads of it (its count and the sums of its readings), and when it began.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct Block {
+    pub(super) t_first_s: f64,
+    pub(super) n: u64,
+    /// Sums of `x − centre` and `(x − centre)²` (centre of the pose).
+    pub(super) s1: [f64; 3],
+    pub(super) s2: [f64; 3],
+}
+
+impl Block {
+    #[inline(always)]
+    fn add(&mut self, smp: &Sample, centre: &[f64; 3]) {
+        if self.n == 0 {
+            self.t_first_s = smp.t_s;
+        }
+        for i in 0..3 {
+            let d = smp.raw[i] - centre[i];
+            self.s1[i] += d;
+            self.s2[i] += d * d;
+        }
+        self.n += 1;
+    }
+
     /// `self` followed by `b`.
     pub(super) fn merged(&self, b: &Block) -> Block {
         let mut m = *self;
@@ -82,24 +117,11 @@ impl Block {
         if b.n == 0 {
             return m;
         }
-        // The difference across the junction is not kept: `q` and `nq` cover the pairs
-        // inside each block only.
         for i in 0..3 {
             m.s1[i] += b.s1[i];
             m.s2[i] += b.s2[i];
-            m.q[i] += b.q[i];
         }
-        m.nq += b.nq;
-        m.st += b.st;
-        m.nt += b.nt;
-        for i in 0..3 {
-            m.gs1[i] += b.gs1[i];
-            m.gs2[i] += b.gs2[i];
-        }
-        m.ng += b.ng;
         m.n += b.n;
-        m.t_last_s = b.t_last_s;
-        m.last = b.last;
         m
     }
 }
@@ -111,7 +133,7 @@ pub(super) struct PoseAcc {
     pub(super) centre: [f64; 3],
     /// The first finite angular rate of the pose (the gyro sums' centre).
     pub(super) gyro_centre: [f64; 3],
-    pub(super) total: Block,
+    pub(super) total: HoldSums,
     pub(super) blocks: Vec<Block>,
     pub(super) block_s: f64,
 }
@@ -129,42 +151,53 @@ impl PoseAcc {
         self.total.n
     }
 
+    /// One more sample of the hold, with what else it carries when the stream carries
+    /// anything else (`None`: nothing, as if every such field were NaN).
     #[inline(always)]
-    pub(super) fn add(&mut self, s: &Sample) {
+    pub(super) fn add(&mut self, s: &Sample, extra: Option<&Extra>) {
         if self.total.n == 0 {
             self.centre = s.raw;
         }
-        if self.total.ng == 0 && all_finite(0.0, &s.gyro_rad_s) {
-            self.gyro_centre = s.gyro_rad_s;
+        if let Some(e) = extra {
+            if self.total.ng == 0 && all_finite(0.0, &e.gyro_rad_s) {
+                self.gyro_centre = e.gyro_rad_s;
+            }
+            let gc = self.gyro_centre;
+            self.total.add_extra(e, &gc);
         }
-        let (c, gc) = (self.centre, self.gyro_centre);
-        self.total.add(s, &c, &gc);
+        let c = self.centre;
+        self.total.add(s, &c);
         let new_block = match self.blocks.last() {
             None => true,
             Some(b) => s.t_s - b.t_first_s >= self.block_s,
         };
         if new_block {
             if self.blocks.len() >= TILT_BLOCKS {
-                // Merge pairs and double the block length: the memory stays bounded.
-                let merged: Vec<Block> = self
-                    .blocks
-                    .chunks(2)
-                    .map(|p| {
-                        if p.len() == 2 {
-                            p[0].merged(&p[1])
-                        } else {
-                            p[0]
-                        }
-                    })
-                    .collect();
-                self.blocks = merged;
-                self.block_s *= 2.0;
+                self.merge_blocks();
             }
             self.blocks.push(Block::default());
         }
         if let Some(b) = self.blocks.last_mut() {
-            b.add(s, &c, &gc);
+            b.add(s, &c);
         }
+    }
+
+    /// Merge pairs and double the block length: the memory stays bounded.
+    #[cold]
+    fn merge_blocks(&mut self) {
+        let merged: Vec<Block> = self
+            .blocks
+            .chunks(2)
+            .map(|p| {
+                if p.len() == 2 {
+                    p[0].merged(&p[1])
+                } else {
+                    p[0]
+                }
+            })
+            .collect();
+        self.blocks = merged;
+        self.block_s *= 2.0;
     }
 
     pub(super) fn held_s(&self) -> f64 {
@@ -175,7 +208,7 @@ impl PoseAcc {
         }
     }
 
-    pub(super) fn pose_of(&self, b: &Block) -> Pose {
+    pub(super) fn pose_of(&self, b: &HoldSums) -> Pose {
         let n = b.n.max(1) as f64;
         let mut mean = [0.0; 3];
         let mut var = [0.0; 3];
@@ -222,7 +255,7 @@ impl PoseAcc {
     }
 
     /// Successive-difference variance of the hold per axis (its own white-noise level).
-    pub(super) fn diff_level(b: &Block) -> [f64; 3] {
+    pub(super) fn diff_level(b: &HoldSums) -> [f64; 3] {
         std::array::from_fn(|i| {
             if b.nq > 0 {
                 b.q[i] / (2.0 * b.nq as f64)
@@ -234,13 +267,18 @@ impl PoseAcc {
 }
 
 impl StillDetector {
+    /// The sample at ring index `j` joins the pose if it is recent enough; a capture when the
+    /// pose reaches `min_hold_s` with it.
     #[inline(always)]
-    pub(super) fn feed_pose(&mut self, s: &Sample, out: &mut Vec<StillEvent>) {
+    pub(super) fn feed_pose(&mut self, j: u64, out: &mut Vec<StillEvent>) {
+        let k = (j & self.mask) as usize;
+        let s = self.ring[k];
         if s.t_s >= self.pose_from_s {
             if self.acc.n() == 0 {
                 self.capture_at_s = s.t_s + self.cfg.min_hold_s;
             }
-            self.acc.add(s);
+            // No extras ring (a stream with neither temperature nor gyro): `None`.
+            self.acc.add(&s, self.extras.get(k));
             if s.t_s >= self.capture_at_s {
                 self.capture_at_s = f64::INFINITY;
                 out.push(StillEvent::Captured {

@@ -85,12 +85,7 @@ impl StillDetector {
         } else {
             self.same_time_run = 0;
         }
-        self.last_seen = Sample {
-            t_s: t,
-            raw: *x,
-            temp_c: f64::NAN,
-            gyro_rad_s: [f64::NAN; 3],
-        };
+        self.last_seen = Sample { t_s: t, raw: *x };
         if self.same_reading_run >= STUCK_RUN {
             self.rejects.stuck += 1;
             self.broken = true;

@@ -203,12 +203,13 @@ fn still_tilt_of_an_arc_puts_its_mean_back_on_the_sphere() {
     let n = (hold_s * rate_hz) as usize;
     for k in 0..n {
         let a = span_rad * (k as f64 / (n - 1) as f64 - 0.5);
-        acc.add(&Sample {
-            t_s: k as f64 / rate_hz,
-            raw: [r * a.sin(), 0.0, r * a.cos()],
-            temp_c: f64::NAN,
-            gyro_rad_s: [f64::NAN; 3],
-        });
+        acc.add(
+            &Sample {
+                t_s: k as f64 / rate_hz,
+                raw: [r * a.sin(), 0.0, r * a.cos()],
+            },
+            None,
+        );
     }
     let pose = acc.pose();
     let norm2 = |m: &[f64; 3]| m.iter().map(|v| v * v).sum::<f64>();

@@ -10,8 +10,8 @@ use crate::frame::Frame;
 /// and doubles when the rate needs it (the only allocations after `new`, a few at most);
 /// 65 536 samples cover the default 1.25 s of window and delay up to 52 kHz. Beyond that the
 /// oldest samples leave early, so the effective window (in seconds) shrinks, but memory stays
-/// bounded (4 MiB: a sample carries time, reading, temperature and angular rate) however long
-/// or fast the stream.
+/// bounded however long or fast the stream: 2 MiB of times and readings, and 2 MiB more of
+/// temperatures and angular rates where the stream carries them.
 pub const MAX_RING_SAMPLES: usize = 1 << 16;
 
 /// A window needs a few samples before its variance means anything.
@@ -30,16 +30,32 @@ pub(super) struct WindowSums {
     pub(super) q: [f64; 3],
 }
 
+/// One sample in the ring: its time and reading, all the window and the edges look at.
 #[derive(Debug, Clone, Copy, Default)]
 pub(super) struct Sample {
     pub(super) t_s: f64,
     pub(super) raw: [f64; 3],
-    /// The sensor's temperature (°C), NaN when the stream carries none.
+}
+
+/// What a sample carries besides its reading, in a ring of its own beside the readings
+/// (same indices) that exists only once the stream has carried a temperature or an angular
+/// rate: a stream of bare readings neither stores nor sums them. It rides with the sample so
+/// that a pose's gyro mean is over exactly the samples its accelerometer mean is over,
+/// whatever the edge location cuts.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Extra {
+    /// The sensor's temperature (°C), NaN when the frame carries none.
     pub(super) temp_c: f64,
-    /// Angular rate (rad/s), NaN when the frame carries none. It rides with the sample so that
-    /// a pose's gyro mean is over exactly the samples its accelerometer mean is over, whatever
-    /// the edge location cuts.
+    /// Angular rate (rad/s), NaN when the frame carries none.
     pub(super) gyro_rad_s: [f64; 3],
+}
+
+impl Extra {
+    /// A sample that carried neither.
+    pub(super) const NONE: Extra = Extra {
+        temp_c: f64::NAN,
+        gyro_rad_s: [f64::NAN; 3],
+    };
 }
 
 impl StillDetector {
@@ -53,12 +69,10 @@ impl StillDetector {
         if self.head - self.tail > self.mask {
             self.make_room(out);
         }
-        let s = Sample {
-            t_s: t,
-            raw: f.raw,
-            temp_c: f.temp_c.unwrap_or(f64::NAN),
-            gyro_rad_s: f.gyro_rad_s.unwrap_or([f64::NAN; 3]),
-        };
+        if f.temp_c.is_some() || f.gyro_rad_s.is_some() || !self.extras.is_empty() {
+            self.store_extra(f);
+        }
+        let s = Sample { t_s: t, raw: f.raw };
         // The sums live in locals for the whole update and the test after it: re-loading them
         // from `self` right after scalar stores defeats store forwarding and doubles the cost.
         let sums = self.add_newest(s);
@@ -77,6 +91,19 @@ impl StillDetector {
             };
         }
         sums
+    }
+
+    /// The frame's temperature and angular rate into the extras ring at the head, which is
+    /// made (every slot empty) by the first frame that carries either.
+    #[inline]
+    fn store_extra(&mut self, f: &Frame) {
+        if self.extras.len() != self.ring.len() {
+            self.extras = vec![Extra::NONE; self.ring.len()];
+        }
+        self.extras[(self.head & self.mask) as usize] = Extra {
+            temp_c: f.temp_c.unwrap_or(f64::NAN),
+            gyro_rad_s: f.gyro_rad_s.unwrap_or([f64::NAN; 3]),
+        };
     }
 
     /// Store `s` at the head of the ring; the window's sums with it added.
@@ -137,12 +164,11 @@ impl StillDetector {
     #[inline(always)]
     fn drain_delay_line(&mut self, d_edge: f64, out: &mut Vec<StillEvent>) {
         while self.tail < self.win {
-            let old = self.ring[(self.tail & self.mask) as usize];
-            if old.t_s > d_edge {
+            if self.ring[(self.tail & self.mask) as usize].t_s > d_edge {
                 break;
             }
             self.tail += 1;
-            self.feed_pose(&old, out);
+            self.feed_pose(self.tail - 1, out);
         }
     }
 
@@ -181,6 +207,13 @@ impl StillDetector {
                 ring[(i & new_mask) as usize] = self.ring[(i & self.mask) as usize];
             }
             self.ring = ring;
+            if !self.extras.is_empty() {
+                let mut extras = vec![Extra::NONE; new_len];
+                for i in self.tail..self.head {
+                    extras[(i & new_mask) as usize] = self.extras[(i & self.mask) as usize];
+                }
+                self.extras = extras;
+            }
             self.mask = new_mask;
             return;
         }
@@ -189,7 +222,7 @@ impl StillDetector {
             self.remove_from_window(&old);
         }
         self.tail += 1;
-        self.feed_pose(&old, out);
+        self.feed_pose(self.tail - 1, out);
     }
 
     /// Re-centre the window sums on its newest sample and recompute them exactly.

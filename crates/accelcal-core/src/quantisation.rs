@@ -18,12 +18,16 @@ pub const MIN_VALUES: u64 = 100;
 /// spread over only a few grid values.
 pub const WARN_RATIO: f64 = 0.5;
 
-/// Which decimal grids every reading so far lies on: O(1) memory, one update per frame.
+/// Which decimal grids every reading so far lies on: O(1) memory, a countdown per frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DecimalGrid {
-    /// `on[k]`: every value seen is a multiple of 10⁻ᵏ.
+    /// `on[k]`: every value checked is a multiple of 10⁻ᵏ.
     on: [bool; MAX_DECIMALS + 1],
+    /// Readings checked (finite ones).
     values: u64,
+    /// Frames passed over before the next is looked at: none for the first [`DENSE_VALUES`]
+    /// readings, then [`SPARSE_EVERY`]` − 1` after each; once no grid holds, all of them.
+    skip: u64,
 }
 
 impl Default for DecimalGrid {
@@ -31,16 +35,18 @@ impl Default for DecimalGrid {
         DecimalGrid {
             on: [true; MAX_DECIMALS + 1],
             values: 0,
+            skip: 0,
         }
     }
 }
 
 /// 10ᵏ for the grids looked for.
 const POW10: [f64; MAX_DECIMALS + 1] = [1.0, 10.0, 100.0, 1e3, 1e4];
-/// Readings checked one by one; after them every [`SPARSE_EVERY`]th. A stream printed with a
-/// fixed number of decimals stays on its grid, and one printed at full precision leaves every
-/// grid within a few readings, so checking a sample of a long stream decides the same while
-/// costing an eighth (the check was 12 % of `fit`'s time on a 10-million-line log).
+/// Readings checked one by one; after them one frame in [`SPARSE_EVERY`]. A stream printed
+/// with a fixed number of decimals stays on its grid, and one printed at full precision leaves
+/// every grid within a few readings, so checking a sample of a long stream decides the same
+/// while costing an eighth (the check was 12 % of `fit`'s time on a 10-million-line log). The
+/// frames in between cost a countdown, not a look at the reading.
 const DENSE_VALUES: u64 = 4096;
 const SPARSE_EVERY: u64 = 8;
 
@@ -58,25 +64,35 @@ fn on_grid(v: f64, k: usize) -> bool {
 }
 
 impl DecimalGrid {
-    /// One reading (non-finite values are not readings and are skipped).
+    /// One frame's reading (non-finite values are not readings and are skipped).
+    #[inline]
     pub fn frame(&mut self, raw: [f64; 3]) {
+        if self.skip > 0 {
+            self.skip -= 1;
+            return;
+        }
+        self.check(raw);
+    }
+
+    /// The reading against every grid still held.
+    fn check(&mut self, raw: [f64; 3]) {
         if !raw.iter().all(|v| v.is_finite()) {
             return;
         }
         self.values += 1;
-        // Once no grid holds (any stream of full-precision doubles, after a few frames) the
-        // count is all there is to keep.
-        if !self.on.iter().any(|&o| o)
-            || (self.values > DENSE_VALUES && !self.values.is_multiple_of(SPARSE_EVERY))
-        {
-            return;
-        }
         for v in raw {
             for k in 0..=MAX_DECIMALS {
                 if self.on[k] && !on_grid(v, k) {
                     self.on[k] = false;
                 }
             }
+        }
+        // Once no grid holds (any stream of full-precision doubles, after a few frames) there
+        // is nothing left to look for.
+        if !self.on.iter().any(|&o| o) {
+            self.skip = u64::MAX;
+        } else if self.values >= DENSE_VALUES {
+            self.skip = SPARSE_EVERY - 1;
         }
     }
 

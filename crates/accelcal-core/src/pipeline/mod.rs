@@ -330,9 +330,7 @@ impl Core {
     }
 
     fn step(&mut self, f: &Frame, out: &mut Vec<Event>) {
-        let mut se = std::mem::take(&mut self.still_events);
-        se.clear();
-        self.detector.push(f, &mut se);
+        self.detector.push(f, &mut self.still_events);
         self.signs.frame(f.raw);
         self.clock.frame(f);
         self.grid.frame(f.raw);
@@ -341,20 +339,26 @@ impl Core {
             raw: f.raw,
         });
         self.last_t_s = f.t_s;
-        for e in se.drain(..) {
-            self.on_still(e, out);
+        // Most frames end nothing and start nothing: the events are taken out (to be handled
+        // with `&mut self`) only when there are some.
+        if !self.still_events.is_empty() {
+            let mut se = std::mem::take(&mut self.still_events);
+            for e in se.drain(..) {
+                self.on_still(e, out);
+            }
+            self.still_events = se;
         }
-        self.still_events = se;
-        if let StillState::Holding { held_s, .. } = self.detector.state() {
-            if f.t_s - self.last_hold_event_s >= HOLD_EVENT_EVERY_S
-                && held_s < self.cfg.still.min_hold_s
-            {
-                self.last_hold_event_s = f.t_s;
-                out.push(Event::Hold {
-                    t_s: f.t_s,
-                    held_s,
-                    need_s: self.cfg.still.min_hold_s,
-                });
+        // The time first: the state is asked for only when an event could be due.
+        if f.t_s - self.last_hold_event_s >= HOLD_EVENT_EVERY_S {
+            if let StillState::Holding { held_s, .. } = self.detector.state() {
+                if held_s < self.cfg.still.min_hold_s {
+                    self.last_hold_event_s = f.t_s;
+                    out.push(Event::Hold {
+                        t_s: f.t_s,
+                        held_s,
+                        need_s: self.cfg.still.min_hold_s,
+                    });
+                }
             }
         }
     }

@@ -12,6 +12,7 @@ pub mod compare;
 pub mod demo;
 pub mod fit;
 pub mod fleet;
+pub mod log_input;
 pub mod noise;
 pub mod ports;
 pub mod probe;

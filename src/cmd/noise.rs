@@ -6,7 +6,7 @@
 use crate::allan::{
     AccelUnits, FigureKind, NoiseRecorder, NoiseReport, RecorderConfig, SensorNoise,
 };
-use crate::decode::{Columns, FormatSpec, TextSpec};
+use crate::decode::FormatSpec;
 use crate::params_doc::ParamsDoc;
 use crate::params_file::ParamsDocFile;
 use anyhow::{bail, Context};
@@ -17,18 +17,16 @@ use std::process::ExitCode;
 pub const SCHEMA: &str = "accelcal.noise/1";
 
 #[derive(clap::Args, Debug)]
+#[command(
+    mut_arg("format", |a| a.help("auto | text | witmotion | phyphox | sensor-logger | physics-toolbox | imu-tk | mavlink | xsens | vectornav | mip")),
+    mut_arg("columns", |a| a.help("Field map for text logs, e.g. `t,x,y,z` or `t,x,y,z,gx,gy,gz`")),
+    mut_arg("rate", |a| a.help("Nominal sample rate for logs without a time column (Hz)")),
+)]
 pub struct Args {
     /// The still record (any log `fit` reads).
     pub file: PathBuf,
-    /// auto | text | witmotion | phyphox | sensor-logger | physics-toolbox | imu-tk | mavlink | xsens | vectornav | mip.
-    #[arg(long, default_value = "auto", value_parser = crate::log_format::parse_format_arg)]
-    pub format: crate::log_format::FormatArg,
-    /// Field map for text logs, e.g. `t,x,y,z` or `t,x,y,z,gx,gy,gz`.
-    #[arg(long)]
-    pub columns: Option<String>,
-    /// Nominal sample rate for logs without a time column (Hz).
-    #[arg(long)]
-    pub rate: Option<f64>,
+    #[command(flatten)]
+    pub input: crate::cmd::log_input::LogInput,
     /// This sensor's calibration (a parameters document, `fit --output`): the accelerometer's
     /// readings are calibrated to m/s² before the analysis.
     #[arg(long, value_name = "FILE", conflicts_with = "raw_per_g")]
@@ -206,21 +204,14 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
 /// `--columns` as given, else the format `--format` names or detection finds (said on stderr
 /// unless `--json`).
 fn read_as(a: &Args, head: &[u8]) -> anyhow::Result<ReadAs> {
-    Ok(match &a.columns {
-        Some(c) => {
-            let cols = Columns::parse(c).map_err(|e| anyhow::anyhow!("--columns {c:?}: {e}"))?;
-            let spec = FormatSpec::Text(TextSpec {
-                rate_hz: a.rate,
-                ..TextSpec::new(cols)
-            });
-            ReadAs {
-                spec,
-                words: format!("text, columns {c}"),
-                gravity_hint: None,
-            }
-        }
-        None => {
-            let d = crate::log_format::resolve(&a.file, head, a.format)?.with_rate(a.rate);
+    Ok(match (a.input.columns_spec()?, &a.input.columns) {
+        (Some(spec), Some(c)) => ReadAs {
+            spec,
+            words: format!("text, columns {c}"),
+            gravity_hint: None,
+        },
+        _ => {
+            let d = a.input.resolve(&a.file, head)?;
             if !a.json {
                 eprintln!("note: {}: read as {}", a.file.display(), d.description);
             }
@@ -236,7 +227,7 @@ fn read_as(a: &Args, head: &[u8]) -> anyhow::Result<ReadAs> {
 /// τ is in samples over the rate: a rate the log does not carry scales every figure, so it is
 /// said when neither the log nor `--rate` gives one.
 fn warn_if_rate_assumed(a: &Args, spec: &FormatSpec) {
-    let assumed = a.rate.is_none()
+    let assumed = a.input.rate.is_none()
         && match spec {
             FormatSpec::Text(t) => !t.columns.has_time() && t.rate_hz.is_none(),
             FormatSpec::WitMotion { .. } => true,

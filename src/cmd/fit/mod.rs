@@ -15,18 +15,13 @@ pub struct Args {
     /// Log file(s); several files form one session (poses pooled).
     #[arg(required = true)]
     pub files: Vec<PathBuf>,
-    /// auto (by name and content) | text | witmotion | phyphox | sensor-logger | physics-toolbox | imu-tk | mavlink | xsens | vectornav | mip.
-    #[arg(long, default_value = "auto", value_parser = crate::log_format::parse_format_arg)]
-    pub format: crate::log_format::FormatArg,
-    /// Field map for text logs, e.g. `t,x,y,z` or `x,y,z,_,_,_` (`_` skips a field).
-    #[arg(long)]
-    pub columns: Option<String>,
+    #[command(flatten)]
+    pub input: crate::cmd::log_input::LogInput,
     /// Unit of the `t` column of a text log: s (default), ms, us, ns.
-    #[arg(long, value_enum)]
+    // Shown between `--columns` and `--rate` of `input`: the same display order as
+    // `--columns` (the second option), after it by name.
+    #[arg(long, value_enum, display_order = 1)]
     pub time_unit: Option<TimeUnitArg>,
-    /// Nominal sample rate for logs without a time column (Hz). Default: the log's `Fs,` line, else 100.
-    #[arg(long)]
-    pub rate: Option<f64>,
     /// Local gravity (m/s²). Default 9.80665, or from --latitude-deg/--height-m.
     #[arg(long)]
     pub g: Option<f64>,

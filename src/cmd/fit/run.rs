@@ -5,7 +5,7 @@ use super::{
     assumed_rate, check_decoded, exit, gravity_from, refusal_of, run_files, summary_lines, Args,
     Spool,
 };
-use crate::decode::{Columns, FormatSpec, TextSpec};
+use crate::decode::FormatSpec;
 use crate::model::Gravity;
 use crate::params_doc::ParamsDoc;
 use crate::params_file::ParamsDocFile;
@@ -82,16 +82,10 @@ fn log_format(a: &Args) -> anyhow::Result<(FormatSpec, String)> {
         bail!("{}: the file is empty", first.display());
     }
     let mut format_words = String::new();
-    let format = match &a.columns {
-        Some(c) => {
-            let cols = Columns::parse(c).map_err(|e| anyhow::anyhow!("--columns {c:?}: {e}"))?;
-            FormatSpec::Text(TextSpec {
-                rate_hz: a.rate,
-                ..TextSpec::new(cols)
-            })
-        }
+    let format = match a.input.columns_spec()? {
+        Some(spec) => spec,
         None => {
-            let d = crate::log_format::resolve(first, &head, a.format)?.with_rate(a.rate);
+            let d = a.input.resolve(first, &head)?;
             format_words = d.description.clone();
             if !a.json {
                 eprintln!("note: {}: read as {}", first.display(), d.description);
@@ -194,7 +188,7 @@ impl Finished<'_> {
         let r = refusal_of(
             core,
             min_hold_s,
-            assumed_rate(&self.spec, self.a.rate, core),
+            assumed_rate(&self.spec, self.a.input.rate, core),
         );
         eprintln!("accelcal: {}: cannot calibrate: {}", self.name, r.reason);
         self.report(
@@ -267,7 +261,7 @@ impl Finished<'_> {
             }
             return Ok(doc);
         };
-        let spec = crate::cmd::thermal::format_of(p, a.format, a.columns.as_deref())?;
+        let spec = crate::cmd::thermal::format_of(p, a.input.format, a.input.columns.as_deref())?;
         let opts = crate::thermal::ThermalOptions::default();
         let soak = crate::cmd::thermal::soak_bins(p, &spec, &opts)?.0;
         let (d, lines) = crate::cmd::thermal::attach_poses(
@@ -394,7 +388,10 @@ fn report_info(
         title: format!("accelcal calibration of {name}"),
         source: name.to_string(),
         format: if format_words.is_empty() {
-            format!("text, columns {}", a.columns.as_deref().unwrap_or("?"))
+            format!(
+                "text, columns {}",
+                a.input.columns.as_deref().unwrap_or("?")
+            )
         } else {
             format_words.to_string()
         },

@@ -140,3 +140,31 @@ fn fit_warns_when_two_decimals_are_comparable_to_the_noise() {
     assert_eq!(err.matches("0.01 grid (2 decimals)").count(), 1, "{err}");
     assert!(!daemon(&full, "four").contains("grid"));
 }
+
+/// `fit` and `noise` share their log-reading flags; each `--help` still lists them in its own
+/// order and words: `fit` with `--time-unit` between `--columns` and `--rate`, `noise` with
+/// its gyro columns example and no `--time-unit`.
+#[test]
+fn shared_log_flags_keep_each_commands_help() {
+    let (code, fit, _) = accelcal(&["fit", "--help"]);
+    assert_eq!(code, 0);
+    let at = |help: &str, flag: &str| help.find(flag).unwrap_or(usize::MAX);
+    let order = ["--format", "--columns", "--time-unit", "--rate"].map(|f| at(&fit, f));
+    assert!(order.windows(2).all(|w| w[0] < w[1]), "{order:?}\n{fit}");
+    assert!(fit.contains("auto (by name and content)"), "{fit}");
+    assert!(
+        fit.contains("Default: the log's `Fs,` line, else 100"),
+        "{fit}"
+    );
+
+    let (code, noise, _) = accelcal(&["noise", "--help"]);
+    assert_eq!(code, 0);
+    assert!(!noise.contains("--time-unit"), "{noise}");
+    assert!(
+        noise.contains("e.g. `t,x,y,z` or `t,x,y,z,gx,gy,gz`"),
+        "{noise}"
+    );
+    assert!(!noise.contains("auto (by name and content)"), "{noise}");
+    let order = ["--format", "--columns", "--rate"].map(|f| at(&noise, f));
+    assert!(order.windows(2).all(|w| w[0] < w[1]), "{order:?}\n{noise}");
+}

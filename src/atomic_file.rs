@@ -9,6 +9,7 @@ use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 static COUNTER: AtomicU64 = AtomicU64::new(0);
 
@@ -82,9 +83,17 @@ pub fn remove_stale_temps(path: &Path) -> Vec<PathBuf> {
     removed
 }
 
+/// First wait before a failed write is tried again (a full disk), doubled per failure up to
+/// [`RETRY_MAX`]; a new content is tried at once.
+pub const RETRY_FIRST: Duration = Duration::from_millis(100);
+pub const RETRY_MAX: Duration = Duration::from_secs(10);
+
 /// One file written from a background task with "latest wins": the pipeline hands over new
 /// content without waiting for the disk, writes that are overtaken are skipped, and an older
 /// write can never land after a newer one (the sequence number is checked under the lock).
+/// A write that fails is tried again ([`RETRY_FIRST`] doubling to [`RETRY_MAX`]) until it
+/// succeeds or newer content replaces it: once a full disk has room again, the file catches
+/// up without waiting for the next change (a still device may bring none for hours).
 /// Each [`Persisted::set`] returns a sequence number, and [`Persisted::outcome`] says which
 /// ones have reached the disk — so the daemon can announce a pose only once it is saved.
 #[derive(Clone)]
@@ -125,19 +134,49 @@ impl Persisted {
         };
         let inner = p.inner.clone();
         tokio::spawn(async move {
+            let mut backoff = crate::backoff::Backoff::new(RETRY_FIRST, RETRY_MAX);
+            let mut failing = false;
             loop {
-                inner.notify.notified().await;
+                if failing {
+                    let wait = backoff.next_wait();
+                    tokio::select! {
+                        _ = inner.notify.notified() => {}
+                        _ = tokio::time::sleep(wait) => {}
+                    }
+                } else {
+                    inner.notify.notified().await;
+                }
                 if Arc::strong_count(&inner) == 1 {
                     return;
                 }
                 let i2 = inner.clone();
-                let _ = tokio::task::spawn_blocking(move || i2.write_latest()).await;
+                let r = tokio::task::spawn_blocking(move || i2.write_latest()).await;
+                failing = matches!(r, Ok(Err(_)));
+                if !failing {
+                    backoff.reset();
+                }
                 if Arc::strong_count(&inner) == 1 {
                     return;
                 }
             }
         });
         p
+    }
+
+    /// Queue `bytes` and write them now, on the caller's thread (a closed unit's last
+    /// document): ordered with the task's writes like any other content. A failure is
+    /// retried by the task, as every failed write is.
+    pub fn write_now(&self, bytes: Vec<u8>) -> std::io::Result<()> {
+        self.set(bytes);
+        self.inner.write_latest()
+    }
+
+    /// The latest content is not on disk yet (queued, or its write failed and waits for the
+    /// next retry).
+    pub fn pending(&self) -> bool {
+        let written = *self.inner.written.lock().unwrap_or_else(|e| e.into_inner());
+        let latest = self.inner.latest.lock().unwrap_or_else(|e| e.into_inner());
+        latest.as_ref().is_some_and(|(seq, _)| *seq > written)
     }
 
     pub fn path(&self) -> &Path {
@@ -193,6 +232,9 @@ impl Inner {
         }
         match write_atomic(&self.path, &bytes, self.mode) {
             Ok(()) => {
+                if self.outcome.borrow().error.is_some() {
+                    tracing::info!(path = %self.path.display(), "written again");
+                }
                 *written = seq;
                 self.outcome.send_replace(Outcome {
                     settled: seq,

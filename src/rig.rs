@@ -55,6 +55,10 @@ pub struct Rig {
     rig_name: String,
     dir: Option<PathBuf>,
     dir_writer: Option<Persisted>,
+    /// Writers of closed units' documents the disk has not taken yet, by path: retried by
+    /// their own task, and handed back to a later calibration of the same unit, so that one
+    /// writer orders every document of a path and an old one never lands after a newer one.
+    unit_writers: std::collections::BTreeMap<PathBuf, Persisted>,
     /// The last document published for the current calibration.
     last_doc: Option<ParamsDoc>,
     state_path: PathBuf,
@@ -100,8 +104,11 @@ fn usb_context(u: &crate::identity::UsbIdentity) -> String {
 
 impl Rig {
     /// Resume the calibration in progress, or start one. `fresh`: the poses were discarded,
-    /// so the calibration is a new one too.
-    pub fn open(cfg: &Config, fresh: bool) -> anyhow::Result<Rig> {
+    /// so the calibration is a new one too. `of_poses`: the calibration the state file says
+    /// its poses belong to; it wins over `<state>.rig.json`, whose write at a unit change may
+    /// have been refused (a full disk) while a later state write went through: the resumed
+    /// poses are never put under another unit's calibration.
+    pub fn open(cfg: &Config, fresh: bool, of_poses: Option<Calibration>) -> anyhow::Result<Rig> {
         let scanner = match &cfg.input.id_line {
             Some(p) => Some(IdScanner::new(p).map_err(|e| anyhow::anyhow!("input.id_line: {e}"))?),
             None => None,
@@ -135,6 +142,8 @@ impl Rig {
         };
         let saved = if fresh {
             None
+        } else if let Some(c) = of_poses {
+            Some(c)
         } else {
             match std::fs::read(&cal_path) {
                 Ok(b) => Some(serde_json::from_slice::<Calibration>(&b).with_context(|| {
@@ -165,6 +174,7 @@ impl Rig {
             rig_name: rig_name(cfg.archive.as_ref()),
             dir: cfg.output.dir.clone(),
             dir_writer: None,
+            unit_writers: Default::default(),
             last_doc: None,
             state_path: cfg.state.path.clone(),
             state_device: cfg.source().identity(),
@@ -175,7 +185,14 @@ impl Rig {
             rig.doc_version = e.doc_version;
             rig.last_doc = e.document.clone();
         }
-        rig.save_calibration()?;
+        if let Err(e) = rig.save_calibration() {
+            // The state file names the calibration too (a full disk: the record catches up at
+            // the next unit change); anything else is a location that cannot be written.
+            if !is_disk_full(&e) {
+                return Err(e);
+            }
+            tracing::error!(error = %format!("{e:#}"), "calibration record not saved");
+        }
         rig.dir_writer = rig.writer_for(&rig.cal.device.clone());
         tracing::info!(device = %rig.cal.device, key = %rig.cal.key, "calibration");
         Ok(rig)
@@ -231,16 +248,26 @@ impl Rig {
         }
     }
 
+    /// Writes `<state>.rig.json`.
     fn save_calibration(&self) -> anyhow::Result<()> {
         let mut b = serde_json::to_vec_pretty(&self.cal)?;
         b.push(b'\n');
         write_atomic(&self.cal_path, &b, 0o644).with_context(|| self.cal_path.display().to_string())
     }
 
-    fn writer_for(&self, device: &str) -> Option<Persisted> {
-        self.dir
-            .as_ref()
-            .map(|d| Persisted::new(d.join(format!("{}.json", file_stem(device))), 0o644))
+    /// The writer of `device`'s document: the one still holding a closed calibration's
+    /// document the disk refused, if any (its queued write is then replaced by this
+    /// calibration's first document, never written after it), else a new one.
+    fn writer_for(&mut self, device: &str) -> Option<Persisted> {
+        let path = self
+            .dir
+            .as_ref()?
+            .join(format!("{}.json", file_stem(device)));
+        Some(
+            self.unit_writers
+                .remove(&path)
+                .unwrap_or_else(|| Persisted::new(path, 0o644)),
+        )
     }
 
     /// Feed a chunk to the core, splitting it where an identity line names another unit:
@@ -403,10 +430,8 @@ impl Rig {
         let now = crate::timestamp::utc(SystemTime::now());
         let reason = format!("device changed to {device} ({why})");
         tracing::info!(previous = %self.cal.device, device = %device, reason = %reason, "device changed");
-        if let (Some(d), Some(doc)) = (&self.dir, &self.last_doc) {
-            let path = d.join(format!("{}.json", file_stem(&self.cal.device)));
-            let bytes = crate::publish::document::render(&path, doc);
-            self.write_unit_doc(path, bytes);
+        if let Some(w) = self.dir_writer.take() {
+            self.write_unit_doc(w);
         }
         let poses = std::mem::take(&mut self.closing_poses);
         if self.last_doc.is_some() || previous_poses > 0 {
@@ -424,15 +449,17 @@ impl Rig {
                 t.wake();
             }
         }
-        let empty = StateFile::new(
+        let next = Calibration::new(device, why);
+        let mut empty = StateFile::new(
             self.state_device.clone(),
             self.core_format.clone(),
             Vec::new(),
         );
+        empty.unit = serde_json::to_value(&next).ok();
         if let Err(e) = write_atomic(&self.state_path, &empty.to_json(), 0o644) {
             tracing::error!(path = %self.state_path.display(), error = %e, "state not cleared");
         }
-        self.cal = Calibration::new(device, why);
+        self.cal = next;
         self.last_doc = None;
         self.refusal = None;
         self.version = 0;
@@ -443,23 +470,39 @@ impl Rig {
         self.dir_writer = self.writer_for(device);
     }
 
-    /// A closed unit's document, written now; one the disk refuses (a full disk) goes to the
-    /// outbox's thread, which writes it again until the disk takes it.
-    fn write_unit_doc(&mut self, path: PathBuf, bytes: Vec<u8>) {
-        if let Err(e) = write_atomic(&path, &bytes, 0o644) {
-            tracing::error!(path = %path.display(), error = %e, "cannot write; kept and written again later");
-            if let Some(t) = &self.outbox_task {
-                t.keep_file(path, bytes);
+    /// A closed unit's last document, written now through the unit's writer; one the disk
+    /// refuses (a full disk) stays with that writer, which writes it again until the disk
+    /// takes it, unless a later calibration of the same unit replaces it first.
+    fn write_unit_doc(&mut self, w: Persisted) {
+        if let Some(doc) = &self.last_doc {
+            let bytes = crate::publish::document::render(w.path(), doc);
+            if let Err(e) = w.write_now(bytes) {
+                tracing::error!(path = %w.path().display(), error = %e, "cannot write; kept and written again later");
             }
+        }
+        self.unit_writers.retain(|_, w| w.pending());
+        if w.pending() {
+            self.unit_writers.insert(w.path().to_path_buf(), w);
         }
     }
 
-    /// Write the current unit's document now (shutdown).
+    /// Write the current unit's document, and those of closed units still waiting, now
+    /// (shutdown).
     pub async fn flush(&mut self) {
-        if let Some(w) = &self.dir_writer {
+        for w in self.dir_writer.iter().chain(self.unit_writers.values()) {
             if let Err(e) = w.flush().await {
                 tracing::error!(path = %w.path().display(), error = %e, "document not saved");
             }
         }
     }
+}
+
+/// A write refused for want of space (ENOSPC, or a quota): the daemon keeps running and the
+/// write is retried, where another error at start is a location to fix.
+fn is_disk_full(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .and_then(std::io::Error::raw_os_error)
+            .is_some_and(|n| n == libc::ENOSPC || n == libc::EDQUOT)
+    })
 }

@@ -456,3 +456,36 @@ fn empty_paths_are_refused_by_name() {
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("`record.path`: is empty"), "{err}");
 }
+
+/// A path with a NUL byte (`"\u0000"` in TOML) names no file: refused by name at
+/// `check-config`, where it used to pass and then fail at the first write.
+#[test]
+fn a_nul_byte_in_a_path_is_refused_by_name() {
+    let (code, _, err, _) =
+        check(&GOOD.replacen("path = \"raw.log\"", "path = \"raw\\u0000.log\"", 1));
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("`record.path`: contains a NUL byte"), "{err}");
+    let (code, _, err, _) =
+        check(&GOOD.replacen("path = \"state.json\"", "path = \"st\\u0000ate.json\"", 1));
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("`state.path`: contains a NUL byte"), "{err}");
+}
+
+/// A location `run` refuses at start (a directory that cannot be created: its parent is a
+/// file) is refused by `check-config` too, by key and line, without creating anything.
+#[test]
+fn a_location_run_cannot_write_is_refused_by_check_config() {
+    let (code, _, err, _) = check(&format!(
+        "{GOOD}\n[archive]\npath = \"/etc/passwd/archive/a.sqlite\"\n"
+    ));
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains(
+            "`archive.path`: /etc/passwd/archive/a.sqlite: /etc/passwd is not a directory"
+        ),
+        "{err}"
+    );
+    // A directory that does not exist yet under a writable one is fine: `run` creates it.
+    let (code, _, err, _) = check(&format!("{GOOD}\n[archive]\npath = \"new/dir/a.sqlite\"\n"));
+    assert_eq!(code, Some(0), "{err}");
+}

@@ -383,3 +383,194 @@ fn disk_full_units_closed_in_memory_reach_the_disk_when_space_returns_and_surviv
     assert!(per_device(&rows(&db)).values().all(|n| *n == 1));
     eprintln!("units finished 3 (2 closed on the full disk), rows 3, duplicates 0, lost 0");
 }
+
+/// The `unit_key` of the events about `device` (seen already, or the next one).
+fn key_of(c: &mut Client, device: &str) -> String {
+    let about = |v: &Value| v["device"] == device && v["unit_key"].is_string();
+    let v = match c.seen.iter().rev().find(|v| about(v)) {
+        Some(v) => v.clone(),
+        None => c.wait("an event about the unit", T, about),
+    };
+    v["unit_key"].as_str().unwrap_or("").to_string()
+}
+
+fn state_unit(fs: &Path) -> Option<String> {
+    let v: Value = serde_json::from_slice(&std::fs::read(fs.join("state.json")).ok()?).ok()?;
+    v["unit"]["device"].as_str().map(str::to_string)
+}
+
+fn not_saved(v: &Value) -> bool {
+    v["problems"].as_array().is_some_and(|p| {
+        p.iter()
+            .any(|p| p.as_str().is_some_and(|s| s.starts_with("state not saved")))
+    })
+}
+
+/// Poses captured while the disk is full reach the state file once there is room again, with
+/// no new pose to trigger a write (a still device may bring none for hours), and a restart
+/// then resumes the unit with every pose.
+#[test]
+fn disk_full_poses_taken_meanwhile_reach_the_state_when_space_returns_and_a_restart_resumes_them() {
+    let d = tempdir();
+    let Some(fs) = Tmpfs::mount(&d.path().join("fs"), "1m") else {
+        return;
+    };
+    let link = d.path().join("ttyACM0");
+    let mut dev = Device::plug(&link);
+    let cfg = rig_config(d.path(), &fs.dir, &link);
+    let state = fs.dir.join("state.json");
+    let daemon = Daemon::start(&cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    let dirs = directions();
+    let mut gen = Gen::new(71, 200.0);
+    let mut bytes = b"# id: U-1\n".to_vec();
+    gen.session(&dirs[..4], &mut bytes);
+    dev.write(&bytes);
+    eventually("4 poses on disk", T, || {
+        (state_poses(&state) == Some(4)).then_some(())
+    });
+    let key = key_of(&mut c, "U-1");
+
+    fs.fill(FILLER);
+    let mut bytes = Vec::new();
+    gen.session(&dirs[4..9], &mut bytes);
+    dev.write(&bytes);
+    c.wait("the 9th pose", T, |v| is_set_change(v) && v["poses"] == 9);
+    assert!(
+        c.seen.iter().any(|v| is_event(v, "status") && not_saved(v)),
+        "the status says the state is not saved"
+    );
+    assert_eq!(state_poses(&state), Some(4), "the disk took nothing");
+
+    // Room again, and nothing new on the link: the state catches up by itself.
+    fs.free(FILLER);
+    c.wait("the problem gone", T, |v| {
+        is_event(v, "status") && !not_saved(v) && v["saved_poses"] == 9
+    });
+    assert_eq!(state_poses(&state), Some(9));
+    daemon.signal(9);
+    drop(daemon);
+
+    let daemon = Daemon::start(&cfg, &[]);
+    assert_eq!(resumed_poses(&daemon), 9, "{}", daemon.log_text());
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    assert_eq!(key_of(&mut c, "U-1"), key, "the same calibration goes on");
+    assert!(daemon.stop().success());
+    eprintln!("poses 9 (5 on the full disk), on disk after the space returned 9, resumed 9");
+}
+
+/// A unit change while the disk is full: the calibration record's write is refused, the
+/// state's later write goes through once there is room. The state names whose poses it holds,
+/// so a restart resumes the new unit's calibration with them, not the old unit's record.
+#[test]
+fn disk_full_a_unit_changed_meanwhile_is_resumed_as_itself_after_a_restart() {
+    let d = tempdir();
+    let Some(fs) = Tmpfs::mount(&d.path().join("fs"), "1m") else {
+        return;
+    };
+    let link = d.path().join("ttyACM0");
+    let mut dev = Device::plug(&link);
+    let cfg = rig_config(d.path(), &fs.dir, &link);
+    let state = fs.dir.join("state.json");
+    let daemon = Daemon::start(&cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    let dirs = directions();
+    let mut gen = Gen::new(72, 200.0);
+    let mut bytes = b"# id: U-1\n".to_vec();
+    gen.session(&dirs[..3], &mut bytes);
+    dev.write(&bytes);
+    eventually("U-1's poses on disk", T, || {
+        (state_poses(&state) == Some(3)).then_some(())
+    });
+
+    fs.fill(FILLER);
+    let mut bytes = b"# id: U-2\n".to_vec();
+    gen.session(&dirs[3..8], &mut bytes);
+    dev.write(&bytes);
+    c.wait("U-2's 5th pose", T, |v| {
+        is_set_change(v) && v["device"] == "U-2" && v["poses"] == 5
+    });
+    assert!(
+        c.seen.iter().any(|v| is_event(v, "status") && not_saved(v)),
+        "the status says the state is not saved"
+    );
+    let key = key_of(&mut c, "U-2");
+    fs.free(FILLER);
+    c.wait("U-2's poses saved", T, |v| {
+        is_event(v, "status") && !not_saved(v) && v["saved_poses"] == 5
+    });
+    assert_eq!(state_poses(&state), Some(5));
+    assert_eq!(state_unit(&fs.dir).as_deref(), Some("U-2"));
+    daemon.signal(9);
+    drop(daemon);
+
+    let daemon = Daemon::start(&cfg, &[]);
+    assert_eq!(resumed_poses(&daemon), 5, "{}", daemon.log_text());
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    assert_eq!(
+        key_of(&mut c, "U-2"),
+        key,
+        "U-2's poses resumed under U-2's calibration"
+    );
+    assert!(daemon.stop().success());
+}
+
+/// A closed unit's document the full disk refused waits for room; meanwhile the same unit is
+/// calibrated again. Once there is room its file holds the newer calibration's document, never
+/// the older one written late over it.
+#[test]
+fn disk_full_a_waiting_unit_document_never_overwrites_a_newer_one_of_the_same_unit() {
+    let d = tempdir();
+    let Some(fs) = Tmpfs::mount(&d.path().join("fs"), "1m") else {
+        return;
+    };
+    let link = d.path().join("ttyACM0");
+    let cfg = rig_config(d.path(), &fs.dir, &link);
+    let daemon = Daemon::start(&cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    sim_unit(&link, "U-1", 81);
+    let first = c.wait("U-1's fit", T, |v| {
+        is_event(v, "fit") && v["device"] == "U-1"
+    });
+
+    fs.fill(FILLER);
+    sim_unit(&link, "U-2", 82);
+    c.wait("U-2's fit", T, |v| {
+        is_event(v, "fit") && v["device"] == "U-2"
+    });
+    sim_unit(&link, "U-1", 83);
+    c.wait("U-1's second calibration ended on the link", T, |v| {
+        is_event(v, "status")
+            && v["device"] == "U-1"
+            && v["unit_key"] != first["unit_key"]
+            && connection(v).starts_with("disconnected")
+    });
+    let last = c
+        .seen
+        .iter()
+        .rev()
+        .find(|v| is_event(v, "fit") && v["device"] == "U-1" && v["unit_key"] != first["unit_key"])
+        .cloned()
+        .expect("U-1's second calibration has a fit");
+    let file = fs.dir.join("units").join("U-1.json");
+    fs.free(FILLER);
+    let on_disk = eventually("U-1's newer document on disk", T, || {
+        let v: Value = serde_json::from_slice(&std::fs::read(&file).ok()?).ok()?;
+        (v["offset"] == last["params"]["offset"]).then_some(v)
+    });
+    assert_ne!(
+        on_disk["offset"], first["params"]["offset"],
+        "two calibrations of different truths"
+    );
+    // The older document was waiting too: it must not land afterwards (the outbox's
+    // rewrites come with the same backoff).
+    c.wait("the outbox written again", T, |v| {
+        is_event(v, "status") && !outbox_problem(v)
+    });
+    let v: Value = serde_json::from_slice(&std::fs::read(&file).expect("file")).expect("json");
+    assert_eq!(
+        v["offset"], last["params"]["offset"],
+        "the newer document stays"
+    );
+    assert!(daemon.stop().success());
+}

@@ -23,7 +23,7 @@ pub use crate::config::archive::PgUrl;
 
 use crate::config::archive::ArchiveConfig;
 
-use crate::config::credentials::credentials_path;
+use crate::config::credentials::{credentials_path, read_password};
 use crate::params_doc::ParamsDoc;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -43,9 +43,7 @@ impl Location {
             let mut u = u.clone();
             if let Some(p) = &cfg.password_file {
                 let p = credentials_path(p)?;
-                let pw = std::fs::read_to_string(&p)
-                    .map_err(|e| format!("archive.password_file {}: {e}", p.display()))?;
-                u.set_password(pw.lines().next().unwrap_or("").to_string());
+                u.set_password(read_password("archive.password_file", &p)?);
             }
             return Ok(Location::Postgres(u));
         }

@@ -9,8 +9,6 @@
 use super::{Archive, Location};
 use crate::backoff::Backoff;
 use crate::publish::outbox::{lock, Entry, Shared, ARCHIVE};
-use std::collections::BTreeMap;
-use std::path::PathBuf;
 use std::sync::mpsc;
 use std::time::Duration;
 
@@ -23,8 +21,6 @@ enum Msg {
     Put(Box<Entry>),
     /// Something new is in the outbox.
     Wake,
-    /// A file the disk refused (a closed unit's document): written again until it takes it.
-    Keep(PathBuf, Vec<u8>),
     /// Deliver what can be delivered, then end.
     Stop,
 }
@@ -56,13 +52,6 @@ impl OutboxTask {
         let _ = self.tx.send(Msg::Wake);
     }
 
-    /// `bytes` could not be written to `path` (a full disk): written again from this thread,
-    /// with the outbox's rewrites, until the disk takes it (a later file for the same path
-    /// replaces it).
-    pub fn keep_file(&self, path: PathBuf, bytes: Vec<u8>) {
-        let _ = self.tx.send(Msg::Keep(path, bytes));
-    }
-
     /// Deliver what can be delivered within `wait`, then stop; what is not delivered stays in
     /// the outbox for the next start.
     pub async fn stop(mut self, wait: Duration) {
@@ -85,8 +74,6 @@ struct Delivery {
     backoff: Backoff,
     /// The last attempt failed: retry after `backoff`.
     failing: bool,
-    /// Files the disk refused, by path (see [`OutboxTask::keep_file`]).
-    files: BTreeMap<PathBuf, Vec<u8>>,
 }
 
 fn run(outbox: Shared, path: Option<Location>, rx: mpsc::Receiver<Msg>) {
@@ -96,7 +83,6 @@ fn run(outbox: Shared, path: Option<Location>, rx: mpsc::Receiver<Msg>) {
         archive: None,
         backoff: Backoff::new(RETRY_FIRST, RETRY_MAX),
         failing: false,
-        files: BTreeMap::new(),
     };
     let mut stopping = false;
     while !stopping {
@@ -116,9 +102,6 @@ fn run(outbox: Shared, path: Option<Location>, rx: mpsc::Receiver<Msg>) {
             match m {
                 Msg::Put(e) => d.store(*e),
                 Msg::Wake => {}
-                Msg::Keep(p, b) => {
-                    d.files.insert(p, b);
-                }
                 Msg::Stop => stopping = true,
             }
             next = rx.try_recv().ok();
@@ -140,10 +123,9 @@ impl Delivery {
     }
 
     /// Some entry's last version is in memory only (a failed write here or on the
-    /// pipeline's task), or a kept file is: written again on every attempt until the disk
-    /// takes it.
+    /// pipeline's task): written again on every attempt until the disk takes it.
     fn unwritten(&self) -> bool {
-        !self.files.is_empty() || lock(&self.outbox).unwritten() > 0
+        lock(&self.outbox).unwritten() > 0
     }
 
     fn attempt(&mut self) {
@@ -153,7 +135,6 @@ impl Delivery {
                 Err(e) => tracing::debug!(error = %e, "outbox: still not written"),
             }
         }
-        self.retry_files();
         let Some(path) = self.path.clone() else {
             // No archive: only the rewrites wait, longer each time.
             return self.succeeded();
@@ -194,19 +175,6 @@ impl Delivery {
             }
         }
         self.succeeded();
-    }
-
-    /// One attempt at each kept file.
-    fn retry_files(&mut self) {
-        let files = std::mem::take(&mut self.files);
-        for (path, bytes) in files {
-            match crate::atomic_file::write_atomic(&path, &bytes, 0o644) {
-                Ok(()) => tracing::info!(path = %path.display(), "written again"),
-                Err(_) => {
-                    self.files.insert(path, bytes);
-                }
-            }
-        }
     }
 
     fn succeeded(&mut self) {

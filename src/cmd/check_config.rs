@@ -32,6 +32,46 @@ fn missing_port_warning(c: &Config) -> Option<String> {
     }
 }
 
+/// Password files every user of the machine may read: said here as at every start (the daemon
+/// still uses them; `docs/daemon.md` says why). A `$CREDENTIALS_DIRECTORY` path is systemd's
+/// own (mode 0400) and only known at start.
+fn credential_warnings(c: &Config) -> Vec<String> {
+    use crate::config::credentials::{credentials_path, exposure};
+    let files = [
+        (
+            "mqtt.password_file",
+            c.mqtt.as_ref().and_then(|m| m.password_file.as_ref()),
+        ),
+        (
+            "archive.password_file",
+            c.archive.as_ref().and_then(|a| a.password_file.as_ref()),
+        ),
+    ];
+    files
+        .into_iter()
+        .filter_map(|(key, p)| exposure(key, &credentials_path(p?).ok()?))
+        .map(|w| format!("warning: {w}"))
+        .collect()
+}
+
+/// The refusal: the one-line error (exit 2), and with `--json` the verdict on stdout too.
+fn refused(a: &Args, e: crate::config::ConfigError) -> anyhow::Result<ExitCode> {
+    if a.json {
+        let v = serde_json::json!({
+            "file": a.file.display().to_string(),
+            "ok": false,
+            "error": {
+                "line": e.line,
+                "column": e.column,
+                "key": e.key,
+                "message": e.message,
+            },
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    }
+    Err(e.into())
+}
+
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let user = if a.session {
         crate::config::Use::Session
@@ -41,24 +81,17 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let c = match Config::load_as(&a.file, user, |_| {}) {
         Ok(c) => c,
         Err(e) => {
-            if a.json {
-                let v = serde_json::json!({
-                    "file": a.file.display().to_string(),
-                    "ok": false,
-                    "error": {
-                        "line": e.line,
-                        "column": e.column,
-                        "key": e.key,
-                        "message": e.message,
-                    },
-                });
-                println!("{}", serde_json::to_string_pretty(&v)?);
-            }
-            return Err(e.into());
+            return refused(&a, e);
         }
     };
-    let warning = missing_port_warning(&c);
-    if let Some(w) = &warning {
+    if let Some((key, why)) = c.unwritable_location() {
+        return refused(&a, crate::config::ConfigError::at_key(&a.file, key, why));
+    }
+    let warnings: Vec<String> = missing_port_warning(&c)
+        .into_iter()
+        .chain(credential_warnings(&c))
+        .collect();
+    for w in &warnings {
         eprintln!("{}: {w}", a.file.display());
     }
     if a.json {
@@ -71,7 +104,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             "output": path(c.output.file.as_deref()),
             "socket": path(c.output.socket.as_deref()),
             "tcp": c.output.tcp,
-            "warnings": warning.iter().collect::<Vec<_>>(),
+            "warnings": warnings,
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(ExitCode::SUCCESS);

@@ -51,12 +51,8 @@ impl Auth {
             return Ok(None);
         };
         let pw = match &self.password_file {
-            Some(p) => std::fs::read_to_string(p)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
-                .lines()
-                .next()
-                .unwrap_or("")
-                .to_string(),
+            Some(p) => crate::config::credentials::read_password("--password-file", p)
+                .map_err(|e| anyhow::anyhow!("{e}"))?,
             None => String::new(),
         };
         Ok(Some((u.clone(), pw)))

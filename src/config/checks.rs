@@ -20,9 +20,51 @@ impl Config {
 
     /// A path or port given as `""` (or only spaces) is refused by name: an empty
     /// `output.file` would be a write to the directory itself, an empty `input.port` an open
-    /// of nothing retried forever.
+    /// of nothing retried forever. A path with a NUL byte names no file (`open(2)` cannot
+    /// take it): refused here rather than failing at the first write.
     fn check_empty_paths(&self) -> Result<(), KeyError> {
         let blank = |s: &str| s.trim().is_empty();
+        let os = |p: Option<&std::path::Path>| p.map(|p| p.as_os_str().as_encoded_bytes().to_vec());
+        let every: [(&str, Option<Vec<u8>>); 11] = [
+            (
+                "input.port",
+                self.input.port.as_ref().map(|p| p.as_bytes().to_vec()),
+            ),
+            ("input.file", os(self.input.file.as_deref())),
+            ("output.file", os(self.output.file.as_deref())),
+            ("output.socket", os(self.output.socket.as_deref())),
+            ("output.dir", os(self.output.dir.as_deref())),
+            (
+                "record.path",
+                os(self.record.as_ref().map(|r| r.path.as_path())),
+            ),
+            ("fit.thermal_model", os(self.fit.thermal_model.as_deref())),
+            ("state.path", os(Some(self.state.path.as_path()))),
+            (
+                "archive.path",
+                os(self.archive.as_ref().and_then(|a| a.path.as_deref())),
+            ),
+            (
+                "archive.password_file",
+                os(self
+                    .archive
+                    .as_ref()
+                    .and_then(|a| a.password_file.as_deref())),
+            ),
+            (
+                "mqtt.password_file",
+                os(self.mqtt.as_ref().and_then(|m| m.password_file.as_deref())),
+            ),
+        ];
+        if let Some((key, _)) = every
+            .iter()
+            .find(|(_, v)| v.as_ref().is_some_and(|b| b.contains(&0)))
+        {
+            return Err(KeyError::new(
+                *key,
+                "contains a NUL byte (\\u0000), which no file name can hold: give a path without it",
+            ));
+        }
         let paths: [(&str, Option<&str>); 7] = [
             ("input.port", self.input.port.as_deref()),
             (

@@ -11,6 +11,7 @@ pub mod credentials;
 mod derived;
 mod error;
 mod load;
+mod locations;
 pub mod metrics;
 pub mod mqtt;
 mod paths;

@@ -45,6 +45,11 @@ impl Daemon {
             .client_drops
             .inc_by(d.saturating_sub(self.hub_drops_seen));
         self.hub_drops_seen = d;
+        let c = self.admission.closed_for_input();
+        self.metrics
+            .client_input_closes
+            .inc_by(c.saturating_sub(self.input_closes_seen));
+        self.input_closes_seen = c;
     }
 
     /// The nominal rate that gives frames their time: WitMotion's, or a text stream's without

@@ -152,6 +152,8 @@ struct Daemon {
     metrics_on: bool,
     core_sample: crate::metrics::CoreSample,
     hub_drops_seen: u64,
+    /// Clients closed for sending too much, as last counted into the metrics.
+    input_closes_seen: u64,
     input_was_connected: bool,
     _metrics_server: Option<crate::metrics::serve::Server>,
     textfile: Option<crate::metrics::serve::Textfile>,

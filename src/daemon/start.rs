@@ -96,16 +96,20 @@ impl Daemon {
         let lock = check_locations(&cfg)?;
         let mut problems = Vec::new();
         let mut saved_phone = None;
+        let mut saved_unit = None;
         let poses = saved_poses(
             &cfg,
             fresh,
             &device,
             &core_cfg,
             &mut problems,
-            &mut saved_phone,
+            (&mut saved_phone, &mut saved_unit),
         )?;
         let core = Core::with_poses(core_cfg, poses);
-        let rig = crate::rig::Rig::open(&cfg, fresh)?;
+        // The poses' own calibration, when the state names one (a record from another build
+        // that does not read is ignored: `<state>.rig.json` then says which one it is).
+        let unit = saved_unit.and_then(|v| serde_json::from_value(v).ok());
+        let rig = crate::rig::Rig::open(&cfg, fresh, unit)?;
         let rig_name = rig.rig_name().to_string();
         let outbox_changes = crate::publish::outbox::lock(rig.outbox()).changes();
         let metrics = std::sync::Arc::new(crate::metrics::Metrics::new());
@@ -154,6 +158,7 @@ impl Daemon {
             metrics,
             core_sample: Default::default(),
             hub_drops_seen: 0,
+            input_closes_seen: 0,
             input_was_connected: false,
             _metrics_server: metrics_server,
             textfile,
@@ -169,10 +174,16 @@ impl Daemon {
     async fn first_save_and_hello(&mut self) -> anyhow::Result<()> {
         self.save_state();
         if let Err(e) = self.state.flush().await {
-            anyhow::bail!(
-                "{}: cannot save the state: {e}",
-                self.state.path().display()
-            );
+            // A full disk is a fault the daemon outlives (it keeps calibrating, says so in the
+            // status and retries the write): refusing to start would turn it into a rig that
+            // stays down after the space is back. Anything else is a location to fix.
+            let full = matches!(e.raw_os_error(), Some(libc::ENOSPC | libc::EDQUOT));
+            if !full {
+                anyhow::bail!(
+                    "{}: cannot save the state: {e}",
+                    self.state.path().display()
+                );
+            }
         }
         self.on_saved();
         let hello = self.hello_info();
@@ -240,7 +251,10 @@ fn saved_poses(
     device: &str,
     core_cfg: &crate::pipeline::CoreConfig,
     problems: &mut Vec<String>,
-    saved_phone: &mut Option<crate::io::phyphox::Resume>,
+    (saved_phone, saved_unit): (
+        &mut Option<crate::io::phyphox::Resume>,
+        &mut Option<serde_json::Value>,
+    ),
 ) -> anyhow::Result<Vec<Pose>> {
     Ok(if fresh {
         tracing::info!("--fresh: starting with no poses");
@@ -258,6 +272,7 @@ fn saved_poses(
                 }
                 tracing::info!(poses = state.poses.len(), state = %cfg.state.path.display(), "resuming");
                 *saved_phone = state.phone.clone();
+                *saved_unit = state.unit.clone();
                 state.poses
             }
             Loaded::SetAside { to, why } => {

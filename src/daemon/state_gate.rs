@@ -19,6 +19,9 @@ pub(super) struct StateGate {
     /// Events waiting for the state write with that sequence number, with the unit each is
     /// about.
     pub(super) held: VecDeque<(u64, Event, Unit)>,
+    /// The last write that settled by failing (a full disk), with its pose count: its retry
+    /// may succeed later, with no newer write to count it.
+    pub(super) failed: Option<(u64, usize)>,
 }
 
 impl Daemon {
@@ -35,6 +38,7 @@ impl Daemon {
             poses.to_vec(),
         );
         s.phone = self.phone_resume.point();
+        s.unit = serde_json::to_value(self.rig.calibration()).ok();
         let seq = self.state.set(s.to_json());
         self.gate.state_counts.push_back((seq, poses.len()));
         Some(seq)
@@ -43,12 +47,20 @@ impl Daemon {
     /// The state writer made progress: update the saved count and problems, release events.
     pub(super) fn on_saved(&mut self) {
         let o = self.state_outcome.borrow_and_update().clone();
+        if let Some((seq, n)) = self.gate.failed {
+            if seq <= o.ok {
+                self.gate.saved_count = n;
+                self.gate.failed = None;
+            }
+        }
         while let Some(&(seq, n)) = self.gate.state_counts.front() {
             if seq > o.settled {
                 break;
             }
             if seq <= o.ok {
                 self.gate.saved_count = n;
+            } else {
+                self.gate.failed = Some((seq, n));
             }
             self.gate.state_counts.pop_front();
         }

@@ -109,6 +109,11 @@ pub struct StateFile {
     /// for the ones after it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub phone: Option<crate::io::phyphox::Resume>,
+    /// On a rig, the calibration these poses belong to (`<state>.rig.json`'s record, kept
+    /// opaque at this layer). Written with every pose set, so a restart can tell whose poses
+    /// it resumes even when the record's own write was refused (a full disk at a unit change).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unit: Option<serde_json::Value>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -207,6 +212,7 @@ impl StateFile {
             model: MODEL.into(),
             poses,
             phone: None,
+            unit: None,
         }
     }
 

@@ -58,6 +58,7 @@ pub struct Metrics {
     last_publish_s: FGauge,
     pub socket_clients: Gauge,
     pub client_drops: Counter,
+    pub client_input_closes: Counter,
     pub mqtt: MqttMetrics,
     outbox_pending: Family<Label, Gauge>,
     outbox_delivered: Family<Label, Gauge>,
@@ -114,6 +115,7 @@ impl Metrics {
             last_publish_s: FGauge::default(),
             socket_clients: Gauge::default(),
             client_drops: Counter::default(),
+            client_input_closes: Counter::default(),
             mqtt: MqttMetrics::default(),
             outbox_pending: Family::default(),
             outbox_delivered: Family::default(),
@@ -250,6 +252,11 @@ impl Metrics {
             "socket_client_drops",
             "Clients dropped because they did not read",
             self.client_drops.clone(),
+        );
+        r.register(
+            "socket_client_input_closes",
+            "Clients closed because they sent more than 4096 bytes (the event stream is one-way)",
+            self.client_input_closes.clone(),
         );
     }
 

@@ -100,9 +100,8 @@ impl Settings {
         let credentials = match (&m.username, m.password_path()) {
             (Some(u), Some(p)) => {
                 let p = p.map_err(|e| anyhow::anyhow!("mqtt.password_file: {e}"))?;
-                let text = std::fs::read_to_string(&p)
-                    .map_err(|e| anyhow::anyhow!("mqtt.password_file: {}: {e}", p.display()))?;
-                let pw = text.lines().next().unwrap_or("").to_string();
+                let pw = crate::config::credentials::read_password("mqtt.password_file", &p)
+                    .map_err(|e| anyhow::anyhow!("{e}"))?;
                 Some((u.clone(), pw))
             }
             (Some(u), None) => Some((u.clone(), String::new())),

@@ -16,6 +16,11 @@
 //! hours, and each forgotten connection would hold a file descriptor. The number of clients is
 //! capped below the descriptor limit so that a flood of them can never leave the daemon unable
 //! to reopen its port or write its state.
+//!
+//! The stream is one-way (server → client, `docs/protocol.md`): what a client sends is read
+//! only to see its end, and a client that sends more than [`MAX_CLIENT_INPUT`] bytes is closed
+//! ([`Admission::closed_for_input`] counts them). Reading and discarding without a bound let
+//! one client writing junk as fast as it could keep the daemon's one thread busy.
 
 use super::envelope::{hello_line, HelloInfo};
 use crate::io::limit::LogLimit;
@@ -43,6 +48,11 @@ pub const STALL: Duration = Duration::from_millis(250);
 /// memory, as a multiple of `client_queue` (the writer runs as soon as the pipeline yields,
 /// so a reading client's queue never comes near it).
 pub const BURST_FACTOR: usize = 64;
+
+/// Bytes a client may send over its connection before it is closed. Nothing a client sends
+/// means anything; this leaves room for a person typing into `nc -U` by mistake (or a client
+/// library's greeting) and closes a program streaming into the socket after one read or two.
+pub const MAX_CLIENT_INPUT: usize = 4096;
 
 /// Milliseconds since a fixed instant, + 1 (0 means "not blocked").
 fn now_ms() -> u64 {
@@ -96,6 +106,9 @@ pub struct Admission {
     next_id: AtomicU64,
     refused_log: Mutex<LogLimit>,
     accept_log: Mutex<LogLimit>,
+    /// Clients closed for sending more than [`MAX_CLIENT_INPUT`] bytes, since start.
+    closed_for_input: AtomicU64,
+    input_log: Mutex<LogLimit>,
 }
 
 impl Admission {
@@ -108,6 +121,8 @@ impl Admission {
             next_id: AtomicU64::new(1),
             refused_log: Mutex::new(LogLimit::new(Duration::from_secs(10))),
             accept_log: Mutex::new(LogLimit::new(Duration::from_secs(10))),
+            closed_for_input: AtomicU64::new(0),
+            input_log: Mutex::new(LogLimit::new(Duration::from_secs(10))),
         })
     }
 
@@ -133,6 +148,25 @@ impl Admission {
                 cap = self.cap,
                 similar = held,
                 "too many clients: connection closed"
+            );
+        }
+    }
+
+    /// Clients closed because they sent more than [`MAX_CLIENT_INPUT`] bytes, since start.
+    pub fn closed_for_input(&self) -> u64 {
+        self.closed_for_input.load(Ordering::Relaxed)
+    }
+
+    fn sent_too_much(&self, peer: &str, bytes: usize) {
+        let n = self.closed_for_input.fetch_add(1, Ordering::Relaxed) + 1;
+        let mut l = self.input_log.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(held) = l.allow(Instant::now()) {
+            tracing::warn!(
+                peer,
+                bytes,
+                total = n,
+                similar = held,
+                "client sent {bytes} bytes (the event stream is one-way; at most {MAX_CLIENT_INPUT}): connection closed"
             );
         }
     }
@@ -173,7 +207,8 @@ impl Drop for LiveGuard {
 }
 
 /// Accepts one connection: spawns its writer task, which also reads (and discards) what the
-/// client sends so that its EOF or reset is seen at once.
+/// client sends so that its EOF or reset is seen at once; past [`MAX_CLIENT_INPUT`] bytes the
+/// client is closed.
 fn admit<R, W>(
     peer: String,
     mut r: R,
@@ -200,9 +235,12 @@ where
     let (tx, mut rx) = mpsc::unbounded_channel::<Arc<str>>();
     let link = Arc::new(Link::default());
     let wlink = link.clone();
+    let wadmission = admission.clone();
+    let wpeer = peer.clone();
     let writer = tokio::spawn(async move {
         let _guard = guard;
-        let mut sink = [0u8; 256];
+        let mut sink = [0u8; 1024];
+        let mut received = 0usize;
         loop {
             tokio::select! {
                 line = rx.recv() => match line {
@@ -219,7 +257,13 @@ where
                 },
                 n = r.read(&mut sink) => match n {
                     Ok(0) | Err(_) => return,
-                    Ok(_) => {}
+                    Ok(n) => {
+                        received += n;
+                        if received > MAX_CLIENT_INPUT {
+                            wadmission.sent_too_much(&wpeer, received);
+                            return;
+                        }
+                    }
                 },
             }
         }

@@ -95,6 +95,36 @@ fn initial_identity(cfg: &Config) -> (String, String) {
     )
 }
 
+/// The calibration a start continues: the one the state's poses belong to, else the record
+/// in `<state>.rig.json`, else a new one (also when a different USB serial is on the port).
+fn resumed_calibration(
+    cfg: &Config,
+    fresh: bool,
+    of_poses: Option<Calibration>,
+    cal_path: &Path,
+) -> anyhow::Result<Calibration> {
+    let saved = if fresh {
+        None
+    } else if let Some(c) = of_poses {
+        Some(c)
+    } else {
+        match std::fs::read(cal_path) {
+            Ok(b) => Some(
+                serde_json::from_slice::<Calibration>(&b)
+                    .with_context(|| format!("{}: not a calibration record", cal_path.display()))?,
+            ),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+            Err(e) => return Err(anyhow::anyhow!("{}: {e}", cal_path.display())),
+        }
+    };
+    let (id, context) = initial_identity(cfg);
+    Ok(match saved {
+        // A USB serial is authoritative: a different unit was plugged in while stopped.
+        Some(c) if c.device == id || !id.starts_with("usb:") => c,
+        _ => Calibration::new(&id, &context),
+    })
+}
+
 fn usb_context(u: &crate::identity::UsbIdentity) -> String {
     match &u.by_id {
         Some(p) => format!("usb serial, {}", p.display()),
@@ -140,25 +170,7 @@ impl Rig {
             s.push(".rig.json");
             PathBuf::from(s)
         };
-        let saved = if fresh {
-            None
-        } else if let Some(c) = of_poses {
-            Some(c)
-        } else {
-            match std::fs::read(&cal_path) {
-                Ok(b) => Some(serde_json::from_slice::<Calibration>(&b).with_context(|| {
-                    format!("{}: not a calibration record", cal_path.display())
-                })?),
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
-                Err(e) => return Err(anyhow::anyhow!("{}: {e}", cal_path.display())),
-            }
-        };
-        let (id, context) = initial_identity(cfg);
-        let cal = match saved {
-            // A USB serial is authoritative: a different unit was plugged in while stopped.
-            Some(c) if c.device == id || !id.starts_with("usb:") => c,
-            _ => Calibration::new(&id, &context),
-        };
+        let cal = resumed_calibration(cfg, fresh, of_poses, &cal_path)?;
         let mut rig = Rig {
             scanner,
             unreadable: None,

@@ -363,7 +363,17 @@ impl Rig {
         out.extend(core.disconnected());
         let previous_poses = core.poses().len();
         self.closing_poses = core.poses().to_vec();
-        let t_s = core.status().t_s;
+        let status = core.status();
+        let t_s = status.t_s;
+        // Too few poses for a first fit is no `refused` event, but it is why the unit ends
+        // without a document: the archive keeps it (a refused refit's event, later in this
+        // batch, replaces it; a fit clears it).
+        if let (None, Some(why)) = (&self.refusal, status.refused) {
+            self.refusal = Some(Refusal {
+                reason: why,
+                missing: status.missing,
+            });
+        }
         *core = Core::new(core.config().clone());
         out.push(Event::DeviceChanged {
             t_s,

@@ -217,3 +217,48 @@ fn outbox_units_finished_while_the_archive_is_away_survive_kill_9() {
     assert!(daemon.stop().success());
     assert_eq!(rows(&db).len(), 3, "no duplicate after a second stop");
 }
+
+/// A unit that ends with too few poses for a first fit (no `refused` event: the core only
+/// says so in its status) keeps why in its archive row, with the directions it lacked.
+#[test]
+fn a_unit_ended_with_too_few_poses_keeps_its_refusal_in_the_archive() {
+    let Some(sqlite3) = testdata::tool("sqlite3", &["sqlite3"]) else {
+        return;
+    };
+    let d = tempdir();
+    let link = d.path().join("ttyACM0");
+    let mut dev = Device::plug(&link);
+    let cfg = rig_config(d.path(), &link);
+    let daemon = Daemon::start(&cfg, &[]);
+    let mut c = Client::connect(&d.path().join("events.sock"));
+    let dirs = directions();
+    let mut gen = Gen::new(91, 200.0);
+    let mut bytes = b"# id: U-1\n".to_vec();
+    gen.session(&dirs[..4], &mut bytes);
+    bytes.extend_from_slice(b"# id: U-2\n");
+    gen.session(&dirs[..1], &mut bytes);
+    dev.write(&bytes);
+    c.wait("U-2 on the link", T, |v| {
+        is_event(v, "device_changed") && v["to"] == "U-2"
+    });
+    let db = d.path().join("archive.sqlite");
+    let refusal = eventually("U-1's row closed", T, || {
+        let out = std::process::Command::new(&sqlite3)
+            .arg(&db)
+            .arg("SELECT state, poses, refusal FROM calibrations WHERE device = 'U-1' AND finished_utc IS NOT NULL")
+            .output()
+            .ok()?;
+        let text = String::from_utf8_lossy(&out.stdout).trim().to_string();
+        (!text.is_empty()).then_some(text)
+    });
+    assert!(refusal.starts_with("abandoned|4|"), "{refusal}");
+    assert!(
+        refusal.contains("4 usable poses of the ") && refusal.contains("needed for a first fit"),
+        "{refusal}"
+    );
+    assert!(
+        refusal.contains("missing"),
+        "the directions it lacked: {refusal}"
+    );
+    assert!(daemon.stop().success());
+}

@@ -25,6 +25,15 @@ pub struct Args {
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let b = broker(&a.broker)?;
     let creds = a.auth.credentials()?;
+    // `fleet` has no log (its output is the table): the warning goes to stderr itself.
+    let exposed = a
+        .auth
+        .password_file
+        .as_deref()
+        .and_then(|p| crate::config::credentials::exposure("--password-file", p));
+    if let Some(w) = exposed {
+        eprintln!("accelcal: warning: {w}");
+    }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;

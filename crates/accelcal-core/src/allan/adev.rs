@@ -31,8 +31,12 @@ pub struct AdevPoint {
     pub tau_s: f64,
     /// The overlapping Allan deviation, in the record's unit (m/s², rad/s).
     pub adev: f64,
-    /// Second differences summed.
+    /// Second differences summed: `N + 1 − 2m` when `stride` is 1, one in `stride` of them
+    /// above ([`super::stream`]).
     pub terms: usize,
+    /// The differences summed start at every `stride`-th sample: 1 is the fully overlapping
+    /// estimate, more a strided one ([`super::stream`]).
+    pub stride: usize,
     /// Noise type assumed for the degrees of freedom (from the curve's local slope).
     pub noise: crate::allan::NoiseType,
     /// Equivalent degrees of freedom.

@@ -8,12 +8,15 @@
 //! detector has learned the noise floor to the end. A turn, a knock or a hand shows up as a
 //! `Moving` span, and the refusal names it.
 //!
-//! The samples are kept in memory (8 bytes per axis and sample): a 3 h record at 1 kHz with a
-//! gyro is about 500 MB.
+//! Nothing is kept per sample: every axis feeds an [`AdevStream`] (memory fixed but for one
+//! ring per doubling of the record), the checks keep running sums and the first spans of
+//! motion, and the unit of [`AccelUnits::Auto`] is decided at the end from the mean reading,
+//! the deviations scaled then (the Allan deviation is linear in the scale).
 
-use super::adev::{octave_factors, overlapping_adev, AdevPoint};
-use super::edf::{edf_simple, interval, NoiseType};
+use super::adev::AdevPoint;
 use super::figures::{read_figures, NoiseFigures};
+use super::points::annotate;
+use super::stream::AdevStream;
 use crate::frame::Frame;
 use crate::model::{Calibration, STANDARD_GRAVITY};
 use crate::still::{StillConfig, StillDetector, StillEvent};
@@ -30,6 +33,8 @@ pub const GAP_PERIODS: f64 = 1.5;
 /// record whose first quiet window comes later than this many windows after its start began
 /// with motion.
 const SETTLE_WINDOWS: f64 = 10.0;
+/// Spans of motion kept for the refusal (all are counted and their time summed).
+pub const MAX_SPANS: usize = 64;
 
 /// How the accelerometer's readings become m/s².
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -106,7 +111,7 @@ pub enum NoiseError {
         from_s: f64,
         /// Its end (s).
         to_s: f64,
-        /// Every span that is not still `[from, to]` (s).
+        /// The spans that are not still `[from, to]` (s), the first [`MAX_SPANS`] of them.
         spans: Vec<[f64; 2]>,
         /// The rest of the spans, in words (empty for one span).
         more: String,
@@ -173,8 +178,11 @@ pub struct NoiseRecorder {
     cfg: RecorderConfig,
     det: StillDetector,
     events: Vec<StillEvent>,
-    accel: [Vec<f64>; 3],
-    gyro: Option<[Vec<f64>; 3]>,
+    accel: [AdevStream; 3],
+    gyro: Option<[AdevStream; 3]>,
+    /// Σ of each accelerometer reading as pushed (for the level at rest of [`AccelUnits::Auto`]).
+    accel_sum: [f64; 3],
+    samples: usize,
     t_first: f64,
     t_last: f64,
     worst_step: Option<(f64, f64)>,
@@ -182,17 +190,23 @@ pub struct NoiseRecorder {
     first_still_s: Option<f64>,
     moving_since: Option<f64>,
     spans: Vec<[f64; 2]>,
+    /// Spans of motion seen, and their time (s), beyond those kept in `spans`.
+    spans_seen: usize,
+    spans_total_s: f64,
 }
 
 impl NoiseRecorder {
     /// An empty recorder.
     pub fn new(cfg: RecorderConfig) -> Self {
+        let streams = || std::array::from_fn(|_| AdevStream::new(cfg.per_octave));
         NoiseRecorder {
             det: StillDetector::new(cfg.still.clone()),
-            cfg,
             events: Vec::new(),
-            accel: Default::default(),
-            gyro: Some(Default::default()),
+            accel: streams(),
+            gyro: Some(streams()),
+            accel_sum: [0.0; 3],
+            samples: 0,
+            cfg,
             t_first: f64::NAN,
             t_last: f64::NAN,
             worst_step: None,
@@ -200,12 +214,29 @@ impl NoiseRecorder {
             first_still_s: None,
             moving_since: None,
             spans: Vec::new(),
+            spans_seen: 0,
+            spans_total_s: 0.0,
         }
     }
 
     /// Samples so far.
     pub fn len(&self) -> usize {
-        self.accel[0].len()
+        self.samples
+    }
+
+    /// Phase entries the Allan deviation holds over every axis: the recorder's memory,
+    /// structurally (it grows by one ring per doubling of the record, not with each sample).
+    pub fn buffer_len(&self) -> usize {
+        self.accel
+            .iter()
+            .chain(self.gyro.iter().flatten())
+            .map(AdevStream::buffer_len)
+            .sum()
+    }
+
+    /// Every frame of `frames`, in order (the same as pushing them one by one).
+    pub fn push_all(&mut self, frames: &[Frame]) {
+        frames.iter().for_each(|f| self.push(f));
     }
 
     /// No sample yet.
@@ -235,8 +266,10 @@ impl NoiseRecorder {
             }
         }
         self.t_last = f.t_s;
+        self.samples += 1;
         for i in 0..3 {
             self.accel[i].push(v[i]);
+            self.accel_sum[i] += v[i];
         }
         match (f.gyro_rad_s, self.gyro.as_mut()) {
             (Some(w), Some(g)) if w.iter().all(|x| x.is_finite()) => {
@@ -248,19 +281,28 @@ impl NoiseRecorder {
         }
         self.events.clear();
         self.det.push(f, &mut self.events);
-        for e in &self.events {
-            match *e {
+        for k in 0..self.events.len() {
+            match self.events[k] {
                 StillEvent::Still { t_s } => {
                     if self.first_still_s.is_none() {
                         self.first_still_s = Some(t_s);
                     }
                     if let Some(from) = self.moving_since.take() {
-                        self.spans.push([from, t_s]);
+                        self.add_span([from, t_s]);
                     }
                 }
                 StillEvent::Moving { t_s } => self.moving_since = Some(t_s),
                 _ => {}
             }
+        }
+    }
+
+    /// A span of motion: counted, and kept if it is among the first [`MAX_SPANS`].
+    fn add_span(&mut self, span: [f64; 2]) {
+        self.spans_seen += 1;
+        self.spans_total_s += span[1] - span[0];
+        if self.spans.len() < MAX_SPANS {
+            self.spans.push(span);
         }
     }
 
@@ -274,16 +316,16 @@ impl NoiseRecorder {
         let rate_hz = self.check_length(n, span)?;
         self.check_gaps(rate_hz)?;
         self.check_still()?;
-        let accel_units = self.accel_units(n)?;
+        let (accel_units, k) = self.accel_units(n)?;
         let cfg = &self.cfg;
-        let sensor = |axes: &[Vec<f64>; 3], unit, nd, rw| SensorNoise {
+        let sensor = |axes: &[AdevStream; 3], scale: f64, unit, nd, rw| SensorNoise {
             unit,
             noise_density_unit: nd,
             random_walk_unit: rw,
             axes: ["x", "y", "z"]
                 .iter()
                 .zip(axes)
-                .map(|(name, y)| axis_noise(name, y, rate_hz, cfg.per_octave, cfg.confidence, span))
+                .map(|(name, y)| axis_noise(name, y, scale, rate_hz, cfg.confidence, span))
                 .collect(),
         };
         Ok(NoiseReport {
@@ -293,11 +335,11 @@ impl NoiseRecorder {
             t_to_s: self.t_last,
             confidence: cfg.confidence,
             accel_units,
-            accel: sensor(&self.accel, "m/s²", "m/s²/√Hz", "m/s³/√Hz"),
+            accel: sensor(&self.accel, k, "m/s²", "m/s²/√Hz", "m/s³/√Hz"),
             gyro: self
                 .gyro
                 .as_ref()
-                .map(|g| sensor(g, "rad/s", "rad/s/√Hz", "rad/s²/√Hz")),
+                .map(|g| sensor(g, 1.0, "rad/s", "rad/s/√Hz", "rad/s²/√Hz")),
         })
     }
 
@@ -345,20 +387,26 @@ impl NoiseRecorder {
     /// settling time.
     fn check_still(&mut self) -> Result<(), NoiseError> {
         if let Some(from) = self.moving_since.take() {
-            self.spans.push([from, self.t_last]);
+            self.add_span([from, self.t_last]);
         }
         let settle_s = SETTLE_WINDOWS * self.cfg.still.window_s;
-        match self.first_still_s {
-            None => self.spans.insert(0, [self.t_first, self.t_last]),
-            Some(t) if t > self.t_first + settle_s => self.spans.insert(0, [self.t_first, t]),
-            _ => {}
+        let first = match self.first_still_s {
+            None => Some([self.t_first, self.t_last]),
+            Some(t) if t > self.t_first + settle_s => Some([self.t_first, t]),
+            _ => None,
+        };
+        if let Some(span) = first {
+            self.spans.insert(0, span);
+            self.spans.truncate(MAX_SPANS);
+            self.spans_seen += 1;
+            self.spans_total_s += span[1] - span[0];
         }
         if let Some(&[from_s, to_s]) = self.spans.first() {
-            let more = if self.spans.len() > 1 {
-                let total: f64 = self.spans.iter().map(|s| s[1] - s[0]).sum();
+            let more = if self.spans_seen > 1 {
                 format!(
-                    " and in {} more spans ({total:.1} s in all)",
-                    self.spans.len() - 1
+                    " and in {} more spans ({:.1} s in all)",
+                    self.spans_seen - 1,
+                    self.spans_total_s
                 )
             } else {
                 String::new()
@@ -373,89 +421,52 @@ impl NoiseRecorder {
         Ok(())
     }
 
-    /// How the readings become m/s², in words; with [`AccelUnits::Auto`], from `|a|` at rest
-    /// over the `n` samples (and the readings in g taken to m/s²).
-    fn accel_units(&mut self, n: usize) -> Result<String, NoiseError> {
+    /// How the readings become m/s², in words, and the factor the deviations still take; with
+    /// [`AccelUnits::Auto`], from `|a|` at rest (the mean reading over the `n` samples): 1 for
+    /// m/s², `g` for readings in g.
+    fn accel_units(&self, n: usize) -> Result<(String, f64), NoiseError> {
         Ok(match self.cfg.accel {
-            AccelUnits::Calibrated(_) => "calibrated with the given parameters".to_string(),
-            AccelUnits::Scale(1.0) => "m/s² as read".to_string(),
-            AccelUnits::Scale(k) => format!("× {k:.6e} m/s² per raw unit"),
+            AccelUnits::Calibrated(_) => ("calibrated with the given parameters".to_string(), 1.0),
+            AccelUnits::Scale(1.0) => ("m/s² as read".to_string(), 1.0),
+            AccelUnits::Scale(k) => (format!("× {k:.6e} m/s² per raw unit"), 1.0),
             AccelUnits::Auto => {
-                let mean: Vec<f64> = self
-                    .accel
+                let magnitude = self
+                    .accel_sum
                     .iter()
-                    .map(|a| a.iter().sum::<f64>() / n as f64)
-                    .collect();
-                let magnitude = mean.iter().map(|m| m * m).sum::<f64>().sqrt();
+                    .map(|s| (s / n as f64).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
                 let g = self.cfg.g;
-                let k = if (magnitude / g - 1.0).abs() < 0.08 {
-                    1.0
+                if (magnitude / g - 1.0).abs() < 0.08 {
+                    (format!("m/s² as read (|a| at rest {magnitude:.4})"), 1.0)
                 } else if (magnitude - 1.0).abs() < 0.08 {
-                    g
+                    (
+                        format!("g as read (|a| at rest {magnitude:.5}), × {g} m/s²"),
+                        g,
+                    )
                 } else {
                     return Err(NoiseError::Units { magnitude, g });
-                };
-                if k != 1.0 {
-                    self.accel.iter_mut().flatten().for_each(|v| *v *= k);
-                }
-                if k == 1.0 {
-                    format!("m/s² as read (|a| at rest {magnitude:.4})")
-                } else {
-                    format!("g as read (|a| at rest {magnitude:.5}), × {g} m/s²")
                 }
             }
         })
     }
 }
 
-/// The curve of one axis with each point's noise type, degrees of freedom and interval.
-pub fn curve(y: &[f64], rate_hz: f64, per_octave: u32, confidence: f64) -> Vec<AdevPoint> {
-    let raw = overlapping_adev(y, &octave_factors(y.len(), per_octave));
-    let ln = |k: usize| ((raw[k].0 as f64).ln(), raw[k].1.ln());
-    (0..raw.len())
-        .map(|k| {
-            let (m, adev, terms) = raw[k];
-            // The local slope from the neighbours (one-sided at the ends).
-            let (a, b) = (k.saturating_sub(1), (k + 1).min(raw.len() - 1));
-            let slope = if a == b {
-                -0.5
-            } else {
-                (ln(b).1 - ln(a).1) / (ln(b).0 - ln(a).0)
-            };
-            let mut noise = NoiseType::from_adev_slope(slope);
-            // White phase noise rests on nearly every sample whatever the τ; a steep fall between
-            // two scattered points at long τ is not that, so it never gets more degrees of
-            // freedom than white noise would.
-            if noise == NoiseType::WhitePhase
-                && edf_simple(y.len() + 1, m, noise) > edf_simple(y.len() + 1, m, NoiseType::White)
-            {
-                noise = NoiseType::White;
-            }
-            let edf = edf_simple(y.len() + 1, m, noise);
-            let (low, high) = interval(adev, edf, confidence).unwrap_or((adev, adev));
-            AdevPoint {
-                m,
-                tau_s: m as f64 / rate_hz,
-                adev,
-                terms,
-                noise,
-                edf,
-                low,
-                high,
-            }
-        })
-        .collect()
-}
-
+/// One axis' curve (its deviations × `scale`, the unit's factor) and the figures read from it.
 fn axis_noise(
     axis: &'static str,
-    y: &[f64],
+    stream: &AdevStream,
+    scale: f64,
     rate_hz: f64,
-    per_octave: u32,
     confidence: f64,
     record_s: f64,
 ) -> AxisNoise {
-    let points = curve(y, rate_hz, per_octave, confidence);
+    let raw: Vec<_> = stream
+        .finish()
+        .into_iter()
+        .map(|(m, adev, terms, stride)| (m, adev * scale, terms, stride))
+        .collect();
+    let points = annotate(&raw, stream.samples() as usize, rate_hz, confidence);
     let figures = read_figures(&points, confidence, record_s);
     AxisNoise {
         axis,

@@ -145,3 +145,60 @@ fn the_recorder_refuses_short_gapped_moving_and_unitless_records() {
     assert!(r.gyro.is_none());
     assert!((r.rate_hz - 100.0).abs() < 1e-9);
 }
+
+#[test]
+fn the_same_frames_in_any_chunking_give_the_same_report() {
+    use rand::Rng;
+    let y = axis(44, 100.0, 600.0, 9.8, 1e-3, 1e-4);
+    let fr = frames(&y, 100.0);
+    let cfg = RecorderConfig {
+        per_octave: 2,
+        ..RecorderConfig::default()
+    };
+    let mut one = NoiseRecorder::new(cfg.clone());
+    fr.iter().for_each(|f| one.push(f));
+    let one = one.finish().unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(45);
+    for _ in 0..3 {
+        let mut rec = NoiseRecorder::new(cfg.clone());
+        let mut rest = &fr[..];
+        while !rest.is_empty() {
+            let k = rng.random_range(1..=rest.len().min(5000));
+            rec.push_all(&rest[..k]);
+            rest = &rest[k..];
+        }
+        assert_eq!(rec.finish().unwrap(), one);
+    }
+    // And in g instead of m/s²: the deviations scaled at the end equal those of the m/s² record
+    // (to rounding).
+    let in_g: Vec<Frame> = fr
+        .iter()
+        .map(|f| Frame {
+            raw: f.raw.map(|v| v / cfg.g),
+            ..*f
+        })
+        .collect();
+    let mut rec = NoiseRecorder::new(cfg.clone());
+    rec.push_all(&in_g);
+    let g = rec.finish().unwrap();
+    assert!(g.accel_units.starts_with("g as read"), "{}", g.accel_units);
+    for (a, b) in g.accel.axes.iter().zip(&one.accel.axes) {
+        for (p, q) in a.points.iter().zip(&b.points) {
+            assert!((p.adev / q.adev - 1.0).abs() < 1e-12, "{p:?} {q:?}");
+        }
+    }
+}
+
+#[test]
+fn the_recorder_holds_as_much_after_a_million_samples_as_after_a_hundred_thousand() {
+    let y = axis(46, 1000.0, 1000.0, 9.8, 1e-3, 0.0);
+    let fr = frames(&y, 1000.0);
+    let mut rec = NoiseRecorder::new(RecorderConfig::default());
+    rec.push_all(&fr[..100_000]);
+    let short = rec.buffer_len();
+    rec.push_all(&fr[100_000..]);
+    assert_eq!(rec.len(), 1_000_000);
+    assert_eq!(rec.buffer_len(), short);
+    let r = rec.finish().unwrap();
+    assert!(r.accel.axes[0].points.iter().any(|p| p.stride > 1));
+}

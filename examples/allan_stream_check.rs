@@ -58,7 +58,10 @@ fn stride(seconds: f64, seeds: u64) {
                 count += 1;
             }
         }
-        println!("{k:>3}  {:>5}  {count:>5}  {worst:.2e}  {worst_sigma:.3}", 4 * k);
+        println!(
+            "{k:>3}  {:>5}  {count:>5}  {worst:.2e}  {worst_sigma:.3}",
+            4 * k
+        );
     }
 }
 

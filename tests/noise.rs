@@ -106,6 +106,12 @@ fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs()
 }
 
+/// The exact points' relative difference from allantools allowed (measured: docs/noise.md).
+const EXACT_BOUND: f64 = 1e-9;
+/// The strided points' (docs/noise.md "Streaming": the largest difference measured, with room;
+/// the issue asks 0.5 %).
+const STRIDED_BOUND: f64 = 2e-3;
+
 #[test]
 fn allan_deviation_equals_allantools_at_every_tau() {
     let Some(python) = python_with_allantools() else {
@@ -129,6 +135,8 @@ fn allan_deviation_equals_allantools_at_every_tau() {
     let rate = f(&ours["rate_hz"]);
     assert!((rate - 100.0).abs() < 1e-9, "{rate}");
     let (mut worst_adev, mut worst_edf, mut worst_ci, mut points) = (0f64, 0f64, 0f64, 0);
+    let mut worst_strided = 0f64;
+    let mut per_tau = Vec::new();
     for (sensor, first) in [("accel", 1), ("gyro", 4)] {
         let o = Command::new(&python)
             .arg(&script)
@@ -153,42 +161,70 @@ fn allan_deviation_equals_allantools_at_every_tau() {
             assert!(pts.len() >= 20, "{} points", pts.len());
             for (k, p) in pts.iter().enumerate() {
                 assert_eq!(p["m"], t["m"][k], "{sensor} {}: factor {k}", a["axis"]);
-                assert_eq!(p["terms"], t["n"][k]);
+                let (m, stride) = (p["m"].as_u64().unwrap(), p["stride"].as_u64().unwrap());
                 let e = rel(f(&p["adev"]), f(&t["adev"][k]));
+                // Below 2K = 512 samples of averaging (τ < 5.12 s here) every overlapping
+                // difference is summed, as allantools does: the same terms, to rounding. From
+                // 512 on, one in `stride` of them (docs/noise.md "Streaming"): within the bound
+                // measured there, and the issue's 0.5 %.
+                let bound = if m < 512 {
+                    assert_eq!(stride, 1, "{sensor} m {m}: exact below 512");
+                    assert_eq!(p["terms"], t["n"][k]);
+                    worst_adev = worst_adev.max(e);
+                    EXACT_BOUND
+                } else {
+                    assert!(
+                        stride > 1 && m / stride >= 256,
+                        "{sensor} m {m}: stride {stride}"
+                    );
+                    worst_strided = worst_strided.max(e);
+                    STRIDED_BOUND
+                };
                 assert!(
-                    e <= 1e-9,
-                    "{sensor} {} τ {}: adev {} vs allantools {} ({e:.1e})",
+                    e <= bound,
+                    "{sensor} {} τ {} (stride {stride}): adev {} vs allantools {} ({e:.1e} > {bound:.0e})",
                     a["axis"],
                     p["tau_s"],
                     p["adev"],
                     t["adev"][k]
                 );
-                worst_adev = worst_adev.max(e);
+                if a["axis"] == "x" {
+                    let how = if stride == 1 {
+                        "exact".to_string()
+                    } else {
+                        format!("strided ({stride})")
+                    };
+                    per_tau.push(format!("{sensor} τ {} s: {how}, {e:.1e}", p["tau_s"]));
+                }
                 let edf_theirs = f(&t["edf"][k]).max(1.0);
-                let e = rel(f(&p["edf"]), edf_theirs);
+                let e_edf = rel(f(&p["edf"]), edf_theirs);
                 assert!(
-                    e <= 1e-9,
+                    e_edf <= 1e-9,
                     "{sensor} τ {}: edf {} vs {edf_theirs}",
                     p["tau_s"],
                     p["edf"]
                 );
-                worst_edf = worst_edf.max(e);
+                worst_edf = worst_edf.max(e_edf);
                 for end in ["low", "high"] {
-                    let e = rel(f(&p[end]), f(&t[end][k]));
+                    // The interval scales with the deviation it is around.
+                    let e_ci = rel(f(&p[end]), f(&t[end][k]));
                     assert!(
-                        e <= 1e-6,
+                        e_ci <= 1e-6 + e * 1.001,
                         "{sensor} τ {}: {end} {} vs {}",
                         p["tau_s"],
                         p[end],
                         t[end][k]
                     );
-                    worst_ci = worst_ci.max(e);
+                    if stride == 1 {
+                        worst_ci = worst_ci.max(e_ci);
+                    }
                 }
                 points += 1;
             }
         }
     }
-    eprintln!("{points} points: worst relative difference from allantools: adev {worst_adev:.1e}, edf {worst_edf:.1e}, interval {worst_ci:.1e}");
+    eprintln!("{}", per_tau.join("\n"));
+    eprintln!("{points} points: worst relative difference from allantools: adev {worst_adev:.1e} (exact points), {worst_strided:.1e} (strided), edf {worst_edf:.1e}, interval {worst_ci:.1e} (exact points)");
 }
 
 #[test]

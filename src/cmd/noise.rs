@@ -96,8 +96,8 @@ fn accel_units(a: &Args, hint: Option<f64>) -> anyhow::Result<AccelUnits> {
     })
 }
 
-/// Read the file through the decoder into the recorder (constant memory apart from the
-/// record itself).
+/// Read the file through the decoder into the recorder, 64 KiB at a time: nothing here or in
+/// the recorder grows with the record.
 fn record(
     path: &Path,
     spec: &FormatSpec,
@@ -144,12 +144,8 @@ pub fn summary_from_file(
         accel,
         ..RecorderConfig::default()
     });
-    let mut dec = crate::decode::decoder_for(&d.spec);
-    let bytes = std::fs::read(path).with_context(|| name.clone())?;
-    let mut frames = Vec::new();
-    dec.feed(&bytes, &mut frames);
-    dec.finish(&mut frames);
-    frames.iter().for_each(|f| rec.push(f));
+    crate::log_format::for_each_frame(path, &d.spec, Default::default(), |f| rec.push(f))
+        .with_context(|| name.clone())?;
     let report = rec
         .finish()
         .map_err(|e| anyhow::anyhow!("{name}: noise record: {e}"))?;

@@ -28,8 +28,7 @@ pub use edf::{NoiseType, ONE_SIGMA};
 pub use figures::{read_figures, Figure, FigureKind, NoiseFigures};
 pub use points::{annotate, curve};
 pub use record::{
-    AccelUnits, AxisNoise, NoiseError, NoiseRecorder, NoiseReport, RecorderConfig,
-    SensorNoise,
+    AccelUnits, AxisNoise, NoiseError, NoiseRecorder, NoiseReport, RecorderConfig, SensorNoise,
 };
 pub use stream::{AdevStream, MIN_LAG, RING};
 pub use summary::{NoiseSummary, SensorSummary};

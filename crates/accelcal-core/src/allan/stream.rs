@@ -286,7 +286,11 @@ mod tests {
         let y = axis(41, 100.0, 2000.0, 9.8, 1e-3, 1e-4);
         let (pts, _) = streamed(&y, 2);
         let exact: Vec<_> = pts.iter().filter(|p| p.3 == 1).collect();
-        assert_eq!(exact.len(), 17, "m = 1, 2, 3, 4, 6, … 362 at two per octave");
+        assert_eq!(
+            exact.len(),
+            17,
+            "m = 1, 2, 3, 4, 6, … 362 at two per octave"
+        );
         assert!(exact.iter().all(|p| p.0 < 2 * MIN_LAG));
         let ms: Vec<usize> = exact.iter().map(|p| p.0).collect();
         let two_pass = overlapping_adev(&y, &ms);
@@ -310,12 +314,20 @@ mod tests {
         for (p, q) in strided.iter().zip(&full) {
             let (m, stride) = (p.0, p.3);
             assert_eq!(m % stride, 0);
-            assert!((MIN_LAG..2 * MIN_LAG).contains(&(m / stride)), "{m} / {stride}");
+            assert!(
+                (MIN_LAG..2 * MIN_LAG).contains(&(m / stride)),
+                "{m} / {stride}"
+            );
             assert_eq!(p.2, (n - 2 * m) / stride + 1, "one in {stride} differences");
             // docs/noise.md "Streaming": at K = 256 the largest difference measured over ten
             // hours was below 2e-3 (a tenth of a point's own one-σ uncertainty).
             let e = (p.1 / q.1 - 1.0).abs();
-            assert!(e < 2e-3, "m {m}, stride {stride}: {} vs {} ({e:.1e})", p.1, q.1);
+            assert!(
+                e < 2e-3,
+                "m {m}, stride {stride}: {} vs {} ({e:.1e})",
+                p.1,
+                q.1
+            );
         }
     }
 

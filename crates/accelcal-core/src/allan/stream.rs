@@ -96,9 +96,115 @@ impl FactorSum {
         self.block_terms = 0;
     }
 
+    /// A block's sum of `terms` squared differences, summed in one go (level 0).
+    fn add_block(&mut self, sum: f64, terms: u64) {
+        let (s, e) = two_sum(self.total, sum);
+        self.total = s;
+        self.total_err += e;
+        self.terms += terms;
+    }
+
     fn sum(&self) -> f64 {
         self.total + (self.total_err + self.block)
     }
+}
+
+/// Level 0 (stride 1, every factor below `2K`): the phase in a linear buffer, summed a block of
+/// [`BLOCK_TERMS`] entries at a time, factor by factor, in a loop over contiguous entries that the
+/// compiler vectorises; then the last `4K` entries (the longest difference) move to the front.
+#[derive(Debug, Clone)]
+struct Linear {
+    hi: Vec<f64>,
+    lo: Vec<f64>,
+    /// Entries kept across blocks: `4K`.
+    history: usize,
+    /// Entries in the buffer, and how many of them have been summed.
+    len: usize,
+    summed: usize,
+    /// The record's entry index of `hi[0]`.
+    base: usize,
+    factors: Vec<FactorSum>,
+}
+
+impl Linear {
+    fn new(per_octave: u32, min_lag: usize) -> Self {
+        let history = 4 * min_lag;
+        let cap = history + BLOCK_TERMS as usize;
+        Linear {
+            hi: vec![0.0; cap],
+            lo: vec![0.0; cap],
+            history,
+            len: 0,
+            summed: 0,
+            base: 0,
+            factors: level_factors(0, per_octave, min_lag)
+                .into_iter()
+                .map(|(m, lag)| FactorSum::new(m, lag))
+                .collect(),
+        }
+    }
+
+    #[inline(always)]
+    fn store(&mut self, x_hi: f64, x_lo: f64) {
+        self.hi[self.len] = x_hi;
+        self.lo[self.len] = x_lo;
+        self.len += 1;
+        if self.len == self.hi.len() {
+            for k in 0..self.factors.len() {
+                let (sum, terms) = self.pending(self.factors[k].m);
+                self.factors[k].add_block(sum, terms);
+            }
+            let keep = self.len - self.history;
+            self.hi.copy_within(keep.., 0);
+            self.lo.copy_within(keep.., 0);
+            self.base += keep;
+            self.len = self.history;
+            self.summed = self.history;
+        }
+    }
+
+    /// The squared differences of factor `m` that end at the entries not summed yet, and their
+    /// count.
+    fn pending(&self, m: usize) -> (f64, u64) {
+        let start = self.summed.max((2 * m).saturating_sub(self.base));
+        if start >= self.len {
+            return (0.0, 0);
+        }
+        (
+            sum_sq(&self.hi, &self.lo, m, start, self.len),
+            (self.len - start) as u64,
+        )
+    }
+}
+
+/// `Σ_{e ∈ [start, end)} (x_e − 2x_{e−m} + x_{e−2m})²` over the double-double phase, in eight
+/// independent lanes.
+fn sum_sq(hi: &[f64], lo: &[f64], m: usize, start: usize, end: usize) -> f64 {
+    let n = end - start;
+    let (ha, hb, hc) = (
+        &hi[start..end],
+        &hi[start - m..end - m],
+        &hi[start - 2 * m..end - 2 * m],
+    );
+    let (la, lb, lc) = (
+        &lo[start..end],
+        &lo[start - m..end - m],
+        &lo[start - 2 * m..end - 2 * m],
+    );
+    let d = |i: usize| ((ha[i] - hb[i]) - (hb[i] - hc[i])) + ((la[i] - lb[i]) - (lb[i] - lc[i]));
+    let mut acc = [0.0f64; 8];
+    let whole = n / 8 * 8;
+    for k in (0..whole).step_by(8) {
+        for (l, a) in acc.iter_mut().enumerate() {
+            let v = d(k + l);
+            *a += v * v;
+        }
+    }
+    for i in whole..n {
+        let v = d(i);
+        acc[0] += v * v;
+    }
+    acc.iter().sum()
 }
 
 /// The phase at every `2^shift`-th sample, the last [`RING`] of them, and the factors summed
@@ -189,6 +295,8 @@ pub struct AdevStream {
     hi: f64,
     lo: f64,
     samples: u64,
+    level0: Linear,
+    /// Levels 1 … LEVELS − 1 (`levels[j − 1]` has stride 2^j).
     levels: Vec<Level>,
 }
 
@@ -202,7 +310,9 @@ impl AdevStream {
     /// strided estimate varies.
     pub fn with_min_lag(per_octave: u32, min_lag: usize) -> Self {
         let min_lag = min_lag.max(2).next_power_of_two();
-        let levels = (0..LEVELS)
+        let mut level0 = Linear::new(per_octave, min_lag);
+        level0.store(0.0, 0.0);
+        let levels = (1..LEVELS)
             .map(|j| {
                 let mut l = Level::new(j, per_octave, min_lag);
                 l.store(0.0, 0.0);
@@ -214,6 +324,7 @@ impl AdevStream {
             hi: 0.0,
             lo: 0.0,
             samples: 0,
+            level0,
             levels,
         }
     }
@@ -226,7 +337,7 @@ impl AdevStream {
     /// Phase entries held, over every level: what the memory is, structurally
     /// ([`LEVELS`] × `4K`, whatever the record's length).
     pub fn buffer_len(&self) -> usize {
-        self.levels.iter().map(|l| l.hi.len()).sum()
+        self.level0.hi.len() + self.levels.iter().map(|l| l.hi.len()).sum::<usize>()
     }
 
     /// One sample (finite; the caller skips the others).
@@ -244,7 +355,8 @@ impl AdevStream {
         self.samples += 1;
         // Level j takes the phase at every 2^j-th sample: the levels a sample reaches are the
         // trailing zeros of its count.
-        let reach = (self.samples.trailing_zeros() + 1).min(LEVELS) as usize;
+        self.level0.store(self.hi, self.lo);
+        let reach = self.samples.trailing_zeros().min(LEVELS - 1) as usize;
         for l in &mut self.levels[..reach] {
             l.store(self.hi, self.lo);
         }
@@ -254,15 +366,27 @@ impl AdevStream {
     pub fn finish(&self) -> Vec<RawPoint> {
         let n = self.samples as usize;
         let top = n / MAX_FACTOR_DIVISOR;
-        let mut out = Vec::new();
+        let point = |f: &FactorSum, sum: f64, terms: u64, stride: usize| {
+            (f.m <= top && terms > 0).then(|| {
+                let adev = (sum / (2.0 * terms as f64)).sqrt() / f.m as f64;
+                (f.m, adev, terms as usize, stride)
+            })
+        };
+        let l0 = &self.level0;
+        let mut out: Vec<RawPoint> = l0
+            .factors
+            .iter()
+            .filter_map(|f| {
+                let (sum, terms) = l0.pending(f.m);
+                point(f, f.sum() + sum, f.terms + terms, 1)
+            })
+            .collect();
         for l in &self.levels {
-            for f in &l.factors {
-                if f.m > top || f.terms == 0 {
-                    continue;
-                }
-                let adev = (f.sum() / (2.0 * f.terms as f64)).sqrt() / f.m as f64;
-                out.push((f.m, adev, f.terms as usize, 1usize << l.shift));
-            }
+            out.extend(
+                l.factors
+                    .iter()
+                    .filter_map(|f| point(f, f.sum(), f.terms, 1 << l.shift)),
+            );
         }
         out
     }
@@ -357,6 +481,6 @@ mod tests {
         assert_eq!(s.samples(), 1_000_000);
         assert_eq!(s.buffer_len(), short);
         assert_eq!(short, at_start);
-        assert_eq!(short, LEVELS as usize * RING);
+        assert_eq!(short, LEVELS as usize * RING + BLOCK_TERMS as usize);
     }
 }

@@ -346,12 +346,14 @@ impl AdevStream {
         if self.samples == 0 {
             self.y_ref = y;
         }
+        // `hi` carries the sum, `lo` every rounding error (of the offset taken out and of the
+        // sum). `lo` is not folded back into `hi`, which keeps each sample's dependency chain to
+        // one addition on each; it stays small (rounding errors of ~1e-11 each, ~1e-7 after 10⁷
+        // samples), and the differences take `hi` and `lo` apart, so nothing is lost.
         let (v, v_err) = two_sum(y, -self.y_ref);
         let (s, e) = two_sum(self.hi, v);
-        let lo = self.lo + (e + v_err);
-        let hi = s + lo;
-        self.lo = lo - (hi - s);
-        self.hi = hi;
+        self.lo += e + v_err;
+        self.hi = s;
         self.samples += 1;
         // Level j takes the phase at every 2^j-th sample: the levels a sample reaches are the
         // trailing zeros of its count.

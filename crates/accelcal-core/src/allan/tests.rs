@@ -34,6 +34,13 @@ fn frames(x: &[f64], rate_hz: f64) -> Vec<Frame> {
         .collect()
 }
 
+/// The curve `accelcal noise` computes: the streaming estimate ([`AdevStream`]).
+fn streamed_curve(y: &[f64], rate_hz: f64, per_octave: u32, confidence: f64) -> Vec<AdevPoint> {
+    let mut s = AdevStream::new(per_octave);
+    y.iter().for_each(|v| s.push(*v));
+    annotate(&s.finish(), y.len(), rate_hz, confidence)
+}
+
 fn within(f: &Figure, truth: f64) -> bool {
     f.low <= truth && truth <= f.high
 }
@@ -44,7 +51,11 @@ fn white_noise_and_random_walk_are_read_back_within_their_intervals() {
     // hours reach τ = 1800 s, two decades past it.
     let (n, k) = (1e-3, 1e-4);
     let y = axis(1, 100.0, 7200.0, 9.8, n, k);
-    let p = curve(&y, 100.0, 1, 0.95);
+    let p = streamed_curve(&y, 100.0, 1, 0.95);
+    assert!(
+        p.iter().any(|p| p.stride > 1),
+        "strided points from τ = 5.12 s on"
+    );
     let f = read_figures(&p, 0.95, 7200.0).unwrap();
     let nd = f.noise_density.as_ref().unwrap();
     assert_eq!(nd.kind, FigureKind::Read);
@@ -69,7 +80,7 @@ fn coverage_of_the_intervals_over_seeds() {
     let seeds = 20;
     for seed in 0..seeds {
         let y = axis(100 + seed, 100.0, 3600.0, 0.0, n, k);
-        let f = read_figures(&curve(&y, 100.0, 1, 0.95), 0.95, 3600.0).unwrap();
+        let f = read_figures(&streamed_curve(&y, 100.0, 1, 0.95), 0.95, 3600.0).unwrap();
         let nd = f.noise_density.unwrap();
         nd_in += within(&nd, n) as usize;
         nd_5pct += ((nd.value / n - 1.0).abs() < 0.05) as usize;

@@ -5,8 +5,9 @@
 //! seconds each): a shortcut that is only an upper bound. This module needs one long record of
 //! a device at rest, and is what the Kalibr export uses when such a record exists.
 //!
-//! - [`adev`]: the estimator itself (θ-cumsum form of NIST SP 1065 eq. 11), on octave-spaced or
-//!   finer averaging times.
+//! - [`adev`]: the estimator in two passes over a record held in memory (θ-cumsum form of NIST
+//!   SP 1065 eq. 11), on octave-spaced or finer averaging times: the reference the streaming
+//!   one is checked against.
 //! - [`edf`]: the equivalent degrees of freedom of each point and its χ² confidence interval.
 //! - [`figures`]: the three figures read from the curve's −½, +½ and flat parts.
 //! - [`stream`]: the same estimate sample by sample, in memory that does not grow with the

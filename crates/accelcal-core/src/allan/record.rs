@@ -8,8 +8,8 @@
 //! detector has learned the noise floor to the end. A turn, a knock or a hand shows up as a
 //! `Moving` span, and the refusal names it.
 //!
-//! Nothing is kept per sample: every axis feeds an [`AdevStream`] (memory fixed but for one
-//! ring per doubling of the record), the checks keep running sums and the first spans of
+//! Nothing is kept per sample: every axis feeds an [`AdevStream`] (buffers of fixed length),
+//! the checks keep running sums and the first spans of
 //! motion, and the unit of [`AccelUnits::Auto`] is decided at the end from the mean reading,
 //! the deviations scaled then (the Allan deviation is linear in the scale).
 

@@ -1,5 +1,5 @@
 //! The overlapping Allan deviation of one axis, sample by sample, in memory that does not
-//! grow with the record (a few rings of fixed length, one more per doubling of the record).
+//! grow with the record (one buffer and 31 rings, all of fixed length).
 //!
 //! The phase `x_k = Σ_{i<k} (y_i − y_0)` is kept as a double-double (a `hi + lo` pair, each
 //! addition's rounding error carried in `lo`), so it stays exact to ~1e-32 of its size however
@@ -8,9 +8,9 @@
 //! far from zero). The first sample, not the mean, is taken out: the Allan deviation does not
 //! depend on a constant offset, and the mean is not known before the end.
 //!
-//! **Levels.** Level `j` keeps the phase at every `2^j`-th sample in a ring of [`RING`]
-//! entries. An averaging factor `m` below `2K` ([`MIN_LAG`] = `K`) lives on level 0 and sums
-//! every overlapping difference — the estimate of [`overlapping_adev`](super::overlapping_adev),
+//! **Levels.** Level `j ≥ 1` keeps the phase at every `2^j`-th sample in a ring of [`RING`]
+//! entries; level 0 keeps every sample's in a buffer of `RING` + 4096. An averaging factor `m`
+//! below `2K` ([`MIN_LAG`] = `K`) lives on level 0 and sums every overlapping difference — the estimate of [`overlapping_adev`](super::overlapping_adev),
 //! exactly. A larger `m` lives on the level whose stride `s = 2^j` leaves between `K` and
 //! `2K − 1` strides in it (`m` rounded to a multiple of `s`), and sums the differences that
 //! start at `i ≡ 0 (mod s)`: still overlapping (each shares all but `s` of its samples with the
@@ -335,7 +335,7 @@ impl AdevStream {
     }
 
     /// Phase entries held, over every level: what the memory is, structurally
-    /// ([`LEVELS`] × `4K`, whatever the record's length).
+    /// ([`LEVELS`] × `4K` + 4096, whatever the record's length).
     pub fn buffer_len(&self) -> usize {
         self.level0.hi.len() + self.levels.iter().map(|l| l.hi.len()).sum::<usize>()
     }

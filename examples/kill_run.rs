@@ -1,5 +1,5 @@
 //! `kill -9` of the rig daemon and of the lab's collector at seeded random moments of a run
-//! of units. Not part of `cargo test` (`tests/kill_run.rs` runs a small one):
+//! of units. Not part of `cargo test` (`tests/it/kill_run.rs` runs a small one):
 //!
 //! ```text
 //! cargo run --release --example kill_run -- --units 100 --daemon-kills 10 --collector-kills 10

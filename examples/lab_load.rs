@@ -21,7 +21,7 @@ mod lab_rig;
 #[path = "common/load.rs"]
 mod load;
 #[allow(dead_code)]
-#[path = "../tests/common/pg.rs"]
+#[path = "../tests/it/common/pg.rs"]
 mod pg;
 use load::{free_port, percentile, real_doc, usage};
 #[path = "common/release_bin.rs"]

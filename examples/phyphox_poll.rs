@@ -10,7 +10,7 @@
 //! the fake phone's threads are not counted. Latency is from sending the request to having the
 //! frames parsed.
 
-#[path = "../tests/phone/mod.rs"]
+#[path = "../tests/it/phone/mod.rs"]
 mod phone;
 
 use accelcal::io::phyphox::{Phone, PhoneSpec, PollState};

@@ -4,7 +4,7 @@
 //! collector are each killed with SIGKILL at seeded random moments (a unit and an offset into
 //! it) and started again. At the end every unit must be in the rig's archive once and in the
 //! lab's archive once, under the same key. Used by `examples/kill_run.rs` (100 units) and
-//! `tests/kill_run.rs` (a CI-sized run).
+//! `tests/it/kill_run.rs` (a CI-sized run).
 
 use accelcal::archive::{Archive, Filter, Row};
 use rand::{Rng, SeedableRng};

@@ -16,7 +16,7 @@
 //!
 //! The crate depends on nalgebra, serde, serde_json, thiserror, statrs (quantiles) and
 //! mavlink (without its default features: the common.xml message definitions and CRC, no
-//! serial port or sockets) only; the workspace test `tests/core_boundary.rs` fails if anything
+//! serial port or sockets) only; the workspace test `tests/it/core_boundary.rs` fails if anything
 //! that does I/O, time or threads enters its dependency tree or its source.
 #![deny(missing_docs)]
 // `!(x > lim)` is how this crate says "fails unless a real number above the limit": NaN must

@@ -11,7 +11,7 @@
 //! — NIST SP 1065 (W. J. Riley, *Handbook of Frequency Stability Analysis*, 2008) eq. 11, with
 //! the phase in units of `τ0` so that `τ0` cancels. It is the same computation as allantools'
 //! `oadev` (frequency data: mean removed, cumulative sum, a zero prepended), which
-//! `tests/noise.rs` checks point by point.
+//! `tests/it/noise.rs` checks point by point.
 //!
 //! Averaging factors stop at `N / 4` ([`MAX_FACTOR_DIVISOR`], Stable32's "stop ratio" for the
 //! overlapping ADEV): beyond it a point rests on fewer than `N/2` overlapping differences and a

@@ -3,7 +3,7 @@
 //! The EDF is the simple closed form for each power-law noise of NIST SP 1065 (W. J. Riley,
 //! *Handbook of Frequency Stability Analysis*, 2008), §5.3, Table 5 — Howe, Allan & Barnes
 //! (1981) as summarised by Stein (1985) — the same formulas as allantools' `edf_simple`, which
-//! `tests/noise.rs` compares with. `N` there is the number of phase points (samples + 1) and
+//! `tests/it/noise.rs` compares with. `N` there is the number of phase points (samples + 1) and
 //! `m` the averaging factor. The noise type of each point comes from the curve's local slope
 //! ([`NoiseType::from_adev_slope`]): a 1/√τ fall is white noise, a flat part flicker (bias
 //! instability), a √τ rise a random walk — the rate of an inertial sensor plays the part of the

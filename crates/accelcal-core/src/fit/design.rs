@@ -17,7 +17,7 @@ use crate::model::Params;
 /// volume): it is blind to the targets. Measured on the simulator, it asks for corners that
 /// pin the angles while the offsets and scales — the σ that decide "done" — wait; its first
 /// twelve poses left the worst σ/target at 0.171 where the fixed faces-then-edges sweep had
-/// 0.144 (`tests/session.rs`). Weighting by the targets asks for what the targets need.
+/// 0.144 (`tests/it/session.rs`). Weighting by the targets asks for what the targets need.
 fn target_gain(cov: &M9, v: f64, j: &lm::V9, t: &[f64; 9]) -> f64 {
     let cj = cov * j;
     let den = v + j.dot(&cj);

@@ -2,7 +2,7 @@
 //! junk into it is closed after a few kilobytes (and counted in the metrics), while a client
 //! that only reads keeps getting every event. The real binary, a pty, a real Unix socket.
 
-mod common;
+use crate::common;
 
 use common::*;
 use std::io::{Read, Write};

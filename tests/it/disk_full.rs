@@ -3,7 +3,7 @@
 //! byte, units finishing meanwhile on the simulator's real ptys, then the space given back.
 //! Nothing is lost, nothing is stored twice, nothing is acknowledged before it is on disk.
 
-mod common;
+use crate::common;
 
 use common::broker::Broker;
 use common::tmpfs::Tmpfs;

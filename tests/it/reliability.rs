@@ -2,7 +2,7 @@
 //! goes away, a bad SIGHUP, a corrupt state file — over the real binary, a pty, real Unix
 //! sockets and real files. Each test fails on a daemon without the behaviour it names.
 
-mod common;
+use crate::common;
 
 use common::*;
 use std::os::unix::net::UnixStream;

@@ -1,7 +1,7 @@
 //! The daemon binary against the simulator over a real pty: convergence for several seeds in
 //! text and WitMotion, and the fault cases (garbage bytes, knocks, a clustered session).
 
-mod common;
+use crate::common;
 
 use accelcal::compare;
 use accelcal::params_doc::ParamsDoc;

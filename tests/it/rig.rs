@@ -2,7 +2,7 @@
 //! row per calibration, acceptance limits. The real binary, real ptys (the simulator's own),
 //! a real SQLite file read back with the `sqlite3` tool, `kill -9` of the real daemon.
 
-mod common;
+use crate::common;
 
 use accelcal::params_doc::ParamsDoc;
 use accelcal::params_file::ParamsDocFile;

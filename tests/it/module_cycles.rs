@@ -6,7 +6,7 @@
 //! The graph is built from the text of `src/**/*.rs` by the same code as the core's check
 //! (`crates/accelcal-core/tests/module_graph/`); test code counts too.
 
-#[path = "../crates/accelcal-core/tests/module_graph/mod.rs"]
+#[path = "../../crates/accelcal-core/tests/module_graph/mod.rs"]
 mod module_graph;
 
 use module_graph::{cycles, describe, graph};

@@ -2,7 +2,7 @@
 //! following the session's requests over the socket, a run inside tmux (what a person sees),
 //! `q`, and the end of a file input. Waits are on events and screens, never fixed sleeps.
 
-mod common;
+use crate::common;
 
 use accelcal::compare::compare;
 use accelcal::params_doc::ParamsDoc;
@@ -1058,7 +1058,7 @@ fn with_tight_targets_the_guided_session_stops_first() {
 /// The guided session against the simulator's hand with 1.5 s holds, seeds 11–20: poses and
 /// stream seconds to "done" at the default targets and at targets ÷ 4 and ÷ 8 (docs/figures.md
 /// "σ at every pose count"):
-/// `cargo test --test session print_guided_poses_to_done -- --ignored --nocapture`.
+/// `cargo test --test it session::print_guided_poses_to_done -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn print_guided_poses_to_done() {

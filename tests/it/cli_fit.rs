@@ -55,7 +55,7 @@ fn non_finite_numbers_are_named_by_line() {
     assert!(!err.contains("panicked"), "{err}");
 }
 
-// The real recordings and the seed bound: tests/figures.rs, against the README's figures.
+// The real recordings and the seed bound: tests/it/figures.rs, against the README's figures.
 
 /// An Arduino sketch that prints m/s² with `Serial.print(float)` (two decimals) from a quiet
 /// sensor: `fit` says the readings lie on a 0.01 grid whose rounding is comparable to the

@@ -2,7 +2,7 @@
 //! README's "When something is wrong" table. Ports are real ptys; a silent one is a pty
 //! nobody writes to, a wrong baud rate is bytes that decode as nothing.
 
-mod common;
+use crate::common;
 
 use common::{Client, Daemon, Device, BIN};
 use std::io::{BufRead, BufReader};

@@ -5,7 +5,7 @@
 //! it from there, so a figure that changes is a one-line edit of that table (and of the README
 //! sentence quoting it), and the list of what is asserted cannot drift from what the tests do.
 
-mod common;
+use crate::common;
 
 use accelcal::testdata;
 use common::figures::{check, check_bool, check_text, figures};

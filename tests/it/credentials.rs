@@ -2,7 +2,7 @@
 //! name the file, its mode and the `chmod` that fixes it; a private file says nothing. Real
 //! files with real modes, the real binary.
 
-mod common;
+use crate::common;
 
 use common::*;
 use std::os::unix::fs::PermissionsExt;

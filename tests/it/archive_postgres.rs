@@ -3,12 +3,10 @@
 //! an empty database, a newer schema is refused, and a refused connection says why without
 //! showing the password.
 
-mod common;
+use crate::common;
 
 // The lab's lightweight rig: here only its envelope.
-#[allow(dead_code)]
-#[path = "../examples/common/lab_rig.rs"]
-mod lab_rig;
+use crate::lab_rig;
 
 use accelcal::archive::{Archive, Filter, Location, PgUrl, Record, Row};
 use accelcal::params_doc::{DocState, ParamsDoc};

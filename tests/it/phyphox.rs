@@ -3,8 +3,8 @@
 //! simulator. The daemon and the session are the real binary; the poller's failure cases are
 //! driven through the library's own loop. Waits are on messages and events, bounded.
 
-mod common;
-mod phone;
+use crate::common;
+use crate::phone;
 
 use accelcal::compare::compare;
 use accelcal::io::phyphox::{self, PhoneMsg, PhoneSpec};

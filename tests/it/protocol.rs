@@ -4,7 +4,7 @@
 //! `hello` first, `seq` consecutive, `ts` in UTC, `next` cut to `status_next`, closed clients
 //! forgotten while nothing flows, and a port conflict named by key and file.
 
-mod common;
+use crate::common;
 
 use common::{config, eventually, tempdir, Client, Daemon, Device, Gen};
 use serde_json::Value;

@@ -3,7 +3,7 @@
 //! real `sqlite3` process (`BEGIN EXCLUSIVE`), a garbage file in place of the archive, and
 //! `kill -9` of the daemon while the archive is away.
 
-mod common;
+use crate::common;
 
 use accelcal::testdata;
 use common::sqlite_lock::Lock;

@@ -1,7 +1,7 @@
 //! The same bytes give bit-identical parameters through `accelcal fit` on a file and through
 //! the daemon reading them live from a pseudo-terminal.
 
-mod common;
+use crate::common;
 
 use accelcal::simulate::device::Units;
 use accelcal::simulate::script::ScriptSpec;

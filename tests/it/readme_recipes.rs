@@ -1,10 +1,10 @@
 //! The README's recipes run as written: the first ```sh block of "Calibrate a log", "A guided
 //! session" and "A lab", each in a fresh directory with the binary under test first on
 //! `PATH`, and what the README says the user should see is in what they print. ("On a rig"
-//! has its own test, `tests/on_a_rig.rs`.) The lab's broker port is the one substitution: a
+//! has its own test, `tests/it/on_a_rig.rs`.) The lab's broker port is the one substitution: a
 //! free loopback port for the README's 1883.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;

@@ -2,9 +2,10 @@
 //! (the CI-sized `examples/kill_run.rs`): the real binary, the simulator's real ptys, a real
 //! mosquitto, real SQLite on both sides. Every unit once in each archive.
 
-mod common;
-#[path = "../examples/common/kill_run.rs"]
-mod kill_run;
+use crate::common;
+#[path = "../../examples/common/kill_run.rs"]
+mod harness;
+use harness as kill_run;
 
 use std::time::Duration;
 

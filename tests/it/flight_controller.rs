@@ -5,7 +5,7 @@
 //! configured rate, keep speaking as a GCS at 1 Hz without a hot loop, and calibrate the unit.
 //! With `request_stream = false` it must stay silent on the line.
 
-mod common;
+use crate::common;
 
 use common::{is_event, Client, Daemon, Device, BIN};
 use serialport::SerialPort;

@@ -1,7 +1,7 @@
 //! Every command's `--json` output carries a `schema` and matches its file in `docs/schema/`:
 //! `bound`, `compare`, `fit` (the parameters document). Over the real binary.
 
-mod common;
+use crate::common;
 
 use common::BIN;
 use serde_json::Value;

@@ -1,7 +1,7 @@
 //! The daemon as a black box: the real binary, a pty for the port, a real Unix socket, a real
 //! file system in a temp dir. Waits are on events (socket lines, file contents), bounded.
 
-mod common;
+use crate::common;
 
 use accelcal::params_doc::ParamsDoc;
 use accelcal::params_file::ParamsDocFile;

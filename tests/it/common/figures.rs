@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-pub const TABLE: &str = include_str!("../README.md");
+pub const TABLE: &str = include_str!("../../README.md");
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum Expected {

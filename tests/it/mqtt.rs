@@ -3,7 +3,7 @@
 //! archive, `fleet --json`, and the metrics checked by `promtool`. Real binaries, real ptys,
 //! real SQLite; loopback only.
 
-mod common;
+use crate::common;
 
 use accelcal::archive::{Archive, Filter};
 use accelcal::mqtt::message::{ParamsEnvelope, PARAMS_SCHEMA};

@@ -5,7 +5,7 @@
 //! run side by side from the installed template, each on its own pty behind the link the udev
 //! rule would make, and each must calibrate its own simulated sensor into its own directory.
 
-mod common;
+use crate::common;
 
 use accelcal::params_doc::ParamsDoc;
 use accelcal::params_file::ParamsDocFile;

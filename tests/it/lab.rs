@@ -5,10 +5,9 @@
 //! collector and the site broker are killed with SIGKILL mid-run; every unit is still
 //! archived exactly once.
 
-mod common;
+use crate::common;
 
-#[path = "../examples/common/lab_rig.rs"]
-mod lab_rig;
+use crate::lab_rig;
 
 use accelcal::params_doc::ParamsDoc;
 use common::broker::Broker;

@@ -1,7 +1,7 @@
 //! `accelcal probe` over a real pty (a text device and a WitMotion module behind a
 //! `/dev/serial/by-id`-like link), on a file, and on bytes nothing can read.
 
-mod common;
+use crate::common;
 
 use common::*;
 use serde_json::Value;

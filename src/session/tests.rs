@@ -27,5 +27,8 @@ fn saves_are_atomic_and_verified_in_json_and_toml() {
     let e = save_verified(&missing, &doc(), "U-1")
         .unwrap_err()
         .to_string();
-    assert!(e.contains("writing"), "{e}");
+    assert!(
+        e.starts_with("cannot write ") && e.contains("no/such/dir does not exist: create it"),
+        "{e}"
+    );
 }

@@ -489,3 +489,49 @@ fn a_location_run_cannot_write_is_refused_by_check_config() {
     let (code, _, err, _) = check(&format!("{GOOD}\n[archive]\npath = \"new/dir/a.sqlite\"\n"));
     assert_eq!(code, Some(0), "{err}");
 }
+
+/// Every key whose range the code checks (`real("key", …)` / `int("key", …)` in
+/// `src/config/`) has a row in a configuration table of the docs (`docs/daemon.md`,
+/// `docs/mqtt.md`, `docs/lab.md`): a row naming the key in backticks, or, for a key that
+/// belongs to another's row (`fit.height_m` beside `fit.g`), a row of its section that names its
+/// leaf. A range added to the code without a row fails here, naming the key.
+#[test]
+fn every_range_checked_in_the_code_has_a_row_in_the_docs() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let call = regex::Regex::new(r#"\b(?:real|int)\(\s*"([a-z_]+\.[a-z_0-9]+)""#).unwrap();
+    let mut keys = std::collections::BTreeSet::new();
+    for entry in std::fs::read_dir(root.join("src/config")).expect("src/config") {
+        let path = entry.expect("entry").path();
+        if path.extension().is_some_and(|e| e == "rs") {
+            let text = std::fs::read_to_string(&path).expect("source");
+            keys.extend(call.captures_iter(&text).map(|c| c[1].to_string()));
+        }
+    }
+    assert!(keys.len() >= 20, "only {} keys found: {keys:?}", keys.len());
+    let rows: Vec<String> = ["daemon.md", "mqtt.md", "lab.md"]
+        .iter()
+        .flat_map(|f| {
+            std::fs::read_to_string(root.join("docs").join(f))
+                .expect("doc")
+                .lines()
+                .filter(|l| l.starts_with("| `"))
+                .map(str::to_string)
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let missing: Vec<&String> = keys
+        .iter()
+        .filter(|key| {
+            let (section, leaf) = key.split_once('.').expect("section.key");
+            !rows.iter().any(|r| {
+                let first = r.split('|').nth(1).unwrap_or("");
+                r.contains(&format!("`{key}`"))
+                    || (first.contains(&format!("`{section}.")) && r.contains(&format!("`{leaf}`")))
+            })
+        })
+        .collect();
+    assert!(
+        missing.is_empty(),
+        "range-checked keys without a row in the docs' tables: {missing:?}"
+    );
+}

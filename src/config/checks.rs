@@ -166,25 +166,12 @@ impl Config {
     /// (after a kill -9 the poses are gone), or the recording appended to the file being
     /// replayed and read back. Checked on the resolved paths.
     pub(super) fn check_collisions(&self) -> Result<(), KeyError> {
+        // The replayed input first: the recording appended to it would be read back.
         let mut files: Vec<(&str, &Path)> = Vec::new();
         if let Some(f) = &self.input.file {
             files.push(("input.file", f));
         }
-        if let Some(f) = &self.output.file {
-            files.push(("output.file", f));
-        }
-        if !self.state.path.as_os_str().is_empty() {
-            files.push(("state.path", &self.state.path));
-        }
-        if let Some(r) = &self.record {
-            files.push(("record.path", &r.path));
-        }
-        if let Some(t) = self.metrics.as_ref().and_then(|m| m.textfile.as_ref()) {
-            files.push(("metrics.textfile", t));
-        }
-        if let Some(p) = self.archive.as_ref().and_then(|a| a.path.as_ref()) {
-            files.push(("archive.path", p));
-        }
+        files.extend(self.written_files());
         for (k, (key, path)) in files.iter().enumerate() {
             if let Some((first, _)) = files[..k].iter().find(|(_, p)| same_file(p, path)) {
                 return Err(KeyError::new(

@@ -8,24 +8,31 @@ use super::Config;
 use std::path::{Path, PathBuf};
 
 impl Config {
-    /// The first file the daemon could not write: its key and why.
-    pub fn unwritable_location(&self) -> Option<(&'static str, String)> {
+    /// The files the daemon writes, by key, in the order collisions are reported: the
+    /// parameters, the state, the recording, the metrics textfile, the archive.
+    pub(super) fn written_files(&self) -> Vec<(&'static str, &Path)> {
         let mut files: Vec<(&'static str, &Path)> = Vec::new();
-        if !self.state.path.as_os_str().is_empty() {
-            files.push(("state.path", &self.state.path));
-        }
         if let Some(f) = &self.output.file {
             files.push(("output.file", f));
+        }
+        if !self.state.path.as_os_str().is_empty() {
+            files.push(("state.path", &self.state.path));
         }
         if let Some(r) = &self.record {
             files.push(("record.path", &r.path));
         }
-        if let Some(p) = self.archive.as_ref().and_then(|a| a.path.as_ref()) {
-            files.push(("archive.path", p));
-        }
         if let Some(t) = self.metrics.as_ref().and_then(|m| m.textfile.as_ref()) {
             files.push(("metrics.textfile", t));
         }
+        if let Some(p) = self.archive.as_ref().and_then(|a| a.path.as_ref()) {
+            files.push(("archive.path", p));
+        }
+        files
+    }
+
+    /// The first file the daemon could not write: its key and why.
+    pub fn unwritable_location(&self) -> Option<(&'static str, String)> {
+        let mut files = self.written_files();
         let dir_probe = self.output.dir.as_ref().map(|d| d.join("unit.json"));
         if let Some(p) = &dir_probe {
             files.push(("output.dir", p));

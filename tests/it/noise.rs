@@ -109,7 +109,7 @@ fn rel(a: f64, b: f64) -> f64 {
 /// The exact points' relative difference from allantools allowed (measured: docs/noise.md).
 const EXACT_BOUND: f64 = 1e-9;
 /// The strided points' (docs/noise.md "Streaming": the largest difference measured, with room;
-/// the issue asks 0.5 %).
+/// a quarter of the 0.5 % at which a point would misstate the noise read from it).
 const STRIDED_BOUND: f64 = 2e-3;
 
 #[test]
@@ -166,7 +166,7 @@ fn allan_deviation_equals_allantools_at_every_tau() {
                 // Below 2K = 512 samples of averaging (τ < 5.12 s here) every overlapping
                 // difference is summed, as allantools does: the same terms, to rounding. From
                 // 512 on, one in `stride` of them (docs/noise.md "Streaming"): within the bound
-                // measured there, and the issue's 0.5 %.
+                // measured there, well inside 0.5 % of the point.
                 let bound = if m < 512 {
                     assert_eq!(stride, 1, "{sensor} m {m}: exact below 512");
                     assert_eq!(p["terms"], t["n"][k]);
